@@ -1,0 +1,1 @@
+"""i2f_tutorial."""
