@@ -1,0 +1,234 @@
+"""Reference trajectories and data sets (paper section 4).
+
+The paper's trajectories are "different realizations of Gaussian noise filtered with a
+low-pass filter, with cut-off frequency 1 Hz", 100 s at 100 Hz, torques corrupted by
+Gaussian noise with std 0.01 N·m. The recipe (from the authors' code, see the notes):
+white noise through a 2nd-order Butterworth low-pass applied causally three times; here
+the velocities and accelerations are the analytic-quality central differences of the
+band-limited positions, so (q, q̇, q̈) are consistent to numerical precision, and the
+torques come from Pinocchio's RNEA on exactly those samples.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from ._checks import as_batch, as_batches
+
+__all__ = ["Dataset", "reference_trajectory", "simulate"]
+
+#: Seconds of filtered noise discarded at the start so the causal filter has settled.
+_BURN_IN = 5.0
+
+
+def reference_trajectory(
+    robot,
+    duration: float = 100.0,
+    rate: float = 100.0,
+    cutoff: float = 1.0,
+    amplitude=0.5,
+    seed: int = 0,
+    margin: float = 0.1,
+    velocity_fraction: float = 0.9,
+):
+    """Filtered-noise joint trajectory around ``robot.q_home`` inside the joint limits.
+
+    Args:
+        robot: a :class:`~i2f_tutorial.robots.Robot` (for its DoF, centre and limits).
+        duration: length in s. rate: samples per s. cutoff: low-pass cut-off in Hz.
+        amplitude: standard deviation of each joint's excursion in rad (scalar or ``(n,)``).
+            It is reduced per joint, if needed, so the positions stay ``margin`` rad inside
+            the position limits and the speeds below ``velocity_fraction`` of the limits.
+        seed: seed of the white noise.
+    Returns:
+        ``(q, qd, qdd)``, each of shape ``(T, n)`` with ``T = round(duration * rate)``.
+    """
+    n = robot.dof
+    for nm, v in (("duration", duration), ("rate", rate), ("cutoff", cutoff)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{nm} must be a positive finite number, got {v!r}")
+    if cutoff >= rate / 2:
+        raise ValueError(f"cutoff ({cutoff} Hz) must be below the Nyquist frequency rate/2 = {rate / 2} Hz")
+    T = int(round(duration * rate))
+    if T < 3:
+        raise ValueError(f"duration * rate must give at least 3 samples, got {T}")
+    amp = np.asarray(amplitude, dtype=float)
+    if amp.shape not in ((), (n,)):
+        raise ValueError(f"amplitude must be a scalar or shape ({n},), got shape {amp.shape}")
+    amp = np.broadcast_to(amp, (n,))
+    if not np.all(np.isfinite(amp)) or np.any(amp <= 0):
+        raise ValueError(f"amplitude must be positive, a scalar or shape ({n},); got {amplitude!r}")
+    dt = 1.0 / rate
+    burn = int(round(_BURN_IN * rate))
+    rng = np.random.default_rng(seed)
+    white = rng.standard_normal((T + burn, n))
+    b, a = signal.butter(2, cutoff, btype="low", fs=rate)
+    x = white
+    for _ in range(3):
+        x = signal.lfilter(b, a, x, axis=0)
+    x = x[burn:]
+    x = x / x.std(axis=0)
+    dx = np.gradient(x, dt, axis=0, edge_order=2)
+    # shrink joints whose excursion or speed would leave the limits
+    up = np.maximum(robot.q_upper - margin - robot.q_home, 1e-9)
+    lo = np.maximum(robot.q_home - (robot.q_lower + margin), 1e-9)
+    with np.errstate(divide="ignore"):
+        s_pos = np.minimum(up / np.maximum(x.max(axis=0), 1e-12), lo / np.maximum(-x.min(axis=0), 1e-12))
+        s_vel = velocity_fraction * robot.qd_limit / np.abs(dx).max(axis=0)
+    scale = np.minimum(amp, np.minimum(s_pos, s_vel))
+    q = robot.q_home + scale * x
+    qd = np.gradient(q, dt, axis=0, edge_order=2)
+    qdd = np.gradient(qd, dt, axis=0, edge_order=2)
+    return q, qd, qdd
+
+
+@dataclass
+class Dataset:
+    """Samples ``{(q_t, q̇_t, q̈_t), τ_t}`` of one robot (the paper's 𝒟).
+
+    Attributes:
+        q, qd, qdd: positions, velocities, accelerations, shape ``(T, n)``.
+        tau: measured torques (``tau_true`` plus Gaussian noise), shape ``(T, n)``, N·m.
+        tau_true: noise-free torques, shape ``(T, n)``.
+        robot_name, dof, seed, rate (Hz), noise_std (N·m): metadata.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    tau_true: np.ndarray
+    robot_name: str = ""
+    dof: int = 0
+    seed: int = 0
+    rate: float = 100.0
+    noise_std: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    _ARRAYS = ("q", "qd", "qdd", "tau", "tau_true")
+
+    def __post_init__(self):
+        n = int(np.shape(self.q)[1]) if np.ndim(self.q) == 2 else None
+        arrays, _ = as_batches(n, **{k: getattr(self, k) for k in self._ARRAYS})
+        for k, arr in zip(self._ARRAYS, arrays):
+            setattr(self, k, arr)
+        if self.dof and self.dof != arrays[0].shape[1]:
+            raise ValueError(f"dof={self.dof} does not match arrays of shape {arrays[0].shape}")
+        self.dof = arrays[0].shape[1]
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+    def __repr__(self) -> str:
+        return (
+            f"Dataset({self.robot_name!r}, T={len(self)}, dof={self.dof}, {self.duration:g} s at {self.rate:g} Hz, "
+            f"noise_std={self.noise_std:g}, seed={self.seed})"
+        )
+
+    @property
+    def duration(self) -> float:
+        """Length in seconds."""
+        return len(self) / self.rate
+
+    @property
+    def x_inverse(self) -> np.ndarray:
+        """Inverse-dynamics GP inputs ``x = (q, q̇, q̈)``, shape ``(T, 3n)``."""
+        return np.hstack([self.q, self.qd, self.qdd])
+
+    @property
+    def x_forward(self) -> np.ndarray:
+        """Forward-dynamics GP inputs ``(q, q̇, τ)`` (measured τ), shape ``(T, 3n)``."""
+        return np.hstack([self.q, self.qd, self.tau])
+
+    def subset(self, idx) -> "Dataset":
+        """The samples at ``idx`` (indices, slice or boolean mask) as a new data set."""
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        for k in self._ARRAYS:
+            kw[k] = getattr(self, k)[idx]
+        kw["meta"] = dict(self.meta)
+        return Dataset(**kw)
+
+    def first_seconds(self, seconds: float) -> "Dataset":
+        """The first ``seconds`` of the data set (for the data-efficiency experiment)."""
+        if not np.isfinite(seconds) or seconds <= 0 or seconds > self.duration + 1e-9:
+            raise ValueError(f"seconds must be in (0, {self.duration:g}], got {seconds!r}")
+        return self.subset(slice(0, int(round(seconds * self.rate))))
+
+    def split(self, test_fraction: float = 0.5, seed: int = 0) -> tuple["Dataset", "Dataset"]:
+        """Random split into (train, test), reproducible from ``seed``."""
+        if not 0 < test_fraction < 1:
+            raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
+        perm = np.random.default_rng(seed).permutation(len(self))
+        n_test = int(round(test_fraction * len(self)))
+        if n_test == 0 or n_test == len(self):
+            raise ValueError(f"test_fraction={test_fraction} leaves an empty split of {len(self)} samples")
+        return self.subset(np.sort(perm[n_test:])), self.subset(np.sort(perm[:n_test]))
+
+    def save(self, path) -> Path:
+        """Save to ``.npz`` (exact round trip with :meth:`load`); written atomically."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(".npz")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(
+            tmp,
+            **{k: getattr(self, k) for k in self._ARRAYS},
+            robot_name=np.array(self.robot_name),
+            dof=np.array(self.dof),
+            seed=np.array(self.seed),
+            rate=np.array(self.rate),
+            noise_std=np.array(self.noise_std),
+        )
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Dataset":
+        """Load a data set written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"no data set file at {path}")
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in cls._ARRAYS if k not in z]
+            if missing:
+                raise ValueError(f"{path} is not a Dataset file: missing arrays {missing}")
+            return cls(
+                **{k: z[k] for k in cls._ARRAYS},
+                robot_name=str(z["robot_name"]),
+                dof=int(z["dof"]),
+                seed=int(z["seed"]),
+                rate=float(z["rate"]),
+                noise_std=float(z["noise_std"]),
+            )
+
+
+def simulate(
+    robot,
+    duration: float = 100.0,
+    rate: float = 100.0,
+    cutoff: float = 1.0,
+    noise_std: float = 0.01,
+    seed: int = 0,
+    amplitude=0.5,
+) -> Dataset:
+    """Simulate a data set: a reference trajectory and its torques (eq. 1) with noise.
+
+    Args:
+        robot: a :class:`~i2f_tutorial.robots.Robot`.
+        duration, rate, cutoff, amplitude: see :func:`reference_trajectory`.
+        noise_std: std of the Gaussian noise on the measured torques, N·m (0.01 in the paper).
+        seed: one seed for both the trajectory and the noise (same seed, bit-identical data).
+    Returns:
+        A :class:`Dataset` with ``q, qd, qdd, tau, tau_true`` of shape ``(T, n)``.
+    """
+    if not np.isfinite(noise_std) or noise_std < 0:
+        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+    q, qd, qdd = reference_trajectory(robot, duration, rate, cutoff, amplitude, seed)
+    tau_true = robot.inverse_dynamics(q, qd, qdd)
+    noise_rng = np.random.default_rng([seed, 1])
+    tau = tau_true + noise_std * noise_rng.standard_normal(tau_true.shape)
+    return Dataset(q, qd, qdd, tau, tau_true, robot_name=robot.name, dof=robot.dof, seed=seed, rate=rate, noise_std=noise_std)

@@ -1,0 +1,305 @@
+"""Robot models and their rigid-body dynamics (paper section 2.1, eqs. 1-3).
+
+Every algorithm here is Pinocchio's (RNEA, ABA, CRBA, generalized gravity, the joint
+torque regressor); this module only loads the models from example-robot-data, locks
+joints with a reduced model, and batches the calls over time with arrays of shape
+``(T, n)``.
+
+Conventions (eq. 1): ``B(q) q̈ + c(q, q̇) + g(q) + F(q̇) = τ`` with ``c = C(q, q̇) q̇`` and
+``n(q, q̇) = c + g + F``. Friction ``F(q̇) = F_v q̇ + F_c sign(q̇)`` is off by default.
+"""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ._checks import as_batch, as_batches, unbatch
+
+__all__ = ["Robot", "load", "from_urdf", "ROBOTS", "PANDA_HOME", "UR10_HOME"]
+
+#: Names accepted by :func:`load`.
+ROBOTS = ("panda", "ur10")
+
+#: PANDA configuration the trajectories oscillate around and the locked joints sit at
+#: (rad; fingers in m). Mid-range, away from the q2 = 0 configuration where joints 1
+#: and 3 are collinear and B(q) is ill-conditioned (see the notes on the method).
+PANDA_HOME = np.array([0.0, -0.5, 0.0, -1.5, 0.0, 1.5, 0.8, 0.02, 0.02])
+
+#: UR10 centre configuration (rad): elbow bent, wrist away from its singularities.
+UR10_HOME = np.array([0.0, -1.2, 1.5, -1.5, -1.5, 0.0])
+
+
+def _joint_type(joint) -> str:
+    short = joint.shortname()
+    if joint.nq != 1 or joint.nv != 1:
+        raise ValueError(
+            f"joint type {short} has nq={joint.nq}, nv={joint.nv}; only 1-DoF revolute or prismatic joints are supported"
+        )
+    if short.startswith("JointModelR"):
+        return "revolute"
+    if short.startswith("JointModelP"):
+        return "prismatic"
+    raise ValueError(f"joint type {short} is neither revolute nor prismatic")
+
+
+class Robot:
+    """A serial manipulator with batched rigid-body dynamics from Pinocchio.
+
+    Build one with :func:`load` or :func:`from_urdf`. All dynamics methods take arrays of
+    shape ``(T, n)`` (or a single sample ``(n,)``, returned unbatched), SI units (rad,
+    rad/s, rad/s², N·m; m for prismatic joints).
+
+    Attributes:
+        name: robot name.
+        dof: number of active joints n.
+        model, data: the (reduced) Pinocchio model and its workspace; ``model.nq == dof``.
+        visual_model, collision_model: Pinocchio geometry models matching ``model``.
+        joint_names: names of the active joints.
+        joint_types: ``"revolute"`` or ``"prismatic"`` per active joint.
+        q_lower, q_upper: position limits, shape ``(n,)``.
+        qd_limit: velocity limits, shape ``(n,)``.
+        q_home: centre configuration of the reference trajectories, shape ``(n,)``.
+        viscous, coulomb: friction coefficients ``F_v``, ``F_c``, shape ``(n,)``.
+    """
+
+    def __init__(self, name, model, visual_model, collision_model, q_home, viscous=None, coulomb=None):
+        self.name = str(name)
+        self.model = model
+        self.data = model.createData()
+        self.visual_model = visual_model
+        self.collision_model = collision_model
+        self.dof = int(model.nv)
+        if model.nq != model.nv:
+            raise ValueError(f"model has nq={model.nq} != nv={model.nv}; only 1-DoF joints are supported")
+        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        self.joint_types = tuple(_joint_type(model.joints[i]) for i in range(1, model.njoints))
+        self.q_lower = np.array(model.lowerPositionLimit, dtype=float)
+        self.q_upper = np.array(model.upperPositionLimit, dtype=float)
+        self.qd_limit = np.array(model.velocityLimit, dtype=float)
+        self.q_home, _ = as_batch("q_home", q_home, self.dof)
+        self.q_home = self.q_home[0]
+        self.viscous = np.zeros(self.dof) if viscous is None else self._coeffs("viscous", viscous)
+        self.coulomb = np.zeros(self.dof) if coulomb is None else self._coeffs("coulomb", coulomb)
+
+    # ------------------------------------------------------------------ helpers
+    def _coeffs(self, name, value) -> np.ndarray:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (self.dof,)).copy()
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ValueError(f"{name} friction coefficients must be finite and >= 0, shape ({self.dof},); got {value!r}")
+        return arr
+
+    def _loop(self, fn, *arrays, out_shape):
+        T = arrays[0].shape[0]
+        out = np.empty((T,) + out_shape)
+        for t in range(T):
+            out[t] = fn(*(a[t] for a in arrays))
+        return out
+
+    def __repr__(self) -> str:
+        fr = ", friction" if self.has_friction else ""
+        return f"Robot({self.name!r}, dof={self.dof}, joints={self.joint_names}{fr})"
+
+    @property
+    def has_friction(self) -> bool:
+        """Whether any friction coefficient is non-zero."""
+        return bool(np.any(self.viscous) or np.any(self.coulomb))
+
+    def with_friction(self, viscous=None, coulomb=None) -> "Robot":
+        """Return a copy with viscous ``F_v`` (N·m·s/rad) and Coulomb ``F_c`` (N·m) friction.
+
+        ``F(q̇) = F_v q̇ + F_c sign(q̇)`` enters eq. 1 as part of ``n(q, q̇)``. Scalars broadcast.
+        """
+        new = copy.copy(self)
+        new.data = self.model.createData()
+        new.viscous = np.zeros(self.dof) if viscous is None else self._coeffs("viscous", viscous)
+        new.coulomb = np.zeros(self.dof) if coulomb is None else self._coeffs("coulomb", coulomb)
+        return new
+
+    # ------------------------------------------------------------------ dynamics
+    def friction(self, qd):
+        """Friction torques ``F(q̇) = F_v q̇ + F_c sign(q̇)`` (eq. 1), shape ``(T, n)``."""
+        qd, one = as_batch("qd", qd, self.dof)
+        return unbatch(self.viscous * qd + self.coulomb * np.sign(qd), one)
+
+    def inverse_dynamics(self, q, qd, qdd):
+        """Joint torques ``τ = B q̈ + c + g + F`` (eq. 1) by Pinocchio's RNEA plus friction.
+
+        Args:
+            q, qd, qdd: positions, velocities, accelerations, shape ``(T, n)``.
+        Returns:
+            τ, shape ``(T, n)`` in N·m.
+        """
+        (q, qd, qdd), one = as_batches(self.dof, q=q, qd=qd, qdd=qdd)
+        m, d = self.model, self.data
+        tau = self._loop(lambda a, b, c: pin.rnea(m, d, a, b, c), q, qd, qdd, out_shape=(self.dof,))
+        return unbatch(tau + self.viscous * qd + self.coulomb * np.sign(qd), one)
+
+    def forward_dynamics(self, q, qd, tau):
+        """Joint accelerations ``q̈ = B⁻¹(τ − n)`` (eq. 3) by Pinocchio's ABA, friction included.
+
+        Args:
+            q, qd: positions and velocities, shape ``(T, n)``.
+            tau: applied torques, shape ``(T, n)``.
+        Returns:
+            q̈, shape ``(T, n)``.
+        """
+        (q, qd, tau), one = as_batches(self.dof, q=q, qd=qd, tau=tau)
+        tau = tau - self.viscous * qd - self.coulomb * np.sign(qd)
+        m, d = self.model, self.data
+        return unbatch(self._loop(lambda a, b, c: pin.aba(m, d, a, b, c), q, qd, tau, out_shape=(self.dof,)), one)
+
+    def inertia(self, q):
+        """Inertia matrix ``B(q)`` of eq. 1 by CRBA (symmetrized), shape ``(T, n, n)``."""
+        q, one = as_batch("q", q, self.dof)
+        m, d = self.model, self.data
+
+        def crba(qt):
+            B = pin.crba(m, d, qt)
+            return np.triu(B) + np.triu(B, 1).T
+
+        return unbatch(self._loop(crba, q, out_shape=(self.dof, self.dof)), one)
+
+    def gravity(self, q):
+        """Gravity torques ``g(q)`` of eq. 1, shape ``(T, n)``."""
+        q, one = as_batch("q", q, self.dof)
+        m, d = self.model, self.data
+        return unbatch(self._loop(lambda a: pin.computeGeneralizedGravity(m, d, a), q, out_shape=(self.dof,)), one)
+
+    def coriolis(self, q, qd):
+        """Coriolis and centrifugal torques ``c(q, q̇) = C(q, q̇) q̇`` of eq. 1, shape ``(T, n)``."""
+        (q, qd), one = as_batches(self.dof, q=q, qd=qd)
+        m, d = self.model, self.data
+        nle = self._loop(lambda a, b: pin.nonLinearEffects(m, d, a, b), q, qd, out_shape=(self.dof,))
+        return unbatch(nle - self.gravity(q), one)
+
+    def nonlinear(self, q, qd):
+        """``n(q, q̇) = c(q, q̇) + g(q) + F(q̇)`` of eq. 1, shape ``(T, n)``."""
+        (q, qd), one = as_batches(self.dof, q=q, qd=qd)
+        m, d = self.model, self.data
+        nle = self._loop(lambda a, b: pin.nonLinearEffects(m, d, a, b), q, qd, out_shape=(self.dof,))
+        return unbatch(nle + self.viscous * qd + self.coulomb * np.sign(qd), one)
+
+    def regressor(self, q, qd, qdd):
+        """Joint torque regressor ``Φ(q, q̇, q̈)`` of eq. 2, shape ``(T, n, 10 n)``.
+
+        ``Φ @ parameters()`` equals the rigid-body torques (friction excluded, as in eq. 2).
+        Row ``i`` is ``φ^(i)`` used by the semiparametric kernel.
+        """
+        (q, qd, qdd), one = as_batches(self.dof, q=q, qd=qd, qdd=qdd)
+        m, d = self.model, self.data
+        p = 10 * (m.njoints - 1)
+        return unbatch(
+            self._loop(lambda a, b, c: pin.computeJointTorqueRegressor(m, d, a, b, c), q, qd, qdd, out_shape=(self.dof, p)),
+            one,
+        )
+
+    def parameters(self) -> np.ndarray:
+        """Inertial parameters ``w`` of eq. 2, shape ``(10 n,)``.
+
+        Per body: mass, first moments m·c (3), inertia about the joint frame (6), in
+        Pinocchio's ``toDynamicParameters`` order. Locked links are merged into their parent.
+        """
+        return np.concatenate([self.model.inertias[i].toDynamicParameters() for i in range(1, self.model.njoints)])
+
+    def random_configuration(self, rng: np.random.Generator, size: int = 1, spread: float = 0.5) -> np.ndarray:
+        """Configurations ``q_home + spread · U(-1, 1)`` clipped to the limits, shape ``(size, n)``."""
+        q = self.q_home + spread * rng.uniform(-1.0, 1.0, size=(size, self.dof))
+        return np.clip(q, self.q_lower, self.q_upper)
+
+
+# ---------------------------------------------------------------------- loaders
+def _reduce(name, model, collision, visual, q_full, active_ids, **friction) -> Robot:
+    lock = [j for j in range(1, model.njoints) if j not in active_ids]
+    if lock:
+        models = pin.buildReducedModel(model, [collision, visual], lock, q_full)
+        model, (collision, visual) = models[0], models[1]
+    # every supported joint has nq = 1, so joint j (1-based) sits at q index j - 1
+    q_home = np.array([q_full[j - 1] for j in sorted(active_ids)])
+    return Robot(name, model, visual, collision, q_home, **friction)
+
+
+def load(name: str, dof: int | None = None, *, viscous=None, coulomb=None) -> Robot:
+    """Load a robot of the paper from example-robot-data.
+
+    Args:
+        name: ``"panda"`` (Franka Emika PANDA) or ``"ur10"`` (Universal Robots UR10).
+        dof: PANDA only: the first ``dof`` arm joints are active (1..7, default 7); the
+            other arm joints and both fingers are locked at :data:`PANDA_HOME`. The UR10
+            always has 6 DoF (``dof`` may be 6 or None).
+        viscous, coulomb: optional friction coefficients (see :meth:`Robot.with_friction`).
+    Returns:
+        A :class:`Robot`.
+    Raises:
+        ValueError: unknown name or ``dof`` out of range.
+    """
+    import example_robot_data as erd
+
+    if not isinstance(name, str):
+        raise TypeError(f"robot name must be a string, one of {ROBOTS}; got {type(name).__name__}")
+    key = name.lower()
+    if key not in ROBOTS:
+        raise ValueError(f"unknown robot {name!r}; expected one of {ROBOTS} (or use robots.from_urdf for your own)")
+    friction = dict(viscous=viscous, coulomb=coulomb)
+    if key == "panda":
+        dof = 7 if dof is None else dof
+        if not isinstance(dof, (int, np.integer)) or isinstance(dof, bool) or not 1 <= dof <= 7:
+            raise ValueError(f"PANDA dof must be an integer in 1..7, got {dof!r}")
+        w = erd.load("panda")
+        return _reduce(f"panda-{dof}dof", w.model, w.collision_model, w.visual_model, PANDA_HOME, set(range(1, dof + 1)), **friction)
+    if dof not in (None, 6):
+        raise ValueError(f"the UR10 has 6 DoF; dof must be 6 or None, got {dof!r}")
+    w = erd.load("ur10")
+    return _reduce("ur10", w.model, w.collision_model, w.visual_model, UR10_HOME, set(range(1, 7)), **friction)
+
+
+def from_urdf(path, package_dirs=None, active_joints=None, *, q_locked=None, name=None, viscous=None, coulomb=None) -> Robot:
+    """Load your own serial robot from a URDF file.
+
+    Args:
+        path: the URDF file.
+        package_dirs: folders that ``package://`` mesh paths are resolved against (the
+            folder *above* each package). None: meshes are looked up next to the URDF.
+        active_joints: names of the joints to keep active (revolute or prismatic); all
+            others are locked. None: every joint is active.
+        q_locked: configuration of the full model (shape ``(nq,)``) or dict name -> value
+            for the locked joints; default: the middle of each joint's position range
+            (0 where the range is unbounded). Also the centre of trajectories.
+        name: robot name (default: the URDF's robot name).
+        viscous, coulomb: optional friction coefficients.
+    Returns:
+        A :class:`Robot`.
+    Raises:
+        ValueError: missing file, unknown joint names, or unsupported joint types.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"URDF file not found: {path}")
+    dirs = [str(p) for p in (package_dirs if isinstance(package_dirs, (list, tuple)) else [package_dirs] if package_dirs else [path.parent])]
+    model, collision, visual = pin.buildModelsFromUrdf(str(path), package_dirs=dirs)
+    if model.nq != model.nv:
+        raise ValueError(f"{path.name}: only 1-DoF revolute/prismatic joints are supported (nq={model.nq}, nv={model.nv})")
+    names = [model.names[i] for i in range(1, model.njoints)]
+    for j in range(1, model.njoints):
+        _joint_type(model.joints[j])
+    lo, hi = np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
+    bounded = np.isfinite(lo) & np.isfinite(hi) & (np.abs(lo) < 1e10) & (np.abs(hi) < 1e10)
+    q_full = np.where(bounded, 0.5 * (lo + hi), 0.0)
+    if isinstance(q_locked, dict):
+        for k, v in q_locked.items():
+            if k not in names:
+                raise ValueError(f"q_locked names unknown joint {k!r}; joints are {names}")
+            q_full[names.index(k)] = float(v)
+    elif q_locked is not None:
+        q_full, _ = as_batch("q_locked", q_locked, model.nq)
+        q_full = q_full[0]
+    if active_joints is None:
+        active_ids = set(range(1, model.njoints))
+    else:
+        unknown = [a for a in active_joints if a not in names]
+        if unknown or not active_joints:
+            raise ValueError(f"active_joints must be a non-empty list of joint names from {names}; unknown: {unknown}")
+        active_ids = {names.index(a) + 1 for a in active_joints}
+    return _reduce(name or model.name, model, collision, visual, q_full, active_ids, viscous=viscous, coulomb=coulomb)

@@ -1,0 +1,436 @@
+"""Figures for the book: meshcat animations that play in a static page, and plot helpers.
+
+Animations are recorded once into a meshcat :class:`~meshcat.animation.Animation` and
+exported with ``static_html()``: one self-contained HTML page (viewer script inlined,
+meshes and key frames as base64) that plays offline, from ``file://`` or inside the
+built book, with no server. Pinocchio's ``MeshcatVisualizer`` loads the geometry and
+computes the placements; each subsampled configuration is written into an animation
+frame instead of the live scene.
+
+Sizes: the viewer script alone is about 0.85 MB. The PANDA's visual meshes add about
+14 MB, its collision meshes about 0.2 MB, so ghost robots (and small animations) use
+the collision meshes.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+from pathlib import Path
+from typing import Iterator, Mapping
+
+import numpy as np
+
+from ._checks import as_batch
+
+__all__ = [
+    "meshcat_server",
+    "animate",
+    "embed",
+    "save_html",
+    "size_mb",
+    "set_style",
+    "plot_trajectory",
+    "plot_spectrum",
+    "GHOST_COLORS",
+]
+
+#: RGB colours given to ghost robots in order (matplotlib's tab10 without blue).
+GHOST_COLORS = (
+    (1.000, 0.498, 0.055),  # orange
+    (0.173, 0.627, 0.173),  # green
+    (0.839, 0.153, 0.157),  # red
+    (0.580, 0.404, 0.741),  # purple
+    (0.549, 0.337, 0.294),  # brown
+    (0.890, 0.467, 0.761),  # pink
+)
+
+_MESHES = ("visual", "collision")
+_SERVER_TIMEOUT_MS = 120_000
+
+
+# --------------------------------------------------------------------------- server
+@contextlib.contextmanager
+def meshcat_server(quiet: bool = True) -> Iterator["meshcat.Visualizer"]:  # noqa: F821
+    """Start a private meshcat server and always shut it down.
+
+    ``meshcat.Visualizer()`` launches a local zmq/websocket server process bound to
+    127.0.0.1 (first free ports from 6000/7000). The server is terminated when the
+    ``with`` block ends, also on exceptions, so no process is left behind.
+
+    Args:
+        quiet: hide the "You can open the visualizer ..." message.
+    Yields:
+        A ``meshcat.Visualizer`` connected to the server (``.window.server_proc`` is the
+        server's ``subprocess.Popen``).
+    """
+    import meshcat
+    import zmq
+
+    out = io.StringIO() if quiet else None
+    with contextlib.redirect_stdout(out) if quiet else contextlib.nullcontext():
+        vis = meshcat.Visualizer()
+    proc = vis.window.server_proc
+    try:
+        # A REQ socket blocks forever if the server dies mid-request: bound the wait.
+        vis.window.zmq_socket.setsockopt(zmq.RCVTIMEO, _SERVER_TIMEOUT_MS)
+        vis.window.zmq_socket.setsockopt(zmq.SNDTIMEO, _SERVER_TIMEOUT_MS)
+        yield vis
+    finally:
+        with contextlib.suppress(Exception):
+            vis.window.zmq_socket.close(linger=0)
+        if proc is not None:
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=5)
+                except Exception:  # still alive: force it
+                    proc.kill()
+                    proc.wait(timeout=5)
+            for pipe in (proc.stdout, proc.stderr):
+                if pipe is not None:
+                    with contextlib.suppress(Exception):
+                        pipe.close()
+
+
+# --------------------------------------------------------------------------- animation
+def _node_name(label: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(label)).strip("_")
+    return name or "robot"
+
+
+def _rgba(color, opacity: float, what: str) -> np.ndarray:
+    rgb = np.asarray(color, dtype=float).ravel()
+    if rgb.shape not in ((3,), (4,)) or not np.all(np.isfinite(rgb)) or np.any((rgb < 0) | (rgb > 1)):
+        raise ValueError(f"{what} must be an RGB triple with entries in [0, 1], got {color!r}")
+    return np.array([rgb[0], rgb[1], rgb[2], opacity])
+
+
+def _geometry(robot, mesh: str, what: str, rgba=None):
+    """The geometry model to draw for ``mesh``; a copy whose colour can be overridden."""
+    if mesh not in _MESHES:
+        raise ValueError(f"{what} must be one of {_MESHES}, got {mesh!r}")
+    geom = robot.visual_model if mesh == "visual" else robot.collision_model
+    if rgba is not None:
+        geom = geom.copy()
+        for obj in geom.geometryObjects:  # COLLADA meshes keep their own colours otherwise
+            obj.overrideMaterial = True
+    return geom
+
+
+def _default_camera(model, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera (position, target) in world coordinates that frames every link of ``qs``."""
+    import pinocchio as pin
+
+    data = model.createData()
+    pts = []
+    for q in qs:
+        pin.framesForwardKinematics(model, data, q)
+        pts.extend(np.array(f.translation) for f in data.oMf)
+    pts = np.array(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.3)
+    direction = np.array([1.0, 0.75, 0.45])
+    return target + 2.2 * radius * direction / np.linalg.norm(direction), target
+
+
+def _set_camera(vis, position, target) -> None:
+    """Place meshcat's default camera at ``position`` looking at ``target`` (z up, metres)."""
+    import meshcat.transformations as tf
+
+    position = np.asarray(position, dtype=float)
+    target = np.asarray(target, dtype=float)
+    vis["/Cameras/default"].set_transform(tf.translation_matrix(target))
+    d = position - target
+    # the camera lives in a y-up frame rotated about x: world (x, y, z) -> (x, z, -y)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [float(d[0]), float(d[2]), float(-d[1])])
+
+
+def animate(
+    robot,
+    q,
+    rate: float,
+    *,
+    ghosts: Mapping[str, np.ndarray] | None = None,
+    mesh: str = "visual",
+    ghost_mesh: str = "collision",
+    fps: float = 15.0,
+    ghost_colors=None,
+    ghost_opacity: float = 0.35,
+    camera=None,
+    loop: bool = True,
+    visualizer=None,
+) -> str:
+    """Record the robot following a joint trajectory as a self-contained HTML page.
+
+    The trajectory is subsampled by an integer step to about ``fps`` frames per second
+    and played back in real time (``rate / step`` frames per second). Ghosts are
+    translucent, differently coloured copies of the same robot following other
+    trajectories of the same length (e.g. a model's prediction); each appears in the
+    viewer's scene tree as ``ghosts/<label>``.
+
+    Args:
+        robot: a :class:`~i2f_tutorial.robots.Robot` (anything with ``model``,
+            ``visual_model`` and ``collision_model``).
+        q: joint positions of the reduced model, shape ``(T, n)`` (rad / m), sampled at
+            ``rate``.
+        rate: sampling rate of ``q`` in Hz.
+        ghosts: optional dict ``label -> (T, n)`` trajectories drawn as ghosts.
+        mesh: ``"visual"`` (textured meshes, ~14 MB for the PANDA) or ``"collision"``
+            (simplified meshes, ~0.2 MB) for the main robot.
+        ghost_mesh: ``"collision"`` (default) or ``"visual"`` for the ghosts.
+        fps: target frame rate of the animation (1-60 Hz); the page size grows with it.
+        ghost_colors: optional RGB triples in [0, 1], one per ghost (default
+            :data:`GHOST_COLORS`).
+        ghost_opacity: opacity of the ghosts in (0, 1].
+        camera: optional ``(position, target)`` in world coordinates (m); default frames
+            the whole motion.
+        loop: repeat the animation (otherwise it plays once; the viewer's "Animations"
+            panel can replay it).
+        visualizer: an existing ``meshcat.Visualizer`` to draw into (its scene is
+            cleared); default: a private server from :func:`meshcat_server`.
+    Returns:
+        The HTML page as a string (see :func:`embed`, :func:`save_html`, :func:`size_mb`).
+    Raises:
+        ValueError: wrong shapes, DoF mismatch, NaN/inf, bad ``rate``/``fps``/``mesh``.
+    """
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+
+    model = robot.model
+    nq = int(model.nq)
+    q, _ = as_batch("q", q, nq)
+    T = q.shape[0]
+    if not (np.isscalar(rate) and np.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be a positive sampling rate in Hz, got {rate!r}")
+    if not (np.isscalar(fps) and np.isfinite(fps) and 0 < fps <= 60):
+        raise ValueError(f"fps must be a frame rate in (0, 60] Hz, got {fps!r}")
+    if not (np.isscalar(ghost_opacity) and 0 < ghost_opacity <= 1):
+        raise ValueError(f"ghost_opacity must be in (0, 1], got {ghost_opacity!r}")
+    ghosts = {} if ghosts is None else ghosts
+    if not isinstance(ghosts, Mapping):
+        raise TypeError(f"ghosts must be a dict label -> (T, {nq}) array, got {type(ghosts).__name__}")
+    colors = GHOST_COLORS if ghost_colors is None else list(ghost_colors)
+    if len(colors) < len(ghosts):
+        raise ValueError(f"ghost_colors has {len(colors)} colours for {len(ghosts)} ghosts")
+    ghost_list = []
+    for i, (label, qg) in enumerate(ghosts.items()):
+        qg, _ = as_batch(f"ghosts[{label!r}]", qg, nq)
+        if qg.shape != q.shape:
+            raise ValueError(f"ghosts[{label!r}] must have the shape of q, ({T}, {nq}); got {qg.shape}")
+        name = _node_name(label)
+        if any(name == g[0] for g in ghost_list):
+            raise ValueError(f"ghost labels must stay distinct as meshcat node names; {label!r} clashes")
+        ghost_list.append((name, qg, _rgba(colors[i], ghost_opacity, f"ghost_colors[{i}]")))
+    main_geom = _geometry(robot, mesh, "mesh")
+    _geometry(robot, ghost_mesh, "ghost_mesh")  # validate even without ghosts
+
+    step = max(1, int(round(rate / fps)))
+    idx = np.arange(0, T, step)
+    frame_rate = float(rate) / step
+
+    def record(vis) -> str:
+        vis.delete()
+        root = _node_name(getattr(robot, "name", "robot"))
+        drawn = []
+        main = MeshcatVisualizer(model, None, main_geom)
+        main.initViewer(viewer=vis)
+        main.loadViewerModel(rootNodeName=root)
+        drawn.append((main, q))
+        for name, qg, rgba in ghost_list:
+            viz = MeshcatVisualizer(model, None, _geometry(robot, ghost_mesh, "ghost_mesh", rgba))
+            viz.initViewer(viewer=vis)
+            viz.loadViewerModel(rootNodeName=f"ghosts/{name}", visual_color=list(rgba))
+            drawn.append((viz, qg))
+        for viz, traj in drawn:  # initial pose, also shown before the animation starts
+            viz.display(traj[0])
+        pos, target = _default_camera(model, q[idx[:: max(1, len(idx) // 20)]]) if camera is None else camera
+        _set_camera(vis, pos, target)
+
+        anim = Animation(default_framerate=frame_rate)
+        for frame, t in enumerate(idx):
+            with anim.at_frame(vis, frame) as f:
+                for viz, traj in drawn:
+                    viz.viewer = f
+                    viz.display(traj[t])
+        for viz, _ in drawn:
+            viz.viewer = vis
+        vis.set_animation(anim, play=True, repetitions=10**6 if loop else 1)
+        return vis.static_html()
+
+    if visualizer is not None:
+        return record(visualizer)
+    with meshcat_server() as vis:
+        return record(vis)
+
+
+# --------------------------------------------------------------------------- embedding
+def _srcdoc_escape(html: str) -> str:
+    # inside a double-quoted attribute only & and " need escaping
+    return html.replace("&", "&amp;").replace('"', "&quot;")
+
+
+def embed(html: str, height: int = 400):
+    """Show an animation page inline, in a notebook and in the built static book.
+
+    The page goes into an ``<iframe srcdoc="...">`` (escaped), so it carries everything
+    it needs and plays without a server or internet access.
+
+    Args:
+        html: a page from :func:`animate` (or any self-contained HTML).
+        height: iframe height in pixels.
+    Returns:
+        An ``IPython.display.HTML`` object (display it, or leave it last in a cell).
+    """
+    from IPython.display import HTML
+
+    if not isinstance(html, str) or "<html" not in html.lower():
+        raise ValueError("html must be an HTML page (str) such as the one animate() returns")
+    if not (isinstance(height, (int, np.integer)) and height > 0):
+        raise ValueError(f"height must be a positive number of pixels, got {height!r}")
+    return HTML(
+        f'<iframe srcdoc="{_srcdoc_escape(html)}" style="width: 100%; height: {int(height)}px; '
+        'border: none; resize: vertical" loading="lazy"></iframe>'
+    )
+
+
+def save_html(html: str, path) -> Path:
+    """Write an animation page to ``path`` (UTF-8); returns the path. Opens from ``file://``."""
+    if not isinstance(html, str):
+        raise TypeError(f"html must be a str, got {type(html).__name__}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(html, encoding="utf-8")
+    return path
+
+
+def size_mb(html: str) -> float:
+    """Size of an HTML page in MB (10⁶ bytes, UTF-8), e.g. to state it under a figure."""
+    if not isinstance(html, str):
+        raise TypeError(f"html must be a str, got {type(html).__name__}")
+    return len(html.encode("utf-8")) / 1e6
+
+
+# --------------------------------------------------------------------------- plots
+def set_style() -> None:
+    """Apply the book's matplotlib style (call once per chapter)."""
+    import matplotlib as mpl
+
+    mpl.rcParams.update(
+        {
+            "figure.figsize": (8.0, 4.5),
+            "figure.dpi": 100,
+            "savefig.dpi": 150,
+            "figure.constrained_layout.use": True,
+            "font.size": 10,
+            "axes.titlesize": 10,
+            "axes.labelsize": 10,
+            "legend.fontsize": 8,
+            "legend.frameon": False,
+            "axes.grid": True,
+            "grid.alpha": 0.3,
+            "axes.spines.top": False,
+            "axes.spines.right": False,
+            "lines.linewidth": 1.2,
+        }
+    )
+
+
+def _check_dataset(ds, fields) -> None:
+    missing = [f for f in (*fields, "rate") if not hasattr(ds, f)]
+    if missing:
+        raise TypeError(f"ds must be a data.Dataset with fields {fields} and rate; missing {missing}")
+
+
+def _joint_selection(joints, n: int) -> list[int]:
+    sel = list(range(n)) if joints is None else [int(j) for j in joints]
+    if not sel or any(not 0 <= j < n for j in sel):
+        raise ValueError(f"joints must be indices in 0..{n - 1}, got {joints!r}")
+    return sel
+
+
+def plot_trajectory(ds, *, seconds: float | None = None, joints=None, fig=None):
+    """Plot q, q̇, q̈ and τ of a dataset against time, one curve per joint.
+
+    The torque panel shows the noise-free ``tau_true`` as lines and the measured
+    ``tau`` (with its Gaussian noise) as dots.
+
+    Args:
+        ds: a :class:`~i2f_tutorial.data.Dataset` (fields ``q, qd, qdd, tau, tau_true``
+            of shape ``(T, n)``, ``rate`` in Hz).
+        seconds: plot only the first ``seconds`` (default: all).
+        joints: joint indices to plot (0-based; default all).
+        fig: optional matplotlib figure to draw into.
+    Returns:
+        The matplotlib ``Figure`` (4 stacked axes sharing the time axis).
+    """
+    import matplotlib.pyplot as plt
+
+    _check_dataset(ds, ("q", "qd", "qdd", "tau", "tau_true"))
+    q = np.asarray(ds.q)
+    T, n = q.shape
+    sel = _joint_selection(joints, n)
+    m = T if seconds is None else int(min(T, max(1, round(float(seconds) * ds.rate))))
+    t = np.arange(m) / float(ds.rate)
+    fig = fig or plt.figure(figsize=(8.0, 7.0))
+    axes = fig.subplots(4, 1, sharex=True)
+    rows = [
+        (ds.q, "$q$ [rad]"),
+        (ds.qd, r"$\dot q$ [rad/s]"),
+        (ds.qdd, r"$\ddot q$ [rad/s$^2$]"),
+        (ds.tau_true, r"$\tau$ [N$\cdot$m]"),
+    ]
+    for ax, (x, label) in zip(axes, rows):
+        x = np.asarray(x)
+        for j in sel:
+            ax.plot(t, x[:m, j], color=f"C{j % 10}", label=f"joint {j + 1}")
+        ax.set_ylabel(label)
+    tau = np.asarray(ds.tau)
+    for j in sel:
+        axes[3].plot(t, tau[:m, j], ".", ms=1.5, alpha=0.5, color=f"C{j % 10}")
+    axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
+    axes[0].legend(ncol=min(len(sel), 7), loc="upper right")
+    axes[3].legend(loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def plot_spectrum(ds, *, signal: str = "q", cutoff: float | None = 1.0, joints=None, ax=None):
+    """Power spectral density (Welch) of one signal per joint, with the cut-off frequency.
+
+    Args:
+        ds: a :class:`~i2f_tutorial.data.Dataset`.
+        signal: ``"q"``, ``"qd"``, ``"qdd"``, ``"tau"`` or ``"tau_true"``.
+        cutoff: frequency in Hz drawn as a vertical line (the reference trajectory's
+            low-pass cut-off), or None.
+        joints: joint indices (0-based; default all).
+        ax: optional matplotlib axes.
+    Returns:
+        The matplotlib ``Axes``.
+    """
+    import matplotlib.pyplot as plt
+    from scipy.signal import welch
+
+    signals = ("q", "qd", "qdd", "tau", "tau_true")
+    if signal not in signals:
+        raise ValueError(f"signal must be one of {signals}, got {signal!r}")
+    _check_dataset(ds, (signal,))
+    x = np.asarray(getattr(ds, signal))
+    T, n = x.shape
+    sel = _joint_selection(joints, n)
+    fs = float(ds.rate)
+    nperseg = int(min(T, max(16, 2 ** int(np.log2(max(T // 8, 1)) + 0.5))))
+    f, p = welch(x[:, sel], fs=fs, nperseg=nperseg, axis=0)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.0, 3.5))
+    for k, j in enumerate(sel):
+        ax.semilogy(f[1:], p[1:, k], color=f"C{j % 10}", label=f"joint {j + 1}")
+    if cutoff is not None:
+        ax.axvline(float(cutoff), color="k", ls="--", lw=1, label=f"cut-off {float(cutoff):g} Hz")
+    units = {"q": "rad²/Hz", "qd": "(rad/s)²/Hz", "qdd": "(rad/s²)²/Hz", "tau": "(N·m)²/Hz", "tau_true": "(N·m)²/Hz"}
+    ax.set_xscale("log")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"PSD of {signal} [{units[signal]}]")
+    ax.legend(ncol=2)
+    return ax
