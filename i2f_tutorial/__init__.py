@@ -1,1 +1,30 @@
-"""i2f_tutorial."""
+"""i2f_tutorial: forward dynamics from data-driven inverse dynamics learning.
+
+The library under the book reproducing Dalla Libera, Giacomuzzo, Carli, Nikovski and
+Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning*
+(IFAC 2023). Public modules, in the order data flows through them:
+
+- :mod:`i2f_tutorial.robots`: robots from example-robot-data or your URDF, batched
+  Pinocchio dynamics (eqs. 1-3).
+- :mod:`i2f_tutorial.data`: filtered-noise reference trajectories and data sets.
+- :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.models`: GP inverse-dynamics models
+  (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD (section 2.2-2.3).
+- :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 6-8) for any inverse model.
+- :mod:`i2f_tutorial.experiments`: the paper's two experiments, cached.
+- :mod:`i2f_tutorial.viz`: meshcat animations for a static book, plots.
+- :mod:`i2f_tutorial.runmode`: the smoke switch.
+
+Submodules load on first use, so ``import i2f_tutorial`` stays light.
+"""
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+__all__ = ["robots", "data", "kernels", "models", "inverse2forward", "experiments", "viz", "runmode", "__version__"]
+
+
+def __getattr__(name):
+    if name in __all__ and name != "__version__":
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -136,12 +136,20 @@ def _default_camera(model, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _set_camera(vis, position, target) -> None:
-    """Place meshcat's default camera at ``position`` looking at ``target`` (z up, metres)."""
+    """Look from ``position`` at ``target`` (world coordinates, z up, metres).
+
+    meshcat 0.3's orbit controls always look at the origin, so the scene (robots, grid
+    and axes) is shifted by ``-target`` and the camera placed at ``position - target``.
+    """
     import meshcat.transformations as tf
 
     position = np.asarray(position, dtype=float)
     target = np.asarray(target, dtype=float)
-    vis["/Cameras/default"].set_transform(tf.translation_matrix(target))
+    if position.shape != (3,) or target.shape != (3,) or not np.all(np.isfinite([*position, *target])):
+        raise ValueError(f"camera must be (position, target), two finite 3-vectors in metres; got {position!r}, {target!r}")
+    shift = tf.translation_matrix(-target)
+    for node in ("/meshcat", "/Grid", "/Axes"):
+        vis[node].set_transform(shift)
     d = position - target
     # the camera lives in a y-up frame rotated about x: world (x, y, z) -> (x, z, -y)
     vis["/Cameras/default/rotated/<object>"].set_property("position", [float(d[0]), float(d[2]), float(-d[1])])
@@ -245,8 +253,8 @@ def animate(
             drawn.append((viz, qg))
         for viz, traj in drawn:  # initial pose, also shown before the animation starts
             viz.display(traj[0])
-        pos, target = _default_camera(model, q[idx[:: max(1, len(idx) // 20)]]) if camera is None else camera
-        _set_camera(vis, pos, target)
+        view = _default_camera(model, q[idx[:: max(1, len(idx) // 20)]]) if camera is None else camera
+        _set_camera(vis, *view)
 
         anim = Animation(default_framerate=frame_rate)
         for frame, t in enumerate(idx):

@@ -1,0 +1,157 @@
+"""Inverse2Forward: forward dynamics from any inverse-dynamics model (paper section 3, Algorithm 1).
+
+Given a batched inverse-dynamics callable ``f(q, q̇, q̈) -> τ`` (a GP model, the robot's
+exact RNEA, a neural network), Assumption 1 lets us read the dynamics components off ``f``:
+
+* eq. 6: ``ĝ(q) = f(q, 0, 0)``
+* eq. 7: ``B̂_ij(q) = f_i(q, 0, 1_j) − ĝ_i(q)``
+* eq. 8: ``n̂(q, q̇) = f(q, q̇, 0)``
+
+and the forward dynamics is ``q̈ = B̂⁻¹(q) (τ − n̂(q, q̇))`` (eq. 3). This module knows
+nothing about GPs: all ``n + 2`` query sets of a batch go through ``f`` in one call. A model
+may offer a faster ``f.components(q, qd) -> (g, B, n)`` (e.g. exploiting its kernel's
+structure); it is used when present and must return the same numbers.
+
+Nothing makes a learned ``B̂`` symmetric, positive definite or even invertible. Singular
+samples are solved by least squares and counted; non-PD samples are counted; an optional
+repair symmetrizes ``B̂`` and projects it onto the positive-definite cone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import as_batch, as_batches
+
+__all__ = ["components", "forward_dynamics", "SolveReport", "repair_inertia"]
+
+
+@dataclass(frozen=True)
+class SolveReport:
+    """What happened in :func:`forward_dynamics` for one batch.
+
+    Attributes:
+        n_samples: T.
+        singular: samples whose B̂ was numerically singular (solved by least squares).
+        not_pd: samples whose B̂ is not positive definite (its symmetric part has an
+            eigenvalue <= 0), counted before any repair.
+        max_asymmetry: max over samples of ||B̂ − B̂ᵀ||_F / ||B̂||_F.
+        repaired: whether the PD repair was applied.
+    """
+
+    n_samples: int
+    singular: int
+    not_pd: int
+    max_asymmetry: float
+    repaired: bool
+
+
+def _call(f, q, qd, qdd, n):
+    out = f(q, qd, qdd)
+    if isinstance(out, tuple):
+        out = out[0]
+    out = np.asarray(out, dtype=np.float64)
+    if out.shape != q.shape:
+        raise ValueError(
+            f"the inverse-dynamics callable must return torques of shape (T, n) = {q.shape} for inputs of that "
+            f"shape; it returned shape {out.shape}"
+        )
+    if not np.all(np.isfinite(out)):
+        raise ValueError("the inverse-dynamics callable returned NaN or inf torques")
+    return out
+
+
+def components(f, q, qd):
+    """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 6-8).
+
+    Args:
+        f: batched callable ``f(q, qd, qdd) -> tau`` with arrays of shape ``(T, n)``, or an
+            object with a ``components(q, qd)`` method returning the same triple.
+        q: positions, shape ``(T, n)``.
+        qd: velocities, shape ``(T, n)``.
+    Returns:
+        ``(g, B, n_hat)``: ``ĝ(q)`` of shape ``(T, n)`` (eq. 6), ``B̂(q)`` of shape ``(T, n, n)``
+        (eq. 7) and ``n̂(q, q̇)`` of shape ``(T, n)`` (eq. 8).
+    """
+    if not callable(f) and not callable(getattr(f, "components", None)):
+        raise TypeError(f"f must be a callable f(q, qd, qdd) -> tau, got {type(f).__name__}")
+    q, _ = as_batch("q", q)
+    n = q.shape[1]
+    (q, qd), _ = as_batches(n, q=q, qd=qd)
+    T = q.shape[0]
+    fast = getattr(f, "components", None)
+    if callable(fast):
+        g, B, nh = (np.asarray(a, dtype=np.float64) for a in fast(q, qd))
+        if g.shape != (T, n) or B.shape != (T, n, n) or nh.shape != (T, n):
+            raise ValueError(
+                f"f.components must return shapes (T, n), (T, n, n), (T, n) = {(T, n)}, {(T, n, n)}, {(T, n)}; "
+                f"got {g.shape}, {B.shape}, {nh.shape}"
+            )
+        return g, B, nh
+    # one call with n + 2 stacked query sets: (q,0,0), (q,0,1_1) ... (q,0,1_n), (q,qd,0)
+    zeros = np.zeros_like(q)
+    Q = np.tile(q, (n + 2, 1))
+    QD = np.concatenate([np.tile(zeros, (n + 1, 1)), qd])
+    QDD = np.concatenate([zeros] + [np.broadcast_to(np.eye(n)[j], (T, n)) for j in range(n)] + [zeros])
+    tau = _call(f, Q, QD, QDD, n).reshape(n + 2, T, n)
+    g = tau[0]
+    B = np.transpose(tau[1 : n + 1] - g, (1, 2, 0))  # B[t, i, j] = f_i(q_t, 0, 1_j) - g_i(q_t)
+    return g, np.ascontiguousarray(B), tau[n + 1]
+
+
+def repair_inertia(B, min_eig: float = 1e-6):
+    """Symmetrize each ``B̂`` and project it onto positive-definite matrices.
+
+    ``B ← V max(Λ, min_eig · λ_max) Vᵀ`` with ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2``:
+    the nearest (Frobenius) symmetric matrix with eigenvalues at least ``min_eig`` times the
+    largest one. A physically consistent inertia matrix is symmetric positive definite.
+
+    Args:
+        B: shape ``(T, n, n)``. min_eig: relative eigenvalue floor.
+    Returns:
+        repaired matrices, shape ``(T, n, n)``.
+    """
+    B = np.asarray(B, dtype=np.float64)
+    S = 0.5 * (B + np.swapaxes(B, -1, -2))
+    lam, V = np.linalg.eigh(S)
+    floor = min_eig * np.maximum(np.abs(lam).max(axis=-1, keepdims=True), np.finfo(float).tiny)
+    lam = np.maximum(lam, floor)
+    return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
+
+
+def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-12, return_report: bool = False):
+    """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
+
+    Args:
+        f: inverse-dynamics callable or model (see :func:`components`).
+        q, qd: positions and velocities, shape ``(T, n)``.
+        tau: applied (measured) torques, shape ``(T, n)``.
+        repair: symmetrize and project ``B̂`` onto PD matrices before solving (off by
+            default, as in the paper); see :func:`repair_inertia`.
+        rcond: ``B̂`` with ``σ_min < rcond · σ_max`` counts as singular and is solved by least squares.
+        return_report: also return a :class:`SolveReport`.
+    Returns:
+        ``q̈`` of shape ``(T, n)``; with ``return_report``, ``(q̈, report)``.
+    """
+    q, _ = as_batch("q", q)
+    n = q.shape[1]
+    (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
+    _, B, nh = components(f, q, qd)
+    rhs = tau - nh
+    sym = 0.5 * (B + np.swapaxes(B, 1, 2))
+    not_pd = int(np.sum(np.linalg.eigvalsh(sym)[:, 0] <= 0))
+    norms = np.maximum(np.linalg.norm(B, axis=(1, 2)), np.finfo(float).tiny)
+    asym = float(np.max(np.linalg.norm(B - np.swapaxes(B, 1, 2), axis=(1, 2)) / norms))
+    if repair:
+        B = repair_inertia(B)
+    s = np.linalg.svd(B, compute_uv=False)
+    singular = s[:, -1] <= rcond * s[:, 0]
+    qdd = np.empty_like(rhs)
+    ok = ~singular
+    if ok.any():
+        qdd[ok] = np.linalg.solve(B[ok], rhs[ok][..., None])[..., 0]
+    for t in np.flatnonzero(singular):
+        qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=None)[0]
+    report = SolveReport(len(q), int(singular.sum()), not_pd, asym, repair)
+    return (qdd, report) if return_report else qdd

@@ -1,0 +1,307 @@
+"""GP kernels for robot inverse dynamics: SE, GIP and semiparametric (paper section 2.2).
+
+All kernels are GPyTorch :class:`~gpytorch.kernels.Kernel` subclasses that work in float64 and
+return dense tensors (``forward``), so that an exact Cholesky factorization is possible at any
+size. Inputs are rows ``x = (q, qd, qdd)`` of size ``3n`` (rad, rad/s, rad/s^2 for revolute joints).
+Positive hyperparameters live in log space.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import gpytorch
+import torch
+from gpytorch.constraints import Positive
+
+__all__ = ["se_kernel", "se_factor", "GIPKernel", "SemiparametricKernel", "DEFAULT_CHUNK"]
+
+#: Largest kernel block (number of entries) built at once; 2**22 entries = 32 MiB in float64.
+DEFAULT_CHUNK = 2**22
+
+_JOINT_TYPES = ("revolute", "prismatic")
+
+
+def _log_positive() -> Positive:
+    """A positivity constraint whose raw value is the log of the hyperparameter."""
+    return Positive(transform=torch.exp, inv_transform=torch.log)
+
+
+def se_kernel(input_dim: int, *, target_std: float | None = None, lengthscale: float = 1.0) -> gpytorch.kernels.ScaleKernel:
+    """ARD squared-exponential kernel with an output scale (eq. 4).
+
+    ``k(x, x') = lambda * exp(-1/2 sum_d (x_d - x'_d)^2 / l_d^2)``. GPyTorch's ``RBFKernel`` has the
+    factor 1/2 that the paper's eq. 4 does not, so ``l_d = sqrt(2) * Sigma_dd^(1/2)``: the same model
+    class with rescaled lengthscales. Lengthscales and output scale are stored in log space.
+
+    Args:
+        input_dim: number of input columns d (3n for inverse dynamics).
+        target_std: standard deviation of the training target; the output scale starts at its
+            square (1 when None).
+        lengthscale: initial value of every lengthscale (in input units).
+
+    Returns:
+        ``ScaleKernel(RBFKernel(ard_num_dims=input_dim))`` in float64.
+    """
+    if int(input_dim) < 1:
+        raise ValueError(f"input_dim must be a positive integer, got {input_dim!r}")
+    base = gpytorch.kernels.RBFKernel(ard_num_dims=int(input_dim), lengthscale_constraint=_log_positive())
+    kernel = gpytorch.kernels.ScaleKernel(base, outputscale_constraint=_log_positive()).double()
+    base.lengthscale = torch.full((1, int(input_dim)), float(lengthscale), dtype=torch.float64)
+    scale = 1.0 if target_std is None or not target_std > 0 else float(target_std) ** 2
+    kernel.outputscale = torch.tensor(scale, dtype=torch.float64)
+    return kernel
+
+
+def se_factor(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2: torch.Tensor, dims: slice) -> torch.Tensor:
+    """One separable factor of an ARD SE kernel, without the output scale.
+
+    The ARD exponent is a sum over input columns, so ``k_SE = lambda * prod_blocks exp(-1/2 sum_{d in
+    block} (x_d - x'_d)^2 / l_d^2)``. This returns the factor of the columns ``dims``.
+
+    Args:
+        kernel: a kernel built by :func:`se_kernel`.
+        x1: (T, |dims|) rows, already restricted to the columns ``dims``.
+        x2: (N, |dims|) rows, already restricted to the columns ``dims``.
+        dims: the slice of input columns the rows correspond to.
+
+    Returns:
+        (T, N) tensor ``exp(-1/2 ||(x1_t - x2_m) / l_dims||^2)``.
+    """
+    ls = kernel.base_kernel.lengthscale[0, dims]
+    a = x1 / ls
+    b = x2 / ls
+    sq = (a * a).sum(-1, keepdim=True) - 2.0 * a @ b.transpose(-1, -2) + (b * b).sum(-1).unsqueeze(-2)
+    return torch.exp(-0.5 * sq.clamp_min_(0.0))
+
+
+def _chunked(fn, x1: torch.Tensor, x2: torch.Tensor, chunk: int) -> torch.Tensor:
+    """Evaluate ``fn(x1_rows, x2)`` in row blocks of at most ``chunk`` entries and stack them."""
+    n1, n2 = x1.shape[-2], x2.shape[-2]
+    rows = max(1, chunk // max(n2, 1))
+    if n1 <= rows:
+        return fn(x1, x2)
+    blocks = [fn(x1[..., r : r + rows, :], x2) for r in range(0, n1, rows)]
+    if torch.is_grad_enabled() and any(b.requires_grad for b in blocks):
+        return torch.cat(blocks, dim=-2)
+    out = torch.empty(*blocks[0].shape[:-2], n1, n2, dtype=blocks[0].dtype, device=blocks[0].device)
+    for i, b in enumerate(blocks):
+        out[..., i * rows : i * rows + b.shape[-2], :] = b
+    return out
+
+
+class GIPKernel(gpytorch.kernels.Kernel):
+    """Geometrically Inspired Polynomial kernel (eq. 5, from Dalla Libera & Carli 2020).
+
+    ``k(x, x') = (k_acc(qdd, qdd') + k_vel(qd, qd')) * prod_j k_pos,j(q_j, q'_j)`` with
+
+    * ``k_acc = [qdd, 1] diag(sigma_acc) [qdd', 1]^T`` (n + 1 entries): degree 1 in qdd plus a constant;
+    * ``k_vel = (qd diag(sigma_v1) qd'^T) (qd diag(sigma_v2) qd'^T)``: a degree-2 multiplicative
+      polynomial kernel (MPK) that spans every product ``qd_k qd_l``;
+    * revolute ``k_pos,j = [c, s, 1] diag(sigma_1j) [c', s', 1]^T + ([c, s] diag(sigma_2j) [c', s']^T)
+      ([c, s] diag(sigma_3j) [c', s']^T)`` with ``c = cos q_j, s = sin q_j`` (every monomial of degree
+      <= 2 in cos and sin); prismatic joints use ``[q_j, 1]`` and ``[q_j]`` in the same form (their
+      unused entries of ``sigma_1j, sigma_2j, sigma_3j`` have no effect).
+
+    There is no separate output scale: it is absorbed in ``sigma_acc, sigma_v1``. Every sigma is
+    positive and stored as its log (parameters ``log_sigma_*``). The kernel is finite-dimensional
+    (low rank): use float64 and a noise floor for a stable Cholesky. Blocks of at most ``chunk``
+    entries are built at a time, so ``N = 10,000`` fits in about one N x N matrix of memory.
+
+    Args:
+        joint_types: ``("revolute" | "prismatic", ...)``, one per DoF n; inputs have 3n columns
+            ``(q, qd, qdd)``.
+        chunk: largest kernel block (entries) built at once.
+    """
+
+    has_lengthscale = False
+
+    def __init__(self, joint_types: Sequence[str], *, chunk: int = DEFAULT_CHUNK, **kwargs):
+        super().__init__(**kwargs)
+        joint_types = tuple(joint_types)
+        if not joint_types or any(t not in _JOINT_TYPES for t in joint_types):
+            raise ValueError(f"joint_types must be a non-empty sequence of {_JOINT_TYPES}, got {joint_types!r}")
+        n = len(joint_types)
+        self.joint_types = joint_types
+        self.n_dof = n
+        self.chunk = int(chunk)
+        self.register_buffer("_revolute", torch.tensor([t == "revolute" for t in joint_types]))
+        z = lambda *shape: torch.nn.Parameter(torch.zeros(*shape, dtype=torch.float64))  # noqa: E731
+        self.register_parameter("log_sigma_acc", z(n + 1))
+        self.register_parameter("log_sigma_vel1", z(n))
+        self.register_parameter("log_sigma_vel2", z(n))
+        self.register_parameter("log_sigma_pos1", z(n, 3))
+        self.register_parameter("log_sigma_pos2", z(n, 2))
+        self.register_parameter("log_sigma_pos3", z(n, 2))
+
+    # -- feature pieces ---------------------------------------------------------------------------
+    def _split(self, x: torch.Tensor):
+        n = self.n_dof
+        if x.shape[-1] != 3 * n:
+            raise ValueError(f"GIPKernel inputs must have 3n = {3 * n} columns (q, qd, qdd), got {x.shape[-1]}")
+        return x[..., :n], x[..., n : 2 * n], x[..., 2 * n :]
+
+    def _position_features(self, q: torch.Tensor) -> torch.Tensor:
+        """Per-joint feature map of ``k_pos,j``: (..., N, n, 7) = [a (3), b (x) b (4)].
+
+        ``a = [c, s, 1]`` and ``b = [c, s]`` for revolute joints, ``a = [q, 0, 1]`` and ``b = [q, 0]``
+        for prismatic ones; then ``k_pos,j = sum_k sigma_1k a_k a'_k + sum_kl sigma_2k sigma_3l
+        (b_k b_l)(b'_k b'_l)`` is a weighted inner product of these 7 features.
+        """
+        rev = self._revolute
+        c = torch.where(rev, torch.cos(q), q)
+        s = torch.where(rev, torch.sin(q), torch.zeros_like(q))
+        a = torch.stack([c, s, torch.ones_like(q)], dim=-1)
+        b = torch.stack([c, s], dim=-1)
+        bb = (b.unsqueeze(-1) * b.unsqueeze(-2)).flatten(-2)
+        return torch.cat([a, bb], dim=-1)
+
+    def _position_weights(self) -> torch.Tensor:
+        """(n, 7) weights of the position features: [sigma_1 (3), sigma_2 (x) sigma_3 (4)]."""
+        s2, s3 = self.log_sigma_pos2.exp(), self.log_sigma_pos3.exp()
+        return torch.cat([self.log_sigma_pos1.exp(), (s2.unsqueeze(-1) * s3.unsqueeze(-2)).flatten(-2)], dim=-1)
+
+    def position_factor(self, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
+        """The q-factor ``P = prod_j k_pos,j(q1_j, q2_j)`` of the GIP kernel (eq. 5).
+
+        Args:
+            q1: (T, n) joint positions (rad or m).
+            q2: (N, n) joint positions.
+
+        Returns:
+            (T, N) tensor P, built in row blocks of at most ``chunk`` entries.
+        """
+        w = self._position_weights()
+        f2 = self._position_features(q2)
+
+        def block(a, _):
+            f1 = self._position_features(a) * w
+            out = f1[..., 0, :] @ f2[..., 0, :].transpose(-1, -2)
+            for j in range(1, self.n_dof):
+                out = out * (f1[..., j, :] @ f2[..., j, :].transpose(-1, -2))
+            return out
+
+        return _chunked(block, q1, q2, self.chunk)
+
+    @property
+    def sigma_acc(self) -> torch.Tensor:
+        """(n + 1,) diagonal of Sigma_acc; the last entry is the constant (offset) weight."""
+        return self.log_sigma_acc.exp()
+
+    def _acc_vel(self, qd1, qdd1, qd2, qdd2, diag: bool) -> torch.Tensor:
+        sa, sv1, sv2 = self.log_sigma_acc.exp(), self.log_sigma_vel1.exp(), self.log_sigma_vel2.exp()
+        if diag:
+            acc = (qdd1 * sa[:-1] * qdd2).sum(-1) + sa[-1]
+            return acc + (qd1 * sv1 * qd2).sum(-1) * (qd1 * sv2 * qd2).sum(-1)
+        t = lambda m: m.transpose(-1, -2)  # noqa: E731
+        acc = (qdd1 * sa[:-1]) @ t(qdd2) + sa[-1]
+        return acc + ((qd1 * sv1) @ t(qd2)) * ((qd1 * sv2) @ t(qd2))
+
+    def forward(self, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False, **params) -> torch.Tensor:
+        """Dense GIP kernel matrix (eq. 5).
+
+        Args:
+            x1: (..., T, 3n) rows (q, qd, qdd).
+            x2: (..., N, 3n) rows (q, qd, qdd).
+            diag: return only ``k(x1_t, x2_t)`` (requires T == N).
+
+        Returns:
+            (..., T, N) kernel matrix, or (..., T) when ``diag``.
+        """
+        q2, qd2, qdd2 = self._split(x2)
+        if diag:
+            q1, qd1, qdd1 = self._split(x1)
+            if x1.shape[-2] != x2.shape[-2]:
+                raise ValueError(f"diag=True needs x1 and x2 with the same rows, got {x1.shape[-2]} and {x2.shape[-2]}")
+            f = (self._position_features(q1) * self._position_weights() * self._position_features(q2)).sum(-1)
+            return self._acc_vel(qd1, qdd1, qd2, qdd2, True) * f.prod(-1)
+        w = self._position_weights()
+        f2 = self._position_features(q2)
+
+        def block(a, _):
+            q1, qd1, qdd1 = self._split(a)
+            out = self._acc_vel(qd1, qdd1, qd2, qdd2, False)
+            f1 = self._position_features(q1) * w
+            for j in range(self.n_dof):
+                out = out * (f1[..., j, :] @ f2[..., j, :].transpose(-1, -2))
+            return out
+
+        return _chunked(block, x1, x2, self.chunk)
+
+    @torch.no_grad()
+    def scale_to(self, x: torch.Tensor, target_var: float) -> None:
+        """Rescale ``sigma_acc`` and ``sigma_v1`` so that the mean of ``k(x, x)`` equals ``target_var``.
+
+        Used to initialize the kernel from the target's variance (the kernel has no output scale).
+
+        Args:
+            x: (N, 3n) training rows.
+            target_var: variance of the training target.
+        """
+        mean_diag = float(self.forward(x, x, diag=True).mean())
+        if target_var > 0 and mean_diag > 0 and math.isfinite(mean_diag):
+            shift = math.log(target_var / mean_diag)
+            self.log_sigma_acc.add_(shift)
+            self.log_sigma_vel1.add_(shift)
+
+
+class SemiparametricKernel(gpytorch.kernels.Kernel):
+    """Semiparametric kernel ``k_SP^(i)(x, x') = phi^(i)(x) Sigma phi^(i)(x')^T + k_SE(x, x')`` (section 2.2).
+
+    ``phi^(i)`` is the i-th row of the rigid-body regressor ``Phi(q, qd, qdd)`` (eq. 2), so the
+    first term is the covariance of ``phi^(i) w`` under the prior ``w ~ N(0, Sigma)``, Sigma diagonal
+    (log space). The regressor is a robot computation (Pinocchio), not a torch function, so this kernel
+    takes **augmented inputs**: each row is ``[x, phi^(i)(x)]`` with ``x = (q, qd, qdd)`` of
+    ``input_dim`` columns followed by the ``n_params`` regressor entries. The SE part sees only ``x``.
+    :class:`~i2f_tutorial.models.InverseDynamicsGP` (``kernel="sp"``) builds these rows with
+    ``robot.regressor``; to use the kernel directly, concatenate them yourself.
+
+    Args:
+        input_dim: columns of x (3n).
+        n_params: number of regressor columns p (10n for Pinocchio's regressor).
+        target_std: initial SE output scale is its square.
+        chunk: largest kernel block (entries) built at once.
+    """
+
+    has_lengthscale = False
+
+    def __init__(self, input_dim: int, n_params: int, *, target_std: float | None = None,
+                 chunk: int = DEFAULT_CHUNK, **kwargs):
+        super().__init__(**kwargs)
+        self.chunk = int(chunk)
+        if int(input_dim) < 1 or int(n_params) < 1:
+            raise ValueError(f"input_dim and n_params must be positive, got {input_dim!r}, {n_params!r}")
+        self.input_dim = int(input_dim)
+        self.n_params = int(n_params)
+        self.se = se_kernel(self.input_dim, target_std=target_std)
+        self.register_parameter("log_sigma_w", torch.nn.Parameter(torch.zeros(self.n_params, dtype=torch.float64)))
+
+    @property
+    def sigma_w(self) -> torch.Tensor:
+        """(p,) diagonal of Sigma, the prior covariance of the inertial parameters w."""
+        return self.log_sigma_w.exp()
+
+    def forward(self, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False, **params) -> torch.Tensor:
+        """Dense semiparametric kernel matrix.
+
+        Args:
+            x1: (..., T, input_dim + n_params) augmented rows ``[x, phi^(i)(x)]``.
+            x2: (..., N, input_dim + n_params) augmented rows.
+            diag: return only the diagonal (requires T == N).
+
+        Returns:
+            (..., T, N) kernel matrix, or (..., T) when ``diag``.
+        """
+        d, p = self.input_dim, self.n_params
+        for name, x in (("x1", x1), ("x2", x2)):
+            if x.shape[-1] != d + p:
+                raise ValueError(f"{name} must have input_dim + n_params = {d + p} columns [x, phi], got {x.shape[-1]}")
+        sw = self.log_sigma_w.exp()
+        a, b = x1[..., d:], x2[..., d:]
+        if diag:
+            return (a * sw * b).sum(-1) + self.se.forward(x1[..., :d], x2[..., :d], diag=True)
+
+        def block(r, c):
+            return (r[..., d:] * sw) @ c[..., d:].transpose(-1, -2) + self.se.forward(r[..., :d], c[..., :d])
+
+        return _chunked(block, x1, x2, self.chunk)
