@@ -14,7 +14,7 @@ import gpytorch
 import torch
 from gpytorch.constraints import Positive
 
-__all__ = ["se_kernel", "se_factor", "GIPKernel", "SemiparametricKernel", "DEFAULT_CHUNK"]
+__all__ = ["se_kernel", "se_factor", "GIPKernel", "SemiparametricKernel", "dense_matrix", "kernel_matmul"]
 
 #: Largest kernel block (number of entries) built at once; 2**22 entries = 32 MiB in float64.
 DEFAULT_CHUNK = 2**22
@@ -75,18 +75,76 @@ def se_factor(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2: torch.
     return torch.exp(-0.5 * sq.clamp_min_(0.0))
 
 
-def _chunked(fn, x1: torch.Tensor, x2: torch.Tensor, chunk: int) -> torch.Tensor:
-    """Evaluate ``fn(x1_rows, x2)`` in row blocks of at most ``chunk`` entries and stack them."""
-    n1, n2 = x1.shape[-2], x2.shape[-2]
-    rows = max(1, chunk // max(n2, 1))
-    if n1 <= rows:
+#: Tile of a kernel matrix built at once without autograd (rows, columns): two such tiles fit in L2.
+TILE = (256, 1024)
+
+
+def _tiles(n1: int, n2: int, tile=TILE):
+    """Yield (row slice, column slice) pairs covering an n1 x n2 matrix."""
+    for r in range(0, n1, tile[0]):
+        for c in range(0, n2, tile[1]):
+            yield slice(r, min(r + tile[0], n1)), slice(c, min(c + tile[1], n2))
+
+
+def _row_chunked(fn, x1: torch.Tensor, x2: torch.Tensor, chunk: int) -> torch.Tensor:
+    """Evaluate ``fn(x1_rows, x2)`` in row blocks of at most ``chunk`` entries and concatenate."""
+    rows = max(1, chunk // max(x2.shape[-2], 1))
+    if x1.shape[-2] <= rows:
         return fn(x1, x2)
-    blocks = [fn(x1[..., r : r + rows, :], x2) for r in range(0, n1, rows)]
-    if torch.is_grad_enabled() and any(b.requires_grad for b in blocks):
-        return torch.cat(blocks, dim=-2)
-    out = torch.empty(*blocks[0].shape[:-2], n1, n2, dtype=blocks[0].dtype, device=blocks[0].device)
-    for i, b in enumerate(blocks):
-        out[..., i * rows : i * rows + b.shape[-2], :] = b
+    return torch.cat([fn(x1[..., r : r + rows, :], x2) for r in range(0, x1.shape[-2], rows)], dim=-2)
+
+
+def _needs_graph(*tensors) -> bool:
+    return torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+
+
+@torch.no_grad()
+def dense_matrix(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor, *, tile=TILE) -> torch.Tensor:
+    """The dense kernel matrix ``K(x1, x2)`` built tile by tile, without autograd.
+
+    Peak memory is the output plus a few tiles, whatever the kernel (GPyTorch's own evaluation of
+    an RBF kernel at N = 10,000 holds several N x N temporaries).
+
+    Args:
+        kernel: any GPyTorch kernel.
+        x1: (T, d) rows.
+        x2: (N, d) rows.
+        tile: (rows, columns) of one tile.
+
+    Returns:
+        (T, N) float tensor.
+    """
+    if isinstance(kernel, (GIPKernel, SemiparametricKernel)):
+        return kernel.forward(x1, x2)  # tiles internally
+    out = torch.empty(x1.shape[-2], x2.shape[-2], dtype=x1.dtype, device=x1.device)
+    for r, c in _tiles(x1.shape[-2], x2.shape[-2], tile):
+        out[r, c] = kernel.forward(x1[r], x2[c])
+    return out
+
+
+@torch.no_grad()
+def kernel_matmul(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor,
+                  *, tile=TILE) -> torch.Tensor:
+    """``K(x1, x2) @ m`` computed tile by tile, never holding K (eq. 3's ``K(x*, X) alpha``).
+
+    Args:
+        kernel: any GPyTorch kernel.
+        x1: (T, d) query rows.
+        x2: (N, d) training rows.
+        m: (N, k) matrix (e.g. alpha with k = 1).
+
+    Returns:
+        (T, k) tensor.
+    """
+    out = torch.zeros(x1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
+    buf = torch.empty(tile, dtype=m.dtype, device=m.device)
+    pre = kernel.prepare(x2) if isinstance(kernel, GIPKernel) else None
+    for r, c in _tiles(x1.shape[-2], x2.shape[-2], tile):
+        if pre is not None:
+            kb = kernel._tile(x1[r], pre, c, buf)
+        else:
+            kb = kernel.forward(x1[r], x2[c])
+        out[r].addmm_(kb, m[c])
     return out
 
 
@@ -105,13 +163,19 @@ class GIPKernel(gpytorch.kernels.Kernel):
 
     There is no separate output scale: it is absorbed in ``sigma_acc, sigma_v1``. Every sigma is
     positive and stored as its log (parameters ``log_sigma_*``). The kernel is finite-dimensional
-    (low rank): use float64 and a noise floor for a stable Cholesky. Blocks of at most ``chunk``
-    entries are built at a time, so ``N = 10,000`` fits in about one N x N matrix of memory.
+    (low rank): use float64 and a noise floor for a stable Cholesky.
+
+    Implementation: each factor is a weighted inner product of small feature vectors,
+    ``k_acc + k_vel = h(x) diag(w_h) h(x')^T`` with ``h = [qdd, 1, qd (x) qd]`` (n + 1 + n^2 entries,
+    ``w_h = [sigma_acc, sigma_v1 (x) sigma_v2]``) and ``k_pos,j = f_j(q) diag(w_j) f_j(q')^T`` with 7
+    features (:meth:`position_features`). A kernel matrix is then one matmul per factor and n
+    elementwise products, built in cache-sized tiles without autograd (rows of at most ``chunk``
+    entries with autograd), so ``N = 10,000`` needs about one N x N matrix of memory.
 
     Args:
         joint_types: ``("revolute" | "prismatic", ...)``, one per DoF n; inputs have 3n columns
             ``(q, qd, qdd)``.
-        chunk: largest kernel block (entries) built at once.
+        chunk: largest block (entries) built at once when autograd records the computation.
     """
 
     has_lengthscale = False
@@ -125,7 +189,7 @@ class GIPKernel(gpytorch.kernels.Kernel):
         self.joint_types = joint_types
         self.n_dof = n
         self.chunk = int(chunk)
-        self.register_buffer("_revolute", torch.tensor([t == "revolute" for t in joint_types]))
+        self.register_buffer("_revolute", torch.tensor([t == "revolute" for t in joint_types]), persistent=False)
         z = lambda *shape: torch.nn.Parameter(torch.zeros(*shape, dtype=torch.float64))  # noqa: E731
         self.register_parameter("log_sigma_acc", z(n + 1))
         self.register_parameter("log_sigma_vel1", z(n))
@@ -134,19 +198,31 @@ class GIPKernel(gpytorch.kernels.Kernel):
         self.register_parameter("log_sigma_pos2", z(n, 2))
         self.register_parameter("log_sigma_pos3", z(n, 2))
 
-    # -- feature pieces ---------------------------------------------------------------------------
-    def _split(self, x: torch.Tensor):
+    # -- feature maps -----------------------------------------------------------------------------
+    def split(self, x: torch.Tensor):
+        """Split (..., N, 3n) rows into (q, qd, qdd), each (..., N, n)."""
         n = self.n_dof
         if x.shape[-1] != 3 * n:
             raise ValueError(f"GIPKernel inputs must have 3n = {3 * n} columns (q, qd, qdd), got {x.shape[-1]}")
         return x[..., :n], x[..., n : 2 * n], x[..., 2 * n :]
 
-    def _position_features(self, q: torch.Tensor) -> torch.Tensor:
-        """Per-joint feature map of ``k_pos,j``: (..., N, n, 7) = [a (3), b (x) b (4)].
+    def motion_features(self, x: torch.Tensor) -> torch.Tensor:
+        """``h(x) = [qdd, 1, qd (x) qd]``: (..., N, n + 1 + n^2), so ``k_acc + k_vel = h diag(w_h) h'^T``."""
+        _, qd, qdd = self.split(x)
+        vv = (qd.unsqueeze(-1) * qd.unsqueeze(-2)).flatten(-2)
+        return torch.cat([qdd, torch.ones_like(qdd[..., :1]), vv], dim=-1)
+
+    def motion_weights(self) -> torch.Tensor:
+        """``w_h = [sigma_acc (n + 1), sigma_v1 (x) sigma_v2 (n^2)]``."""
+        v = (self.log_sigma_vel1.exp().unsqueeze(-1) * self.log_sigma_vel2.exp().unsqueeze(-2)).flatten()
+        return torch.cat([self.log_sigma_acc.exp(), v])
+
+    def position_features(self, q: torch.Tensor) -> torch.Tensor:
+        """Per-joint features of ``k_pos,j``: (n, ..., N, 7) = [a (3), b (x) b (4)].
 
         ``a = [c, s, 1]`` and ``b = [c, s]`` for revolute joints, ``a = [q, 0, 1]`` and ``b = [q, 0]``
-        for prismatic ones; then ``k_pos,j = sum_k sigma_1k a_k a'_k + sum_kl sigma_2k sigma_3l
-        (b_k b_l)(b'_k b'_l)`` is a weighted inner product of these 7 features.
+        for prismatic ones; ``k_pos,j = sum_k sigma_1k a_k a'_k + sum_kl sigma_2k sigma_3l
+        (b_k b_l)(b'_k b'_l)`` is then a weighted inner product of these 7 features.
         """
         rev = self._revolute
         c = torch.where(rev, torch.cos(q), q)
@@ -154,48 +230,52 @@ class GIPKernel(gpytorch.kernels.Kernel):
         a = torch.stack([c, s, torch.ones_like(q)], dim=-1)
         b = torch.stack([c, s], dim=-1)
         bb = (b.unsqueeze(-1) * b.unsqueeze(-2)).flatten(-2)
-        return torch.cat([a, bb], dim=-1)
+        return torch.cat([a, bb], dim=-1).movedim(-2, 0).contiguous()
 
-    def _position_weights(self) -> torch.Tensor:
+    def position_weights(self) -> torch.Tensor:
         """(n, 7) weights of the position features: [sigma_1 (3), sigma_2 (x) sigma_3 (4)]."""
         s2, s3 = self.log_sigma_pos2.exp(), self.log_sigma_pos3.exp()
         return torch.cat([self.log_sigma_pos1.exp(), (s2.unsqueeze(-1) * s3.unsqueeze(-2)).flatten(-2)], dim=-1)
-
-    def position_factor(self, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-        """The q-factor ``P = prod_j k_pos,j(q1_j, q2_j)`` of the GIP kernel (eq. 5).
-
-        Args:
-            q1: (T, n) joint positions (rad or m).
-            q2: (N, n) joint positions.
-
-        Returns:
-            (T, N) tensor P, built in row blocks of at most ``chunk`` entries.
-        """
-        w = self._position_weights()
-        f2 = self._position_features(q2)
-
-        def block(a, _):
-            f1 = self._position_features(a) * w
-            out = f1[..., 0, :] @ f2[..., 0, :].transpose(-1, -2)
-            for j in range(1, self.n_dof):
-                out = out * (f1[..., j, :] @ f2[..., j, :].transpose(-1, -2))
-            return out
-
-        return _chunked(block, q1, q2, self.chunk)
 
     @property
     def sigma_acc(self) -> torch.Tensor:
         """(n + 1,) diagonal of Sigma_acc; the last entry is the constant (offset) weight."""
         return self.log_sigma_acc.exp()
 
-    def _acc_vel(self, qd1, qdd1, qd2, qdd2, diag: bool) -> torch.Tensor:
-        sa, sv1, sv2 = self.log_sigma_acc.exp(), self.log_sigma_vel1.exp(), self.log_sigma_vel2.exp()
-        if diag:
-            acc = (qdd1 * sa[:-1] * qdd2).sum(-1) + sa[-1]
-            return acc + (qd1 * sv1 * qd2).sum(-1) * (qd1 * sv2 * qd2).sum(-1)
+    # -- evaluation -------------------------------------------------------------------------------
+    def prepare(self, x2: torch.Tensor) -> dict:
+        """Features of the right-hand rows, computed once for many tiles (no autograd)."""
+        q2 = self.split(x2)[0]
+        return {"h": self.motion_features(x2), "f": self.position_features(q2)}
+
+    def _tile(self, x1: torch.Tensor, pre: dict, cols: slice, buf: torch.Tensor, motion: bool = True) -> torch.Tensor:
+        """One no-grad tile K(x1, x2[cols]) computed in place (``motion=False``: only the q-factor P)."""
+        f1 = self.position_features(self.split(x1)[0]) * self.position_weights().unsqueeze(-2)
+        f2 = pre["f"][:, cols]
+        rows, ncols = x1.shape[-2], f2.shape[-2]
+        out = torch.empty(rows, ncols, dtype=x1.dtype, device=x1.device)
+        tmp = buf.view(-1)[: rows * ncols].view(rows, ncols)
+        if motion:
+            h1 = self.motion_features(x1) * self.motion_weights()
+            torch.matmul(h1, pre["h"][cols].T, out=out)
+            start = 0
+        else:
+            torch.matmul(f1[0], f2[0].T, out=out)
+            start = 1
+        for j in range(start, self.n_dof):
+            torch.matmul(f1[j], f2[j].T, out=tmp)
+            out.mul_(tmp)
+        return out
+
+    def _graph_block(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+        """Out-of-place evaluation that autograd can differentiate."""
         t = lambda m: m.transpose(-1, -2)  # noqa: E731
-        acc = (qdd1 * sa[:-1]) @ t(qdd2) + sa[-1]
-        return acc + ((qd1 * sv1) @ t(qd2)) * ((qd1 * sv2) @ t(qd2))
+        out = (self.motion_features(x1) * self.motion_weights()) @ t(self.motion_features(x2))
+        f1 = self.position_features(self.split(x1)[0]) * self.position_weights().unsqueeze(-2)
+        f2 = self.position_features(self.split(x2)[0])
+        for j in range(self.n_dof):
+            out = out * (f1[j] @ t(f2[j]))
+        return out
 
     def forward(self, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False, **params) -> torch.Tensor:
         """Dense GIP kernel matrix (eq. 5).
@@ -208,25 +288,62 @@ class GIPKernel(gpytorch.kernels.Kernel):
         Returns:
             (..., T, N) kernel matrix, or (..., T) when ``diag``.
         """
-        q2, qd2, qdd2 = self._split(x2)
         if diag:
-            q1, qd1, qdd1 = self._split(x1)
             if x1.shape[-2] != x2.shape[-2]:
                 raise ValueError(f"diag=True needs x1 and x2 with the same rows, got {x1.shape[-2]} and {x2.shape[-2]}")
-            f = (self._position_features(q1) * self._position_weights() * self._position_features(q2)).sum(-1)
-            return self._acc_vel(qd1, qdd1, qd2, qdd2, True) * f.prod(-1)
-        w = self._position_weights()
-        f2 = self._position_features(q2)
-
-        def block(a, _):
-            q1, qd1, qdd1 = self._split(a)
-            out = self._acc_vel(qd1, qdd1, qd2, qdd2, False)
-            f1 = self._position_features(q1) * w
-            for j in range(self.n_dof):
-                out = out * (f1[..., j, :] @ f2[..., j, :].transpose(-1, -2))
+            hm = (self.motion_features(x1) * self.motion_weights() * self.motion_features(x2)).sum(-1)
+            f1, f2 = self.position_features(self.split(x1)[0]), self.position_features(self.split(x2)[0])
+            return hm * (f1 * self.position_weights().unsqueeze(-2) * f2).sum(-1).prod(0)
+        if _needs_graph(x1, x2, *self.parameters()) or x1.dim() != 2 or x2.dim() != 2:
+            return _row_chunked(self._graph_block, x1, x2, self.chunk)
+        with torch.no_grad():
+            pre = self.prepare(x2)
+            out = torch.empty(x1.shape[-2], x2.shape[-2], dtype=x1.dtype, device=x1.device)
+            buf = torch.empty(TILE, dtype=x1.dtype, device=x1.device)
+            for r, c in _tiles(x1.shape[-2], x2.shape[-2]):
+                out[r, c] = self._tile(x1[r], pre, c, buf)
             return out
 
-        return _chunked(block, x1, x2, self.chunk)
+    @torch.no_grad()
+    def position_matmul(self, q1: torch.Tensor, q2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        """``P(q1, q2) @ m`` with the q-factor ``P = prod_j k_pos,j`` (eq. 5), never holding P.
+
+        This is the fast path of Inverse2Forward (eqs. 6-8): P is the only T x N quantity, and every
+        component is a contraction of it with ``alpha`` times training features.
+
+        Args:
+            q1: (T, n) joint positions of the queries.
+            q2: (N, n) joint positions of the training rows.
+            m: (N, k) matrix.
+
+        Returns:
+            (T, k) tensor.
+        """
+        pre = {"f": self.position_features(q2)}
+        out = torch.zeros(q1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
+        buf = torch.empty(TILE, dtype=m.dtype, device=m.device)
+        pad = torch.zeros(q1.shape[-2], 2 * self.n_dof, dtype=q1.dtype, device=q1.device)
+        x1 = torch.cat([q1, pad], dim=-1)
+        for r, c in _tiles(q1.shape[-2], q2.shape[-2]):
+            out[r].addmm_(self._tile(x1[r], pre, c, buf, motion=False), m[c])
+        return out
+
+    def position_factor(self, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
+        """The q-factor ``P = prod_j k_pos,j(q1_j, q2_j)`` of the GIP kernel (eq. 5).
+
+        Args:
+            q1: (T, n) joint positions (rad or m).
+            q2: (N, n) joint positions.
+
+        Returns:
+            (T, N) tensor P.
+        """
+        f1 = self.position_features(q1) * self.position_weights().unsqueeze(-2)
+        f2 = self.position_features(q2)
+        out = f1[0] @ f2[0].transpose(-1, -2)
+        for j in range(1, self.n_dof):
+            out = out * (f1[j] @ f2[j].transpose(-1, -2))
+        return out
 
     @torch.no_grad()
     def scale_to(self, x: torch.Tensor, target_var: float) -> None:
@@ -297,11 +414,17 @@ class SemiparametricKernel(gpytorch.kernels.Kernel):
             if x.shape[-1] != d + p:
                 raise ValueError(f"{name} must have input_dim + n_params = {d + p} columns [x, phi], got {x.shape[-1]}")
         sw = self.log_sigma_w.exp()
-        a, b = x1[..., d:], x2[..., d:]
         if diag:
+            a, b = x1[..., d:], x2[..., d:]
             return (a * sw * b).sum(-1) + self.se.forward(x1[..., :d], x2[..., :d], diag=True)
 
         def block(r, c):
             return (r[..., d:] * sw) @ c[..., d:].transpose(-1, -2) + self.se.forward(r[..., :d], c[..., :d])
 
-        return _chunked(block, x1, x2, self.chunk)
+        if _needs_graph(x1, x2, *self.parameters()) or x1.dim() != 2 or x2.dim() != 2:
+            return _row_chunked(block, x1, x2, self.chunk)
+        with torch.no_grad():
+            out = torch.empty(x1.shape[-2], x2.shape[-2], dtype=x1.dtype, device=x1.device)
+            for r, c in _tiles(x1.shape[-2], x2.shape[-2]):
+                out[r, c] = block(x1[r], x2[c])
+            return out

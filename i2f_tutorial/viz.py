@@ -132,7 +132,7 @@ def _default_camera(model, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     target = 0.5 * (lo + hi)
     radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.3)
     direction = np.array([1.0, 0.75, 0.45])
-    return target + 2.2 * radius * direction / np.linalg.norm(direction), target
+    return target + 1.8 * radius * direction / np.linalg.norm(direction), target
 
 
 def _set_camera(vis, position, target) -> None:
