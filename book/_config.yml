@@ -5,7 +5,7 @@ author: the i2f-tutorial developers
 copyright: "2026"
 logo: ""
 only_build_toc_files: true
-exclude_patterns: [_build, .venv, "**/.ipynb_checkpoints", tests, benchmarks, results, scripts, README.md, .ci]
+exclude_patterns: [_build, .venv, .git, .pytest_cache, "**/.pytest_cache", .ci, "**/.ipynb_checkpoints", "*.egg-info", i2f_tutorial, tests, benchmarks, results, scripts, README.md]
 
 execute:
   execute_notebooks: cache        # a second build recomputes nothing that did not change

@@ -298,8 +298,8 @@ def embed(html: str, height: int = 400):
     if not (isinstance(height, (int, np.integer)) and height > 0):
         raise ValueError(f"height must be a positive number of pixels, got {height!r}")
     return HTML(
-        f'<iframe srcdoc="{_srcdoc_escape(html)}" style="width: 100%; height: {int(height)}px; '
-        'border: none; resize: vertical" loading="lazy"></iframe>'
+        f'<div class="i2f-animation"><iframe srcdoc="{_srcdoc_escape(html)}" '
+        f'style="width: 100%; height: {int(height)}px; border: none" loading="lazy"></iframe></div>'
     )
 
 
@@ -407,6 +407,8 @@ def plot_trajectory(ds, *, seconds: float | None = None, joints=None, fig=None):
 def plot_spectrum(ds, *, signal: str = "q", cutoff: float | None = 1.0, joints=None, ax=None):
     """Power spectral density (Welch) of one signal per joint, with the cut-off frequency.
 
+    Welch segments of about 20 s (resolution ~0.05 Hz, or the whole record if shorter).
+
     Args:
         ds: a :class:`~i2f_tutorial.data.Dataset`.
         signal: ``"q"``, ``"qd"``, ``"qdd"``, ``"tau"`` or ``"tau_true"``.
@@ -428,7 +430,7 @@ def plot_spectrum(ds, *, signal: str = "q", cutoff: float | None = 1.0, joints=N
     T, n = x.shape
     sel = _joint_selection(joints, n)
     fs = float(ds.rate)
-    nperseg = int(min(T, max(16, 2 ** int(np.log2(max(T // 8, 1)) + 0.5))))
+    nperseg = int(min(T, 2 ** int(np.ceil(np.log2(20.0 * fs)))))  # ~0.05 Hz resolution
     f, p = welch(x[:, sel], fs=fs, nperseg=nperseg, axis=0)
     if ax is None:
         _, ax = plt.subplots(figsize=(7.0, 3.5))
