@@ -21,7 +21,7 @@ $(STAMP): environment.lock pyproject.toml
 	touch $@
 
 book: $(STAMP)
-	MPLBACKEND=Agg $(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going
+	$(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going
 	@echo "Book written to _build/html/index.html"
 
 test: $(STAMP)

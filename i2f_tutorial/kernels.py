@@ -14,10 +14,21 @@ import gpytorch
 import torch
 from gpytorch.constraints import Positive
 
-__all__ = ["se_kernel", "se_factor", "GIPKernel", "SemiparametricKernel", "dense_matrix", "kernel_matmul"]
+__all__ = ["se_kernel", "se_factor_matmul", "GIPKernel", "SemiparametricKernel", "dense_matrix", "kernel_matmul"]
 
 #: Largest kernel block (number of entries) built at once; 2**22 entries = 32 MiB in float64.
 DEFAULT_CHUNK = 2**22
+
+#: Tile of a kernel matrix built at once without autograd (rows, columns): two such tiles fit in L2.
+TILE = (256, 1024)
+
+
+def _tiles(n1: int, n2: int, tile=TILE):
+    """Yield (row slice, column slice) pairs covering an n1 x n2 matrix."""
+    for r in range(0, n1, tile[0]):
+        for c in range(0, n2, tile[1]):
+            yield slice(r, min(r + tile[0], n1)), slice(c, min(c + tile[1], n2))
+
 
 _JOINT_TYPES = ("revolute", "prismatic")
 
@@ -28,10 +39,10 @@ def _log_positive() -> Positive:
 
 
 def se_kernel(input_dim: int, *, target_std: float | None = None, lengthscale: float = 1.0) -> gpytorch.kernels.ScaleKernel:
-    """ARD squared-exponential kernel with an output scale (eq. 4).
+    """ARD squared-exponential kernel with an output scale (eq. 5).
 
     ``k(x, x') = lambda * exp(-1/2 sum_d (x_d - x'_d)^2 / l_d^2)``. GPyTorch's ``RBFKernel`` has the
-    factor 1/2 that the paper's eq. 4 does not, so ``l_d = sqrt(2) * Sigma_dd^(1/2)``: the same model
+    factor 1/2 that the paper's eq. 5 does not, so ``l_d^2 = Sigma_dd / 2``: the same model
     class with rescaled lengthscales. Lengthscales and output scale are stored in log space.
 
     Args:
@@ -53,37 +64,37 @@ def se_kernel(input_dim: int, *, target_std: float | None = None, lengthscale: f
     return kernel
 
 
-def se_factor(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2: torch.Tensor, dims: slice) -> torch.Tensor:
-    """One separable factor of an ARD SE kernel, without the output scale.
+@torch.no_grad()
+def se_factor_matmul(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2: torch.Tensor, dims: slice,
+                     m: torch.Tensor) -> torch.Tensor:
+    """``E(x1, x2) @ m`` for one separable factor E of an ARD SE kernel, never holding E.
 
-    The ARD exponent is a sum over input columns, so ``k_SE = lambda * prod_blocks exp(-1/2 sum_{d in
-    block} (x_d - x'_d)^2 / l_d^2)``. This returns the factor of the columns ``dims``.
+    The ARD exponent is a sum over input columns, so ``k_SE = lambda * prod_blocks E_block`` with
+    ``E_block(x, x') = exp(-1/2 sum_{d in block} (x_d - x'_d)^2 / l_d^2)``. Used by the fast path of
+    Inverse2Forward (eqs. 7-9), where the q-block is shared by all query sets.
 
     Args:
         kernel: a kernel built by :func:`se_kernel`.
-        x1: (T, |dims|) rows, already restricted to the columns ``dims``.
-        x2: (N, |dims|) rows, already restricted to the columns ``dims``.
-        dims: the slice of input columns the rows correspond to.
+        x1: (T, |dims|) query rows, restricted to the input columns ``dims``.
+        x2: (N, |dims|) training rows, restricted to the same columns.
+        dims: the slice of input columns (selects the lengthscales).
+        m: (N, k) matrix.
 
     Returns:
-        (T, N) tensor ``exp(-1/2 ||(x1_t - x2_m) / l_dims||^2)``.
+        (T, k) tensor (without the output scale lambda).
     """
     ls = kernel.base_kernel.lengthscale[0, dims]
-    a = x1 / ls
-    b = x2 / ls
-    sq = (a * a).sum(-1, keepdim=True) - 2.0 * a @ b.transpose(-1, -2) + (b * b).sum(-1).unsqueeze(-2)
-    return torch.exp(-0.5 * sq.clamp_min_(0.0))
-
-
-#: Tile of a kernel matrix built at once without autograd (rows, columns): two such tiles fit in L2.
-TILE = (256, 1024)
-
-
-def _tiles(n1: int, n2: int, tile=TILE):
-    """Yield (row slice, column slice) pairs covering an n1 x n2 matrix."""
-    for r in range(0, n1, tile[0]):
-        for c in range(0, n2, tile[1]):
-            yield slice(r, min(r + tile[0], n1)), slice(c, min(c + tile[1], n2))
+    a, b = x1 / ls, x2 / ls
+    # -1/2 |a - b|^2 = a.b - |a|^2/2 - |b|^2/2 as one matmul of augmented rows
+    a = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=-1)
+    b = torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
+    out = torch.zeros(a.shape[0], m.shape[-1], dtype=m.dtype, device=m.device)
+    buf = torch.empty(TILE, dtype=m.dtype, device=m.device)
+    for r, c in _tiles(a.shape[0], b.shape[0]):
+        e = buf.view(-1)[: (r.stop - r.start) * (c.stop - c.start)].view(r.stop - r.start, c.stop - c.start)
+        torch.matmul(a[r], b[c].T, out=e)
+        out[r].addmm_(e.clamp_max_(0.0).exp_(), m[c])
+    return out
 
 
 def _row_chunked(fn, x1: torch.Tensor, x2: torch.Tensor, chunk: int) -> torch.Tensor:
@@ -125,7 +136,7 @@ def dense_matrix(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Te
 @torch.no_grad()
 def kernel_matmul(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor,
                   *, tile=TILE) -> torch.Tensor:
-    """``K(x1, x2) @ m`` computed tile by tile, never holding K (eq. 3's ``K(x*, X) alpha``).
+    """``K(x1, x2) @ m`` computed tile by tile, never holding K (eq. 4's ``K(x*, X) alpha``).
 
     Args:
         kernel: any GPyTorch kernel.
@@ -149,7 +160,7 @@ def kernel_matmul(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.T
 
 
 class GIPKernel(gpytorch.kernels.Kernel):
-    """Geometrically Inspired Polynomial kernel (eq. 5, from Dalla Libera & Carli 2020).
+    """Geometrically Inspired Polynomial kernel (eq. 6, from Dalla Libera & Carli 2020).
 
     ``k(x, x') = (k_acc(qdd, qdd') + k_vel(qd, qd')) * prod_j k_pos,j(q_j, q'_j)`` with
 
@@ -278,7 +289,7 @@ class GIPKernel(gpytorch.kernels.Kernel):
         return out
 
     def forward(self, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False, **params) -> torch.Tensor:
-        """Dense GIP kernel matrix (eq. 5).
+        """Dense GIP kernel matrix (eq. 6).
 
         Args:
             x1: (..., T, 3n) rows (q, qd, qdd).
@@ -306,9 +317,9 @@ class GIPKernel(gpytorch.kernels.Kernel):
 
     @torch.no_grad()
     def position_matmul(self, q1: torch.Tensor, q2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-        """``P(q1, q2) @ m`` with the q-factor ``P = prod_j k_pos,j`` (eq. 5), never holding P.
+        """``P(q1, q2) @ m`` with the q-factor ``P = prod_j k_pos,j`` (eq. 6), never holding P.
 
-        This is the fast path of Inverse2Forward (eqs. 6-8): P is the only T x N quantity, and every
+        This is the fast path of Inverse2Forward (eqs. 7-9): P is the only T x N quantity, and every
         component is a contraction of it with ``alpha`` times training features.
 
         Args:
@@ -329,7 +340,7 @@ class GIPKernel(gpytorch.kernels.Kernel):
         return out
 
     def position_factor(self, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-        """The q-factor ``P = prod_j k_pos,j(q1_j, q2_j)`` of the GIP kernel (eq. 5).
+        """The q-factor ``P = prod_j k_pos,j(q1_j, q2_j)`` of the GIP kernel (eq. 6).
 
         Args:
             q1: (T, n) joint positions (rad or m).

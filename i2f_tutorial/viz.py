@@ -132,7 +132,17 @@ def _default_camera(model, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     target = 0.5 * (lo + hi)
     radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.3)
     direction = np.array([1.0, 0.75, 0.45])
-    return target + 1.8 * radius * direction / np.linalg.norm(direction), target
+    return target + 1.5 * radius * direction / np.linalg.norm(direction), target
+
+
+def _check_camera(camera) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        position, target = (np.asarray(v, dtype=float) for v in camera)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"camera must be (position, target), two 3-vectors in metres; got {camera!r}") from err
+    if position.shape != (3,) or target.shape != (3,) or not np.all(np.isfinite([*position, *target])):
+        raise ValueError(f"camera must be (position, target), two finite 3-vectors in metres; got {camera!r}")
+    return position, target
 
 
 def _set_camera(vis, position, target) -> None:
@@ -143,10 +153,7 @@ def _set_camera(vis, position, target) -> None:
     """
     import meshcat.transformations as tf
 
-    position = np.asarray(position, dtype=float)
-    target = np.asarray(target, dtype=float)
-    if position.shape != (3,) or target.shape != (3,) or not np.all(np.isfinite([*position, *target])):
-        raise ValueError(f"camera must be (position, target), two finite 3-vectors in metres; got {position!r}, {target!r}")
+    position, target = _check_camera((position, target))
     shift = tf.translation_matrix(-target)
     for node in ("/meshcat", "/Grid", "/Axes"):
         vis[node].set_transform(shift)
@@ -188,7 +195,8 @@ def animate(
         mesh: ``"visual"`` (textured meshes, ~14 MB for the PANDA) or ``"collision"``
             (simplified meshes, ~0.2 MB) for the main robot.
         ghost_mesh: ``"collision"`` (default) or ``"visual"`` for the ghosts.
-        fps: target frame rate of the animation (1-60 Hz); the page size grows with it.
+        fps: target frame rate of the animation, in (0, 60] Hz; each frame adds ~2 kB
+            per 17 geometries (the PANDA's collision model) to the page.
         ghost_colors: optional RGB triples in [0, 1], one per ghost (default
             :data:`GHOST_COLORS`).
         ghost_opacity: opacity of the ghosts in (0, 1].
@@ -233,6 +241,8 @@ def animate(
         ghost_list.append((name, qg, _rgba(colors[i], ghost_opacity, f"ghost_colors[{i}]")))
     main_geom = _geometry(robot, mesh, "mesh")
     _geometry(robot, ghost_mesh, "ghost_mesh")  # validate even without ghosts
+    if camera is not None:
+        camera = _check_camera(camera)
 
     step = max(1, int(round(rate / fps)))
     idx = np.arange(0, T, step)
@@ -247,23 +257,23 @@ def animate(
         main.loadViewerModel(rootNodeName=root)
         drawn.append((main, q))
         for name, qg, rgba in ghost_list:
-            viz = MeshcatVisualizer(model, None, _geometry(robot, ghost_mesh, "ghost_mesh", rgba))
-            viz.initViewer(viewer=vis)
-            viz.loadViewerModel(rootNodeName=f"ghosts/{name}", visual_color=list(rgba))
-            drawn.append((viz, qg))
-        for viz, traj in drawn:  # initial pose, also shown before the animation starts
-            viz.display(traj[0])
+            mv = MeshcatVisualizer(model, None, _geometry(robot, ghost_mesh, "ghost_mesh", rgba))
+            mv.initViewer(viewer=vis)
+            mv.loadViewerModel(rootNodeName=f"ghosts/{name}", visual_color=list(rgba))
+            drawn.append((mv, qg))
+        for mv, traj in drawn:  # initial pose, also shown before the animation starts
+            mv.display(traj[0])
         view = _default_camera(model, q[idx[:: max(1, len(idx) // 20)]]) if camera is None else camera
         _set_camera(vis, *view)
 
         anim = Animation(default_framerate=frame_rate)
         for frame, t in enumerate(idx):
             with anim.at_frame(vis, frame) as f:
-                for viz, traj in drawn:
-                    viz.viewer = f
-                    viz.display(traj[t])
-        for viz, _ in drawn:
-            viz.viewer = vis
+                for mv, traj in drawn:  # placements go into the frame, not the live scene
+                    mv.viewer = f
+                    mv.display(traj[t])
+        for mv, _ in drawn:
+            mv.viewer = vis
         vis.set_animation(anim, play=True, repetitions=10**6 if loop else 1)
         return vis.static_html()
 
@@ -397,9 +407,10 @@ def plot_trajectory(ds, *, seconds: float | None = None, joints=None, fig=None):
     tau = np.asarray(ds.tau)
     for j in sel:
         axes[3].plot(t, tau[:m, j], ".", ms=1.5, alpha=0.5, color=f"C{j % 10}")
-    axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
-    axes[0].legend(ncol=min(len(sel), 7), loc="upper right")
-    axes[3].legend(loc="upper right")
+    handles = list(axes[0].lines)
+    handles += axes[3].plot([], [], "-", color="0.4", label="true")
+    handles += axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5))
     axes[-1].set_xlabel("time [s]")
     return fig
 
@@ -436,6 +447,10 @@ def plot_spectrum(ds, *, signal: str = "q", cutoff: float | None = 1.0, joints=N
         _, ax = plt.subplots(figsize=(7.0, 3.5))
     for k, j in enumerate(sel):
         ax.semilogy(f[1:], p[1:, k], color=f"C{j % 10}", label=f"joint {j + 1}")
+    top = float(np.max(p[1:]))
+    low = float(np.min(p[1:]))
+    if top > 0:  # keep ten decades below the peak, not the round-off floor
+        ax.set_ylim(max(low, top * 1e-10) / 2, top * 2)
     if cutoff is not None:
         ax.axvline(float(cutoff), color="k", ls="--", lw=1, label=f"cut-off {float(cutoff):g} Hz")
     units = {"q": "rad²/Hz", "qd": "(rad/s)²/Hz", "qdd": "(rad/s²)²/Hz", "tau": "(N·m)²/Hz", "tau_true": "(N·m)²/Hz"}

@@ -137,11 +137,23 @@ def test_ghosts_are_translucent_and_coloured(page, robot):
     assert all(not c["object"]["materials"][0]["transparent"] for c in main)
 
 
-def test_visual_meshes_are_larger(robot, traj):
-    small = viz.animate(robot, traj[:3], RATE, mesh="collision", fps=FPS)
-    big = viz.animate(robot, traj[:3], RATE, mesh="visual", fps=FPS)
+def test_visual_meshes_are_larger_and_scene_is_reset(robot, traj):
+    with viz.meshcat_server() as vis:  # one server for both pages
+        big = viz.animate(robot, traj[:3], RATE, mesh="visual", fps=FPS, visualizer=vis)
+        small = viz.animate(
+            robot, traj[:3], RATE, mesh="collision", fps=FPS, visualizer=vis, camera=([2.0, 0.5, 1.0], [0.0, 0.0, 0.5])
+        )
     assert viz.size_mb(big) > 5 * viz.size_mb(small)
-    assert len(animation_clips(small)) > 0 and len(animation_clips(big)) > 0
+    assert viz.size_mb(small) < 3.0, "the visual meshes of the first page were not cleared"
+    assert len(animation_clips(small)) == len(robot.collision_model.geometryObjects)
+    assert len(animation_clips(big)) == len(robot.visual_model.geometryObjects)
+    # camera: scene shifted by -target, camera at position - target in meshcat's y-up frame
+    cmds = decode_commands(small)
+    # (a reused server replays the first page's camera too; the last command wins)
+    cam = [c for c in cmds if c["type"] == "set_property" and c["path"] == "/Cameras/default/rotated/<object>"][-1]
+    assert cam["property"] == "position" and np.allclose(cam["value"], [2.0, 0.5, -0.5])
+    (shift,) = [c for c in cmds if c["type"] == "set_transform" and c["path"] == "/meshcat"]
+    np.testing.assert_allclose(np.reshape(shift["matrix"], (4, 4), order="F")[:3, 3], [0.0, 0.0, -0.5])
 
 
 def test_server_shut_down_on_exception():
@@ -172,6 +184,7 @@ def test_server_shut_down_on_exception():
         (dict(fps=np.nan), r"fps must be"),
         (dict(ghost_opacity=0.0), r"ghost_opacity"),
         (dict(ghosts={"a": np.zeros((5, 3))}, ghost_colors=[(2.0, 0, 0)]), r"ghost_colors\[0\]"),
+        (dict(camera=([1.0, 1.0], [0.0, 0.0, 0.0])), r"camera must be \(position, target\)"),
     ],
 )
 def test_bad_inputs_raise_before_any_server(robot, kwargs, match):
@@ -220,8 +233,11 @@ def test_plot_trajectory_draws_every_signal():
         assert len(ax.lines) == 2
         assert len(ax.lines[0].get_xdata()) == 500
     np.testing.assert_allclose(axes[1].lines[1].get_ydata(), ds.qd[:500, 2])
-    # torques: true lines, noisy dots, and a legend proxy
+    # torques: true lines, then the noisy measurements as dots
+    np.testing.assert_allclose(axes[3].lines[0].get_ydata(), ds.tau_true[:500, 0])
     np.testing.assert_allclose(axes[3].lines[2].get_ydata(), ds.tau[:500, 0])
+    assert axes[3].lines[2].get_linestyle() == "None"
+    assert len(fig.legends) == 1
     with pytest.raises(ValueError, match="joints"):
         viz.plot_trajectory(ds, joints=[3])
     with pytest.raises(TypeError, match="missing"):
