@@ -3,9 +3,9 @@
 Given a batched inverse-dynamics callable ``f(q, q̇, q̈) -> τ`` (a GP model, the robot's
 exact RNEA, a neural network), Assumption 1 lets us read the dynamics components off ``f``:
 
-* eq. 6: ``ĝ(q) = f(q, 0, 0)``
-* eq. 7: ``B̂_ij(q) = f_i(q, 0, 1_j) − ĝ_i(q)``
-* eq. 8: ``n̂(q, q̇) = f(q, q̇, 0)``
+* eq. 7: ``ĝ(q) = f(q, 0, 0)``
+* eq. 8: ``B̂_ij(q) = f_i(q, 0, 1_j) − ĝ_i(q)``
+* eq. 9: ``n̂(q, q̇) = f(q, q̇, 0)``
 
 and the forward dynamics is ``q̈ = B̂⁻¹(q) (τ − n̂(q, q̇))`` (eq. 3). This module knows
 nothing about GPs: all ``n + 2`` query sets of a batch go through ``f`` in one call. A model
@@ -63,7 +63,7 @@ def _call(f, q, qd, qdd, n):
 
 
 def components(f, q, qd):
-    """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 6-8).
+    """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 7-9).
 
     Args:
         f: batched callable ``f(q, qd, qdd) -> tau`` with arrays of shape ``(T, n)``, or an
@@ -71,8 +71,8 @@ def components(f, q, qd):
         q: positions, shape ``(T, n)``.
         qd: velocities, shape ``(T, n)``.
     Returns:
-        ``(g, B, n_hat)``: ``ĝ(q)`` of shape ``(T, n)`` (eq. 6), ``B̂(q)`` of shape ``(T, n, n)``
-        (eq. 7) and ``n̂(q, q̇)`` of shape ``(T, n)`` (eq. 8).
+        ``(g, B, n_hat)``: ``ĝ(q)`` of shape ``(T, n)`` (eq. 7), ``B̂(q)`` of shape ``(T, n, n)``
+        (eq. 8) and ``n̂(q, q̇)`` of shape ``(T, n)`` (eq. 9).
     """
     if not callable(f) and not callable(getattr(f, "components", None)):
         raise TypeError(f"f must be a callable f(q, qd, qdd) -> tau, got {type(f).__name__}")

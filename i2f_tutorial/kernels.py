@@ -84,7 +84,8 @@ def se_factor_matmul(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2:
         (T, k) tensor (without the output scale lambda).
     """
     ls = kernel.base_kernel.lengthscale[0, dims]
-    a, b = x1 / ls, x2 / ls
+    shift = x2.mean(0, keepdim=True)  # centring keeps the expansion below accurate (as GPyTorch does)
+    a, b = (x1 - shift) / ls, (x2 - shift) / ls
     # -1/2 |a - b|^2 = a.b - |a|^2/2 - |b|^2/2 as one matmul of augmented rows
     a = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=-1)
     b = torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
@@ -148,13 +149,11 @@ def kernel_matmul(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.T
         (T, k) tensor.
     """
     out = torch.zeros(x1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
-    buf = torch.empty(tile, dtype=m.dtype, device=m.device)
-    pre = kernel.prepare(x2) if isinstance(kernel, GIPKernel) else None
-    for r, c in _tiles(x1.shape[-2], x2.shape[-2], tile):
-        if pre is not None:
-            kb = kernel._tile(x1[r], pre, c, buf)
-        else:
-            kb = kernel.forward(x1[r], x2[c])
+    if isinstance(kernel, GIPKernel):
+        blocks = kernel._blocks(kernel.split(x1)[0], x1, kernel.prepare(x2))
+    else:
+        blocks = ((r, c, kernel.forward(x1[r], x2[c])) for r, c in _tiles(x1.shape[-2], x2.shape[-2], tile))
+    for r, c, kb in blocks:
         out[r].addmm_(kb, m[c])
     return out
 
@@ -256,27 +255,38 @@ class GIPKernel(gpytorch.kernels.Kernel):
     # -- evaluation -------------------------------------------------------------------------------
     def prepare(self, x2: torch.Tensor) -> dict:
         """Features of the right-hand rows, computed once for many tiles (no autograd)."""
-        q2 = self.split(x2)[0]
-        return {"h": self.motion_features(x2), "f": self.position_features(q2)}
+        return {"h": self.motion_features(x2), "f": self.position_features(self.split(x2)[0])}
 
-    def _tile(self, x1: torch.Tensor, pre: dict, cols: slice, buf: torch.Tensor, motion: bool = True) -> torch.Tensor:
-        """One no-grad tile K(x1, x2[cols]) computed in place (``motion=False``: only the q-factor P)."""
-        f1 = self.position_features(self.split(x1)[0]) * self.position_weights().unsqueeze(-2)
-        f2 = pre["f"][:, cols]
-        rows, ncols = x1.shape[-2], f2.shape[-2]
-        out = torch.empty(rows, ncols, dtype=x1.dtype, device=x1.device)
-        tmp = buf.view(-1)[: rows * ncols].view(rows, ncols)
-        if motion:
-            h1 = self.motion_features(x1) * self.motion_weights()
-            torch.matmul(h1, pre["h"][cols].T, out=out)
-            start = 0
-        else:
-            torch.matmul(f1[0], f2[0].T, out=out)
-            start = 1
-        for j in range(start, self.n_dof):
-            torch.matmul(f1[j], f2[j].T, out=tmp)
-            out.mul_(tmp)
-        return out
+    def _blocks(self, q1: torch.Tensor, x1: torch.Tensor | None, pre: dict):
+        """Yield ``(rows, cols, tile)`` covering ``K(x1, x2)`` (or the q-factor P when ``x1`` is None).
+
+        No autograd; the row features are computed once per row block and each tile is built in
+        place in a reused buffer (valid until the next tile is yielded).
+        """
+        w = self.position_weights().unsqueeze(-2)
+        wh = self.motion_weights() if x1 is not None else None
+        f2, h2 = pre["f"], pre.get("h")
+        n1, n2 = q1.shape[0], f2.shape[1]
+        out = torch.empty(TILE, dtype=f2.dtype, device=f2.device).view(-1)
+        tmp = torch.empty_like(out)
+        for r0 in range(0, n1, TILE[0]):
+            r = slice(r0, min(r0 + TILE[0], n1))
+            f1 = self.position_features(q1[r]) * w
+            h1 = None if x1 is None else self.motion_features(x1[r]) * wh
+            for c0 in range(0, n2, TILE[1]):
+                c = slice(c0, min(c0 + TILE[1], n2))
+                shape = (r.stop - r.start, c.stop - c.start)
+                o, t = out[: shape[0] * shape[1]].view(shape), tmp[: shape[0] * shape[1]].view(shape)
+                if h1 is not None:
+                    torch.matmul(h1, h2[c].T, out=o)
+                    start = 0
+                else:
+                    torch.matmul(f1[0], f2[0, c].T, out=o)
+                    start = 1
+                for j in range(start, self.n_dof):
+                    torch.matmul(f1[j], f2[j, c].T, out=t)
+                    o.mul_(t)
+                yield r, c, o
 
     def _graph_block(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
         """Out-of-place evaluation that autograd can differentiate."""
@@ -308,11 +318,9 @@ class GIPKernel(gpytorch.kernels.Kernel):
         if _needs_graph(x1, x2, *self.parameters()) or x1.dim() != 2 or x2.dim() != 2:
             return _row_chunked(self._graph_block, x1, x2, self.chunk)
         with torch.no_grad():
-            pre = self.prepare(x2)
             out = torch.empty(x1.shape[-2], x2.shape[-2], dtype=x1.dtype, device=x1.device)
-            buf = torch.empty(TILE, dtype=x1.dtype, device=x1.device)
-            for r, c in _tiles(x1.shape[-2], x2.shape[-2]):
-                out[r, c] = self._tile(x1[r], pre, c, buf)
+            for r, c, tile in self._blocks(self.split(x1)[0], x1, self.prepare(x2)):
+                out[r, c] = tile
             return out
 
     @torch.no_grad()
@@ -330,13 +338,9 @@ class GIPKernel(gpytorch.kernels.Kernel):
         Returns:
             (T, k) tensor.
         """
-        pre = {"f": self.position_features(q2)}
         out = torch.zeros(q1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
-        buf = torch.empty(TILE, dtype=m.dtype, device=m.device)
-        pad = torch.zeros(q1.shape[-2], 2 * self.n_dof, dtype=q1.dtype, device=q1.device)
-        x1 = torch.cat([q1, pad], dim=-1)
-        for r, c in _tiles(q1.shape[-2], q2.shape[-2]):
-            out[r].addmm_(self._tile(x1[r], pre, c, buf, motion=False), m[c])
+        for r, c, tile in self._blocks(q1, None, {"f": self.position_features(q2)}):
+            out[r].addmm_(tile, m[c])
         return out
 
     def position_factor(self, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:

@@ -12,227 +12,16 @@ of ``n_subset`` training samples (Adam, then optionally L-BFGS); the posterior (
 """
 from __future__ import annotations
 
-import math
-import time
-import warnings
-
 import numpy as np
 import torch
 
-from ._checks import as_batch, as_batches, unbatch
-from ._training import JointGP, random_subset
+from ._checks import as_batches, unbatch
+from ._training import PerJointGP
 from .kernels import GIPKernel, SemiparametricKernel, se_factor_matmul, se_kernel
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP"]
 
-_FORMAT = 1
-
-
-class _PerJointGP:
-    """Shared machinery: validation, per-joint training loop, prediction, save/load."""
-
-    _inputs = ("q", "qd", "qdd")
-    _target = "tau"
-    _kernels: tuple[str, ...] = ("se",)
-    _priors: tuple[str, ...] = ()
-
-    def __init__(self, robot, kernel="se", *, prior_mean=None, nominal_robot=None, n_subset=1000,
-                 iterations=150, lr=0.1, lbfgs_iterations=0, noise_floor=2e-4, min_samples=10,
-                 keep_cholesky=None, chunk=2**22, seed=0, device="cpu", progress=True):
-        if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
-            raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
-        if kernel not in self._kernels:
-            raise ValueError(f"kernel must be one of {self._kernels} for {type(self).__name__}, got {kernel!r}")
-        if prior_mean is not None and prior_mean not in self._priors:
-            raise ValueError(f"prior_mean must be None or one of {self._priors}, got {prior_mean!r}")
-        if nominal_robot is not None and nominal_robot.dof != robot.dof:
-            raise ValueError(f"nominal_robot has {nominal_robot.dof} DoF, robot has {robot.dof}")
-        for name, val, lo in (("n_subset", n_subset, 1), ("iterations", iterations, 0),
-                              ("lbfgs_iterations", lbfgs_iterations, 0), ("min_samples", min_samples, 1),
-                              ("chunk", chunk, 1)):
-            if not isinstance(val, (int, np.integer)) or val < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
-        if not (lr > 0 and math.isfinite(lr)) or not (noise_floor >= 0 and math.isfinite(noise_floor)):
-            raise ValueError(f"lr must be > 0 and noise_floor >= 0, got lr={lr!r}, noise_floor={noise_floor!r}")
-        self.robot = robot
-        self.n = robot.dof
-        self.kernel = kernel
-        self.prior_mean = prior_mean
-        self.nominal_robot = (nominal_robot or robot) if prior_mean else None
-        self.config = dict(kernel=kernel, prior_mean=prior_mean, n_subset=int(n_subset), iterations=int(iterations),
-                           lr=float(lr), lbfgs_iterations=int(lbfgs_iterations), noise_floor=float(noise_floor),
-                           min_samples=int(min_samples), keep_cholesky=keep_cholesky, chunk=int(chunk), seed=int(seed))
-        self.device = torch.device(device)
-        self.progress = bool(progress)
-        self.gps_: list[JointGP] | None = None
-        self.loss_history: list[list[float]] = []
-        self.jitter_: list[float] = []
-        self.timings_: dict[str, list[float]] = {"hyperparameters": [], "posterior": []}
-        self.subset_: np.ndarray | None = None
-
-    # -- subclass hooks -------------------------------------------------------------------------
-    def _prior(self, arrays) -> np.ndarray:
-        raise NotImplementedError
-
-    def _joint_inputs(self, x: np.ndarray, arrays, i: int) -> np.ndarray:
-        return x
-
-    def _make_kernel(self, i: int, x_sub: torch.Tensor, y_sub: torch.Tensor):
-        return se_kernel(x_sub.shape[1], target_std=float(y_sub.std()))
-
-    # -- helpers --------------------------------------------------------------------------------
-    def _t(self, a) -> torch.Tensor:
-        return torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float64, device=self.device)
-
-    def _check_fitted(self):
-        if self.gps_ is None:
-            raise RuntimeError(f"this {type(self).__name__} is not fitted yet: call fit(dataset) first")
-
-    def _validate(self, arrays: dict) -> tuple[list[np.ndarray], bool]:
-        return as_batches(self.n, **arrays)
-
-    def _dataset_arrays(self, dataset):
-        names = self._inputs + (self._target,)
-        missing = [k for k in names if not hasattr(dataset, k)]
-        if missing:
-            raise TypeError(f"dataset must have attributes {names} (an i2f_tutorial.data.Dataset); missing {missing}")
-        arrays, _ = self._validate({f"dataset.{k}": getattr(dataset, k) for k in names})
-        if arrays[0].shape[0] < self.config["min_samples"]:
-            raise ValueError(f"dataset has {arrays[0].shape[0]} samples; at least min_samples = "
-                             f"{self.config['min_samples']} are needed")
-        return arrays[:-1], arrays[-1]
-
-    # -- training -------------------------------------------------------------------------------
-    def fit(self, dataset) -> "_PerJointGP":
-        """Fit one exact GP per joint on ``dataset`` (eq. 4).
-
-        For each joint: hyperparameters by maximizing the exact marginal likelihood on a random
-        subset of ``n_subset`` samples (the same subset for every joint, fixed by ``seed``) with
-        ``iterations`` Adam steps at rate ``lr`` and ``lbfgs_iterations`` L-BFGS iterations; then
-        ``alpha = (K + sigma^2 I)^-1 (y - m(X))`` on all N samples by one Cholesky. A failed
-        Cholesky is retried with escalating jitter (a ``RuntimeWarning``; amounts in ``jitter_``).
-
-        Args:
-            dataset: an :class:`~i2f_tutorial.data.Dataset` (fields of shape (N, n)).
-
-        Returns:
-            self, with ``loss_history`` (per joint, per step), ``jitter_``, ``timings_`` (s) and
-            ``subset_`` (indices of the hyperparameter subset).
-        """
-        inputs, target = self._dataset_arrays(dataset)
-        x = np.concatenate(inputs, axis=1)
-        y = target - self._prior(inputs) if self.prior_mean else target
-        cfg = self.config
-        self.subset_ = random_subset(x.shape[0], cfg["n_subset"], cfg["seed"])
-        keep = cfg["keep_cholesky"]
-        keep = x.shape[0] <= 4000 if keep is None else bool(keep)
-        gps, hist, jit, tim = [], [], [], {"hyperparameters": [], "posterior": []}
-        torch.manual_seed(cfg["seed"])
-        for i in range(self.n):
-            desc = f"{type(self).__name__}[{self.kernel}] joint {i + 1}/{self.n}"
-            xi, yi = self._t(self._joint_inputs(x, inputs, i)), self._t(y[:, i])
-            xs, ys = xi[self.subset_], yi[self.subset_]
-            std = float(ys.std()) if ys.numel() > 1 else 1.0
-            std = std if std > 0 else 1.0
-            gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg["noise_floor"], noise_std=0.1 * std).to(self.device)
-            t0 = time.perf_counter()
-            hist.append(gp.fit_hyperparameters(xs, ys, iterations=cfg["iterations"], lr=cfg["lr"],
-                                               lbfgs_iterations=cfg["lbfgs_iterations"], progress=self.progress,
-                                               desc=desc))
-            t1 = time.perf_counter()
-            gp.fit_posterior(xi, yi, keep_cholesky=keep, desc=desc)
-            tim["hyperparameters"].append(t1 - t0)
-            tim["posterior"].append(time.perf_counter() - t1)
-            jit.append(gp.jitter)
-            gps.append(gp)
-        self.gps_, self.loss_history, self.jitter_, self.timings_ = gps, hist, jit, tim
-        return self
-
-    # -- prediction -----------------------------------------------------------------------------
-    def _predict(self, arrays: dict, return_var: bool, include_noise: bool):
-        self._check_fitted()
-        inputs, was_1d = self._validate(arrays)
-        x = np.concatenate(inputs, axis=1)
-        mean = np.empty((x.shape[0], self.n))
-        var = np.empty((x.shape[0], self.n)) if return_var else None
-        for i, gp in enumerate(self.gps_):
-            xi = self._t(self._joint_inputs(x, inputs, i))
-            mean[:, i] = gp.mean(xi).cpu().numpy()
-            if return_var:
-                var[:, i] = gp.variance(xi, chunk=self.config["chunk"], include_noise=include_noise).cpu().numpy()
-        if self.prior_mean:
-            mean += self._prior(inputs)
-        if return_var:
-            return unbatch(mean, was_1d), unbatch(var, was_1d)
-        return unbatch(mean, was_1d)
-
-    @property
-    def noise_std_(self) -> np.ndarray:
-        """(n,) learned noise standard deviation per joint."""
-        self._check_fitted()
-        return np.array([math.sqrt(gp.noise_var) for gp in self.gps_])
-
-    # -- persistence ----------------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Save hyperparameters, alpha, training inputs and config with ``torch.save``.
-
-        Args:
-            path: file path. Predictions of :meth:`load` are bit-identical.
-        """
-        self._check_fitted()
-        nominal = self.nominal_robot
-        state = {
-            "format": _FORMAT, "class": type(self).__name__, "config": dict(self.config),
-            "robot": {"name": self.robot.name, "dof": self.n, "joint_types": list(self.robot.joint_types)},
-            "nominal_parameters": None if nominal is None else torch.as_tensor(nominal.parameters()),
-            "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
-                        "alpha": gp.alpha.cpu(), "jitter": gp.jitter} for gp in self.gps_],
-            "loss_history": self.loss_history, "timings": self.timings_,
-            "subset": torch.as_tensor(self.subset_),
-        }
-        torch.save(state, path)
-
-    @classmethod
-    def load(cls, path, robot, nominal_robot=None, *, device="cpu"):
-        """Load a model saved by :meth:`save` for ``robot`` (its DoF and joint types must match).
-
-        Args:
-            path: file written by :meth:`save`.
-            robot: the robot the model was trained for.
-            nominal_robot: the prior-mean robot if it was not ``robot`` (its inertial parameters
-                must equal the saved ones).
-            device: torch device for the loaded tensors.
-        """
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if state.get("class") != cls.__name__ or state.get("format") != _FORMAT:
-            raise ValueError(f"{path} holds a {state.get('class')!r} (format {state.get('format')}), not a {cls.__name__}")
-        saved = state["robot"]
-        if robot.dof != saved["dof"] or list(robot.joint_types) != saved["joint_types"]:
-            raise ValueError(f"robot has {robot.dof} DoF {robot.joint_types}; the model was saved for "
-                             f"{saved['name']!r} with {saved['dof']} DoF {tuple(saved['joint_types'])}")
-        cfg = dict(state["config"])
-        kernel, prior = cfg.pop("kernel"), cfg.pop("prior_mean")
-        model = cls(robot, kernel, prior_mean=prior, nominal_robot=nominal_robot, device=device, progress=False, **cfg)
-        if state["nominal_parameters"] is not None:
-            w = model.nominal_robot.parameters()
-            if not np.array_equal(w, state["nominal_parameters"].numpy()):
-                raise ValueError("the nominal robot's inertial parameters differ from the saved ones: pass the "
-                                 "nominal_robot the model was trained with")
-        gps = []
-        for i, js in enumerate(state["joints"]):
-            x_train = js["x_train"].to(model.device)
-            gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]), noise_floor=cfg["noise_floor"],
-                         noise_std=1.0).to(model.device)
-            gp.load_state_dict(js["state"])
-            gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(model.device), js["jitter"]
-            gps.append(gp)
-        model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]
-        model.jitter_ = [gp.jitter for gp in gps]
-        model.subset_ = state["subset"].numpy()
-        return model
-
-
-class InverseDynamicsGP(_PerJointGP):
+class InverseDynamicsGP(PerJointGP):
     """Inverse dynamics ``tau = f(q, qd, qdd)`` learned with one exact GP per joint (section 2.2).
 
     Args:
@@ -278,7 +67,7 @@ class InverseDynamicsGP(_PerJointGP):
     def fit(self, dataset) -> "InverseDynamicsGP":
         return super().fit(dataset)
 
-    fit.__doc__ = _PerJointGP.fit.__doc__
+    fit.__doc__ = PerJointGP.fit.__doc__
 
     def predict(self, q, qd, qdd, return_var=False, include_noise=False):
         """Predicted joint torques, the posterior mean of eq. 4 plus the prior mean.
@@ -373,7 +162,7 @@ class InverseDynamicsGP(_PerJointGP):
         return g, B, nh
 
 
-class ForwardDynamicsGP(_PerJointGP):
+class ForwardDynamicsGP(PerJointGP):
     """Forward dynamics ``qdd = f_FD(q, qd, tau)`` learned directly, one exact SE GP per joint (section 2.3).
 
     The paper's SE_FD baseline (``prior_mean=None``), or the residual model with ``prior_mean="aba"``
@@ -398,7 +187,7 @@ class ForwardDynamicsGP(_PerJointGP):
     def fit(self, dataset) -> "ForwardDynamicsGP":
         return super().fit(dataset)
 
-    fit.__doc__ = _PerJointGP.fit.__doc__
+    fit.__doc__ = PerJointGP.fit.__doc__
 
     def predict(self, q, qd, tau, return_var=False, include_noise=False):
         """Predicted joint accelerations (posterior mean of eq. 4 plus the prior mean).

@@ -92,25 +92,30 @@ def as_accel(model, **i2f_kwargs) -> Callable[[np.ndarray, np.ndarray, np.ndarra
     if kind not in (None, "inverse", "forward"):
         raise ValueError(f"kind must be None, 'inverse' or 'forward', got {kind!r}")
     if isinstance(model, Robot):
+        if i2f_kwargs:
+            raise ValueError(f"keyword arguments {sorted(i2f_kwargs)} apply to inverse-dynamics models only")
         return model.forward_dynamics
+    if kind is None and type(model).__module__ == f"{__package__}.models":
+        from . import models  # imported only for its own objects (torch is slow to import)
+
+        if isinstance(model, models.ForwardDynamicsGP):
+            kind = "forward"
+        elif isinstance(model, models.InverseDynamicsGP):
+            kind = "inverse"
+    if kind is None and callable(getattr(model, "components", None)):
+        kind = "inverse"
     cls = type(model).__name__
-    is_forward = kind == "forward" or (kind is None and "Forward" in cls)
-    is_inverse = kind == "inverse" or (kind is None and ("Inverse" in cls or callable(getattr(model, "components", None))))
-    if is_forward and not is_inverse:
-        pred = getattr(model, "predict", None)
-        fn = pred if callable(pred) else model
-        if not callable(fn):
-            raise TypeError(f"model {cls} has no predict(q, qd, tau) and is not callable")
-        return lambda q, qd, tau: np.asarray(fn(q, qd, tau), dtype=np.float64)
-    if is_inverse:
+    if kind == "inverse":
         if not callable(model) and not callable(getattr(model, "components", None)):
             raise TypeError(f"inverse-dynamics model {cls} must be callable f(q, qd, qdd) or have components(q, qd)")
         return lambda q, qd, tau: inverse2forward.forward_dynamics(model, q, qd, tau, **i2f_kwargs)
     if i2f_kwargs:
         raise ValueError(f"keyword arguments {sorted(i2f_kwargs)} apply to inverse-dynamics models only")
-    if not callable(model):
+    fn = getattr(model, "predict", None) if kind == "forward" else None
+    fn = fn if callable(fn) else model
+    if not callable(fn):
         raise TypeError(f"model must be a Robot, a forward/inverse-dynamics model or a callable, got {cls}")
-    return model
+    return lambda q, qd, tau: np.asarray(fn(q, qd, tau), dtype=np.float64)
 
 
 def _accel_once(accel, q, qd, tau):
@@ -137,7 +142,8 @@ def integrate(
     """Integrate ``q̈ = f_FD(q, q̇, τ)`` at a fixed step under a torque sequence.
 
     Args:
-        model: a robot, a learned model or an acceleration function (see :func:`as_accel`).
+        model: a robot, a learned model or an acceleration function (see :func:`as_accel`;
+            pass ``as_accel(model, repair=True)`` to forward options to Inverse2Forward).
         q0, qd0: initial positions and velocities, shape ``(n,)``.
         tau: torques, shape ``(T, n)`` in N·m, sample ``k`` applied at ``t = k / rate``.
         rate: sampling rate in Hz (the step is ``h = 1 / rate``).

@@ -85,10 +85,10 @@ class Profile:
 # Training knobs of the GP models. Hyperparameters are fitted by maximizing the marginal
 # likelihood on a random subset of the training data (the full N = 10,000 autograd
 # Cholesky would take hours on 2 cores); the posterior then uses every training sample.
-_PAPER_INVERSE = dict(hyper_subset=600, iterations=150)
-_PAPER_FORWARD = dict(hyper_subset=600, iterations=150)
-_SMOKE_INVERSE = dict(hyper_subset=150, iterations=15)
-_SMOKE_FORWARD = dict(hyper_subset=150, iterations=15)
+_PAPER_INVERSE = dict(n_subset=600, iterations=150, lr=0.1)
+_PAPER_FORWARD = dict(n_subset=600, iterations=150, lr=0.1)
+_SMOKE_INVERSE = dict(n_subset=150, iterations=15, lr=0.1)
+_SMOKE_FORWARD = dict(n_subset=150, iterations=15, lr=0.1)
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(

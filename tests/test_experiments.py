@@ -1,0 +1,249 @@
+"""The experiment runner: cache hits and misses, resumption, schema, CLI, profiles."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import i2f_tutorial
+from i2f_tutorial import experiments, inverse2forward, robots
+from i2f_tutorial.experiments import cache, data_efficiency, dof_sweep, profiles
+
+TINY_KNOBS = dict(n_subset=40, iterations=2)
+TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
+                                 inverse=TINY_KNOBS, forward=TINY_KNOBS)
+
+
+class Counter:
+    """Wraps a module's fit_estimators and counts (and optionally fails) its calls."""
+
+    def __init__(self, monkeypatch, module, fail_on=None):
+        self.calls = []
+        self.fail_on = fail_on
+        real = module.fit_estimators
+
+        def wrapped(robot, train, cfg, **kw):
+            self.calls.append(robot.dof)
+            if self.fail_on is not None and len(self.calls) == self.fail_on:
+                raise KeyboardInterrupt("simulated interruption")
+            return real(robot, train, cfg, **kw)
+
+        monkeypatch.setattr(module, "fit_estimators", wrapped)
+
+
+def _tiny(tmp_path, **kw):
+    return dof_sweep.run(config=kw.pop("config", TINY), out=tmp_path / "run", progress=False, figures=False, **kw)
+
+
+# ---------------------------------------------------------------------------- cache
+def test_second_call_loads_without_recomputing(tmp_path, monkeypatch):
+    c = Counter(monkeypatch, dof_sweep)
+    first = _tiny(tmp_path)
+    assert first.computed == [2, 3] and not first.from_cache and c.calls == [2, 3]
+    second = _tiny(tmp_path)
+    assert second.from_cache and second.computed == [] and c.calls == [2, 3]
+    assert second.results == first.results
+    np.testing.assert_array_equal(second.error("gip", 3), first.error("gip", 3))
+    # a subset of the settings: assembled from the per-setting files, still nothing computed
+    third = _tiny(tmp_path, dofs=[3])
+    assert third.computed == [] and third.loaded == [3] and c.calls == [2, 3]
+    assert list(third.results["rmse"]["se"]) == ["3"]
+
+
+def test_changed_setting_or_version_is_a_miss(tmp_path, monkeypatch):
+    c = Counter(monkeypatch, dof_sweep)
+    cfg = TINY.replace(settings=(2,))
+    _tiny(tmp_path, config=cfg)
+    again = _tiny(tmp_path, config=cfg.replace(noise_std=0.02))
+    assert again.computed == [2] and len(c.calls) == 2
+    knobs = _tiny(tmp_path, config=cfg.replace(inverse={**TINY_KNOBS, "iterations": 3}))
+    assert knobs.computed == [2] and len(c.calls) == 3
+    monkeypatch.setattr(i2f_tutorial, "__version__", "0.0.0-test")
+    new_version = _tiny(tmp_path, config=cfg)
+    assert new_version.computed == [2] and len(c.calls) == 4
+    assert new_version.results["version"] == "0.0.0-test"
+
+
+def test_interrupted_run_resumes_and_leaves_no_partial_results(tmp_path, monkeypatch):
+    Counter(monkeypatch, dof_sweep, fail_on=2)
+    with pytest.raises(KeyboardInterrupt):
+        _tiny(tmp_path)
+    folder = tmp_path / "run"
+    assert not (folder / "results.json").exists()
+    assert len(list((folder / "settings").glob("dof2-*.json"))) == 1
+    assert not list((folder / "settings").glob("dof3-*"))
+    assert not list(folder.rglob(".*tmp*")), "temporary files left behind"
+    c = Counter(monkeypatch, dof_sweep)
+    resumed = _tiny(tmp_path)
+    assert c.calls == [3] and resumed.computed == [3] and resumed.loaded == [2]
+    assert json.loads((folder / "results.json").read_text())["key"] == resumed.results["key"]
+
+
+def test_default_folder_in_cache_root(tmp_path, monkeypatch):
+    monkeypatch.setenv(cache.ENV_VAR, str(tmp_path / "root"))
+    assert cache.cache_root() == tmp_path / "root"
+    run = dof_sweep.run("smoke", config=TINY.replace(settings=(2,)), progress=False, figures=False)
+    assert run.folder.parent == tmp_path / "root" / "dof_sweep" and run.folder.name.startswith("smoke-")
+    monkeypatch.delenv(cache.ENV_VAR)
+    assert cache.cache_root().name == "i2f-tutorial"
+
+
+def test_atomic_writes(tmp_path):
+    p = cache.write_json(tmp_path / "a.json", {"x": np.float64(1.5), "y": np.arange(3), "z": float("nan")})
+    assert json.loads(p.read_text()) == {"x": 1.5, "y": [0, 1, 2], "z": None}
+    cache.write_npz(tmp_path / "b.npz", {"e": np.ones((2, 3))})
+    assert cache.read_npz(tmp_path / "b.npz")["e"].shape == (2, 3)
+    assert cache.config_key({"a": 1, "b": [1, 2]}) == cache.config_key({"b": (1, 2), "a": 1})
+    assert cache.config_key({"a": 1}) != cache.config_key({"a": 2})
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["a.json", "b.npz"]
+
+
+# ---------------------------------------------------------------------------- smoke profile end to end
+def _check_stats(entry, with_b):
+    assert set(entry) >= {"median", "p90", "not_pd"}
+    assert 0 <= entry["median"] <= entry["p90"]
+    if with_b:
+        assert isinstance(entry["not_pd"], int) and entry["not_pd"] >= 0
+    else:
+        assert entry["not_pd"] is None
+
+
+@pytest.fixture(scope="module")
+def smoke_dof(tmp_path_factory):
+    return dof_sweep.run("smoke", out=tmp_path_factory.mktemp("dof"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def smoke_eff(tmp_path_factory):
+    return data_efficiency.run("smoke", out=tmp_path_factory.mktemp("eff"), progress=False)
+
+
+def test_smoke_dof_sweep_schema(smoke_dof):
+    cfg = profiles.get_profile("smoke").dof_sweep
+    r = json.loads((smoke_dof.folder / "results.json").read_text())
+    dofs = [str(d) for d in cfg.settings]
+    for name in ("se", "gip"):
+        assert list(r["rmse"][name]) == dofs
+        assert all(isinstance(v, float) and v > 0 for v in r["rmse"][name].values())
+        assert [len(r["rmse_per_joint"][name][d]) for d in dofs] == [int(d) for d in dofs]
+    for name in ("se_fd", "se", "gip"):
+        assert list(r["acc_error"][name]) == dofs
+        for d in dofs:
+            _check_stats(r["acc_error"][name][d], with_b=name != "se_fd")
+    assert r["paper_rmse"]["gip"]["5"] == 0.0413 and r["profile"] == "smoke"
+    assert all(r["timing"][d]["wall_s"] > 0 for d in dofs)
+    assert r["version"] == i2f_tutorial.__version__ and r["config"]["settings"] == list(cfg.settings)
+    z = np.load(smoke_dof.folder / "errors.npz")
+    for d in cfg.settings:
+        assert z[f"gip_{d}"].shape == (round(cfg.test_duration * cfg.rate), d)
+        # the stored statistics are those of the stored error modules
+        np.testing.assert_allclose(np.median(z[f"se_fd_{d}"]), r["acc_error"]["se_fd"][str(d)]["median"], rtol=1e-5)
+    assert (smoke_dof.folder / "figures" / "error_distribution.png").stat().st_size > 10_000
+
+
+def test_smoke_saved_model_reproduces_errors(smoke_dof):
+    cfg = smoke_dof.config
+    robot = robots.load("panda", dof=3)
+    _, test = dof_sweep.datasets(cfg, robot)
+    gip = smoke_dof.load_model("gip", 3)
+    qdd = inverse2forward.forward_dynamics(gip, test.q, test.qd, test.tau)
+    np.testing.assert_allclose(np.abs(qdd - test.qdd), smoke_dof.error("gip", 3), rtol=1e-4, atol=1e-6)
+    tau_hat = gip.predict(test.q, test.qd, test.qdd)
+    rmse = np.sqrt(np.mean((tau_hat - test.tau_true) ** 2))
+    assert rmse == pytest.approx(smoke_dof.results["rmse"]["gip"]["3"], rel=1e-9)
+    with pytest.raises(ValueError):
+        smoke_dof.load_model("nn", 3)
+
+
+def test_smoke_data_efficiency_schema(smoke_eff):
+    cfg = profiles.get_profile("smoke").data_efficiency
+    r = json.loads((smoke_eff.folder / "results.json").read_text())
+    secs = [str(s) for s in cfg.settings]
+    for name in ("se_fd", "se", "gip"):
+        assert list(r["median"][name]) == secs
+        assert all(len(v) == 6 and all(x >= 0 for x in v) for v in r["median"][name].values())
+    for name in ("se", "gip"):
+        assert all(isinstance(r["singular"][name][s], int) for s in secs)
+        assert all(isinstance(r["not_pd"][name][s], int) for s in secs)
+    assert set(r["match"]) >= {"per_joint", "all_joints", "pooled", "reference_seconds"}
+    assert r["paper_seconds_to_match"] == 30 and len(r["noise_floor"]["median"]) == 6
+    assert all(r["timing"][s]["wall_s"] > 0 for s in secs)
+    assert (smoke_eff.folder / "figures" / "data_efficiency.png").is_file()
+    assert smoke_eff.load_model("se_fd", max(cfg.settings)).n == 6
+    with pytest.raises(FileNotFoundError):
+        smoke_eff.load_model("se_fd", min(cfg.settings))
+
+
+def test_seconds_to_match_oracle():
+    med = {"se_fd": {"10": [5.0, 5.0], "20": [4.0, 3.0]},
+           "gip": {"10": [6.0, 2.0], "20": [3.9, 2.0]}}
+    res = {"median": med, "median_all": {"se_fd": {"10": 5.0, "20": 3.5}, "gip": {"10": 4.0, "20": 2.9}}}
+    m = experiments.seconds_to_match(res)
+    assert m["per_joint"] == [20, 10] and m["all_joints"] == 20 and m["pooled"] == 20 and m["reference_seconds"] == 20
+    assert experiments.seconds_to_match(res, at=10)["per_joint"] == [None, 10]
+    with pytest.raises(ValueError):
+        experiments.seconds_to_match(res, estimator="nn")
+
+
+def test_rmse_table_shows_paper_and_ratio():
+    res = {"rmse": {"se": {"2": 0.0202}, "gip": {"2": 0.0016}}}
+    table = experiments.rmse_table(res)
+    assert "0.0101" in table and "2.00" in table and "1.00" in table
+    assert experiments.PAPER_TABLE1["se"][4] == 0.2282
+
+
+# ---------------------------------------------------------------------------- profiles and bad input
+def test_profiles_and_bad_names(monkeypatch, tmp_path):
+    monkeypatch.setenv("I2F_SMOKE", "1")
+    assert profiles.get_profile().name == "smoke"
+    monkeypatch.setenv("I2F_SMOKE", "0")
+    paper = profiles.get_profile()
+    assert paper.name == "paper"
+    assert paper.dof_sweep.settings == (2, 3, 4, 5) and paper.data_efficiency.settings == tuple(range(10, 101, 10))
+    assert paper.dof_sweep.train_duration == 100.0 and paper.dof_sweep.noise_std == 0.01
+    with pytest.raises(ValueError, match="profile"):
+        profiles.get_profile("huge")
+    with pytest.raises(ValueError, match="profile"):
+        dof_sweep.run("huge", out=tmp_path)
+    with pytest.raises(ValueError, match="robot"):
+        dof_sweep.run(config=TINY.replace(robot="nao"), out=tmp_path)
+    with pytest.raises(ValueError, match="robot"):
+        data_efficiency.run(config=profiles.get_profile("smoke").data_efficiency.replace(robot="nao"), out=tmp_path)
+    with pytest.raises(ValueError, match="DoF"):
+        dof_sweep.run(config=TINY, dofs=[2, 9], out=tmp_path)
+    with pytest.raises(ValueError, match="exceed"):
+        data_efficiency.run("smoke", seconds=[2, 400], out=tmp_path)
+    with pytest.raises(ValueError, match="device"):
+        dof_sweep.run(config=TINY, device="tpu", out=tmp_path)
+    with pytest.raises(ValueError, match="experiment"):
+        experiments.run("flying", out=tmp_path)
+    with pytest.raises(ValueError, match="seeds?"):
+        dof_sweep.run(config=TINY.replace(test_seed=TINY.train_seed), out=tmp_path)
+    assert not list(tmp_path.iterdir()), "a rejected configuration must not write anything"
+
+
+# ---------------------------------------------------------------------------- CLI
+def test_cli_help_subprocess():
+    out = subprocess.run([sys.executable, "-m", "i2f_tutorial.experiments", "--help"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and "dof-sweep" in out.stdout and "data-efficiency" in out.stdout
+
+
+def test_cli_tiny_run(tmp_path, capsys, monkeypatch):
+    from i2f_tutorial.experiments.__main__ import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["dof-sweep", "--help"])
+    assert e.value.code == 0 and "--profile" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        main(["dof-sweep", "--profile", "huge"])
+    assert e.value.code == 2
+    monkeypatch.setitem(profiles.PROFILES, "smoke", profiles.Profile("smoke", dof_sweep=TINY,
+                                                                     data_efficiency=profiles.PROFILES["smoke"].data_efficiency))
+    args = ["dof-sweep", "--dof", "2", "--profile", "smoke", "--out", str(tmp_path / "cli"), "--no-progress", "--no-figures"]
+    assert main(args) == 0
+    r = json.loads((tmp_path / "cli" / "results.json").read_text())
+    assert list(r["rmse"]["gip"]) == ["2"] and "loaded" in capsys.readouterr().out
+    assert main(args) == 0 and "loaded from cache" in capsys.readouterr().out
+    assert main(["data-efficiency", "--seconds", "500", "--profile", "smoke", "--out", str(tmp_path / "x")]) == 2

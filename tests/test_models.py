@@ -1,0 +1,243 @@
+"""GP models against Pinocchio on a 2-DoF PANDA (fixed seeds, small sizes: well under a minute)."""
+from __future__ import annotations
+
+import types
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from i2f_tutorial import data, robots
+from i2f_tutorial._training import _cholesky_with_jitter
+from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
+
+FAST = dict(progress=False)
+
+
+def rmse(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return robots.load("panda", dof=2)
+
+
+@pytest.fixture(scope="module")
+def train(robot):
+    return data.simulate(robot, duration=5.0, noise_std=0.0, seed=0)
+
+
+@pytest.fixture(scope="module")
+def test_set(robot):
+    return data.simulate(robot, duration=4.0, noise_std=0.0, seed=1)
+
+
+@pytest.fixture(scope="module")
+def gip(robot, train):
+    return InverseDynamicsGP(robot, "gip", n_subset=500, iterations=100, **FAST).fit(train)
+
+
+@pytest.fixture(scope="module")
+def se(robot, train):
+    return InverseDynamicsGP(robot, "se", n_subset=500, iterations=100, **FAST).fit(train)
+
+
+@pytest.fixture(scope="module")
+def small_noisy(robot):
+    return data.simulate(robot, duration=1.5, noise_std=0.01, seed=2)
+
+
+def test_gip_recovers_inverse_dynamics_and_beats_se(gip, se, test_set):
+    e_gip = rmse(gip.predict(test_set.q, test_set.qd, test_set.qdd), test_set.tau_true)
+    e_se = rmse(se(test_set.q, test_set.qd, test_set.qdd), test_set.tau_true)
+    assert e_gip < 1e-3, e_gip
+    assert 10 * e_gip < e_se, (e_gip, e_se)
+    for model in (gip, se):
+        assert len(model.loss_history) == 2 and all(len(h) == 100 for h in model.loss_history)
+        assert all(np.isfinite(h).all() and h[-1] < h[0] for h in model.loss_history)
+        assert model.jitter_ == [0.0, 0.0]
+        assert set(model.timings_) == {"hyperparameters", "posterior"}
+
+
+def _summand_scale(model, q, qd):
+    """max over the n + 2 query sets of sum_m |k(x*, x_m) alpha_m|: the floating-point scale of eq. 4."""
+    n = model.n
+    T = q.shape[0]
+    Q = np.tile(q, (n + 2, 1))
+    QD = np.concatenate([np.zeros((T * (n + 1), n)), qd])
+    QDD = np.concatenate([np.zeros((T, n))] + [np.tile(np.eye(n)[j], (T, 1)) for j in range(n)] + [np.zeros((T, n))])
+    x = torch.as_tensor(np.concatenate([Q, QD, QDD], axis=1))
+    with torch.no_grad():
+        return max(float((gp.kernel.forward(x, gp.x_train).abs() @ gp.alpha.abs()).max()) for gp in model.gps_)
+
+
+@pytest.mark.parametrize("name", ["gip", "se"])
+def test_components_structured_equals_generic(name, gip, se, test_set):
+    model = {"gip": gip, "se": se}[name]
+    q, qd = test_set.q[::7], test_set.qd[::7]
+    fast = model.components(q, qd)
+    generic = model.components(q, qd, method="generic")
+    tol = 1e-10 * _summand_scale(model, q, qd)
+    for a, b in zip(fast, generic):
+        assert a.shape == b.shape
+        assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
+
+
+@pytest.mark.parametrize("name", ["gip", "se"])
+def test_components_with_rigid_body_prior(name, robot, small_noisy, test_set):
+    model = InverseDynamicsGP(robot, name, prior_mean="rigid_body", n_subset=100, iterations=10, **FAST).fit(small_noisy)
+    q, qd = test_set.q[::9], test_set.qd[::9]
+    fast, generic = model.components(q, qd), model.components(q, qd, method="generic")
+    tol = 1e-10 * max(1.0, _summand_scale(model, q, qd))
+    for a, b in zip(fast, generic):
+        assert np.abs(a - b).max() <= tol
+    # the nominal robot is the true one: only a small residual is left on top of Pinocchio's terms
+    assert np.abs(fast[1] - robot.inertia(q)).max() < 0.05 * np.abs(robot.inertia(q)).max()
+
+
+def test_gip_components_match_pinocchio(gip, robot, test_set):
+    q, qd = test_set.q[::5], test_set.qd[::5]
+    g, B, n_hat = gip.components(q, qd)
+    B_true = robot.inertia(q)
+    assert np.abs(B - B_true).max() < 1e-2 * np.abs(B_true).max()
+    assert np.abs(g - robot.gravity(q)).max() < 1e-2 * np.abs(robot.gravity(q)).max()
+    assert np.abs(n_hat - robot.nonlinear(q, qd)).max() < 1e-2 * np.abs(robot.nonlinear(q, qd)).max()
+    g1, B1, n1 = gip.components(q[0], qd[0])  # one sample in, one sample out
+    assert g1.shape == (2,) and B1.shape == (2, 2) and n1.shape == (2,)
+    np.testing.assert_allclose(B1, B[0], rtol=1e-9, atol=1e-12)
+
+
+def test_same_seed_gives_identical_model(robot, small_noisy, test_set):
+    kw = dict(n_subset=60, iterations=15, **FAST)
+    a = InverseDynamicsGP(robot, "se", seed=3, **kw).fit(small_noisy)
+    b = InverseDynamicsGP(robot, "se", seed=3, **kw).fit(small_noisy)
+    c = InverseDynamicsGP(robot, "se", seed=4, **kw).fit(small_noisy)
+    args = (test_set.q, test_set.qd, test_set.qdd)
+    np.testing.assert_array_equal(a.predict(*args), b.predict(*args))
+    assert a.loss_history == b.loss_history
+    assert not np.array_equal(a.subset_, c.subset_)
+    assert not np.array_equal(a.predict(*args), c.predict(*args))
+
+
+def test_save_load_roundtrip_is_exact(gip, robot, small_noisy, test_set, tmp_path):
+    args = (test_set.q, test_set.qd, test_set.qdd)
+    gip.save(tmp_path / "gip.pt")
+    loaded = InverseDynamicsGP.load(tmp_path / "gip.pt", robot)
+    np.testing.assert_array_equal(loaded.predict(*args), gip.predict(*args))
+    for a, b in zip(loaded.components(test_set.q, test_set.qd), gip.components(test_set.q, test_set.qd)):
+        np.testing.assert_array_equal(a, b)
+    assert loaded.loss_history == gip.loss_history and loaded.config == gip.config
+    sp = InverseDynamicsGP(robot, "sp", prior_mean="rigid_body", n_subset=60, iterations=5, **FAST).fit(small_noisy)
+    sp.save(tmp_path / "sp.pt")
+    np.testing.assert_array_equal(InverseDynamicsGP.load(tmp_path / "sp.pt", robot).predict(*args), sp.predict(*args))
+    with pytest.raises(ValueError, match="DoF"):
+        InverseDynamicsGP.load(tmp_path / "gip.pt", robots.load("panda", dof=3))
+    with pytest.raises(ValueError, match="nominal"):
+        InverseDynamicsGP.load(tmp_path / "sp.pt", robot, nominal_robot=robot.with_friction(0.1))
+    heavier = robots.load("panda", dof=2)
+    heavier.model.inertias[1].mass *= 1.1
+    with pytest.raises(ValueError, match="nominal"):
+        InverseDynamicsGP.load(tmp_path / "sp.pt", robot, nominal_robot=heavier)
+    with pytest.raises(ValueError, match="not a ForwardDynamicsGP"):
+        ForwardDynamicsGP.load(tmp_path / "gip.pt", robot)
+
+
+def test_posterior_variance(se, gip, test_set, train):
+    mean, var = se.predict(test_set.q, test_set.qd, test_set.qdd, return_var=True)
+    assert var.shape == mean.shape and np.all(var >= 0)
+    _, var_noisy = se.predict(test_set.q, test_set.qd, test_set.qdd, return_var=True, include_noise=True)
+    assert np.all(var_noisy > 0)
+    np.testing.assert_allclose(var_noisy - var, np.tile(se.noise_std_**2, (len(var), 1)), rtol=1e-6, atol=1e-15)
+    _, var_train = se.predict(train.q[:50], train.qd[:50], train.qdd[:50], return_var=True)
+    _, var_far = se.predict(train.q[:50] + 2.0, train.qd[:50], train.qdd[:50], return_var=True)
+    assert np.all(var_far > 100 * var_train.max())
+    _, var_gip = gip.predict(test_set.q, test_set.qd, test_set.qdd, return_var=True, include_noise=True)
+    assert np.all(var_gip > 0) and np.all(np.isfinite(var_gip))
+
+
+def test_variance_without_kept_cholesky_matches(robot, small_noisy, test_set):
+    kw = dict(n_subset=60, iterations=10, **FAST)
+    a = InverseDynamicsGP(robot, "se", keep_cholesky=True, **kw).fit(small_noisy)
+    b = InverseDynamicsGP(robot, "se", keep_cholesky=False, **kw).fit(small_noisy)
+    assert a.gps_[0].chol is not None and b.gps_[0].chol is None
+    args = (test_set.q[:40], test_set.qd[:40], test_set.qdd[:40])
+    np.testing.assert_allclose(a.predict(*args, return_var=True)[1], b.predict(*args, return_var=True)[1], rtol=1e-8, atol=1e-14)
+
+
+def test_semiparametric_kernel_model(robot, train, test_set):
+    sp = InverseDynamicsGP(robot, "sp", n_subset=300, iterations=100, **FAST).fit(train.first_seconds(3.0))
+    e = rmse(sp(test_set.q, test_set.qd, test_set.qdd), test_set.tau_true)
+    assert e < 1e-3, e
+
+
+def test_rigid_body_prior_learns_friction_residual(robot, test_set):
+    true = robot.with_friction(viscous=0.3)
+    ds = data.simulate(true, duration=3.0, noise_std=0.0, seed=5)
+    model = InverseDynamicsGP(true, "se", prior_mean="rigid_body", nominal_robot=robot, n_subset=300,
+                              iterations=100, **FAST).fit(ds)
+    target = true.inverse_dynamics(test_set.q, test_set.qd, test_set.qdd)
+    e_prior = rmse(robot.inverse_dynamics(test_set.q, test_set.qd, test_set.qdd), target)
+    e_model = rmse(model(test_set.q, test_set.qd, test_set.qdd), target)
+    assert e_model < 0.1 * e_prior, (e_model, e_prior)
+
+
+def test_forward_dynamics_gp(robot, train, test_set):
+    fd = ForwardDynamicsGP(robot, n_subset=300, iterations=60, **FAST).fit(train)
+    pred = fd.predict(test_set.q, test_set.qd, test_set.tau)
+    assert pred.shape == test_set.qdd.shape
+    assert rmse(pred, test_set.qdd) < 0.3 * float(np.std(test_set.qdd)), rmse(pred, test_set.qdd)
+    resid = ForwardDynamicsGP(robot, prior_mean="aba", n_subset=50, iterations=5, **FAST).fit(train.first_seconds(1.0))
+    np.testing.assert_allclose(resid(test_set.q, test_set.qd, test_set.tau), test_set.qdd, atol=1e-6)
+    _, var = fd.predict(test_set.q[:10], test_set.qd[:10], test_set.tau[:10], return_var=True)
+    assert np.all(var >= 0)
+
+
+def test_bad_input_raises_value_errors(robot, gip, train, test_set):
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        InverseDynamicsGP(robot, "matern")
+    with pytest.raises(ValueError, match="prior_mean"):
+        InverseDynamicsGP(robot, "se", prior_mean="aba")
+    with pytest.raises(ValueError, match="cannot model forward dynamics"):
+        ForwardDynamicsGP(robot, "gip")
+    with pytest.raises(ValueError, match="n_subset"):
+        InverseDynamicsGP(robot, "se", n_subset=0)
+    with pytest.raises(ValueError, match="lr"):
+        InverseDynamicsGP(robot, "se", lr=-1.0)
+    with pytest.raises(ValueError, match="min_samples"):
+        InverseDynamicsGP(robot, "se", **FAST).fit(train.subset(np.arange(5)))
+    fields = {k: getattr(train, k).copy() for k in ("q", "qd", "qdd", "tau")}
+    fields["tau"][3, 1] = np.nan
+    with pytest.raises(ValueError, match="dataset.tau"):
+        InverseDynamicsGP(robot, "se", **FAST).fit(types.SimpleNamespace(**fields))
+    fields["tau"] = train.tau[:-1]
+    with pytest.raises(ValueError, match="same number of samples"):
+        InverseDynamicsGP(robot, "se", **FAST).fit(types.SimpleNamespace(**fields))
+    with pytest.raises(TypeError, match="dataset must have"):
+        InverseDynamicsGP(robot, "se", **FAST).fit(np.zeros((20, 6)))
+    q3 = np.zeros((4, 3))
+    with pytest.raises(ValueError, match="2 DoF"):
+        gip.predict(q3, q3, q3)
+    with pytest.raises(ValueError, match="2 DoF"):
+        gip.components(q3, q3)
+    with pytest.raises(ValueError, match="same number of samples"):
+        gip.predict(test_set.q, test_set.qd[:-1], test_set.qdd)
+    with pytest.raises(ValueError, match="method"):
+        gip.components(test_set.q, test_set.qd, method="fast")
+    with pytest.raises(RuntimeError, match="not fitted"):
+        InverseDynamicsGP(robot, "gip").predict(test_set.q, test_set.qd, test_set.qdd)
+
+
+def test_cholesky_jitter_is_reported_and_failure_raises():
+    ones = torch.ones(5, 5, dtype=torch.float64)  # rank one: the plain factorization fails
+    ones[4, 4] -= 1e-3
+    with pytest.warns(RuntimeWarning, match="jitter"):
+        L, jitter = _cholesky_with_jitter(ones.clone(), desc="test")
+    assert jitter > 0 and torch.isfinite(L).all()
+    with pytest.raises(RuntimeError, match="not positive definite"):
+        _cholesky_with_jitter(-torch.eye(3, dtype=torch.float64), desc="test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        L, jitter = _cholesky_with_jitter(torch.eye(3, dtype=torch.float64) * 2.0, desc="test")
+    assert jitter == 0.0
