@@ -237,7 +237,7 @@ class PerJointGP:
     _priors: tuple[str, ...] = ()
 
     def __init__(self, robot, kernel="se", *, prior_mean=None, nominal_robot=None, n_subset=1000,
-                 iterations=150, lr=0.1, lbfgs_iterations=0, noise_floor=2e-4, noise_init=0.01, min_samples=10,
+                 iterations=100, lr=0.1, lbfgs_iterations=50, noise_floor=2e-4, noise_init=0.01, min_samples=10,
                  keep_cholesky=None, chunk=2**22, seed=0, device="cpu", progress=True):
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
@@ -406,6 +406,9 @@ class PerJointGP:
             nominal_robot: the prior-mean robot if it was not ``robot`` (its inertial parameters
                 and friction must equal the saved ones).
             device: torch device for the loaded tensors.
+
+        Returns:
+            The fitted model. Cholesky factors are not saved: a variance request refactorizes.
         """
         state = torch.load(path, map_location="cpu", weights_only=True)
         if state.get("class") != cls.__name__ or state.get("format") != _FORMAT:

@@ -94,7 +94,7 @@ def se_factor_matmul(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2:
     for r, c in _tiles(a.shape[0], b.shape[0]):
         e = buf.view(-1)[: (r.stop - r.start) * (c.stop - c.start)].view(r.stop - r.start, c.stop - c.start)
         torch.matmul(a[r], b[c].T, out=e)
-        out[r].addmm_(e.clamp_max_(0.0).exp_(), m[c])
+        out[r].addmm_(e.exp_(), m[c])  # the exponent is <= 0 up to rounding
     return out
 
 

@@ -10,7 +10,7 @@ import i2f_tutorial
 from i2f_tutorial import experiments, inverse2forward, robots
 from i2f_tutorial.experiments import cache, data_efficiency, dof_sweep, profiles
 
-TINY_KNOBS = dict(n_subset=40, iterations=2)
+TINY_KNOBS = dict(n_subset=40, iterations=2, lbfgs_iterations=0)
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
                                  inverse=TINY_KNOBS, forward=TINY_KNOBS)
 
@@ -59,9 +59,19 @@ def test_changed_setting_or_version_is_a_miss(tmp_path, monkeypatch):
     assert again.computed == [2] and len(c.calls) == 2
     knobs = _tiny(tmp_path, config=cfg.replace(inverse={**TINY_KNOBS, "iterations": 3}))
     assert knobs.computed == [2] and len(c.calls) == 3
+    # a changed default of the models (not set by the profile) is a miss too
+    from i2f_tutorial.experiments import estimators
+
+    real = estimators.effective_knobs
+    monkeypatch.setattr(estimators, "effective_knobs",
+                        lambda c: {**real(c), "inverse": {**real(c)["inverse"], "noise_floor": 1e-3}})
+    default = _tiny(tmp_path, config=cfg)
+    assert default.computed == [2] and len(c.calls) == 4
+    monkeypatch.setattr(estimators, "effective_knobs", real)
+    assert _tiny(tmp_path, config=cfg).computed == [] and len(c.calls) == 4
     monkeypatch.setattr(i2f_tutorial, "__version__", "0.0.0-test")
     new_version = _tiny(tmp_path, config=cfg)
-    assert new_version.computed == [2] and len(c.calls) == 4
+    assert new_version.computed == [2] and len(c.calls) == 5
     assert new_version.results["version"] == "0.0.0-test"
 
 
@@ -181,7 +191,10 @@ def test_seconds_to_match_oracle():
     res = {"median": med, "median_all": {"se_fd": {"10": 5.0, "20": 3.5}, "gip": {"10": 4.0, "20": 2.9}}}
     m = experiments.seconds_to_match(res)
     assert m["per_joint"] == [20, 10] and m["all_joints"] == 20 and m["pooled"] == 20 and m["reference_seconds"] == 20
-    assert experiments.seconds_to_match(res, at=10)["per_joint"] == [None, 10]
+    assert experiments.seconds_to_match(res, at=10)["per_joint"] == [20, 10]
+    res["median"]["se_fd"]["10"] = [1.0, 5.0]
+    m = experiments.seconds_to_match(res, at=10)
+    assert m["per_joint"] == [None, 10] and m["all_joints"] is None
     with pytest.raises(ValueError):
         experiments.seconds_to_match(res, estimator="nn")
 
@@ -218,6 +231,8 @@ def test_profiles_and_bad_names(monkeypatch, tmp_path):
         dof_sweep.run(config=TINY, device="tpu", out=tmp_path)
     with pytest.raises(ValueError, match="experiment"):
         experiments.run("flying", out=tmp_path)
+    with pytest.raises(ValueError, match="knobs"):
+        dof_sweep.run(config=TINY.replace(inverse={"bogus_knob": 1}), out=tmp_path)
     with pytest.raises(ValueError, match="seeds?"):
         dof_sweep.run(config=TINY.replace(test_seed=TINY.train_seed), out=tmp_path)
     assert not list(tmp_path.iterdir()), "a rejected configuration must not write anything"

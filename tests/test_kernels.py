@@ -158,7 +158,7 @@ def test_gip_bad_input():
 def test_se_kernel_matches_closed_form_and_separates():
     rng = np.random.default_rng(11)
     k = se_kernel(6, target_std=2.0)
-    assert float(k.outputscale) == pytest.approx(4.0)
+    assert float(k.outputscale.detach()) == pytest.approx(4.0)
     with torch.no_grad():
         k.base_kernel.lengthscale = torch.as_tensor(rng.uniform(0.5, 2.0, size=(1, 6)))
     X, Y = (torch.as_tensor(rng.normal(size=(s, 6))) for s in (8, 5))

@@ -12,7 +12,7 @@ from i2f_tutorial import data, robots
 from i2f_tutorial._training import _cholesky_with_jitter
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
-FAST = dict(progress=False)
+FAST = dict(progress=False, lbfgs_iterations=0)
 
 
 def rmse(a, b):
@@ -35,13 +35,13 @@ def test_set(robot):
 
 
 @pytest.fixture(scope="module")
-def gip(robot, train):
-    return InverseDynamicsGP(robot, "gip", n_subset=500, iterations=100, **FAST).fit(train)
+def gip(robot, train):  # the default recipe (Adam, then L-BFGS) on all 500 samples
+    return InverseDynamicsGP(robot, "gip", n_subset=500, iterations=100, progress=False).fit(train)
 
 
 @pytest.fixture(scope="module")
 def se(robot, train):
-    return InverseDynamicsGP(robot, "se", n_subset=500, iterations=100, **FAST).fit(train)
+    return InverseDynamicsGP(robot, "se", n_subset=500, iterations=100, progress=False).fit(train)
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,7 @@ def test_gip_recovers_inverse_dynamics_and_beats_se(gip, se, test_set):
     assert e_gip < 1e-3, e_gip
     assert 10 * e_gip < e_se, (e_gip, e_se)
     for model in (gip, se):
-        assert len(model.loss_history) == 2 and all(len(h) == 100 for h in model.loss_history)
+        assert len(model.loss_history) == 2 and all(len(h) > 100 for h in model.loss_history)
         assert all(np.isfinite(h).all() and h[-1] < h[0] for h in model.loss_history)
         assert model.jitter_ == [0.0, 0.0]
         assert set(model.timings_) == {"hyperparameters", "posterior"}

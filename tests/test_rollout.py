@@ -78,10 +78,10 @@ def test_inverse_model_goes_through_inverse2forward(panda3, clean):
 def test_learned_models_dispatch(panda3, clean):
     from i2f_tutorial import models
 
-    fd = models.ForwardDynamicsGP(panda3, n_subset=40, iterations=1, progress=False).fit(clean.subset(slice(0, 60)))
+    fd = models.ForwardDynamicsGP(panda3, n_subset=40, iterations=1, lbfgs_iterations=0, progress=False).fit(clean.subset(slice(0, 60)))
     acc = rollout.as_accel(fd)
     np.testing.assert_allclose(acc(clean.q[:5], clean.qd[:5], clean.tau[:5]), fd.predict(clean.q[:5], clean.qd[:5], clean.tau[:5]))
-    inv = models.InverseDynamicsGP(panda3, "gip", n_subset=40, iterations=1, progress=False).fit(clean.subset(slice(0, 60)))
+    inv = models.InverseDynamicsGP(panda3, "gip", n_subset=40, iterations=1, lbfgs_iterations=0, progress=False).fit(clean.subset(slice(0, 60)))
     from i2f_tutorial import inverse2forward
 
     np.testing.assert_allclose(rollout.as_accel(inv)(clean.q[:5], clean.qd[:5], clean.tau[:5]),

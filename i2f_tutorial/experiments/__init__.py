@@ -22,7 +22,7 @@ from __future__ import annotations
 from .cache import cache_root
 from .data_efficiency import PAPER_SECONDS_TO_MATCH, seconds_to_match
 from .data_efficiency import run as run_data_efficiency
-from .dof_sweep import PAPER_TABLE1, rmse_table
+from .dof_sweep import PAPER_TABLE1, datasets, rmse_table
 from .dof_sweep import run as run_dof_sweep
 from .estimators import ESTIMATORS, LABELS
 from .plots import ESTIMATOR_COLORS, plot_data_efficiency, plot_error_distributions, plot_rollouts
@@ -37,6 +37,7 @@ __all__ = [
     "PAPER_TABLE1",
     "PAPER_SECONDS_TO_MATCH",
     "rmse_table",
+    "datasets",
     "seconds_to_match",
     "ESTIMATORS",
     "LABELS",

@@ -26,6 +26,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--device", choices=DEVICES, default="cpu", help="torch device of the GP models")
         sp.add_argument("--force", action="store_true", help="recompute even what is cached")
         sp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+        sp.add_argument("--quiet-models", action="store_true", help="only the bar over the settings, no per-joint bars")
         sp.add_argument("--no-figures", action="store_true", help="do not write figures/*.png")
 
     d = sub.add_parser("dof-sweep", help="PANDA, accuracy vs DoF (paper figure 2, table 1)",
@@ -69,7 +70,8 @@ def main(argv=None) -> int:
     from . import run_data_efficiency, run_dof_sweep
 
     kw = dict(profile=args.profile, out=args.out, device=args.device, force=args.force,
-              progress=not args.no_progress, figures=not args.no_figures)
+              progress=False if args.no_progress else (True if args.quiet_models else "all"),
+              figures=not args.no_figures)
     try:
         if args.experiment == "dof-sweep":
             run = run_dof_sweep(dofs=args.dof, **kw)

@@ -15,6 +15,8 @@ least squares and counts the samples (``singular``, ``not_pd`` below); nothing i
       "median":   {"<est>": {"<s>": [median of |q̈̂_i − q̈_i| over the test set, one per joint i] (rad/s²)}},
       "p90":      {"<est>": {"<s>": [90th percentiles per joint]}},
       "median_all": {"<est>": {"<s>": median pooled over joints}},
+      "median_clean": {"<est>": {"<s>": [per joint]}}: medians with the noise-free test torques as input
+                  (if config.clean_torques): model error without the torque noise,
       "singular": {"se" | "gip": {"<s>": test samples with a numerically singular B̂ (least-squares solve)}},
       "not_pd":   {"se" | "gip": {"<s>": test samples whose B̂ is not positive definite}},
       "rmse":     {"se" | "gip": {"<s>": [torque RMSE per joint, N·m, vs the noise-free test torques]}},
@@ -83,8 +85,10 @@ def _prepare(cfg):
 def _compute(cfg, seconds, ctx, device, progress, model_dir):
     robot, test = ctx["robot"], ctx["test"]
     train = ctx["train"].first_seconds(seconds)
-    fitted, fit_s = fit_estimators(robot, train, cfg, device=device, progress=progress)
-    numbers, errors = score_estimators(fitted, test)
+    fitted, fit_s = fit_estimators(robot, train, cfg, device=device, progress=progress["models"],
+                                   on_start=lambda name: progress["status"](f"fitting {name}"))
+    progress["status"]("scoring")
+    numbers, errors = score_estimators(fitted, test, clean_torques=cfg.clean_torques)
     if model_dir is not None:
         for name, m in fitted.items():
             save_model(m, model_dir / f"{name}.pt")
@@ -134,7 +138,7 @@ def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se
 
 def _assemble(cfg, per: dict) -> dict:
     res = {"median": {e: {} for e in ESTIMATORS}, "p90": {e: {} for e in ESTIMATORS},
-           "median_all": {e: {} for e in ESTIMATORS}, "singular": {"se": {}, "gip": {}},
+           "median_all": {e: {} for e in ESTIMATORS}, "median_clean": {e: {} for e in ESTIMATORS}, "singular": {"se": {}, "gip": {}},
            "not_pd": {"se": {}, "gip": {}}, "rmse": {"se": {}, "gip": {}}, "timing": {}}
     for s in cfg.settings:
         p = per[s]
@@ -144,6 +148,8 @@ def _assemble(cfg, per: dict) -> dict:
             res["median"][name][key] = e["median_per_joint"]
             res["p90"][name][key] = e["p90_per_joint"]
             res["median_all"][name][key] = e["median"]
+            if "clean" in e:
+                res["median_clean"][name][key] = e["clean"]["median_per_joint"]
             if name in ("se", "gip"):
                 res["singular"][name][key] = e["singular"]
                 res["not_pd"][name][key] = e["not_pd"]
@@ -191,7 +197,8 @@ def run(profile=None, *, seconds=None, config=None, out=None, device="cpu", prog
         seconds: seconds of training data to sweep (default: the profile's, 10, 20, ..., 100 for ``paper``).
         config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
         out: result folder (default: a folder of the cache keyed by the configuration).
-        device: ``"cpu"`` or ``"cuda"``. progress: tqdm bars. force: recompute everything.
+        device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
+            (plus the models' per-joint bars). force: recompute everything.
         figures: write ``figures/data_efficiency.png``.
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the

@@ -17,6 +17,8 @@ PANDA with its first k joints active; the three estimators SE_FD, SE and GIP
                                       "not_pd", "singular": test samples whose B̂ is not positive definite /
                                                 numerically singular (None for se_fd: it has no B̂),
                                       "max_asymmetry"}}},
+      "acc_error_clean": {"<est>": {"<k>": {"median", "p90", ...}}}: the same with the noise-free test
+                     torques as input (if config.clean_torques), separating model error from torque noise,
       "noise_floor": {"<k>": {"median", "p90", ...}}: the same statistics for the exact model fed with the
                      measured torques (the error the torque noise alone causes),
       "timing": {"<k>": {"wall_s", "<est>": {"fit_s", "predict_s"}}},
@@ -35,7 +37,7 @@ from .estimators import ESTIMATORS, fit_estimators, noise_floor_errors, score_es
 from .profiles import ExperimentConfig
 from .runner import ExperimentRun, ExperimentSpec, run_experiment, save_model
 
-__all__ = ["PAPER_TABLE1", "run", "SPEC", "rmse_table"]
+__all__ = ["PAPER_TABLE1", "run", "SPEC", "rmse_table", "datasets"]
 
 #: Table 1 of Dalla Libera et al., "Forward Dynamics Estimation from Data-Driven Inverse Dynamics
 #: Learning", IFAC 2023: inverse-dynamics RMSE (N·m) of the SE and GIP models per DoF of the PANDA.
@@ -72,7 +74,16 @@ def _validate_data(cfg: ExperimentConfig) -> None:
 
 
 def datasets(cfg: ExperimentConfig, robot):
-    """The training and test :class:`~i2f_tutorial.data.Dataset` of ``robot`` under ``cfg``."""
+    """The training and test data sets of an experiment (as the runner builds them).
+
+    Args:
+        cfg: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` (e.g. ``run.config``).
+        robot: the robot (e.g. ``robots.load("panda", dof=3)``).
+    Returns:
+        ``(train, test)`` :class:`~i2f_tutorial.data.Dataset` objects: ``cfg.train_duration`` and
+        ``cfg.test_duration`` seconds from the seeds ``cfg.train_seed`` and ``cfg.test_seed``
+        (the test set thinned by ``cfg.test_stride``).
+    """
     kw = dict(rate=cfg.rate, cutoff=cfg.cutoff, noise_std=cfg.noise_std, amplitude=cfg.amplitude)
     train = data.simulate(robot, cfg.train_duration, seed=cfg.train_seed, **kw)
     test = data.simulate(robot, cfg.test_duration, seed=cfg.test_seed, **kw)
@@ -94,8 +105,10 @@ def _robot(cfg, dof):
 def _compute(cfg, dof, context, device, progress, model_dir):
     robot = _robot(cfg, dof)
     train, test = datasets(cfg, robot)
-    fitted, fit_s = fit_estimators(robot, train, cfg, device=device, progress=progress)
-    numbers, errors = score_estimators(fitted, test)
+    fitted, fit_s = fit_estimators(robot, train, cfg, device=device, progress=progress["models"],
+                                   on_start=lambda name: progress["status"](f"fitting {name}"))
+    progress["status"]("scoring")
+    numbers, errors = score_estimators(fitted, test, clean_torques=cfg.clean_torques)
     if model_dir is not None:
         for name, m in fitted.items():
             save_model(m, model_dir / f"{name}.pt")
@@ -112,7 +125,8 @@ def _compute(cfg, dof, context, device, progress, model_dir):
 def _assemble(cfg, per: dict) -> dict:
     res = {"rmse": {"se": {}, "gip": {}}, "rmse_measured": {"se": {}, "gip": {}}, "rmse_per_joint": {"se": {}, "gip": {}},
            "paper_rmse": {k: {str(d): v for d, v in t.items()} for k, t in PAPER_TABLE1.items()},
-           "acc_error": {e: {} for e in ESTIMATORS}, "noise_floor": {}, "timing": {}}
+           "acc_error": {e: {} for e in ESTIMATORS}, "acc_error_clean": {e: {} for e in ESTIMATORS},
+           "noise_floor": {}, "timing": {}}
     for dof in cfg.settings:
         p = per[dof]
         key = str(dof)
@@ -127,6 +141,8 @@ def _assemble(cfg, per: dict) -> dict:
                 e = est[name]
                 res["acc_error"][name][key] = {k: e[k] for k in ("median", "p90", "not_pd", "singular", "max_asymmetry",
                                                                  "median_per_joint", "p90_per_joint")}
+                if "clean" in e:
+                    res["acc_error_clean"][name][key] = e["clean"]
         res["noise_floor"][key] = p["noise_floor"]
         res["timing"][key] = {"wall_s": p["wall_s"], **{n: {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
                                                         for n in est}}
@@ -167,7 +183,8 @@ def run(profile=None, *, dofs=None, config=None, out=None, device="cpu", progres
         dofs: DoFs to run (default: the profile's, ``(2, 3, 4, 5)`` for ``paper``).
         config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
         out: result folder (default: a folder of the cache keyed by the configuration).
-        device: ``"cpu"`` or ``"cuda"``. progress: tqdm bars. force: recompute everything.
+        device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
+            (plus the models' per-joint bars). force: recompute everything.
         figures: write ``figures/error_distribution.png``.
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; ``run.results`` follows the

@@ -14,11 +14,13 @@ against the measured ones).
 """
 from __future__ import annotations
 
+import functools
+import json
 import time
 
 import numpy as np
 
-__all__ = ["ESTIMATORS", "LABELS", "INVERSE_KERNELS", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
+__all__ = ["ESTIMATORS", "LABELS", "INVERSE_KERNELS", "effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
 
 #: Estimator names in the order the figures show them.
 ESTIMATORS = ("se_fd", "se", "gip")
@@ -26,6 +28,40 @@ ESTIMATORS = ("se_fd", "se", "gip")
 LABELS = {"se_fd": "SE$_{FD}$", "se": "SE (I2F)", "gip": "GIP (I2F)"}
 #: Inverse-dynamics kernel behind each Inverse2Forward estimator.
 INVERSE_KERNELS = {"se": "se", "gip": "gip"}
+
+
+@functools.lru_cache(maxsize=16)
+def _effective(robot_name: str, inverse: str, forward: str) -> str:
+    from .. import models, robots
+
+    robot = robots.load(robot_name, dof=2) if robot_name == "panda" else robots.load(robot_name)
+    out = {}
+    for key, cls, kernel, kw in (("inverse", models.InverseDynamicsGP, "gip", inverse),
+                                 ("forward", models.ForwardDynamicsGP, "se", forward)):
+        conf = dict(cls(robot, kernel, progress=False, **json.loads(kw)).config)
+        conf.pop("kernel", None)
+        out[key] = conf
+    return json.dumps(out, sort_keys=True)
+
+
+def effective_knobs(cfg) -> dict:
+    """Every training knob the models will use: the profile's plus the models' defaults.
+
+    The cache key includes these, so a change of a model default is a cache miss too.
+
+    Args:
+        cfg: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig`.
+    Returns:
+        ``{"inverse": {...}, "forward": {...}}`` as in the models' ``config`` attribute.
+    Raises:
+        ValueError: a knob the models do not accept.
+    """
+    try:
+        return json.loads(_effective(cfg.robot, json.dumps(cfg.inverse, sort_keys=True),
+                                     json.dumps(cfg.forward, sort_keys=True)))
+    except TypeError as err:
+        raise ValueError(f"bad GP training knobs in the configuration ({err}); inverse={cfg.inverse}, "
+                         f"forward={cfg.forward}") from err
 
 
 def fit_estimators(robot, train, cfg, *, device: str = "cpu", progress: bool = True, names=ESTIMATORS, on_start=None):
@@ -87,18 +123,33 @@ def noise_floor_errors(robot, test) -> np.ndarray:
     return np.abs(robot.forward_dynamics(test.q, test.qd, test.tau) - test.qdd)
 
 
-def score_estimators(fitted: dict, test, *, repair: bool = False) -> tuple[dict, dict]:
+class _Components:
+    """Precomputed (ĝ, B̂, n̂) offered to Inverse2Forward through its ``components`` fast path."""
+
+    def __init__(self, g, B, nh):
+        self.g, self.B, self.nh = g, B, nh
+
+    def components(self, q, qd):
+        if q.shape != self.g.shape:
+            raise ValueError(f"precomputed components are for inputs of shape {self.g.shape}, got {q.shape}")
+        return self.g, self.B, self.nh
+
+
+def score_estimators(fitted: dict, test, *, repair: bool = False, clean_torques: bool = True) -> tuple[dict, dict]:
     """Acceleration errors, torque RMSEs and the Inverse2Forward solve report on ``test``.
 
     Args:
         fitted: name -> fitted model (from :func:`fit_estimators`).
         test: the test :class:`~i2f_tutorial.data.Dataset`.
         repair: passed to :func:`~i2f_tutorial.inverse2forward.forward_dynamics`.
+        clean_torques: also score the estimators fed with the noise-free test torques (``clean``
+            entry); cheap for Inverse2Forward (the components are reused), one more prediction for SE_FD.
     Returns:
         ``(numbers, errors)``: ``numbers[name]`` holds the :func:`error_stats` plus ``not_pd``,
         ``singular``, ``max_asymmetry`` (None for ``se_fd``, which has no B̂), ``rmse``,
-        ``rmse_per_joint``, ``rmse_measured`` (inverse models only, N·m) and ``predict_s``;
-        ``errors[name]`` is the ``(T, n)`` array of error modules.
+        ``rmse_per_joint``, ``rmse_measured`` (inverse models only, N·m), ``clean`` (the
+        :func:`error_stats` with noise-free torques) and ``predict_s``; ``errors[name]`` is the
+        ``(T, n)`` array of error modules with the measured torques.
     """
     from .. import inverse2forward
 
@@ -106,11 +157,17 @@ def score_estimators(fitted: dict, test, *, repair: bool = False) -> tuple[dict,
     for name, model in fitted.items():
         t0 = time.perf_counter()
         entry: dict = {"not_pd": None, "singular": None, "max_asymmetry": None}
+        qdd_clean = None
         if name == "se_fd":
             qdd_hat = model.predict(test.q, test.qd, test.tau)
+            if clean_torques:
+                qdd_clean = model.predict(test.q, test.qd, test.tau_true)
         else:
-            qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
+            cached = _Components(*inverse2forward.components(model, test.q, test.qd))
+            qdd_hat, rep = inverse2forward.forward_dynamics(cached, test.q, test.qd, test.tau, repair=repair,
                                                              return_report=True)
+            if clean_torques:
+                qdd_clean = inverse2forward.forward_dynamics(cached, test.q, test.qd, test.tau_true, repair=repair)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
             tau_hat = model.predict(test.q, test.qd, test.qdd)
             d = tau_hat - test.tau_true
@@ -121,6 +178,8 @@ def score_estimators(fitted: dict, test, *, repair: bool = False) -> tuple[dict,
             )
         err = np.abs(np.asarray(qdd_hat) - test.qdd)
         entry.update(error_stats(err))
+        if qdd_clean is not None:
+            entry["clean"] = error_stats(np.abs(np.asarray(qdd_clean) - test.qdd))
         entry["predict_s"] = time.perf_counter() - t0
         numbers[name], errors[name] = entry, err
     return numbers, errors

@@ -93,18 +93,27 @@ def _patch(color, label):
     return Patch(facecolor=color, alpha=0.7, label=label)
 
 
-def plot_data_efficiency(results: dict, *, estimators=ESTIMATORS, fig=None, floor: bool = True):
+def plot_data_efficiency(results: dict, *, estimators=ESTIMATORS, fig=None, floor: bool = True,
+                         torques: str = "measured"):
     """The paper's figure 1: median ``|q̈̂_i − q̈_i|`` per joint vs the seconds of training data.
 
     Args:
         results: ``run.results`` of the data-efficiency experiment.
         estimators: estimator names to draw.
         fig: matplotlib figure to draw into (default: a new one).
-        floor: draw the noise floor (the exact model's median error with the measured torques).
+        floor: draw the noise floor (the exact model's median error with the measured torques;
+            only with ``torques="measured"``).
+        torques: ``"measured"`` (the estimators fed with the measured test torques, as the paper)
+            or ``"clean"`` (fed with the noise-free ones: ``results["median_clean"]``).
     Returns:
         The matplotlib ``Figure`` (one panel per joint, log y axis).
     """
-    med = results["median"]
+    if torques not in ("measured", "clean"):
+        raise ValueError(f"torques must be 'measured' or 'clean', got {torques!r}")
+    med = results["median"] if torques == "measured" else results.get("median_clean")
+    if not med or not med.get(estimators[0]):
+        raise ValueError(f"results hold no medians for torques={torques!r} (run with config.clean_torques=True)")
+    floor = floor and torques == "measured"
     secs = sorted(med[estimators[0]], key=float)
     x = np.array([float(s) for s in secs])
     n = len(med[estimators[0]][secs[0]])

@@ -34,6 +34,8 @@ class ExperimentConfig:
         test_stride: evaluate on every ``test_stride``-th test sample (1: all, as the paper).
         inverse: keyword arguments of ``models.InverseDynamicsGP`` (training knobs).
         forward: keyword arguments of ``models.ForwardDynamicsGP`` (training knobs).
+        clean_torques: also score every estimator fed with the noise-free test torques (the
+            main scores use the measured ones), to separate model error from torque noise.
         rollout_seconds: horizon of the open-loop rollouts shown in the chapters, s.
     """
 
@@ -50,6 +52,7 @@ class ExperimentConfig:
     test_stride: int = 1
     inverse: dict = field(default_factory=dict)
     forward: dict = field(default_factory=dict)
+    clean_torques: bool = True
     rollout_seconds: float = 3.0
 
     def replace(self, **changes) -> "ExperimentConfig":
@@ -82,36 +85,38 @@ class Profile:
         return getattr(self, key)
 
 
-# Training knobs of the GP models. Hyperparameters are fitted by maximizing the marginal
-# likelihood on a random subset of the training data (the full N = 10,000 autograd
-# Cholesky would take hours on 2 cores); the posterior then uses every training sample.
-_PAPER_INVERSE = dict(n_subset=600, iterations=150, lr=0.1)
-_PAPER_FORWARD = dict(n_subset=600, iterations=150, lr=0.1)
-_SMOKE_INVERSE = dict(n_subset=150, iterations=15, lr=0.1)
-_SMOKE_FORWARD = dict(n_subset=150, iterations=15, lr=0.1)
+# Training knobs of the GP models (every knob is set here; the models' remaining defaults enter
+# the cache key through experiments.estimators.effective_knobs). Hyperparameters maximize the
+# marginal likelihood on a random subset of the training data (Adam, then L-BFGS): the full
+# N = 10,000 autograd Cholesky would take hours on 2 cores. The posterior uses every sample.
+# Budget (2 cores): the DoF sweep fits 3 x 14 joint GPs at N = 10,000, the data-efficiency
+# experiment 3 x 6 x 10 joint GPs at N = 1,000..10,000, so the latter gets a smaller subset.
+_PAPER_DOF = dict(n_subset=1000, iterations=100, lr=0.1, lbfgs_iterations=50, seed=0)
+_PAPER_EFF = dict(n_subset=600, iterations=100, lr=0.1, lbfgs_iterations=30, seed=0)
+_SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0)
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         "paper",
         dof_sweep=ExperimentConfig(
             robot="panda", settings=(2, 3, 4, 5), train_duration=100.0, test_duration=100.0,
-            inverse=_PAPER_INVERSE, forward=_PAPER_FORWARD, rollout_seconds=3.0,
+            inverse=_PAPER_DOF, forward=_PAPER_DOF, rollout_seconds=3.0,
         ),
         data_efficiency=ExperimentConfig(
             robot="ur10", settings=tuple(range(10, 101, 10)), train_duration=100.0, test_duration=100.0,
-            inverse=_PAPER_INVERSE, forward=_PAPER_FORWARD, rollout_seconds=3.0,
+            inverse=_PAPER_EFF, forward=_PAPER_EFF, rollout_seconds=3.0,
         ),
         description="the paper's sizes (section 4): 100 s at 100 Hz per data set",
     ),
     "smoke": Profile(
         "smoke",
         dof_sweep=ExperimentConfig(
-            robot="panda", settings=(2, 3), train_duration=4.0, test_duration=3.0,
-            inverse=_SMOKE_INVERSE, forward=_SMOKE_FORWARD, rollout_seconds=1.0,
+            robot="panda", settings=(2, 3), train_duration=3.0, test_duration=2.0,
+            inverse=_SMOKE, forward=_SMOKE, rollout_seconds=1.0,
         ),
         data_efficiency=ExperimentConfig(
-            robot="ur10", settings=(2, 4), train_duration=4.0, test_duration=3.0,
-            inverse=_SMOKE_INVERSE, forward=_SMOKE_FORWARD, rollout_seconds=1.0,
+            robot="ur10", settings=(2, 3), train_duration=3.0, test_duration=2.0,
+            inverse=_SMOKE, forward=_SMOKE, rollout_seconds=1.0,
         ),
         description="toy sizes for CI (a few seconds of data per setting)",
     ),

@@ -97,7 +97,8 @@ class ExperimentSpec:
         validate: raises ValueError on a bad configuration.
         robot: (cfg, setting) -> Robot.
         prepare: cfg -> shared context for compute (called once, only if something is computed).
-        compute: (cfg, setting, context, device, progress, model_dir) -> (numbers, arrays).
+        compute: (cfg, setting, context, device, progress, model_dir) -> (numbers, arrays); ``progress``
+            is a dict: ``models`` (show the models' bars), ``status`` (callback taking a stage name).
         assemble: (cfg, {setting: numbers}) -> results dict.
         plot: (results, errors) -> {name: matplotlib Figure}.
         model_settings: cfg -> settings whose fitted models are saved.
@@ -118,11 +119,12 @@ class ExperimentSpec:
     def base_config(self, cfg: ExperimentConfig, device: str) -> dict:
         """The configuration every setting shares, with the library version: the cache key."""
         from .. import __version__
+        from .estimators import effective_knobs
 
         d = cfg.as_dict()
         d.pop("settings")
         d.pop("rollout_seconds")  # only the chapters use it
-        return {"experiment": self.name, "version": __version__, "device": device, **d}
+        return {"experiment": self.name, "version": __version__, "device": device, **d, "knobs": effective_knobs(cfg)}
 
 
 def _label_value(setting) -> str:
@@ -170,13 +172,17 @@ def run_experiment(
         config: override the whole :class:`ExperimentConfig` (the profile then only names it).
         out: result folder (default: ``<cache root>/<experiment>/<profile>-<key>``).
         device: ``"cpu"`` or ``"cuda"`` (torch device of the GP models).
-        progress: tqdm bars. force: recompute even what is cached.
+        progress: False (silent), True (one tqdm bar over the settings; its label says which
+            setting and estimator is being fitted) or ``"all"`` (plus the models' per-joint bars).
+        force: recompute even what is cached.
         figures: also write the PNG figures.
     Returns:
         An :class:`ExperimentRun`.
     """
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
+    if progress not in (False, True, "all"):
+        raise ValueError(f"progress must be False, True or 'all', got {progress!r}")
     prof, cfg = _resolve(profile, config)
     if device not in DEVICES:
         raise ValueError(f"device must be one of {DEVICES}, got {device!r}")
@@ -220,7 +226,10 @@ def run_experiment(
                 context = spec.prepare(cfg)
             mdir = _model_dir(folder, spec, store, s) if s in save_models else None
             t0 = time.perf_counter()
-            numbers, arr = spec.compute(cfg, s, context, device, progress, mdir)
+            def status(stage, label=label):
+                bar.set_postfix_str(f"{label}: {stage}")
+
+            numbers, arr = spec.compute(cfg, s, context, device, {"models": progress == "all", "status": status}, mdir)
             numbers["wall_s"] = time.perf_counter() - t0
             store.save(label, s, numbers, arr)
             per[s] = numbers
@@ -230,7 +239,8 @@ def run_experiment(
     bar.close()
     results = spec.assemble(cfg, per)
     results.update(
-        experiment=spec.name, profile=prof.name, key=run_key, config={**cfg.as_dict(), "device": device},
+        experiment=spec.name, profile=prof.name, key=run_key,
+        config={**cfg.as_dict(), "device": device, "knobs": base["knobs"]},
         version=base["version"],
         wall_s_this_call=time.perf_counter() - t_start,
         wall_s_total=float(sum(per[s]["wall_s"] for s in cfg.settings)),
