@@ -21,11 +21,11 @@ $(STAMP): environment.lock pyproject.toml
 	touch $@
 
 book: $(STAMP)
-	$(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going
+	OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going
 	@echo "Book written to _build/html/index.html"
 
 test: $(STAMP)
-	I2F_SMOKE=1 MPLBACKEND=Agg $(PY) -m pytest -n $(JOBS) --nbmake --nbmake-timeout=900 tests notebooks
+	I2F_SMOKE=1 MPLBACKEND=Agg OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest -n $(JOBS) --nbmake --nbmake-timeout=900 tests notebooks
 
 # Refresh environment.lock from pyproject.toml (needs pip-tools in the venv).
 lock:

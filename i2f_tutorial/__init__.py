@@ -19,6 +19,12 @@ Submodules load on first use, so ``import i2f_tutorial`` stays light.
 from __future__ import annotations
 
 import importlib
+import os
+
+# Torch's OpenMP threads spin-wait by default; on a shared 2-core machine that made one GIP
+# fit 50x slower. Passive waiting costs nothing when the machine is idle. It only takes
+# effect if set before torch loads (the submodules below import it lazily).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
 __all__ = ["robots", "data", "kernels", "models", "inverse2forward", "experiments", "viz", "runmode", "__version__"]

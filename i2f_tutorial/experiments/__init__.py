@@ -24,7 +24,7 @@ from .data_efficiency import PAPER_SECONDS_TO_MATCH, seconds_to_match
 from .data_efficiency import run as run_data_efficiency
 from .dof_sweep import PAPER_TABLE1, datasets, rmse_table
 from .dof_sweep import run as run_dof_sweep
-from .estimators import ESTIMATORS, LABELS
+from .estimators import ESTIMATORS, LABELS, TEXT_LABELS
 from .plots import ESTIMATOR_COLORS, plot_data_efficiency, plot_error_distributions, plot_rollouts
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .runner import ExperimentRun
@@ -41,6 +41,7 @@ __all__ = [
     "seconds_to_match",
     "ESTIMATORS",
     "LABELS",
+    "TEXT_LABELS",
     "ESTIMATOR_COLORS",
     "plot_error_distributions",
     "plot_data_efficiency",

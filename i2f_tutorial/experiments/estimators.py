@@ -20,12 +20,14 @@ import time
 
 import numpy as np
 
-__all__ = ["ESTIMATORS", "LABELS", "INVERSE_KERNELS", "effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
+__all__ = ["ESTIMATORS", "LABELS", "TEXT_LABELS", "INVERSE_KERNELS", "effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
 
 #: Estimator names in the order the figures show them.
 ESTIMATORS = ("se_fd", "se", "gip")
 #: Display labels (the paper's names).
 LABELS = {"se_fd": "SE$_{FD}$", "se": "SE (I2F)", "gip": "GIP (I2F)"}
+#: Plain-text labels (for printed output).
+TEXT_LABELS = {"se_fd": "SE_FD", "se": "SE (I2F)", "gip": "GIP (I2F)"}
 #: Inverse-dynamics kernel behind each Inverse2Forward estimator.
 INVERSE_KERNELS = {"se": "se", "gip": "gip"}
 
