@@ -9,7 +9,7 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
 - :mod:`i2f_tutorial.data`: filtered-noise reference trajectories and data sets.
 - :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.models`: GP inverse-dynamics models
   (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD (section 2.2-2.3).
-- :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 6-8) for any inverse model.
+- :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 7-9) for any inverse model.
 - :mod:`i2f_tutorial.experiments`: the paper's two experiments, cached.
 - :mod:`i2f_tutorial.viz`: meshcat animations for a static book, plots.
 - :mod:`i2f_tutorial.runmode`: the smoke switch.

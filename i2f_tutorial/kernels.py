@@ -75,8 +75,8 @@ def se_factor_matmul(kernel: gpytorch.kernels.ScaleKernel, x1: torch.Tensor, x2:
 
     Args:
         kernel: a kernel built by :func:`se_kernel`.
-        x1: (T, |dims|) query rows, restricted to the input columns ``dims``.
-        x2: (N, |dims|) training rows, restricted to the same columns.
+        x1: ``(T, len(dims))`` query rows, restricted to the input columns ``dims``.
+        x2: ``(N, len(dims))`` training rows, restricted to the same columns.
         dims: the slice of input columns (selects the lengthscales).
         m: (N, k) matrix.
 

@@ -71,14 +71,16 @@ def as_accel(model, **i2f_kwargs) -> Callable[[np.ndarray, np.ndarray, np.ndarra
 
     Args:
         model: one of
+
             * a :class:`~i2f_tutorial.robots.Robot`: its ``forward_dynamics`` (Pinocchio's ABA, eq. 3);
             * a forward-dynamics model with ``predict(q, qd, tau)`` (e.g.
               :class:`~i2f_tutorial.models.ForwardDynamicsGP`, the SE_FD baseline);
             * an inverse-dynamics model with ``predict(q, qd, qdd)`` (e.g.
               :class:`~i2f_tutorial.models.InverseDynamicsGP`) or any callable
               ``f(q, qd, qdd) -> tau`` marked by ``kind="inverse"``: wrapped by
-              :func:`~i2f_tutorial.inverse2forward.forward_dynamics` (Algorithm 1, eqs. 6-8);
+              :func:`~i2f_tutorial.inverse2forward.forward_dynamics` (Algorithm 1, eqs. 7-9);
             * any other callable ``(q, qd, tau) -> qdd``, used as is.
+
         **i2f_kwargs: for inverse models, keyword arguments of
             :func:`~i2f_tutorial.inverse2forward.forward_dynamics` (e.g. ``repair=True``), plus
             ``kind="inverse"`` or ``kind="forward"`` to say what a plain callable is.
@@ -222,7 +224,7 @@ def simulate_models(models: Mapping[str, object], q0, qd0, tau, rate: float, **k
     Args:
         models: ``label -> model`` (anything :func:`as_accel` accepts), e.g. ``{"true": robot,
             "GIP (I2F)": gip_model, "SE_FD": fd_model}``.
-        q0, qd0, tau, rate, **kwargs: as in :func:`integrate`.
+        q0, qd0, tau, rate, kwargs: as in :func:`integrate`.
     Returns:
         ``label -> Rollout`` in the order of ``models``.
     """
