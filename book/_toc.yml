@@ -5,6 +5,10 @@ parts:
   - caption: Chapters
     chapters:
       - file: notebooks/01_rigid_body_dynamics
+      - file: notebooks/02_gp_inverse_dynamics
+      - file: notebooks/03_inverse_to_forward
+      - file: notebooks/04_dof_sweep
+      - file: notebooks/05_data_efficiency
   - caption: Reference
     chapters:
       - file: book/api

@@ -10,6 +10,7 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
 - :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.models`: GP inverse-dynamics models
   (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD (section 2.2-2.3).
 - :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 7-9) for any inverse model.
+- :mod:`i2f_tutorial.rollout`: fixed-step integration of true and learned forward dynamics.
 - :mod:`i2f_tutorial.experiments`: the paper's two experiments, cached.
 - :mod:`i2f_tutorial.viz`: meshcat animations for a static book, plots.
 - :mod:`i2f_tutorial.runmode`: the smoke switch.
@@ -27,7 +28,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
-__all__ = ["robots", "data", "kernels", "models", "inverse2forward", "experiments", "viz", "runmode", "__version__"]
+__all__ = ["robots", "data", "kernels", "models", "inverse2forward", "rollout", "experiments", "viz", "runmode", "__version__"]
 
 
 def __getattr__(name):

@@ -92,7 +92,7 @@ class Profile:
 # Budget (2 cores): the DoF sweep fits 3 x 14 joint GPs at N = 10,000, the data-efficiency
 # experiment 3 x 6 x 10 joint GPs at N = 1,000..10,000, so the latter gets a smaller subset.
 _PAPER_DOF = dict(n_subset=1000, iterations=100, lr=0.1, lbfgs_iterations=50, seed=0)
-_PAPER_EFF = dict(n_subset=600, iterations=100, lr=0.1, lbfgs_iterations=30, seed=0)
+_PAPER_EFF = dict(n_subset=500, iterations=100, lr=0.1, lbfgs_iterations=20, seed=0)
 _SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0)
 
 PROFILES: dict[str, Profile] = {
