@@ -38,6 +38,7 @@ sphinx:
   config:
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
+    nb_render_markdown_format: myst   # tables in display(Markdown(...)) outputs
     bibtex_reference_style: author_year
     autodoc_member_order: bysource
     autodoc_typehints: none
