@@ -120,7 +120,8 @@ def repair_inertia(B, min_eig: float = 1e-6):
     return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-12, return_report: bool = False):
+def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-12, return_report: bool = False,
+                     components=None):
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
     Args:
@@ -131,13 +132,22 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-1
             default, as in the paper); see :func:`repair_inertia`.
         rcond: ``B̂`` with ``σ_min < rcond · σ_max`` counts as singular and is solved by least squares.
         return_report: also return a :class:`SolveReport`.
+        components: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
+            (e.g. to solve for several torque sequences); ``f`` is then not evaluated and may be None.
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_report``, ``(q̈, report)``.
     """
     q, _ = as_batch("q", q)
     n = q.shape[1]
     (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
-    _, B, nh = components(f, q, qd)
+    if components is None:
+        _, B, nh = _extract(f, q, qd)
+    else:
+        _, B, nh = (np.asarray(a, dtype=np.float64) for a in components)
+        T = len(q)
+        if B.shape != (T, n, n) or nh.shape != (T, n):
+            raise ValueError(f"components must have shapes (T, n), (T, n, n), (T, n) for T, n = {T}, {n}; "
+                             f"got B {B.shape}, n_hat {nh.shape}")
     rhs = tau - nh
     sym = 0.5 * (B + np.swapaxes(B, 1, 2))
     not_pd = int(np.sum(np.linalg.eigvalsh(sym)[:, 0] <= 0))
@@ -155,3 +165,6 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-1
         qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=None)[0]
     report = SolveReport(len(q), int(singular.sum()), not_pd, asym, repair)
     return (qdd, report) if return_report else qdd
+
+
+_extract = components  # forward_dynamics' ``components`` keyword shadows the function name

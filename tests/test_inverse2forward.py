@@ -107,3 +107,13 @@ def test_bad_inputs():
         i2f.forward_dynamics(r.inverse_dynamics, q, qd, tau[:, :2])
     with pytest.raises(TypeError, match="callable"):
         i2f.components(42, q, qd)
+
+
+def test_precomputed_components_give_the_same_solve():
+    r = robots.load("panda", dof=3)
+    q, qd, tau = _samples(r)
+    comps = i2f.components(r.inverse_dynamics, q, qd)
+    np.testing.assert_array_equal(
+        i2f.forward_dynamics(None, q, qd, tau, components=comps), i2f.forward_dynamics(r.inverse_dynamics, q, qd, tau))
+    with pytest.raises(ValueError, match="components must have shapes"):
+        i2f.forward_dynamics(None, q, qd, tau, components=(comps[0], comps[1][:5], comps[2]))

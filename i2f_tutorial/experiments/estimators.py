@@ -125,18 +125,6 @@ def noise_floor_errors(robot, test) -> np.ndarray:
     return np.abs(robot.forward_dynamics(test.q, test.qd, test.tau) - test.qdd)
 
 
-class _Components:
-    """Precomputed (ĝ, B̂, n̂) offered to Inverse2Forward through its ``components`` fast path."""
-
-    def __init__(self, g, B, nh):
-        self.g, self.B, self.nh = g, B, nh
-
-    def components(self, q, qd):
-        if q.shape != self.g.shape:
-            raise ValueError(f"precomputed components are for inputs of shape {self.g.shape}, got {q.shape}")
-        return self.g, self.B, self.nh
-
-
 def score_estimators(fitted: dict, test, *, repair: bool = False, clean_torques: bool = True) -> tuple[dict, dict]:
     """Acceleration errors, torque RMSEs and the Inverse2Forward solve report on ``test``.
 
@@ -165,11 +153,12 @@ def score_estimators(fitted: dict, test, *, repair: bool = False, clean_torques:
             if clean_torques:
                 qdd_clean = model.predict(test.q, test.qd, test.tau_true)
         else:
-            cached = _Components(*inverse2forward.components(model, test.q, test.qd))
-            qdd_hat, rep = inverse2forward.forward_dynamics(cached, test.q, test.qd, test.tau, repair=repair,
-                                                             return_report=True)
+            comps = inverse2forward.components(model, test.q, test.qd)
+            qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
+                                                             return_report=True, components=comps)
             if clean_torques:
-                qdd_clean = inverse2forward.forward_dynamics(cached, test.q, test.qd, test.tau_true, repair=repair)
+                qdd_clean = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau_true, repair=repair,
+                                                             components=comps)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
             tau_hat = model.predict(test.q, test.qd, test.qdd)
             d = tau_hat - test.tau_true
