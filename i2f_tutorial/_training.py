@@ -16,7 +16,7 @@ import torch
 from tqdm import tqdm
 
 from ._checks import as_batches, unbatch
-from .kernels import dense_matrix, kernel_matmul, se_kernel
+from .kernels import GIPKernel, dense_matrix, kernel_matmul, se_kernel
 
 #: Number of jitter escalations tried before a Cholesky failure is an error.
 MAX_JITTER_TRIES = 8
@@ -44,6 +44,7 @@ class JointGP(torch.nn.Module):
         self.alpha: torch.Tensor | None = None  # (N, 1)
         self.chol: torch.Tensor | None = None  # (N, N) lower factor, kept only when asked
         self.jitter = 0.0
+        self._weights: tuple | None = None  # (alpha it was built from, GIP weight-space W)
 
     def noise(self) -> torch.Tensor:
         """Noise variance sigma^2 (a differentiable scalar)."""
@@ -152,9 +153,35 @@ class JointGP(torch.nn.Module):
         self.x_train, self.alpha = x, alpha
         self.chol = L if keep_cholesky else None
 
+    @property
+    def uses_weight_space(self) -> bool:
+        """True for a GIP kernel whose feature dimension D is at most N: then the mean is a linear model."""
+        return isinstance(self.kernel, GIPKernel) and self.kernel.weight_space_dim <= self.x_train.shape[0]
+
+    @torch.no_grad()
+    def gip_products(self, q: torch.Tensor) -> torch.Tensor:
+        """``P(q*, Q) @ (alpha * h(X))``, (T, n + 1 + n^2), for a GIP kernel (eqs. 4 and 6).
+
+        The posterior mean is then ``sum_f h_f(x*) w_h,f R_f``, and Inverse2Forward's components are
+        read off R (eqs. 7-9). When D <= N the weight-space form ``U(q*) @ W`` is used, with
+        ``W = (M_1 (x) ... (x) M_n) U(Q)^T (alpha * h(X))`` built once and cached; otherwise the
+        tiled N-sum :meth:`GIPKernel.position_matmul`. Both are the same sum, reordered.
+        """
+        k, X = self.kernel, self.x_train
+        m = self.alpha * k.motion_features(X)
+        if not self.uses_weight_space:
+            return k.position_matmul(q, k.split(X)[0], m)
+        if self._weights is None or self._weights[0] is not self.alpha:
+            self._weights = (self.alpha, k.weight_space(k.split(X)[0], m))
+        return k.weight_space_matmul(q, self._weights[1])
+
     @torch.no_grad()
     def mean(self, xs: torch.Tensor) -> torch.Tensor:
         """Posterior mean ``K(x*, X) alpha`` (eq. 4), (T,) for xs (T, d)."""
+        if self.uses_weight_space:
+            k = self.kernel
+            R = self.gip_products(k.split(xs)[0])
+            return (R * k.motion_features(xs) * k.motion_weights()).sum(-1)
         return kernel_matmul(self.kernel, xs, self.x_train, self.alpha)[:, 0]
 
     @torch.no_grad()

@@ -360,6 +360,87 @@ class GIPKernel(gpytorch.kernels.Kernel):
             out = out * (f1[j] @ f2[j].transpose(-1, -2))
         return out
 
+    # -- weight space: the kernel is finite-dimensional ---------------------------------------------
+    def _basis_map(self, joint: int) -> torch.Tensor:
+        """(7, d) matrix A with ``position_features = A @ position_basis`` for one joint.
+
+        Revolute: the 7 features ``[c, s, 1, cc, cs, sc, ss]`` span only the 5 functions
+        ``u = [1, c, s, cc, cs]`` (``sc = cs`` and ``ss = 1 - cc``). Prismatic: ``[q, 0, 1, qq, 0, 0, 0]``
+        span ``u = [1, q, qq]``.
+        """
+        if self.joint_types[joint] == "revolute":
+            rows = [[0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [1, 0, 0, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1],
+                    [0, 0, 0, 0, 1], [1, 0, 0, -1, 0]]
+        else:
+            rows = [[0, 1, 0], [0, 0, 0], [1, 0, 0], [0, 0, 1], [0, 0, 0], [0, 0, 0], [0, 0, 0]]
+        return torch.tensor(rows, dtype=torch.float64, device=self.log_sigma_acc.device)
+
+    @property
+    def weight_space_dim(self) -> int:
+        """Dimension D of the q-factor's feature space: ``prod_j d_j`` (5 per revolute, 3 per prismatic joint)."""
+        return math.prod(5 if t == "revolute" else 3 for t in self.joint_types)
+
+    def position_basis_weights(self) -> list[torch.Tensor]:
+        """Per-joint (d_j, d_j) matrices ``M_j = A_j^T diag(w_j) A_j``, so ``k_pos,j = u_j(q)^T M_j u_j(q')``."""
+        w = self.position_weights()
+        out = []
+        for j in range(self.n_dof):
+            A = self._basis_map(j)
+            out.append(A.T @ (w[j].unsqueeze(-1) * A))
+        return out
+
+    def position_kron(self, q: torch.Tensor) -> torch.Tensor:
+        """Rows ``U(q) = u_1(q_1) (x) ... (x) u_n(q_n)`` of the reduced position basis, (T, D).
+
+        ``P(q, q') = U(q) (M_1 (x) ... (x) M_n) U(q')^T`` (eq. 6): the q-factor as a finite inner product.
+        """
+        rev = self._revolute
+        c = torch.where(rev, torch.cos(q), q)
+        s = torch.where(rev, torch.sin(q), q * q)
+        one = torch.ones_like(q)
+        U = None
+        for j in range(self.n_dof):
+            if self.joint_types[j] == "revolute":
+                u = torch.stack([one[:, j], c[:, j], s[:, j], c[:, j] * c[:, j], c[:, j] * s[:, j]], dim=-1)
+            else:
+                u = torch.stack([one[:, j], c[:, j], s[:, j]], dim=-1)
+            U = u if U is None else (U.unsqueeze(-1) * u.unsqueeze(-2)).flatten(-2)
+        return U
+
+    @torch.no_grad()
+    def weight_space(self, q2: torch.Tensor, m: torch.Tensor, *, rows: int = 1024) -> torch.Tensor:
+        """Weights ``W = (M_1 (x) ... (x) M_n) U(q2)^T m``, (D, k), so that ``P(q1, q2) @ m = U(q1) @ W``.
+
+        With ``m = alpha * h(X)`` this turns the posterior mean (eq. 4) into a linear model in the
+        kernel's features: a query then costs O(D k) instead of O(N k), and nothing depends on N
+        (worth it when D < N, e.g. D = 3,125 for 5 revolute joints against N = 10,000).
+
+        Args:
+            q2: (N, n) joint positions of the training rows.
+            m: (N, k) matrix (e.g. alpha times the motion features).
+            rows: training rows expanded at once (memory ``rows * D`` floats).
+
+        Returns:
+            (D, k) tensor.
+        """
+        D, k = self.weight_space_dim, m.shape[-1]
+        C = torch.zeros(D, k, dtype=m.dtype, device=m.device)
+        for r in range(0, q2.shape[0], rows):
+            C.addmm_(self.position_kron(q2[r : r + rows]).T, m[r : r + rows])
+        dims = [5 if t == "revolute" else 3 for t in self.joint_types]
+        C = C.reshape(*dims, k)
+        for j, M in enumerate(self.position_basis_weights()):
+            C = (C.movedim(j, -1) @ M.T).movedim(-1, j)  # mode-j product with M_j
+        return C.reshape(D, k).contiguous()
+
+    @torch.no_grad()
+    def weight_space_matmul(self, q1: torch.Tensor, W: torch.Tensor, *, rows: int = 1024) -> torch.Tensor:
+        """``U(q1) @ W`` for weights from :meth:`weight_space`: (T, k), equal to ``P(q1, q2) @ m``."""
+        out = torch.empty(q1.shape[0], W.shape[-1], dtype=W.dtype, device=W.device)
+        for r in range(0, q1.shape[0], rows):
+            torch.matmul(self.position_kron(q1[r : r + rows]), W, out=out[r : r + rows])
+        return out
+
     @torch.no_grad()
     def scale_to(self, x: torch.Tensor, target_var: float) -> None:
         """Rescale ``sigma_acc`` and ``sigma_v1`` so that the mean of ``k(x, x)`` equals ``target_var``.

@@ -103,8 +103,12 @@ class InverseDynamicsGP(PerJointGP):
         ``g = f(q, 0, 0)``, ``B_ij = f_i(q, 0, 1_j) - g_i`` and ``n = f(q, qd, 0)``, computed
         exploiting the kernel's structure (``method="structured"``, the default for SE and GIP):
         GIP's q-factor ``P = prod_j k_pos,j(q*, Q)`` and SE's q-factor are built once per query and
-        contracted with alpha times training features; nothing T x N is ever held. The
-        ``"generic"`` method stacks the n + 2 query sets and calls :meth:`predict` once.
+        contracted with alpha times training features; nothing T x N is ever held. For GIP with
+        D <= N features in q (D = 5^n for n revolute joints), ``P @ (alpha * h(X))`` is evaluated
+        as a linear model in those features (:meth:`GIPKernel.weight_space
+        <i2f_tutorial.kernels.GIPKernel.weight_space>`, built once per model), so a query costs
+        O(D) instead of O(N). The ``"generic"`` method stacks the n + 2 query sets and calls
+        :meth:`predict` once.
 
         Args:
             q, qd: (T, n) positions and velocities (or (n,)).
@@ -154,7 +158,7 @@ class InverseDynamicsGP(PerJointGP):
             if self.kernel == "gip":
                 # f(x*) = sum_f h_f(x*) w_f [P @ (alpha * H)]_f with h = [qdd, 1, qd (x) qd]
                 w = k.motion_weights()
-                R = k.position_matmul(qt, Q, a * k.motion_features(X))
+                R = gp.gip_products(qt)
                 gi = R[:, n] * w[n]
                 bi = R[:, :n] * w[:n]
                 vv = (qdt.unsqueeze(-1) * qdt.unsqueeze(-2)).flatten(-2)

@@ -126,6 +126,25 @@ def test_gip_tiled_path_equals_autograd_path_and_products():
     torch.testing.assert_close(dense_matrix(k, X, Y), tiled, rtol=0, atol=0)
 
 
+def test_gip_weight_space_equals_the_n_sum():
+    """U(q1) (M_1 (x) ... (x) M_n) U(q2)^T is the q-factor P; U(q1) @ W equals P @ m (any row chunks)."""
+    k = _randomize(GIPKernel(TYPES), seed=12)
+    n = k.n_dof
+    q1, q2 = _inputs(70, n, 13)[:, :n], _inputs(90, n, 14)[:, :n]
+    assert k.weight_space_dim == 5 * 3 * 5
+    U1, U2 = k.position_kron(q1), k.position_kron(q2)
+    assert U1.shape == (70, 75)
+    M = k.position_basis_weights()
+    kronM = torch.kron(torch.kron(M[0], M[1]), M[2]).detach()
+    P = k.position_factor(q1, q2).detach()
+    torch.testing.assert_close(U1 @ kronM @ U2.T, P, rtol=1e-12, atol=1e-12)
+    m = torch.as_tensor(np.random.default_rng(15).normal(size=(90, 4)))
+    W = k.weight_space(q2, m, rows=17)
+    assert W.shape == (75, 4)
+    torch.testing.assert_close(k.weight_space_matmul(q1, W, rows=11), P @ m, rtol=1e-11, atol=1e-11)
+    torch.testing.assert_close(k.weight_space_matmul(q1, W), k.position_matmul(q1, q2, m), rtol=1e-11, atol=1e-11)
+
+
 def test_gip_gradients_match_finite_differences():
     k = _randomize(GIPKernel(("revolute", "prismatic")), seed=5)
     X = _inputs(5, 2, 9)

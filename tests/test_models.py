@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, robots
+from i2f_tutorial import data, inverse2forward, robots
 from i2f_tutorial._training import _cholesky_with_jitter
+from i2f_tutorial.kernels import kernel_matmul
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
 FAST = dict(progress=False, lbfgs_iterations=0)
@@ -82,6 +83,33 @@ def test_components_structured_equals_generic(name, gip, se, test_set):
     tol = 1e-10 * _summand_scale(model, q, qd)
     for a, b in zip(fast, generic):
         assert a.shape == b.shape
+        assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
+
+
+def _dual_predict(model):
+    """The posterior mean as the plain N-sum ``K(x*, X) alpha`` (eq. 4), bypassing every fast path."""
+    def f(q, qd, qdd):
+        x = torch.as_tensor(np.concatenate([q, qd, qdd], axis=1))
+        return np.stack([kernel_matmul(gp.kernel, x, gp.x_train, gp.alpha)[:, 0].numpy() for gp in model.gps_], axis=1)
+    return f
+
+
+@pytest.mark.parametrize("dof, seconds", [(2, 5.0), (3, 1.0)])
+def test_gip_weight_space_equals_the_n_sum(dof, seconds, robot, gip, test_set):
+    """GIP's mean is evaluated as a linear model in its D features when D <= N; else as the N-sum."""
+    if dof == 2:
+        model, sim = gip, test_set
+    else:  # D = 125 > N = 100: the N-sum (tiled) path
+        bot = robots.load("panda", dof=3)
+        model = InverseDynamicsGP(bot, "gip", n_subset=100, iterations=10, **FAST).fit(
+            data.simulate(bot, duration=seconds, noise_std=0.01, seed=3))
+        sim = data.simulate(bot, duration=1.0, noise_std=0.0, seed=4)
+    assert all(gp.uses_weight_space == (dof == 2) for gp in model.gps_)
+    q, qd = sim.q[::5], sim.qd[::5]
+    tol = 1e-10 * max(1.0, _summand_scale(model, q, qd))
+    ref = _dual_predict(model)
+    assert np.abs(model.predict(sim.q, sim.qd, sim.qdd) - ref(sim.q, sim.qd, sim.qdd)).max() <= tol
+    for a, b in zip(model.components(q, qd), inverse2forward.components(ref, q, qd)):
         assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
 
 
