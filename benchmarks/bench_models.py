@@ -10,7 +10,8 @@ noise, 100 Hz data) and each training size N, one subprocess reports:
 * peak resident memory of the subprocess (``ru_maxrss``, torch allocations included);
 * at the largest N, with the full model (all joints): Inverse2Forward throughput (forward-dynamics
   queries per second through ``i2f_tutorial.inverse2forward.forward_dynamics``, which uses the
-  model's ``components`` fast path; the generic n + 2 evaluations for comparison) beside Pinocchio's
+  model's ``components`` fast path; for GIP also with the q-factor summed over the N samples instead
+  of GIP's weight space, and the generic n + 2 evaluations for comparison) beside Pinocchio's
   ABA (``robot.forward_dynamics``) on the same queries, and the accuracy of both models.
 
 Targets: one joint's posterior at N = 10,000 under 20 s; I2F at N = 10,000, 5 DoF >= 2,000 queries/s.
@@ -74,7 +75,9 @@ def worker(kernel: str, n_train: int, dof: int, queries: int, joints: int, full:
                    posterior_s=model.timings_["posterior"], jitter=model.jitter_)
         test = data.simulate(robot, duration=queries / 100.0, rate=100.0, noise_std=0.01, seed=1)
         q, qd, tau = test.q, test.qd, test.tau
-        inverse2forward.forward_dynamics(model, q[:10], qd[:10], tau[:10])  # warm-up
+        t = time.perf_counter()
+        inverse2forward.forward_dynamics(model, q[:10], qd[:10], tau[:10])  # warm-up (GIP: builds its weights)
+        out["first_call_s"] = time.perf_counter() - t
         t = time.perf_counter()
         qdd_hat = inverse2forward.forward_dynamics(model, q, qd, tau)
         i2f_s = time.perf_counter() - t
@@ -84,9 +87,20 @@ def worker(kernel: str, n_train: int, dof: int, queries: int, joints: int, full:
         t = time.perf_counter()
         model.components(q, qd, method="generic")
         generic_s = time.perf_counter() - t
+        nsum_qps = None
+        if kernel == "gip":  # the same fast path with the q-factor summed over the N samples (no weight space)
+            for gp in model.gps_:
+                gp.weight_space = False
+            t = time.perf_counter()
+            qdd_nsum = inverse2forward.forward_dynamics(model, q, qd, tau)
+            nsum_qps = len(q) / (time.perf_counter() - t)
+            for gp in model.gps_:
+                gp.weight_space = None
+            out["nsum_gap"] = float(np.abs(qdd_nsum - qdd_hat).max())
         err = np.linalg.norm(qdd_hat - qdd_aba, axis=1)
         tau_hat = model(test.q, test.qd, test.qdd)
         out.update(queries=len(q), i2f_qps=len(q) / i2f_s, aba_qps=len(q) / aba_s, generic_qps=len(q) / generic_s,
+                   nsum_qps=nsum_qps,
                    median_acc_err=float(np.median(err)),
                    tau_rmse=float(np.sqrt(np.mean((tau_hat - test.tau_true) ** 2))))
     else:
@@ -132,11 +146,16 @@ def main(argv=None) -> None:
     if full:
         print(f"\nFull {args.dof}-joint models at N = {largest} (fit wall time), Inverse2Forward on {args.queries} "
               "queries (forward_dynamics with the components fast path) vs Pinocchio ABA on the same queries")
-        print(f"{'kernel':>6} {'fit s':>7} {'I2F q/s':>9} {'generic q/s':>11} {'ABA q/s':>9} "
+        print(f"{'kernel':>6} {'fit s':>7} {'I2F q/s':>9} {'N-sum q/s':>9} {'generic q/s':>11} {'ABA q/s':>9} "
               f"{'median |qdd err|':>17} {'tau RMSE':>9}")
         for r in full:
-            print(f"{r['kernel']:>6} {r['fit_s']:>7.1f} {r['i2f_qps']:>9.0f} {r['generic_qps']:>11.0f} "
+            nsum = "-" if r.get("nsum_qps") is None else f"{r['nsum_qps']:.0f}"
+            print(f"{r['kernel']:>6} {r['fit_s']:>7.1f} {r['i2f_qps']:>9.0f} {nsum:>9} {r['generic_qps']:>11.0f} "
                   f"{r['aba_qps']:>9.0f} {r['median_acc_err']:>17.4f} {r['tau_rmse']:>9.4f}")
+        for r in full:
+            if r.get("nsum_gap") is not None:
+                print(f"{r['kernel']}: first 10-query call {r['first_call_s']:.2f} s (builds the weight space once); "
+                      f"max |qdd| difference, weight space vs N-sum: {r['nsum_gap']:.1e} rad/s^2")
     post = [max(r["posterior_s"]) for r in rows if r["N"] == 10000]
     if post:
         print(f"\ntarget: one joint's posterior at N = 10,000 < 20 s: worst {max(post):.1f} s")

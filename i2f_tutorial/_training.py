@@ -45,6 +45,8 @@ class JointGP(torch.nn.Module):
         self.chol: torch.Tensor | None = None  # (N, N) lower factor, kept only when asked
         self.jitter = 0.0
         self._weights: tuple | None = None  # (alpha it was built from, GIP weight-space W)
+        #: GIP only: None = weight space when D <= N (automatic), True/False = always/never.
+        self.weight_space: bool | None = None
 
     def noise(self) -> torch.Tensor:
         """Noise variance sigma^2 (a differentiable scalar)."""
@@ -155,8 +157,13 @@ class JointGP(torch.nn.Module):
 
     @property
     def uses_weight_space(self) -> bool:
-        """True for a GIP kernel whose feature dimension D is at most N: then the mean is a linear model."""
-        return isinstance(self.kernel, GIPKernel) and self.kernel.weight_space_dim <= self.x_train.shape[0]
+        """True for a GIP kernel evaluated in weight space: by default when its q-feature dimension D
+        is at most N (then the mean is a cheaper linear model); ``weight_space`` overrides it."""
+        if not isinstance(self.kernel, GIPKernel):
+            return False
+        if self.weight_space is not None:
+            return bool(self.weight_space)
+        return self.kernel.weight_space_dim <= self.x_train.shape[0]
 
     @torch.no_grad()
     def gip_products(self, q: torch.Tensor) -> torch.Tensor:

@@ -111,6 +111,15 @@ def test_gip_weight_space_equals_the_n_sum(dof, seconds, robot, gip, test_set):
     assert np.abs(model.predict(sim.q, sim.qd, sim.qdd) - ref(sim.q, sim.qd, sim.qdd)).max() <= tol
     for a, b in zip(model.components(q, qd), inverse2forward.components(ref, q, qd)):
         assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
+    try:  # the override forces the other path; it must give the same numbers
+        for gp in model.gps_:
+            gp.weight_space = dof != 2
+        assert all(gp.uses_weight_space == (dof != 2) for gp in model.gps_)
+        for a, b in zip(model.components(q, qd), inverse2forward.components(ref, q, qd)):
+            assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
+    finally:
+        for gp in model.gps_:
+            gp.weight_space = None
 
 
 @pytest.mark.parametrize("name", ["gip", "se"])
