@@ -32,6 +32,13 @@ class JointGP(torch.nn.Module):
         kernel: a GPyTorch kernel (float64).
         noise_floor: smallest noise standard deviation (same units as y).
         noise_std: initial noise standard deviation.
+
+    Attributes:
+        x_train: (N, d) training inputs and ``alpha``: (N, 1) weights ``(K + sigma^2 I)^-1 y``, set by
+            :meth:`fit_posterior`.
+        jitter: jitter the Cholesky needed. chol: the kept Cholesky factor, or None.
+        weight_space: GIP only. None (default) evaluates the mean as a linear model in the kernel's
+            q-features when their number D is at most N; True or False forces it on or off.
     """
 
     def __init__(self, kernel: gpytorch.kernels.Kernel, *, noise_floor: float, noise_std: float):
@@ -45,7 +52,6 @@ class JointGP(torch.nn.Module):
         self.chol: torch.Tensor | None = None  # (N, N) lower factor, kept only when asked
         self.jitter = 0.0
         self._weights: tuple | None = None  # (alpha it was built from, GIP weight-space W)
-        #: GIP only: None = weight space when D <= N (automatic), True/False = always/never.
         self.weight_space: bool | None = None
 
     def noise(self) -> torch.Tensor:

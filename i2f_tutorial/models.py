@@ -16,10 +16,10 @@ import numpy as np
 import torch
 
 from ._checks import as_batches, unbatch
-from ._training import PerJointGP
+from ._training import JointGP, PerJointGP
 from .kernels import GIPKernel, SemiparametricKernel, se_factor_matmul, se_kernel
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "JointGP"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -50,6 +50,14 @@ class InverseDynamicsGP(PerJointGP):
         chunk: largest kernel block (entries) held at once for variances and autograd.
         seed: fixes the subset and the optimization; the same seed gives an identical model.
         device: torch device. progress: show a tqdm bar per joint.
+
+    Fitted attributes (set by :meth:`fit` and :meth:`load`):
+
+    * ``gps_``: one :class:`JointGP` per joint (its ``kernel``, ``x_train``, ``alpha``, ``weight_space``);
+    * ``loss_history``: per joint, the negative log marginal likelihood per sample at every step;
+    * ``jitter_``: per joint, the jitter the posterior Cholesky needed (0 when none);
+    * ``timings_``: seconds spent on ``"hyperparameters"`` and ``"posterior"``;
+    * ``subset_``: indices of the hyperparameter subset.
     """
 
     _inputs = ("q", "qd", "qdd")
