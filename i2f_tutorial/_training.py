@@ -181,11 +181,10 @@ class JointGP(torch.nn.Module):
         tiled N-sum :meth:`GIPKernel.position_matmul`. Both are the same sum, reordered.
         """
         k, X = self.kernel, self.x_train
-        m = self.alpha * k.motion_features(X)
         if not self.uses_weight_space:
-            return k.position_matmul(q, k.split(X)[0], m)
+            return k.position_matmul(q, k.split(X)[0], self.alpha * k.motion_features(X))
         if self._weights is None or self._weights[0] is not self.alpha:
-            self._weights = (self.alpha, k.weight_space(k.split(X)[0], m))
+            self._weights = (self.alpha, k.weight_space(k.split(X)[0], self.alpha * k.motion_features(X)))
         return k.weight_space_matmul(q, self._weights[1])
 
     @torch.no_grad()

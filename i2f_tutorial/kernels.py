@@ -395,8 +395,8 @@ class GIPKernel(gpytorch.kernels.Kernel):
         ``P(q, q') = U(q) (M_1 (x) ... (x) M_n) U(q')^T`` (eq. 6): the q-factor as a finite inner product.
         """
         rev = self._revolute
-        c = torch.where(rev, torch.cos(q), q)
-        s = torch.where(rev, torch.sin(q), q * q)
+        c = torch.where(rev, torch.cos(q), q)  # revolute: cos q; prismatic: q
+        s = torch.where(rev, torch.sin(q), q * q)  # revolute: sin q; prismatic: q^2
         one = torch.ones_like(q)
         U = None
         for j in range(self.n_dof):
@@ -408,7 +408,7 @@ class GIPKernel(gpytorch.kernels.Kernel):
         return U
 
     @torch.no_grad()
-    def weight_space(self, q2: torch.Tensor, m: torch.Tensor, *, rows: int = 1024) -> torch.Tensor:
+    def weight_space(self, q2: torch.Tensor, m: torch.Tensor, *, rows: int | None = None) -> torch.Tensor:
         """Weights ``W = (M_1 (x) ... (x) M_n) U(q2)^T m``, (D, k), so that ``P(q1, q2) @ m = U(q1) @ W``.
 
         With ``m = alpha * h(X)`` this turns the posterior mean (eq. 4) into a linear model in the
@@ -418,12 +418,13 @@ class GIPKernel(gpytorch.kernels.Kernel):
         Args:
             q2: (N, n) joint positions of the training rows.
             m: (N, k) matrix (e.g. alpha times the motion features).
-            rows: training rows expanded at once (memory ``rows * D`` floats).
+            rows: training rows expanded at once (memory ``rows * D`` floats; default: ``chunk / D``).
 
         Returns:
             (D, k) tensor.
         """
         D, k = self.weight_space_dim, m.shape[-1]
+        rows = rows or max(1, self.chunk // D)
         C = torch.zeros(D, k, dtype=m.dtype, device=m.device)
         for r in range(0, q2.shape[0], rows):
             C.addmm_(self.position_kron(q2[r : r + rows]).T, m[r : r + rows])
@@ -434,8 +435,12 @@ class GIPKernel(gpytorch.kernels.Kernel):
         return C.reshape(D, k).contiguous()
 
     @torch.no_grad()
-    def weight_space_matmul(self, q1: torch.Tensor, W: torch.Tensor, *, rows: int = 1024) -> torch.Tensor:
-        """``U(q1) @ W`` for weights from :meth:`weight_space`: (T, k), equal to ``P(q1, q2) @ m``."""
+    def weight_space_matmul(self, q1: torch.Tensor, W: torch.Tensor, *, rows: int | None = None) -> torch.Tensor:
+        """``U(q1) @ W`` for weights from :meth:`weight_space`: (T, k), equal to ``P(q1, q2) @ m``.
+
+        ``rows`` queries are expanded at once (default: ``min(1024, chunk / D)``).
+        """
+        rows = rows or max(1, min(1024, self.chunk // self.weight_space_dim))
         out = torch.empty(q1.shape[0], W.shape[-1], dtype=W.dtype, device=W.device)
         for r in range(0, q1.shape[0], rows):
             torch.matmul(self.position_kron(q1[r : r + rows]), W, out=out[r : r + rows])
