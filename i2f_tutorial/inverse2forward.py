@@ -14,7 +14,7 @@ structure); it is used when present and must return the same numbers.
 
 Nothing makes a learned ``B̂`` symmetric, positive definite or even invertible. Singular
 samples are solved by least squares and counted; non-PD samples are counted; an optional
-repair symmetrizes ``B̂`` and projects it onto the positive-definite cone.
+repair symmetrizes ``B̂`` and makes it positive definite (:func:`repair_inertia`).
 """
 from __future__ import annotations
 
@@ -100,27 +100,45 @@ def components(f, q, qd):
     return g, np.ascontiguousarray(B), tau[n + 1]
 
 
-def repair_inertia(B, min_eig: float = 1e-6):
-    """Symmetrize each ``B̂`` and project it onto positive-definite matrices.
+REPAIR_METHODS = ("reflect", "clip")
 
-    ``B ← V max(Λ, min_eig · λ_max) Vᵀ`` with ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2``:
-    the nearest (Frobenius) symmetric matrix with eigenvalues at least ``min_eig`` times the
-    largest one. A physically consistent inertia matrix is symmetric positive definite.
+
+def repair_inertia(B, min_eig: float = 1e-6, method: str = "reflect"):
+    """Symmetrize each ``B̂`` and make it positive definite, keeping its eigenvectors.
+
+    With ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2`` and ``λ_floor = min_eig · max|λ|``:
+
+    * ``"reflect"`` (default): ``λ ← max(|λ|, λ_floor)``. A negative eigenvalue is taken as an
+      estimate of the curvature along its eigenvector with the wrong sign, and keeps its size (the
+      absolute-value modification of Newton's method).
+    * ``"clip"``: ``λ ← max(λ, λ_floor)``, the nearest symmetric matrix in Frobenius norm with
+      eigenvalues of at least ``λ_floor``. A negative eigenvalue becomes the tiny floor, a nearly
+      singular direction along which ``B̂⁻¹`` amplifies ``τ − n̂`` by up to ``1 / λ_floor``.
+
+    Either way a PD matrix only loses its antisymmetric part. A physically consistent inertia
+    matrix is symmetric positive definite (chapter 3 measures what each method does to the errors).
 
     Args:
-        B: shape ``(T, n, n)``. min_eig: relative eigenvalue floor.
+        B: shape ``(T, n, n)``. min_eig: relative eigenvalue floor, in (0, 1].
+        method: ``"reflect"`` or ``"clip"``.
     Returns:
         repaired matrices, shape ``(T, n, n)``.
     """
+    if method not in REPAIR_METHODS:
+        raise ValueError(f"method must be one of {REPAIR_METHODS}, got {method!r}")
+    if not 0.0 < float(min_eig) <= 1.0:
+        raise ValueError(f"min_eig must be in (0, 1], got {min_eig!r}")
     B = np.asarray(B, dtype=np.float64)
+    if B.ndim != 3 or B.shape[1] != B.shape[2]:
+        raise ValueError(f"B must have shape (T, n, n), got {B.shape}")
     S = 0.5 * (B + np.swapaxes(B, -1, -2))
     lam, V = np.linalg.eigh(S)
     floor = min_eig * np.maximum(np.abs(lam).max(axis=-1, keepdims=True), np.finfo(float).tiny)
-    lam = np.maximum(lam, floor)
+    lam = np.maximum(np.abs(lam) if method == "reflect" else lam, floor)
     return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-12, return_report: bool = False,
+def forward_dynamics(f, q, qd, tau, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
                      components=None):
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
@@ -128,8 +146,8 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-1
         f: inverse-dynamics callable or model (see :func:`components`).
         q, qd: positions and velocities, shape ``(T, n)``.
         tau: applied (measured) torques, shape ``(T, n)``.
-        repair: symmetrize and project ``B̂`` onto PD matrices before solving (off by
-            default, as in the paper); see :func:`repair_inertia`.
+        repair: make ``B̂`` symmetric PD before solving: False (default, as in the paper), True
+            (``"reflect"``) or a method of :func:`repair_inertia` (``"reflect"``, ``"clip"``).
         rcond: ``B̂`` with ``σ_min < rcond · σ_max`` counts as singular and is solved by least squares.
         return_report: also return a :class:`SolveReport`.
         components: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
@@ -137,6 +155,8 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-1
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_report``, ``(q̈, report)``.
     """
+    if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
+        raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
     q, _ = as_batch("q", q)
     n = q.shape[1]
     (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
@@ -154,7 +174,7 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-1
     norms = np.maximum(np.linalg.norm(B, axis=(1, 2)), np.finfo(float).tiny)
     asym = float(np.max(np.linalg.norm(B - np.swapaxes(B, 1, 2), axis=(1, 2)) / norms))
     if repair:
-        B = repair_inertia(B)
+        B = repair_inertia(B, method=repair if isinstance(repair, str) else "reflect")
     s = np.linalg.svd(B, compute_uv=False)
     singular = s[:, -1] <= rcond * s[:, 0]
     qdd = np.empty_like(rhs)
@@ -163,7 +183,7 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool = False, rcond: float = 1e-1
         qdd[ok] = np.linalg.solve(B[ok], rhs[ok][..., None])[..., 0]
     for t in np.flatnonzero(singular):
         qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=None)[0]
-    report = SolveReport(len(q), int(singular.sum()), not_pd, asym, repair)
+    report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair))
     return (qdd, report) if return_report else qdd
 
 

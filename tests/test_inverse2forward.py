@@ -79,7 +79,22 @@ def test_repair_makes_B_pd():
     np.testing.assert_allclose(R, np.swapaxes(R, 1, 2), atol=1e-12)
     assert np.all(np.linalg.eigvalsh(R) > 0)
     S = np.eye(3)[None] * [[[2.0]]]
-    np.testing.assert_allclose(i2f.repair_inertia(S), S, atol=1e-12)  # already PD: unchanged
+    for method in ("reflect", "clip"):
+        np.testing.assert_allclose(i2f.repair_inertia(S, method=method), S, atol=1e-12)  # already PD: unchanged
+        assert np.all(np.linalg.eigvalsh(i2f.repair_inertia(A, method=method)) > 0)
+    # a rotated diag(2, -0.5, 1e-9): reflect keeps |lambda|, clip raises it to the floor; both drop asymmetry
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    lam = np.array([2.0, -0.5, 1e-9])
+    B = (Q * lam) @ Q.T + np.array([[0, 0.3, 0], [-0.3, 0, 0], [0, 0, 0]])
+    for method, expect in (("reflect", [2.0, 0.5, 2e-3]), ("clip", [2.0, 2e-3, 2e-3])):
+        R = i2f.repair_inertia(B[None], min_eig=1e-3, method=method)[0]
+        np.testing.assert_allclose(R, (Q * expect) @ Q.T, atol=1e-12)
+    with pytest.raises(ValueError, match="method must be one of"):
+        i2f.repair_inertia(A, method="nearest")
+    with pytest.raises(ValueError, match="min_eig"):
+        i2f.repair_inertia(A, min_eig=0.0)
+    with pytest.raises(ValueError, match=r"shape \(T, n, n\)"):
+        i2f.repair_inertia(A[0])
 
 
 def test_not_pd_counted_and_repair_option():
@@ -92,6 +107,11 @@ def test_not_pd_counted_and_repair_option():
     np.testing.assert_allclose(qdd, np.tile([1.0, -1.0], (4, 1)))
     qdd_r, rep_r = i2f.forward_dynamics(f, q, q, np.ones((4, 2)), repair=True, return_report=True)
     assert rep_r.repaired and np.all(np.isfinite(qdd_r))
+    np.testing.assert_allclose(qdd_r, np.ones((4, 2)))  # reflect: diag(1, -1) -> identity
+    qdd_c = i2f.forward_dynamics(f, q, q, np.ones((4, 2)), repair="clip")
+    np.testing.assert_allclose(qdd_c, np.tile([1.0, 1e6], (4, 1)), rtol=1e-9)  # clip: -1 -> the 1e-6 floor
+    with pytest.raises(ValueError, match="repair must be"):
+        i2f.forward_dynamics(f, q, q, np.ones((4, 2)), repair="project")
 
 
 def test_bad_inputs():
