@@ -34,9 +34,10 @@ class JointGP(torch.nn.Module):
         noise_std: initial noise standard deviation.
 
     Attributes:
-        x_train: (N, d) training inputs and ``alpha``: (N, 1) weights ``(K + sigma^2 I)^-1 y``, set by
-            :meth:`fit_posterior`.
-        jitter: jitter the Cholesky needed. chol: the kept Cholesky factor, or None.
+        x_train: (N, d) training inputs, set by :meth:`fit_posterior`.
+        alpha: (N, 1) weights ``(K + sigma^2 I)^-1 y``, set by :meth:`fit_posterior`.
+        jitter: jitter the Cholesky needed (0 when none).
+        chol: the kept (N, N) Cholesky factor, or None.
         weight_space: GIP only. None (default) evaluates the mean as a linear model in the kernel's
             q-features when their number D is at most N; True or False forces it on or off.
     """
@@ -163,8 +164,11 @@ class JointGP(torch.nn.Module):
 
     @property
     def uses_weight_space(self) -> bool:
-        """True for a GIP kernel evaluated in weight space: by default when its q-feature dimension D
-        is at most N (then the mean is a cheaper linear model); ``weight_space`` overrides it."""
+        """Whether the mean is evaluated in GIP's weight space.
+
+        By default a GIP kernel uses it when its q-feature dimension D is at most N (the mean is
+        then a cheaper linear model); ``weight_space`` overrides the choice. Other kernels: False.
+        """
         if not isinstance(self.kernel, GIPKernel):
             return False
         if self.weight_space is not None:
