@@ -36,6 +36,15 @@ def test_parameters_cell_first_and_uses_smoke_switch(nb):
 
 
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.name)
+def test_no_cell_ends_in_a_bare_semicolon(nb):
+    """A last line of only ';' is an empty expression: the rendered book shows it as ``''``."""
+    for i, cell in enumerate(_cells(nb)):
+        lines = "".join(cell["source"]).strip().splitlines()
+        if cell["cell_type"] == "code" and lines:
+            assert lines[-1].strip() != ";", f"{nb.name} cell {i}: put the ';' on the statement it silences"
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.name)
 def test_public_api_only(nb):
     src = "\n".join("".join(c["source"]) for c in _cells(nb) if c["cell_type"] == "code")
     assert "sys.path" not in src, f"{nb.name} edits sys.path"
