@@ -41,7 +41,7 @@ def _one_joint(model, train, joint: int) -> tuple[float, float]:
 
     cfg = model.config
     inputs = [train.q, train.qd, train.qdd]
-    x = model._t(model._joint_inputs(np.concatenate(inputs, axis=1), inputs, joint))
+    x = model._t(model._joint_inputs(np.concatenate(inputs, axis=1), inputs)[joint])
     y = model._t(train.tau[:, joint])
     sub = random_subset(len(train), cfg["n_subset"], cfg["seed"])
     xs, ys = x[sub], y[sub]

@@ -321,8 +321,9 @@ class PerJointGP:
     def _prior(self, arrays) -> np.ndarray:
         raise NotImplementedError
 
-    def _joint_inputs(self, x: np.ndarray, arrays, i: int) -> np.ndarray:
-        return x
+    def _joint_inputs(self, x: np.ndarray, arrays) -> list[np.ndarray]:
+        """The GP input of every joint, (N, d_i) each; by default the concatenated inputs ``x``."""
+        return [x] * self.n
 
     def _make_kernel(self, i: int, x_sub: torch.Tensor, y_sub: torch.Tensor):
         return se_kernel(x_sub.shape[1], target_std=float(y_sub.std()))
@@ -375,9 +376,9 @@ class PerJointGP:
         keep = x.shape[0] <= 4000 if keep is None else bool(keep)
         gps, hist, jit, tim = [], [], [], {"hyperparameters": [], "posterior": []}
         torch.manual_seed(cfg["seed"])
-        for i in range(self.n):
+        for i, xi in enumerate(self._joint_inputs(x, inputs)):
             desc = f"{type(self).__name__}[{self.kernel}] joint {i + 1}/{self.n}"
-            xi, yi = self._t(self._joint_inputs(x, inputs, i)), self._t(y[:, i])
+            xi, yi = self._t(xi), self._t(y[:, i])
             xs, ys = xi[self.subset_], yi[self.subset_]
             std = float(ys.std()) if ys.numel() > 1 else 1.0
             std = std if std > 0 else 1.0
@@ -402,8 +403,8 @@ class PerJointGP:
         x = np.concatenate(inputs, axis=1)
         mean = np.empty((x.shape[0], self.n))
         var = np.empty((x.shape[0], self.n)) if return_var else None
-        for i, gp in enumerate(self.gps_):
-            xi = self._t(self._joint_inputs(x, inputs, i))
+        for i, (gp, xi) in enumerate(zip(self.gps_, self._joint_inputs(x, inputs))):
+            xi = self._t(xi)
             mean[:, i] = gp.mean(xi).cpu().numpy()
             if return_var:
                 var[:, i] = gp.variance(xi, chunk=self.config["chunk"], include_noise=include_noise).cpu().numpy()

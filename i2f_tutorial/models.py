@@ -68,10 +68,11 @@ class InverseDynamicsGP(PerJointGP):
     def _prior(self, arrays):
         return self.nominal_robot.inverse_dynamics(*arrays)
 
-    def _joint_inputs(self, x, arrays, i):
+    def _joint_inputs(self, x, arrays):
         if self.kernel != "sp":
-            return x
-        return np.concatenate([x, self.robot.regressor(*arrays)[:, i, :]], axis=1)
+            return [x] * self.n
+        phi = self.robot.regressor(*arrays)  # (N, n, p), once for all joints
+        return [np.concatenate([x, phi[:, i, :]], axis=1) for i in range(self.n)]
 
     def _make_kernel(self, i, x_sub, y_sub):
         std = float(y_sub.std()) if y_sub.numel() > 1 else 1.0
