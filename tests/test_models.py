@@ -278,3 +278,24 @@ def test_cholesky_jitter_is_reported_and_failure_raises():
         warnings.simplefilter("error")
         L, jitter = _cholesky_with_jitter(torch.eye(3, dtype=torch.float64) * 2.0, desc="test")
     assert jitter == 0.0
+
+
+def test_models_work_on_a_robot_from_urdf():
+    """Any robot object works, including one built by robots.from_urdf (here the UR10's URDF, 2 joints)."""
+    from pathlib import Path
+
+    import example_robot_data as erd
+
+    w = erd.load("ur10")
+    bot = robots.from_urdf(w.urdf, package_dirs=[str(Path(w.urdf).resolve().parents[4])],
+                           active_joints=["shoulder_pan_joint", "shoulder_lift_joint"])
+    assert bot.dof == 2
+    sim = data.simulate(bot, duration=2.0, noise_std=0.0, seed=5)
+    check = data.simulate(bot, duration=1.0, noise_std=0.0, seed=6)
+    inv = InverseDynamicsGP(bot, "gip", n_subset=200, iterations=30, **FAST).fit(sim)
+    tau_hat = inv(check.q, check.qd, check.qdd)
+    assert rmse(tau_hat, check.tau_true) < 0.05 * float(np.std(check.tau_true))
+    qdd_hat = inverse2forward.forward_dynamics(inv, check.q, check.qd, check.tau_true)
+    assert qdd_hat.shape == check.qdd.shape and np.all(np.isfinite(qdd_hat))
+    fwd = ForwardDynamicsGP(bot, "se", n_subset=200, iterations=30, **FAST).fit(sim)
+    assert fwd.predict(check.q, check.qd, check.tau).shape == check.qdd.shape

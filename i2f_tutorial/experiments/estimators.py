@@ -125,7 +125,7 @@ def noise_floor_errors(robot, test) -> np.ndarray:
     return np.abs(robot.forward_dynamics(test.q, test.qd, test.tau) - test.qdd)
 
 
-def score_estimators(fitted: dict, test, *, repair: bool = False, clean_torques: bool = True) -> tuple[dict, dict]:
+def score_estimators(fitted: dict, test, *, repair: bool | str = False, clean_torques: bool = True) -> tuple[dict, dict]:
     """Acceleration errors, torque RMSEs and the Inverse2Forward solve report on ``test``.
 
     Args:
