@@ -7,12 +7,16 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
 - :mod:`i2f_tutorial.robots`: robots from example-robot-data or your URDF, batched
   Pinocchio dynamics (eqs. 1-3).
 - :mod:`i2f_tutorial.data`: filtered-noise reference trajectories and data sets.
-- :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.models`: GP inverse-dynamics models
-  (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD (section 2.2-2.3).
+- :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.gp`, :mod:`i2f_tutorial.models`: GP
+  inverse-dynamics models (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD
+  (section 2.2-2.3).
 - :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 7-9) for any inverse model.
 - :mod:`i2f_tutorial.rollout`: fixed-step integration of true and learned forward dynamics.
 - :mod:`i2f_tutorial.experiments`: the paper's two experiments, cached.
-- :mod:`i2f_tutorial.viz`: meshcat animations for a static book, plots.
+- :mod:`i2f_tutorial.estimators`: the estimators the book compares (names, labels, colours).
+- :mod:`i2f_tutorial.animation`: meshcat animations recorded for a static book.
+- :mod:`i2f_tutorial.plots`: matplotlib figures of data sets and rollouts.
+- :mod:`i2f_tutorial.book`: page helpers of the chapters (tables, embedded animations, rollouts).
 - :mod:`i2f_tutorial.runmode`: the smoke switch.
 
 Submodules load on first use, so ``import i2f_tutorial`` stays light.
@@ -28,7 +32,22 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
-__all__ = ["robots", "data", "kernels", "models", "inverse2forward", "rollout", "experiments", "viz", "runmode", "__version__"]
+__all__ = [
+    "robots",
+    "data",
+    "kernels",
+    "gp",
+    "models",
+    "inverse2forward",
+    "rollout",
+    "estimators",
+    "experiments",
+    "animation",
+    "plots",
+    "book",
+    "runmode",
+    "__version__",
+]
 
 
 def __getattr__(name):

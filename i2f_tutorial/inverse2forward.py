@@ -24,7 +24,7 @@ import numpy as np
 
 from ._checks import as_batch, as_batches
 
-__all__ = ["components", "forward_dynamics", "SolveReport", "repair_inertia"]
+__all__ = ["components", "query_sets", "forward_dynamics", "SolveReport", "repair_inertia", "REPAIR_METHODS"]
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,24 @@ def _call(f, q, qd, qdd, n):
     return out
 
 
-def components(f, q, qd):
+def query_sets(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The n + 2 stacked query sets of eqs. 7-9 for a batch: ``(q,0,0), (q,0,1_1) ... (q,0,1_n), (q,qd,0)``.
+
+    Args:
+        q, qd: positions and velocities, shape ``(T, n)`` (not validated here).
+    Returns:
+        ``(Q, QD, QDD)``, each of shape ``((n + 2) T, n)``: block 0 gives ``ĝ``, block ``1 + j`` the
+        column ``j`` of ``B̂ + ĝ``, block ``n + 1`` gives ``n̂``.
+    """
+    T, n = q.shape
+    zeros = np.zeros_like(q)
+    Q = np.tile(q, (n + 2, 1))
+    QD = np.concatenate([np.tile(zeros, (n + 1, 1)), qd])
+    QDD = np.concatenate([zeros] + [np.broadcast_to(np.eye(n)[j], (T, n)) for j in range(n)] + [zeros])
+    return Q, QD, QDD
+
+
+def components(f, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 7-9).
 
     Args:
@@ -89,12 +106,8 @@ def components(f, q, qd):
                 f"got {g.shape}, {B.shape}, {nh.shape}"
             )
         return g, B, nh
-    # one call with n + 2 stacked query sets: (q,0,0), (q,0,1_1) ... (q,0,1_n), (q,qd,0)
-    zeros = np.zeros_like(q)
-    Q = np.tile(q, (n + 2, 1))
-    QD = np.concatenate([np.tile(zeros, (n + 1, 1)), qd])
-    QDD = np.concatenate([zeros] + [np.broadcast_to(np.eye(n)[j], (T, n)) for j in range(n)] + [zeros])
-    tau = _call(f, Q, QD, QDD, n).reshape(n + 2, T, n)
+    # one call with the n + 2 stacked query sets
+    tau = _call(f, *query_sets(q, qd), n).reshape(n + 2, T, n)
     g = tau[0]
     B = np.transpose(tau[1 : n + 1] - g, (1, 2, 0))  # B[t, i, j] = f_i(q_t, 0, 1_j) - g_i(q_t)
     return g, np.ascontiguousarray(B), tau[n + 1]
@@ -103,7 +116,7 @@ def components(f, q, qd):
 REPAIR_METHODS = ("reflect", "clip")
 
 
-def repair_inertia(B, min_eig: float = 1e-6, method: str = "reflect"):
+def repair_inertia(B, min_eig: float = 1e-6, method: str = "reflect") -> np.ndarray:
     """Symmetrize each ``B̂`` and make it positive definite, keeping its eigenvectors.
 
     With ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2`` and ``λ_floor = min_eig · max|λ|``:
@@ -139,7 +152,8 @@ def repair_inertia(B, min_eig: float = 1e-6, method: str = "reflect"):
 
 
 def forward_dynamics(f, q, qd, tau, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
-                     components=None):
+                     precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                     ) -> np.ndarray | tuple[np.ndarray, SolveReport]:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
     Args:
@@ -150,7 +164,7 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool | str = False, rcond: float 
             (``"reflect"``) or a method of :func:`repair_inertia` (``"reflect"``, ``"clip"``).
         rcond: ``B̂`` with ``σ_min < rcond · σ_max`` counts as singular and is solved by least squares.
         return_report: also return a :class:`SolveReport`.
-        components: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
+        precomputed: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
             (e.g. to solve for several torque sequences); ``f`` is then not evaluated and may be None.
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_report``, ``(q̈, report)``.
@@ -160,13 +174,13 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool | str = False, rcond: float 
     q, _ = as_batch("q", q)
     n = q.shape[1]
     (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
-    if components is None:
-        _, B, nh = _extract(f, q, qd)
+    if precomputed is None:
+        _, B, nh = components(f, q, qd)
     else:
-        _, B, nh = (np.asarray(a, dtype=np.float64) for a in components)
+        _, B, nh = (np.asarray(a, dtype=np.float64) for a in precomputed)
         T = len(q)
         if B.shape != (T, n, n) or nh.shape != (T, n):
-            raise ValueError(f"components must have shapes (T, n), (T, n, n), (T, n) for T, n = {T}, {n}; "
+            raise ValueError(f"precomputed components must have shapes (T, n), (T, n, n), (T, n) for T, n = {T}, {n}; "
                              f"got B {B.shape}, n_hat {nh.shape}")
     rhs = tau - nh
     sym = 0.5 * (B + np.swapaxes(B, 1, 2))
@@ -185,6 +199,3 @@ def forward_dynamics(f, q, qd, tau, *, repair: bool | str = False, rcond: float 
         qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=None)[0]
     report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair))
     return (qdd, report) if return_report else qdd
-
-
-_extract = components  # forward_dynamics' ``components`` keyword shadows the function name

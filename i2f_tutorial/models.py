@@ -12,14 +12,17 @@ of ``n_subset`` training samples (Adam, then L-BFGS); the posterior (eq. 4) then
 """
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import torch
 
+from . import inverse2forward
 from ._checks import as_batches, unbatch
-from ._training import JointGP, PerJointGP
-from .kernels import GIPKernel, SemiparametricKernel, se_factor_matmul, se_kernel
+from ._per_joint import PerJointGP, TrainingConfig
+from .gp import JointGP
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "JointGP"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "TrainingConfig", "JointGP"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -33,63 +36,39 @@ class InverseDynamicsGP(PerJointGP):
 
     Args:
         robot: the :class:`~i2f_tutorial.robots.Robot` (DoF, joint types; its regressor for ``"sp"``).
-        kernel: ``"se"`` (eq. 5), ``"gip"`` (eq. 6) or ``"sp"`` (semiparametric:
-            ``phi^(i) Sigma phi^(i)T + SE`` with ``phi^(i)`` the i-th row of ``robot.regressor``, eq. 2).
+        kernel: a registered name, ``"se"`` (eq. 5), ``"gip"`` (eq. 6) or ``"sp"`` (semiparametric:
+            ``phi^(i) Sigma phi^(i)T + SE`` with ``phi^(i)`` the i-th row of ``robot.regressor``, eq. 2),
+            see :data:`~i2f_tutorial.kernels.KERNELS`; or any ``gpytorch.kernels.Kernel`` instance on
+            the 3n inputs (e.g. ``ScaleKernel(MaternKernel(nu=2.5, ard_num_dims=3 * n))``), copied
+            once per joint and run on the generic paths.
         prior_mean: None (zero mean) or ``"rigid_body"``: ``m_i`` = i-th output of the nominal robot's
             RNEA (eq. 1), so that the GP models the residual.
         nominal_robot: robot of the prior mean (default: ``robot``).
-        n_subset: size of the random subset used for the hyperparameters (default 1000).
-        iterations, lr: Adam steps and learning rate on the marginal likelihood per sample.
-        lbfgs_iterations: L-BFGS iterations after Adam (0: none).
-        noise_floor: smallest noise std, N m (2e-4, as the authors' jitter; keeps GIP's Cholesky stable).
-        noise_init: initial noise std as a fraction of the target's std (lengthscales start at 1,
-            the SE output scale at the target's variance, GIP's scale so that mean k(x, x) equals it).
-        min_samples: fewest training samples accepted.
-        keep_cholesky: keep each joint's N x N Cholesky factor for posterior variances (None: if
-            N <= 4000; else a variance request refactorizes, about as slow as the fit's posterior).
-        chunk: largest kernel block (entries) held at once for variances and autograd.
-        seed: fixes the subset and the optimization; the same seed gives an identical model.
+        config: the training knobs, a :class:`TrainingConfig` (default ``TrainingConfig()``).
         device: torch device. progress: show a tqdm bar per joint.
+        **knobs: individual :class:`TrainingConfig` fields overriding ``config`` (``n_subset``,
+            ``iterations``, ``lr``, ``lbfgs_iterations``, ``noise_floor``, ``noise_init``,
+            ``min_samples``, ``keep_cholesky``, ``chunk``, ``seed``). Lengthscales start at 1, the
+            SE output scale at the target's variance, GIP's scale so that mean k(x, x) equals it.
 
     Fitted attributes (set by :meth:`fit` and :meth:`load`):
 
-    * ``gps_``: one :class:`JointGP` per joint (its ``kernel``, ``x_train``, ``alpha``, ``weight_space``);
+    * ``gps_``: one :class:`JointGP` per joint (its ``kernel``, ``x_train``, ``alpha``);
     * ``loss_history``: per joint, the negative log marginal likelihood per sample at every step;
     * ``jitter_``: per joint, the jitter the posterior Cholesky needed (0 when none);
     * ``timings_``: seconds spent on ``"hyperparameters"`` and ``"posterior"``;
     * ``subset_``: indices of the hyperparameter subset.
     """
 
+    dynamics: ClassVar[str] = "inverse"
     _inputs = ("q", "qd", "qdd")
     _target = "tau"
-    _kernels = ("se", "gip", "sp")
     _priors = ("rigid_body",)
 
     def _prior(self, arrays):
         return self.nominal_robot.inverse_dynamics(*arrays)
 
-    def _joint_inputs(self, x, arrays):
-        if self.kernel != "sp":
-            return [x] * self.n
-        phi = self.robot.regressor(*arrays)  # (N, n, p), once for all joints
-        return [np.concatenate([x, phi[:, i, :]], axis=1) for i in range(self.n)]
-
-    def _make_kernel(self, i, x_sub, y_sub):
-        std = float(y_sub.std()) if y_sub.numel() > 1 else 1.0
-        if self.kernel == "gip":
-            k = GIPKernel(self.robot.joint_types, chunk=self.config["chunk"]).to(x_sub.device)
-            k.scale_to(x_sub, std**2 if std > 0 else 1.0)
-            return k
-        if self.kernel == "sp":
-            return SemiparametricKernel(3 * self.n, 10 * self.n, target_std=std, chunk=self.config["chunk"]).to(x_sub.device)
-        return se_kernel(3 * self.n, target_std=std).to(x_sub.device)
-
-    def fit(self, dataset) -> "InverseDynamicsGP":
-        return super().fit(dataset)
-
-    fit.__doc__ = PerJointGP.fit.__doc__
-
-    def predict(self, q, qd, qdd, return_var=False, include_noise=False):
+    def predict(self, q, qd, qdd, return_var: bool = False, include_noise: bool = False):
         """Predicted joint torques, the posterior mean of eq. 4 plus the prior mean.
 
         Args:
@@ -102,26 +81,28 @@ class InverseDynamicsGP(PerJointGP):
         """
         return self._predict({"q": q, "qd": qd, "qdd": qdd}, return_var, include_noise)
 
-    def __call__(self, q, qd, qdd):
+    def __call__(self, q, qd, qdd) -> np.ndarray:
         """Posterior mean torques (T, n): ``predict(q, qd, qdd)``."""
         return self.predict(q, qd, qdd)
 
-    def components(self, q, qd, method="auto"):
+    def components(self, q, qd, method: str = "auto") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Gravity, inertia and nonlinear terms read off the model (eqs. 7-9, Algorithm 1).
 
         ``g = f(q, 0, 0)``, ``B_ij = f_i(q, 0, 1_j) - g_i`` and ``n = f(q, qd, 0)``, computed
-        exploiting the kernel's structure (``method="structured"``, the default for SE and GIP):
+        exploiting the kernel's structure (``method="structured"``, the default when every joint's
+        kernel has a structured path, :meth:`FastPaths.components <i2f_tutorial.kernels.FastPaths.components>`: SE and GIP):
         GIP's q-factor ``P = prod_j k_pos,j(q*, Q)`` and SE's q-factor are built once per query and
         contracted with alpha times training features; nothing T x N is ever held. For GIP with
         D <= N features in q (D = 5^n for n revolute joints), ``P @ (alpha * h(X))`` is evaluated
-        as a linear model in those features (:meth:`GIPKernel.weight_space
-        <i2f_tutorial.kernels.GIPKernel.weight_space>`, built once per model), so a query costs
+        as a linear model in those features (:meth:`GIPKernel.weight_space_weights
+        <i2f_tutorial.kernels.GIPKernel.weight_space_weights>`, built once per model), so a query costs
         O(D) instead of O(N). The ``"generic"`` method stacks the n + 2 query sets and calls
         :meth:`predict` once.
 
         Args:
             q, qd: (T, n) positions and velocities (or (n,)).
-            method: ``"auto"``, ``"structured"`` (SE and GIP only) or ``"generic"``.
+            method: ``"auto"``, ``"structured"`` (kernels with a structured path) or ``"generic"``
+                (the n + 2 query sets of :func:`~i2f_tutorial.inverse2forward.query_sets` through :meth:`predict`).
 
         Returns:
             (g (T, n), B (T, n, n), n_hat (T, n)) in N m and kg m^2 as numpy arrays.
@@ -130,12 +111,14 @@ class InverseDynamicsGP(PerJointGP):
         if method not in ("auto", "structured", "generic"):
             raise ValueError(f"method must be 'auto', 'structured' or 'generic', got {method!r}")
         (q, qd), was_1d = as_batches(self.n, q=q, qd=qd)
+        structured = all(getattr(gp.kernel, "has_components", False) for gp in self.gps_)
         if method == "auto":
-            method = "generic" if self.kernel == "sp" else "structured"
-        if method == "structured" and self.kernel == "sp":
-            raise ValueError("method='structured' is available for the 'se' and 'gip' kernels, not 'sp'")
+            method = "structured" if structured else "generic"
+        if method == "structured" and not structured:
+            raise ValueError(f"method='structured' needs a kernel with a structured Inverse2Forward path "
+                             f"(FastPaths.components); {self.kernel_name!r} has none: use method='generic'")
         if method == "generic":
-            g, B, nh = self._components_generic(q, qd)
+            g, B, nh = inverse2forward.components(self.predict, q, qd)
         else:
             g, B, nh = self._components_structured(q, qd)
             if self.prior_mean:
@@ -144,44 +127,13 @@ class InverseDynamicsGP(PerJointGP):
                 nh = nh + self.nominal_robot.nonlinear(q, qd)
         return unbatch(g, was_1d), unbatch(B, was_1d), unbatch(nh, was_1d)
 
-    def _components_generic(self, q, qd):
-        T, n = q.shape
-        zeros = np.zeros_like(q)
-        eye = np.eye(n)
-        Q = np.tile(q, (n + 2, 1))
-        QD = np.concatenate([np.tile(zeros, (n + 1, 1)), qd])
-        QDD = np.concatenate([zeros] + [np.broadcast_to(eye[j], (T, n)) for j in range(n)] + [zeros])
-        tau = self.predict(Q, QD, QDD).reshape(n + 2, T, n)
-        g = tau[0]
-        return g, np.ascontiguousarray(np.transpose(tau[1 : n + 1] - g, (1, 2, 0))), tau[n + 1]
-
     @torch.no_grad()
-    def _components_structured(self, q, qd):
+    def _components_structured(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         T, n = q.shape
         qt, qdt = self._t(q), self._t(qd)
         g, nh, B = np.empty((T, n)), np.empty((T, n)), np.empty((T, n, n))
         for i, gp in enumerate(self.gps_):
-            X, a = gp.x_train, gp.alpha
-            Q, QD, QDD = X[:, :n], X[:, n : 2 * n], X[:, 2 * n : 3 * n]
-            k = gp.kernel
-            if self.kernel == "gip":
-                # f(x*) = sum_f h_f(x*) w_f [P @ (alpha * H)]_f with h = [qdd, 1, qd (x) qd]
-                w = k.motion_weights()
-                R = gp.gip_products(qt)
-                gi = R[:, n] * w[n]
-                bi = R[:, :n] * w[:n]
-                vv = (qdt.unsqueeze(-1) * qdt.unsqueeze(-2)).flatten(-2)
-                ni = gi + (R[:, n + 1 :] * (vv * w[n + 1 :])).sum(-1)
-            else:
-                # k = lambda * E_q * E_qd * E_qdd; at qd* = 0 / qdd* in {0, 1_j} the last two are N-vectors
-                lam = k.outputscale
-                ls = k.base_kernel.lengthscale[0]
-                e_qd0 = torch.exp(-0.5 * ((QD / ls[n : 2 * n]) ** 2).sum(-1))
-                targets = torch.cat([torch.zeros(1, n, dtype=X.dtype, device=X.device), torch.eye(n, dtype=X.dtype, device=X.device)])
-                e_qdd = torch.exp(-0.5 * (((targets[:, None, :] - QDD[None]) / ls[2 * n :]) ** 2).sum(-1)).T  # (N, n+1)
-                R = se_factor_matmul(k, qt, Q, slice(0, n), lam * a * e_qd0[:, None] * e_qdd)
-                gi, bi = R[:, 0], R[:, 1:] - R[:, :1]
-                ni = se_factor_matmul(k, torch.cat([qt, qdt], 1), X[:, : 2 * n], slice(0, 2 * n), lam * a * e_qdd[:, :1])[:, 0]
+            gi, bi, ni = gp.kernel.components(qt, qdt, gp.x_train, gp.alpha)
             g[:, i], B[:, i, :], nh[:, i] = gi.cpu().numpy(), bi.cpu().numpy(), ni.cpu().numpy()
         return g, B, nh
 
@@ -194,26 +146,15 @@ class ForwardDynamicsGP(PerJointGP):
     forward map (section 2.3). Training knobs as in :class:`InverseDynamicsGP`.
     """
 
+    dynamics: ClassVar[str] = "forward"
     _inputs = ("q", "qd", "tau")
     _target = "qdd"
-    _kernels = ("se",)
     _priors = ("aba",)
-
-    def __init__(self, robot, kernel="se", **kwargs):
-        if kernel in ("gip", "sp"):
-            raise ValueError(f"kernel={kernel!r} cannot model forward dynamics (section 2.3): use 'se', or learn "
-                             "the inverse dynamics with InverseDynamicsGP and apply inverse2forward")
-        super().__init__(robot, kernel, **kwargs)
 
     def _prior(self, arrays):
         return self.nominal_robot.forward_dynamics(*arrays)
 
-    def fit(self, dataset) -> "ForwardDynamicsGP":
-        return super().fit(dataset)
-
-    fit.__doc__ = PerJointGP.fit.__doc__
-
-    def predict(self, q, qd, tau, return_var=False, include_noise=False):
+    def predict(self, q, qd, tau, return_var: bool = False, include_noise: bool = False):
         """Predicted joint accelerations (posterior mean of eq. 4 plus the prior mean).
 
         Args:
@@ -226,6 +167,6 @@ class ForwardDynamicsGP(PerJointGP):
         """
         return self._predict({"q": q, "qd": qd, "tau": tau}, return_var, include_noise)
 
-    def __call__(self, q, qd, tau):
+    def __call__(self, q, qd, tau) -> np.ndarray:
         """Posterior mean accelerations (T, n): ``predict(q, qd, tau)``."""
         return self.predict(q, qd, tau)

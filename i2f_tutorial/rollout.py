@@ -97,13 +97,8 @@ def as_accel(model, **i2f_kwargs) -> Callable[[np.ndarray, np.ndarray, np.ndarra
         if i2f_kwargs:
             raise ValueError(f"keyword arguments {sorted(i2f_kwargs)} apply to inverse-dynamics models only")
         return model.forward_dynamics
-    if kind is None and type(model).__module__ == f"{__package__}.models":
-        from . import models  # imported only for its own objects (torch is slow to import)
-
-        if isinstance(model, models.ForwardDynamicsGP):
-            kind = "forward"
-        elif isinstance(model, models.InverseDynamicsGP):
-            kind = "inverse"
+    if kind is None and getattr(model, "dynamics", None) in ("inverse", "forward"):
+        kind = model.dynamics  # the models say what they learn (InverseDynamicsGP, ForwardDynamicsGP)
     if kind is None and callable(getattr(model, "components", None)):
         kind = "inverse"
     cls = type(model).__name__

@@ -134,6 +134,6 @@ def test_precomputed_components_give_the_same_solve():
     q, qd, tau = _samples(r)
     comps = i2f.components(r.inverse_dynamics, q, qd)
     np.testing.assert_array_equal(
-        i2f.forward_dynamics(None, q, qd, tau, components=comps), i2f.forward_dynamics(r.inverse_dynamics, q, qd, tau))
+        i2f.forward_dynamics(None, q, qd, tau, precomputed=comps), i2f.forward_dynamics(r.inverse_dynamics, q, qd, tau))
     with pytest.raises(ValueError, match="components must have shapes"):
-        i2f.forward_dynamics(None, q, qd, tau, components=(comps[0], comps[1][:5], comps[2]))
+        i2f.forward_dynamics(None, q, qd, tau, precomputed=(comps[0], comps[1][:5], comps[2]))

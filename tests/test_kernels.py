@@ -35,9 +35,9 @@ def _inputs(T, n, seed):
 def _gip_pair(kernel, x, y):
     """k_GIP(x, y) written term by term from the definition (scalar arithmetic)."""
     n = kernel.n_dof
-    ex = lambda p: p.detach().exp().numpy()  # noqa: E731
-    sa, sv1, sv2 = ex(kernel.log_sigma_acc), ex(kernel.log_sigma_vel1), ex(kernel.log_sigma_vel2)
-    s1, s2, s3 = ex(kernel.log_sigma_pos1), ex(kernel.log_sigma_pos2), ex(kernel.log_sigma_pos3)
+    ex = lambda p: p.detach().numpy()  # noqa: E731
+    sa, sv1, sv2 = ex(kernel.sigma_acc), ex(kernel.sigma_vel1), ex(kernel.sigma_vel2)
+    s1, s2, s3 = ex(kernel.sigma_pos1), ex(kernel.sigma_pos2), ex(kernel.sigma_pos3)
     q, qd, qdd = x[:n], x[n : 2 * n], x[2 * n :]
     q_, qd_, qdd_ = y[:n], y[n : 2 * n], y[2 * n :]
     k_acc = sum(sa[j] * qdd[j] * qdd_[j] for j in range(n)) + sa[n]
@@ -58,9 +58,9 @@ def _gip_pair(kernel, x, y):
 def _gip_feature_map(kernel, X):
     """Explicit finite feature map: every monomial of the GIP function space, scaled by sqrt(weights)."""
     n = kernel.n_dof
-    ex = lambda p: p.detach().exp().numpy()  # noqa: E731
-    sa, sv1, sv2 = ex(kernel.log_sigma_acc), ex(kernel.log_sigma_vel1), ex(kernel.log_sigma_vel2)
-    s1, s2, s3 = ex(kernel.log_sigma_pos1), ex(kernel.log_sigma_pos2), ex(kernel.log_sigma_pos3)
+    ex = lambda p: p.detach().numpy()  # noqa: E731
+    sa, sv1, sv2 = ex(kernel.sigma_acc), ex(kernel.sigma_vel1), ex(kernel.sigma_vel2)
+    s1, s2, s3 = ex(kernel.sigma_pos1), ex(kernel.sigma_pos2), ex(kernel.sigma_pos3)
     rows = []
     for x in X:
         q, qd, qdd = x[:n], x[n : 2 * n], x[2 * n :]
@@ -139,7 +139,7 @@ def test_gip_weight_space_equals_the_n_sum():
     P = k.position_factor(q1, q2).detach()
     torch.testing.assert_close(U1 @ kronM @ U2.T, P, rtol=1e-12, atol=1e-12)
     m = torch.as_tensor(np.random.default_rng(15).normal(size=(90, 4)))
-    W = k.weight_space(q2, m, rows=17)
+    W = k.weight_space_weights(q2, m, rows=17)
     assert W.shape == (75, 4)
     torch.testing.assert_close(k.weight_space_matmul(q1, W, rows=11), P @ m, rtol=1e-11, atol=1e-11)
     torch.testing.assert_close(k.weight_space_matmul(q1, W), k.position_matmul(q1, q2, m), rtol=1e-11, atol=1e-11)
@@ -200,7 +200,7 @@ def test_semiparametric_equals_explicit_linear_plus_se():
     k = _randomize(SemiparametricKernel(d, p, target_std=1.5), seed=6, scale=0.3)
     X = torch.as_tensor(rng.normal(size=(40, d + p)))
     Y = torch.as_tensor(rng.normal(size=(30, d + p)))
-    sw = np.exp(k.log_sigma_w.detach().numpy())
+    sw = k.sigma_w.detach().numpy()
     se = k.se(X[:, :d], Y[:, :d]).to_dense().detach().numpy()
     ref = X.numpy()[:, d:] @ np.diag(sw) @ Y.numpy()[:, d:].T + se
     np.testing.assert_allclose(k(X, Y).to_dense().detach().numpy(), ref, rtol=1e-12, atol=1e-12)

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from i2f_tutorial import data, inverse2forward, robots
-from i2f_tutorial._training import _cholesky_with_jitter
+from i2f_tutorial.gp import cholesky_with_jitter
 from i2f_tutorial.kernels import kernel_matmul
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
@@ -64,12 +64,7 @@ def test_gip_recovers_inverse_dynamics_and_beats_se(gip, se, test_set):
 
 def _summand_scale(model, q, qd):
     """max over the n + 2 query sets of sum_m |k(x*, x_m) alpha_m|: the floating-point scale of eq. 4."""
-    n = model.n
-    T = q.shape[0]
-    Q = np.tile(q, (n + 2, 1))
-    QD = np.concatenate([np.zeros((T * (n + 1), n)), qd])
-    QDD = np.concatenate([np.zeros((T, n))] + [np.tile(np.eye(n)[j], (T, 1)) for j in range(n)] + [np.zeros((T, n))])
-    x = torch.as_tensor(np.concatenate([Q, QD, QDD], axis=1))
+    x = torch.as_tensor(np.concatenate(inverse2forward.query_sets(q, qd), axis=1))
     with torch.no_grad():
         return max(float((gp.kernel.forward(x, gp.x_train).abs() @ gp.alpha.abs()).max()) for gp in model.gps_)
 
@@ -104,7 +99,7 @@ def test_gip_weight_space_equals_the_n_sum(dof, seconds, robot, gip, test_set):
         model = InverseDynamicsGP(bot, "gip", n_subset=100, iterations=10, **FAST).fit(
             data.simulate(bot, duration=seconds, noise_std=0.01, seed=3))
         sim = data.simulate(bot, duration=1.0, noise_std=0.0, seed=4)
-    assert all(gp.uses_weight_space == (dof == 2) for gp in model.gps_)
+    assert all(gp.kernel.uses_weight_space(len(gp.x_train)) == (dof == 2) for gp in model.gps_)
     q, qd = sim.q[::5], sim.qd[::5]
     tol = 1e-10 * max(1.0, _summand_scale(model, q, qd))
     ref = _dual_predict(model)
@@ -113,13 +108,13 @@ def test_gip_weight_space_equals_the_n_sum(dof, seconds, robot, gip, test_set):
         assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
     try:  # the override forces the other path; it must give the same numbers
         for gp in model.gps_:
-            gp.weight_space = dof != 2
-        assert all(gp.uses_weight_space == (dof != 2) for gp in model.gps_)
+            gp.kernel.weight_space = dof != 2
+        assert all(gp.kernel.uses_weight_space(len(gp.x_train)) == (dof != 2) for gp in model.gps_)
         for a, b in zip(model.components(q, qd), inverse2forward.components(ref, q, qd)):
             assert np.abs(a - b).max() <= tol, (np.abs(a - b).max(), tol)
     finally:
         for gp in model.gps_:
-            gp.weight_space = None
+            gp.kernel.weight_space = None
 
 
 @pytest.mark.parametrize("name", ["gip", "se"])
@@ -232,7 +227,7 @@ def test_forward_dynamics_gp(robot, train, test_set):
 
 
 def test_bad_input_raises_value_errors(robot, gip, train, test_set):
-    with pytest.raises(ValueError, match="kernel must be one of"):
+    with pytest.raises(ValueError, match="unknown kernel .matern.; known kernels"):
         InverseDynamicsGP(robot, "matern")
     with pytest.raises(ValueError, match="prior_mean"):
         InverseDynamicsGP(robot, "se", prior_mean="aba")
@@ -270,13 +265,13 @@ def test_cholesky_jitter_is_reported_and_failure_raises():
     ones = torch.ones(5, 5, dtype=torch.float64)  # rank one: the plain factorization fails
     ones[4, 4] -= 1e-3
     with pytest.warns(RuntimeWarning, match="jitter"):
-        L, jitter = _cholesky_with_jitter(ones.clone(), desc="test")
+        L, jitter = cholesky_with_jitter(ones.clone(), desc="test")
     assert jitter > 0 and torch.isfinite(L).all()
     with pytest.raises(RuntimeError, match="not positive definite"):
-        _cholesky_with_jitter(-torch.eye(3, dtype=torch.float64), desc="test")
+        cholesky_with_jitter(-torch.eye(3, dtype=torch.float64), desc="test")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        L, jitter = _cholesky_with_jitter(torch.eye(3, dtype=torch.float64) * 2.0, desc="test")
+        L, jitter = cholesky_with_jitter(torch.eye(3, dtype=torch.float64) * 2.0, desc="test")
     assert jitter == 0.0
 
 
@@ -299,3 +294,58 @@ def test_models_work_on_a_robot_from_urdf():
     assert qdd_hat.shape == check.qdd.shape and np.all(np.isfinite(qdd_hat))
     fwd = ForwardDynamicsGP(bot, "se", n_subset=200, iterations=30, **FAST).fit(sim)
     assert fwd.predict(check.q, check.qd, check.tau).shape == check.qdd.shape
+
+
+def test_any_gpytorch_kernel_fits_predicts_saves_loads_and_goes_through_i2f(robot, train, test_set, tmp_path):
+    """A GPyTorch kernel instance needs no library edit: generic paths end to end."""
+    import gpytorch
+
+    matern = gpytorch.kernels.ScaleKernel(gpytorch.kernels.MaternKernel(nu=2.5, ard_num_dims=3 * robot.dof))
+    model = InverseDynamicsGP(robot, matern, n_subset=200, iterations=60, lbfgs_iterations=20, progress=False).fit(train)
+    assert model.kernel_name == "ScaleKernel" and all(gp.kernel is not matern for gp in model.gps_)
+    tau = model.predict(test_set.q, test_set.qd, test_set.qdd)
+    assert rmse(tau, test_set.tau_true) < 0.1 * float(np.std(test_set.tau_true))
+    with pytest.raises(ValueError, match="structured"):
+        model.components(test_set.q[:5], test_set.qd[:5], method="structured")
+    qdd = inverse2forward.forward_dynamics(model, test_set.q, test_set.qd, test_set.tau)
+    assert np.median(np.abs(qdd - test_set.qdd)) < 0.15 * float(np.median(np.abs(test_set.qdd)))
+    model.save(tmp_path / "matern.pt")
+    loaded = InverseDynamicsGP.load(tmp_path / "matern.pt", robot)
+    np.testing.assert_array_equal(loaded.predict(test_set.q, test_set.qd, test_set.qdd), tau)
+    fd = ForwardDynamicsGP(robot, matern, n_subset=100, iterations=5, **FAST).fit(train)
+    assert fd.predict(test_set.q, test_set.qd, test_set.tau).shape == test_set.q.shape
+
+
+def test_kernel_instance_of_the_wrong_size_is_a_clear_error(robot):
+    import gpytorch
+
+    with pytest.raises(ValueError, match="cannot take inputs of 6 columns"):
+        InverseDynamicsGP(robot, gpytorch.kernels.RBFKernel(ard_num_dims=9))
+    with pytest.raises(TypeError, match="registered name"):
+        InverseDynamicsGP(robot, 3.0)
+    with pytest.raises(ValueError, match=r"unknown training knob\(s\) \['iters'\]"):
+        InverseDynamicsGP(robot, "se", iters=5)
+
+
+def test_training_config_is_typed_validated_and_shared(robot):
+    from i2f_tutorial.models import TrainingConfig
+
+    cfg = TrainingConfig(n_subset=200, lr=0.05)
+    model = InverseDynamicsGP(robot, "gip", config=cfg, seed=3, progress=False)
+    assert model.config == cfg.replace(seed=3) and model.config.seed == 3 and cfg.seed == 0
+    assert InverseDynamicsGP.default_config() == TrainingConfig() == ForwardDynamicsGP.default_config()
+    assert set(cfg.as_dict()) == set(TrainingConfig.knob_names())
+    for bad in (dict(n_subset=0), dict(lr=float("nan")), dict(noise_floor=-1.0), dict(keep_cholesky="yes"),
+                dict(iterations=True)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            TrainingConfig(**bad)
+
+
+def test_fit_joint_reproduces_fit(robot, small_noisy, test_set):
+    """The public per-joint step (used by the benchmark) gives the same GP as fit()."""
+    model = InverseDynamicsGP(robot, "se", n_subset=60, iterations=5, **FAST).fit(small_noisy)
+    xs, y = model.training_inputs(small_noisy)
+    gp, hist, (t_hyp, t_post) = model.fit_joint(1, xs[1], y[:, 1], subset=model.subset_)
+    assert hist == model.loss_history[1] and t_hyp >= 0 and t_post >= 0
+    x = torch.as_tensor(np.concatenate([test_set.q, test_set.qd, test_set.qdd], axis=1))
+    torch.testing.assert_close(gp.mean(x), model.gps_[1].mean(x), rtol=0, atol=0)

@@ -14,7 +14,6 @@ against the measured ones).
 """
 from __future__ import annotations
 
-import functools
 import json
 import time
 
@@ -32,17 +31,11 @@ TEXT_LABELS = {"se_fd": "SE_FD", "se": "SE (I2F)", "gip": "GIP (I2F)"}
 INVERSE_KERNELS = {"se": "se", "gip": "gip"}
 
 
-@functools.lru_cache(maxsize=16)
 def _effective(robot_name: str, inverse: str, forward: str) -> str:
-    from .. import models, robots
+    from .. import models
 
-    robot = robots.load(robot_name, dof=2) if robot_name == "panda" else robots.load(robot_name)
-    out = {}
-    for key, cls, kernel, kw in (("inverse", models.InverseDynamicsGP, "gip", inverse),
-                                 ("forward", models.ForwardDynamicsGP, "se", forward)):
-        conf = dict(cls(robot, kernel, progress=False, **json.loads(kw)).config)
-        conf.pop("kernel", None)
-        out[key] = conf
+    out = {"inverse": models.InverseDynamicsGP.default_config().replace(**json.loads(inverse)).as_dict(),
+           "forward": models.ForwardDynamicsGP.default_config().replace(**json.loads(forward)).as_dict()}
     return json.dumps(out, sort_keys=True)
 
 
@@ -61,7 +54,7 @@ def effective_knobs(cfg) -> dict:
     try:
         return json.loads(_effective(cfg.robot, json.dumps(cfg.inverse, sort_keys=True),
                                      json.dumps(cfg.forward, sort_keys=True)))
-    except TypeError as err:
+    except (TypeError, ValueError) as err:
         raise ValueError(f"bad GP training knobs in the configuration ({err}); inverse={cfg.inverse}, "
                          f"forward={cfg.forward}") from err
 
@@ -155,10 +148,10 @@ def score_estimators(fitted: dict, test, *, repair: bool | str = False, clean_to
         else:
             comps = inverse2forward.components(model, test.q, test.qd)
             qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
-                                                             return_report=True, components=comps)
+                                                             return_report=True, precomputed=comps)
             if clean_torques:
                 qdd_clean = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau_true, repair=repair,
-                                                             components=comps)
+                                                             precomputed=comps)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
             tau_hat = model.predict(test.q, test.qd, test.qdd)
             d = tau_hat - test.tau_true

@@ -1,4 +1,4 @@
-"""Tests for i2f_tutorial.viz: self-contained animation pages, ghosts, server cleanup, plots.
+"""Tests for i2f_tutorial.animation: self-contained animation pages, ghosts, server cleanup.
 
 The recorded key frames are decoded from the page (base64 msgpack commands, as the
 meshcat viewer reads them) and compared with Pinocchio's geometry placements.
@@ -6,22 +6,16 @@ meshcat viewer reads them) and compared with Pinocchio's geometry placements.
 from __future__ import annotations
 
 import base64
-import html as htmllib
 import os
 import re
 from pathlib import Path
-from types import SimpleNamespace
-
-import matplotlib
-
-matplotlib.use("Agg")
 
 import numpy as np
 import pinocchio as pin
 import pytest
 import umsgpack
 
-from i2f_tutorial import robots, viz
+from i2f_tutorial import animation, book, robots
 
 RATE = 100.0  # Hz
 FPS = 10.0  # -> one frame every 10 samples
@@ -71,7 +65,7 @@ def traj(robot):
 @pytest.fixture(scope="module")
 def page(robot, traj):
     before = child_pids()
-    out = viz.animate(
+    out = animation.animate(
         robot, traj, RATE, fps=FPS, mesh="collision", ghosts={"GIP model": traj[::-1], "SE": traj * 0.9}
     )
     assert child_pids() <= before, "animate left a meshcat server process behind"
@@ -85,7 +79,7 @@ def test_page_is_self_contained(page):
     assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']?(https?:)?//", page, re.I), "external stylesheet"
     assert not re.search(r"(src|href)\s*=\s*[\"']?https?://", page, re.I)
     assert not re.search(r"fetch\(\s*[\"']https?://", page)
-    assert 0.9 < viz.size_mb(page) < 3.0  # viewer ~0.85 MB + collision meshes
+    assert 0.9 < book.size_mb(page) < 3.0  # viewer ~0.85 MB + collision meshes
 
 
 def test_frame_count_and_rate(page):
@@ -124,7 +118,7 @@ def test_keyframes_match_pinocchio_placements(robot, traj, page):
 def test_ghosts_are_translucent_and_coloured(page, robot):
     objs = {c["path"]: c for c in decode_commands(page) if c["type"] == "set_object"}
     n_geom = len(robot.collision_model.geometryObjects)
-    for label, rgb in (("GIP_model", viz.GHOST_COLORS[0]), ("SE", viz.GHOST_COLORS[1])):
+    for label, rgb in (("GIP_model", animation.GHOST_COLORS[0]), ("SE", animation.GHOST_COLORS[1])):
         mine = [c for p, c in objs.items() if p.startswith(f"/meshcat/ghosts/{label}/visuals/")]
         assert len(mine) == n_geom
         colour = int(rgb[0] * 255) * 256**2 + int(rgb[1] * 255) * 256 + int(rgb[2] * 255)
@@ -138,13 +132,13 @@ def test_ghosts_are_translucent_and_coloured(page, robot):
 
 
 def test_visual_meshes_are_larger_and_scene_is_reset(robot, traj):
-    with viz.meshcat_server() as vis:  # one server for both pages
-        big = viz.animate(robot, traj[:3], RATE, mesh="visual", fps=FPS, visualizer=vis)
-        small = viz.animate(
+    with animation.meshcat_server() as vis:  # one server for both pages
+        big = animation.animate(robot, traj[:3], RATE, mesh="visual", fps=FPS, visualizer=vis)
+        small = animation.animate(
             robot, traj[:3], RATE, mesh="collision", fps=FPS, visualizer=vis, camera=([2.0, 0.5, 1.0], [0.0, 0.0, 0.5])
         )
-    assert viz.size_mb(big) > 5 * viz.size_mb(small)
-    assert viz.size_mb(small) < 3.0, "the visual meshes of the first page were not cleared"
+    assert book.size_mb(big) > 5 * book.size_mb(small)
+    assert book.size_mb(small) < 3.0, "the visual meshes of the first page were not cleared"
     assert len(animation_clips(small)) == len(robot.collision_model.geometryObjects)
     assert len(animation_clips(big)) == len(robot.visual_model.geometryObjects)
     # camera: scene shifted by -target, camera at position - target in meshcat's y-up frame
@@ -159,7 +153,7 @@ def test_visual_meshes_are_larger_and_scene_is_reset(robot, traj):
 def test_server_shut_down_on_exception():
     before = child_pids()
     with pytest.raises(RuntimeError, match="boom"):
-        with viz.meshcat_server() as vis:
+        with animation.meshcat_server() as vis:
             proc = vis.window.server_proc
             assert proc.pid in child_pids()
             raise RuntimeError("boom")
@@ -184,6 +178,8 @@ def test_server_shut_down_on_exception():
         (dict(fps=np.nan), r"fps must be"),
         (dict(ghost_opacity=0.0), r"ghost_opacity"),
         (dict(ghosts={"a": np.zeros((5, 3))}, ghost_colors=[(2.0, 0, 0)]), r"ghost_colors\[0\]"),
+        (dict(ghosts={"a": np.zeros((5, 3))}, ghost_colors=["no-such-colour"]), r"ghost_colors\[0\]"),
+        (dict(ghosts={"a": np.zeros((5, 3))}, ghost_colors=[None]), r"ghost_colors\[0\]"),
         (dict(camera=([1.0, 1.0], [0.0, 0.0, 0.0])), r"camera must be \(position, target\)"),
     ],
 )
@@ -192,69 +188,18 @@ def test_bad_inputs_raise_before_any_server(robot, kwargs, match):
     args.update(kwargs)
     before = child_pids()
     with pytest.raises(ValueError, match=match):
-        viz.animate(robot, args.pop("q"), args.pop("rate"), **args)
+        animation.animate(robot, args.pop("q"), args.pop("rate"), **args)
     assert child_pids() <= before
 
 
-def test_embed_roundtrips_the_page(page, tmp_path):
-    obj = viz.embed(page, height=321)
-    m = re.fullmatch(r'<div[^>]*><iframe srcdoc="([^"]*)" style="[^"]*height: 321px;[^"]*"[^>]*></iframe></div>', obj.data, re.S)
-    assert m, obj.data[:200]
-    assert htmllib.unescape(m.group(1)) == page
-    path = viz.save_html(page, tmp_path / "sub" / "anim.html")
-    assert path.read_text(encoding="utf-8") == page
-    assert viz.size_mb(page) == pytest.approx(path.stat().st_size / 1e6)
-    with pytest.raises(ValueError, match="HTML page"):
-        viz.embed("not a page")
-    with pytest.raises(ValueError, match="height"):
-        viz.embed(page, height=0)
+def test_ghost_colours_accept_matplotlib_names(robot, traj):
+    page = animation.animate(robot, traj[:3], RATE, fps=FPS, mesh="collision",
+                             ghosts={"g": traj[:3], "h": traj[:3]}, ghost_colors=["#2ca02c", "C1"])
+    objs = {c["path"]: c for c in decode_commands(page) if c["type"] == "set_object"}
+    from matplotlib.colors import to_rgb
 
-
-def _fake_dataset(rate=100.0, seconds=40.0, n=3, seed=0):
-    t = np.arange(int(seconds * rate)) / rate
-    freqs = np.array([0.3, 0.6, 2.0])[:n]
-    q = np.sin(2 * np.pi * t[:, None] * freqs)
-    qd = 2 * np.pi * freqs * np.cos(2 * np.pi * t[:, None] * freqs)
-    qdd = -((2 * np.pi * freqs) ** 2) * q
-    tau_true = 3.0 * q
-    tau = tau_true + 0.01 * np.random.default_rng(seed).standard_normal(q.shape)
-    return SimpleNamespace(q=q, qd=qd, qdd=qdd, tau=tau, tau_true=tau_true, rate=rate), freqs
-
-
-def test_plot_trajectory_draws_every_signal():
-    import matplotlib.pyplot as plt
-
-    viz.set_style()
-    ds, _ = _fake_dataset()
-    fig = viz.plot_trajectory(ds, seconds=5.0, joints=[0, 2])
-    axes = fig.axes
-    assert len(axes) == 4
-    for ax in axes[:3]:
-        assert len(ax.lines) == 2
-        assert len(ax.lines[0].get_xdata()) == 500
-    np.testing.assert_allclose(axes[1].lines[1].get_ydata(), ds.qd[:500, 2])
-    # torques: true lines, then the noisy measurements as dots
-    np.testing.assert_allclose(axes[3].lines[0].get_ydata(), ds.tau_true[:500, 0])
-    np.testing.assert_allclose(axes[3].lines[2].get_ydata(), ds.tau[:500, 0])
-    assert axes[3].lines[2].get_linestyle() == "None"
-    assert len(fig.legends) == 1
-    with pytest.raises(ValueError, match="joints"):
-        viz.plot_trajectory(ds, joints=[3])
-    with pytest.raises(TypeError, match="missing"):
-        viz.plot_trajectory(SimpleNamespace(q=ds.q, rate=100.0))
-    plt.close("all")
-
-
-def test_plot_spectrum_peaks_at_signal_frequency():
-    import matplotlib.pyplot as plt
-
-    ds, freqs = _fake_dataset()
-    ax = viz.plot_spectrum(ds, signal="q", cutoff=1.0)
-    for line, f0 in zip(ax.lines[:3], freqs):
-        f, p = line.get_xdata(), line.get_ydata()
-        assert abs(f[np.argmax(p)] - f0) < 0.05
-    cut = ax.lines[3]
-    assert np.allclose(cut.get_xdata(), 1.0)
-    with pytest.raises(ValueError, match="signal must be one of"):
-        viz.plot_spectrum(ds, signal="x")
-    plt.close("all")
+    for label, name in (("g", "#2ca02c"), ("h", "tab:orange")):  # C1 is tab:orange
+        rgb = to_rgb(name)
+        colour = int(rgb[0] * 255) * 256**2 + int(rgb[1] * 255) * 256 + int(rgb[2] * 255)
+        mats = [c["object"]["materials"][0] for p, c in objs.items() if p.startswith(f"/meshcat/ghosts/{label}/visuals/")]
+        assert mats and all(m["color"] == colour for m in mats)

@@ -1,11 +1,11 @@
-"""Figures for the book: meshcat animations that play in a static page, and plot helpers.
+"""Meshcat animations of a robot for a static book: recorded once, played offline.
 
-Animations are recorded once into a meshcat :class:`~meshcat.animation.Animation` and
-exported with ``static_html()``: one self-contained HTML page (viewer script inlined,
-meshes and key frames as base64) that plays offline, from ``file://`` or inside the
-built book, with no server. Pinocchio's ``MeshcatVisualizer`` loads the geometry and
-computes the placements; each subsampled configuration is written into an animation
-frame instead of the live scene.
+Animations are recorded into a meshcat :class:`~meshcat.animation.Animation` and exported
+with ``static_html()``: one self-contained HTML page (viewer script inlined, meshes and key
+frames as base64) that plays offline, from ``file://`` or inside the built book, with no
+server. Pinocchio's ``MeshcatVisualizer`` loads the geometry and computes the placements;
+each subsampled configuration is written into an animation frame instead of the live scene.
+:mod:`i2f_tutorial.book` embeds the pages in a chapter (``book.embed``).
 
 Sizes: the viewer script alone is about 0.85 MB. The PANDA's visual meshes add about
 14 MB, its collision meshes about 0.2 MB, so ghost robots (and small animations) use
@@ -16,27 +16,24 @@ from __future__ import annotations
 import contextlib
 import io
 import re
-from pathlib import Path
-from typing import Iterator, Mapping
+from typing import TYPE_CHECKING, Iterator, Mapping, Sequence, Union
 
 import numpy as np
 
 from ._checks import as_batch
 
-__all__ = [
-    "meshcat_server",
-    "animate",
-    "embed",
-    "save_html",
-    "size_mb",
-    "set_style",
-    "plot_trajectory",
-    "plot_spectrum",
-    "GHOST_COLORS",
-]
+if TYPE_CHECKING:
+    import meshcat
+
+    from .robots import Robot
+
+__all__ = ["meshcat_server", "animate", "GHOST_COLORS"]
+
+#: A colour: an RGB triple with entries in [0, 1], or any matplotlib colour ("#2ca02c", "C1", "k").
+Color = Union[str, Sequence[float]]
 
 #: RGB colours given to ghost robots in order (matplotlib's tab10 without blue).
-GHOST_COLORS = (
+GHOST_COLORS: tuple[tuple[float, float, float], ...] = (
     (1.000, 0.498, 0.055),  # orange
     (0.173, 0.627, 0.173),  # green
     (0.839, 0.153, 0.157),  # red
@@ -51,7 +48,7 @@ _SERVER_TIMEOUT_MS = 120_000
 
 # --------------------------------------------------------------------------- server
 @contextlib.contextmanager
-def meshcat_server(quiet: bool = True) -> Iterator["meshcat.Visualizer"]:  # noqa: F821
+def meshcat_server(quiet: bool = True) -> Iterator[meshcat.Visualizer]:
     """Start a private meshcat server and always shut it down.
 
     ``meshcat.Visualizer()`` launches a local zmq/websocket server process bound to
@@ -99,14 +96,24 @@ def _node_name(label: str) -> str:
     return name or "robot"
 
 
-def _rgba(color, opacity: float, what: str) -> np.ndarray:
-    rgb = np.asarray(color, dtype=float).ravel()
+def _rgba(color: Color, opacity: float, what: str) -> np.ndarray:
+    if isinstance(color, str):  # a matplotlib colour name, "#rrggbb", "C1", "0.45", ...
+        from matplotlib.colors import to_rgb
+
+        try:
+            color = to_rgb(color)
+        except ValueError as err:
+            raise ValueError(f"{what} must be an RGB triple in [0, 1] or a matplotlib colour, got {color!r}") from err
+    try:
+        rgb = np.asarray(color, dtype=float).ravel()
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{what} must be an RGB triple with entries in [0, 1], got {color!r}") from err
     if rgb.shape not in ((3,), (4,)) or not np.all(np.isfinite(rgb)) or np.any((rgb < 0) | (rgb > 1)):
         raise ValueError(f"{what} must be an RGB triple with entries in [0, 1], got {color!r}")
     return np.array([rgb[0], rgb[1], rgb[2], opacity])
 
 
-def _geometry(robot, mesh: str, what: str, rgba=None):
+def _geometry(robot: Robot, mesh: str, what: str, rgba: np.ndarray | None = None):
     """The geometry model to draw for ``mesh``; a copy whose colour can be overridden."""
     if mesh not in _MESHES:
         raise ValueError(f"{what} must be one of {_MESHES}, got {mesh!r}")
@@ -145,7 +152,7 @@ def _check_camera(camera) -> tuple[np.ndarray, np.ndarray]:
     return position, target
 
 
-def _set_camera(vis, position, target) -> None:
+def _set_camera(vis, position: np.ndarray, target: np.ndarray) -> None:
     """Look from ``position`` at ``target`` (world coordinates, z up, metres).
 
     meshcat 0.3's orbit controls always look at the origin, so the scene (robots, grid
@@ -163,19 +170,19 @@ def _set_camera(vis, position, target) -> None:
 
 
 def animate(
-    robot,
-    q,
+    robot: Robot,
+    q: np.ndarray,
     rate: float,
     *,
     ghosts: Mapping[str, np.ndarray] | None = None,
     mesh: str = "visual",
     ghost_mesh: str = "collision",
     fps: float = 15.0,
-    ghost_colors=None,
+    ghost_colors: Sequence[Color] | None = None,
     ghost_opacity: float = 0.35,
-    camera=None,
+    camera: tuple[Sequence[float], Sequence[float]] | None = None,
     loop: bool = True,
-    visualizer=None,
+    visualizer: meshcat.Visualizer | None = None,
 ) -> str:
     """Record the robot following a joint trajectory as a self-contained HTML page.
 
@@ -197,8 +204,8 @@ def animate(
         ghost_mesh: ``"collision"`` (default) or ``"visual"`` for the ghosts.
         fps: target frame rate of the animation, in (0, 60] Hz; each frame adds ~2 kB
             per 17 geometries (the PANDA's collision model) to the page.
-        ghost_colors: optional RGB triples in [0, 1], one per ghost (default
-            :data:`GHOST_COLORS`).
+        ghost_colors: optional colours, one per ghost: RGB triples in [0, 1] or matplotlib
+            colours such as ``estimators.colors()["gip"]`` (default :data:`GHOST_COLORS`).
         ghost_opacity: opacity of the ghosts in (0, 1].
         camera: optional ``(position, target)`` in world coordinates (m); default frames
             the whole motion.
@@ -207,7 +214,8 @@ def animate(
         visualizer: an existing ``meshcat.Visualizer`` to draw into (its scene is
             cleared); default: a private server from :func:`meshcat_server`.
     Returns:
-        The HTML page as a string (see :func:`embed`, :func:`save_html`, :func:`size_mb`).
+        The HTML page as a string (see :func:`i2f_tutorial.book.embed`,
+        :func:`~i2f_tutorial.book.save_html`, :func:`~i2f_tutorial.book.size_mb`).
     Raises:
         ValueError: wrong shapes, DoF mismatch, NaN/inf, bad ``rate``/``fps``/``mesh``.
     """
@@ -281,181 +289,3 @@ def animate(
         return record(visualizer)
     with meshcat_server() as vis:
         return record(vis)
-
-
-# --------------------------------------------------------------------------- embedding
-def _srcdoc_escape(html: str) -> str:
-    # inside a double-quoted attribute only & and " need escaping
-    return html.replace("&", "&amp;").replace('"', "&quot;")
-
-
-def embed(html: str, height: int = 400):
-    """Show an animation page inline, in a notebook and in the built static book.
-
-    The page goes into an ``<iframe srcdoc="...">`` (escaped), so it carries everything
-    it needs and plays without a server or internet access.
-
-    Args:
-        html: a page from :func:`animate` (or any self-contained HTML).
-        height: iframe height in pixels.
-    Returns:
-        An ``IPython.display.HTML`` object (display it, or leave it last in a cell).
-    """
-    from IPython.display import HTML
-
-    if not isinstance(html, str) or "<html" not in html.lower():
-        raise ValueError("html must be an HTML page (str) such as the one animate() returns")
-    if not (isinstance(height, (int, np.integer)) and height > 0):
-        raise ValueError(f"height must be a positive number of pixels, got {height!r}")
-    return HTML(
-        f'<div class="i2f-animation"><iframe srcdoc="{_srcdoc_escape(html)}" '
-        f'style="width: 100%; height: {int(height)}px; border: none" loading="lazy"></iframe></div>'
-    )
-
-
-def save_html(html: str, path) -> Path:
-    """Write an animation page to ``path`` (UTF-8); returns the path. Opens from ``file://``."""
-    if not isinstance(html, str):
-        raise TypeError(f"html must be a str, got {type(html).__name__}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(html, encoding="utf-8")
-    return path
-
-
-def size_mb(html: str) -> float:
-    """Size of an HTML page in MB (10⁶ bytes, UTF-8), e.g. to state it under a figure."""
-    if not isinstance(html, str):
-        raise TypeError(f"html must be a str, got {type(html).__name__}")
-    return len(html.encode("utf-8")) / 1e6
-
-
-# --------------------------------------------------------------------------- plots
-def set_style() -> None:
-    """Apply the book's matplotlib style (call once per chapter)."""
-    import matplotlib as mpl
-
-    mpl.rcParams.update(
-        {
-            "figure.figsize": (8.0, 4.5),
-            "figure.dpi": 100,
-            "savefig.dpi": 150,
-            "figure.constrained_layout.use": True,
-            "font.size": 10,
-            "axes.titlesize": 10,
-            "axes.labelsize": 10,
-            "legend.fontsize": 8,
-            "legend.frameon": False,
-            "axes.grid": True,
-            "grid.alpha": 0.3,
-            "axes.spines.top": False,
-            "axes.spines.right": False,
-            "lines.linewidth": 1.2,
-        }
-    )
-
-
-def _check_dataset(ds, fields) -> None:
-    missing = [f for f in (*fields, "rate") if not hasattr(ds, f)]
-    if missing:
-        raise TypeError(f"ds must be a data.Dataset with fields {fields} and rate; missing {missing}")
-
-
-def _joint_selection(joints, n: int) -> list[int]:
-    sel = list(range(n)) if joints is None else [int(j) for j in joints]
-    if not sel or any(not 0 <= j < n for j in sel):
-        raise ValueError(f"joints must be indices in 0..{n - 1}, got {joints!r}")
-    return sel
-
-
-def plot_trajectory(ds, *, seconds: float | None = None, joints=None, fig=None):
-    """Plot q, q̇, q̈ and τ of a dataset against time, one curve per joint.
-
-    The torque panel shows the noise-free ``tau_true`` as lines and the measured
-    ``tau`` (with its Gaussian noise) as dots.
-
-    Args:
-        ds: a :class:`~i2f_tutorial.data.Dataset` (fields ``q, qd, qdd, tau, tau_true``
-            of shape ``(T, n)``, ``rate`` in Hz).
-        seconds: plot only the first ``seconds`` (default: all).
-        joints: joint indices to plot (0-based; default all).
-        fig: optional matplotlib figure to draw into.
-    Returns:
-        The matplotlib ``Figure`` (4 stacked axes sharing the time axis).
-    """
-    import matplotlib.pyplot as plt
-
-    _check_dataset(ds, ("q", "qd", "qdd", "tau", "tau_true"))
-    q = np.asarray(ds.q)
-    T, n = q.shape
-    sel = _joint_selection(joints, n)
-    m = T if seconds is None else int(min(T, max(1, round(float(seconds) * ds.rate))))
-    t = np.arange(m) / float(ds.rate)
-    fig = fig or plt.figure(figsize=(8.0, 7.0))
-    axes = fig.subplots(4, 1, sharex=True)
-    rows = [
-        (ds.q, "$q$ [rad]"),
-        (ds.qd, r"$\dot q$ [rad/s]"),
-        (ds.qdd, r"$\ddot q$ [rad/s$^2$]"),
-        (ds.tau_true, r"$\tau$ [N$\cdot$m]"),
-    ]
-    for ax, (x, label) in zip(axes, rows):
-        x = np.asarray(x)
-        for j in sel:
-            ax.plot(t, x[:m, j], color=f"C{j % 10}", label=f"joint {j + 1}")
-        ax.set_ylabel(label)
-    tau = np.asarray(ds.tau)
-    for j in sel:
-        axes[3].plot(t, tau[:m, j], ".", ms=1.5, alpha=0.5, color=f"C{j % 10}")
-    handles = list(axes[0].lines)
-    handles += axes[3].plot([], [], "-", color="0.4", label="true")
-    handles += axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5))
-    axes[-1].set_xlabel("time [s]")
-    return fig
-
-
-def plot_spectrum(ds, *, signal: str = "q", cutoff: float | None = 1.0, joints=None, ax=None):
-    """Power spectral density (Welch) of one signal per joint, with the cut-off frequency.
-
-    Welch segments of about 20 s (resolution ~0.05 Hz, or the whole record if shorter).
-
-    Args:
-        ds: a :class:`~i2f_tutorial.data.Dataset`.
-        signal: ``"q"``, ``"qd"``, ``"qdd"``, ``"tau"`` or ``"tau_true"``.
-        cutoff: frequency in Hz drawn as a vertical line (the reference trajectory's
-            low-pass cut-off), or None.
-        joints: joint indices (0-based; default all).
-        ax: optional matplotlib axes.
-    Returns:
-        The matplotlib ``Axes``.
-    """
-    import matplotlib.pyplot as plt
-    from scipy.signal import welch
-
-    signals = ("q", "qd", "qdd", "tau", "tau_true")
-    if signal not in signals:
-        raise ValueError(f"signal must be one of {signals}, got {signal!r}")
-    _check_dataset(ds, (signal,))
-    x = np.asarray(getattr(ds, signal))
-    T, n = x.shape
-    sel = _joint_selection(joints, n)
-    fs = float(ds.rate)
-    nperseg = int(min(T, 2 ** int(np.ceil(np.log2(20.0 * fs)))))  # ~0.05 Hz resolution
-    f, p = welch(x[:, sel], fs=fs, nperseg=nperseg, axis=0)
-    if ax is None:
-        _, ax = plt.subplots(figsize=(7.0, 3.5))
-    for k, j in enumerate(sel):
-        ax.semilogy(f[1:], p[1:, k], color=f"C{j % 10}", label=f"joint {j + 1}")
-    top = float(np.max(p[1:]))
-    low = float(np.min(p[1:]))
-    if top > 0:  # keep ten decades below the peak, not the round-off floor
-        ax.set_ylim(max(low, top * 1e-10) / 2, top * 2)
-    if cutoff is not None:
-        ax.axvline(float(cutoff), color="k", ls="--", lw=1, label=f"cut-off {float(cutoff):g} Hz")
-    units = {"q": "rad²/Hz", "qd": "(rad/s)²/Hz", "qdd": "(rad/s²)²/Hz", "tau": "(N·m)²/Hz", "tau_true": "(N·m)²/Hz"}
-    ax.set_xscale("log")
-    ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel(f"PSD of {signal} [{units[signal]}]")
-    ax.legend(ncol=2)
-    return ax

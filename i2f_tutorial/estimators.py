@@ -1,0 +1,177 @@
+"""The estimators the book compares: one registry of names, labels, colours and models.
+
+An :class:`Estimator` says how to build a model of a robot's dynamics (an
+:class:`~i2f_tutorial.models.InverseDynamicsGP` turned into forward dynamics by
+Inverse2Forward, or a :class:`~i2f_tutorial.models.ForwardDynamicsGP` learned directly) and how
+to show it (label and colour). Every chapter, figure, table and experiment reads this registry,
+so an estimator has the same name and colour everywhere. The paper's three (section 4):
+
+* ``se_fd``: SE kernel on the forward map directly (section 2.3), the baseline;
+* ``se``: SE kernel on the inverse map, then Inverse2Forward (Algorithm 1);
+* ``gip``: GIP kernel (eq. 6) on the inverse map, then Inverse2Forward.
+
+``sp`` (semiparametric kernel, section 2.2) is registered too. Add your own with
+:func:`register_estimator`::
+
+    from gpytorch.kernels import MaternKernel, ScaleKernel
+    from i2f_tutorial import estimators
+
+    estimators.register_estimator(estimators.Estimator(
+        "matern", label="Matérn (I2F)", color="#9467bd", dynamics="inverse",
+        kernel=lambda n: ScaleKernel(MaternKernel(nu=2.5, ard_num_dims=3 * n))))
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal
+
+__all__ = [
+    "Estimator",
+    "ESTIMATORS",
+    "PAPER_ESTIMATORS",
+    "TRUTH_COLOR",
+    "FLOOR_COLOR",
+    "register_estimator",
+    "get_estimator",
+    "estimator_names",
+    "labels",
+    "colors",
+]
+
+#: Colour of the true robot / the ground truth in every figure.
+TRUTH_COLOR = "k"
+#: Colour of the noise floor (the exact model fed with the measured torques).
+FLOOR_COLOR = "0.45"
+
+_DYNAMICS = ("inverse", "forward")
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """One estimator: a GP model of the inverse or the forward dynamics, and how to show it.
+
+    Attributes:
+        name: registry key, e.g. ``"gip"`` (lower case, no spaces).
+        label: plain-text label for printed output and tables, e.g. ``"GIP (I2F)"``.
+        color: matplotlib colour used by every figure and ghost robot.
+        dynamics: ``"inverse"`` (learn tau = f(q, qd, qdd), then Inverse2Forward) or
+            ``"forward"`` (learn qdd = f(q, qd, tau) directly).
+        kernel: a registered kernel name (``"se"``, ``"gip"``, ``"sp"``, see
+            :mod:`i2f_tutorial.kernels`) or a callable ``kernel(n_dof)`` returning a fresh
+            ``gpytorch.kernels.Kernel`` for a robot with ``n_dof`` joints.
+        math_label: label with matplotlib mathtext for figures (default: ``label``).
+        prior_mean: ``None`` or the model's prior-mean name (``"rigid_body"`` for inverse
+            models, ``"aba"`` for forward models).
+        knobs: training knobs that override the experiment's (see
+            :class:`~i2f_tutorial.models.TrainingConfig`).
+    """
+
+    name: str
+    label: str
+    color: str
+    dynamics: Literal["inverse", "forward"]
+    kernel: str | Callable[[int], Any]
+    math_label: str = ""
+    prior_mean: str | None = None
+    knobs: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or any(c.isspace() for c in self.name):
+            raise ValueError(f"estimator name must be a non-empty string without spaces, got {self.name!r}")
+        if self.dynamics not in _DYNAMICS:
+            raise ValueError(f"estimator {self.name!r}: dynamics must be one of {_DYNAMICS}, got {self.dynamics!r}")
+        if not (isinstance(self.kernel, str) or callable(self.kernel)):
+            raise TypeError(f"estimator {self.name!r}: kernel must be a kernel name or a callable kernel(n_dof), "
+                            f"got {type(self.kernel).__name__}")
+        if not self.math_label:
+            object.__setattr__(self, "math_label", self.label)
+
+    @property
+    def is_inverse(self) -> bool:
+        """Whether the estimator learns the inverse dynamics (and so has a B̂ and torque errors)."""
+        return self.dynamics == "inverse"
+
+    def model_class(self) -> type:
+        """:class:`~i2f_tutorial.models.InverseDynamicsGP` or :class:`~i2f_tutorial.models.ForwardDynamicsGP`."""
+        from . import models
+
+        return models.InverseDynamicsGP if self.is_inverse else models.ForwardDynamicsGP
+
+    def make(self, robot, *, device: str = "cpu", progress: bool = True, **knobs) -> Any:
+        """A new, unfitted model of ``robot`` (``knobs`` are training knobs; the estimator's own win).
+
+        Args:
+            robot: the :class:`~i2f_tutorial.robots.Robot`.
+            device: torch device. progress: show the per-joint progress bars.
+            **knobs: training knobs (:class:`~i2f_tutorial.models.TrainingConfig` fields).
+        Returns:
+            An unfitted model; call ``.fit(dataset)``.
+        """
+        kernel = self.kernel if isinstance(self.kernel, str) else self.kernel(robot.dof)
+        return self.model_class()(robot, kernel, prior_mean=self.prior_mean, device=device, progress=progress,
+                                  **{**knobs, **self.knobs})
+
+    def describe(self) -> dict:
+        """JSON-friendly description (enters experiment cache keys): what changes the results."""
+        kernel = self.kernel if isinstance(self.kernel, str) else getattr(self.kernel, "__qualname__", repr(self.kernel))
+        return {"name": self.name, "dynamics": self.dynamics, "kernel": kernel, "prior_mean": self.prior_mean,
+                "knobs": dict(self.knobs)}
+
+
+#: The registry: name -> :class:`Estimator`, in the order figures and tables show them.
+ESTIMATORS: dict[str, Estimator] = {}
+
+#: The paper's three estimators (section 4), in the order of its figures.
+PAPER_ESTIMATORS: tuple[str, ...] = ("se_fd", "se", "gip")
+
+
+def register_estimator(estimator: Estimator, *, replace: bool = False) -> Estimator:
+    """Add ``estimator`` to :data:`ESTIMATORS` (``replace=True`` to redefine an existing name).
+
+    Returns:
+        The estimator (so the call can be used as an expression).
+    Raises:
+        TypeError: not an :class:`Estimator`. ValueError: the name is taken and ``replace`` is False.
+    """
+    if not isinstance(estimator, Estimator):
+        raise TypeError(f"register_estimator takes an Estimator, got {type(estimator).__name__}")
+    if estimator.name in ESTIMATORS and not replace:
+        raise ValueError(f"an estimator named {estimator.name!r} is already registered; pass replace=True to redefine it")
+    ESTIMATORS[estimator.name] = estimator
+    return estimator
+
+
+def get_estimator(name: str | Estimator) -> Estimator:
+    """The registered estimator called ``name`` (an :class:`Estimator` is returned as is).
+
+    Raises:
+        ValueError: unknown name (the message lists the known ones).
+    """
+    if isinstance(name, Estimator):
+        return name
+    if not isinstance(name, str) or name not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {name!r}; known estimators: {estimator_names()} "
+                         "(add one with estimators.register_estimator)")
+    return ESTIMATORS[name]
+
+
+def estimator_names() -> tuple[str, ...]:
+    """Names of the registered estimators, in registry order."""
+    return tuple(ESTIMATORS)
+
+
+def labels(math: bool = False) -> dict[str, str]:
+    """name -> label of every registered estimator (``math=True``: the mathtext labels)."""
+    return {k: (e.math_label if math else e.label) for k, e in ESTIMATORS.items()}
+
+
+def colors() -> dict[str, str]:
+    """name -> colour of every registered estimator."""
+    return {k: e.color for k, e in ESTIMATORS.items()}
+
+
+register_estimator(Estimator("se_fd", label="SE_FD", math_label="SE$_{FD}$", color="#ff7f0e", dynamics="forward",
+                             kernel="se"))
+register_estimator(Estimator("se", label="SE (I2F)", color="#d62728", dynamics="inverse", kernel="se"))
+register_estimator(Estimator("gip", label="GIP (I2F)", color="#2ca02c", dynamics="inverse", kernel="gip"))
+register_estimator(Estimator("sp", label="SP (I2F)", color="#1f77b4", dynamics="inverse", kernel="sp"))

@@ -1,0 +1,225 @@
+"""One exact GP per joint: hyperparameters by marginal likelihood, posterior by one Cholesky (eq. 4).
+
+:class:`JointGP` is the exact, zero-mean GP that every model of :mod:`i2f_tutorial.models` fits
+once per joint: :meth:`JointGP.fit_hyperparameters` maximizes the exact marginal likelihood of a
+subset (Adam, then L-BFGS), :meth:`JointGP.fit_posterior` computes ``alpha = (K + sigma^2 I)^-1 y``
+on all N rows with one Cholesky (escalating jitter when needed, :func:`cholesky_with_jitter`).
+Any GPyTorch kernel works; a kernel of :mod:`i2f_tutorial.kernels` brings its own fast paths.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import warnings
+from typing import Callable
+
+import gpytorch
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .kernels import dense_matrix, posterior_mean
+
+__all__ = ["JointGP", "cholesky_with_jitter", "random_subset", "MAX_JITTER_TRIES"]
+
+#: Number of jitter escalations tried before a Cholesky failure is an error.
+MAX_JITTER_TRIES = 8
+
+
+class JointGP(torch.nn.Module):
+    """One exact, zero-mean GP with Gaussian noise: ``y = f(x) + e``, ``f ~ GP(0, k)`` (eq. 4).
+
+    The noise variance is ``exp(2 log_noise_std) + noise_floor**2`` (log space, with a floor that
+    keeps the Cholesky of low-rank kernels such as GIP stable).
+
+    Args:
+        kernel: a GPyTorch kernel (float64).
+        noise_floor: smallest noise standard deviation (same units as y).
+        noise_std: initial noise standard deviation.
+
+    Attributes:
+        x_train: (N, d) training inputs, set by :meth:`fit_posterior`.
+        alpha: (N, 1) weights ``(K + sigma^2 I)^-1 y``, set by :meth:`fit_posterior`.
+        jitter: jitter the Cholesky needed (0 when none).
+        chol: the kept (N, N) Cholesky factor, or None.
+    """
+
+    def __init__(self, kernel: gpytorch.kernels.Kernel, *, noise_floor: float, noise_std: float):
+        super().__init__()
+        self.kernel = kernel
+        self.noise_floor = max(float(noise_floor), 0.0)
+        init = max(noise_std**2 - self.noise_floor**2, self.noise_floor**2, 1e-24)
+        self.log_noise_std = torch.nn.Parameter(torch.tensor(0.5 * math.log(init), dtype=torch.float64))
+        self.x_train: torch.Tensor | None = None  # (N, d), set by fit_posterior
+        self.alpha: torch.Tensor | None = None  # (N, 1)
+        self.chol: torch.Tensor | None = None  # (N, N) lower factor, kept only when asked
+        self.jitter = 0.0
+
+    def noise(self) -> torch.Tensor:
+        """Noise variance sigma^2 (a differentiable scalar)."""
+        return (2.0 * self.log_noise_std).exp() + self.noise_floor**2
+
+    @property
+    def noise_var(self) -> float:
+        """Current noise variance sigma^2."""
+        return float(self.noise().detach())
+
+    # -- hyperparameters --------------------------------------------------------------------------
+    def _nll_step(self, x: torch.Tensor, y: torch.Tensor) -> float:
+        """Negative log marginal likelihood per sample, with its gradient accumulated in ``.grad``.
+
+        ``-log p(y) / M = (y^T alpha / 2 + sum log L_ii + M log(2 pi) / 2) / M`` and its gradient
+        ``(1/2M) tr((K^-1 - alpha alpha^T) dK/dtheta)`` (Rasmussen & Williams eq. 5.9), obtained by
+        back-propagating the surrogate ``sum(W * K)`` with ``W = (K^-1 - alpha alpha^T) / 2M`` held
+        fixed: one Cholesky and one inverse, no autograd through the factorization.
+        """
+        m = x.shape[0]
+        K = self.kernel.forward(x, x)
+        noise = self.noise()
+        with torch.no_grad():
+            Kn = K.detach().clone()
+            Kn.diagonal().add_(noise.detach())
+            L, _ = cholesky_with_jitter(Kn, desc="marginal likelihood", warn=False, tril=False)
+            alpha = torch.cholesky_solve(y.reshape(-1, 1), L)
+            nll = (0.5 * float(y @ alpha[:, 0]) + float(L.diagonal().log().sum())) / m + 0.5 * math.log(2 * math.pi)
+            W = torch.cholesky_inverse(L)
+            W.sub_(alpha @ alpha.T).mul_(0.5 / m)
+        (torch.dot(W.reshape(-1), K.reshape(-1)) + noise * W.diagonal().sum()).backward()
+        return nll
+
+    def fit_hyperparameters(self, x: torch.Tensor, y: torch.Tensor, *, iterations: int, lr: float, lbfgs_iterations: int = 0,
+                            progress: bool = True, desc: str = "") -> list[float]:
+        """Maximize the exact marginal likelihood of ``(x, y)`` with Adam, then optionally L-BFGS.
+
+        The loss is the negative log marginal likelihood divided by the number of samples (as
+        GPyTorch's ``ExactMarginalLogLikelihood``). The parameters with the lowest loss seen are kept.
+
+        Args:
+            x: (M, d) training subset inputs. y: (M,) targets.
+            iterations: Adam steps. lr: Adam learning rate.
+            lbfgs_iterations: L-BFGS iterations after Adam (0: none).
+            progress: show a tqdm bar. desc: its label.
+
+        Returns:
+            The loss per step (Adam steps, then L-BFGS function evaluations).
+        """
+        params = [p for p in self.parameters() if p.requires_grad]
+        history: list[float] = []
+        best = [math.inf, copy.deepcopy(self.state_dict())]
+
+        def step() -> float:
+            for p in params:
+                p.grad = None
+            val = self._nll_step(x, y)
+            history.append(val)
+            if math.isfinite(val) and val < best[0]:
+                best[0], best[1] = val, copy.deepcopy(self.state_dict())
+            return val
+
+        bar = tqdm(range(iterations), desc=desc, disable=not progress, leave=False, mininterval=0.5)
+        try:
+            opt = torch.optim.Adam(params, lr=lr)
+            for it in bar:
+                val = step()
+                if not math.isfinite(val) or any(not torch.isfinite(p.grad).all() for p in params):
+                    warnings.warn(f"{desc}: non-finite marginal likelihood at Adam step {it}; stopping early",
+                                  RuntimeWarning, stacklevel=3)
+                    break
+                opt.step()
+                if it % 10 == 0:
+                    bar.set_postfix(loss=f"{val:.4g}", noise=f"{math.sqrt(self.noise_var):.2e}")
+            if lbfgs_iterations > 0:
+                lbfgs = torch.optim.LBFGS(params, lr=1.0, max_iter=lbfgs_iterations, line_search_fn="strong_wolfe")
+                lbfgs.step(lambda: torch.tensor(step(), dtype=torch.float64))
+        except RuntimeError as err:  # a Cholesky beyond repair: keep the best parameters so far
+            warnings.warn(f"{desc}: hyperparameter optimization stopped early ({err})", RuntimeWarning, stacklevel=3)
+        finally:
+            bar.close()
+        self.load_state_dict(best[1])
+        return history
+
+    # -- posterior --------------------------------------------------------------------------------
+    @torch.no_grad()
+    def _gram(self, x: torch.Tensor, jitter: float = 0.0) -> torch.Tensor:
+        """``K(x, x) + (sigma^2 + jitter) I`` as a dense tensor."""
+        K = dense_matrix(self.kernel, x, x)
+        K.diagonal().add_(self.noise_var + jitter)
+        return K
+
+    @torch.no_grad()
+    def fit_posterior(self, x: torch.Tensor, y: torch.Tensor, *, keep_cholesky: bool, desc: str = "") -> None:
+        """``alpha = (K(X, X) + sigma^2 I)^-1 y`` on all training rows, by one exact Cholesky (eq. 4).
+
+        Args:
+            x: (N, d) inputs. y: (N,) targets.
+            keep_cholesky: keep the N x N factor for posterior variances (else recomputed on demand).
+            desc: label used in warnings.
+        """
+        L, self.jitter = cholesky_with_jitter(self._gram(x), desc=desc, rebuild=lambda: self._gram(x))
+        alpha = torch.cholesky_solve(y.reshape(-1, 1), L)
+        if not bool(torch.isfinite(alpha).all()):
+            raise RuntimeError(f"{desc}: the posterior weights alpha are not finite")
+        self.x_train, self.alpha = x, alpha
+        self.chol = L if keep_cholesky else None
+
+    @torch.no_grad()
+    def mean(self, xs: torch.Tensor) -> torch.Tensor:
+        """Posterior mean ``K(x*, X) alpha`` (eq. 4), (T,) for xs (T, d), through the kernel's fastest path."""
+        return posterior_mean(self.kernel, xs, self.x_train, self.alpha)
+
+    @torch.no_grad()
+    def variance(self, xs: torch.Tensor, *, chunk: int, include_noise: bool = False) -> torch.Tensor:
+        """Posterior variance ``k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*``, (T,), clamped at 0."""
+        L = self.chol
+        if L is None:
+            L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc="posterior variance",
+                                         rebuild=lambda: self._gram(self.x_train, self.jitter))
+        N = self.x_train.shape[0]
+        rows = max(1, chunk // N)
+        out = torch.empty(xs.shape[0], dtype=xs.dtype, device=xs.device)
+        for r in range(0, xs.shape[0], rows):
+            xr = xs[r : r + rows]
+            v = torch.linalg.solve_triangular(L, dense_matrix(self.kernel, self.x_train, xr), upper=False)
+            kss = self.kernel.forward(xr, xr, diag=True)
+            out[r : r + rows] = (kss - (v * v).sum(0)).clamp_min_(0.0)
+        return out + self.noise_var if include_noise else out
+
+
+def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:
+    """Sorted indices of a random subset of ``min(n_subset, n_total)`` rows (fixed by ``seed``)."""
+    if n_subset >= n_total:
+        return np.arange(n_total)
+    return np.sort(np.random.default_rng(seed).choice(n_total, size=n_subset, replace=False))
+
+
+@torch.no_grad()
+def cholesky_with_jitter(K: torch.Tensor, *, desc: str, rebuild: Callable[[], torch.Tensor] | None = None, warn: bool = True,
+                          tril: bool = True) -> tuple[torch.Tensor, float]:
+    """Lower Cholesky factor of the SPD matrix ``K``, computed in place; escalating jitter on failure.
+
+    Tries ``K``, then ``K + j I`` with ``j = 1e-10 mean(diag K)`` growing tenfold, at most
+    ``MAX_JITTER_TRIES`` times. Since the factorization overwrites ``K``, ``rebuild()`` must return a
+    fresh copy for a retry (else a copy is kept before the first try).
+
+    Returns:
+        (L, jitter added); with ``tril=False`` the strict upper triangle of L is left as garbage
+        (LAPACK solves read only the lower one). Raises RuntimeError when every try fails; warns when jitter was needed.
+    """
+    scale = float(K.diagonal().abs().mean())
+    if not math.isfinite(scale):
+        raise RuntimeError(f"{desc}: the kernel matrix has non-finite entries")
+    backup = None if rebuild is not None else K.clone()
+    jitter = 0.0
+    info = torch.empty((), dtype=torch.int32, device=K.device)
+    for attempt in range(MAX_JITTER_TRIES + 1):
+        if attempt > 0:
+            K = rebuild() if rebuild is not None else backup.clone()
+            jitter = 1e-10 * scale if attempt == 1 else jitter * 10.0
+            K.diagonal().add_(jitter)
+        L, info = torch.linalg.cholesky_ex(K, out=(K, info))
+        if int(info) == 0 and bool(torch.isfinite(L.diagonal()).all()):
+            if jitter > 0 and warn:
+                warnings.warn(f"{desc}: Cholesky of K + sigma^2 I needed jitter {jitter:.3g} on the diagonal",
+                              RuntimeWarning, stacklevel=3)
+            return (L.tril_() if tril else L), jitter
+    raise RuntimeError(f"{desc}: K + sigma^2 I is not positive definite even with jitter {jitter:.3g}")

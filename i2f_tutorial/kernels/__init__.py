@@ -1,0 +1,45 @@
+"""GP kernels for robot inverse dynamics: SE, GIP and semiparametric (paper section 2.2).
+
+All kernels are GPyTorch :class:`~gpytorch.kernels.Kernel` subclasses that work in float64 and
+return dense tensors, so that an exact Cholesky factorization is possible at any size. Inputs
+are rows ``x = (q, qd, qdd)`` of ``3n`` columns (rad, rad/s, rad/s^2 for revolute joints).
+Positive hyperparameters are GPyTorch raw parameters with a positivity constraint, read through
+plain-named properties (``SEKernel.outputscale``, ``GIPKernel.sigma_acc``, ...).
+
+Each kernel owns its fast paths (:class:`FastPaths`: tiled dense matrix, ``K @ m``, posterior mean,
+structured Inverse2Forward components), one file per kernel:
+
+* :mod:`~i2f_tutorial.kernels.se`: :class:`SEKernel` (eq. 5);
+* :mod:`~i2f_tutorial.kernels.gip`: :class:`GIPKernel` (eq. 6), with its weight-space form in
+  :mod:`~i2f_tutorial.kernels.gip_weight_space`;
+* :mod:`~i2f_tutorial.kernels.semiparametric`: :class:`SemiparametricKernel`.
+
+Models take a registered name (:data:`KERNELS`; add one with :func:`register_kernel`) or any
+``gpytorch.kernels.Kernel`` instance, which then runs on the generic paths.
+"""
+from __future__ import annotations
+
+from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, kernel_matmul, posterior_mean
+from .gip import GIPKernel
+from .registry import KERNELS, check_kernel_instance, kernel_class, kernel_names, register_kernel
+from .se import SEKernel, se_factor_matmul, se_kernel
+from .semiparametric import SemiparametricKernel
+
+__all__ = [
+    "SEKernel",
+    "se_kernel",
+    "se_factor_matmul",
+    "GIPKernel",
+    "SemiparametricKernel",
+    "FastPaths",
+    "dense_matrix",
+    "kernel_matmul",
+    "posterior_mean",
+    "KERNELS",
+    "register_kernel",
+    "kernel_class",
+    "kernel_names",
+    "check_kernel_instance",
+    "DEFAULT_CHUNK",
+    "TILE",
+]

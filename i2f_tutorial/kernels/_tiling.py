@@ -1,0 +1,176 @@
+"""Tiled kernel evaluation and the fast-path protocol every kernel of the library follows (private).
+
+The library needs four things of a kernel k: the dense matrix ``K(x1, x2)`` (the posterior's
+Cholesky, eq. 4), the product ``K(x*, X) alpha`` without holding K (the posterior mean), and,
+optionally, the Inverse2Forward components read straight off its structure (eqs. 7-9).
+:class:`FastPaths` gives every kernel generic, tiled versions of them; a kernel with structure
+(GIP, SE, semiparametric) overrides them in its own file. The free functions
+:func:`dense_matrix`, :func:`kernel_matmul` and :func:`posterior_mean` accept any GPyTorch kernel
+and use its fast paths when it has them, so no code outside a kernel asks what class it is.
+"""
+from __future__ import annotations
+
+from typing import Callable, ClassVar, Iterator, Sequence
+
+import gpytorch
+import numpy as np
+import torch
+from gpytorch.constraints import Positive
+
+#: Largest kernel block (number of entries) built at once; 2**22 entries = 32 MiB in float64.
+DEFAULT_CHUNK = 2**22
+
+#: Tile of a kernel matrix built at once without autograd (rows, columns): two such tiles fit in L2.
+TILE = (256, 1024)
+
+
+def tiles(n1: int, n2: int, tile: tuple[int, int] = TILE) -> Iterator[tuple[slice, slice]]:
+    """Yield (row slice, column slice) pairs covering an n1 x n2 matrix."""
+    for r in range(0, n1, tile[0]):
+        for c in range(0, n2, tile[1]):
+            yield slice(r, min(r + tile[0], n1)), slice(c, min(c + tile[1], n2))
+
+
+def row_chunked(fn: Callable, x1: torch.Tensor, x2: torch.Tensor, chunk: int) -> torch.Tensor:
+    """Evaluate ``fn(x1_rows, x2)`` in row blocks of at most ``chunk`` entries and concatenate."""
+    rows = max(1, chunk // max(x2.shape[-2], 1))
+    if x1.shape[-2] <= rows:
+        return fn(x1, x2)
+    return torch.cat([fn(x1[..., r : r + rows, :], x2) for r in range(0, x1.shape[-2], rows)], dim=-2)
+
+
+def needs_graph(*tensors: torch.Tensor) -> bool:
+    """Whether autograd must record an evaluation involving ``tensors``."""
+    return torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+
+
+def log_positive() -> Positive:
+    """A positivity constraint whose raw value is the log of the hyperparameter."""
+    return Positive(transform=torch.exp, inv_transform=torch.log)
+
+
+@torch.no_grad()
+def generic_dense(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor,
+                  tile: tuple[int, int] = TILE) -> torch.Tensor:
+    """``K(x1, x2)`` of any kernel, tile by tile through ``kernel.forward`` (no autograd)."""
+    out = torch.empty(x1.shape[-2], x2.shape[-2], dtype=x1.dtype, device=x1.device)
+    for r, c in tiles(x1.shape[-2], x2.shape[-2], tile):
+        out[r, c] = kernel.forward(x1[r], x2[c])
+    return out
+
+
+@torch.no_grad()
+def generic_matmul(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor,
+                   tile: tuple[int, int] = TILE) -> torch.Tensor:
+    """``K(x1, x2) @ m`` of any kernel, tile by tile, never holding K."""
+    out = torch.zeros(x1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
+    for r, c in tiles(x1.shape[-2], x2.shape[-2], tile):
+        out[r].addmm_(kernel.forward(x1[r], x2[c]), m[c])
+    return out
+
+
+class FastPaths:
+    """The evaluations the library asks of a kernel, with generic defaults (a mixin for GPyTorch kernels).
+
+    A kernel class of the library derives from ``FastPaths`` and a ``gpytorch.kernels.Kernel``
+    and overrides what its structure makes cheaper. Class-level hooks say how to build the
+    kernel for one joint of a robot (:meth:`for_joint`) and what its inputs are
+    (:meth:`joint_inputs`), so a named kernel is one class plus one registry line
+    (:func:`~i2f_tutorial.kernels.register_kernel`).
+
+    Attributes:
+        supported_dynamics: which maps the kernel can model: ``"inverse"`` (tau of q, qd, qdd) and/or
+            ``"forward"`` (qdd of q, qd, tau).
+        has_components: whether :meth:`components` is implemented (the structured
+            Inverse2Forward path, eqs. 7-9).
+    """
+
+    supported_dynamics: ClassVar[tuple[str, ...]] = ("inverse", "forward")
+    has_components: ClassVar[bool] = False
+
+    @classmethod
+    def for_joint(cls, robot, x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "FastPaths":
+        """A kernel for one joint of ``robot``, initialized from its hyperparameter subset.
+
+        Args:
+            robot: the :class:`~i2f_tutorial.robots.Robot`.
+            x: (M, d) subset inputs (as :meth:`joint_inputs` builds them). y: (M,) targets.
+            chunk: largest kernel block (entries) held at once.
+        """
+        raise NotImplementedError(f"{cls.__name__} does not say how to build itself for a robot (for_joint)")
+
+    @classmethod
+    def joint_inputs(cls, robot, x: np.ndarray, arrays: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Every joint's GP inputs, (N, d_i) each; by default the concatenated model inputs ``x``.
+
+        Args:
+            robot: the robot. x: (N, 3n) concatenated inputs. arrays: the n-column inputs
+                (q, qd, qdd) or (q, qd, tau) as separate (N, n) arrays.
+        """
+        return [x] * robot.dof
+
+    @torch.no_grad()
+    def dense_matrix(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+        """(T, N) kernel matrix without autograd, peak memory about the output."""
+        return generic_dense(self, x1, x2)
+
+    @torch.no_grad()
+    def kernel_matmul(self, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        """``K(x1, x2) @ m``, (T, k), never holding K."""
+        return generic_matmul(self, x1, x2, m)
+
+    @torch.no_grad()
+    def posterior_mean(self, xs: torch.Tensor, x_train: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+        """Posterior mean ``K(x*, X) alpha`` (eq. 4), (T,), for alpha (N, 1)."""
+        return self.kernel_matmul(xs, x_train, alpha)[:, 0]
+
+    def components(self, q: torch.Tensor, qd: torch.Tensor, x_train: torch.Tensor,
+                   alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One joint's ``(g_i (T,), B_i (T, n), n_i (T,))`` read off the posterior mean (eqs. 7-9)."""
+        raise NotImplementedError(f"{type(self).__name__} has no structured Inverse2Forward path")
+
+
+@torch.no_grad()
+def dense_matrix(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor, *,
+                 tile: tuple[int, int] = TILE) -> torch.Tensor:
+    """The dense kernel matrix ``K(x1, x2)`` built tile by tile, without autograd.
+
+    Peak memory is the output plus a few tiles, whatever the kernel (GPyTorch's own evaluation of
+    an RBF kernel at N = 10,000 holds several N x N temporaries).
+
+    Args:
+        kernel: any GPyTorch kernel (its own fast path when it has one).
+        x1: (T, d) rows. x2: (N, d) rows. tile: (rows, columns) of one tile (generic kernels).
+
+    Returns:
+        (T, N) float tensor.
+    """
+    if isinstance(kernel, FastPaths):
+        return kernel.dense_matrix(x1, x2)
+    return generic_dense(kernel, x1, x2, tile)
+
+
+@torch.no_grad()
+def kernel_matmul(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor,
+                  *, tile: tuple[int, int] = TILE) -> torch.Tensor:
+    """``K(x1, x2) @ m`` computed tile by tile, never holding K (eq. 4's ``K(x*, X) alpha``).
+
+    Args:
+        kernel: any GPyTorch kernel. x1: (T, d) query rows. x2: (N, d) training rows.
+        m: (N, k) matrix (e.g. alpha with k = 1).
+
+    Returns:
+        (T, k) tensor.
+    """
+    if isinstance(kernel, FastPaths):
+        return kernel.kernel_matmul(x1, x2, m)
+    return generic_matmul(kernel, x1, x2, m, tile)
+
+
+@torch.no_grad()
+def posterior_mean(kernel: gpytorch.kernels.Kernel, xs: torch.Tensor, x_train: torch.Tensor,
+                   alpha: torch.Tensor) -> torch.Tensor:
+    """Posterior mean ``K(x*, X) alpha`` (eq. 4), (T,), through the kernel's fastest path."""
+    if isinstance(kernel, FastPaths):
+        return kernel.posterior_mean(xs, x_train, alpha)
+    return generic_matmul(kernel, xs, x_train, alpha)[:, 0]

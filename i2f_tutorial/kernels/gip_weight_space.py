@@ -1,0 +1,132 @@
+"""GIP's weight-space form: the q-factor of eq. 6 as a finite inner product (private mixin).
+
+In a revolute joint the 7 position features of ``k_pos,j`` span only the 5 functions
+``u = [1, cos q, sin q, cos^2 q, cos q sin q]`` (``sin q cos q`` repeats and ``sin^2 = 1 - cos^2``);
+a prismatic joint's span ``[1, q, q^2]``. Hence ``P(q, q') = prod_j k_pos,j = U(q) (M_1 (x) ... (x)
+M_n) U(q')^T`` with ``D = prod_j d_j`` features. Summing the N training rows once into D x k
+weights W turns the posterior mean (eq. 4) into a linear model: a query then costs O(D), not
+O(N), which wins when D <= N (D = 3,125 for 5 revolute joints against N = 10,000).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+
+__all__ = ["GIPWeightSpace"]
+
+
+class GIPWeightSpace:
+    """Weight-space methods of :class:`~i2f_tutorial.kernels.GIPKernel` (mixed into it).
+
+    Attributes:
+        weight_space: ``None`` (default) evaluates the posterior mean and the Inverse2Forward
+            components in weight space when ``D <= N``; ``True``/``False`` forces it on or off.
+    """
+
+    weight_space: bool | None = None
+
+    def _basis_map(self, joint: int) -> torch.Tensor:
+        """(7, d) matrix A with ``position_features = A @ position_basis`` for one joint.
+
+        Revolute: the 7 features ``[c, s, 1, cc, cs, sc, ss]`` span only the 5 functions
+        ``u = [1, c, s, cc, cs]`` (``sc = cs`` and ``ss = 1 - cc``). Prismatic: ``[q, 0, 1, qq, 0, 0, 0]``
+        span ``u = [1, q, qq]``.
+        """
+        if self.joint_types[joint] == "revolute":
+            rows = [[0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [1, 0, 0, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1],
+                    [0, 0, 0, 0, 1], [1, 0, 0, -1, 0]]
+        else:
+            rows = [[0, 1, 0], [0, 0, 0], [1, 0, 0], [0, 0, 1], [0, 0, 0], [0, 0, 0], [0, 0, 0]]
+        return torch.tensor(rows, dtype=torch.float64, device=self.raw_sigma_acc.device)
+
+    @property
+    def weight_space_dim(self) -> int:
+        """Dimension D of the q-factor's feature space: ``prod_j d_j`` (5 per revolute, 3 per prismatic joint)."""
+        return math.prod(5 if t == "revolute" else 3 for t in self.joint_types)
+
+    def position_basis_weights(self) -> list[torch.Tensor]:
+        """Per-joint (d_j, d_j) matrices ``M_j = A_j^T diag(w_j) A_j``, so ``k_pos,j = u_j(q)^T M_j u_j(q')``."""
+        w = self.position_weights()
+        out = []
+        for j in range(self.n_dof):
+            A = self._basis_map(j)
+            out.append(A.T @ (w[j].unsqueeze(-1) * A))
+        return out
+
+    def position_kron(self, q: torch.Tensor) -> torch.Tensor:
+        """Rows ``U(q) = u_1(q_1) (x) ... (x) u_n(q_n)`` of the reduced position basis, (T, D).
+
+        ``P(q, q') = U(q) (M_1 (x) ... (x) M_n) U(q')^T`` (eq. 6): the q-factor as a finite inner product.
+        """
+        rev = self._revolute
+        c = torch.where(rev, torch.cos(q), q)  # revolute: cos q; prismatic: q
+        s = torch.where(rev, torch.sin(q), q * q)  # revolute: sin q; prismatic: q^2
+        one = torch.ones_like(q)
+        U = None
+        for j in range(self.n_dof):
+            if self.joint_types[j] == "revolute":
+                u = torch.stack([one[:, j], c[:, j], s[:, j], c[:, j] * c[:, j], c[:, j] * s[:, j]], dim=-1)
+            else:
+                u = torch.stack([one[:, j], c[:, j], s[:, j]], dim=-1)
+            U = u if U is None else (U.unsqueeze(-1) * u.unsqueeze(-2)).flatten(-2)
+        return U
+
+    @torch.no_grad()
+    def weight_space_weights(self, q2: torch.Tensor, m: torch.Tensor, *, rows: int | None = None) -> torch.Tensor:
+        """Weights ``W = (M_1 (x) ... (x) M_n) U(q2)^T m``, (D, k), so that ``P(q1, q2) @ m = U(q1) @ W``.
+
+        Args:
+            q2: (N, n) joint positions of the training rows.
+            m: (N, k) matrix (e.g. alpha times the motion features).
+            rows: training rows expanded at once (memory ``rows * D`` floats; default: ``chunk / D``).
+
+        Returns:
+            (D, k) tensor.
+        """
+        D, k = self.weight_space_dim, m.shape[-1]
+        rows = rows or max(1, self.chunk // D)
+        C = torch.zeros(D, k, dtype=m.dtype, device=m.device)
+        for r in range(0, q2.shape[0], rows):
+            C.addmm_(self.position_kron(q2[r : r + rows]).T, m[r : r + rows])
+        dims = [5 if t == "revolute" else 3 for t in self.joint_types]
+        C = C.reshape(*dims, k)
+        for j, M in enumerate(self.position_basis_weights()):
+            C = (C.movedim(j, -1) @ M.T).movedim(-1, j)  # mode-j product with M_j
+        return C.reshape(D, k).contiguous()
+
+    @torch.no_grad()
+    def weight_space_matmul(self, q1: torch.Tensor, W: torch.Tensor, *, rows: int | None = None) -> torch.Tensor:
+        """``U(q1) @ W`` for weights from :meth:`weight_space_weights`: (T, k), equal to ``P(q1, q2) @ m``.
+
+        ``rows`` queries are expanded at once (default: ``min(1024, chunk / D)``).
+        """
+        rows = rows or max(1, min(1024, self.chunk // self.weight_space_dim))
+        out = torch.empty(q1.shape[0], W.shape[-1], dtype=W.dtype, device=W.device)
+        for r in range(0, q1.shape[0], rows):
+            torch.matmul(self.position_kron(q1[r : r + rows]), W, out=out[r : r + rows])
+        return out
+
+    def uses_weight_space(self, n_train: int) -> bool:
+        """Whether a posterior on ``n_train`` rows is evaluated in weight space (see :attr:`weight_space`)."""
+        if self.weight_space is not None:
+            return bool(self.weight_space)
+        return self.weight_space_dim <= n_train
+
+    @torch.no_grad()
+    def position_products(self, q: torch.Tensor, x_train: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+        """``P(q*, Q) @ (alpha * h(X))``, (T, n + 1 + n^2) (eqs. 4 and 6).
+
+        The posterior mean is ``sum_f h_f(x*) w_h,f R_f``, and Inverse2Forward's components are read
+        off R (eqs. 7-9). In weight space ``U(q*) @ W`` is used, with W built once per ``alpha`` and
+        cached on the kernel; otherwise the tiled N-sum :meth:`position_matmul`. Both are the same
+        sum, reordered.
+        """
+        X = x_train
+        if not self.uses_weight_space(X.shape[0]):
+            return self.position_matmul(q, self.split(X)[0], alpha * self.motion_features(X))
+        cache = self.__dict__.get("_weights")
+        if cache is None or cache[0] is not alpha:
+            cache = (alpha, self.weight_space_weights(self.split(X)[0], alpha * self.motion_features(X)))
+            self.__dict__["_weights"] = cache
+        return self.weight_space_matmul(q, cache[1])

@@ -1,0 +1,119 @@
+"""The ARD squared-exponential kernel (paper eq. 5) and its structured Inverse2Forward path."""
+from __future__ import annotations
+
+import gpytorch
+import torch
+
+from ._tiling import TILE, FastPaths, log_positive, tiles
+
+__all__ = ["SEKernel", "se_kernel", "se_factor_matmul"]
+
+
+class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
+    r"""ARD squared-exponential kernel with an output scale (eq. 5), float64.
+
+    .. math:: k(x, x') = \lambda \exp\Big(-\tfrac12 \sum_d (x_d - x'_d)^2 / \ell_d^2\Big)
+
+    This is GPyTorch's ``ScaleKernel(RBFKernel(ard_num_dims=d))``. GPyTorch's RBF has the factor
+    1/2 that the paper's eq. 5 does not, so :math:`\ell_d^2 = \Sigma_{dd} / 2`: the same model
+    class with rescaled lengthscales. Lengthscales and the output scale ``outputscale`` are
+    positive through log-space raw parameters (``base_kernel.lengthscale``, ``outputscale``).
+
+    The exponent is a sum over input columns, so the kernel factors into one term per block of
+    columns (q, qd, qdd); :meth:`components` uses that to read ``g, B, n`` (eqs. 7-9) off the
+    posterior mean with the q-factor evaluated once for all n + 2 query sets.
+
+    Args:
+        input_dim: number of input columns d (3n for a robot with n joints).
+        target_std: standard deviation of the training target; the output scale starts at its
+            square (1 when None or not positive).
+        lengthscale: initial value of every lengthscale (in input units).
+    """
+
+    has_components = True
+
+    def __init__(self, input_dim: int, *, target_std: float | None = None, lengthscale: float = 1.0, **kwargs):
+        if int(input_dim) < 1:
+            raise ValueError(f"input_dim must be a positive integer, got {input_dim!r}")
+        d = int(input_dim)
+        base = gpytorch.kernels.RBFKernel(ard_num_dims=d, lengthscale_constraint=log_positive())
+        super().__init__(base, outputscale_constraint=log_positive(), **kwargs)
+        self.double()
+        base.lengthscale = torch.full((1, d), float(lengthscale), dtype=torch.float64)
+        scale = 1.0 if target_std is None or not target_std > 0 else float(target_std) ** 2
+        self.outputscale = torch.tensor(scale, dtype=torch.float64)
+
+    @classmethod
+    def for_joint(cls, robot, x: torch.Tensor, y: torch.Tensor, *, chunk: int = 2**22) -> "SEKernel":
+        """SE kernel on all input columns; output scale from the subset's target variance."""
+        std = float(y.std()) if y.numel() > 1 else 1.0
+        return cls(x.shape[-1], target_std=std).to(x.device)
+
+    @torch.no_grad()
+    def factor_matmul(self, x1: torch.Tensor, x2: torch.Tensor, dims: slice, m: torch.Tensor) -> torch.Tensor:
+        """``E(x1, x2) @ m`` for the separable factor E of the input columns ``dims``, never holding E.
+
+        ``k_SE = lambda * prod_blocks E_block`` with ``E_block(x, x') = exp(-1/2 sum_{d in block}
+        (x_d - x'_d)^2 / l_d^2)``.
+
+        Args:
+            x1: ``(T, len(dims))`` query rows, restricted to the input columns ``dims``.
+            x2: ``(N, len(dims))`` training rows, restricted to the same columns.
+            dims: the slice of input columns (selects the lengthscales).
+            m: (N, k) matrix.
+
+        Returns:
+            (T, k) tensor (without the output scale lambda).
+        """
+        ls = self.base_kernel.lengthscale[0, dims]
+        shift = x2.mean(0, keepdim=True)  # centring keeps the expansion below accurate (as GPyTorch does)
+        a, b = (x1 - shift) / ls, (x2 - shift) / ls
+        # -1/2 |a - b|^2 = a.b - |a|^2/2 - |b|^2/2 as one matmul of augmented rows
+        a = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=-1)
+        b = torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
+        out = torch.zeros(a.shape[0], m.shape[-1], dtype=m.dtype, device=m.device)
+        buf = torch.empty(TILE, dtype=m.dtype, device=m.device)
+        for r, c in tiles(a.shape[0], b.shape[0]):
+            e = buf.view(-1)[: (r.stop - r.start) * (c.stop - c.start)].view(r.stop - r.start, c.stop - c.start)
+            torch.matmul(a[r], b[c].T, out=e)
+            out[r].addmm_(e.exp_(), m[c])  # the exponent is <= 0 up to rounding
+        return out
+
+    @torch.no_grad()
+    def components(self, q: torch.Tensor, qd: torch.Tensor, x_train: torch.Tensor,
+                   alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One joint's ``g_i = f_i(q, 0, 0)``, ``B_i. = f_i(q, 0, 1_j) - g_i``, ``n_i = f_i(q, qd, 0)`` (eqs. 7-9).
+
+        ``k = lambda E_q E_qd E_qdd``: at ``qd* = 0`` and ``qdd* in {0, 1_j}`` the last two factors
+        are N-vectors, so all n + 1 sets at ``qd* = 0`` share one pass over the q-factor, and n̂
+        one pass over the (q, qd) factor.
+
+        Args:
+            q, qd: (T, n) query positions and velocities. x_train: (N, 3n) training rows.
+            alpha: (N, 1) posterior weights.
+
+        Returns:
+            ``(g_i (T,), B_i (T, n), n_i (T,))``.
+        """
+        n = q.shape[1]
+        X, a = x_train, alpha
+        Q, QD, QDD = X[:, :n], X[:, n : 2 * n], X[:, 2 * n : 3 * n]
+        lam = self.outputscale
+        ls = self.base_kernel.lengthscale[0]
+        e_qd0 = torch.exp(-0.5 * ((QD / ls[n : 2 * n]) ** 2).sum(-1))
+        targets = torch.cat([torch.zeros(1, n, dtype=X.dtype, device=X.device), torch.eye(n, dtype=X.dtype, device=X.device)])
+        e_qdd = torch.exp(-0.5 * (((targets[:, None, :] - QDD[None]) / ls[2 * n :]) ** 2).sum(-1)).T  # (N, n+1)
+        R = self.factor_matmul(q, Q, slice(0, n), lam * a * e_qd0[:, None] * e_qdd)
+        g, b = R[:, 0], R[:, 1:] - R[:, :1]
+        nh = self.factor_matmul(torch.cat([q, qd], 1), X[:, : 2 * n], slice(0, 2 * n), lam * a * e_qdd[:, :1])[:, 0]
+        return g, b, nh
+
+
+def se_kernel(input_dim: int, *, target_std: float | None = None, lengthscale: float = 1.0) -> SEKernel:
+    """An :class:`SEKernel` (eq. 5) on ``input_dim`` columns; see the class for the arguments."""
+    return SEKernel(input_dim, target_std=target_std, lengthscale=lengthscale)
+
+
+def se_factor_matmul(kernel: SEKernel, x1: torch.Tensor, x2: torch.Tensor, dims: slice, m: torch.Tensor) -> torch.Tensor:
+    """``E(x1, x2) @ m`` for one separable factor of an SE kernel (:meth:`SEKernel.factor_matmul`)."""
+    return kernel.factor_matmul(x1, x2, dims, m)

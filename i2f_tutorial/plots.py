@@ -1,0 +1,250 @@
+"""Matplotlib figures of the book: the style, data sets and rollouts.
+
+One style call per chapter (:func:`set_style`), then figures of a
+:class:`~i2f_tutorial.data.Dataset` (:func:`plot_trajectory`, :func:`plot_spectrum`) and of
+simulated trajectories (:func:`plot_rollouts`). Estimators keep the colours of the registry
+:mod:`i2f_tutorial.estimators` in every figure. Each function returns its ``Figure`` or
+``Axes`` and never calls ``plt.show()``.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
+
+import numpy as np
+
+from . import estimators
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .data import Dataset
+    from .rollout import Rollout
+
+__all__ = ["set_style", "plot_trajectory", "plot_spectrum", "plot_rollouts"]
+
+
+def _figure(fig: Figure | None, **kw: Any) -> Figure:
+    if fig is not None:
+        return fig
+    import matplotlib.pyplot as plt
+
+    return plt.figure(**kw)
+
+
+def set_style() -> None:
+    """Apply the book's matplotlib style (call once per chapter)."""
+    import matplotlib as mpl
+
+    mpl.rcParams.update(
+        {
+            "figure.figsize": (8.0, 4.5),
+            "figure.dpi": 100,
+            "savefig.dpi": 150,
+            "figure.constrained_layout.use": True,
+            "font.size": 10,
+            "axes.titlesize": 10,
+            "axes.labelsize": 10,
+            "legend.fontsize": 8,
+            "legend.frameon": False,
+            "axes.grid": True,
+            "grid.alpha": 0.3,
+            "axes.spines.top": False,
+            "axes.spines.right": False,
+            "lines.linewidth": 1.2,
+        }
+    )
+
+
+def _check_dataset(ds: Dataset, fields: Sequence[str]) -> None:
+    missing = [f for f in (*fields, "rate") if not hasattr(ds, f)]
+    if missing:
+        raise TypeError(f"ds must be a data.Dataset with fields {fields} and rate; missing {missing}")
+
+
+def _joint_selection(joints: Sequence[int] | None, n: int) -> list[int]:
+    sel = list(range(n)) if joints is None else [int(j) for j in joints]
+    if not sel or any(not 0 <= j < n for j in sel):
+        raise ValueError(f"joints must be indices in 0..{n - 1}, got {joints!r}")
+    return sel
+
+
+def plot_trajectory(
+    ds: Dataset, *, seconds: float | None = None, joints: Sequence[int] | None = None, fig: Figure | None = None
+) -> Figure:
+    """Plot q, q̇, q̈ and τ of a dataset against time, one curve per joint.
+
+    The torque panel shows the noise-free ``tau_true`` as lines and the measured
+    ``tau`` (with its Gaussian noise) as dots.
+
+    Args:
+        ds: a :class:`~i2f_tutorial.data.Dataset` (fields ``q, qd, qdd, tau, tau_true``
+            of shape ``(T, n)``, ``rate`` in Hz).
+        seconds: plot only the first ``seconds`` s (default: all).
+        joints: joint indices to plot (0-based; default all).
+        fig: optional matplotlib figure to draw into.
+    Returns:
+        The matplotlib ``Figure`` (4 stacked axes sharing the time axis).
+    """
+    _check_dataset(ds, ("q", "qd", "qdd", "tau", "tau_true"))
+    q = np.asarray(ds.q)
+    T, n = q.shape
+    sel = _joint_selection(joints, n)
+    m = T if seconds is None else int(min(T, max(1, round(float(seconds) * ds.rate))))
+    t = np.arange(m) / float(ds.rate)
+    fig = _figure(fig, figsize=(8.0, 7.0))
+    axes = fig.subplots(4, 1, sharex=True)
+    rows = [
+        (ds.q, "$q$ [rad]"),
+        (ds.qd, r"$\dot q$ [rad/s]"),
+        (ds.qdd, r"$\ddot q$ [rad/s$^2$]"),
+        (ds.tau_true, r"$\tau$ [N$\cdot$m]"),
+    ]
+    for ax, (x, label) in zip(axes, rows):
+        x = np.asarray(x)
+        for j in sel:
+            ax.plot(t, x[:m, j], color=f"C{j % 10}", label=f"joint {j + 1}")
+        ax.set_ylabel(label)
+    tau = np.asarray(ds.tau)
+    for j in sel:
+        axes[3].plot(t, tau[:m, j], ".", ms=1.5, alpha=0.5, color=f"C{j % 10}")
+    handles = list(axes[0].lines)
+    handles += axes[3].plot([], [], "-", color="0.4", label="true")
+    handles += axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5))
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def plot_spectrum(
+    ds: Dataset,
+    *,
+    signal: str = "q",
+    cutoff: float | None = 1.0,
+    joints: Sequence[int] | None = None,
+    ax: Axes | None = None,
+) -> Axes:
+    """Power spectral density (Welch) of one signal per joint, with the cut-off frequency.
+
+    Welch segments of about 20 s (resolution ~0.05 Hz, or the whole record if shorter).
+
+    Args:
+        ds: a :class:`~i2f_tutorial.data.Dataset`.
+        signal: ``"q"``, ``"qd"``, ``"qdd"``, ``"tau"`` or ``"tau_true"``.
+        cutoff: frequency in Hz drawn as a vertical line (the reference trajectory's
+            low-pass cut-off), or None.
+        joints: joint indices (0-based; default all).
+        ax: optional matplotlib axes.
+    Returns:
+        The matplotlib ``Axes``.
+    """
+    import matplotlib.pyplot as plt
+    from scipy.signal import welch
+
+    signals = ("q", "qd", "qdd", "tau", "tau_true")
+    if signal not in signals:
+        raise ValueError(f"signal must be one of {signals}, got {signal!r}")
+    _check_dataset(ds, (signal,))
+    x = np.asarray(getattr(ds, signal))
+    T, n = x.shape
+    sel = _joint_selection(joints, n)
+    fs = float(ds.rate)
+    nperseg = int(min(T, 2 ** int(np.ceil(np.log2(20.0 * fs)))))  # ~0.05 Hz resolution
+    f, p = welch(x[:, sel], fs=fs, nperseg=nperseg, axis=0)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.0, 3.5))
+    for k, j in enumerate(sel):
+        ax.semilogy(f[1:], p[1:, k], color=f"C{j % 10}", label=f"joint {j + 1}")
+    top = float(np.max(p[1:]))
+    low = float(np.min(p[1:]))
+    if top > 0:  # keep ten decades below the peak, not the round-off floor
+        ax.set_ylim(max(low, top * 1e-10) / 2, top * 2)
+    if cutoff is not None:
+        ax.axvline(float(cutoff), color="k", ls="--", lw=1, label=f"cut-off {float(cutoff):g} Hz")
+    units = {"q": "rad²/Hz", "qd": "(rad/s)²/Hz", "qdd": "(rad/s²)²/Hz", "tau": "(N·m)²/Hz", "tau_true": "(N·m)²/Hz"}
+    ax.set_xscale("log")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"PSD of {signal} [{units[signal]}]")
+    ax.legend(ncol=2)
+    return ax
+
+
+def _default_colors(labels: Sequence[str], reference: str) -> dict[str, Any]:
+    """The reference in TRUTH_COLOR, estimators by their registry colour, the rest C1, C2, ..."""
+    by_label = {}
+    for e in estimators.ESTIMATORS.values():
+        by_label.setdefault(e.label, e.color)
+        by_label.setdefault(e.math_label, e.color)
+    out, k = {}, 0
+    for lab in labels:
+        if lab == reference:
+            out[lab] = estimators.TRUTH_COLOR
+        elif lab in by_label:
+            out[lab] = by_label[lab]
+        else:
+            k += 1
+            out[lab] = f"C{k}"
+    return out
+
+
+def plot_rollouts(
+    rollouts: Mapping[str, Rollout],
+    *,
+    reference: str | None = None,
+    joints: Sequence[int] | None = None,
+    colors: Mapping[str, Any] | None = None,
+    fig: Figure | None = None,
+) -> Figure:
+    """Joint trajectories of several rollouts and their divergence from a reference rollout.
+
+    Args:
+        rollouts: label -> :class:`~i2f_tutorial.rollout.Rollout`, all on the same time grid
+            (``q`` of shape ``(T, n)`` in rad, ``t`` of shape ``(T,)`` in s).
+        reference: label of the reference, e.g. ``"true robot"`` (default: the first).
+        joints: joint indices to draw (0-based; default all).
+        colors: label -> matplotlib colour, overriding the defaults: the reference in
+            :data:`~i2f_tutorial.estimators.TRUTH_COLOR`, a label equal to an estimator's
+            label (e.g. ``"GIP (I2F)"``, see :func:`~i2f_tutorial.estimators.labels`) in that
+            estimator's colour, any other label in C1, C2, ...
+        fig: matplotlib figure to draw into (default: a new one).
+    Returns:
+        The matplotlib ``Figure``: one panel per joint with ``q_i(t)`` [rad] (the reference
+        solid, the others dashed), and a last panel with ``‖q(t) − q_ref(t)‖`` [rad] on a log
+        axis (a dotted vertical line where a rollout's integration stopped).
+    Raises:
+        ValueError: no rollouts, or ``reference`` not among them.
+    """
+    from .rollout import divergence
+
+    if not rollouts:
+        raise ValueError("rollouts must be a non-empty mapping label -> Rollout")
+    labels = list(rollouts)
+    reference = labels[0] if reference is None else reference
+    if reference not in rollouts:
+        raise ValueError(f"reference {reference!r} is not among the rollouts {labels}")
+    ref = rollouts[reference]
+    n = ref.q.shape[1]
+    sel = _joint_selection(joints, n)
+    colors = {**_default_colors(labels, reference), **(colors or {})}
+    fig = _figure(fig, figsize=(8.0, 1.6 * (len(sel) + 1) + 0.5))
+    axes = fig.subplots(len(sel) + 1, 1, sharex=True, squeeze=False)[:, 0]
+    for ax, j in zip(axes, sel):
+        for lab in labels:
+            r = rollouts[lab]
+            ax.plot(r.t, r.q[:, j], color=colors[lab], lw=1.6 if lab == reference else 1.2,
+                    ls="-" if lab == reference else "--", label=lab)
+        ax.set_ylabel(f"$q_{j + 1}$ [rad]")
+    ax = axes[-1]
+    for lab in labels:
+        if lab == reference:
+            continue
+        r = rollouts[lab]
+        d = divergence(ref.q, r.q)
+        ax.semilogy(r.t, np.maximum(d, 1e-12), color=colors[lab], label=lab)
+        if r.diverged_at is not None:
+            ax.axvline(r.t[r.diverged_at - 1], color=colors[lab], ls=":", lw=1)
+    ax.set_ylabel(r"$\|q - q_{\mathrm{ref}}\|$ [rad]")
+    ax.set_title(f"divergence from {reference}", fontsize=9)
+    ax.set_xlabel("time [s]")
+    axes[0].legend(ncol=len(labels), loc="upper left")
+    return fig
