@@ -34,25 +34,13 @@ import time
 
 
 def _one_joint(model, train, joint: int) -> tuple[float, float]:
-    """Hyperparameters and posterior of one joint exactly as ``model.fit`` does them; (s, s)."""
-    import numpy as np
+    """Hyperparameters and posterior of one joint through the public per-joint step of ``model.fit``; (s, s)."""
+    from i2f_tutorial.gp import random_subset
 
-    from i2f_tutorial._training import JointGP, random_subset
-
-    cfg = model.config
-    inputs = [train.q, train.qd, train.qdd]
-    x = model._t(model._joint_inputs(np.concatenate(inputs, axis=1), inputs)[joint])
-    y = model._t(train.tau[:, joint])
-    sub = random_subset(len(train), cfg["n_subset"], cfg["seed"])
-    xs, ys = x[sub], y[sub]
-    gp = JointGP(model._make_kernel(joint, xs, ys), noise_floor=cfg["noise_floor"],
-                 noise_std=cfg["noise_init"] * float(ys.std()))
-    t0 = time.perf_counter()
-    gp.fit_hyperparameters(xs, ys, iterations=cfg["iterations"], lr=cfg["lr"],
-                           lbfgs_iterations=cfg["lbfgs_iterations"], progress=False)
-    t1 = time.perf_counter()
-    gp.fit_posterior(x, y, keep_cholesky=False)
-    return t1 - t0, time.perf_counter() - t1
+    xs, y = model.training_inputs(train)
+    subset = random_subset(len(train), model.config.n_subset, model.config.seed)
+    _, _, (hyper_s, posterior_s) = model.fit_joint(joint, xs[joint], y[:, joint], subset=subset, keep_cholesky=False)
+    return hyper_s, posterior_s
 
 
 def worker(kernel: str, n_train: int, dof: int, queries: int, joints: int, full: bool) -> dict:
@@ -90,12 +78,12 @@ def worker(kernel: str, n_train: int, dof: int, queries: int, joints: int, full:
         nsum_qps = None
         if kernel == "gip":  # the same fast path with the q-factor summed over the N samples (no weight space)
             for gp in model.gps_:
-                gp.weight_space = False
+                gp.kernel.weight_space = False
             t = time.perf_counter()
             qdd_nsum = inverse2forward.forward_dynamics(model, q, qd, tau)
             nsum_qps = len(q) / (time.perf_counter() - t)
             for gp in model.gps_:
-                gp.weight_space = None
+                gp.kernel.weight_space = None
             out["nsum_gap"] = float(np.abs(qdd_nsum - qdd_hat).max())
         err = np.linalg.norm(qdd_hat - qdd_aba, axis=1)
         tau_hat = model(test.q, test.qd, test.qdd)

@@ -12,11 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 from scipy import signal
 
 from ._checks import as_batch, as_batches
+
+if TYPE_CHECKING:
+    from .robots import Robot
 
 __all__ = ["Dataset", "reference_trajectory", "simulate"]
 
@@ -25,15 +30,15 @@ _BURN_IN = 5.0
 
 
 def reference_trajectory(
-    robot,
+    robot: "Robot",
     duration: float = 100.0,
     rate: float = 100.0,
     cutoff: float = 1.0,
-    amplitude=0.5,
+    amplitude: float | npt.ArrayLike = 0.5,
     seed: int = 0,
     margin: float = 0.1,
     velocity_fraction: float = 0.9,
-):
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Filtered-noise joint trajectory around ``robot.q_home`` inside the joint limits.
 
     Args:
@@ -143,7 +148,7 @@ class Dataset:
         """Forward-dynamics GP inputs ``(q, q̇, τ)`` (measured τ), shape ``(T, 3n)``."""
         return np.hstack([self.q, self.qd, self.tau])
 
-    def subset(self, idx) -> "Dataset":
+    def subset(self, idx: slice | npt.ArrayLike) -> "Dataset":
         """The samples at ``idx`` (indices, slice or boolean mask) as a new data set."""
         kw = {f.name: getattr(self, f.name) for f in fields(self)}
         for k in self._ARRAYS:
@@ -167,7 +172,7 @@ class Dataset:
             raise ValueError(f"test_fraction={test_fraction} leaves an empty split of {len(self)} samples")
         return self.subset(np.sort(perm[n_test:])), self.subset(np.sort(perm[:n_test]))
 
-    def save(self, path) -> Path:
+    def save(self, path: str | Path) -> Path:
         """Save to ``.npz`` (exact round trip with :meth:`load`); written atomically."""
         path = Path(path)
         if path.suffix != ".npz":
@@ -187,7 +192,7 @@ class Dataset:
         return path
 
     @classmethod
-    def load(cls, path) -> "Dataset":
+    def load(cls, path: str | Path) -> "Dataset":
         """Load a data set written by :meth:`save`."""
         path = Path(path)
         if not path.is_file():
@@ -207,13 +212,13 @@ class Dataset:
 
 
 def simulate(
-    robot,
+    robot: "Robot",
     duration: float = 100.0,
     rate: float = 100.0,
     cutoff: float = 1.0,
     noise_std: float = 0.01,
     seed: int = 0,
-    amplitude=0.5,
+    amplitude: float | npt.ArrayLike = 0.5,
 ) -> Dataset:
     """Simulate a data set: a reference trajectory and its torques (eq. 1) with noise.
 

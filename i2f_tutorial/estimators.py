@@ -23,7 +23,10 @@ so an estimator has the same name and colour everywhere. The paper's three (sect
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal
+from typing import TYPE_CHECKING, Any, Callable, Literal
+
+if TYPE_CHECKING:
+    from .robots import Robot
 
 __all__ = [
     "Estimator",
@@ -97,7 +100,7 @@ class Estimator:
 
         return models.InverseDynamicsGP if self.is_inverse else models.ForwardDynamicsGP
 
-    def make(self, robot, *, device: str = "cpu", progress: bool = True, **knobs) -> Any:
+    def make(self, robot: "Robot", *, device: str = "cpu", progress: bool = True, **knobs) -> Any:
         """A new, unfitted model of ``robot`` (``knobs`` are training knobs; the estimator's own win).
 
         Args:

@@ -19,8 +19,10 @@ repair symmetrizes ``B̂`` and makes it positive definite (:func:`repair_inertia
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ._checks import as_batch, as_batches
 
@@ -79,7 +81,7 @@ def query_sets(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return Q, QD, QDD
 
 
-def components(f, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def components(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 7-9).
 
     Args:
@@ -116,7 +118,7 @@ def components(f, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 REPAIR_METHODS = ("reflect", "clip")
 
 
-def repair_inertia(B, min_eig: float = 1e-6, method: str = "reflect") -> np.ndarray:
+def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "reflect") -> np.ndarray:
     """Symmetrize each ``B̂`` and make it positive definite, keeping its eigenvectors.
 
     With ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2`` and ``λ_floor = min_eig · max|λ|``:
@@ -151,7 +153,7 @@ def repair_inertia(B, min_eig: float = 1e-6, method: str = "reflect") -> np.ndar
     return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def forward_dynamics(f, q, qd, tau, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
+def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
                      precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                      ) -> np.ndarray | tuple[np.ndarray, SolveReport]:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).

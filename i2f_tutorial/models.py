@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from . import inverse2forward
@@ -22,7 +23,7 @@ from ._checks import as_batches, unbatch
 from ._per_joint import PerJointGP, TrainingConfig
 from .gp import JointGP
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "TrainingConfig", "JointGP"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "TrainingConfig"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -68,7 +69,8 @@ class InverseDynamicsGP(PerJointGP):
     def _prior(self, arrays):
         return self.nominal_robot.inverse_dynamics(*arrays)
 
-    def predict(self, q, qd, qdd, return_var: bool = False, include_noise: bool = False):
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, return_var: bool = False,
+                include_noise: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Predicted joint torques, the posterior mean of eq. 4 plus the prior mean.
 
         Args:
@@ -81,11 +83,11 @@ class InverseDynamicsGP(PerJointGP):
         """
         return self._predict({"q": q, "qd": qd, "qdd": qdd}, return_var, include_noise)
 
-    def __call__(self, q, qd, qdd) -> np.ndarray:
+    def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Posterior mean torques (T, n): ``predict(q, qd, qdd)``."""
         return self.predict(q, qd, qdd)
 
-    def components(self, q, qd, method: str = "auto") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def components(self, q: npt.ArrayLike, qd: npt.ArrayLike, method: str = "auto") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Gravity, inertia and nonlinear terms read off the model (eqs. 7-9, Algorithm 1).
 
         ``g = f(q, 0, 0)``, ``B_ij = f_i(q, 0, 1_j) - g_i`` and ``n = f(q, qd, 0)``, computed
@@ -154,7 +156,8 @@ class ForwardDynamicsGP(PerJointGP):
     def _prior(self, arrays):
         return self.nominal_robot.forward_dynamics(*arrays)
 
-    def predict(self, q, qd, tau, return_var: bool = False, include_noise: bool = False):
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, return_var: bool = False,
+                include_noise: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Predicted joint accelerations (posterior mean of eq. 4 plus the prior mean).
 
         Args:
@@ -167,6 +170,6 @@ class ForwardDynamicsGP(PerJointGP):
         """
         return self._predict({"q": q, "qd": qd, "tau": tau}, return_var, include_noise)
 
-    def __call__(self, q, qd, tau) -> np.ndarray:
+    def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """Posterior mean accelerations (T, n): ``predict(q, qd, tau)``."""
         return self.predict(q, qd, tau)

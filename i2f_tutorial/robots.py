@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
+from typing import Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 
 from ._checks import as_batch, as_batches, unbatch
@@ -65,7 +67,8 @@ class Robot:
         viscous, coulomb: friction coefficients ``F_v``, ``F_c``, shape ``(n,)``.
     """
 
-    def __init__(self, name, model, visual_model, collision_model, q_home, viscous=None, coulomb=None):
+    def __init__(self, name: str, model: pin.Model, visual_model: pin.GeometryModel, collision_model: pin.GeometryModel,
+                 q_home: npt.ArrayLike, viscous: npt.ArrayLike | None = None, coulomb: npt.ArrayLike | None = None):
         self.name = str(name)
         self.model = model
         self.data = model.createData()
@@ -107,7 +110,7 @@ class Robot:
         """Whether any friction coefficient is non-zero."""
         return bool(np.any(self.viscous) or np.any(self.coulomb))
 
-    def with_friction(self, viscous=None, coulomb=None) -> "Robot":
+    def with_friction(self, viscous: npt.ArrayLike | None = None, coulomb: npt.ArrayLike | None = None) -> "Robot":
         """Return a copy with viscous ``F_v`` (N·m·s/rad) and Coulomb ``F_c`` (N·m) friction.
 
         ``F(q̇) = F_v q̇ + F_c sign(q̇)`` enters eq. 1 as part of ``n(q, q̇)``. Scalars broadcast.
@@ -119,12 +122,12 @@ class Robot:
         return new
 
     # ------------------------------------------------------------------ dynamics
-    def friction(self, qd):
+    def friction(self, qd: npt.ArrayLike) -> np.ndarray:
         """Friction torques ``F(q̇) = F_v q̇ + F_c sign(q̇)`` (eq. 1), shape ``(T, n)``."""
         qd, one = as_batch("qd", qd, self.dof)
         return unbatch(self.viscous * qd + self.coulomb * np.sign(qd), one)
 
-    def inverse_dynamics(self, q, qd, qdd):
+    def inverse_dynamics(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Joint torques ``τ = B q̈ + c + g + F`` (eq. 1) by Pinocchio's RNEA plus friction.
 
         Args:
@@ -137,7 +140,7 @@ class Robot:
         tau = self._loop(lambda a, b, c: pin.rnea(m, d, a, b, c), q, qd, qdd, out_shape=(self.dof,))
         return unbatch(tau + self.viscous * qd + self.coulomb * np.sign(qd), one)
 
-    def forward_dynamics(self, q, qd, tau):
+    def forward_dynamics(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """Joint accelerations ``q̈ = B⁻¹(τ − n)`` (eq. 3) by Pinocchio's ABA, friction included.
 
         Args:
@@ -151,7 +154,7 @@ class Robot:
         m, d = self.model, self.data
         return unbatch(self._loop(lambda a, b, c: pin.aba(m, d, a, b, c), q, qd, tau, out_shape=(self.dof,)), one)
 
-    def inertia(self, q):
+    def inertia(self, q: npt.ArrayLike) -> np.ndarray:
         """Inertia matrix ``B(q)`` of eq. 1 by CRBA (symmetrized), shape ``(T, n, n)``."""
         q, one = as_batch("q", q, self.dof)
         m, d = self.model, self.data
@@ -162,27 +165,27 @@ class Robot:
 
         return unbatch(self._loop(crba, q, out_shape=(self.dof, self.dof)), one)
 
-    def gravity(self, q):
+    def gravity(self, q: npt.ArrayLike) -> np.ndarray:
         """Gravity torques ``g(q)`` of eq. 1, shape ``(T, n)``."""
         q, one = as_batch("q", q, self.dof)
         m, d = self.model, self.data
         return unbatch(self._loop(lambda a: pin.computeGeneralizedGravity(m, d, a), q, out_shape=(self.dof,)), one)
 
-    def coriolis(self, q, qd):
+    def coriolis(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
         """Coriolis and centrifugal torques ``c(q, q̇) = C(q, q̇) q̇`` of eq. 1, shape ``(T, n)``."""
         (q, qd), one = as_batches(self.dof, q=q, qd=qd)
         m, d = self.model, self.data
         nle = self._loop(lambda a, b: pin.nonLinearEffects(m, d, a, b), q, qd, out_shape=(self.dof,))
         return unbatch(nle - self.gravity(q), one)
 
-    def nonlinear(self, q, qd):
+    def nonlinear(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
         """``n(q, q̇) = c(q, q̇) + g(q) + F(q̇)`` of eq. 1, shape ``(T, n)``."""
         (q, qd), one = as_batches(self.dof, q=q, qd=qd)
         m, d = self.model, self.data
         nle = self._loop(lambda a, b: pin.nonLinearEffects(m, d, a, b), q, qd, out_shape=(self.dof,))
         return unbatch(nle + self.viscous * qd + self.coulomb * np.sign(qd), one)
 
-    def regressor(self, q, qd, qdd):
+    def regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Joint torque regressor ``Φ(q, q̇, q̈)`` of eq. 2, shape ``(T, n, 10 n)``.
 
         ``Φ @ parameters()`` equals the rigid-body torques (friction excluded, as in eq. 2).
@@ -221,7 +224,8 @@ def _reduce(name, model, collision, visual, q_full, active_ids, **friction) -> R
     return Robot(name, model, visual, collision, q_home, **friction)
 
 
-def load(name: str, dof: int | None = None, *, viscous=None, coulomb=None) -> Robot:
+def load(name: str, dof: int | None = None, *, viscous: npt.ArrayLike | None = None,
+         coulomb: npt.ArrayLike | None = None) -> Robot:
     """Load a robot of the paper from example-robot-data.
 
     Args:
@@ -255,7 +259,9 @@ def load(name: str, dof: int | None = None, *, viscous=None, coulomb=None) -> Ro
     return _reduce("ur10", w.model, w.collision_model, w.visual_model, UR10_HOME, set(range(1, 7)), **friction)
 
 
-def from_urdf(path, package_dirs=None, active_joints=None, *, q_locked=None, name=None, viscous=None, coulomb=None) -> Robot:
+def from_urdf(path: str | Path, package_dirs: str | Path | Sequence[str | Path] | None = None,
+              active_joints: Sequence[str] | None = None, *, q_locked: npt.ArrayLike | Mapping[str, float] | None = None,
+              name: str | None = None, viscous: npt.ArrayLike | None = None, coulomb: npt.ArrayLike | None = None) -> Robot:
     """Load your own serial robot from a URDF file.
 
     Args:

@@ -22,9 +22,10 @@ a singular ``B̂``, huge: integration stops at the first non-finite state or one
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
+import numpy.typing as npt
 
 from ._checks import as_batch
 
@@ -66,7 +67,7 @@ class Rollout:
         return len(self.t)
 
 
-def as_accel(model, **i2f_kwargs) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """A batched acceleration function ``(q, q̇, τ) -> q̈`` from a robot or a learned model.
 
     Args:
@@ -126,10 +127,10 @@ def _accel_once(accel, q, qd, tau):
 
 
 def integrate(
-    model,
-    q0,
-    qd0,
-    tau,
+    model: Any,
+    q0: npt.ArrayLike,
+    qd0: npt.ArrayLike,
+    tau: npt.ArrayLike,
     rate: float,
     *,
     method: str = "rk4",
@@ -213,7 +214,8 @@ def integrate(
     return Rollout(np.arange(T) * h, q, qd, qdd, method, hold, diverged)
 
 
-def simulate_models(models: Mapping[str, object], q0, qd0, tau, rate: float, **kwargs) -> dict[str, Rollout]:
+def simulate_models(models: Mapping[str, object], q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float,
+                    **kwargs: Any) -> dict[str, Rollout]:
     """Integrate several models from the same initial state under the same torques.
 
     Args:
@@ -228,7 +230,7 @@ def simulate_models(models: Mapping[str, object], q0, qd0, tau, rate: float, **k
     return {label: integrate(m, q0, qd0, tau, rate, **kwargs) for label, m in models.items()}
 
 
-def divergence(reference, other) -> np.ndarray:
+def divergence(reference: npt.ArrayLike, other: npt.ArrayLike) -> np.ndarray:
     """Euclidean distance between two joint-position trajectories over time.
 
     Args:
@@ -243,7 +245,7 @@ def divergence(reference, other) -> np.ndarray:
     return np.linalg.norm(oth - ref, axis=1)
 
 
-def hold_last_finite(q) -> np.ndarray:
+def hold_last_finite(q: npt.ArrayLike) -> np.ndarray:
     """Replace the NaN tail of a stopped rollout by its last finite sample (for animations).
 
     Args:

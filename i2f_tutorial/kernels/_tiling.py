@@ -10,12 +10,17 @@ and use its fast paths when it has them, so no code outside a kernel asks what c
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from typing import Callable, ClassVar, Iterator, Sequence
 
 import gpytorch
 import numpy as np
 import torch
 from gpytorch.constraints import Positive
+
+if TYPE_CHECKING:
+    from ..robots import Robot
 
 #: Largest kernel block (number of entries) built at once; 2**22 entries = 32 MiB in float64.
 DEFAULT_CHUNK = 2**22
@@ -89,7 +94,7 @@ class FastPaths:
     has_components: ClassVar[bool] = False
 
     @classmethod
-    def for_joint(cls, robot, x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "FastPaths":
+    def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "FastPaths":
         """A kernel for one joint of ``robot``, initialized from its hyperparameter subset.
 
         Args:
@@ -100,7 +105,7 @@ class FastPaths:
         raise NotImplementedError(f"{cls.__name__} does not say how to build itself for a robot (for_joint)")
 
     @classmethod
-    def joint_inputs(cls, robot, x: np.ndarray, arrays: Sequence[np.ndarray]) -> list[np.ndarray]:
+    def joint_inputs(cls, robot: "Robot", x: np.ndarray, arrays: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Every joint's GP inputs, (N, d_i) each; by default the concatenated model inputs ``x``.
 
         Args:

@@ -1,6 +1,8 @@
 """The Geometrically Inspired Polynomial kernel (paper eq. 6; Dalla Libera & Carli 2020)."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import math
 from typing import Iterator, Sequence
 
@@ -9,6 +11,9 @@ import torch
 
 from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, log_positive, needs_graph, row_chunked
 from .gip_weight_space import GIPWeightSpace
+
+if TYPE_CHECKING:
+    from ..robots import Robot
 
 __all__ = ["GIPKernel"]
 
@@ -92,7 +97,7 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
     sigma_pos3 = _sigma_property("pos3")
 
     @classmethod
-    def for_joint(cls, robot, x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "GIPKernel":
+    def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "GIPKernel":
         """GIP for the robot's joint types, scaled so that the mean prior variance is the target's."""
         std = float(y.std()) if y.numel() > 1 else 1.0
         k = cls(robot.joint_types, chunk=chunk).to(x.device)

@@ -1,10 +1,15 @@
 """The ARD squared-exponential kernel (paper eq. 5) and its structured Inverse2Forward path."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import gpytorch
 import torch
 
 from ._tiling import TILE, FastPaths, log_positive, tiles
+
+if TYPE_CHECKING:
+    from ..robots import Robot
 
 __all__ = ["SEKernel", "se_kernel", "se_factor_matmul"]
 
@@ -44,7 +49,7 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
         self.outputscale = torch.tensor(scale, dtype=torch.float64)
 
     @classmethod
-    def for_joint(cls, robot, x: torch.Tensor, y: torch.Tensor, *, chunk: int = 2**22) -> "SEKernel":
+    def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = 2**22) -> "SEKernel":
         """SE kernel on all input columns; output scale from the subset's target variance."""
         std = float(y.std()) if y.numel() > 1 else 1.0
         return cls(x.shape[-1], target_std=std).to(x.device)

@@ -1,6 +1,8 @@
 """The semiparametric kernel: rigid-body regressor features plus an SE kernel (paper section 2.2)."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from typing import Sequence
 
 import gpytorch
@@ -9,6 +11,9 @@ import torch
 
 from ._tiling import DEFAULT_CHUNK, FastPaths, log_positive, needs_graph, row_chunked, tiles
 from .se import SEKernel
+
+if TYPE_CHECKING:
+    from ..robots import Robot
 
 __all__ = ["SemiparametricKernel"]
 
@@ -57,14 +62,14 @@ class SemiparametricKernel(FastPaths, gpytorch.kernels.Kernel):
         self.initialize(raw_sigma_w=self.raw_sigma_w_constraint.inverse_transform(value.expand(self.n_params)))
 
     @classmethod
-    def for_joint(cls, robot, x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "SemiparametricKernel":
+    def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "SemiparametricKernel":
         """Regressor features of one joint (``x`` augmented by :meth:`joint_inputs`) plus SE on (q, qd, qdd)."""
         std = float(y.std()) if y.numel() > 1 else 1.0
         n = robot.dof
         return cls(3 * n, x.shape[-1] - 3 * n, target_std=std, chunk=chunk).to(x.device)
 
     @classmethod
-    def joint_inputs(cls, robot, x: np.ndarray, arrays: Sequence[np.ndarray]) -> list[np.ndarray]:
+    def joint_inputs(cls, robot: "Robot", x: np.ndarray, arrays: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Rows ``[x, phi^(i)(x)]`` per joint i, from one call of ``robot.regressor`` (eq. 2)."""
         phi = robot.regressor(*arrays)  # (N, n, p), once for all joints
         return [np.concatenate([x, phi[:, i, :]], axis=1) for i in range(robot.dof)]

@@ -1,0 +1,67 @@
+"""The public API: every name in an ``__all__`` exists, is documented and typed, and is on the API page."""
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+from pathlib import Path
+
+import pytest
+
+import i2f_tutorial
+
+ROOT = Path(__file__).resolve().parents[1]
+MODULES = [m for m in i2f_tutorial.__all__ if m != "__version__"]
+SUBMODULES = ["experiments.profiles", "experiments.cache", "experiments.runner", "kernels.registry"]
+
+
+def _public(module):
+    for name in module.__all__:
+        assert hasattr(module, name), f"{module.__name__}.__all__ names {name!r}, which does not exist"
+        yield name, getattr(module, name)
+
+
+def _callables(obj):
+    """The object itself (a function) or a class with its public methods defined in the library."""
+    if inspect.isclass(obj):
+        yield obj.__init__ if "__init__" in vars(obj) else None
+        for name, member in vars(obj).items():
+            if not name.startswith("_") and (inspect.isfunction(member) or isinstance(member, (classmethod, staticmethod))):
+                yield getattr(member, "__func__", member)
+    elif inspect.isfunction(obj):
+        yield obj
+
+
+@pytest.mark.parametrize("name", MODULES + SUBMODULES)
+def test_public_names_are_documented_and_typed(name):
+    module = importlib.import_module(f"i2f_tutorial.{name}")
+    assert module.__doc__ and module.__doc__.strip(), f"{name} has no module docstring"
+    missing = []
+    for attr, obj in _public(module):
+        if not (inspect.isclass(obj) or inspect.isfunction(obj)):
+            continue
+        if getattr(obj, "__module__", "").split(".")[0] != "i2f_tutorial":
+            continue
+        if not (obj.__doc__ and obj.__doc__.strip()):
+            missing.append(f"{attr}: no docstring")
+        for fn in _callables(obj):
+            if fn is None:
+                continue
+            sig = inspect.signature(fn)
+            untyped = [p.name for p in sig.parameters.values()
+                       if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+                       and p.annotation is inspect.Parameter.empty]
+            if untyped:
+                missing.append(f"{attr}.{fn.__name__}: untyped parameters {untyped}")
+            if sig.return_annotation is inspect.Signature.empty and fn.__name__ != "__init__":
+                missing.append(f"{attr}.{fn.__name__}: no return annotation")
+    assert not missing, "\n".join(missing)
+
+
+def test_api_page_is_generated_from_all():
+    page = (ROOT / "book" / "api.md").read_text()
+    for name in MODULES:
+        block = re.search(rf"\.\. automodule:: i2f_tutorial\.{name}\n((?:   :.*\n)*)", page)
+        assert block, f"book/api.md does not document i2f_tutorial.{name}"
+        assert re.search(r"   :members:\n", block.group(1)), f"i2f_tutorial.{name}: use a bare :members: (it honours __all__)"
+    assert not re.search(r":members: \w", page), "members listed by hand on the API page"
