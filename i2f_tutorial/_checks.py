@@ -10,6 +10,8 @@ def as_batch(name: str, x, n: int | None = None) -> tuple[np.ndarray, bool]:
     Raises ``TypeError`` for non-numeric input and ``ValueError`` for a wrong shape,
     a DoF mismatch, an empty batch, NaN or inf, always naming ``name`` and the expected shape.
     """
+    if np.iscomplexobj(x):
+        raise TypeError(f"{name} must be real, got complex values (shape {np.shape(x)}); pass the real part explicitly")
     try:
         arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as err:
@@ -49,3 +51,36 @@ def as_batches(n: int, **arrays) -> tuple[list[np.ndarray], bool]:
 def unbatch(x: np.ndarray, was_1d: bool) -> np.ndarray:
     """Undo the batching of :func:`as_batch` for single samples."""
     return x[0] if was_1d else x
+
+
+class NonFiniteOutput(ValueError):
+    """A computation returned NaN or inf from finite inputs (an overflow, a degenerate model)."""
+
+
+def check_finite_output(name: str, out: np.ndarray, hint: str = "") -> np.ndarray:
+    """Raise :class:`NonFiniteOutput` if a computed result ``out`` holds NaN or inf (e.g. an overflow from huge inputs)."""
+    if not np.all(np.isfinite(out)):
+        bad = int(np.sum(~np.isfinite(out)))
+        raise NonFiniteOutput(f"{name} produced {bad} NaN or inf value(s) from finite inputs{': ' + hint if hint else ''}")
+    return out
+
+
+def check_number(name: str, value, *, low: float | None = None, strict: bool = True, integer: bool = False):
+    """A real (or integer) scalar ``value`` with an optional lower bound; TypeError/ValueError naming ``name``.
+
+    Args:
+        name: argument name for the message. low: lower bound (None: none). strict: ``value > low``
+            (else ``>=``). integer: require an integer (bools are refused).
+    Returns:
+        ``value`` as ``int`` or ``float``.
+    """
+    kind = "an integer" if integer else "a real number"
+    bound = "" if low is None else f" {'>' if strict else '>='} {low:g}"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer) if integer else (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be {kind}{bound}, got {value!r} ({type(value).__name__})")
+    v = int(value) if integer else float(value)
+    if not integer and not np.isfinite(v):
+        raise ValueError(f"{name} must be a finite number{bound}, got {value!r}")
+    if low is not None and (v <= low if strict else v < low):
+        raise ValueError(f"{name} must be {kind}{bound}, got {value!r}")
+    return v

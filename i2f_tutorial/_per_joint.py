@@ -19,7 +19,7 @@ import gpytorch
 import numpy as np
 import torch
 
-from ._checks import as_batches, unbatch
+from ._checks import as_batches, check_finite_output, unbatch
 from .gp import JointGP, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
@@ -183,6 +183,13 @@ class PerJointGP:
         missing = [k for k in names if not hasattr(dataset, k)]
         if missing:
             raise TypeError(f"dataset must have attributes {names} (an i2f_tutorial.data.Dataset); missing {missing}")
+        recorded = getattr(dataset, "robot_id", "")
+        if recorded and recorded != getattr(self.robot, "fingerprint", recorded):
+            raise ValueError(f"the dataset was recorded on another robot (robot {getattr(dataset, 'robot_name', '?')!r}, "
+                             f"fingerprint {recorded}) than this model's {self.robot.name!r} (fingerprint "
+                             f"{self.robot.fingerprint}): same DoF but other joints or parameters. Pass the robot that "
+                             "made the data (a nominal model goes to nominal_robot=), or clear dataset.robot_id for "
+                             "data whose origin you vouch for")
         arrays, _ = self._validate({f"dataset.{k}": getattr(dataset, k) for k in names})
         if arrays[0].shape[0] < self.config.min_samples:
             raise ValueError(f"dataset has {arrays[0].shape[0]} samples; at least min_samples = "
@@ -272,6 +279,8 @@ class PerJointGP:
         for i, (gp, xi) in enumerate(zip(self.gps_, self._joint_inputs(x, inputs))):
             xi = self._t(xi)
             mean[:, i] = gp.mean(xi).cpu().numpy()
+            check_finite_output(f"{type(self).__name__}.predict (joint {i + 1})", mean[:, i],
+                                "the inputs are far outside the training data (overflow); check their units and size")
             if return_var:
                 var[:, i] = gp.variance(xi, chunk=self.config.chunk, include_noise=include_noise).cpu().numpy()
         if self.prior_mean:
@@ -300,7 +309,8 @@ class PerJointGP:
             "kernel": self.kernel_name if self._template is None else None,
             "kernel_pickle": None if self._template is None else pickle.dumps(self._template),
             "prior_mean": self.prior_mean,
-            "robot": {"name": self.robot.name, "dof": self.n, "joint_types": list(self.robot.joint_types)},
+            "robot": {"name": self.robot.name, "dof": self.n, "joint_types": list(self.robot.joint_types),
+                      "joint_names": list(self.robot.joint_names), "fingerprint": self.robot.fingerprint},
             "nominal": None if nominal is None else _robot_signature(nominal),
             "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
                         "alpha": gp.alpha.cpu(), "jitter": gp.jitter} for gp in self.gps_],
@@ -326,14 +336,24 @@ class PerJointGP:
         Returns:
             The fitted model. Cholesky factors are not saved: a variance request refactorizes.
         """
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if state.get("class") != cls.__name__ or state.get("format") != _FORMAT:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except FileNotFoundError:
+            raise
+        except Exception as err:  # truncated, not a torch file, or pickled objects beyond plain tensors
+            raise ValueError(f"{path} is not a valid i2f_tutorial model file (written by {cls.__name__}.save): {err}") from err
+        if not isinstance(state, dict) or state.get("class") != cls.__name__ or state.get("format") != _FORMAT:
+            state = state if isinstance(state, dict) else {}
             raise ValueError(f"{path} holds a {state.get('class')!r} (format {state.get('format')}), not a "
                              f"{cls.__name__} of format {_FORMAT}")
         saved = state["robot"]
         if robot.dof != saved["dof"] or list(robot.joint_types) != saved["joint_types"]:
             raise ValueError(f"robot has {robot.dof} DoF {robot.joint_types}; the model was saved for "
                              f"{saved['name']!r} with {saved['dof']} DoF {tuple(saved['joint_types'])}")
+        if robot.fingerprint != saved["fingerprint"]:
+            raise ValueError(f"{path} holds a model of robot {saved['name']!r} (joints {saved['joint_names']}, fingerprint "
+                             f"{saved['fingerprint']}); the robot given is {robot.name!r} (joints {robot.joint_names}, "
+                             f"fingerprint {robot.fingerprint}): same DoF but other joints or parameters")
         if state["kernel"] is not None:
             spec = state["kernel"]
         else:

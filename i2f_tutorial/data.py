@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ._checks import as_batch, as_batches
+from ._checks import as_batch, as_batches, check_number
 
 if TYPE_CHECKING:
     from .robots import Robot
@@ -99,6 +99,8 @@ class Dataset:
         tau: measured torques (``tau_true`` plus Gaussian noise), shape ``(T, n)``, N·m.
         tau_true: noise-free torques, shape ``(T, n)``.
         robot_name, dof, seed, rate (Hz), noise_std (N·m): metadata.
+        robot_id: the recording robot's :attr:`~i2f_tutorial.robots.Robot.fingerprint` ("" when
+            unknown, e.g. data from hardware); models refuse data recorded on another robot.
     """
 
     q: np.ndarray
@@ -112,6 +114,7 @@ class Dataset:
     rate: float = 100.0
     noise_std: float = 0.0
     meta: dict = field(default_factory=dict)
+    robot_id: str = ""
 
     _ARRAYS = ("q", "qd", "qdd", "tau", "tau_true")
 
@@ -154,13 +157,21 @@ class Dataset:
         for k in self._ARRAYS:
             kw[k] = getattr(self, k)[idx]
         kw["meta"] = dict(self.meta)
+        if np.ndim(kw["q"]) == 2 and kw["q"].shape[0] == 0:
+            raise ValueError(f"subset(idx) selects no sample of this data set of {len(self)} samples "
+                             f"(idx: {type(idx).__name__} of shape {np.shape(idx)})")
         return Dataset(**kw)
 
     def first_seconds(self, seconds: float) -> "Dataset":
         """The first ``seconds`` of the data set (for the data-efficiency experiment)."""
-        if not np.isfinite(seconds) or seconds <= 0 or seconds > self.duration + 1e-9:
+        check_number("seconds", seconds, low=0.0)
+        if seconds > self.duration + 1e-9:
             raise ValueError(f"seconds must be in (0, {self.duration:g}], got {seconds!r}")
-        return self.subset(slice(0, int(round(seconds * self.rate))))
+        n = int(round(seconds * self.rate))
+        if n < 1:
+            raise ValueError(f"first_seconds({seconds!r}) selects no sample at {self.rate:g} Hz: ask for at least "
+                             f"{0.5 / self.rate:g} s")
+        return self.subset(slice(0, n))
 
     def split(self, test_fraction: float = 0.5, seed: int = 0) -> tuple["Dataset", "Dataset"]:
         """Random split into (train, test), reproducible from ``seed``."""
@@ -187,6 +198,7 @@ class Dataset:
             seed=np.array(self.seed),
             rate=np.array(self.rate),
             noise_std=np.array(self.noise_std),
+            robot_id=np.array(self.robot_id),
         )
         tmp.replace(path)
         return path
@@ -197,18 +209,22 @@ class Dataset:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"no data set file at {path}")
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in cls._ARRAYS if k not in z]
-            if missing:
-                raise ValueError(f"{path} is not a Dataset file: missing arrays {missing}")
-            return cls(
-                **{k: z[k] for k in cls._ARRAYS},
-                robot_name=str(z["robot_name"]),
-                dof=int(z["dof"]),
-                seed=int(z["seed"]),
-                rate=float(z["rate"]),
-                noise_std=float(z["noise_std"]),
-            )
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [k for k in cls._ARRAYS + ("robot_name", "dof", "seed", "rate", "noise_std") if k not in z]
+                if missing:
+                    raise ValueError(f"missing arrays {missing}")
+                return cls(
+                    **{k: z[k] for k in cls._ARRAYS},
+                    robot_name=str(z["robot_name"]),
+                    dof=int(z["dof"]),
+                    seed=int(z["seed"]),
+                    rate=float(z["rate"]),
+                    noise_std=float(z["noise_std"]),
+                    robot_id=str(z["robot_id"]) if "robot_id" in z else "",
+                )
+        except Exception as err:  # a truncated zip, a foreign .npz or .npy, pickled objects, bad shapes
+            raise ValueError(f"{path} is not a valid i2f_tutorial data set (.npz written by Dataset.save): {err}") from err
 
 
 def simulate(
@@ -230,10 +246,15 @@ def simulate(
     Returns:
         A :class:`Dataset` with ``q, qd, qdd, tau, tau_true`` of shape ``(T, n)``.
     """
-    if not np.isfinite(noise_std) or noise_std < 0:
-        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+    if not (hasattr(robot, "dof") and callable(getattr(robot, "inverse_dynamics", None))):
+        raise TypeError(f"robot must be an i2f_tutorial.robots.Robot (robots.load or robots.from_urdf), got {robot!r}")
+    for nm, v in (("duration", duration), ("rate", rate), ("cutoff", cutoff)):
+        check_number(nm, v, low=0.0)
+    check_number("noise_std", noise_std, low=0.0, strict=False)
+    check_number("seed", seed, low=0, strict=False, integer=True)
     q, qd, qdd = reference_trajectory(robot, duration, rate, cutoff, amplitude, seed)
     tau_true = robot.inverse_dynamics(q, qd, qdd)
     noise_rng = np.random.default_rng([seed, 1])
     tau = tau_true + noise_std * noise_rng.standard_normal(tau_true.shape)
-    return Dataset(q, qd, qdd, tau, tau_true, robot_name=robot.name, dof=robot.dof, seed=seed, rate=rate, noise_std=noise_std)
+    return Dataset(q, qd, qdd, tau, tau_true, robot_name=robot.name, dof=robot.dof, seed=seed, rate=rate, noise_std=noise_std,
+                   robot_id=getattr(robot, "fingerprint", ""))

@@ -18,13 +18,14 @@ repair symmetrizes ``B̂`` and makes it positive definite (:func:`repair_inertia
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import as_batch, as_batches
+from ._checks import as_batch, as_batches, check_finite_output, check_number
 
 __all__ = ["components", "query_sets", "forward_dynamics", "SolveReport", "repair_inertia", "REPAIR_METHODS"]
 
@@ -153,8 +154,9 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "refle
     return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
-                     precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False,
+                     rcond: float = 1e-12, return_report: bool = False,
+                     precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True
                      ) -> np.ndarray | tuple[np.ndarray, SolveReport]:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
@@ -168,11 +170,19 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
         return_report: also return a :class:`SolveReport`.
         precomputed: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
             (e.g. to solve for several torque sequences); ``f`` is then not evaluated and may be None.
+        warn: emit one ``RuntimeWarning`` per call when any sample's ``B̂`` is singular, or not
+            positive definite and not repaired (their ``q̈`` is not trustworthy); ``False`` silences it
+            (the counts stay in the report).
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_report``, ``(q̈, report)``.
+    Raises:
+        ValueError: bad shapes or values, ``rcond`` outside (0, 1), or a non-finite result.
     """
     if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
         raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
+    check_number("rcond", rcond, low=0.0)
+    if rcond >= 1.0:
+        raise ValueError(f"rcond must be in (0, 1): a relative singular-value threshold, got {rcond!r}")
     q, _ = as_batch("q", q)
     n = q.shape[1]
     (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
@@ -199,5 +209,12 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
         qdd[ok] = np.linalg.solve(B[ok], rhs[ok][..., None])[..., 0]
     for t in np.flatnonzero(singular):
         qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=None)[0]
+    check_finite_output("forward_dynamics", qdd, "B̂ or n̂ hold huge values")
     report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair))
+    unrepaired = 0 if repair else not_pd
+    if warn and (report.singular or unrepaired):
+        warnings.warn(f"forward_dynamics: of {len(q)} samples, {report.singular} have a numerically singular B̂ "
+                      f"(sigma_min <= rcond sigma_max; q̈ is the least-squares guess) and {unrepaired} a B̂ that is not "
+                      "positive definite; see return_report=True, repair=True, or pass warn=False",
+                      RuntimeWarning, stacklevel=2)
     return (qdd, report) if return_report else qdd

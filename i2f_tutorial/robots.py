@@ -11,6 +11,7 @@ Conventions (eq. 1): ``B(q) q̈ + c(q, q̇) + g(q) + F(q̇) = τ`` with ``c = C(
 from __future__ import annotations
 
 import copy
+import hashlib
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -18,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ._checks import as_batch, as_batches, unbatch
+from ._checks import as_batch, as_batches, check_finite_output, unbatch
 
 __all__ = ["Robot", "load", "from_urdf", "ROBOTS", "PANDA_HOME", "UR10_HOME"]
 
@@ -89,7 +90,15 @@ class Robot:
 
     # ------------------------------------------------------------------ helpers
     def _coeffs(self, name, value) -> np.ndarray:
-        arr = np.broadcast_to(np.asarray(value, dtype=float), (self.dof,)).copy()
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise TypeError(f"{name} friction coefficients must be a number or an array of shape ({self.dof},), "
+                            f"got {value!r}") from err
+        if arr.shape not in ((), (self.dof,)):
+            raise ValueError(f"{name} friction coefficients must be a scalar or have shape ({self.dof},) for "
+                             f"{self.dof} joints, got shape {arr.shape}")
+        arr = np.broadcast_to(arr, (self.dof,)).copy()
         if not np.all(np.isfinite(arr)) or np.any(arr < 0):
             raise ValueError(f"{name} friction coefficients must be finite and >= 0, shape ({self.dof},); got {value!r}")
         return arr
@@ -99,7 +108,25 @@ class Robot:
         out = np.empty((T,) + out_shape)
         for t in range(T):
             out[t] = fn(*(a[t] for a in arrays))
-        return out
+        return check_finite_output(f"{self.name}: a Pinocchio call", out,
+                                   "the inputs are too large (overflow); check their units and size")
+
+    def identity(self) -> dict:
+        """What identifies the robot a data set or model belongs to: name, joint names and a parameter hash.
+
+        ``parameters_sha256`` hashes the inertial parameters ``w`` (eq. 2) and the friction coefficients,
+        so a copy with other parameters (``with_friction``, a payload) has another identity.
+        """
+        blob = np.concatenate([self.parameters(), self.viscous, self.coulomb]).astype("<f8").tobytes()
+        return {"name": self.name, "joint_names": list(self.joint_names),
+                "parameters_sha256": hashlib.sha256(blob).hexdigest()}
+
+    @property
+    def fingerprint(self) -> str:
+        """Short hash of :meth:`identity` (recorded by data sets and saved models)."""
+        ident = self.identity()
+        text = "|".join([ident["name"], ",".join(ident["joint_names"]), ident["parameters_sha256"]])
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def __repr__(self) -> str:
         fr = ", friction" if self.has_friction else ""

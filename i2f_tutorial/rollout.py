@@ -27,7 +27,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import as_batch
+from ._checks import NonFiniteOutput, as_batch
 
 __all__ = ["METHODS", "HOLDS", "Rollout", "as_accel", "integrate", "simulate_models", "divergence", "hold_last_finite"]
 
@@ -48,6 +48,8 @@ class Rollout:
         qdd: accelerations the model returned at ``(q[k], qd[k], tau[k])``, shape ``(T, n)``.
         method, hold: how it was integrated.
         diverged_at: index of the first NaN sample, or None if the whole horizon was integrated.
+        reason: why integration stopped (None if it did not): the speed bound, a non-finite state
+            or acceleration, or a degenerate learned model (a singular B̂ in Inverse2Forward).
     """
 
     t: np.ndarray
@@ -57,6 +59,7 @@ class Rollout:
     method: str
     hold: str
     diverged_at: int | None
+    reason: str | None = None
 
     @property
     def rate(self) -> float:
@@ -106,7 +109,14 @@ def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray,
     if kind == "inverse":
         if not callable(model) and not callable(getattr(model, "components", None)):
             raise TypeError(f"inverse-dynamics model {cls} must be callable f(q, qd, qdd) or have components(q, qd)")
-        return lambda q, qd, tau: inverse2forward.forward_dynamics(model, q, qd, tau, **i2f_kwargs)
+        def inverse(q, qd, tau):
+            qdd, rep = inverse2forward.forward_dynamics(model, q, qd, tau, return_report=True, warn=False, **i2f_kwargs)
+            if rep.singular:
+                raise NonFiniteOutput(f"the learned B̂ is singular at {rep.singular} of {rep.n_samples} states "
+                                      "(a degenerate model: Inverse2Forward has no unique q̈)")
+            return qdd
+
+        return inverse
     if i2f_kwargs:
         raise ValueError(f"keyword arguments {sorted(i2f_kwargs)} apply to inverse-dynamics models only")
     fn = getattr(model, "predict", None) if kind == "forward" else None
@@ -177,7 +187,7 @@ def integrate(
     qd = np.full((T, n), np.nan)
     qdd = np.full((T, n), np.nan)
     q[0], qd[0] = q0_[0], qd0_[0]
-    diverged = None
+    diverged, reason = None, None
 
     def tau_at(k, frac):
         if hold == "zoh" or frac == 0.0 or k + 1 >= T:
@@ -186,32 +196,46 @@ def integrate(
 
     for k in range(T):
         x, v = q[k], qd[k]
-        a = _accel_once(accel, x, v, tau[k])
+        try:
+            a, x1, v1 = _step(accel, method, x, v, tau[k], tau_at(k, 0.5), tau_at(k, 1.0), h)
+        except NonFiniteOutput as err:  # the model cannot give an acceleration here
+            diverged, reason = k + 1 if k + 1 < T else None, f"t = {k * h:.3f} s: {err}"
+            break
         if not np.all(np.isfinite(a)):
-            diverged = k + 1 if k + 1 < T else None
+            diverged, reason = k + 1 if k + 1 < T else None, f"t = {k * h:.3f} s: non-finite acceleration"
             break
         qdd[k] = a
         if k + 1 == T:
             break
-        if method == "euler":
-            v1 = v + h * a
-            x1 = x + h * v1
-        else:
-            tm, t1 = tau_at(k, 0.5), tau_at(k, 1.0)
-            k1v, k1a = v, a
-            k2v = v + 0.5 * h * k1a
-            k2a = _accel_once(accel, x + 0.5 * h * k1v, k2v, tm)
-            k3v = v + 0.5 * h * k2a
-            k3a = _accel_once(accel, x + 0.5 * h * k2v, k3v, tm)
-            k4v = v + h * k3a
-            k4a = _accel_once(accel, x + h * k3v, k4v, t1)
-            x1 = x + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-            v1 = v + h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
-        if not (np.all(np.isfinite(x1)) and np.all(np.isfinite(v1))) or np.max(np.abs(v1)) > max_speed:
-            diverged = k + 1
+        if not (np.all(np.isfinite(x1)) and np.all(np.isfinite(v1))):
+            diverged, reason = k + 1, f"t = {(k + 1) * h:.3f} s: non-finite state"
+            break
+        if np.max(np.abs(v1)) > max_speed:
+            diverged, reason = k + 1, f"t = {(k + 1) * h:.3f} s: speed {np.max(np.abs(v1)):.3g} rad/s above max_speed"
             break
         q[k + 1], qd[k + 1] = x1, v1
-    return Rollout(np.arange(T) * h, q, qd, qdd, method, hold, diverged)
+    return Rollout(np.arange(T) * h, q, qd, qdd, method, hold, diverged, reason)
+
+
+def _step(accel, method: str, x: np.ndarray, v: np.ndarray, t0: np.ndarray, tm: np.ndarray, t1: np.ndarray,
+          h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step: (acceleration at the start, next position, next velocity)."""
+    a = _accel_once(accel, x, v, t0)
+    if not np.all(np.isfinite(a)):
+        return a, x, v
+    if method == "euler":
+        v1 = v + h * a
+        return a, x + h * v1, v1
+    k1v, k1a = v, a
+    k2v = v + 0.5 * h * k1a
+    k2a = _accel_once(accel, x + 0.5 * h * k1v, k2v, tm)
+    k3v = v + 0.5 * h * k2a
+    k3a = _accel_once(accel, x + 0.5 * h * k2v, k3v, tm)
+    k4v = v + h * k3a
+    k4a = _accel_once(accel, x + h * k3v, k4v, t1)
+    x1 = x + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    v1 = v + h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
+    return a, x1, v1
 
 
 def simulate_models(models: Mapping[str, object], q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float,

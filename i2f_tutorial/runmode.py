@@ -7,6 +7,9 @@ through :func:`smoke_mode` at call time, never copy it into a module constant.
 from __future__ import annotations
 
 import os
+from typing import TypeVar
+
+_T = TypeVar("_T")
 
 ENV_VAR = "I2F_SMOKE"
 _TRUE = {"1", "true", "yes", "on"}
@@ -28,6 +31,6 @@ def smoke_mode() -> bool:
     raise ValueError(f"{ENV_VAR} must be one of 1/true/yes/on or 0/false/no/off, got {raw!r}")
 
 
-def pick(smoke, full):
+def pick(smoke: _T, full: _T) -> _T:
     """Return ``smoke`` in smoke mode and ``full`` otherwise (for notebook parameter cells)."""
     return smoke if smoke_mode() else full
