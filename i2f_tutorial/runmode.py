@@ -11,6 +11,8 @@ from typing import TypeVar
 
 _T = TypeVar("_T")
 
+__all__ = ["smoke_mode", "pick", "ENV_VAR"]
+
 ENV_VAR = "I2F_SMOKE"
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"", "0", "false", "no", "off"}

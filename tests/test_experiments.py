@@ -8,7 +8,7 @@ import pytest
 
 import i2f_tutorial
 from i2f_tutorial import experiments, inverse2forward, robots
-from i2f_tutorial.experiments import cache, data_efficiency, dof_sweep, profiles
+from i2f_tutorial.experiments import cache, data_efficiency, dof_sweep, profiles, scoring
 
 TINY_KNOBS = dict(n_subset=40, iterations=2, lbfgs_iterations=0)
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
@@ -16,9 +16,9 @@ TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=
 
 
 class Counter:
-    """Wraps a module's fit_estimators and counts (and optionally fails) its calls."""
+    """Wraps scoring.fit_estimators (what Experiment.score_setting calls) and counts (and optionally fails) its calls."""
 
-    def __init__(self, monkeypatch, module, fail_on=None):
+    def __init__(self, monkeypatch, module=scoring, fail_on=None):
         self.calls = []
         self.fail_on = fail_on
         real = module.fit_estimators
@@ -38,7 +38,7 @@ def _tiny(tmp_path, **kw):
 
 # ---------------------------------------------------------------------------- cache
 def test_second_call_loads_without_recomputing(tmp_path, monkeypatch):
-    c = Counter(monkeypatch, dof_sweep)
+    c = Counter(monkeypatch)
     first = _tiny(tmp_path)
     assert first.computed == [2, 3] and not first.from_cache and c.calls == [2, 3]
     second = _tiny(tmp_path)
@@ -52,7 +52,7 @@ def test_second_call_loads_without_recomputing(tmp_path, monkeypatch):
 
 
 def test_changed_setting_or_version_is_a_miss(tmp_path, monkeypatch):
-    c = Counter(monkeypatch, dof_sweep)
+    c = Counter(monkeypatch)
     cfg = TINY.replace(settings=(2,))
     _tiny(tmp_path, config=cfg)
     again = _tiny(tmp_path, config=cfg.replace(noise_std=0.02))
@@ -60,14 +60,11 @@ def test_changed_setting_or_version_is_a_miss(tmp_path, monkeypatch):
     knobs = _tiny(tmp_path, config=cfg.replace(inverse={**TINY_KNOBS, "iterations": 3}))
     assert knobs.computed == [2] and len(c.calls) == 3
     # a changed default of the models (not set by the profile) is a miss too
-    from i2f_tutorial.experiments import estimators
-
-    real = estimators.effective_knobs
-    monkeypatch.setattr(estimators, "effective_knobs",
-                        lambda c: {**real(c), "inverse": {**real(c)["inverse"], "noise_floor": 1e-3}})
+    real = scoring.effective_knobs
+    monkeypatch.setattr(scoring, "effective_knobs", lambda c: {**real(c), "gip": {**real(c)["gip"], "noise_floor": 1e-3}})
     default = _tiny(tmp_path, config=cfg)
     assert default.computed == [2] and len(c.calls) == 4
-    monkeypatch.setattr(estimators, "effective_knobs", real)
+    monkeypatch.setattr(scoring, "effective_knobs", real)
     assert _tiny(tmp_path, config=cfg).computed == [] and len(c.calls) == 4
     monkeypatch.setattr(i2f_tutorial, "__version__", "0.0.0-test")
     new_version = _tiny(tmp_path, config=cfg)
@@ -76,7 +73,7 @@ def test_changed_setting_or_version_is_a_miss(tmp_path, monkeypatch):
 
 
 def test_interrupted_run_resumes_and_leaves_no_partial_results(tmp_path, monkeypatch):
-    Counter(monkeypatch, dof_sweep, fail_on=2)
+    Counter(monkeypatch, fail_on=2)
     with pytest.raises(KeyboardInterrupt):
         _tiny(tmp_path)
     folder = tmp_path / "run"
@@ -84,7 +81,7 @@ def test_interrupted_run_resumes_and_leaves_no_partial_results(tmp_path, monkeyp
     assert len(list((folder / "settings").glob("dof2-*.json"))) == 1
     assert not list((folder / "settings").glob("dof3-*"))
     assert not list(folder.rglob(".*tmp*")), "temporary files left behind"
-    c = Counter(monkeypatch, dof_sweep)
+    c = Counter(monkeypatch)
     resumed = _tiny(tmp_path)
     assert c.calls == [3] and resumed.computed == [3] and resumed.loaded == [2]
     assert json.loads((folder / "results.json").read_text())["key"] == resumed.results["key"]
@@ -107,6 +104,10 @@ def test_atomic_writes(tmp_path):
     assert cache.config_key({"a": 1, "b": [1, 2]}) == cache.config_key({"b": (1, 2), "a": 1})
     assert cache.config_key({"a": 1}) != cache.config_key({"a": 2})
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.json", "b.npz"]
+    # a label with a dot (2.5 s of data) keeps its key in the file name
+    store = cache.SettingStore(tmp_path / "run", {"a": 1})
+    (j1, n1), (j2, _) = store.paths("s2.5", 2.5), store.paths("s2.7", 2.7)
+    assert j1 != j2 and j1.name.startswith("s2.5-") and j1.suffix == ".json" and n1.suffix == ".npz"
 
 
 # ---------------------------------------------------------------------------- smoke profile end to end
@@ -130,7 +131,7 @@ def smoke_eff(tmp_path_factory):
 
 
 def test_smoke_dof_sweep_schema(smoke_dof):
-    cfg = profiles.get_profile("smoke").dof_sweep
+    cfg = profiles.get_profile("smoke").experiment("dof_sweep")
     r = json.loads((smoke_dof.folder / "results.json").read_text())
     dofs = [str(d) for d in cfg.settings]
     for name in ("se", "gip"):
@@ -155,7 +156,9 @@ def test_smoke_dof_sweep_schema(smoke_dof):
 def test_smoke_saved_model_reproduces_errors(smoke_dof):
     cfg = smoke_dof.config
     robot = robots.load("panda", dof=3)
-    _, test = dof_sweep.datasets(cfg, robot)
+    assert smoke_dof.robot(3).name == robot.name and smoke_dof.robot(3).dof == 3
+    _, test = experiments.datasets(cfg, robot)
+    np.testing.assert_array_equal(cfg.datasets(robot)[1].tau, test.tau)
     gip = smoke_dof.load_model("gip", 3)
     qdd = inverse2forward.forward_dynamics(gip, test.q, test.qd, test.tau)
     np.testing.assert_allclose(np.abs(qdd - test.qdd), smoke_dof.error("gip", 3), rtol=1e-4, atol=1e-6)
@@ -167,7 +170,7 @@ def test_smoke_saved_model_reproduces_errors(smoke_dof):
 
 
 def test_smoke_data_efficiency_schema(smoke_eff):
-    cfg = profiles.get_profile("smoke").data_efficiency
+    cfg = profiles.get_profile("smoke").experiment("data_efficiency")
     r = json.loads((smoke_eff.folder / "results.json").read_text())
     secs = [str(s) for s in cfg.settings]
     for name in ("se_fd", "se", "gip"):
@@ -181,6 +184,8 @@ def test_smoke_data_efficiency_schema(smoke_eff):
     assert all(r["timing"][s]["wall_s"] > 0 for s in secs)
     assert (smoke_eff.folder / "figures" / "data_efficiency.png").is_file()
     assert smoke_eff.load_model("se_fd", max(cfg.settings)).n == 6
+    # a setting as results.json keys it works too
+    np.testing.assert_array_equal(smoke_eff.error("gip", secs[0]), smoke_eff.error("gip", cfg.settings[0]))
     with pytest.raises(FileNotFoundError):
         smoke_eff.load_model("se_fd", min(cfg.settings))
 
@@ -213,8 +218,10 @@ def test_profiles_and_bad_names(monkeypatch, tmp_path):
     monkeypatch.setenv("I2F_SMOKE", "0")
     paper = profiles.get_profile()
     assert paper.name == "paper"
-    assert paper.dof_sweep.settings == (2, 3, 4, 5) and paper.data_efficiency.settings == tuple(range(10, 101, 10))
-    assert paper.dof_sweep.train_duration == 100.0 and paper.dof_sweep.noise_std == 0.01
+    dof, eff = paper.experiment("dof_sweep"), paper.experiment("data-efficiency")
+    assert dof.settings == (2, 3, 4, 5) and eff.settings == tuple(range(10, 101, 10))
+    assert dof.train_duration == 100.0 and dof.noise_std == 0.01
+    assert dof.estimators == eff.estimators == ("se_fd", "se", "gip")
     with pytest.raises(ValueError, match="profile"):
         profiles.get_profile("huge")
     with pytest.raises(ValueError, match="profile"):
@@ -222,7 +229,8 @@ def test_profiles_and_bad_names(monkeypatch, tmp_path):
     with pytest.raises(ValueError, match="robot"):
         dof_sweep.run(config=TINY.replace(robot="nao"), out=tmp_path)
     with pytest.raises(ValueError, match="robot"):
-        data_efficiency.run(config=profiles.get_profile("smoke").data_efficiency.replace(robot="nao"), out=tmp_path)
+        data_efficiency.run(config=profiles.get_profile("smoke").experiment("data_efficiency").replace(robot="nao"),
+                            out=tmp_path)
     with pytest.raises(ValueError, match="DoF"):
         dof_sweep.run(config=TINY, dofs=[2, 9], out=tmp_path)
     with pytest.raises(ValueError, match="exceed"):
@@ -254,8 +262,8 @@ def test_cli_tiny_run(tmp_path, capsys, monkeypatch):
     with pytest.raises(SystemExit) as e:
         main(["dof-sweep", "--profile", "huge"])
     assert e.value.code == 2
-    monkeypatch.setitem(profiles.PROFILES, "smoke", profiles.Profile("smoke", dof_sweep=TINY,
-                                                                     data_efficiency=profiles.PROFILES["smoke"].data_efficiency))
+    smoke = profiles.PROFILES["smoke"]
+    monkeypatch.setitem(profiles.PROFILES, "smoke", profiles.Profile("smoke", {**smoke.experiments, "dof_sweep": TINY}))
     args = ["dof-sweep", "--dof", "2", "--profile", "smoke", "--out", str(tmp_path / "cli"), "--no-progress", "--no-figures"]
     assert main(args) == 0
     r = json.loads((tmp_path / "cli" / "results.json").read_text())

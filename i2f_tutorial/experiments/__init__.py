@@ -1,69 +1,92 @@
-"""The paper's two experiments (section 4), cached, for the notebooks and the shell.
+"""The paper's experiments (section 4), cached, for the notebooks and the shell; open to yours.
 
-* :func:`run_dof_sweep` (module :mod:`~i2f_tutorial.experiments.dof_sweep`): PANDA with 2-5
-  active joints, figure 2 and table 1 of the paper;
-* :func:`run_data_efficiency` (module :mod:`~i2f_tutorial.experiments.data_efficiency`): UR10
-  trained on the first 10, 20, ..., 100 s, figure 1.
+Registered experiments (:data:`EXPERIMENTS`, each an :class:`Experiment`):
 
-Both run under a named profile (:mod:`~i2f_tutorial.experiments.profiles`: ``paper`` or
-``smoke``) and write into a cache folder keyed by the full configuration and
-``i2f_tutorial.__version__`` (:mod:`~i2f_tutorial.experiments.cache`): ``results.json`` (the
-numbers; schemas in the two experiment modules), ``errors.npz`` (per-sample error modules),
-``figures/*.png``, one file per finished setting (resumable) and the fitted models. A second
-call with the same configuration loads instead of recomputing.
+* ``dof_sweep`` (:func:`run_dof_sweep`, module :mod:`~i2f_tutorial.experiments.dof_sweep`):
+  PANDA with 2-5 active joints, figure 2 and table 1 of the paper;
+* ``data_efficiency`` (:func:`run_data_efficiency`, module
+  :mod:`~i2f_tutorial.experiments.data_efficiency`): UR10 trained on the first 10, 20, ..., 100 s,
+  figure 1.
 
-From the shell::
+Each runs under a named profile (:mod:`~i2f_tutorial.experiments.profiles`: ``paper`` or
+``smoke``) on a robot given by name or URDF (:class:`RobotSpec`), compares the estimators of the
+library's registry (:mod:`i2f_tutorial.estimators`) that its configuration names, and writes into
+a cache folder keyed by the full configuration and ``i2f_tutorial.__version__``
+(:mod:`~i2f_tutorial.experiments.cache`): ``results.json`` (the numbers; schemas in the two
+experiment modules), ``errors.npz`` (per-sample error modules), ``figures/*.png``, one file per
+finished setting (resumable) and the fitted models. A second call with the same configuration
+loads instead of recomputing.
+
+A new experiment is a subclass of :class:`Experiment` plus :func:`register_experiment` (with its
+configurations for the profiles); it then runs with :func:`run` and from the shell::
 
     python -m i2f_tutorial.experiments dof-sweep --dof 2 3 4 5 --profile paper --out DIR
     python -m i2f_tutorial.experiments data-efficiency --seconds 10 20 30 --profile smoke
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
+# isort: off  (importing a module registers its experiment: the paper's order)
+from .base import EXPERIMENTS, Experiment, experiment_names, get_experiment, register_experiment
 from .cache import cache_root
-from .data_efficiency import PAPER_SECONDS_TO_MATCH, seconds_to_match
-from .data_efficiency import run as run_data_efficiency
-from .dof_sweep import PAPER_TABLE1, datasets, rmse_table
+from .dof_sweep import PAPER_TABLE1, DofSweep, rmse_table
 from .dof_sweep import run as run_dof_sweep
-from .estimators import ESTIMATORS, LABELS, TEXT_LABELS
-from .plots import ESTIMATOR_COLORS, plot_data_efficiency, plot_error_distributions, plot_rollouts
+from .data_efficiency import PAPER_SECONDS_TO_MATCH, DataEfficiency, seconds_to_match
+from .data_efficiency import run as run_data_efficiency
+# isort: on
+from .plots import plot_data_efficiency, plot_error_distributions
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
+from .robot_spec import RobotSpec
 from .runner import ExperimentRun
 
+if TYPE_CHECKING:
+    from ..data import Dataset
+    from ..robots import Robot
+
 __all__ = [
+    "run",
     "run_dof_sweep",
     "run_data_efficiency",
-    "run",
     "EXPERIMENTS",
+    "Experiment",
+    "register_experiment",
+    "get_experiment",
+    "experiment_names",
+    "DofSweep",
+    "DataEfficiency",
     "PAPER_TABLE1",
     "PAPER_SECONDS_TO_MATCH",
     "rmse_table",
     "datasets",
     "seconds_to_match",
-    "ESTIMATORS",
-    "LABELS",
-    "TEXT_LABELS",
-    "ESTIMATOR_COLORS",
     "plot_error_distributions",
     "plot_data_efficiency",
-    "plot_rollouts",
     "PROFILES",
     "Profile",
     "ExperimentConfig",
+    "RobotSpec",
     "get_profile",
     "profile_names",
     "ExperimentRun",
     "cache_root",
 ]
 
-#: Experiment names accepted by :func:`run` (and the CLI, with ``-`` for ``_``).
-EXPERIMENTS = ("dof_sweep", "data_efficiency")
+
+def run(experiment: str | Experiment, profile: str | Profile | None = None, **kwargs: Any) -> ExperimentRun:
+    """Run (or load) a registered experiment by name (``-`` also accepted for ``_``).
+
+    Args:
+        experiment: a name of :data:`EXPERIMENTS` (``"dof_sweep"``, ``"data-efficiency"``, ...).
+        profile: a profile name, a :class:`Profile` or None (see :func:`get_profile`).
+        **kwargs: ``settings``, ``config``, ``estimators``, ``out``, ``device``, ``progress``,
+            ``force``, ``figures`` of :meth:`Experiment.run`.
+    Raises:
+        ValueError: an unknown experiment (the message lists the known ones), or a bad argument.
+    """
+    return get_experiment(experiment).run(profile, **kwargs)
 
 
-def run(experiment: str, profile=None, **kwargs) -> ExperimentRun:
-    """Run experiment ``"dof_sweep"`` or ``"data_efficiency"`` (``-`` also accepted); see the two runners."""
-    key = str(experiment).replace("-", "_")
-    if key == "dof_sweep":
-        return run_dof_sweep(profile, **kwargs)
-    if key == "data_efficiency":
-        return run_data_efficiency(profile, **kwargs)
-    raise ValueError(f"unknown experiment {experiment!r}; expected one of {EXPERIMENTS}")
+def datasets(cfg: ExperimentConfig, robot: "Robot") -> tuple["Dataset", "Dataset"]:
+    """The training and test data sets of an experiment: :meth:`ExperimentConfig.datasets` ``(robot)``."""
+    return cfg.datasets(robot)

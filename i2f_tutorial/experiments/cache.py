@@ -4,9 +4,10 @@ Layout of one experiment's folder (default ``<root>/<experiment>/<profile>-<key>
 ``<root>`` is ``$I2F_CACHE_DIR`` or ``~/.cache/i2f-tutorial``; or the folder given by ``out``)::
 
     results.json            the assembled numbers (written last; "key" says for which config)
-    errors.npz              per-sample acceleration-error modules of every setting (violin plots)
+    errors.npz              per-sample acceleration-error modules of every setting (the box plots)
     figures/*.png           the figures drawn from results.json / errors.npz
     settings/<label>-<key>.json + .npz   one finished setting (one DoF, one seconds value)
+    models/<label>-<key>/<estimator>.pt  the fitted models of the settings that keep them
 
 Every file is written to a temporary file in the same folder and moved into place with
 :func:`os.replace`, so an interrupted run never leaves a half-written result; a setting
@@ -20,10 +21,12 @@ import io
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["ENV_VAR", "cache_root", "config_key", "atomic_write_bytes", "write_json", "read_json", "write_npz", "read_npz", "SettingStore"]
+__all__ = ["ENV_VAR", "cache_root", "config_key", "atomic_write_bytes", "write_json", "read_json", "write_npz",
+           "read_npz", "save_model", "SettingStore"]
 
 #: Environment variable naming the cache root.
 ENV_VAR = "I2F_CACHE_DIR"
@@ -35,7 +38,7 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "i2f-tutorial"
 
 
-def _jsonable(obj):
+def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -57,7 +60,7 @@ def config_key(config: dict, length: int = 12) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:length]
 
 
-def atomic_write_bytes(path, payload: bytes) -> Path:
+def atomic_write_bytes(path: str | Path, payload: bytes) -> Path:
     """Write ``payload`` to ``path`` through a temporary file and :func:`os.replace`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,12 +77,12 @@ def atomic_write_bytes(path, payload: bytes) -> Path:
     return path
 
 
-def write_json(path, obj) -> Path:
+def write_json(path: str | Path, obj: Any) -> Path:
     """Atomically write ``obj`` as indented JSON (NaN/inf become null, numpy types plain)."""
     return atomic_write_bytes(path, (json.dumps(_jsonable(obj), indent=1, sort_keys=False) + "\n").encode())
 
 
-def read_json(path) -> dict | None:
+def read_json(path: str | Path) -> dict | None:
     """The JSON object at ``path``, or None if it is missing or unreadable."""
     try:
         return json.loads(Path(path).read_text())
@@ -87,20 +90,27 @@ def read_json(path) -> dict | None:
         return None
 
 
-def write_npz(path, arrays: dict) -> Path:
+def write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> Path:
     """Atomically write a dict of arrays as a compressed ``.npz``."""
     buf = io.BytesIO()
     np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def read_npz(path) -> dict:
+def read_npz(path: str | Path) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` as a dict (empty if the file is missing)."""
     path = Path(path)
     if not path.is_file():
         return {}
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
+
+
+def save_model(model: Any, path: str | Path) -> Path:
+    """Save a fitted model atomically: its ``save`` into memory, then :func:`atomic_write_bytes`."""
+    buf = io.BytesIO()
+    model.save(buf)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 class SettingStore:
@@ -111,20 +121,24 @@ class SettingStore:
         base: the configuration every setting shares (without the list of settings).
     """
 
-    def __init__(self, folder, base: dict):
+    def __init__(self, folder: str | Path, base: dict):
         self.folder = Path(folder)
         self.base = dict(base)
 
-    def key(self, setting) -> str:
+    def key(self, setting: Any) -> str:
         """Key of one setting: the shared configuration plus the setting's value."""
         return config_key({**self.base, "setting": setting})
 
-    def paths(self, label: str, setting) -> tuple[Path, Path]:
+    def paths(self, label: str, setting: Any) -> tuple[Path, Path]:
         """(json, npz) paths of a setting."""
-        stem = self.folder / "settings" / f"{label}-{self.key(setting)}"
-        return stem.with_suffix(".json"), stem.with_suffix(".npz")
+        stem = f"{label}-{self.key(setting)}"  # not Path.with_suffix: a label such as "s2.5" has a dot
+        return self.folder / "settings" / f"{stem}.json", self.folder / "settings" / f"{stem}.npz"
 
-    def load(self, label: str, setting):
+    def model_dir(self, label: str, setting: Any) -> Path:
+        """Folder of a setting's fitted models (``<estimator>.pt`` files)."""
+        return self.folder / "models" / f"{label}-{self.key(setting)}"
+
+    def load(self, label: str, setting: Any) -> tuple[dict, dict[str, np.ndarray]] | None:
         """``(numbers, arrays)`` of a finished setting, or None if it is not finished."""
         js, nz = self.paths(label, setting)
         numbers = read_json(js)
@@ -132,7 +146,7 @@ class SettingStore:
             return None
         return numbers, read_npz(nz)
 
-    def save(self, label: str, setting, numbers: dict, arrays: dict) -> None:
+    def save(self, label: str, setting: Any, numbers: dict, arrays: dict[str, np.ndarray]) -> None:
         """Store a finished setting: arrays first, the JSON (the completion marker) last."""
         js, nz = self.paths(label, setting)
         write_npz(nz, arrays)

@@ -1,15 +1,17 @@
 """Experiment 2 of the paper (section 4.2): data efficiency on the UR10.
 
 One training and one independent test trajectory (paper: 100 s each at 100 Hz, 1 Hz
-cut-off, 0.01 N·m noise). For each number of seconds s, the three estimators SE_FD, SE and
-GIP are trained on the first s seconds of the training trajectory and scored on the whole
-test trajectory (:mod:`~i2f_tutorial.experiments.estimators`).
+cut-off, 0.01 N·m noise). For each number of seconds s, the configured estimators (the
+paper's SE_FD, SE and GIP by default) are trained on the first s seconds of the training
+trajectory and scored on the whole test trajectory
+(:meth:`Experiment.score_setting <i2f_tutorial.experiments.base.Experiment.score_setting>`).
 
 On the UR10 the wrist torques of such trajectories are about as small as the noise, so the
 learned wrist rows of B̂ can be tiny, indefinite or singular: Inverse2Forward then solves by
 least squares and counts the samples (``singular``, ``not_pd`` below); nothing is dropped.
 
-``results.json`` schema (``<s>`` a seconds value as a string, ``<est>`` one of ``se_fd``, ``se``, ``gip``)::
+``results.json`` schema (``<s>`` a seconds value as a string, ``<est>`` a configured estimator,
+``<inv>`` one of them that learns the inverse dynamics: ``se``, ``gip`` by default)::
 
     {
       "median":   {"<est>": {"<s>": [median of |q̈̂_i − q̈_i| over the test set, one per joint i] (rad/s²)}},
@@ -17,14 +19,14 @@ least squares and counts the samples (``singular``, ``not_pd`` below); nothing i
       "median_all": {"<est>": {"<s>": median pooled over joints}},
       "median_clean": {"<est>": {"<s>": [per joint]}}: medians with the noise-free test torques as input
                   (if config.clean_torques): model error without the torque noise,
-      "singular": {"se" | "gip": {"<s>": test samples with a numerically singular B̂ (least-squares solve)}},
-      "not_pd":   {"se" | "gip": {"<s>": test samples whose B̂ is not positive definite}},
-      "rmse":     {"se" | "gip": {"<s>": [torque RMSE per joint, N·m, vs the noise-free test torques]}},
+      "singular": {"<inv>": {"<s>": test samples with a numerically singular B̂ (least-squares solve)}},
+      "not_pd":   {"<inv>": {"<s>": test samples whose B̂ is not positive definite}},
+      "rmse":     {"<inv>": {"<s>": [torque RMSE per joint, N·m, vs the noise-free test torques]}},
       "noise_floor": {"median": [per joint], "p90": [per joint]}: the exact model fed with the measured torques,
       "match": {"estimator": "gip", "reference": "se_fd", "reference_seconds": max s,
                 "per_joint": [fewest seconds whose GIP median is <= SE_FD's at max s, per joint (None: never)],
                 "all_joints": the fewest seconds where that holds for every joint (None: never),
-                "pooled": the same for the medians pooled over joints},
+                "pooled": the same for the medians pooled over joints}  (if both estimators ran),
       "paper_seconds_to_match": PAPER_SECONDS_TO_MATCH,
       "timing": {"<s>": {"wall_s", "<est>": {"fit_s", "predict_s"}}},
       "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total"
@@ -35,69 +37,180 @@ is the paper's figure 1.
 """
 from __future__ import annotations
 
+import math
+import numbers
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, NamedTuple, Sequence
+
 import numpy as np
 
-from .. import robots
-from .dof_sweep import _validate_data, datasets
-from .estimators import ESTIMATORS, error_stats, fit_estimators, noise_floor_errors, score_estimators
-from .profiles import ExperimentConfig
-from .runner import ExperimentRun, ExperimentSpec, run_experiment, save_model
+from . import scoring
+from .base import Experiment, register_experiment
+from .profiles import ExperimentConfig, Profile
+from .runner import ExperimentRun
 
-__all__ = ["PAPER_SECONDS_TO_MATCH", "run", "SPEC", "seconds_to_match"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..data import Dataset
+    from ..robots import Robot
+
+__all__ = ["PAPER_SECONDS_TO_MATCH", "DataEfficiency", "DATA_EFFICIENCY", "run", "seconds_to_match"]
 
 #: Dalla Libera et al., IFAC 2023, section 4.2: "After around only 30s of data the GIP estimators
 #: performs like the other estimators after 100s" (figure 1, UR10).
 PAPER_SECONDS_TO_MATCH = 30
 
 
-def _norm_seconds(s):
+def _norm_seconds(s: Any) -> int | float:
     if isinstance(s, (bool, str)):
         raise ValueError(f"seconds must be numbers, got {s!r}")
     s = float(s)
     return int(s) if s.is_integer() else s
 
 
-def _validate(cfg: ExperimentConfig) -> None:
-    if cfg.robot not in robots.ROBOTS:
-        raise ValueError(f"unknown robot {cfg.robot!r}; expected one of {robots.ROBOTS}")
-    if not cfg.settings:
-        raise ValueError("settings (the seconds of training data) must not be empty")
-    for s in cfg.settings:
-        if isinstance(s, bool) or not isinstance(s, (int, float, np.integer, np.floating)) or not np.isfinite(s) or s <= 0:
-            raise ValueError(f"seconds must be positive numbers, got {s!r}")
-        if s > cfg.train_duration + 1e-9:
-            raise ValueError(f"seconds {s!r} exceed the training trajectory's {cfg.train_duration:g} s")
-    if len(set(cfg.settings)) != len(cfg.settings):
-        raise ValueError(f"seconds must be distinct, got {cfg.settings}")
-    _validate_data(cfg)
+class _Context(NamedTuple):
+    robot: "Robot"
+    train: "Dataset"
+    test: "Dataset"
+    floor: np.ndarray
 
 
-def _robot(cfg, seconds=None):
-    return robots.load(cfg.robot)
+class DataEfficiency(Experiment):
+    """The data-efficiency experiment: one setting per number of seconds of training data (figure 1)."""
+
+    name = "data_efficiency"
+    setting_name = "seconds"
+    setting_flag = "--seconds"
+    setting_type = float
+    help = "UR10, accuracy vs seconds of training data (paper figure 1)"
+    description = "UR10 trained on the first S seconds of one trajectory, tested on another."
+    # the test set, hence the noise floor, is the same for every setting: its statistics suffice
+    keep_floor_errors = False
+    #: The paper's claim compared by ``results["match"]``: (estimator, reference).
+    match = ("gip", "se_fd")
+
+    def normalize(self, setting: Any) -> int | float:
+        """Seconds as a number, integral ones as int (``20.0 -> 20``), so equal settings share files."""
+        return _norm_seconds(setting)
+
+    def label(self, setting: Any) -> str:
+        """``"s20"``, ``"s2.5"``."""
+        return f"s{_norm_seconds(setting):g}"
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """The base checks, and every seconds value positive and within the training trajectory.
+
+        Raises:
+            ValueError: a bad seconds value, or a base check.
+        """
+        super().validate(cfg)
+        for s in cfg.settings:
+            if isinstance(s, bool) or not isinstance(s, numbers.Real) or not math.isfinite(s) or s <= 0:
+                raise ValueError(f"seconds must be positive numbers, got {s!r}")
+            if s > cfg.train_duration + 1e-9:
+                raise ValueError(f"seconds {s!r} exceed the training trajectory's {cfg.train_duration:g} s")
+
+    def model_settings(self, cfg: ExperimentConfig) -> tuple:
+        """Only the largest seconds value keeps its fitted models."""
+        return (max(cfg.settings),)
+
+    def prepare(self, cfg: ExperimentConfig) -> _Context:
+        """The robot, the full training and test sets, and the noise floor on the test set (once)."""
+        robot = self.robot(cfg)
+        train, test = self.datasets(cfg, robot)
+        return _Context(robot, train, test, scoring.noise_floor_errors(robot, test))
+
+    def compute(self, cfg: ExperimentConfig, setting: Any, context: _Context, *, device: str = "cpu",
+                progress: bool = False, status: Callable[[str], Any] | None = None,
+                model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+        """Train on the first ``setting`` seconds, score on the whole test set."""
+        train = context.train.first_seconds(setting)
+        numbers_, arrays = self.score_setting(context.robot, train, context.test, cfg, device=device, progress=progress,
+                                              status=status, model_dir=model_dir, floor=context.floor)
+        return {self.setting_name: setting, **numbers_}, arrays
+
+    def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
+        """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
+        inverse = self.inverse_estimators(cfg)
+        res: dict = {block: {e: {} for e in cfg.estimators} for block in ("median", "p90", "median_all", "median_clean")}
+        res.update({block: {e: {} for e in inverse} for block in ("singular", "not_pd", "rmse")})
+        for s in cfg.settings:
+            p = per[s]
+            key = f"{s:g}" if isinstance(s, float) else str(s)
+            for name, e in p["estimators"].items():
+                res["median"][name][key] = e["median_per_joint"]
+                res["p90"][name][key] = e["p90_per_joint"]
+                res["median_all"][name][key] = e["median"]
+                if "clean" in e:
+                    res["median_clean"][name][key] = e["clean"]["median_per_joint"]
+                if name in inverse:
+                    res["singular"][name][key] = e["singular"]
+                    res["not_pd"][name][key] = e["not_pd"]
+                    res["rmse"][name][key] = e["rmse_per_joint"]
+            res["noise_floor"] = {"median": p["noise_floor"]["median_per_joint"], "p90": p["noise_floor"]["p90_per_joint"]}
+        res["timing"] = self.timing(cfg, per)
+        estimator, reference = self.match
+        if all(res["median"].get(e) for e in (estimator, reference)):
+            res["match"] = seconds_to_match(res, estimator, reference)
+        res["paper_seconds_to_match"] = PAPER_SECONDS_TO_MATCH
+        return res
+
+    def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
+        """``data_efficiency``: the paper's figure 1."""
+        from matplotlib.figure import Figure
+
+        from .plots import plot_data_efficiency
+
+        fig = Figure(figsize=(10, 5.5), layout="constrained")
+        plot_data_efficiency(results, fig=fig)
+        return {"data_efficiency": fig}
+
+    def summary(self, run: ExperimentRun) -> str:
+        """The base lines, the medians per joint, the singular counts and the match."""
+        import json
+
+        r = run.results
+        lines = [super().summary(run)]
+        for est, per in r["median"].items():
+            lines.append(f"  {est:6s} median per joint: " + "; ".join(
+                f"{k} s: " + ", ".join(f"{x:.3g}" for x in v) for k, v in per.items()))
+        lines.append(f"  singular B̂: {json.dumps(r['singular'])}")
+        if "match" in r:
+            m = r["match"]
+            lines.append(f"  {m['estimator']} matches {m['reference']}@{m['reference_seconds']} s with: {m}")
+        return "\n".join(lines)
 
 
-def _prepare(cfg):
-    robot = _robot(cfg)
-    train, test = datasets(cfg, robot)
-    return {"robot": robot, "train": train, "test": test, "floor": noise_floor_errors(robot, test)}
+#: The registered instance (``experiments.EXPERIMENTS["data_efficiency"]``).
+DATA_EFFICIENCY = register_experiment(DataEfficiency())
 
 
-def _compute(cfg, seconds, ctx, device, progress, model_dir):
-    robot, test = ctx["robot"], ctx["test"]
-    train = ctx["train"].first_seconds(seconds)
-    fitted, fit_s = fit_estimators(robot, train, cfg, device=device, progress=progress["models"],
-                                   on_start=lambda name: progress["status"](f"fitting {name}"))
-    progress["status"]("scoring")
-    numbers, errors = score_estimators(fitted, test, clean_torques=cfg.clean_torques)
-    if model_dir is not None:
-        for name, m in fitted.items():
-            save_model(m, model_dir / f"{name}.pt")
-    out = {"seconds": seconds, "n_train": len(train), "n_test": len(test), "estimators": numbers,
-           "noise_floor": error_stats(ctx["floor"]), "fit_s": fit_s}
-    return out, {name: err.astype(np.float32) for name, err in errors.items()}
+def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None = None,
+        config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
+        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True) -> ExperimentRun:
+    """Run (or load from the cache) the data-efficiency experiment (paper section 4.2, figure 1).
+
+    Args:
+        profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
+            or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
+        seconds: seconds of training data to sweep (default: the profile's, 10, 20, ..., 100 for ``paper``).
+        config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
+        estimators: registered estimator names replacing the configuration's.
+        out: result folder (default: a folder of the cache keyed by the configuration).
+        device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
+            (plus the models' per-joint bars). force: recompute everything.
+        figures: write ``figures/data_efficiency.png``.
+    Returns:
+        An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the
+        largest seconds value are saved (``run.load_model``).
+    """
+    return DATA_EFFICIENCY.run(profile, settings=seconds, config=config, estimators=estimators, out=out, device=device,
+                               progress=progress, force=force, figures=figures)
 
 
-def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se_fd", at=None) -> dict:
+def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se_fd",
+                     at: float | None = None) -> dict:
     """Fewest seconds of data with which ``estimator`` matches ``reference`` trained on ``at`` seconds.
 
     "Matches" means a median error module no larger than the reference's, per joint, for all
@@ -109,6 +222,8 @@ def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se
     Returns:
         dict with ``per_joint`` (list, None where never matched), ``all_joints``, ``pooled``,
         ``reference_seconds``, ``estimator``, ``reference``.
+    Raises:
+        ValueError: ``estimator`` or ``reference`` not in the results, or no reference result at ``at``.
     """
     med = results["median"]
     if estimator not in med or reference not in med:
@@ -121,7 +236,7 @@ def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se
     ref_all = results["median_all"][reference][at]
     n = len(ref)
 
-    def first(pred):
+    def first(pred: Callable[[str], bool]) -> int | float | None:
         for s in secs:
             if pred(s):
                 return _norm_seconds(float(s))
@@ -134,75 +249,3 @@ def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se
         "all_joints": first(lambda s: bool(np.all(np.asarray(med[estimator][s]) <= ref))),
         "pooled": first(lambda s: results["median_all"][estimator][s] <= ref_all),
     }
-
-
-def _assemble(cfg, per: dict) -> dict:
-    res = {"median": {e: {} for e in ESTIMATORS}, "p90": {e: {} for e in ESTIMATORS},
-           "median_all": {e: {} for e in ESTIMATORS}, "median_clean": {e: {} for e in ESTIMATORS}, "singular": {"se": {}, "gip": {}},
-           "not_pd": {"se": {}, "gip": {}}, "rmse": {"se": {}, "gip": {}}, "timing": {}}
-    for s in cfg.settings:
-        p = per[s]
-        key = f"{s:g}" if isinstance(s, float) else str(s)
-        est = p["estimators"]
-        for name, e in est.items():
-            res["median"][name][key] = e["median_per_joint"]
-            res["p90"][name][key] = e["p90_per_joint"]
-            res["median_all"][name][key] = e["median"]
-            if "clean" in e:
-                res["median_clean"][name][key] = e["clean"]["median_per_joint"]
-            if name in ("se", "gip"):
-                res["singular"][name][key] = e["singular"]
-                res["not_pd"][name][key] = e["not_pd"]
-                res["rmse"][name][key] = e["rmse_per_joint"]
-        res["noise_floor"] = {"median": p["noise_floor"]["median_per_joint"], "p90": p["noise_floor"]["p90_per_joint"]}
-        res["timing"][key] = {"wall_s": p["wall_s"], **{n: {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
-                                                        for n in est}}
-    if all(res["median"][e] for e in ("gip", "se_fd")):
-        res["match"] = seconds_to_match(res)
-    res["paper_seconds_to_match"] = PAPER_SECONDS_TO_MATCH
-    return res
-
-
-def _plot(results, errors):
-    from matplotlib.figure import Figure
-
-    from .plots import plot_data_efficiency
-
-    fig = Figure(figsize=(10, 5.5), layout="constrained")
-    plot_data_efficiency(results, fig=fig)
-    return {"data_efficiency": fig}
-
-
-SPEC = ExperimentSpec(
-    name="data_efficiency",
-    label=lambda s: f"s{_norm_seconds(s):g}",
-    validate=_validate,
-    robot=_robot,
-    prepare=_prepare,
-    compute=_compute,
-    assemble=_assemble,
-    plot=_plot,
-    model_settings=lambda cfg: (max(cfg.settings),),
-    normalize=_norm_seconds,
-)
-
-
-def run(profile=None, *, seconds=None, config=None, out=None, device="cpu", progress=True, force=False,
-        figures=True) -> ExperimentRun:
-    """Run (or load from the cache) the data-efficiency experiment (paper section 4.2, figure 1).
-
-    Args:
-        profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
-            or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
-        seconds: seconds of training data to sweep (default: the profile's, 10, 20, ..., 100 for ``paper``).
-        config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
-        out: result folder (default: a folder of the cache keyed by the configuration).
-        device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
-            (plus the models' per-joint bars). force: recompute everything.
-        figures: write ``figures/data_efficiency.png``.
-    Returns:
-        An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the
-        largest seconds value are saved (``run.load_model``).
-    """
-    return run_experiment(SPEC, profile, settings=seconds, config=config, out=out, device=device, progress=progress,
-                          force=force, figures=figures)

@@ -1,21 +1,25 @@
 """Experiment 1 of the paper (section 4.1): accuracy as a function of the DoF, PANDA 2-5 DoF.
 
-For each DoF k, independent training and test trajectories (:func:`~i2f_tutorial.data.simulate`
-with the profile's seeds; the paper: 100 s at 100 Hz, 1 Hz cut-off, 0.01 N·m noise) of the
-PANDA with its first k joints active; the three estimators SE_FD, SE and GIP
-(:mod:`~i2f_tutorial.experiments.estimators`) are trained on the first and scored on the second.
+For each DoF k, independent training and test trajectories (:meth:`ExperimentConfig.datasets
+<i2f_tutorial.experiments.profiles.ExperimentConfig.datasets>` with the profile's seeds; the
+paper: 100 s at 100 Hz, 1 Hz cut-off, 0.01 N·m noise) of the robot with its first k joints
+active (the PANDA by name, or any URDF robot, see :class:`~i2f_tutorial.experiments.RobotSpec`);
+the configured estimators (the paper's SE_FD, SE and GIP by default) are trained on the first
+and scored on the second (:meth:`Experiment.score_setting <i2f_tutorial.experiments.base.Experiment.score_setting>`).
 
-``results.json`` schema (keys are strings; ``<k>`` is a DoF, ``<est>`` one of ``se_fd``, ``se``, ``gip``)::
+``results.json`` schema (keys are strings; ``<k>`` is a DoF, ``<est>`` a configured estimator,
+``<inv>`` one of them that learns the inverse dynamics: ``se``, ``gip`` by default)::
 
     {
-      "rmse":          {"se" | "gip": {"<k>": RMSE in N·m vs the noise-free test torques, pooled over joints}},
-      "rmse_measured": {"se" | "gip": {"<k>": the same vs the measured (noisy) test torques}},
-      "rmse_per_joint":{"se" | "gip": {"<k>": [one RMSE per joint]}},
+      "rmse":          {"<inv>": {"<k>": RMSE in N·m vs the noise-free test torques, pooled over joints}},
+      "rmse_measured": {"<inv>": {"<k>": the same vs the measured (noisy) test torques}},
+      "rmse_per_joint":{"<inv>": {"<k>": [one RMSE per joint]}},
       "paper_rmse":    PAPER_TABLE1 (the paper's Table 1, same layout as "rmse"),
       "acc_error": {"<est>": {"<k>": {"median", "p90": of |q̈̂ − q̈| pooled over samples and joints (rad/s²),
                                       "median_per_joint", "p90_per_joint": lists of k,
                                       "not_pd", "singular": test samples whose B̂ is not positive definite /
-                                                numerically singular (None for se_fd: it has no B̂),
+                                                numerically singular (None for a forward estimator such as
+                                                se_fd: it has no B̂),
                                       "max_asymmetry"}}},
       "acc_error_clean": {"<est>": {"<k>": {"median", "p90", ...}}}: the same with the noise-free test
                      torques as input (if config.clean_torques), separating model error from torque noise,
@@ -30,14 +34,24 @@ PANDA with its first k joints active; the three estimators SE_FD, SE and GIP
 """
 from __future__ import annotations
 
+import numbers
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
+
 import numpy as np
 
-from .. import data, robots
-from .estimators import ESTIMATORS, fit_estimators, noise_floor_errors, score_estimators
-from .profiles import ExperimentConfig
-from .runner import ExperimentRun, ExperimentSpec, run_experiment, save_model
+from ..book import md_table
+from ..estimators import labels
+from .base import Experiment, register_experiment
+from .profiles import ExperimentConfig, Profile
+from .runner import ExperimentRun
 
-__all__ = ["PAPER_TABLE1", "run", "SPEC", "rmse_table", "datasets"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..robots import Robot
+
+__all__ = ["PAPER_TABLE1", "DofSweep", "DOF_SWEEP", "run", "rmse_table"]
 
 #: Table 1 of Dalla Libera et al., "Forward Dynamics Estimation from Data-Driven Inverse Dynamics
 #: Learning", IFAC 2023: inverse-dynamics RMSE (N·m) of the SE and GIP models per DoF of the PANDA.
@@ -47,134 +61,96 @@ PAPER_TABLE1 = {
 }
 
 
-def _validate(cfg: ExperimentConfig) -> None:
-    if cfg.robot not in robots.ROBOTS:
-        raise ValueError(f"unknown robot {cfg.robot!r}; expected one of {robots.ROBOTS}")
-    if cfg.robot != "panda":
-        raise ValueError(f"the DoF sweep needs a robot with a variable number of active joints ('panda'), got {cfg.robot!r}")
-    if not cfg.settings:
-        raise ValueError("settings (the DoFs) must not be empty")
-    for k in cfg.settings:
-        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or not 1 <= k <= 7:
-            raise ValueError(f"DoFs must be integers in 1..7, got {k!r}")
-    if len(set(cfg.settings)) != len(cfg.settings):
-        raise ValueError(f"DoFs must be distinct, got {cfg.settings}")
-    _validate_data(cfg)
+class DofSweep(Experiment):
+    """The DoF sweep: one setting per number of active joints (paper figure 2, table 1)."""
+
+    name = "dof_sweep"
+    setting_name = "dof"
+    setting_flag = "--dof"
+    setting_type = int
+    help = "PANDA, accuracy vs DoF (paper figure 2, table 1)"
+    description = ("PANDA (or the configured robot) with 2..5 active joints: acceleration errors of the configured "
+                   "estimators (SE_FD, SE and GIP by default) and the inverse-dynamics torque RMSEs.")
+
+    def normalize(self, setting: Any) -> int:
+        """A DoF as an int (``3.0 -> 3``).
+
+        Raises:
+            ValueError: not an integral number.
+        """
+        if isinstance(setting, (bool, str)) or not float(setting).is_integer():
+            raise ValueError(f"DoFs must be integers, got {setting!r}")
+        return int(setting)
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """The base checks, and every DoF one the robot can have active (PANDA: 1..7).
+
+        Raises:
+            ValueError: a DoF the robot cannot have, or a base check.
+        """
+        super().validate(cfg)
+        choices = cfg.robot_spec.dof_choices()
+        for k in cfg.settings:
+            if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k not in choices:
+                raise ValueError(f"DoFs of {cfg.robot_spec.label} must be integers in {min(choices)}..{max(choices)}, "
+                                 f"got {k!r}")
+
+    def robot(self, cfg: ExperimentConfig, setting: Any = None) -> "Robot":
+        """The robot with its first ``setting`` joints active (``robots.load("panda", dof=k)`` for the PANDA)."""
+        return cfg.robot_spec.load(dof=None if setting is None else int(setting))
+
+    def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
+        """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
+        inverse = self.inverse_estimators(cfg)
+        res = {"rmse": {e: {} for e in inverse}, "rmse_measured": {e: {} for e in inverse},
+               "rmse_per_joint": {e: {} for e in inverse},
+               "paper_rmse": {k: {str(d): v for d, v in t.items()} for k, t in PAPER_TABLE1.items()},
+               "acc_error": {e: {} for e in cfg.estimators}, "acc_error_clean": {e: {} for e in cfg.estimators},
+               "noise_floor": {}}
+        for dof in cfg.settings:
+            key, est = str(dof), per[dof]["estimators"]
+            for name in inverse:
+                if name in est:
+                    for block in ("rmse", "rmse_measured", "rmse_per_joint"):
+                        res[block][name][key] = est[name][block]
+            for name in cfg.estimators:
+                if name in est:
+                    e = est[name]
+                    res["acc_error"][name][key] = {k: e[k] for k in ("median", "p90", "not_pd", "singular",
+                                                                     "max_asymmetry", "median_per_joint", "p90_per_joint")}
+                    if "clean" in e:
+                        res["acc_error_clean"][name][key] = e["clean"]
+            res["noise_floor"][key] = per[dof]["noise_floor"]
+        res["timing"] = self.timing(cfg, per)
+        return res
+
+    def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
+        """``error_distribution``: the paper's figure 2."""
+        from matplotlib.figure import Figure
+
+        from .plots import plot_error_distributions
+
+        fig = Figure(figsize=(10, 4), layout="constrained")
+        plot_error_distributions(errors, results, fig=fig)
+        return {"error_distribution": fig}
+
+    def summary(self, run: ExperimentRun) -> str:
+        """The base lines, the RMSE table and the acceleration-error statistics per estimator and DoF."""
+        r = run.results
+        lines = [super().summary(run), rmse_table(r)]
+        for est, per in r["acc_error"].items():
+            lines.append(f"  {est:6s} " + "  ".join(f"{k} DoF: median {v['median']:.3g}, p90 {v['p90']:.3g}, "
+                                                   f"not PD {v['not_pd']}" for k, v in per.items()))
+        return "\n".join(lines)
 
 
-def _validate_data(cfg: ExperimentConfig) -> None:
-    for name in ("train_duration", "test_duration", "rate", "cutoff"):
-        v = getattr(cfg, name)
-        if not np.isfinite(v) or v <= 0:
-            raise ValueError(f"{name} must be a positive number, got {v!r}")
-    if cfg.train_seed == cfg.test_seed:
-        raise ValueError(f"train_seed and test_seed must differ (independent test data), both are {cfg.train_seed}")
-    if not isinstance(cfg.test_stride, (int, np.integer)) or cfg.test_stride < 1:
-        raise ValueError(f"test_stride must be a positive integer, got {cfg.test_stride!r}")
+#: The registered instance (``experiments.EXPERIMENTS["dof_sweep"]``).
+DOF_SWEEP = register_experiment(DofSweep())
 
 
-def datasets(cfg: ExperimentConfig, robot):
-    """The training and test data sets of an experiment (as the runner builds them).
-
-    Args:
-        cfg: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` (e.g. ``run.config``).
-        robot: the robot (e.g. ``robots.load("panda", dof=3)``).
-    Returns:
-        ``(train, test)`` :class:`~i2f_tutorial.data.Dataset` objects: ``cfg.train_duration`` and
-        ``cfg.test_duration`` seconds from the seeds ``cfg.train_seed`` and ``cfg.test_seed``
-        (the test set thinned by ``cfg.test_stride``).
-    """
-    kw = dict(rate=cfg.rate, cutoff=cfg.cutoff, noise_std=cfg.noise_std, amplitude=cfg.amplitude)
-    train = data.simulate(robot, cfg.train_duration, seed=cfg.train_seed, **kw)
-    test = data.simulate(robot, cfg.test_duration, seed=cfg.test_seed, **kw)
-    if cfg.test_stride > 1:
-        test = test.subset(slice(None, None, cfg.test_stride))
-    return train, test
-
-
-def _norm_dof(d):
-    if isinstance(d, (bool, str)) or not float(d).is_integer():
-        raise ValueError(f"DoFs must be integers, got {d!r}")
-    return int(d)
-
-
-def _robot(cfg, dof):
-    return robots.load(cfg.robot, dof=int(dof))
-
-
-def _compute(cfg, dof, context, device, progress, model_dir):
-    robot = _robot(cfg, dof)
-    train, test = datasets(cfg, robot)
-    fitted, fit_s = fit_estimators(robot, train, cfg, device=device, progress=progress["models"],
-                                   on_start=lambda name: progress["status"](f"fitting {name}"))
-    progress["status"]("scoring")
-    numbers, errors = score_estimators(fitted, test, clean_torques=cfg.clean_torques)
-    if model_dir is not None:
-        for name, m in fitted.items():
-            save_model(m, model_dir / f"{name}.pt")
-    floor = noise_floor_errors(robot, test)
-    from .estimators import error_stats
-
-    out = {"dof": int(dof), "n_train": len(train), "n_test": len(test), "estimators": numbers,
-           "noise_floor": error_stats(floor), "fit_s": fit_s}
-    arrays = {name: err.astype(np.float32) for name, err in errors.items()}
-    arrays["floor"] = floor.astype(np.float32)
-    return out, arrays
-
-
-def _assemble(cfg, per: dict) -> dict:
-    res = {"rmse": {"se": {}, "gip": {}}, "rmse_measured": {"se": {}, "gip": {}}, "rmse_per_joint": {"se": {}, "gip": {}},
-           "paper_rmse": {k: {str(d): v for d, v in t.items()} for k, t in PAPER_TABLE1.items()},
-           "acc_error": {e: {} for e in ESTIMATORS}, "acc_error_clean": {e: {} for e in ESTIMATORS},
-           "noise_floor": {}, "timing": {}}
-    for dof in cfg.settings:
-        p = per[dof]
-        key = str(dof)
-        est = p["estimators"]
-        for name in ("se", "gip"):
-            if name in est:
-                res["rmse"][name][key] = est[name]["rmse"]
-                res["rmse_measured"][name][key] = est[name]["rmse_measured"]
-                res["rmse_per_joint"][name][key] = est[name]["rmse_per_joint"]
-        for name in ESTIMATORS:
-            if name in est:
-                e = est[name]
-                res["acc_error"][name][key] = {k: e[k] for k in ("median", "p90", "not_pd", "singular", "max_asymmetry",
-                                                                 "median_per_joint", "p90_per_joint")}
-                if "clean" in e:
-                    res["acc_error_clean"][name][key] = e["clean"]
-        res["noise_floor"][key] = p["noise_floor"]
-        res["timing"][key] = {"wall_s": p["wall_s"], **{n: {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
-                                                        for n in est}}
-    return res
-
-
-def _plot(results, errors):
-    from matplotlib.figure import Figure
-
-    from .plots import plot_error_distributions
-
-    fig = Figure(figsize=(10, 4), layout="constrained")
-    plot_error_distributions(errors, results, fig=fig)
-    return {"error_distribution": fig}
-
-
-SPEC = ExperimentSpec(
-    name="dof_sweep",
-    label=lambda dof: f"dof{int(dof)}",
-    validate=_validate,
-    robot=_robot,
-    prepare=lambda cfg: {},
-    compute=_compute,
-    assemble=_assemble,
-    plot=_plot,
-    model_settings=lambda cfg: tuple(cfg.settings),
-    normalize=_norm_dof,
-)
-
-
-def run(profile=None, *, dofs=None, config=None, out=None, device="cpu", progress=True, force=False,
-        figures=True) -> ExperimentRun:
+def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = None,
+        config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
+        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True) -> ExperimentRun:
     """Run (or load from the cache) the DoF sweep (paper section 4.1, figure 2, table 1).
 
     Args:
@@ -182,6 +158,7 @@ def run(profile=None, *, dofs=None, config=None, out=None, device="cpu", progres
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         dofs: DoFs to run (default: the profile's, ``(2, 3, 4, 5)`` for ``paper``).
         config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
+        estimators: registered estimator names replacing the configuration's.
         out: result folder (default: a folder of the cache keyed by the configuration).
         device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
             (plus the models' per-joint bars). force: recompute everything.
@@ -190,25 +167,30 @@ def run(profile=None, *, dofs=None, config=None, out=None, device="cpu", progres
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; ``run.results`` follows the
         schema in this module's docstring.
     """
-    return run_experiment(SPEC, profile, settings=dofs, config=config, out=out, device=device, progress=progress,
-                          force=force, figures=figures)
+    return DOF_SWEEP.run(profile, settings=dofs, config=config, estimators=estimators, out=out, device=device,
+                         progress=progress, force=force, figures=figures)
 
 
 def rmse_table(results: dict) -> str:
     """Markdown table of the torque RMSEs, ours beside the paper's Table 1 with the ratio ours/paper.
 
     Args:
-        results: ``run.results`` of the DoF sweep.
+        results: ``run.results`` of the DoF sweep (one row group per estimator in ``results["rmse"]``;
+            the paper's rows where Table 1 has the estimator).
     Returns:
         A Markdown table (N·m, vs the noise-free test torques).
     """
-    dofs = sorted(int(k) for k in results["rmse"]["se"])
-    head = "| kernel | | " + " | ".join(f"{d} DoF" for d in dofs) + " |"
-    lines = [head, "|" + "---|" * (len(dofs) + 2)]
-    for name, label in (("se", "SE"), ("gip", "GIP")):
-        ours = [results["rmse"][name][str(d)] for d in dofs]
-        paper = [PAPER_TABLE1[name].get(d) for d in dofs]
-        lines.append(f"| {label} | ours | " + " | ".join(f"{v:.4f}" for v in ours) + " |")
-        lines.append(f"| {label} | paper | " + " | ".join("–" if p is None else f"{p:.4f}" for p in paper) + " |")
-        lines.append(f"| {label} | ours / paper | " + " | ".join("–" if p is None else f"{o / p:.2f}" for o, p in zip(ours, paper)) + " |")
-    return "\n".join(lines)
+    names = list(results["rmse"])
+    dofs = sorted({int(k) for name in names for k in results["rmse"][name]})
+    text = labels()
+    rows = []
+    for name in names:
+        label = text.get(name, name)
+        ours = [results["rmse"][name].get(str(d)) for d in dofs]
+        rows.append([label, "ours"] + ["–" if o is None else f"{o:.4f}" for o in ours])
+        if name in PAPER_TABLE1:
+            paper = [PAPER_TABLE1[name].get(d) for d in dofs]
+            rows.append([label, "paper"] + ["–" if p is None else f"{p:.4f}" for p in paper])
+            rows.append([label, "ours / paper"] + ["–" if p is None or o is None else f"{o / p:.2f}"
+                                                   for o, p in zip(ours, paper)])
+    return md_table(["estimator", ""] + [f"{d} DoF" for d in dofs], rows)

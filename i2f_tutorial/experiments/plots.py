@@ -1,23 +1,45 @@
-"""Figures of the two experiments and of the rollouts (drawn from ``results.json`` / ``errors.npz``)."""
+"""The paper's two figures, drawn from ``results.json`` / ``errors.npz`` of the experiments.
+
+Colours and labels come from the estimator registry (:mod:`i2f_tutorial.estimators`), so an
+estimator looks the same here, in the chapters and in the animations. Rollouts are drawn by
+:func:`i2f_tutorial.plots.plot_rollouts`.
+"""
 from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from .estimators import ESTIMATORS, LABELS
+from ..estimators import ESTIMATORS, FLOOR_COLOR
 
-__all__ = ["ESTIMATOR_COLORS", "plot_error_distributions", "plot_data_efficiency", "plot_rollouts"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-#: One colour per estimator, matching :data:`i2f_tutorial.viz.GHOST_COLORS` (orange, green, red).
-ESTIMATOR_COLORS = {"se_fd": "#ff7f0e", "gip": "#2ca02c", "se": "#d62728"}
-_FLOOR_COLOR = "0.45"
+__all__ = ["plot_error_distributions", "plot_data_efficiency"]
 
 
-def _figure(fig, **kw):
+def _figure(fig: "Figure | None", **kw: Any) -> "Figure":
     if fig is not None:
         return fig
     import matplotlib.pyplot as plt
 
     return plt.figure(**kw)
+
+
+def _color(name: str) -> str:
+    return ESTIMATORS[name].color if name in ESTIMATORS else "C0"
+
+
+def _label(name: str) -> str:
+    return ESTIMATORS[name].math_label if name in ESTIMATORS else name
+
+
+def _estimators(results: dict | None, available: Sequence[str]) -> list[str]:
+    """The run's estimators (``results["config"]["estimators"]``), else the registered ones in ``available``."""
+    names = (results or {}).get("config", {}).get("estimators")
+    if names:
+        return list(names)
+    return [e for e in ESTIMATORS if e in available] or list(available)
 
 
 def _settings(errors: dict, prefix: str) -> list:
@@ -28,8 +50,9 @@ def _settings(errors: dict, prefix: str) -> list:
     return sorted(set(out), key=float)
 
 
-def plot_error_distributions(errors: dict, results: dict | None = None, *, dofs=None, estimators=ESTIMATORS,
-                             fig=None, whis=(5, 95)):
+def plot_error_distributions(errors: dict[str, np.ndarray], results: dict | None = None, *,
+                             dofs: Sequence[int] | None = None, estimators: Sequence[str] | None = None,
+                             fig: "Figure | None" = None, whis: tuple[float, float] = (5, 95)) -> "Figure":
     """The paper's figure 2: distribution of ``|q̈̂_i − q̈_i|`` per joint, per DoF, per estimator.
 
     Box plots on a log axis (a box spans the quartiles, the line is the median, the whiskers
@@ -38,14 +61,18 @@ def plot_error_distributions(errors: dict, results: dict | None = None, *, dofs=
 
     Args:
         errors: ``run.errors`` of the DoF sweep: ``"<est>_<dof>" -> (T, dof)`` arrays.
-        results: ``run.results`` (optional; adds the not-PD counts to the titles).
+        results: ``run.results`` (optional; adds the not-PD counts of the inverse estimators to
+            the titles, and names the run's estimators).
         dofs: DoFs to draw (default: all in ``errors``).
-        estimators: estimator names to draw.
+        estimators: estimator names to draw (default: the run's, else the registered ones in ``errors``).
         fig: matplotlib figure to draw into (default: a new one).
         whis: whisker percentiles.
     Returns:
         The matplotlib ``Figure``.
     """
+    if estimators is None:
+        estimators = _estimators(results, sorted({k.rsplit("_", 1)[0] for k in errors} - {"floor"}))
+    estimators = list(estimators)
     dofs = [str(d) for d in (dofs if dofs is not None else _settings(errors, estimators[0]))]
     if not dofs:
         raise ValueError("errors holds no DoF sweep arrays named '<estimator>_<dof>'")
@@ -60,46 +87,46 @@ def plot_error_distributions(errors: dict, results: dict | None = None, *, dofs=
             bp = ax.boxplot([np.maximum(err[:, i], 1e-12) for i in range(n)], positions=pos, widths=0.9 * width,
                             whis=whis, showfliers=False, patch_artist=True, manage_ticks=False)
             for box in bp["boxes"]:
-                box.set(facecolor=ESTIMATOR_COLORS.get(name, "C0"), alpha=0.7, linewidth=0.6)
+                box.set(facecolor=_color(name), alpha=0.7, linewidth=0.6)
             for part in ("medians", "whiskers", "caps"):
                 for line in bp[part]:
-                    line.set(color="k" if part == "medians" else ESTIMATOR_COLORS.get(name, "C0"), linewidth=0.8)
+                    line.set(color="k" if part == "medians" else _color(name), linewidth=0.8)
         if f"floor_{d}" in errors:
             fl = np.median(np.asarray(errors[f"floor_{d}"], dtype=float), axis=0)
-            ax.plot(np.arange(n), fl, "_", ms=18, mew=2, color=_FLOOR_COLOR)
+            ax.plot(np.arange(n), fl, "_", ms=18, mew=2, color=FLOOR_COLOR)
         ax.set_yscale("log")
         ax.set_xticks(np.arange(n), [f"{i + 1}" for i in range(n)])
         ax.set_xlabel("joint")
         title = f"{d} DoF"
         if results is not None:
-            counts = [f"{LABELS[e].split(' ')[0]}: {results['acc_error'][e][d]['not_pd']}"
-                      for e in ("se", "gip") if e in estimators and results["acc_error"].get(e, {}).get(d)]
+            counts = [f"{_label(e).split(' ')[0]}: {results['acc_error'][e][d]['not_pd']}" for e in estimators
+                      if results["acc_error"].get(e, {}).get(d) and results["acc_error"][e][d]["not_pd"] is not None]
             if counts:
                 title += "\nnot-PD B̂: " + ", ".join(counts)
         ax.set_title(title)
     axes[0].set_ylabel(r"$|\hat{\ddot q}_i - \ddot q_i|$ [rad/s$^2$]")
-    handles = [_patch(ESTIMATOR_COLORS.get(e, "C0"), LABELS.get(e, e)) for e in estimators]
+    handles = [_patch(_color(e), _label(e)) for e in estimators]
     if any(k.startswith("floor_") for k in errors):
         from matplotlib.lines import Line2D
 
-        handles.append(Line2D([], [], marker="_", ms=12, mew=2, ls="", color=_FLOOR_COLOR, label="noise floor (median)"))
+        handles.append(Line2D([], [], marker="_", ms=12, mew=2, ls="", color=FLOOR_COLOR, label="noise floor (median)"))
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles))
     return fig
 
 
-def _patch(color, label):
+def _patch(color: str, label: str) -> Any:
     from matplotlib.patches import Patch
 
     return Patch(facecolor=color, alpha=0.7, label=label)
 
 
-def plot_data_efficiency(results: dict, *, estimators=ESTIMATORS, fig=None, floor: bool = True,
-                         torques: str = "measured"):
+def plot_data_efficiency(results: dict, *, estimators: Sequence[str] | None = None, fig: "Figure | None" = None,
+                         floor: bool = True, torques: str = "measured") -> "Figure":
     """The paper's figure 1: median ``|q̈̂_i − q̈_i|`` per joint vs the seconds of training data.
 
     Args:
         results: ``run.results`` of the data-efficiency experiment.
-        estimators: estimator names to draw.
+        estimators: estimator names to draw (default: the run's).
         fig: matplotlib figure to draw into (default: a new one).
         floor: draw the noise floor (the exact model's median error with the measured torques;
             only with ``torques="measured"``).
@@ -111,6 +138,7 @@ def plot_data_efficiency(results: dict, *, estimators=ESTIMATORS, fig=None, floo
     if torques not in ("measured", "clean"):
         raise ValueError(f"torques must be 'measured' or 'clean', got {torques!r}")
     med = results["median"] if torques == "measured" else results.get("median_clean")
+    estimators = list(estimators) if estimators is not None else _estimators(results, list(results["median"]))
     if not med or not med.get(estimators[0]):
         raise ValueError(f"results hold no medians for torques={torques!r} (run with config.clean_torques=True)")
     floor = floor and torques == "measured"
@@ -125,9 +153,9 @@ def plot_data_efficiency(results: dict, *, estimators=ESTIMATORS, fig=None, floo
         ax = axes[i]
         for name in estimators:
             y = [med[name][s][i] for s in secs]
-            ax.plot(x, y, "o-", ms=3, color=ESTIMATOR_COLORS.get(name, "C0"), label=LABELS.get(name, name))
+            ax.plot(x, y, "o-", ms=3, color=_color(name), label=_label(name))
         if floor and "noise_floor" in results:
-            ax.axhline(results["noise_floor"]["median"][i], color=_FLOOR_COLOR, ls="--", lw=1, label="noise floor")
+            ax.axhline(results["noise_floor"]["median"][i], color=FLOOR_COLOR, ls="--", lw=1, label="noise floor")
         ax.set_yscale("log")
         ax.set_title(f"joint {i + 1}")
         if i % cols == 0:
@@ -138,54 +166,4 @@ def plot_data_efficiency(results: dict, *, estimators=ESTIMATORS, fig=None, floo
         ax.set_visible(False)
     h, lab = axes[0].get_legend_handles_labels()
     fig.legend(h, lab, loc="outside lower center", ncol=len(lab))
-    return fig
-
-
-def plot_rollouts(rollouts: dict, *, reference: str | None = None, joints=None, colors=None, fig=None):
-    """Joint trajectories of several rollouts and their divergence from a reference rollout.
-
-    Args:
-        rollouts: label -> :class:`~i2f_tutorial.rollout.Rollout` (same time grid).
-        reference: label of the reference (default: the first).
-        joints: joint indices to draw (0-based; default all).
-        colors: label -> matplotlib colour (default: black for the reference, then C1, C2, ...).
-        fig: matplotlib figure to draw into (default: a new one).
-    Returns:
-        The matplotlib ``Figure``: one panel per joint with ``q_i(t)``, and a last panel with
-        ``‖q(t) − q_ref(t)‖`` on a log axis.
-    """
-    from ..rollout import divergence
-
-    if not rollouts:
-        raise ValueError("rollouts must be a non-empty mapping label -> Rollout")
-    labels = list(rollouts)
-    reference = labels[0] if reference is None else reference
-    if reference not in rollouts:
-        raise ValueError(f"reference {reference!r} is not among the rollouts {labels}")
-    ref = rollouts[reference]
-    n = ref.q.shape[1]
-    sel = list(range(n)) if joints is None else [int(j) for j in joints]
-    default = {lab: ("k" if lab == reference else f"C{k}") for k, lab in enumerate(labels)}
-    colors = {**default, **(colors or {})}
-    fig = _figure(fig, figsize=(8.0, 1.6 * (len(sel) + 1) + 0.5))
-    axes = fig.subplots(len(sel) + 1, 1, sharex=True, squeeze=False)[:, 0]
-    for ax, j in zip(axes, sel):
-        for lab in labels:
-            r = rollouts[lab]
-            ax.plot(r.t, r.q[:, j], color=colors[lab], lw=1.6 if lab == reference else 1.2,
-                    ls="-" if lab == reference else "--", label=lab)
-        ax.set_ylabel(f"$q_{j + 1}$ [rad]")
-    ax = axes[-1]
-    for lab in labels:
-        if lab == reference:
-            continue
-        r = rollouts[lab]
-        d = divergence(ref.q, r.q)
-        ax.semilogy(r.t, np.maximum(d, 1e-12), color=colors[lab], label=lab)
-        if r.diverged_at is not None:
-            ax.axvline(r.t[r.diverged_at - 1], color=colors[lab], ls=":", lw=1)
-    ax.set_ylabel(r"$\|q - q_{\mathrm{ref}}\|$ [rad]")
-    ax.set_title(f"divergence from {reference}", fontsize=9)
-    ax.set_xlabel("time [s]")
-    axes[0].legend(ncol=len(labels), loc="upper left")
     return fig

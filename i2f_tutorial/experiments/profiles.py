@@ -1,19 +1,33 @@
-"""Named run profiles: every size and knob of the two experiments in one place.
+"""Named run profiles: every size and knob of the experiments in one place, and the data they share.
 
-A profile fixes the data (durations, seeds, noise), the settings swept (DoFs or seconds
-of training data) and the training knobs passed to the GP models. ``paper`` has the
-paper's sizes (section 4: 100 s at 100 Hz, 1 Hz cut-off, 0.01 N·m noise, PANDA 2-5 DoF,
-UR10 10-100 s) with hyperparameter-optimization knobs budgeted so both experiments run
-in well under an hour on 2 CPU cores; ``smoke`` is the same pipeline at toy sizes for CI.
-:func:`get_profile` with no name picks ``smoke`` under ``I2F_SMOKE=1`` and ``paper``
-otherwise (see :mod:`i2f_tutorial.runmode`).
+A profile fixes, per experiment, the data (durations, seeds, noise), the robot, the settings
+swept (DoFs or seconds of training data), the estimators compared and the training knobs passed
+to the GP models. ``paper`` has the paper's sizes (section 4: 100 s at 100 Hz, 1 Hz cut-off,
+0.01 N·m noise, PANDA 2-5 DoF, UR10 10-100 s) with hyperparameter-optimization knobs budgeted
+so both experiments run in well under an hour on 2 CPU cores; ``smoke`` is the same pipeline at
+toy sizes for CI. :func:`get_profile` with no name picks ``smoke`` under ``I2F_SMOKE=1`` and
+``paper`` otherwise (see :mod:`i2f_tutorial.runmode`).
+
+:class:`ExperimentConfig` also builds the training and test data of an experiment
+(:meth:`ExperimentConfig.datasets`) and checks their sizes (:meth:`ExperimentConfig.validate_data`).
+A new experiment adds its entry to :attr:`Profile.experiments` of each profile (or passes
+``configs=`` to :func:`~i2f_tutorial.experiments.register_experiment`).
 """
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 from .. import runmode
+from ..estimators import PAPER_ESTIMATORS
+from .robot_spec import RobotSpec
+
+if TYPE_CHECKING:
+    from ..data import Dataset
+    from ..robots import Robot
 
 __all__ = ["ExperimentConfig", "Profile", "PROFILES", "get_profile", "profile_names"]
 
@@ -23,7 +37,8 @@ class ExperimentConfig:
     """Sizes and knobs of one experiment.
 
     Attributes:
-        robot: ``"panda"`` (DoF sweep) or ``"ur10"`` (data efficiency).
+        robot: a robot name (``"panda"``, ``"ur10"``) or a :class:`~i2f_tutorial.experiments.RobotSpec`
+            (a named robot or a URDF file).
         settings: the values swept: DoFs (``dof_sweep``) or seconds of training data
             (``data_efficiency``).
         train_duration, test_duration: lengths of the training and test trajectories, s.
@@ -32,14 +47,17 @@ class ExperimentConfig:
         train_seed, test_seed: seeds of :func:`~i2f_tutorial.data.simulate` (distinct, so the
             test trajectory is an independent realization).
         test_stride: evaluate on every ``test_stride``-th test sample (1: all, as the paper).
-        inverse: keyword arguments of ``models.InverseDynamicsGP`` (training knobs).
-        forward: keyword arguments of ``models.ForwardDynamicsGP`` (training knobs).
+        inverse: training knobs of the inverse-dynamics estimators' models
+            (:class:`~i2f_tutorial.models.TrainingConfig` fields).
+        forward: training knobs of the forward-dynamics estimators' models.
+        estimators: names in the registry :data:`i2f_tutorial.estimators.ESTIMATORS`, in the
+            order figures and tables show them (default: the paper's ``se_fd``, ``se``, ``gip``).
         clean_torques: also score every estimator fed with the noise-free test torques (the
             main scores use the measured ones), to separate model error from torque noise.
         rollout_seconds: horizon of the open-loop rollouts shown in the chapters, s.
     """
 
-    robot: str
+    robot: str | RobotSpec
     settings: tuple
     train_duration: float
     test_duration: float
@@ -52,41 +70,103 @@ class ExperimentConfig:
     test_stride: int = 1
     inverse: dict = field(default_factory=dict)
     forward: dict = field(default_factory=dict)
+    estimators: tuple[str, ...] = PAPER_ESTIMATORS
     clean_torques: bool = True
     rollout_seconds: float = 3.0
 
-    def replace(self, **changes) -> "ExperimentConfig":
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "settings", tuple(self.settings))
+        if isinstance(self.estimators, str):
+            raise TypeError(f"estimators must be a sequence of names, got the string {self.estimators!r}")
+        object.__setattr__(self, "estimators", tuple(self.estimators))
+
+    def replace(self, **changes: Any) -> "ExperimentConfig":
         """A copy with some fields changed (e.g. ``settings=(2, 3)``)."""
-        if "settings" in changes:
-            changes["settings"] = tuple(changes["settings"])
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict:
-        """JSON-friendly dict of every field."""
-        d = dataclasses.asdict(self)
-        d["settings"] = list(self.settings)
+        """JSON-friendly dict of every field (the robot as its name, or :meth:`RobotSpec.as_dict` for a URDF)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        robot = self.robot
+        if isinstance(robot, RobotSpec):  # a named robot keys the cache as its name, however it was given
+            robot = robot.name if robot.name is not None else robot.as_dict()
+        d.update(robot=robot, settings=list(self.settings),
+                 inverse=dict(self.inverse), forward=dict(self.forward), estimators=list(self.estimators))
         return d
+
+    @property
+    def robot_spec(self) -> RobotSpec:
+        """``robot`` as a :class:`~i2f_tutorial.experiments.RobotSpec`.
+
+        Raises:
+            ValueError: an unknown robot name (the message lists the known ones).
+        """
+        return RobotSpec.of(self.robot)
+
+    def validate_data(self) -> None:
+        """Check the data fields (durations, rate, cut-off, seeds, stride).
+
+        Raises:
+            ValueError: a non-positive duration, rate or cut-off, equal seeds, or a bad stride.
+        """
+        for name in ("train_duration", "test_duration", "rate", "cutoff"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if self.train_seed == self.test_seed:
+            raise ValueError(f"train_seed and test_seed must differ (independent test data), both are {self.train_seed}")
+        if isinstance(self.test_stride, bool) or not isinstance(self.test_stride, numbers.Integral) or self.test_stride < 1:
+            raise ValueError(f"test_stride must be a positive integer, got {self.test_stride!r}")
+
+    def datasets(self, robot: "Robot") -> tuple["Dataset", "Dataset"]:
+        """The training and test data sets of an experiment (as the runner builds them).
+
+        Args:
+            robot: the robot (e.g. ``run.robot(3)`` or ``robots.load("panda", dof=3)``).
+        Returns:
+            ``(train, test)`` :class:`~i2f_tutorial.data.Dataset` objects: ``train_duration`` and
+            ``test_duration`` seconds from the seeds ``train_seed`` and ``test_seed`` (the test
+            set thinned by ``test_stride``).
+        """
+        from .. import data
+
+        kw = dict(rate=self.rate, cutoff=self.cutoff, noise_std=self.noise_std, amplitude=self.amplitude)
+        train = data.simulate(robot, self.train_duration, seed=self.train_seed, **kw)
+        test = data.simulate(robot, self.test_duration, seed=self.test_seed, **kw)
+        if self.test_stride > 1:
+            test = test.subset(slice(None, None, self.test_stride))
+        return train, test
 
 
 @dataclass(frozen=True)
 class Profile:
-    """A named pair of experiment configurations."""
+    """A named set of experiment configurations.
+
+    Attributes:
+        name: the profile's name (``"paper"``, ``"smoke"``).
+        experiments: experiment name (``"dof_sweep"``, ...) -> its :class:`ExperimentConfig`.
+        description: one line for ``--help`` and the docs.
+    """
 
     name: str
-    dof_sweep: ExperimentConfig
-    data_efficiency: ExperimentConfig
+    experiments: dict[str, ExperimentConfig] = field(default_factory=dict)
     description: str = ""
 
     def experiment(self, name: str) -> ExperimentConfig:
-        """The configuration of experiment ``"dof_sweep"`` or ``"data_efficiency"``."""
-        key = name.replace("-", "_")
-        if key not in ("dof_sweep", "data_efficiency"):
-            raise ValueError(f"unknown experiment {name!r}; expected 'dof_sweep' or 'data_efficiency'")
-        return getattr(self, key)
+        """The configuration of experiment ``name`` (``-`` also accepted for ``_``).
+
+        Raises:
+            ValueError: this profile has no configuration for ``name`` (the message lists those it has).
+        """
+        key = str(name).replace("-", "_")
+        if key not in self.experiments:
+            raise ValueError(f"unknown experiment {name!r} for profile {self.name!r}; it configures "
+                             f"{tuple(self.experiments)}")
+        return self.experiments[key]
 
 
 # Training knobs of the GP models (every knob is set here; the models' remaining defaults enter
-# the cache key through experiments.estimators.effective_knobs). Hyperparameters maximize the
+# the cache key through TrainingConfig, see scoring.effective_knobs). Hyperparameters maximize the
 # marginal likelihood on a random subset of the training data (Adam, then L-BFGS): the full
 # N = 10,000 autograd Cholesky would take hours on 2 cores. The posterior uses every sample.
 # Budget (2 cores): the DoF sweep fits 3 x 14 joint GPs at N = 10,000, the data-efficiency
@@ -96,30 +176,26 @@ _PAPER_EFF = dict(n_subset=500, iterations=100, lr=0.1, lbfgs_iterations=20, see
 _SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0)
 
 PROFILES: dict[str, Profile] = {
-    "paper": Profile(
-        "paper",
-        dof_sweep=ExperimentConfig(
+    "paper": Profile("paper", {
+        "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3, 4, 5), train_duration=100.0, test_duration=100.0,
             inverse=_PAPER_DOF, forward=_PAPER_DOF, rollout_seconds=3.0,
         ),
-        data_efficiency=ExperimentConfig(
+        "data_efficiency": ExperimentConfig(
             robot="ur10", settings=tuple(range(10, 101, 10)), train_duration=100.0, test_duration=100.0,
             inverse=_PAPER_EFF, forward=_PAPER_EFF, rollout_seconds=3.0,
         ),
-        description="the paper's sizes (section 4): 100 s at 100 Hz per data set",
-    ),
-    "smoke": Profile(
-        "smoke",
-        dof_sweep=ExperimentConfig(
+    }, description="the paper's sizes (section 4): 100 s at 100 Hz per data set"),
+    "smoke": Profile("smoke", {
+        "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3), train_duration=3.0, test_duration=2.0,
             inverse=_SMOKE, forward=_SMOKE, rollout_seconds=1.0,
         ),
-        data_efficiency=ExperimentConfig(
+        "data_efficiency": ExperimentConfig(
             robot="ur10", settings=(2, 3), train_duration=3.0, test_duration=2.0,
             inverse=_SMOKE, forward=_SMOKE, rollout_seconds=1.0,
         ),
-        description="toy sizes for CI (a few seconds of data per setting)",
-    ),
+    }, description="toy sizes for CI (a few seconds of data per setting)"),
 }
 
 
@@ -132,10 +208,10 @@ def get_profile(name: str | None = None) -> Profile:
     """The profile called ``name``; None: ``"smoke"`` in smoke mode, else ``"paper"``.
 
     Raises:
-        ValueError: unknown name.
+        ValueError: unknown name (the message lists the known ones).
     """
     if name is None:
         name = "smoke" if runmode.smoke_mode() else "paper"
     if not isinstance(name, str) or name not in PROFILES:
-        raise ValueError(f"unknown profile {name!r}; expected one of {profile_names()}")
+        raise ValueError(f"unknown profile {name!r}; known profiles: {profile_names()}")
     return PROFILES[name]

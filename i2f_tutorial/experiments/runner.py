@@ -1,22 +1,37 @@
-"""The cached runner shared by both experiments (see :mod:`i2f_tutorial.experiments.cache`)."""
+"""The cached runner behind every experiment (see :mod:`~i2f_tutorial.experiments.cache`).
+
+:func:`run_experiment` takes an :class:`~i2f_tutorial.experiments.base.Experiment` and a
+profile, computes the settings that are not cached yet (one file each, so an interrupted run
+resumes), assembles ``results.json`` and draws the figures; :class:`ExperimentRun` is what it
+returns: the numbers, the error modules, and the way to the saved models.
+"""
 from __future__ import annotations
 
 import io
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from .cache import SettingStore, cache_root, config_key, read_json, read_npz, write_json, write_npz, atomic_write_bytes
+from ..estimators import get_estimator
+from .cache import SettingStore, atomic_write_bytes, cache_root, config_key, read_json, read_npz, write_json, write_npz
 from .profiles import ExperimentConfig, Profile, get_profile
 
-__all__ = ["ExperimentRun", "ExperimentSpec", "run_experiment", "DEVICES"]
+if TYPE_CHECKING:
+    from ..robots import Robot
+    from .base import Experiment
+
+__all__ = ["ExperimentRun", "run_experiment", "setting_str", "DEVICES"]
 
 #: Devices accepted by the runner.
 DEVICES = ("cpu", "cuda")
+
+
+def setting_str(setting: Any) -> str:
+    """A setting as it keys ``results.json`` and ``errors.npz``: ``3``, ``2.5`` (floats with ``:g``)."""
+    return f"{setting:g}" if isinstance(setting, float) else str(setting)
 
 
 @dataclass
@@ -24,7 +39,7 @@ class ExperimentRun:
     """The outcome of one runner call.
 
     Attributes:
-        experiment: ``"dof_sweep"`` or ``"data_efficiency"``.
+        experiment: the experiment's name, e.g. ``"dof_sweep"``.
         profile: the profile's name.
         folder: where everything was written (``results.json``, ``errors.npz``, ``figures/``,
             ``settings/``, ``models/``).
@@ -34,6 +49,8 @@ class ExperimentRun:
         from_cache: True if ``results.json`` matched the configuration and nothing was recomputed.
         figures: name -> PNG path.
         config: the :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` used.
+        model_dirs: setting -> folder of its fitted models (the settings whose models are saved).
+        definition: the :class:`~i2f_tutorial.experiments.base.Experiment` that ran.
     """
 
     experiment: str
@@ -46,99 +63,60 @@ class ExperimentRun:
     from_cache: bool
     figures: dict
     config: ExperimentConfig
-    _spec: "ExperimentSpec" = field(repr=False, default=None)
+    model_dirs: dict = field(default_factory=dict)
+    definition: "Experiment | None" = field(default=None, repr=False)
 
-    def error(self, estimator: str, setting) -> np.ndarray:
-        """The ``(T, n)`` error modules of one estimator and setting."""
-        key = f"{estimator}_{_label_value(setting)}"
+    def _setting(self, setting: Any) -> Any:
+        """The canonical setting; a string as ``results.json`` keys it (``"3"``) is parsed first."""
+        if self.definition is None:
+            return setting
+        if isinstance(setting, str):
+            setting = self.definition.setting_type(setting)
+        return self.definition.normalize(setting)
+
+    def error(self, estimator: str, setting: Any) -> np.ndarray:
+        """The ``(T, n)`` error modules of one estimator and setting (a value, or its string ``"3"``)."""
+        key = f"{estimator}_{setting_str(self._setting(setting))}"
         if key not in self.errors:
             raise KeyError(f"no errors for {key!r}; available: {sorted(self.errors)}")
         return self.errors[key]
 
-    def model_path(self, estimator: str, setting) -> Path:
-        """File of a fitted model saved by the run (see :meth:`load_model`)."""
-        from .estimators import ESTIMATORS
+    def robot(self, setting: Any = None) -> "Robot":
+        """The robot of a setting (e.g. ``run.robot(3)``: the PANDA with 3 active joints)."""
+        return self.definition.robot(self.config, None if setting is None else self._setting(setting))
 
-        if estimator not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {estimator!r}; expected one of {ESTIMATORS}")
-        return _model_dir(self.folder, self._spec, self._store(), setting) / f"{estimator}.pt"
+    def model_path(self, estimator: str, setting: Any) -> Path:
+        """File of a fitted model saved by the run (see :meth:`load_model`).
 
-    def load_model(self, estimator: str, setting, robot=None):
-        """Load a fitted model of this run (``ForwardDynamicsGP`` for ``se_fd``, else ``InverseDynamicsGP``).
+        Raises:
+            ValueError: an estimator this run did not fit. FileNotFoundError: no models saved for ``setting``.
+        """
+        get_estimator(estimator)
+        if estimator not in self.config.estimators:
+            raise ValueError(f"this run has no estimator {estimator!r}; it ran {self.config.estimators}")
+        s = self._setting(setting)
+        if s not in self.model_dirs:
+            raise FileNotFoundError(f"no saved models for setting {setting!r}; the run saves models for the settings "
+                                    f"{tuple(self.model_dirs)}")
+        return Path(self.model_dirs[s]) / f"{estimator}.pt"
+
+    def load_model(self, estimator: str, setting: Any, robot: "Robot | None" = None) -> Any:
+        """Load a fitted model of this run (the estimator's model class, see :mod:`i2f_tutorial.estimators`).
 
         Args:
-            estimator: ``"se_fd"``, ``"se"`` or ``"gip"``.
+            estimator: a name among ``config.estimators``, e.g. ``"gip"``.
             setting: a DoF (DoF sweep) or a seconds value (data efficiency) whose models were saved.
-            robot: the robot (default: the one of that setting).
+            robot: the robot (default: :meth:`robot` of that setting).
         Raises:
+            ValueError: an estimator this run did not fit.
             FileNotFoundError: the run did not save models for this setting.
         """
-        from .. import models
-
         path = self.model_path(estimator, setting)
         if not path.is_file():
-            raise FileNotFoundError(f"no saved {estimator} model for setting {setting!r} at {path}; the run saves "
-                                    f"models for the settings {self._spec.model_settings(self.config)}")
-        robot = robot if robot is not None else self._spec.robot(self.config, setting)
-        cls = models.ForwardDynamicsGP if estimator == "se_fd" else models.InverseDynamicsGP
+            raise FileNotFoundError(f"no saved {estimator} model for setting {setting!r} at {path}")
+        robot = robot if robot is not None else self.robot(setting)
+        cls = get_estimator(estimator).model_class()
         return cls.load(path, robot, device=self.results.get("config", {}).get("device", "cpu"))
-
-    def _store(self) -> SettingStore:
-        return SettingStore(self.folder, self._spec.base_config(self.config, self.results["config"]["device"]))
-
-
-@dataclass(frozen=True)
-class ExperimentSpec:
-    """What distinguishes the two experiments (the runner does the rest).
-
-    Attributes:
-        name: ``"dof_sweep"`` or ``"data_efficiency"``.
-        label: setting -> file label, e.g. ``"dof3"``.
-        validate: raises ValueError on a bad configuration.
-        robot: (cfg, setting) -> Robot.
-        prepare: cfg -> shared context for compute (called once, only if something is computed).
-        compute: (cfg, setting, context, device, progress, model_dir) -> (numbers, arrays); ``progress``
-            is a dict: ``models`` (show the models' bars), ``status`` (callback taking a stage name).
-        assemble: (cfg, {setting: numbers}) -> results dict.
-        plot: (results, errors) -> {name: matplotlib Figure}.
-        model_settings: cfg -> settings whose fitted models are saved.
-        normalize: setting -> canonical value (e.g. 20.0 -> 20), so equal settings share files.
-    """
-
-    name: str
-    label: Callable
-    validate: Callable
-    robot: Callable
-    prepare: Callable
-    compute: Callable
-    assemble: Callable
-    plot: Callable
-    model_settings: Callable
-    normalize: Callable = lambda s: s
-
-    def base_config(self, cfg: ExperimentConfig, device: str) -> dict:
-        """The configuration every setting shares, with the library version: the cache key."""
-        from .. import __version__
-        from .estimators import effective_knobs
-
-        d = cfg.as_dict()
-        d.pop("settings")
-        d.pop("rollout_seconds")  # only the chapters use it
-        return {"experiment": self.name, "version": __version__, "device": device, **d, "knobs": effective_knobs(cfg)}
-
-
-def _label_value(setting) -> str:
-    return f"{setting:g}" if isinstance(setting, float) else str(setting)
-
-
-def _model_dir(folder: Path, spec: ExperimentSpec, store: SettingStore, setting) -> Path:
-    return folder / "models" / f"{spec.label(setting)}-{store.key(setting)}"
-
-
-def _resolve(profile, config) -> tuple[Profile, ExperimentConfig | None]:
-    if isinstance(profile, Profile):
-        return profile, config
-    return get_profile(profile), config
 
 
 def _save_figures(folder: Path, figs: dict) -> dict:
@@ -150,26 +128,42 @@ def _save_figures(folder: Path, figs: dict) -> dict:
     return out
 
 
+def _config(experiment: "Experiment", prof: Profile, config: ExperimentConfig | None, settings: Sequence[Any] | None,
+            estimators: Sequence[str] | None) -> ExperimentConfig:
+    cfg = config if config is not None else prof.experiment(experiment.name)
+    if not isinstance(cfg, ExperimentConfig):
+        raise TypeError(f"config must be an ExperimentConfig, got {type(cfg).__name__}")
+    changes: dict[str, Any] = {} if estimators is None else {"estimators": tuple(estimators)}
+    try:
+        changes["settings"] = tuple(experiment.normalize(s) for s in (cfg.settings if settings is None else settings))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"bad settings {settings if settings is not None else cfg.settings!r} for "
+                         f"{experiment.name}: {err}") from err
+    return cfg.replace(**changes)
+
+
 def run_experiment(
-    spec: ExperimentSpec,
-    profile=None,
+    experiment: "Experiment",
+    profile: str | Profile | None = None,
     *,
-    settings=None,
+    settings: Sequence[Any] | None = None,
     config: ExperimentConfig | None = None,
-    out=None,
+    estimators: Sequence[str] | None = None,
+    out: str | Path | None = None,
     device: str = "cpu",
-    progress: bool = True,
+    progress: bool | str = True,
     force: bool = False,
     figures: bool = True,
 ) -> ExperimentRun:
-    """Run (or load) one experiment under a profile; the engine behind both experiments.
+    """Run (or load) one experiment under a profile; the engine behind every experiment.
 
     Args:
-        spec: the experiment's :class:`ExperimentSpec`.
+        experiment: the :class:`~i2f_tutorial.experiments.base.Experiment`.
         profile: a profile name (``"paper"``, ``"smoke"``), a :class:`Profile`, or None (the
             smoke switch decides, see :func:`~i2f_tutorial.experiments.profiles.get_profile`).
         settings: override the profile's settings (DoFs or seconds).
         config: override the whole :class:`ExperimentConfig` (the profile then only names it).
+        estimators: override the configuration's estimators (registered names).
         out: result folder (default: ``<cache root>/<experiment>/<profile>-<key>``).
         device: ``"cpu"`` or ``"cuda"`` (torch device of the GP models).
         progress: False (silent), True (one tqdm bar over the settings; its label says which
@@ -178,29 +172,25 @@ def run_experiment(
         figures: also write the PNG figures.
     Returns:
         An :class:`ExperimentRun`.
+    Raises:
+        ValueError: a bad argument or configuration (nothing is written then).
     """
     from tqdm import tqdm
 
     if progress not in (False, True, "all"):
         raise ValueError(f"progress must be False, True or 'all', got {progress!r}")
-    prof, cfg = _resolve(profile, config)
+    prof = profile if isinstance(profile, Profile) else get_profile(profile)
     if device not in DEVICES:
         raise ValueError(f"device must be one of {DEVICES}, got {device!r}")
-    cfg = cfg if cfg is not None else prof.experiment(spec.name)
-    if not isinstance(cfg, ExperimentConfig):
-        raise TypeError(f"config must be an ExperimentConfig, got {type(cfg).__name__}")
-    if settings is not None:
-        cfg = cfg.replace(settings=tuple(settings))
-    try:
-        cfg = cfg.replace(settings=tuple(spec.normalize(s) for s in cfg.settings))
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"bad settings {cfg.settings!r} for {spec.name}: {err}") from err
-    spec.validate(cfg)
-    base = spec.base_config(cfg, device)
-    folder = Path(out) if out is not None else cache_root() / spec.name / f"{prof.name}-{config_key(base)}"
+    cfg = _config(experiment, prof, config, settings, estimators)
+    experiment.validate(cfg)
+    base = experiment.cache_config(cfg, device)
+    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
     run_key = config_key({**base, "settings": list(cfg.settings)})
     store = SettingStore(folder, base)
-    kw = dict(experiment=spec.name, profile=prof.name, folder=folder, config=cfg, _spec=spec)
+    model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
+    kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=model_dirs,
+              definition=experiment)
 
     if not force:
         cached = read_json(folder / "results.json")
@@ -211,35 +201,35 @@ def run_experiment(
 
     t_start = time.perf_counter()
     per, arrays, computed, loaded = {}, {}, [], []
-    context = None
-    save_models = set(spec.model_settings(cfg))
-    bar = tqdm(cfg.settings, desc=f"{spec.name} [{prof.name}]", unit="setting", disable=not progress)
+    context, prepared = None, False
+    bar = tqdm(cfg.settings, desc=f"{experiment.name} [{prof.name}]", unit="setting", disable=not progress)
     for s in bar:
-        label = spec.label(s)
+        label = experiment.label(s)
         bar.set_postfix_str(label)
         hit = None if force else store.load(label, s)
         if hit is not None:
             per[s], arr = hit
             loaded.append(s)
         else:
-            if context is None:
-                context = spec.prepare(cfg)
-            mdir = _model_dir(folder, spec, store, s) if s in save_models else None
+            if not prepared:
+                context, prepared = experiment.prepare(cfg), True
             t0 = time.perf_counter()
-            def status(stage, label=label):
+
+            def status(stage: str, label: str = label) -> None:
                 bar.set_postfix_str(f"{label}: {stage}")
 
-            numbers, arr = spec.compute(cfg, s, context, device, {"models": progress == "all", "status": status}, mdir)
+            numbers, arr = experiment.compute(cfg, s, context, device=device, progress=progress == "all",
+                                              status=status, model_dir=model_dirs.get(s))
             numbers["wall_s"] = time.perf_counter() - t0
             store.save(label, s, numbers, arr)
             per[s] = numbers
             computed.append(s)
         for k, v in arr.items():
-            arrays[f"{k}_{_label_value(s)}"] = v
+            arrays[f"{k}_{setting_str(s)}"] = v
     bar.close()
-    results = spec.assemble(cfg, per)
+    results = experiment.assemble(cfg, per)
     results.update(
-        experiment=spec.name, profile=prof.name, key=run_key,
+        experiment=experiment.name, profile=prof.name, key=run_key,
         config={**cfg.as_dict(), "device": device, "knobs": base["knobs"]},
         version=base["version"],
         wall_s_this_call=time.perf_counter() - t_start,
@@ -251,21 +241,7 @@ def run_experiment(
         import matplotlib
 
         with matplotlib.rc_context():
-            figs = _save_figures(folder, spec.plot(results, arrays))
+            figs = _save_figures(folder, experiment.plot(results, arrays))
     write_json(folder / "results.json", results)  # last: its presence means the run completed
     return ExperimentRun(results=read_json(folder / "results.json"), errors=arrays, computed=computed, loaded=loaded,
                          from_cache=False, figures=figs, **kw)
-
-
-def save_model(model, path: Path) -> Path:
-    """Save a fitted model atomically (temporary file, then :func:`os.replace`)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        model.save(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path

@@ -1,10 +1,11 @@
-"""The three estimators of the paper's section 4, trained and scored on one train/test pair.
+"""Fitting and scoring the configured estimators on one train/test pair (paper section 4).
 
-* ``se_fd``: the baseline, forward dynamics learned directly with an SE kernel
-  (:class:`~i2f_tutorial.models.ForwardDynamicsGP`, section 2.3);
-* ``se`` and ``gip``: inverse dynamics learned with the SE or GIP kernel
-  (:class:`~i2f_tutorial.models.InverseDynamicsGP`) turned into forward dynamics by
-  Inverse2Forward (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`, Algorithm 1).
+The estimators come from the library's registry :data:`i2f_tutorial.estimators.ESTIMATORS`
+(``ExperimentConfig.estimators`` names them; the paper's are ``se_fd``, ``se`` and ``gip``). An
+*inverse* estimator (``Estimator.is_inverse``) learns the inverse dynamics and is turned into
+forward dynamics by Inverse2Forward (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`,
+Algorithm 1); it also gets a torque RMSE and the report on its learned inertia B̂. A *forward*
+estimator predicts the accelerations directly (the SE_FD baseline of section 2.3).
 
 Every estimator predicts the test accelerations from the test positions, velocities and
 the *measured* (noisy) test torques; the error module of sample t, joint i, is
@@ -14,80 +15,74 @@ against the measured ones).
 """
 from __future__ import annotations
 
-import json
 import time
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["ESTIMATORS", "LABELS", "TEXT_LABELS", "INVERSE_KERNELS", "effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
+from ..estimators import get_estimator
 
-#: Estimator names in the order the figures show them.
-ESTIMATORS = ("se_fd", "se", "gip")
-#: Display labels (the paper's names).
-LABELS = {"se_fd": "SE$_{FD}$", "se": "SE (I2F)", "gip": "GIP (I2F)"}
-#: Plain-text labels (for printed output).
-TEXT_LABELS = {"se_fd": "SE_FD", "se": "SE (I2F)", "gip": "GIP (I2F)"}
-#: Inverse-dynamics kernel behind each Inverse2Forward estimator.
-INVERSE_KERNELS = {"se": "se", "gip": "gip"}
+if TYPE_CHECKING:
+    from ..data import Dataset
+    from ..robots import Robot
+    from .profiles import ExperimentConfig
+
+__all__ = ["effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
 
 
-def _effective(robot_name: str, inverse: str, forward: str) -> str:
-    from .. import models
-
-    out = {"inverse": models.InverseDynamicsGP.default_config().replace(**json.loads(inverse)).as_dict(),
-           "forward": models.ForwardDynamicsGP.default_config().replace(**json.loads(forward)).as_dict()}
-    return json.dumps(out, sort_keys=True)
+def _knobs(cfg: "ExperimentConfig", name: str) -> dict:
+    """The experiment's training knobs for estimator ``name`` (``inverse`` or ``forward``)."""
+    return dict(cfg.inverse if get_estimator(name).is_inverse else cfg.forward)
 
 
-def effective_knobs(cfg) -> dict:
-    """Every training knob the models will use: the profile's plus the models' defaults.
+def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
+    """Every training knob each configured estimator's model will use: the profile's, the
+    estimator's own and the models' defaults (:meth:`~i2f_tutorial.models.InverseDynamicsGP.default_config`).
 
-    The cache key includes these, so a change of a model default is a cache miss too.
+    No robot is loaded and no model is built; the cache key includes these, so a change of a
+    model default is a cache miss too.
 
     Args:
         cfg: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig`.
     Returns:
-        ``{"inverse": {...}, "forward": {...}}`` as in the models' ``config`` attribute.
+        estimator name -> :meth:`~i2f_tutorial.models.TrainingConfig.as_dict`.
     Raises:
-        ValueError: a knob the models do not accept.
+        ValueError: an unknown estimator, or a knob the models do not accept.
     """
-    try:
-        return json.loads(_effective(cfg.robot, json.dumps(cfg.inverse, sort_keys=True),
-                                     json.dumps(cfg.forward, sort_keys=True)))
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"bad GP training knobs in the configuration ({err}); inverse={cfg.inverse}, "
-                         f"forward={cfg.forward}") from err
+    out = {}
+    for name in cfg.estimators:
+        est = get_estimator(name)
+        try:
+            out[name] = est.model_class().default_config().replace(**{**_knobs(cfg, name), **est.knobs}).as_dict()
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"bad GP training knobs for estimator {name!r} in the configuration ({err}); "
+                             f"inverse={cfg.inverse}, forward={cfg.forward}, the estimator's own={est.knobs}") from err
+    return out
 
 
-def fit_estimators(robot, train, cfg, *, device: str = "cpu", progress: bool = True, names=ESTIMATORS, on_start=None):
-    """Fit the estimators ``names`` on ``train``.
+def fit_estimators(robot: "Robot", train: "Dataset", cfg: "ExperimentConfig", *, device: str = "cpu",
+                   progress: bool = True, names: Sequence[str] | None = None,
+                   on_start: Callable[[str], Any] | None = None) -> tuple[dict[str, Any], dict[str, float]]:
+    """Fit the estimators ``names`` (default: ``cfg.estimators``) on ``train``.
 
     Args:
         robot: the :class:`~i2f_tutorial.robots.Robot` the data come from.
         train: the training :class:`~i2f_tutorial.data.Dataset`.
-        cfg: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` (its ``inverse`` and
-            ``forward`` keyword arguments go to the models).
+        cfg: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` (its ``inverse`` or
+            ``forward`` knobs go to each model, see :meth:`~i2f_tutorial.estimators.Estimator.make`).
         device: torch device of the models. progress: the models' tqdm bars.
-        names: subset of :data:`ESTIMATORS`.
+        names: registered estimator names.
         on_start: optional callback ``on_start(name)`` before each fit (progress display).
     Returns:
         ``(models, fit_seconds)``: dicts name -> fitted model and name -> wall time in s.
     """
-    from .. import models
-
-    unknown = [n for n in names if n not in ESTIMATORS]
-    if unknown:
-        raise ValueError(f"unknown estimators {unknown}; expected names from {ESTIMATORS}")
     fitted, seconds = {}, {}
-    for name in names:
+    for name in (cfg.estimators if names is None else names):
+        est = get_estimator(name)
         if on_start is not None:
             on_start(name)
         t0 = time.perf_counter()
-        if name == "se_fd":
-            m = models.ForwardDynamicsGP(robot, "se", device=device, progress=progress, **cfg.forward)
-        else:
-            m = models.InverseDynamicsGP(robot, INVERSE_KERNELS[name], device=device, progress=progress, **cfg.inverse)
-        fitted[name] = m.fit(train)
+        fitted[name] = est.make(robot, device=device, progress=progress, **_knobs(cfg, name)).fit(train)
         seconds[name] = time.perf_counter() - t0
     return fitted, seconds
 
@@ -109,7 +104,7 @@ def error_stats(err: np.ndarray) -> dict:
     }
 
 
-def noise_floor_errors(robot, test) -> np.ndarray:
+def noise_floor_errors(robot: "Robot", test: "Dataset") -> np.ndarray:
     """Error modules of the exact model fed with the measured torques, shape ``(T, n)``.
 
     ``|ABA(q, q̇, τ_measured) − q̈| = |B⁻¹ ε|``: what the torque noise alone costs, a floor
@@ -118,21 +113,23 @@ def noise_floor_errors(robot, test) -> np.ndarray:
     return np.abs(robot.forward_dynamics(test.q, test.qd, test.tau) - test.qdd)
 
 
-def score_estimators(fitted: dict, test, *, repair: bool | str = False, clean_torques: bool = True) -> tuple[dict, dict]:
+def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | str = False,
+                     clean_torques: bool = True) -> tuple[dict[str, dict], dict[str, np.ndarray]]:
     """Acceleration errors, torque RMSEs and the Inverse2Forward solve report on ``test``.
 
     Args:
-        fitted: name -> fitted model (from :func:`fit_estimators`).
+        fitted: registered estimator name -> fitted model (from :func:`fit_estimators`).
         test: the test :class:`~i2f_tutorial.data.Dataset`.
         repair: passed to :func:`~i2f_tutorial.inverse2forward.forward_dynamics`.
         clean_torques: also score the estimators fed with the noise-free test torques (``clean``
-            entry); cheap for Inverse2Forward (the components are reused), one more prediction for SE_FD.
+            entry); cheap for Inverse2Forward (the components are reused), one more prediction
+            for a forward estimator.
     Returns:
         ``(numbers, errors)``: ``numbers[name]`` holds the :func:`error_stats` plus ``not_pd``,
-        ``singular``, ``max_asymmetry`` (None for ``se_fd``, which has no B̂), ``rmse``,
-        ``rmse_per_joint``, ``rmse_measured`` (inverse models only, N·m), ``clean`` (the
-        :func:`error_stats` with noise-free torques) and ``predict_s``; ``errors[name]`` is the
-        ``(T, n)`` array of error modules with the measured torques.
+        ``singular``, ``max_asymmetry`` (None for a forward estimator, which has no B̂),
+        ``rmse``, ``rmse_per_joint``, ``rmse_measured`` (inverse estimators only, N·m),
+        ``clean`` (the :func:`error_stats` with noise-free torques) and ``predict_s``;
+        ``errors[name]`` is the ``(T, n)`` array of error modules with the measured torques.
     """
     from .. import inverse2forward
 
@@ -141,7 +138,7 @@ def score_estimators(fitted: dict, test, *, repair: bool | str = False, clean_to
         t0 = time.perf_counter()
         entry: dict = {"not_pd": None, "singular": None, "max_asymmetry": None}
         qdd_clean = None
-        if name == "se_fd":
+        if not get_estimator(name).is_inverse:
             qdd_hat = model.predict(test.q, test.qd, test.tau)
             if clean_torques:
                 qdd_clean = model.predict(test.q, test.qd, test.tau_true)
