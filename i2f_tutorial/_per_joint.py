@@ -43,6 +43,10 @@ class TrainingConfig:
             N <= 4000; else a variance request refactorizes).
         chunk: largest kernel block (entries) held at once for variances and autograd.
         seed: fixes the subset and the optimization; the same seed gives an identical model.
+        standardize: fit each joint's GP to its targets minus their mean, divided by their std
+            (over all N samples), and map predictions back. A constant offset or a change of units
+            of the torques then leaves the errors unchanged (a zero-mean GP on raw targets does not:
+            an offset of 1e6 N m multiplies GIP's error by about 1e5). ``noise_floor`` stays in target units.
     """
 
     n_subset: int = 1000
@@ -55,6 +59,7 @@ class TrainingConfig:
     keep_cholesky: bool | None = None
     chunk: int = 2**22
     seed: int = 0
+    standardize: bool = True
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("min_samples", 1), ("chunk", 1),
@@ -72,6 +77,8 @@ class TrainingConfig:
         if isinstance(nf, bool) or not (isinstance(nf, (int, float)) and math.isfinite(nf) and nf >= 0):
             raise ValueError(f"noise_floor must be a finite number >= 0, got {nf!r}")
         object.__setattr__(self, "noise_floor", float(nf))
+        if not isinstance(self.standardize, (bool, np.bool_)):
+            raise ValueError(f"standardize must be True or False, got {self.standardize!r}")
         if self.keep_cholesky not in (None, True, False):
             raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
 
@@ -227,10 +234,18 @@ class PerJointGP:
         keep = cfg.keep_cholesky if keep_cholesky is None else keep_cholesky
         keep = N <= 4000 if keep is None else bool(keep)
         desc = f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n}"
+        y_mean, y_scale = 0.0, 1.0
+        if cfg.standardize:
+            y_mean = float(y.mean())
+            y_scale = float(y.std()) if N > 1 else 1.0
+            y_scale = y_scale if y_scale > 0 and math.isfinite(y_scale) else 1.0
+            y = (y - y_mean) / y_scale
         xs, ys = x[subset], y[subset]
         std = float(ys.std()) if ys.numel() > 1 else 1.0
         std = std if std > 0 else 1.0
-        gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg.noise_floor, noise_std=cfg.noise_init * std).to(self.device)
+        gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg.noise_floor / y_scale,
+                     noise_std=cfg.noise_init * std).to(self.device)
+        gp.y_mean, gp.y_scale = y_mean, y_scale
         t0 = time.perf_counter()
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                       lbfgs_iterations=cfg.lbfgs_iterations, progress=self.progress, desc=desc)
@@ -293,7 +308,7 @@ class PerJointGP:
     def noise_std_(self) -> np.ndarray:
         """(n,) learned noise standard deviation per joint."""
         self._check_fitted()
-        return np.array([math.sqrt(gp.noise_var) for gp in self.gps_])
+        return np.array([gp.noise_std for gp in self.gps_])
 
     # -- persistence ----------------------------------------------------------------------------
     def save(self, path) -> None:
@@ -313,7 +328,8 @@ class PerJointGP:
                       "joint_names": list(self.robot.joint_names), "fingerprint": self.robot.fingerprint},
             "nominal": None if nominal is None else _robot_signature(nominal),
             "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
-                        "alpha": gp.alpha.cpu(), "jitter": gp.jitter} for gp in self.gps_],
+                        "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale}
+                       for gp in self.gps_],
             "loss_history": self.loss_history, "timings": self.timings_,
             "subset": torch.as_tensor(self.subset_),
         }
@@ -368,10 +384,11 @@ class PerJointGP:
         gps = []
         for i, js in enumerate(state["joints"]):
             x_train = js["x_train"].to(model.device)
-            gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]), noise_floor=model.config.noise_floor,
-                         noise_std=1.0).to(model.device)
+            gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
+                         noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(model.device)
             gp.load_state_dict(js["state"])
             gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(model.device), js["jitter"]
+            gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
             gps.append(gp)
         model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]
         model.jitter_ = [gp.jitter for gp in gps]

@@ -42,6 +42,11 @@ class JointGP(torch.nn.Module):
         alpha: (N, 1) weights ``(K + sigma^2 I)^-1 y``, set by :meth:`fit_posterior`.
         jitter: jitter the Cholesky needed (0 when none).
         chol: the kept (N, N) Cholesky factor, or None.
+        y_mean, y_scale: the affine map of the targets: the GP models ``(y - y_mean) / y_scale``
+            (set by the models when they standardize, see ``TrainingConfig.standardize``), so a
+            constant offset or a unit change of the targets leaves the fit unchanged. ``noise()``,
+            ``noise_var``, ``alpha`` and the kernel live in these standardized units; :meth:`mean`
+            and :meth:`variance` return target units.
     """
 
     def __init__(self, kernel: gpytorch.kernels.Kernel, *, noise_floor: float, noise_std: float):
@@ -54,6 +59,8 @@ class JointGP(torch.nn.Module):
         self.alpha: torch.Tensor | None = None  # (N, 1)
         self.chol: torch.Tensor | None = None  # (N, N) lower factor, kept only when asked
         self.jitter = 0.0
+        self.y_mean = 0.0
+        self.y_scale = 1.0
 
     def noise(self) -> torch.Tensor:
         """Noise variance sigma^2 (a differentiable scalar)."""
@@ -61,8 +68,13 @@ class JointGP(torch.nn.Module):
 
     @property
     def noise_var(self) -> float:
-        """Current noise variance sigma^2."""
+        """Current noise variance sigma^2 (standardized units)."""
         return float(self.noise().detach())
+
+    @property
+    def noise_std(self) -> float:
+        """Learned noise standard deviation in target units (``sqrt(noise_var) * y_scale``)."""
+        return math.sqrt(self.noise_var) * self.y_scale
 
     # -- hyperparameters --------------------------------------------------------------------------
     def _nll_step(self, x: torch.Tensor, y: torch.Tensor) -> float:
@@ -164,12 +176,15 @@ class JointGP(torch.nn.Module):
 
     @torch.no_grad()
     def mean(self, xs: torch.Tensor) -> torch.Tensor:
-        """Posterior mean ``K(x*, X) alpha`` (eq. 4), (T,) for xs (T, d), through the kernel's fastest path."""
-        return posterior_mean(self.kernel, xs, self.x_train, self.alpha)
+        """Posterior mean ``y_mean + y_scale K(x*, X) alpha`` (eq. 4) in target units, (T,) for xs (T, d).
+
+        ``K(x*, X) alpha`` goes through the kernel's fastest path (:func:`~i2f_tutorial.kernels.posterior_mean`).
+        """
+        return self.y_mean + self.y_scale * posterior_mean(self.kernel, xs, self.x_train, self.alpha)
 
     @torch.no_grad()
     def variance(self, xs: torch.Tensor, *, chunk: int, include_noise: bool = False) -> torch.Tensor:
-        """Posterior variance ``k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*``, (T,), clamped at 0."""
+        """Posterior variance ``y_scale^2 (k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*)`` in target units, (T,), >= 0."""
         L = self.chol
         if L is None:
             L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc="posterior variance",
@@ -182,7 +197,8 @@ class JointGP(torch.nn.Module):
             v = torch.linalg.solve_triangular(L, dense_matrix(self.kernel, self.x_train, xr), upper=False)
             kss = self.kernel.forward(xr, xr, diag=True)
             out[r : r + rows] = (kss - (v * v).sum(0)).clamp_min_(0.0)
-        return out + self.noise_var if include_noise else out
+        out = out + self.noise_var if include_noise else out
+        return out * self.y_scale**2
 
 
 def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:

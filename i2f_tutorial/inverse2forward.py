@@ -208,7 +208,7 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
     if ok.any():
         qdd[ok] = np.linalg.solve(B[ok], rhs[ok][..., None])[..., 0]
     for t in np.flatnonzero(singular):
-        qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=None)[0]
+        qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=rcond)[0]  # the same tolerance as the singularity test
     check_finite_output("forward_dynamics", qdd, "B̂ or n̂ hold huge values")
     report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair))
     unrepaired = 0 if repair else not_pd

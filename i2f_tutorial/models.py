@@ -135,8 +135,9 @@ class InverseDynamicsGP(PerJointGP):
         qt, qdt = self._t(q), self._t(qd)
         g, nh, B = np.empty((T, n)), np.empty((T, n)), np.empty((T, n, n))
         for i, gp in enumerate(self.gps_):
-            gi, bi, ni = gp.kernel.components(qt, qdt, gp.x_train, gp.alpha)
-            g[:, i], B[:, i, :], nh[:, i] = gi.cpu().numpy(), bi.cpu().numpy(), ni.cpu().numpy()
+            gi, bi, ni = gp.kernel.components(qt, qdt, gp.x_train, gp.alpha)  # standardized units
+            m, s = gp.y_mean, gp.y_scale  # B_ij = f_i(q, 0, 1_j) - g_i: the offset cancels
+            g[:, i], B[:, i, :], nh[:, i] = m + s * gi.cpu().numpy(), s * bi.cpu().numpy(), m + s * ni.cpu().numpy()
         return g, B, nh
 
 

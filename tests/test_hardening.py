@@ -163,3 +163,26 @@ def _ur10_two_joints():
     w = erd.load("ur10")
     return robots.from_urdf(w.urdf, package_dirs=[str(Path(w.urdf).resolve().parents[4])],
                             active_joints=["shoulder_pan_joint", "shoulder_lift_joint"])
+
+
+# -- standardized targets -------------------------------------------------------------------------
+@pytest.mark.parametrize("kernel", ["gip", "se"])
+def test_an_offset_or_a_unit_change_of_the_torques_leaves_the_error_unchanged(panda2, kernel):
+    """Each joint's GP sees (tau - mean) / std: shifting by 1e6 N m or scaling by 1e3 changes nothing."""
+    train = data.simulate(panda2, duration=2.0, seed=3)
+    test = data.simulate(panda2, duration=1.0, noise_std=0.0, seed=4)
+    kw = dict(n_subset=150, iterations=20, lbfgs_iterations=5, progress=False)
+
+    def error(offset=0.0, scale=1.0, **extra):
+        shifted = data.Dataset(train.q, train.qd, train.qdd, scale * train.tau + offset, scale * train.tau_true + offset,
+                               robot_name=train.robot_name, rate=train.rate, robot_id=train.robot_id)
+        model = InverseDynamicsGP(panda2, kernel, noise_floor=2e-4 * scale, **kw, **extra).fit(shifted)
+        return (model.predict(test.q, test.qd, test.qdd) - offset) / scale - test.tau_true
+
+    base = error()
+    rms = float(np.sqrt(np.mean(base**2)))
+    for offset, scale in ((1e6, 1.0), (0.0, 1e3), (-3e4, 1e-2)):
+        err = error(offset, scale)
+        assert abs(float(np.sqrt(np.mean(err**2))) - rms) <= 1e-3 * rms, (offset, scale)
+    raw = error(1e6, 1.0, standardize=False)  # what a zero-mean GP on raw targets does
+    assert float(np.sqrt(np.mean(raw**2))) > 100 * rms

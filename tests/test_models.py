@@ -66,7 +66,8 @@ def _summand_scale(model, q, qd):
     """max over the n + 2 query sets of sum_m |k(x*, x_m) alpha_m|: the floating-point scale of eq. 4."""
     x = torch.as_tensor(np.concatenate(inverse2forward.query_sets(q, qd), axis=1))
     with torch.no_grad():
-        return max(float((gp.kernel.forward(x, gp.x_train).abs() @ gp.alpha.abs()).max()) for gp in model.gps_)
+        return max(gp.y_scale * float((gp.kernel.forward(x, gp.x_train).abs() @ gp.alpha.abs()).max()) + abs(gp.y_mean)
+                   for gp in model.gps_)
 
 
 @pytest.mark.parametrize("name", ["gip", "se"])
@@ -85,7 +86,8 @@ def _dual_predict(model):
     """The posterior mean as the plain N-sum ``K(x*, X) alpha`` (eq. 4), bypassing every fast path."""
     def f(q, qd, qdd):
         x = torch.as_tensor(np.concatenate([q, qd, qdd], axis=1))
-        return np.stack([kernel_matmul(gp.kernel, x, gp.x_train, gp.alpha)[:, 0].numpy() for gp in model.gps_], axis=1)
+        return np.stack([gp.y_mean + gp.y_scale * kernel_matmul(gp.kernel, x, gp.x_train, gp.alpha)[:, 0].numpy()
+                         for gp in model.gps_], axis=1)
     return f
 
 
