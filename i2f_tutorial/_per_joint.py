@@ -1,108 +1,32 @@
 """The base of the models: one :class:`~i2f_tutorial.gp.JointGP` per joint (private module).
 
-:class:`TrainingConfig` holds every training knob (public through :mod:`i2f_tutorial.models`);
-:class:`PerJointGP` validates inputs, picks each joint's kernel (a registered name or a user's
+:class:`PerJointGP` is the base of :class:`~i2f_tutorial.models.InverseDynamicsGP` and
+:class:`~i2f_tutorial.models.ForwardDynamicsGP`: it validates inputs, picks each joint's kernel (a registered name or a user's
 GPyTorch kernel), runs the training loop (:meth:`PerJointGP.fit_joint` per joint), predicts,
 saves and loads.
 """
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
-import pickle
 import time
-from dataclasses import dataclass
-from typing import Any, ClassVar, Sequence, TypeVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar, Sequence, TypeVar
 
 import gpytorch
 import numpy as np
 import torch
 
 from ._checks import as_batches, check_finite_output, unbatch
+from ._persist import load_state, save_state
+from ._training_config import TrainingConfig
 from .gp import JointGP, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
-_FORMAT = 2
+if TYPE_CHECKING:
+    from .robots import Robot
+
 _M = TypeVar("_M", bound="PerJointGP")
-
-
-@dataclass(frozen=True)
-class TrainingConfig:
-    """Every training knob of a per-joint GP model (validated on construction).
-
-    Attributes:
-        n_subset: size of the random subset used for the hyperparameters (default 1000).
-        iterations: Adam steps on the marginal likelihood per sample. lr: Adam learning rate.
-        lbfgs_iterations: L-BFGS iterations after Adam (0: none).
-        noise_floor: smallest noise std in target units (2e-4, as the authors' jitter; keeps
-            GIP's Cholesky stable).
-        noise_init: initial noise std as a fraction of the target's std.
-        min_samples: fewest training samples accepted.
-        keep_cholesky: keep each joint's N x N Cholesky factor for posterior variances (None: if
-            N <= 4000; else a variance request refactorizes).
-        chunk: largest kernel block (entries) held at once for variances and autograd.
-        seed: fixes the subset and the optimization; the same seed gives an identical model.
-        standardize: fit each joint's GP to its targets minus their mean, divided by their std
-            (over all N samples), and map predictions back. A constant offset or a change of units
-            of the torques then leaves the errors unchanged (a zero-mean GP on raw targets does not:
-            an offset of 1e6 N m multiplies GIP's error by about 1e5). ``noise_floor`` stays in target units.
-    """
-
-    n_subset: int = 1000
-    iterations: int = 100
-    lr: float = 0.1
-    lbfgs_iterations: int = 50
-    noise_floor: float = 2e-4
-    noise_init: float = 0.01
-    min_samples: int = 10
-    keep_cholesky: bool | None = None
-    chunk: int = 2**22
-    seed: int = 0
-    standardize: bool = True
-
-    def __post_init__(self) -> None:
-        for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("min_samples", 1), ("chunk", 1),
-                         ("seed", 0)):
-            val = getattr(self, name)
-            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
-            object.__setattr__(self, name, int(val))
-        for name in ("lr", "noise_init"):
-            val = getattr(self, name)
-            if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
-            object.__setattr__(self, name, float(val))
-        nf = self.noise_floor
-        if isinstance(nf, bool) or not (isinstance(nf, (int, float)) and math.isfinite(nf) and nf >= 0):
-            raise ValueError(f"noise_floor must be a finite number >= 0, got {nf!r}")
-        object.__setattr__(self, "noise_floor", float(nf))
-        if not isinstance(self.standardize, (bool, np.bool_)):
-            raise ValueError(f"standardize must be True or False, got {self.standardize!r}")
-        if self.keep_cholesky not in (None, True, False):
-            raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
-
-    @classmethod
-    def knob_names(cls) -> tuple[str, ...]:
-        """Names of every knob."""
-        return tuple(f.name for f in dataclasses.fields(cls))
-
-    def replace(self, **changes: Any) -> "TrainingConfig":
-        """A copy with some knobs changed; an unknown knob is a ValueError naming the valid ones."""
-        unknown = sorted(set(changes) - set(self.knob_names()))
-        if unknown:
-            raise ValueError(f"unknown training knob(s) {unknown}; valid knobs: {self.knob_names()}")
-        return dataclasses.replace(self, **changes) if changes else self
-
-    def as_dict(self) -> dict:
-        """JSON-friendly dict of every knob (the experiments' cache keys use it)."""
-        return dataclasses.asdict(self)
-
-
-def _robot_signature(robot) -> dict:
-    """What a prior mean depends on: inertial parameters and friction coefficients."""
-    return {"parameters": torch.as_tensor(robot.parameters()), "viscous": torch.as_tensor(robot.viscous, dtype=torch.float64),
-            "coulomb": torch.as_tensor(robot.coulomb, dtype=torch.float64)}
 
 
 class PerJointGP:
@@ -311,34 +235,19 @@ class PerJointGP:
         return np.array([gp.noise_std for gp in self.gps_])
 
     # -- persistence ----------------------------------------------------------------------------
-    def save(self, path) -> None:
-        """Save hyperparameters, alpha, training inputs, kernel and config with ``torch.save``.
+    def save(self, path: str | Path) -> None:
+        """Save hyperparameters, alpha, training inputs, kernel, config and the robot's identity (``torch.save``).
 
         A kernel instance (not a registered name) is stored pickled. Predictions of :meth:`load`
         are bit-identical.
         """
         self._check_fitted()
-        nominal = self.nominal_robot
-        state = {
-            "format": _FORMAT, "class": type(self).__name__, "config": self.config.as_dict(),
-            "kernel": self.kernel_name if self._template is None else None,
-            "kernel_pickle": None if self._template is None else pickle.dumps(self._template),
-            "prior_mean": self.prior_mean,
-            "robot": {"name": self.robot.name, "dof": self.n, "joint_types": list(self.robot.joint_types),
-                      "joint_names": list(self.robot.joint_names), "fingerprint": self.robot.fingerprint},
-            "nominal": None if nominal is None else _robot_signature(nominal),
-            "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
-                        "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale}
-                       for gp in self.gps_],
-            "loss_history": self.loss_history, "timings": self.timings_,
-            "subset": torch.as_tensor(self.subset_),
-        }
-        torch.save(state, path)
+        save_state(self, path)
 
     @classmethod
-    def load(cls, path, robot, nominal_robot=None, *, kernel: gpytorch.kernels.Kernel | None = None,
-             device: str = "cpu") -> "PerJointGP":
-        """Load a model saved by :meth:`save` for ``robot`` (its DoF and joint types must match).
+    def load(cls: type[_M], path: str | Path, robot: "Robot", nominal_robot: "Robot | None" = None, *,
+             kernel: gpytorch.kernels.Kernel | None = None, device: str = "cpu") -> _M:
+        """Load a model saved by :meth:`save` for ``robot`` (the same robot: name, joints and parameters).
 
         Args:
             path: file written by :meth:`save`.
@@ -351,46 +260,7 @@ class PerJointGP:
 
         Returns:
             The fitted model. Cholesky factors are not saved: a variance request refactorizes.
+        Raises:
+            ValueError: not a model file of this class, or saved for another robot.
         """
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise
-        except Exception as err:  # truncated, not a torch file, or pickled objects beyond plain tensors
-            raise ValueError(f"{path} is not a valid i2f_tutorial model file (written by {cls.__name__}.save): {err}") from err
-        if not isinstance(state, dict) or state.get("class") != cls.__name__ or state.get("format") != _FORMAT:
-            state = state if isinstance(state, dict) else {}
-            raise ValueError(f"{path} holds a {state.get('class')!r} (format {state.get('format')}), not a "
-                             f"{cls.__name__} of format {_FORMAT}")
-        saved = state["robot"]
-        if robot.dof != saved["dof"] or list(robot.joint_types) != saved["joint_types"]:
-            raise ValueError(f"robot has {robot.dof} DoF {robot.joint_types}; the model was saved for "
-                             f"{saved['name']!r} with {saved['dof']} DoF {tuple(saved['joint_types'])}")
-        if robot.fingerprint != saved["fingerprint"]:
-            raise ValueError(f"{path} holds a model of robot {saved['name']!r} (joints {saved['joint_names']}, fingerprint "
-                             f"{saved['fingerprint']}); the robot given is {robot.name!r} (joints {robot.joint_names}, "
-                             f"fingerprint {robot.fingerprint}): same DoF but other joints or parameters")
-        if state["kernel"] is not None:
-            spec = state["kernel"]
-        else:
-            spec = kernel if kernel is not None else pickle.loads(state["kernel_pickle"])
-        model = cls(robot, spec, prior_mean=state["prior_mean"], nominal_robot=nominal_robot,
-                    config=TrainingConfig(**state["config"]), device=device, progress=False)
-        if state["nominal"] is not None:
-            now = _robot_signature(model.nominal_robot)
-            if any(not torch.equal(now[k], state["nominal"][k]) for k in now):
-                raise ValueError("the nominal robot's inertial parameters or friction differ from the saved ones: "
-                                 "pass the nominal_robot the model was trained with")
-        gps = []
-        for i, js in enumerate(state["joints"]):
-            x_train = js["x_train"].to(model.device)
-            gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
-                         noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(model.device)
-            gp.load_state_dict(js["state"])
-            gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(model.device), js["jitter"]
-            gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
-            gps.append(gp)
-        model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]
-        model.jitter_ = [gp.jitter for gp in gps]
-        model.subset_ = state["subset"].numpy()
-        return model
+        return load_state(cls, path, robot, nominal_robot, kernel=kernel, device=device)

@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ._checks import as_batch, as_batches, check_number
+from ._checks import as_batches, check_number
 
 if TYPE_CHECKING:
     from .robots import Robot

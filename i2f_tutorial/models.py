@@ -20,8 +20,8 @@ import torch
 
 from . import inverse2forward
 from ._checks import as_batches, unbatch
-from ._per_joint import PerJointGP, TrainingConfig
-from .gp import JointGP
+from ._per_joint import PerJointGP
+from ._training_config import TrainingConfig
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "TrainingConfig"]
 

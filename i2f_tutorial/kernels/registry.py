@@ -6,7 +6,7 @@ import copy
 import gpytorch
 import torch
 
-from ._tiling import DEFAULT_CHUNK, FastPaths
+from ._tiling import FastPaths
 from .gip import GIPKernel
 from .se import SEKernel
 from .semiparametric import SemiparametricKernel

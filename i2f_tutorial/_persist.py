@@ -1,0 +1,97 @@
+"""Saving and loading the per-joint GP models (private; used by ``PerJointGP.save`` / ``load``).
+
+A model file (``torch.save``, loaded with ``weights_only=True``) holds the training config, the
+kernel (a registered name, or the user's kernel instance pickled as bytes), the robot's identity
+(name, joint names, parameter fingerprint) and, per joint, the GP's state, training inputs,
+weights alpha, jitter and target standardization.
+"""
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import gpytorch
+import torch
+
+from ._training_config import TrainingConfig
+from .gp import JointGP
+
+if TYPE_CHECKING:
+    from .robots import Robot
+
+#: Version of the file layout; files of another version are refused with a clear error.
+FORMAT = 2
+
+
+def robot_signature(robot: "Robot") -> dict:
+    """What a prior mean depends on: inertial parameters and friction coefficients."""
+    return {"parameters": torch.as_tensor(robot.parameters()), "viscous": torch.as_tensor(robot.viscous, dtype=torch.float64),
+            "coulomb": torch.as_tensor(robot.coulomb, dtype=torch.float64)}
+
+
+def save_state(model: Any, path: str | Path) -> None:
+    """Write a fitted model to ``path``."""
+    nominal = model.nominal_robot
+    state = {
+        "format": FORMAT, "class": type(model).__name__, "config": model.config.as_dict(),
+        "kernel": model.kernel_name if model._template is None else None,
+        "kernel_pickle": None if model._template is None else pickle.dumps(model._template),
+        "prior_mean": model.prior_mean,
+        "robot": {"name": model.robot.name, "dof": model.n, "joint_types": list(model.robot.joint_types),
+                  "joint_names": list(model.robot.joint_names), "fingerprint": model.robot.fingerprint},
+        "nominal": None if nominal is None else robot_signature(nominal),
+        "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
+                    "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale}
+                   for gp in model.gps_],
+        "loss_history": model.loss_history, "timings": model.timings_,
+        "subset": torch.as_tensor(model.subset_),
+    }
+    torch.save(state, path)
+
+
+def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robot | None" = None, *,
+               kernel: gpytorch.kernels.Kernel | None = None, device: str = "cpu") -> Any:
+    """A fitted ``cls`` model read from ``path`` (see ``PerJointGP.load``)."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # truncated, not a torch file, or pickled objects beyond plain tensors
+        raise ValueError(f"{path} is not a valid i2f_tutorial model file (written by {cls.__name__}.save): {err}") from err
+    if not isinstance(state, dict) or state.get("class") != cls.__name__ or state.get("format") != FORMAT:
+        state = state if isinstance(state, dict) else {}
+        raise ValueError(f"{path} holds a {state.get('class')!r} (format {state.get('format')}), not a "
+                         f"{cls.__name__} of format {FORMAT}")
+    saved = state["robot"]
+    if robot.dof != saved["dof"] or list(robot.joint_types) != saved["joint_types"]:
+        raise ValueError(f"robot has {robot.dof} DoF {robot.joint_types}; the model was saved for "
+                         f"{saved['name']!r} with {saved['dof']} DoF {tuple(saved['joint_types'])}")
+    if robot.fingerprint != saved["fingerprint"]:
+        raise ValueError(f"{path} holds a model of robot {saved['name']!r} (joints {saved['joint_names']}, fingerprint "
+                         f"{saved['fingerprint']}); the robot given is {robot.name!r} (joints {robot.joint_names}, "
+                         f"fingerprint {robot.fingerprint}): same DoF but other joints or parameters")
+    if state["kernel"] is not None:
+        spec = state["kernel"]
+    else:
+        spec = kernel if kernel is not None else pickle.loads(state["kernel_pickle"])
+    model = cls(robot, spec, prior_mean=state["prior_mean"], nominal_robot=nominal_robot,
+                config=TrainingConfig(**state["config"]), device=device, progress=False)
+    if state["nominal"] is not None:
+        now = robot_signature(model.nominal_robot)
+        if any(not torch.equal(now[k], state["nominal"][k]) for k in now):
+            raise ValueError("the nominal robot's inertial parameters or friction differ from the saved ones: "
+                             "pass the nominal_robot the model was trained with")
+    gps = []
+    for i, js in enumerate(state["joints"]):
+        x_train = js["x_train"].to(model.device)
+        gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
+                     noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(model.device)
+        gp.load_state_dict(js["state"])
+        gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(model.device), js["jitter"]
+        gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
+        gps.append(gp)
+    model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]
+    model.jitter_ = [gp.jitter for gp in gps]
+    model.subset_ = state["subset"].numpy()
+    return model

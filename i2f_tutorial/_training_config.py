@@ -1,0 +1,83 @@
+"""The training knobs of the per-joint GP models (private module; public as ``models.TrainingConfig``)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TrainingConfig"]
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Every training knob of a per-joint GP model (validated on construction).
+
+    Attributes:
+        n_subset: size of the random subset used for the hyperparameters (default 1000).
+        iterations: Adam steps on the marginal likelihood per sample. lr: Adam learning rate.
+        lbfgs_iterations: L-BFGS iterations after Adam (0: none).
+        noise_floor: smallest noise std in target units (2e-4, as the authors' jitter; keeps
+            GIP's Cholesky stable).
+        noise_init: initial noise std as a fraction of the target's std.
+        min_samples: fewest training samples accepted.
+        keep_cholesky: keep each joint's N x N Cholesky factor for posterior variances (None: if
+            N <= 4000; else a variance request refactorizes).
+        chunk: largest kernel block (entries) held at once for variances and autograd.
+        seed: fixes the subset and the optimization; the same seed gives an identical model.
+        standardize: fit each joint's GP to its targets minus their mean, divided by their std
+            (over all N samples), and map predictions back. A constant offset or a change of units
+            of the torques then leaves the errors unchanged (a zero-mean GP on raw targets does not:
+            an offset of 1e6 N m multiplies GIP's error by about 1e5). ``noise_floor`` stays in target units.
+    """
+
+    n_subset: int = 1000
+    iterations: int = 100
+    lr: float = 0.1
+    lbfgs_iterations: int = 50
+    noise_floor: float = 2e-4
+    noise_init: float = 0.01
+    min_samples: int = 10
+    keep_cholesky: bool | None = None
+    chunk: int = 2**22
+    seed: int = 0
+    standardize: bool = True
+
+    def __post_init__(self) -> None:
+        for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("min_samples", 1), ("chunk", 1),
+                         ("seed", 0)):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
+            object.__setattr__(self, name, int(val))
+        for name in ("lr", "noise_init"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+            object.__setattr__(self, name, float(val))
+        nf = self.noise_floor
+        if isinstance(nf, bool) or not (isinstance(nf, (int, float)) and math.isfinite(nf) and nf >= 0):
+            raise ValueError(f"noise_floor must be a finite number >= 0, got {nf!r}")
+        object.__setattr__(self, "noise_floor", float(nf))
+        if not isinstance(self.standardize, (bool, np.bool_)):
+            raise ValueError(f"standardize must be True or False, got {self.standardize!r}")
+        if self.keep_cholesky not in (None, True, False):
+            raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
+
+    @classmethod
+    def knob_names(cls) -> tuple[str, ...]:
+        """Names of every knob."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes: Any) -> "TrainingConfig":
+        """A copy with some knobs changed; an unknown knob is a ValueError naming the valid ones."""
+        unknown = sorted(set(changes) - set(self.knob_names()))
+        if unknown:
+            raise ValueError(f"unknown training knob(s) {unknown}; valid knobs: {self.knob_names()}")
+        return dataclasses.replace(self, **changes) if changes else self
+
+    def as_dict(self) -> dict:
+        """JSON-friendly dict of every knob (the experiments' cache keys use it)."""
+        return dataclasses.asdict(self)
