@@ -2,6 +2,8 @@
 #   make book   install into .venv, execute every chapter (cached), write HTML to _build/html
 #   make test   install into .venv, run the unit tests and every notebook (smoke sizes) on 2 cores
 # Both are idempotent: a second run reinstalls nothing and re-executes nothing that is cached.
+# CI (.ci/run) also runs `make check-book`: the book at smoke size, built from scratch into _build/smoke
+# (its own execution cache), every page opened in headless Chromium by scripts/check_book.py.
 
 PYTHON ?= python3
 VENV   ?= .venv
@@ -9,7 +11,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.i2f-installed
 JOBS   ?= 2
 
-.PHONY: install book test lock clean-book benchmark
+.PHONY: install book test lock clean-book benchmark chromium check-book
 
 install: $(STAMP)
 
@@ -26,6 +28,38 @@ book: $(STAMP)
 
 test: $(STAMP)
 	I2F_SMOKE=1 MPLBACKEND=Agg OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest -n $(JOBS) --nbmake --nbmake-timeout=900 tests notebooks
+
+# Debian's Chromium for scripts/check_book.py (Playwright drives it; never `playwright install`).
+CHROMIUM := /usr/bin/chromium
+chromium:
+	@if [ -x $(CHROMIUM) ]; then echo "chromium: $$($(CHROMIUM) --version 2>/dev/null)"; \
+	else apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium; fi
+
+# The smoke-size book in its own output folder: its execution cache is $(SMOKE_OUT)/_build/.jupyter_cache,
+# never the real book's _build/.jupyter_cache. Built from scratch each time (the check must see the
+# current library, not cached outputs); MPLBACKEND stays unset so the kernel's inline backend draws the
+# figures (Agg would drop every figure from the book). Then every page is opened in headless Chromium.
+# The build's failure (a warning under -W, a notebook error) fails the target, after the page checks
+# have run on whatever HTML was written.
+SMOKE_OUT  := _build/smoke
+SMOKE_HTML := $(SMOKE_OUT)/_build/html
+# Known upstream console errors, on every page (remove a line once its cause is fixed):
+# - Sphinx 7.4's app.add_js_file(None, body=...) after builder init writes the inline script twice,
+#   so sphinx-thebe's `const THEBE_JS_URL` is declared twice (the second script is the one that fails);
+# - pydata-sphinx-theme logs "Got invalid theme mode: ." on a first visit when no default mode is set
+#   (html_theme_options default_mode).
+CHECK_BOOK_ALLOW := --allow-console "Identifier 'THEBE_JS_URL' has already been declared" \
+                    --allow-console "^console error: Got invalid theme mode: \. Resetting to auto\.$$"
+
+check-book: $(STAMP) chromium
+	@rm -rf $(SMOKE_OUT)
+	@start=$$(date +%s); status=0; \
+	I2F_SMOKE=1 OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml \
+	  --builder html -W --keep-going --path-output $(SMOKE_OUT) || status=$$?; \
+	built=$$(date +%s); echo "== smoke book build: $$((built - start)) s (exit $$status), HTML in $(SMOKE_HTML)"; \
+	$(PY) scripts/check_book.py --html $(SMOKE_HTML) --toc book/_toc.yml --timeout 300 $(CHECK_BOOK_ALLOW) || status=$$((status ? status : $$?)); \
+	echo "== page checks: $$(( $$(date +%s) - built )) s; check-book total: $$(( $$(date +%s) - start )) s"; \
+	exit $$status
 
 # Refresh environment.lock from pyproject.toml (needs pip-tools in the venv).
 lock:
