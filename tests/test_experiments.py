@@ -2,6 +2,8 @@
 import json
 import subprocess
 import sys
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -160,7 +162,7 @@ def test_smoke_saved_model_reproduces_errors(smoke_dof):
     _, test = experiments.datasets(cfg, robot)
     np.testing.assert_array_equal(cfg.datasets(robot)[1].tau, test.tau)
     gip = smoke_dof.load_model("gip", 3)
-    qdd = inverse2forward.forward_dynamics(gip, test.q, test.qd, test.tau)
+    qdd = inverse2forward.forward_dynamics(gip, test.q, test.qd, test.tau, warn=False)  # not-PD: counted in results
     np.testing.assert_allclose(np.abs(qdd - test.qdd), smoke_dof.error("gip", 3), rtol=1e-4, atol=1e-6)
     tau_hat = gip.predict(test.q, test.qd, test.qdd)
     rmse = np.sqrt(np.mean((tau_hat - test.tau_true) ** 2))
@@ -270,3 +272,133 @@ def test_cli_tiny_run(tmp_path, capsys, monkeypatch):
     assert list(r["rmse"]["gip"]) == ["2"] and "loaded" in capsys.readouterr().out
     assert main(args) == 0 and "loaded from cache" in capsys.readouterr().out
     assert main(["data-efficiency", "--seconds", "500", "--profile", "smoke", "--out", str(tmp_path / "x")]) == 2
+
+
+# ---------------------------------------------------------------------------- hardening: arguments, CLI, warnings
+@pytest.mark.parametrize("call, name", [
+    (lambda out: experiments.run_dof_sweep(config=TINY, dofs=2, out=out), "dofs"),
+    (lambda out: experiments.run_dof_sweep(config=TINY, dofs="23", out=out), "dofs"),
+    (lambda out: experiments.run_data_efficiency("smoke", seconds=30, out=out), "seconds"),
+    (lambda out: experiments.run("dof_sweep", config=TINY, settings=3, out=out), "settings"),
+    (lambda out: experiments.run_dof_sweep(config=TINY, estimators="gip", out=out), "estimators"),
+])
+def test_a_single_value_where_a_list_is_expected_is_named(call, name, tmp_path):
+    with pytest.raises(TypeError, match=rf"^{name} must be a list, e\.g\. {name}=\["):
+        call(tmp_path / "out")
+    assert not list(tmp_path.iterdir())
+
+
+def _cli(capsys, args):
+    from i2f_tutorial.experiments.__main__ import main
+
+    code = main(args)
+    err = capsys.readouterr().err
+    return code, err
+
+
+def _assert_one_error_line(err, *words):
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err, err
+    assert all(w in lines[0] for w in words), lines[0]
+
+
+def _writable(folder):
+    try:
+        (folder / ".probe").write_text("x")
+        (folder / ".probe").unlink()
+        return True
+    except OSError:
+        return False
+
+
+@pytest.fixture
+def readonly_dir(tmp_path):
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    if _writable(d):  # root ignores the mode bits; sysfs refuses new files even to root
+        d.chmod(0o755)
+        d = Path("/sys")
+        if not d.is_dir() or _writable(d):
+            pytest.skip("no read-only folder on this machine")
+    yield d
+    if d != Path("/sys"):
+        d.chmod(0o755)
+
+
+def test_cli_out_is_checked_before_any_fit(tmp_path, capsys, monkeypatch, readonly_dir):
+    c = Counter(monkeypatch)
+    smoke = profiles.PROFILES["smoke"]
+    monkeypatch.setitem(profiles.PROFILES, "smoke", profiles.Profile("smoke", {**smoke.experiments, "dof_sweep": TINY}))
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    common = ["dof-sweep", "--profile", "smoke", "--no-progress", "--no-figures"]
+    code, err = _cli(capsys, common + ["--out", str(a_file)])
+    assert code == 2
+    _assert_one_error_line(err, str(a_file), "existing file")
+    code, err = _cli(capsys, common + ["--out", str(a_file / "sub")])
+    assert code == 2
+    _assert_one_error_line(err, str(a_file / "sub"), "inside", "existing file")
+    code, err = _cli(capsys, common + ["--out", str(readonly_dir)])
+    assert code == 2
+    _assert_one_error_line(err, "cannot write into the result folder", str(readonly_dir))
+    assert c.calls == [], "the folder must be checked before the first fit"
+    assert a_file.read_text() == "not a folder"
+    with pytest.raises(NotADirectoryError, match="existing file"):
+        dof_sweep.run(config=TINY, out=a_file, progress=False)
+    with pytest.raises(OSError, match="cannot write into"):
+        dof_sweep.run(config=TINY, out=readonly_dir, progress=False)
+    assert c.calls == []
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys, monkeypatch):
+    import torch
+
+    c = Counter(monkeypatch)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    out = str(tmp_path / "x")
+    code, err = _cli(capsys, ["dof-sweep", "--device", "cuda", "--profile", "smoke", "--out", out])
+    assert code == 2
+    _assert_one_error_line(err, "cuda", "use device 'cpu'")
+    with pytest.raises(ValueError, match="sees no CUDA GPU"):
+        dof_sweep.run(config=TINY, device="cuda", out=out)
+    code, err = _cli(capsys, ["dof-sweep", "--dof", "9", "--profile", "smoke", "--out", out])
+    assert code == 2
+    _assert_one_error_line(err, "DoFs")
+    with pytest.raises(SystemExit) as e:  # argparse's own usage errors: status 2 as well
+        _cli(capsys, ["dof-sweep", "--device", "tpu"])
+    assert e.value.code == 2
+    assert c.calls == [] and not (tmp_path / "x").exists()
+
+
+def test_cli_error_subprocess(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    out = subprocess.run([sys.executable, "-m", "i2f_tutorial.experiments", "dof-sweep", "--profile", "smoke",
+                          "--out", str(a_file), "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and out.stdout == ""
+    _assert_one_error_line(out.stderr, "existing file", str(a_file))
+
+
+class _SingularInverseModel:
+    """An 'inverse-dynamics model' whose B̂ is zero everywhere: every sample is singular."""
+
+    def components(self, q, qd):
+        T, n = q.shape
+        return np.zeros((T, n)), np.zeros((T, n, n)), np.zeros((T, n))
+
+    def predict(self, q, qd, qdd):
+        return np.zeros_like(q)
+
+
+def test_scoring_records_singular_counts_without_warning():
+    from i2f_tutorial import data
+
+    test = data.simulate(robots.load("panda", dof=2), 0.2, seed=2)
+    model = _SingularInverseModel()
+    with pytest.warns(RuntimeWarning, match="singular"):  # what forward_dynamics does by default
+        inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        numbers, _ = scoring.score_estimators({"gip": model}, test)
+    assert numbers["gip"]["singular"] == len(test)

@@ -15,7 +15,9 @@ a cache folder keyed by the full configuration and ``i2f_tutorial.__version__``
 (:mod:`~i2f_tutorial.experiments.cache`): ``results.json`` (the numbers; schemas in the two
 experiment modules), ``errors.npz`` (per-sample error modules), ``figures/*.png``, one file per
 finished setting (resumable) and the fitted models. A second call with the same configuration
-loads instead of recomputing.
+loads instead of recomputing; a damaged cached file (checksums) is reported and recomputed, and
+two runs into one folder compute each setting once (per-setting locks). The key includes torch's
+thread count (``torch.get_num_threads()``).
 
 A new experiment is a subclass of :class:`Experiment` plus :func:`register_experiment` (with its
 configurations for the profiles); it then runs with :func:`run` and from the shell::

@@ -3,6 +3,11 @@
 One subcommand per registered experiment (:data:`~i2f_tutorial.experiments.EXPERIMENTS`, with
 ``-`` for ``_``), each with the generic options and its own settings flag (``--dof``,
 ``--seconds``, an alias of ``--settings``).
+
+Exit status 0 on success, 2 on an error: argparse's usage errors (usage line and message), and
+any bad argument, configuration, device or result folder found by the run (``ValueError``,
+``TypeError``, ``OSError``): one line ``error: ...`` on stderr, no traceback. ``--out`` and
+``--device`` are checked before anything is fitted.
 """
 from __future__ import annotations
 
@@ -48,17 +53,27 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text if not isinstance(err, OSError) or err.strerror is None or err.filename is None else (
+        f"{err.filename}: {err.strerror}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status (0 on success, 2 on a bad argument)."""
+    """Entry point; returns the exit status (0 on success, 2 on an error, reported as one ``error:`` line).
+
+    Raises:
+        SystemExit: ``--help`` (status 0) and argparse's usage errors (status 2).
+    """
     args = _parser().parse_args(argv)
-    exp = get_experiment(args.experiment)
     try:
+        exp = get_experiment(args.experiment)
         run = exp.run(args.profile, settings=args.settings, estimators=args.estimators, out=args.out,
                       device=args.device, force=args.force,
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
                       figures=not args.no_figures)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
+    except (ValueError, TypeError, OSError) as err:
+        print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2
     print(exp.summary(run))
     return 0

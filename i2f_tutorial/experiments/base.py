@@ -32,7 +32,7 @@ import numpy as np
 
 from ..estimators import get_estimator
 from . import scoring
-from .cache import save_model
+from .cache import FORMAT, save_model
 from .profiles import PROFILES, ExperimentConfig, Profile
 from .runner import ExperimentRun, run_experiment, setting_str
 
@@ -48,7 +48,9 @@ __all__ = ["Experiment", "EXPERIMENTS", "register_experiment", "get_experiment",
 class Experiment:
     """One experiment of the paper (or yours): what distinguishes it; the runner does the rest.
 
-    Class attributes (set by each subclass):
+    The class attributes below are set by each subclass.
+
+    Attributes:
         name: registry key, e.g. ``"dof_sweep"`` (the CLI's subcommand is ``dof-sweep``).
         setting_name: what a setting is, e.g. ``"dof"``: the key of the setting in its record.
         setting_flag: the CLI flag of the settings besides ``--settings``, e.g. ``"--dof"``.
@@ -107,19 +109,23 @@ class Experiment:
 
         Built from the configuration alone: no robot is loaded and no model built. The estimators
         enter by :meth:`~i2f_tutorial.estimators.Estimator.describe` and with every training knob
-        their models will use (:func:`~i2f_tutorial.experiments.scoring.effective_knobs`).
+        their models will use (:func:`~i2f_tutorial.experiments.scoring.effective_knobs`); also the
+        cache format (:data:`~i2f_tutorial.experiments.cache.FORMAT`) and torch's intra-op thread
+        count (``torch_threads``: it changes a few figures at the 1e-9 level).
 
         Raises:
             ValueError: an unknown estimator or training knob.
         """
+        import torch
+
         from .. import __version__
 
         d = cfg.as_dict()
         d.pop("settings")
         d.pop("rollout_seconds")  # only the chapters use it
         d["estimators"] = [get_estimator(n).describe() for n in cfg.estimators]
-        return {"experiment": self.name, "version": __version__, "device": device, **d,
-                "knobs": scoring.effective_knobs(cfg)}
+        return {"experiment": self.name, "version": __version__, "cache_format": FORMAT, "device": device,
+                "torch_threads": torch.get_num_threads(), **d, "knobs": scoring.effective_knobs(cfg)}
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """The settings whose fitted models are saved (default: all)."""

@@ -29,7 +29,8 @@ least squares and counts the samples (``singular``, ``not_pd`` below); nothing i
                 "pooled": the same for the medians pooled over joints}  (if both estimators ran),
       "paper_seconds_to_match": PAPER_SECONDS_TO_MATCH,
       "timing": {"<s>": {"wall_s", "<est>": {"fit_s", "predict_s"}}},
-      "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total"
+      "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total",
+      "integrity": {"files": {"errors.npz": its SHA-256}, "sha256": of this file (see experiments.cache)}
     }
 
 ``errors.npz`` holds the ``(T, 6)`` error modules as ``"<est>_<s>"``; ``figures/data_efficiency.png``
@@ -46,6 +47,7 @@ import numpy as np
 
 from . import scoring
 from .base import Experiment, register_experiment
+from .checks import as_list
 from .profiles import ExperimentConfig, Profile
 from .runner import ExperimentRun
 
@@ -204,7 +206,11 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the
         largest seconds value are saved (``run.load_model``).
+    Raises:
+        TypeError: ``seconds`` or ``estimators`` not a list (``seconds=30``: write ``seconds=[30]``).
+        ValueError, OSError: see :func:`~i2f_tutorial.experiments.runner.run_experiment`.
     """
+    seconds = as_list("seconds", seconds, "[10, 20]")
     return DATA_EFFICIENCY.run(profile, settings=seconds, config=config, estimators=estimators, out=out, device=device,
                                progress=progress, force=force, figures=figures)
 

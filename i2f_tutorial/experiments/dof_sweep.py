@@ -26,7 +26,8 @@ and scored on the second (:meth:`Experiment.score_setting <i2f_tutorial.experime
       "noise_floor": {"<k>": {"median", "p90", ...}}: the same statistics for the exact model fed with the
                      measured torques (the error the torque noise alone causes),
       "timing": {"<k>": {"wall_s", "<est>": {"fit_s", "predict_s"}}},
-      "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total"
+      "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total",
+      "integrity": {"files": {"errors.npz": its SHA-256}, "sha256": of this file (see experiments.cache)}
     }
 
 ``errors.npz`` holds the ``(T, k)`` error modules as ``"<est>_<k>"`` and the noise floor's as
@@ -43,6 +44,7 @@ import numpy as np
 from ..book import md_table
 from ..estimators import labels
 from .base import Experiment, register_experiment
+from .checks import as_list
 from .profiles import ExperimentConfig, Profile
 from .runner import ExperimentRun
 
@@ -166,7 +168,11 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; ``run.results`` follows the
         schema in this module's docstring.
+    Raises:
+        TypeError: ``dofs`` or ``estimators`` not a list (``dofs=3``: write ``dofs=[3]``).
+        ValueError, OSError: see :func:`~i2f_tutorial.experiments.runner.run_experiment`.
     """
+    dofs = as_list("dofs", dofs, "[2, 3]")
     return DOF_SWEEP.run(profile, settings=dofs, config=config, estimators=estimators, out=out, device=device,
                          progress=progress, force=force, figures=figures)
 

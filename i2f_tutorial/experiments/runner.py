@@ -4,11 +4,21 @@
 profile, computes the settings that are not cached yet (one file each, so an interrupted run
 resumes), assembles ``results.json`` and draws the figures; :class:`ExperimentRun` is what it
 returns: the numbers, the error modules, and the way to the saved models.
+
+Before any work it checks the arguments (:mod:`~i2f_tutorial.experiments.checks`: list
+arguments, the device, a result folder it can write into) and removes what a killed run left
+(:func:`~i2f_tutorial.experiments.locks.clean_stale`). It then verifies every cached file it
+uses (checksums): a damaged one is reported by a ``RuntimeWarning`` and recomputed or
+re-assembled, never served. Each setting is computed under its lock file, so two runs into one
+folder compute it once (the second waits and loads it). The cache key includes torch's thread
+count (``torch.get_num_threads()``, recorded as ``config["torch_threads"]`` in ``results.json``):
+it moves a few figures at the 1e-9 level, so a run with another thread count recomputes.
 """
 from __future__ import annotations
 
 import io
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
@@ -16,7 +26,10 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from ..estimators import get_estimator
-from .cache import SettingStore, atomic_write_bytes, cache_root, config_key, read_json, read_npz, write_json, write_npz
+from .cache import (SettingStore, atomic_write_bytes, cache_root, config_key, file_sha256, read_json, read_npz,
+                    read_verified, seal, write_json, write_npz)
+from .checks import DEVICES, as_list, check_device, check_folder
+from .locks import clean_stale
 from .profiles import ExperimentConfig, Profile, get_profile
 
 if TYPE_CHECKING:
@@ -24,9 +37,6 @@ if TYPE_CHECKING:
     from .base import Experiment
 
 __all__ = ["ExperimentRun", "run_experiment", "setting_str", "DEVICES"]
-
-#: Devices accepted by the runner.
-DEVICES = ("cpu", "cuda")
 
 
 def setting_str(setting: Any) -> str:
@@ -133,6 +143,8 @@ def _config(experiment: "Experiment", prof: Profile, config: ExperimentConfig | 
     cfg = config if config is not None else prof.experiment(experiment.name)
     if not isinstance(cfg, ExperimentConfig):
         raise TypeError(f"config must be an ExperimentConfig, got {type(cfg).__name__}")
+    settings = as_list("settings", settings)
+    estimators = as_list("estimators", estimators, "['se_fd', 'gip']")
     changes: dict[str, Any] = {} if estimators is None else {"estimators": tuple(estimators)}
     try:
         changes["settings"] = tuple(experiment.normalize(s) for s in (cfg.settings if settings is None else settings))
@@ -140,6 +152,17 @@ def _config(experiment: "Experiment", prof: Profile, config: ExperimentConfig | 
         raise ValueError(f"bad settings {settings if settings is not None else cfg.settings!r} for "
                          f"{experiment.name}: {err}") from err
     return cfg.replace(**changes)
+
+
+def _cached_results(folder: Path, run_key: str) -> dict | None:
+    """results.json if intact, for this configuration and with its errors.npz (else None; a warning if damaged)."""
+    res, problem = read_verified(folder / "results.json", folder)
+    if res is not None and "errors.npz" not in res["integrity"]["files"]:
+        res, problem = None, f"{folder / 'results.json'}: does not vouch for errors.npz"
+    if problem is not None:
+        warnings.warn(f"experiment cache: {problem}; re-assembling results.json and errors.npz from the settings",
+                      RuntimeWarning, stacklevel=3)
+    return res if res is not None and res.get("key") == run_key else None
 
 
 def run_experiment(
@@ -173,31 +196,43 @@ def run_experiment(
     Returns:
         An :class:`ExperimentRun`.
     Raises:
-        ValueError: a bad argument or configuration (nothing is written then).
+        TypeError: ``settings`` or ``estimators`` not a list (e.g. ``settings=2``), or ``config``
+            not an :class:`ExperimentConfig` (nothing is written then).
+        ValueError: a bad argument or configuration, e.g. ``device="cuda"`` on a torch without
+            CUDA (nothing is written then).
+        OSError: ``out`` is an existing file (``NotADirectoryError``) or a folder that cannot be
+            written into (e.g. ``PermissionError``): found before anything is fitted.
+    Warns:
+        RuntimeWarning: a cached file is truncated, corrupt, missing or edited (one warning per
+            damaged setting, naming the file); it is recomputed or re-assembled.
     """
     from tqdm import tqdm
 
     if progress not in (False, True, "all"):
         raise ValueError(f"progress must be False, True or 'all', got {progress!r}")
     prof = profile if isinstance(profile, Profile) else get_profile(profile)
-    if device not in DEVICES:
-        raise ValueError(f"device must be one of {DEVICES}, got {device!r}")
+    check_device(device)
     cfg = _config(experiment, prof, config, settings, estimators)
     experiment.validate(cfg)
     base = experiment.cache_config(cfg, device)
     folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
+    check_folder(folder, probe=False)
+    clean_stale(folder)
     run_key = config_key({**base, "settings": list(cfg.settings)})
     store = SettingStore(folder, base)
     model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
     kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=model_dirs,
               definition=experiment)
 
+    # what is cached and intact (reads only: a complete read-only cache still serves)
+    hits = {} if force else {s: hit for s in cfg.settings if (hit := store.load(experiment.label(s), s)) is not None}
     if not force:
-        cached = read_json(folder / "results.json")
-        if cached is not None and cached.get("key") == run_key:
+        cached = _cached_results(folder, run_key)
+        if cached is not None and len(hits) == len(cfg.settings):
             figs = {p.stem: p for p in sorted((folder / "figures").glob("*.png"))}
             return ExperimentRun(results=cached, errors=read_npz(folder / "errors.npz"), computed=[],
                                  loaded=list(cfg.settings), from_cache=True, figures=figs, **kw)
+    check_folder(folder)  # writable: found now, not after the first fit
 
     t_start = time.perf_counter()
     per, arrays, computed, loaded = {}, {}, [], []
@@ -206,31 +241,39 @@ def run_experiment(
     for s in bar:
         label = experiment.label(s)
         bar.set_postfix_str(label)
-        hit = None if force else store.load(label, s)
+        hit = hits.get(s)
+        if hit is None:
+            def waiting(owner: dict | None, label: str = label) -> None:
+                pid = "?" if owner is None else owner["pid"]
+                bar.set_postfix_str(f"{label}: waiting for the run (pid {pid}) computing it")
+
+            with store.lock(label, s, on_wait=waiting):
+                # another run may have finished it meanwhile (damage was reported above)
+                hit = None if force else store.load(label, s, warn=False)
+                if hit is None:
+                    if not prepared:
+                        context, prepared = experiment.prepare(cfg), True
+                    t0 = time.perf_counter()
+
+                    def status(stage: str, label: str = label) -> None:
+                        bar.set_postfix_str(f"{label}: {stage}")
+
+                    numbers, arr = experiment.compute(cfg, s, context, device=device, progress=progress == "all",
+                                                      status=status, model_dir=model_dirs.get(s))
+                    numbers["wall_s"] = time.perf_counter() - t0
+                    store.save(label, s, numbers, arr, model_dir=model_dirs.get(s))
+                    per[s] = numbers
+                    computed.append(s)
         if hit is not None:
             per[s], arr = hit
             loaded.append(s)
-        else:
-            if not prepared:
-                context, prepared = experiment.prepare(cfg), True
-            t0 = time.perf_counter()
-
-            def status(stage: str, label: str = label) -> None:
-                bar.set_postfix_str(f"{label}: {stage}")
-
-            numbers, arr = experiment.compute(cfg, s, context, device=device, progress=progress == "all",
-                                              status=status, model_dir=model_dirs.get(s))
-            numbers["wall_s"] = time.perf_counter() - t0
-            store.save(label, s, numbers, arr)
-            per[s] = numbers
-            computed.append(s)
         for k, v in arr.items():
             arrays[f"{k}_{setting_str(s)}"] = v
     bar.close()
     results = experiment.assemble(cfg, per)
     results.update(
         experiment=experiment.name, profile=prof.name, key=run_key,
-        config={**cfg.as_dict(), "device": device, "knobs": base["knobs"]},
+        config={**cfg.as_dict(), "device": device, "knobs": base["knobs"], "torch_threads": base["torch_threads"]},
         version=base["version"],
         wall_s_this_call=time.perf_counter() - t_start,
         wall_s_total=float(sum(per[s]["wall_s"] for s in cfg.settings)),
@@ -242,6 +285,7 @@ def run_experiment(
 
         with matplotlib.rc_context():
             figs = _save_figures(folder, experiment.plot(results, arrays))
-    write_json(folder / "results.json", results)  # last: its presence means the run completed
+    # last: its presence means the run completed; it vouches for errors.npz
+    write_json(folder / "results.json", seal(results, {"errors.npz": file_sha256(folder / "errors.npz")}))
     return ExperimentRun(results=read_json(folder / "results.json"), errors=arrays, computed=computed, loaded=loaded,
                          from_cache=False, figures=figs, **kw)

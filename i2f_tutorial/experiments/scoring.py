@@ -120,7 +120,8 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
     Args:
         fitted: registered estimator name -> fitted model (from :func:`fit_estimators`).
         test: the test :class:`~i2f_tutorial.data.Dataset`.
-        repair: passed to :func:`~i2f_tutorial.inverse2forward.forward_dynamics`.
+        repair: passed to :func:`~i2f_tutorial.inverse2forward.forward_dynamics` (called with
+            ``warn=False``: a singular or not-PD B̂ is counted in ``singular`` / ``not_pd``, not warned about).
         clean_torques: also score the estimators fed with the noise-free test torques (``clean``
             entry); cheap for Inverse2Forward (the components are reused), one more prediction
             for a forward estimator.
@@ -144,11 +145,12 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
                 qdd_clean = model.predict(test.q, test.qd, test.tau_true)
         else:
             comps = inverse2forward.components(model, test.q, test.qd)
+            # warn=False: the singular / not-PD counts are recorded in the numbers instead
             qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
-                                                             return_report=True, precomputed=comps)
+                                                             return_report=True, precomputed=comps, warn=False)
             if clean_torques:
                 qdd_clean = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau_true, repair=repair,
-                                                             precomputed=comps)
+                                                             precomputed=comps, warn=False)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
             tau_hat = model.predict(test.q, test.qd, test.qdd)
             d = tau_hat - test.tau_true
