@@ -186,3 +186,13 @@ def test_an_offset_or_a_unit_change_of_the_torques_leaves_the_error_unchanged(pa
         assert abs(float(np.sqrt(np.mean(err**2))) - rms) <= 1e-3 * rms, (offset, scale)
     raw = error(1e6, 1.0, standardize=False)  # what a zero-mean GP on raw targets does
     assert float(np.sqrt(np.mean(raw**2))) > 100 * rms
+
+
+def test_near_singular_inertia_is_solved_with_the_same_tolerance():
+    """cond(B̂) = 1e13 counts as singular (rcond 1e-12), and the least-squares fallback uses that rcond."""
+    B = np.tile(np.diag([1.0, 1e-13]), (4, 1, 1))
+    z, tau = np.zeros((4, 2)), np.full((4, 2), 50.0)
+    with pytest.warns(RuntimeWarning, match="4 have a numerically singular"):
+        qdd, rep = inverse2forward.forward_dynamics(None, z, z, tau, precomputed=(z, B, z), return_report=True)
+    assert rep.singular == 4
+    np.testing.assert_allclose(qdd, np.tile([50.0, 0.0], (4, 1)))  # not 5e14 along the tiny direction
