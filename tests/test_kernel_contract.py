@@ -63,7 +63,7 @@ def test_kernels_own_their_hyperparameters_as_plain_properties():
     sp.sigma_w = torch.full((20,), 4.0)
     assert torch.allclose(sp.sigma_w, torch.full((20,), 4.0, dtype=torch.float64))
     se = SEKernel(6, target_std=2.0)
-    assert float(se.outputscale) == 4.0 and se.base_kernel.lengthscale.shape == (1, 6)
+    assert float(se.outputscale.detach()) == 4.0 and se.base_kernel.lengthscale.shape == (1, 6)
 
 
 def test_for_joint_builds_from_the_subset():
@@ -72,6 +72,6 @@ def test_for_joint_builds_from_the_subset():
     y = 3.0 * torch.as_tensor(np.random.default_rng(1).normal(size=50))
     gip = GIPKernel.for_joint(robot, x, y)
     assert gip.joint_types == robot.joint_types
-    np.testing.assert_allclose(float(gip.forward(x, x, diag=True).mean()), float(y.var()), rtol=1e-10)
+    np.testing.assert_allclose(float(gip.forward(x, x, diag=True).detach().mean()), float(y.var()), rtol=1e-10)
     se = SEKernel.for_joint(robot, x, y)
-    np.testing.assert_allclose(float(se.outputscale), float(y.std()) ** 2, rtol=1e-12)
+    np.testing.assert_allclose(float(se.outputscale.detach()), float(y.std()) ** 2, rtol=1e-12)

@@ -48,16 +48,15 @@ __all__ = ["Experiment", "EXPERIMENTS", "register_experiment", "get_experiment",
 class Experiment:
     """One experiment of the paper (or yours): what distinguishes it; the runner does the rest.
 
-    The class attributes below are set by each subclass.
+    The class attributes, set by each subclass:
 
-    Attributes:
-        name: registry key, e.g. ``"dof_sweep"`` (the CLI's subcommand is ``dof-sweep``).
-        setting_name: what a setting is, e.g. ``"dof"``: the key of the setting in its record.
-        setting_flag: the CLI flag of the settings besides ``--settings``, e.g. ``"--dof"``.
-        setting_type: parses one setting from the command line (``int``, ``float``).
-        help: one line for ``--help``. description: the subcommand's description.
-        keep_floor_errors: store the noise floor's error modules (``floor_<setting>`` in
-            ``errors.npz``) besides the statistics.
+    * ``name``: registry key, e.g. ``"dof_sweep"`` (the CLI's subcommand is ``dof-sweep``);
+    * ``setting_name``: what a setting is, e.g. ``"dof"``: the key of the setting in its record;
+    * ``setting_flag``: the CLI flag of the settings besides ``--settings``, e.g. ``"--dof"``;
+    * ``setting_type``: parses one setting from the command line (``int``, ``float``);
+    * ``help``: one line for ``--help``; ``description``: the subcommand's description;
+    * ``keep_floor_errors``: store the noise floor's error modules (``floor_<setting>`` in
+      ``errors.npz``) besides the statistics.
     """
 
     name: ClassVar[str] = ""
