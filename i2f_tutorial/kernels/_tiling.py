@@ -86,12 +86,14 @@ class FastPaths:
     Attributes:
         supported_dynamics: which maps the kernel can model: ``"inverse"`` (tau of q, qd, qdd) and/or
             ``"forward"`` (qdd of q, qd, tau).
-        has_components: whether :meth:`components` is implemented (the structured
-            Inverse2Forward path, eqs. 7-9).
     """
 
     supported_dynamics: ClassVar[tuple[str, ...]] = ("inverse", "forward")
-    has_components: ClassVar[bool] = False
+
+    @property
+    def has_components(self) -> bool:
+        """Whether :meth:`components` is implemented (derived: the subclass overrides it)."""
+        return type(self).components is not FastPaths.components
 
     @classmethod
     def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "FastPaths":

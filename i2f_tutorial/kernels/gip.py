@@ -72,7 +72,6 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
     """
 
     has_lengthscale = False
-    has_components = True
     supported_dynamics = ("inverse",)
 
     def __init__(self, joint_types: Sequence[str], *, chunk: int = DEFAULT_CHUNK, **kwargs):

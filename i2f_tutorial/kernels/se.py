@@ -35,7 +35,6 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
         lengthscale: initial value of every lengthscale (in input units).
     """
 
-    has_components = True
 
     def __init__(self, input_dim: int, *, target_std: float | None = None, lengthscale: float = 1.0, **kwargs):
         if int(input_dim) < 1:
