@@ -172,7 +172,8 @@ class PerJointGP:
         gp.y_mean, gp.y_scale = y_mean, y_scale
         t0 = time.perf_counter()
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
-                                      lbfgs_iterations=cfg.lbfgs_iterations, progress=self.progress, desc=desc)
+                                      lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
+                                      patience=cfg.patience, progress=self.progress, desc=desc)
         t1 = time.perf_counter()
         gp.fit_posterior(x, y, keep_cholesky=keep, desc=desc)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)

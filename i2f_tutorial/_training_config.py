@@ -17,8 +17,12 @@ class TrainingConfig:
 
     Attributes:
         n_subset: size of the random subset used for the hyperparameters (default 1000).
-        iterations: Adam steps on the marginal likelihood per sample. lr: Adam learning rate.
-        lbfgs_iterations: L-BFGS iterations after Adam (0: none).
+        iterations: most Adam steps on the marginal likelihood per sample. lr: Adam learning rate.
+        lbfgs_iterations: most L-BFGS iterations after Adam (0: none).
+        tolerance: convergence criterion of both optimizers, in nats per sample: Adam stops once
+            its lowest loss has improved by less than this over ``patience`` steps, L-BFGS once a
+            step changes the loss by less (0, the default: run every iteration).
+        patience: the window of Adam steps of the criterion.
         noise_floor: smallest noise std in target units (2e-4, as the authors' jitter; keeps
             GIP's Cholesky stable).
         noise_init: initial noise std as a fraction of the target's std.
@@ -37,6 +41,8 @@ class TrainingConfig:
     iterations: int = 100
     lr: float = 0.1
     lbfgs_iterations: int = 50
+    tolerance: float = 0.0
+    patience: int = 10
     noise_floor: float = 2e-4
     noise_init: float = 0.01
     min_samples: int = 10
@@ -46,8 +52,8 @@ class TrainingConfig:
     standardize: bool = True
 
     def __post_init__(self) -> None:
-        for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("min_samples", 1), ("chunk", 1),
-                         ("seed", 0)):
+        for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
+                         ("min_samples", 1), ("chunk", 1), ("seed", 0)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
@@ -57,10 +63,11 @@ class TrainingConfig:
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
             object.__setattr__(self, name, float(val))
-        nf = self.noise_floor
-        if isinstance(nf, bool) or not (isinstance(nf, (int, float)) and math.isfinite(nf) and nf >= 0):
-            raise ValueError(f"noise_floor must be a finite number >= 0, got {nf!r}")
-        object.__setattr__(self, "noise_floor", float(nf))
+        for name in ("noise_floor", "tolerance"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
+            object.__setattr__(self, name, float(val))
         if not isinstance(self.standardize, (bool, np.bool_)):
             raise ValueError(f"standardize must be True or False, got {self.standardize!r}")
         if self.keep_cholesky not in (None, True, False):

@@ -18,12 +18,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .kernels import dense_matrix, posterior_mean
+from .kernels import dense_matrix, gram_with_grad, posterior_mean
 
 __all__ = ["JointGP", "cholesky_with_jitter", "random_subset", "MAX_JITTER_TRIES"]
 
 #: Number of jitter escalations tried before a Cholesky failure is an error.
 MAX_JITTER_TRIES = 8
+#: Loss an L-BFGS line search sees at a point where the marginal likelihood cannot be evaluated.
+_FAILED_PROBE = 1e10
 
 
 class JointGP(torch.nn.Module):
@@ -82,25 +84,28 @@ class JointGP(torch.nn.Module):
 
         ``-log p(y) / M = (y^T alpha / 2 + sum log L_ii + M log(2 pi) / 2) / M`` and its gradient
         ``(1/2M) tr((K^-1 - alpha alpha^T) dK/dtheta)`` (Rasmussen & Williams eq. 5.9), obtained by
-        back-propagating the surrogate ``sum(W * K)`` with ``W = (K^-1 - alpha alpha^T) / 2M`` held
-        fixed: one Cholesky and one inverse, no autograd through the factorization.
+        contracting ``dK/dtheta`` with ``W = (K^-1 - alpha alpha^T) / 2M``
+        (:func:`~i2f_tutorial.kernels.gram_with_grad`: the kernel's closed form, or autograd of
+        ``sum(W * K)``): one Cholesky and one inverse, no autograd through the factorization.
         """
         m = x.shape[0]
-        K = self.kernel.forward(x, x)
+        K, kernel_backward = gram_with_grad(self.kernel, x)
         noise = self.noise()
         with torch.no_grad():
-            Kn = K.detach().clone()
+            Kn = K.clone()
             Kn.diagonal().add_(noise.detach())
             L, _ = cholesky_with_jitter(Kn, desc="marginal likelihood", warn=False, tril=False)
             alpha = torch.cholesky_solve(y.reshape(-1, 1), L)
             nll = (0.5 * float(y @ alpha[:, 0]) + float(L.diagonal().log().sum())) / m + 0.5 * math.log(2 * math.pi)
             W = torch.cholesky_inverse(L)
             W.sub_(alpha @ alpha.T).mul_(0.5 / m)
-        (torch.dot(W.reshape(-1), K.reshape(-1)) + noise * W.diagonal().sum()).backward()
+        kernel_backward(W)  # the kernel's closed form where it has one (gram_with_grad), else autograd
+        (noise * W.diagonal().sum()).backward()
         return nll
 
     def fit_hyperparameters(self, x: torch.Tensor, y: torch.Tensor, *, iterations: int, lr: float, lbfgs_iterations: int = 0,
-                            progress: bool = True, desc: str = "") -> list[float]:
+                            tolerance: float = 0.0, patience: int = 10, progress: bool = True,
+                            desc: str = "") -> list[float]:
         """Maximize the exact marginal likelihood of ``(x, y)`` with Adam, then optionally L-BFGS.
 
         The loss is the negative log marginal likelihood divided by the number of samples (as
@@ -108,12 +113,24 @@ class JointGP(torch.nn.Module):
 
         Args:
             x: (M, d) training subset inputs. y: (M,) targets.
-            iterations: Adam steps. lr: Adam learning rate.
-            lbfgs_iterations: L-BFGS iterations after Adam (0: none).
+            iterations: most Adam steps. lr: Adam learning rate.
+            lbfgs_iterations: most L-BFGS iterations after Adam (0: none).
+            tolerance: convergence criterion (loss per sample, nats): Adam stops once the lowest
+                loss has improved by less than ``tolerance`` over the last ``patience`` steps, and
+                L-BFGS once a step changes the loss by less (its ``tolerance_change``). 0: run
+                every iteration.
+            patience: the window of Adam steps the criterion looks back over.
             progress: show a tqdm bar. desc: its label.
 
         Returns:
-            The loss per step (Adam steps, then L-BFGS function evaluations).
+            The loss per step (Adam steps, then L-BFGS function evaluations; NaN where a line search
+            probed hyperparameters at which the likelihood cannot be evaluated, see below).
+
+        An Adam step whose loss is not finite ends the optimization (a warning). A line-search
+        probe of L-BFGS that overflows the kernel or is not positive definite (its extrapolation
+        multiplies the step up to tenfold: with GIP's product of n + 1 factors in exp(raw)
+        hyperparameters, the kernel overflows float64 there) is answered with a very high loss,
+        so the search shortens the step and goes on.
         """
         params = [p for p in self.parameters() if p.requires_grad]
         history: list[float] = []
@@ -128,21 +145,40 @@ class JointGP(torch.nn.Module):
                 best[0], best[1] = val, copy.deepcopy(self.state_dict())
             return val
 
+        def probe() -> float:
+            """An L-BFGS evaluation. Its line search extrapolates (up to 10x per try) and can probe
+            hyperparameters whose kernel overflows or is not positive definite; such a point is
+            reported as a very high loss with zero gradient, so the search backs off to a shorter
+            step instead of ending the optimization (recorded as NaN in the loss history)."""
+            try:
+                return step()
+            except RuntimeError:
+                for p in params:
+                    p.grad = torch.zeros_like(p)
+                history.append(math.nan)
+                return _FAILED_PROBE
+
         bar = tqdm(range(iterations), desc=desc, disable=not progress, leave=False, mininterval=0.5)
         try:
             opt = torch.optim.Adam(params, lr=lr)
+            lowest: list[float] = []  # lowest loss after each Adam step
             for it in bar:
                 val = step()
                 if not math.isfinite(val) or any(not torch.isfinite(p.grad).all() for p in params):
                     warnings.warn(f"{desc}: non-finite marginal likelihood at Adam step {it}; stopping early",
                                   RuntimeWarning, stacklevel=3)
                     break
+                lowest.append(best[0])
+                if tolerance > 0 and len(lowest) > patience and lowest[-1 - patience] - lowest[-1] < tolerance:
+                    break  # converged: the last `patience` steps improved the loss by less than `tolerance`
                 opt.step()
                 if it % 10 == 0:
                     bar.set_postfix(loss=f"{val:.4g}", noise=f"{math.sqrt(self.noise_var):.2e}")
             if lbfgs_iterations > 0:
-                lbfgs = torch.optim.LBFGS(params, lr=1.0, max_iter=lbfgs_iterations, line_search_fn="strong_wolfe")
-                lbfgs.step(lambda: torch.tensor(step(), dtype=torch.float64))
+                change = {"tolerance_change": tolerance} if tolerance > 0 else {}
+                lbfgs = torch.optim.LBFGS(params, lr=1.0, max_iter=lbfgs_iterations, line_search_fn="strong_wolfe",
+                                          **change)
+                lbfgs.step(lambda: torch.tensor(probe(), dtype=torch.float64))
         except RuntimeError as err:  # a Cholesky beyond repair: keep the best parameters so far
             warnings.warn(f"{desc}: hyperparameter optimization stopped early ({err})", RuntimeWarning, stacklevel=3)
         finally:
@@ -218,8 +254,9 @@ def cholesky_with_jitter(K: torch.Tensor, *, desc: str, rebuild: Callable[[], to
     fresh copy for a retry (else a copy is kept before the first try).
 
     Returns:
-        (L, jitter added); with ``tril=False`` the strict upper triangle of L is left as garbage
-        (LAPACK solves read only the lower one). Raises RuntimeError when every try fails; warns when jitter was needed.
+        (L, jitter added): L is column-major (a transposed view of K's storage, as LAPACK wants
+        it); with ``tril=False`` its strict upper triangle is left as garbage (LAPACK solves read
+        only the lower one). Raises RuntimeError when every try fails; warns when jitter was needed.
     """
     scale = float(K.diagonal().abs().mean())
     if not math.isfinite(scale):
@@ -232,7 +269,11 @@ def cholesky_with_jitter(K: torch.Tensor, *, desc: str, rebuild: Callable[[], to
             K = rebuild() if rebuild is not None else backup.clone()
             jitter = 1e-10 * scale if attempt == 1 else jitter * 10.0
             K.diagonal().add_(jitter)
-        L, info = torch.linalg.cholesky_ex(K, out=(K, info))
+        # K is symmetric, so its transpose view is the same matrix in column-major (LAPACK) order:
+        # factorizing that view in place spares torch two N x N copies and an out-of-place tril
+        # (about 40 % of the time at N = 10,000), with bit-identical results.
+        F = K.mT
+        L, info = torch.linalg.cholesky_ex(F, out=(F, info))
         if int(info) == 0 and bool(torch.isfinite(L.diagonal()).all()):
             if jitter > 0 and warn:
                 warnings.warn(f"{desc}: Cholesky of K + sigma^2 I needed jitter {jitter:.3g} on the diagonal",

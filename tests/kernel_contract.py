@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from i2f_tutorial import inverse2forward
-from i2f_tutorial.kernels import FastPaths, dense_matrix, kernel_matmul, posterior_mean
-from i2f_tutorial.kernels._tiling import generic_dense, generic_matmul
+from i2f_tutorial.kernels import FastPaths, dense_matrix, gram_with_grad, kernel_matmul, posterior_mean
+from i2f_tutorial.kernels._tiling import generic_dense, generic_gram_with_grad, generic_matmul
 
 
 def randomize(kernel, seed: int = 0, scale: float = 0.5):
@@ -101,6 +101,23 @@ class KernelContract:
         kernel.forward(X, X).sum().backward()
         for name, p in kernel.named_parameters():
             assert p.grad is not None and torch.isfinite(p.grad).all(), name
+
+    def test_likelihood_gradient_contraction_equals_autograd(self, kernel):
+        """``gram_with_grad`` (the marginal likelihood's ``sum_ij W_ij dK_ij/dtheta``, R&W eq. 5.9)
+        equals autograd through the kernel, on more rows than one gradient tile."""
+        X = self.make_inputs(150, 16)
+        W = torch.randn(150, 150, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+        W = W + W.T  # the likelihood's W is symmetric
+        grads = []
+        for fn in (generic_gram_with_grad, gram_with_grad):
+            kernel.zero_grad(set_to_none=True)
+            K, backward = fn(kernel, X)
+            backward(W)
+            assert not K.requires_grad
+            torch.testing.assert_close(K, generic_dense(kernel, X, X), rtol=1e-12, atol=1e-12 * float(K.abs().max()))
+            grads.append({n: p.grad.clone() for n, p in kernel.named_parameters()})
+        for name, ref in grads[0].items():
+            torch.testing.assert_close(grads[1][name], ref, rtol=1e-9, atol=1e-9 * float(ref.abs().max()), msg=name)
 
     def test_copies_are_equal(self, kernel):
         X, Y = self.make_inputs(9, 12), self.make_inputs(8, 13)

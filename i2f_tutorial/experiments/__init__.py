@@ -17,7 +17,10 @@ experiment modules), ``errors.npz`` (per-sample error modules), ``figures/*.png`
 finished setting (resumable) and the fitted models. A second call with the same configuration
 loads instead of recomputing; a damaged cached file (checksums) is reported and recomputed, and
 two runs into one folder compute each setting once (per-setting locks). The key includes torch's
-thread count (``torch.get_num_threads()``).
+thread count (``torch.get_num_threads()``, or 1 when settings are computed side by side in worker
+processes: :mod:`~i2f_tutorial.experiments.parallel`, the ``paper`` profile's default).
+:func:`compare_with_reference` shows today's paper-profile numbers beside those the book
+showed before the fits were made faster (:mod:`~i2f_tutorial.experiments.reference`).
 
 A new experiment is a subclass of :class:`Experiment` plus :func:`register_experiment` (with its
 configurations for the profiles); it then runs with :func:`run` and from the shell::
@@ -39,6 +42,7 @@ from .data_efficiency import run as run_data_efficiency
 # isort: on
 from .plots import plot_data_efficiency, plot_error_distributions
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
+from .reference import compare_with_reference, reference_results
 from .robot_spec import RobotSpec
 from .runner import ExperimentRun
 
@@ -72,6 +76,8 @@ __all__ = [
     "profile_names",
     "ExperimentRun",
     "cache_root",
+    "compare_with_reference",
+    "reference_results",
 ]
 
 
@@ -82,7 +88,7 @@ def run(experiment: str | Experiment, profile: str | Profile | None = None, **kw
         experiment: a name of :data:`EXPERIMENTS` (``"dof_sweep"``, ``"data-efficiency"``, ...).
         profile: a profile name, a :class:`Profile` or None (see :func:`get_profile`).
         **kwargs: ``settings``, ``config``, ``estimators``, ``out``, ``device``, ``progress``,
-            ``force``, ``figures`` of :meth:`Experiment.run`.
+            ``force``, ``figures``, ``workers`` of :meth:`Experiment.run`.
     Raises:
         ValueError: an unknown experiment (the message lists the known ones), or a bad argument.
     """

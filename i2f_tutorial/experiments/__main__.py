@@ -33,9 +33,23 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
     sp.add_argument("--out", metavar="DIR", default=None, help="result folder (default: in the cache)")
     sp.add_argument("--device", choices=DEVICES, default="cpu", help="torch device of the GP models")
     sp.add_argument("--force", action="store_true", help="recompute even what is cached")
+    sp.add_argument("--workers", default=None, type=_workers, metavar="N",
+                    help="processes computing settings side by side: a number or 'auto' (default: the profile's)")
     sp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     sp.add_argument("--quiet-models", action="store_true", help="only the bar over the settings, no per-joint bars")
     sp.add_argument("--no-figures", action="store_true", help="do not write figures/*.png")
+
+
+def _workers(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}")
+    return n
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -71,7 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run = exp.run(args.profile, settings=args.settings, estimators=args.estimators, out=args.out,
                       device=args.device, force=args.force,
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
-                      figures=not args.no_figures)
+                      figures=not args.no_figures, workers=args.workers)
     except (ValueError, TypeError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2

@@ -25,6 +25,7 @@ noise-sweep --noise 0.01 0.02``.
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Sequence
 
@@ -103,14 +104,15 @@ class Experiment:
             get_estimator(name)
         cfg.validate_data()
 
-    def cache_config(self, cfg: ExperimentConfig, device: str) -> dict:
+    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The configuration every setting shares, with the library version: the cache key's content.
 
         Built from the configuration alone: no robot is loaded and no model built. The estimators
         enter by :meth:`~i2f_tutorial.estimators.Estimator.describe` and with every training knob
         their models will use (:func:`~i2f_tutorial.experiments.scoring.effective_knobs`); also the
         cache format (:data:`~i2f_tutorial.experiments.cache.FORMAT`) and torch's intra-op thread
-        count (``torch_threads``: it changes a few figures at the 1e-9 level).
+        count (``torch_threads``: it changes a few figures at the 1e-9 level; ``threads``, default
+        ``torch.get_num_threads()``: the count the settings are computed with).
 
         Raises:
             ValueError: an unknown estimator or training knob.
@@ -124,7 +126,12 @@ class Experiment:
         d.pop("rollout_seconds")  # only the chapters use it
         d["estimators"] = [get_estimator(n).describe() for n in cfg.estimators]
         return {"experiment": self.name, "version": __version__, "cache_format": FORMAT, "device": device,
-                "torch_threads": torch.get_num_threads(), **d, "knobs": scoring.effective_knobs(cfg)}
+                "torch_threads": torch.get_num_threads() if threads is None else int(threads), **d,
+                "knobs": scoring.effective_knobs(cfg)}
+
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """Relative cost of a setting: parallel workers take the costliest first (default: all equal)."""
+        return 1.0
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """The settings whose fitted models are saved (default: all)."""
@@ -153,10 +160,13 @@ class Experiment:
             ``(numbers, arrays)``: ``{setting_name: setting, **score_setting numbers}`` and the
             error modules (``arrays`` names gain ``_<setting>`` in ``errors.npz``).
         """
+        t0 = time.perf_counter()
         robot = self.robot(cfg, setting)
         train, test = self.datasets(cfg, robot, setting, context)
+        data_s = time.perf_counter() - t0
         numbers, arrays = self.score_setting(robot, train, test, cfg, device=device, progress=progress, status=status,
                                              model_dir=model_dir)
+        numbers["phases_s"]["data"] = data_s
         return {self.setting_name: setting, **numbers}, arrays
 
     def score_setting(self, robot: "Robot", train: "Dataset", test: "Dataset", cfg: ExperimentConfig, *,
@@ -174,7 +184,9 @@ class Experiment:
         Returns:
             ``(numbers, arrays)``: ``numbers`` has ``n_train``, ``n_test``, ``estimators`` (name ->
             :func:`~i2f_tutorial.experiments.scoring.score_estimators` entry), ``noise_floor``
-            (:func:`~i2f_tutorial.experiments.scoring.error_stats`) and ``fit_s`` (name -> s);
+            (:func:`~i2f_tutorial.experiments.scoring.error_stats`), ``fit_s`` (name -> s) and
+            ``phases_s`` (seconds: ``data``, ``save``, ``floor`` and, under ``joints``, each
+            estimator's per-joint ``hyperparameters`` and ``posterior``);
             ``arrays`` the ``(T, n)`` float32 error modules per estimator, and ``floor`` if
             :attr:`keep_floor_errors`.
         """
@@ -183,12 +195,16 @@ class Experiment:
                                                on_start=lambda name: report(f"fitting {name}"))
         report("scoring")
         numbers, errors = scoring.score_estimators(fitted, test, clean_torques=cfg.clean_torques)
+        t0 = time.perf_counter()
         if model_dir is not None:
             for name, m in fitted.items():
                 save_model(m, Path(model_dir) / f"{name}.pt")
+        t1 = time.perf_counter()
         floor = scoring.noise_floor_errors(robot, test) if floor is None else floor
+        phases = {"save": t1 - t0, "floor": time.perf_counter() - t1, "data": 0.0,
+                  "joints": {name: {k: list(v) for k, v in m.timings_.items()} for name, m in fitted.items()}}
         out = {"n_train": len(train), "n_test": len(test), "estimators": numbers,
-               "noise_floor": scoring.error_stats(floor), "fit_s": fit_s}
+               "noise_floor": scoring.error_stats(floor), "fit_s": fit_s, "phases_s": phases}
         arrays = {name: err.astype(np.float32) for name, err in errors.items()}
         if self.keep_floor_errors:
             arrays["floor"] = floor.astype(np.float32)
@@ -204,12 +220,26 @@ class Experiment:
         raise NotImplementedError(f"{type(self).__name__} must implement assemble(cfg, per)")
 
     def timing(self, cfg: ExperimentConfig, per: dict) -> dict:
-        """The ``timing`` block: setting string -> ``{"wall_s", <estimator>: {"fit_s", "predict_s"}}``."""
+        """The ``timing`` block: setting string -> ``{"wall_s", "phases_s", <estimator>: {...}}``.
+
+        Each estimator has ``fit_s``, ``predict_s``, ``hyperparameters_s`` and ``posterior_s`` (per
+        joint) and ``predict_phases_s``; ``phases_s`` has the setting's ``data``, ``save`` and
+        ``floor`` seconds (settings cached before these were recorded lack the split).
+        """
         out = {}
         for s in cfg.settings:
             p, est = per[s], per[s]["estimators"]
-            out[setting_str(s)] = {"wall_s": p["wall_s"], **{n: {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
-                                                             for n in est}}
+            phases = p.get("phases_s", {})
+            joints = phases.get("joints", {})
+            entry: dict = {"wall_s": p["wall_s"], "phases_s": {k: v for k, v in phases.items() if k != "joints"}}
+            for n in est:
+                e = {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
+                if n in joints:
+                    e.update(hyperparameters_s=joints[n]["hyperparameters"], posterior_s=joints[n]["posterior"])
+                if "phases_s" in est[n]:
+                    e["predict_phases_s"] = est[n]["phases_s"]
+                entry[n] = e
+            out[setting_str(s)] = entry
         return out
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
@@ -227,10 +257,10 @@ class Experiment:
     def run(self, profile: str | Profile | None = None, *, settings: Sequence[Any] | None = None,
             config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None,
             out: str | Path | None = None, device: str = "cpu", progress: bool | str = True, force: bool = False,
-            figures: bool = True) -> ExperimentRun:
+            figures: bool = True, workers: int | str | None = None) -> ExperimentRun:
         """Run (or load from the cache) this experiment: see :func:`~i2f_tutorial.experiments.runner.run_experiment`."""
         return run_experiment(self, profile, settings=settings, config=config, estimators=estimators, out=out,
-                              device=device, progress=progress, force=force, figures=figures)
+                              device=device, progress=progress, force=force, figures=figures, workers=workers)
 
 
 #: The registry: experiment name -> :class:`Experiment`, read by :func:`~i2f_tutorial.experiments.run`,

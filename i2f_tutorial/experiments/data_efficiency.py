@@ -123,6 +123,10 @@ class DataEfficiency(Experiment):
         train, test = self.datasets(cfg, robot)
         return _Context(robot, train, test, scoring.noise_floor_errors(robot, test))
 
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """The posterior's Cholesky grows with the cube of the samples: ``seconds**3`` plus the fits' share."""
+        return float(setting) ** 3 + 3e5
+
     def compute(self, cfg: ExperimentConfig, setting: Any, context: _Context, *, device: str = "cpu",
                 progress: bool = False, status: Callable[[str], Any] | None = None,
                 model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
@@ -190,7 +194,8 @@ DATA_EFFICIENCY = register_experiment(DataEfficiency())
 
 def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None = None,
         config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
-        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True) -> ExperimentRun:
+        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True,
+        workers: int | str | None = None) -> ExperimentRun:
     """Run (or load from the cache) the data-efficiency experiment (paper section 4.2, figure 1).
 
     Args:
@@ -203,6 +208,8 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
         device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
             (plus the models' per-joint bars). force: recompute everything.
         figures: write ``figures/data_efficiency.png``.
+        workers: processes computing settings side by side (None: the profile's; see
+            :func:`~i2f_tutorial.experiments.runner.run_experiment`).
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the
         largest seconds value are saved (``run.load_model``).
@@ -212,7 +219,8 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
     """
     seconds = as_list("seconds", seconds, "[10, 20]")
     return DATA_EFFICIENCY.run(profile, settings=seconds, config=config, estimators=estimators, out=out, device=device,
-                               progress=progress, force=force, figures=figures)
+                               progress=progress, force=force, figures=figures,
+                               workers=workers)
 
 
 def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se_fd",

@@ -97,6 +97,10 @@ class DofSweep(Experiment):
                 raise ValueError(f"DoFs of {cfg.robot_spec.label} must be integers in {min(choices)}..{max(choices)}, "
                                  f"got {k!r}")
 
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """More DoF, more and larger fits: the DoF itself."""
+        return float(setting)
+
     def robot(self, cfg: ExperimentConfig, setting: Any = None) -> "Robot":
         """The robot with its first ``setting`` joints active (``robots.load("panda", dof=k)`` for the PANDA)."""
         return cfg.robot_spec.load(dof=None if setting is None else int(setting))
@@ -152,7 +156,8 @@ DOF_SWEEP = register_experiment(DofSweep())
 
 def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = None,
         config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
-        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True) -> ExperimentRun:
+        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True,
+        workers: int | str | None = None) -> ExperimentRun:
     """Run (or load from the cache) the DoF sweep (paper section 4.1, figure 2, table 1).
 
     Args:
@@ -165,6 +170,8 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
         device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
             (plus the models' per-joint bars). force: recompute everything.
         figures: write ``figures/error_distribution.png``.
+        workers: processes computing settings side by side (None: the profile's; see
+            :func:`~i2f_tutorial.experiments.runner.run_experiment`).
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; ``run.results`` follows the
         schema in this module's docstring.
@@ -174,7 +181,8 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
     """
     dofs = as_list("dofs", dofs, "[2, 3]")
     return DOF_SWEEP.run(profile, settings=dofs, config=config, estimators=estimators, out=out, device=device,
-                         progress=progress, force=force, figures=figures)
+                         progress=progress, force=force, figures=figures,
+                          workers=workers)
 
 
 def rmse_table(results: dict) -> str:

@@ -146,11 +146,16 @@ class Profile:
         name: the profile's name (``"paper"``, ``"smoke"``).
         experiments: experiment name (``"dof_sweep"``, ...) -> its :class:`ExperimentConfig`.
         description: one line for ``--help`` and the docs.
+        workers: processes that compute settings side by side (an integer, or ``"auto"``: one
+            per core as memory allows; see :mod:`~i2f_tutorial.experiments.parallel`). With more
+            than one, each uses one torch thread. ``paper``: ``"auto"``; ``smoke``: 1 (its
+            settings take seconds, less than starting a process).
     """
 
     name: str
     experiments: dict[str, ExperimentConfig] = field(default_factory=dict)
     description: str = ""
+    workers: int | str = 1
 
     def experiment(self, name: str) -> ExperimentConfig:
         """The configuration of experiment ``name`` (``-`` also accepted for ``_``).
@@ -171,8 +176,13 @@ class Profile:
 # N = 10,000 autograd Cholesky would take hours on 2 cores. The posterior uses every sample.
 # Budget (2 cores): the DoF sweep fits 3 x 14 joint GPs at N = 10,000, the data-efficiency
 # experiment 3 x 6 x 10 joint GPs at N = 1,000..10,000, so the latter gets a smaller subset.
-_PAPER_DOF = dict(n_subset=1000, iterations=100, lr=0.1, lbfgs_iterations=50, seed=0)
-_PAPER_EFF = dict(n_subset=500, iterations=100, lr=0.1, lbfgs_iterations=20, seed=0)
+# A few Adam steps move the hyperparameters out of the initial guess; L-BFGS then converges in far fewer
+# evaluations than Adam would (measured on 5-DoF PANDA and UR10 joints: equal or lower losses than
+# 100 Adam steps + 50 / 20 L-BFGS iterations with 35-50 % fewer evaluations) and stops once a step
+# changes the loss by less than `tolerance` (nats per sample). GIP's seven UR10 factors need the longer
+# Adam phase of the data-efficiency profile.
+_PAPER_DOF = dict(n_subset=1000, iterations=30, lr=0.1, lbfgs_iterations=50, tolerance=1e-6, seed=0)
+_PAPER_EFF = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0)
 _SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0)
 
 PROFILES: dict[str, Profile] = {
@@ -185,7 +195,7 @@ PROFILES: dict[str, Profile] = {
             robot="ur10", settings=tuple(range(10, 101, 10)), train_duration=100.0, test_duration=100.0,
             inverse=_PAPER_EFF, forward=_PAPER_EFF, rollout_seconds=3.0,
         ),
-    }, description="the paper's sizes (section 4): 100 s at 100 Hz per data set"),
+    }, description="the paper's sizes (section 4): 100 s at 100 Hz per data set", workers="auto"),
     "smoke": Profile("smoke", {
         "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3), train_duration=3.0, test_duration=2.0,

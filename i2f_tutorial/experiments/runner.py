@@ -24,12 +24,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
+import torch
 
 from ..estimators import get_estimator
 from .cache import (SettingStore, atomic_write_bytes, cache_root, config_key, file_sha256, read_json, read_npz,
                     read_verified, seal, write_json, write_npz)
 from .checks import DEVICES, as_list, check_device, check_folder
 from .locks import clean_stale
+from .parallel import WORKER_THREADS, can_send, compute_in_workers, resolve_workers
 from .profiles import ExperimentConfig, Profile, get_profile
 
 if TYPE_CHECKING:
@@ -165,79 +167,14 @@ def _cached_results(folder: Path, run_key: str) -> dict | None:
     return res if res is not None and res.get("key") == run_key else None
 
 
-def run_experiment(
-    experiment: "Experiment",
-    profile: str | Profile | None = None,
-    *,
-    settings: Sequence[Any] | None = None,
-    config: ExperimentConfig | None = None,
-    estimators: Sequence[str] | None = None,
-    out: str | Path | None = None,
-    device: str = "cpu",
-    progress: bool | str = True,
-    force: bool = False,
-    figures: bool = True,
-) -> ExperimentRun:
-    """Run (or load) one experiment under a profile; the engine behind every experiment.
 
-    Args:
-        experiment: the :class:`~i2f_tutorial.experiments.base.Experiment`.
-        profile: a profile name (``"paper"``, ``"smoke"``), a :class:`Profile`, or None (the
-            smoke switch decides, see :func:`~i2f_tutorial.experiments.profiles.get_profile`).
-        settings: override the profile's settings (DoFs or seconds).
-        config: override the whole :class:`ExperimentConfig` (the profile then only names it).
-        estimators: override the configuration's estimators (registered names).
-        out: result folder (default: ``<cache root>/<experiment>/<profile>-<key>``).
-        device: ``"cpu"`` or ``"cuda"`` (torch device of the GP models).
-        progress: False (silent), True (one tqdm bar over the settings; its label says which
-            setting and estimator is being fitted) or ``"all"`` (plus the models' per-joint bars).
-        force: recompute even what is cached.
-        figures: also write the PNG figures.
-    Returns:
-        An :class:`ExperimentRun`.
-    Raises:
-        TypeError: ``settings`` or ``estimators`` not a list (e.g. ``settings=2``), or ``config``
-            not an :class:`ExperimentConfig` (nothing is written then).
-        ValueError: a bad argument or configuration, e.g. ``device="cuda"`` on a torch without
-            CUDA (nothing is written then).
-        OSError: ``out`` is an existing file (``NotADirectoryError``) or a folder that cannot be
-            written into (e.g. ``PermissionError``): found before anything is fitted.
-    Warns:
-        RuntimeWarning: a cached file is truncated, corrupt, missing or edited (one warning per
-            damaged setting, naming the file); it is recomputed or re-assembled.
-    """
-    from tqdm import tqdm
-
-    if progress not in (False, True, "all"):
-        raise ValueError(f"progress must be False, True or 'all', got {progress!r}")
-    prof = profile if isinstance(profile, Profile) else get_profile(profile)
-    check_device(device)
-    cfg = _config(experiment, prof, config, settings, estimators)
-    experiment.validate(cfg)
-    base = experiment.cache_config(cfg, device)
-    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
-    check_folder(folder, probe=False)
-    clean_stale(folder)
-    run_key = config_key({**base, "settings": list(cfg.settings)})
-    store = SettingStore(folder, base)
-    model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
-    kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=model_dirs,
-              definition=experiment)
-
-    # what is cached and intact (reads only: a complete read-only cache still serves)
-    hits = {} if force else {s: hit for s in cfg.settings if (hit := store.load(experiment.label(s), s)) is not None}
-    if not force:
-        cached = _cached_results(folder, run_key)
-        if cached is not None and len(hits) == len(cfg.settings):
-            figs = {p.stem: p for p in sorted((folder / "figures").glob("*.png"))}
-            return ExperimentRun(results=cached, errors=read_npz(folder / "errors.npz"), computed=[],
-                                 loaded=list(cfg.settings), from_cache=True, figures=figs, **kw)
-    check_folder(folder)  # writable: found now, not after the first fit
-
-    t_start = time.perf_counter()
-    per, arrays, computed, loaded = {}, {}, [], []
+def _serial(experiment: "Experiment", cfg: ExperimentConfig, bar: Any, hits: dict, store: SettingStore,
+            model_dirs: dict, force: bool, device: str, progress: bool | str, computed: list,
+            loaded: list) -> tuple[dict, dict]:
+    """The settings in order: each one cached (``hits``) is read, the others computed here and saved."""
+    per: dict = {}
+    arrays: dict = {}
     context, prepared = None, False
-    bar = tqdm(cfg.settings, desc=f"{experiment.name} [{prof.name}]", unit="setting", disable=not progress)
     for s in bar:
         label = experiment.label(s)
         bar.set_postfix_str(label)
@@ -266,10 +203,120 @@ def run_experiment(
                     computed.append(s)
         if hit is not None:
             per[s], arr = hit
-            loaded.append(s)
+            if s not in computed:
+                loaded.append(s)
         for k, v in arr.items():
             arrays[f"{k}_{setting_str(s)}"] = v
     bar.close()
+    return per, arrays
+
+
+def run_experiment(
+    experiment: "Experiment",
+    profile: str | Profile | None = None,
+    *,
+    settings: Sequence[Any] | None = None,
+    config: ExperimentConfig | None = None,
+    estimators: Sequence[str] | None = None,
+    out: str | Path | None = None,
+    device: str = "cpu",
+    progress: bool | str = True,
+    force: bool = False,
+    figures: bool = True,
+    workers: int | str | None = None,
+) -> ExperimentRun:
+    """Run (or load) one experiment under a profile; the engine behind every experiment.
+
+    Args:
+        experiment: the :class:`~i2f_tutorial.experiments.base.Experiment`.
+        profile: a profile name (``"paper"``, ``"smoke"``), a :class:`Profile`, or None (the
+            smoke switch decides, see :func:`~i2f_tutorial.experiments.profiles.get_profile`).
+        settings: override the profile's settings (DoFs or seconds).
+        config: override the whole :class:`ExperimentConfig` (the profile then only names it).
+        estimators: override the configuration's estimators (registered names).
+        out: result folder (default: ``<cache root>/<experiment>/<profile>-<key>``).
+        device: ``"cpu"`` or ``"cuda"`` (torch device of the GP models).
+        progress: False (silent), True (one tqdm bar over the settings; its label says which
+            setting and estimator is being fitted) or ``"all"`` (plus the models' per-joint bars).
+        force: recompute even what is cached.
+        figures: also write the PNG figures.
+        workers: processes computing settings side by side (:mod:`~i2f_tutorial.experiments.parallel`):
+            a positive integer, ``"auto"`` (one per core, as memory allows) or None (the profile's
+            :attr:`~i2f_tutorial.experiments.profiles.Profile.workers`). With more than one, every
+            setting is computed with one torch thread (recorded in the key, so the cache entries do
+            not depend on the machine's core count).
+    Returns:
+        An :class:`ExperimentRun`.
+    Raises:
+        TypeError: ``settings`` or ``estimators`` not a list (e.g. ``settings=2``), or ``config``
+            not an :class:`ExperimentConfig` (nothing is written then).
+        ValueError: a bad argument or configuration, e.g. ``device="cuda"`` on a torch without
+            CUDA (nothing is written then).
+        OSError: ``out`` is an existing file (``NotADirectoryError``) or a folder that cannot be
+            written into (e.g. ``PermissionError``): found before anything is fitted.
+    Warns:
+        RuntimeWarning: a cached file is truncated, corrupt, missing or edited (one warning per
+            damaged setting, naming the file); it is recomputed or re-assembled.
+    """
+    from tqdm import tqdm
+
+    if progress not in (False, True, "all"):
+        raise ValueError(f"progress must be False, True or 'all', got {progress!r}")
+    prof = profile if isinstance(profile, Profile) else get_profile(profile)
+    check_device(device)
+    n_workers = resolve_workers(prof.workers if workers is None else workers, device)
+    cfg = _config(experiment, prof, config, settings, estimators)
+    experiment.validate(cfg)
+    threads = WORKER_THREADS if n_workers > 1 else torch.get_num_threads()
+    base = experiment.cache_config(cfg, device, threads=threads)
+    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
+    check_folder(folder, probe=False)
+    clean_stale(folder)
+    run_key = config_key({**base, "settings": list(cfg.settings)})
+    store = SettingStore(folder, base)
+    model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
+    kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=model_dirs,
+              definition=experiment)
+
+    # what is cached and intact (reads only: a complete read-only cache still serves)
+    hits = {} if force else {s: hit for s in cfg.settings if (hit := store.load(experiment.label(s), s)) is not None}
+    if not force:
+        cached = _cached_results(folder, run_key)
+        if cached is not None and len(hits) == len(cfg.settings):
+            figs = {p.stem: p for p in sorted((folder / "figures").glob("*.png"))}
+            return ExperimentRun(results=cached, errors=read_npz(folder / "errors.npz"), computed=[],
+                                 loaded=list(cfg.settings), from_cache=True, figures=figs, **kw)
+    check_folder(folder)  # writable: found now, not after the first fit
+
+    t_start = time.perf_counter()
+    per, arrays, computed, loaded = {}, {}, [], []
+    pending = [s for s in cfg.settings if s not in hits]
+    if n_workers > 1 and len(pending) > 1:
+        why = can_send(experiment, [get_estimator(n) for n in cfg.estimators])
+        if why is None:
+            wbar = tqdm(total=len(pending), desc=f"{experiment.name} [{prof.name}] in {min(n_workers, len(pending))} "
+                        "processes", unit="setting", disable=not progress)
+            compute_in_workers(experiment, cfg, pending, workers=n_workers, device=device, folder=folder, base=base,
+                               model_dirs=model_dirs, force=force,
+                               on_done=lambda label, sec: (wbar.update(1), wbar.set_postfix_str(f"{label} {sec:.0f} s")))
+            wbar.close()
+            for s in pending:  # read back what the workers sealed
+                if (hit := store.load(experiment.label(s), s)) is not None:
+                    hits[s] = hit
+                    computed.append(s)
+        else:
+            warnings.warn(f"experiment {experiment.name}: computing the settings in this process, one after another "
+                          f"(with {threads} torch thread(s), as the cache key says): {why}", RuntimeWarning, stacklevel=2)
+    bar = tqdm(cfg.settings, desc=f"{experiment.name} [{prof.name}]", unit="setting",
+               disable=not progress or len(computed) == len(cfg.settings))
+    saved_threads = torch.get_num_threads()
+    if threads != saved_threads:
+        torch.set_num_threads(threads)
+    try:
+        per, arrays = _serial(experiment, cfg, bar, hits, store, model_dirs, force, device, progress, computed, loaded)
+    finally:
+        if threads != saved_threads:
+            torch.set_num_threads(saved_threads)
     results = experiment.assemble(cfg, per)
     results.update(
         experiment=experiment.name, profile=prof.name, key=run_key,

@@ -74,7 +74,8 @@ def fit_estimators(robot: "Robot", train: "Dataset", cfg: "ExperimentConfig", *,
         names: registered estimator names.
         on_start: optional callback ``on_start(name)`` before each fit (progress display).
     Returns:
-        ``(models, fit_seconds)``: dicts name -> fitted model and name -> wall time in s.
+        ``(models, fit_seconds)``: dicts name -> fitted model and name -> wall time in s (each
+        model's ``timings_`` has the split per joint into hyperparameters and posterior).
     """
     fitted, seconds = {}, {}
     for name in (cfg.estimators if names is None else names):
@@ -129,7 +130,10 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
         ``(numbers, errors)``: ``numbers[name]`` holds the :func:`error_stats` plus ``not_pd``,
         ``singular``, ``max_asymmetry`` (None for a forward estimator, which has no B̂),
         ``rmse``, ``rmse_per_joint``, ``rmse_measured`` (inverse estimators only, N·m),
-        ``clean`` (the :func:`error_stats` with noise-free torques) and ``predict_s``;
+        ``clean`` (the :func:`error_stats` with noise-free torques), ``predict_s`` and
+        ``phases_s`` (its split: ``components``, ``solve`` and ``torques`` for an inverse
+        estimator, the B̂/n̂ extraction, the solves of eq. 10 and the torque predictions;
+        ``predict`` for a forward one);
         ``errors[name]`` is the ``(T, n)`` array of error modules with the measured torques.
     """
     from .. import inverse2forward
@@ -138,21 +142,27 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
     for name, model in fitted.items():
         t0 = time.perf_counter()
         entry: dict = {"not_pd": None, "singular": None, "max_asymmetry": None}
+        phases: dict[str, float] = {}
         qdd_clean = None
         if not get_estimator(name).is_inverse:
             qdd_hat = model.predict(test.q, test.qd, test.tau)
             if clean_torques:
                 qdd_clean = model.predict(test.q, test.qd, test.tau_true)
+            phases["predict"] = time.perf_counter() - t0
         else:
             comps = inverse2forward.components(model, test.q, test.qd)
+            t1 = time.perf_counter()
             # warn=False: the singular / not-PD counts are recorded in the numbers instead
             qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
                                                              return_report=True, precomputed=comps, warn=False)
             if clean_torques:
                 qdd_clean = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau_true, repair=repair,
                                                              precomputed=comps, warn=False)
+            t2 = time.perf_counter()
+            phases.update(components=t1 - t0, solve=t2 - t1)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
             tau_hat = model.predict(test.q, test.qd, test.qdd)
+            phases["torques"] = time.perf_counter() - t2
             d = tau_hat - test.tau_true
             entry.update(
                 rmse=float(np.sqrt(np.mean(d**2))),
@@ -164,5 +174,6 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
         if qdd_clean is not None:
             entry["clean"] = error_stats(np.abs(np.asarray(qdd_clean) - test.qdd))
         entry["predict_s"] = time.perf_counter() - t0
+        entry["phases_s"] = phases
         numbers[name], errors[name] = entry, err
     return numbers, errors

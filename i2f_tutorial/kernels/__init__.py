@@ -7,7 +7,7 @@ Positive hyperparameters are GPyTorch raw parameters with a positivity constrain
 plain-named properties (``SEKernel.outputscale``, ``GIPKernel.sigma_acc``, ...).
 
 Each kernel owns its fast paths (:class:`FastPaths`: tiled dense matrix, ``K @ m``, posterior mean,
-structured Inverse2Forward components), one file per kernel:
+the marginal likelihood's gradient contraction, structured Inverse2Forward components), one file per kernel:
 
 * :mod:`~i2f_tutorial.kernels.se`: :class:`SEKernel` (eq. 5);
 * :mod:`~i2f_tutorial.kernels.gip`: :class:`GIPKernel` (eq. 6), with its weight-space form in
@@ -19,7 +19,7 @@ Models take a registered name (:data:`KERNELS`; add one with :func:`register_ker
 """
 from __future__ import annotations
 
-from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, kernel_matmul, posterior_mean
+from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, gram_with_grad, kernel_matmul, posterior_mean
 from .gip import GIPKernel
 from .registry import KERNELS, check_kernel_instance, kernel_class, kernel_names, register_kernel
 from .se import SEKernel, se_factor_matmul, se_kernel
@@ -35,6 +35,7 @@ __all__ = [
     "dense_matrix",
     "kernel_matmul",
     "posterior_mean",
+    "gram_with_grad",
     "KERNELS",
     "register_kernel",
     "kernel_class",

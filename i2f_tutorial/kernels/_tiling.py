@@ -1,11 +1,12 @@
 """Tiled kernel evaluation and the fast-path protocol every kernel of the library follows (private).
 
-The library needs four things of a kernel k: the dense matrix ``K(x1, x2)`` (the posterior's
-Cholesky, eq. 4), the product ``K(x*, X) alpha`` without holding K (the posterior mean), and,
+The library needs five things of a kernel k: the dense matrix ``K(x1, x2)`` (the posterior's
+Cholesky, eq. 4), the product ``K(x*, X) alpha`` without holding K (the posterior mean), the
+contraction of ``dK/dtheta`` with a matrix (the marginal likelihood's gradient) and,
 optionally, the Inverse2Forward components read straight off its structure (eqs. 7-9).
 :class:`FastPaths` gives every kernel generic, tiled versions of them; a kernel with structure
 (GIP, SE, semiparametric) overrides them in its own file. The free functions
-:func:`dense_matrix`, :func:`kernel_matmul` and :func:`posterior_mean` accept any GPyTorch kernel
+:func:`dense_matrix`, :func:`kernel_matmul`, :func:`posterior_mean` and :func:`gram_with_grad` accept any GPyTorch kernel
 and use its fast paths when it has them, so no code outside a kernel asks what class it is.
 """
 from __future__ import annotations
@@ -121,6 +122,23 @@ class FastPaths:
         """(T, N) kernel matrix without autograd, peak memory about the output."""
         return generic_dense(self, x1, x2)
 
+    def gram_with_grad(self, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
+        """``K(x, x)`` for the marginal likelihood, and its vector-Jacobian product.
+
+        The gradient of the negative log marginal likelihood is ``sum_ij W_ij dK_ij/dtheta`` with
+        ``W = (K^-1 - alpha alpha^T) / 2`` (Rasmussen & Williams eq. 5.9), so a kernel only has to
+        contract its derivative with a given W. The default goes through autograd; a kernel with
+        structure (SE, GIP) overrides this with the closed form, several times cheaper.
+
+        Args:
+            x: (M, d) inputs.
+        Returns:
+            ``(K, backward)``: the (M, M) matrix (no autograd history; the caller may not modify
+            it before ``backward`` ran) and ``backward(W)``, which adds ``sum_ij W_ij dK_ij/dtheta``
+            to the ``.grad`` of every hyperparameter of the kernel.
+        """
+        return generic_gram_with_grad(self, x)
+
     @torch.no_grad()
     def kernel_matmul(self, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
         """``K(x1, x2) @ m``, (T, k), never holding K."""
@@ -135,6 +153,28 @@ class FastPaths:
                    alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One joint's ``(g_i (T,), B_i (T, n), n_i (T,))`` read off the posterior mean (eqs. 7-9)."""
         raise NotImplementedError(f"{type(self).__name__} has no structured Inverse2Forward path")
+
+
+def generic_gram_with_grad(kernel: gpytorch.kernels.Kernel,
+                           x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
+    """:meth:`FastPaths.gram_with_grad` of any GPyTorch kernel, by autograd through ``kernel.forward``."""
+    K = kernel.forward(x, x)
+
+    def backward(W: torch.Tensor) -> None:
+        if K.requires_grad:
+            torch.dot(W.reshape(-1), K.reshape(-1)).backward()
+
+    return K.detach(), backward
+
+
+def gram_with_grad(kernel: gpytorch.kernels.Kernel, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
+    """``K(x, x)`` and the contraction ``W -> sum_ij W_ij dK_ij/dtheta`` into ``.grad`` (see :meth:`FastPaths.gram_with_grad`).
+
+    Any GPyTorch kernel works (autograd); a kernel of the library uses its closed form.
+    """
+    if isinstance(kernel, FastPaths):
+        return kernel.gram_with_grad(x)
+    return generic_gram_with_grad(kernel, x)
 
 
 @torch.no_grad()

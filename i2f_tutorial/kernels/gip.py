@@ -4,12 +4,12 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import math
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import gpytorch
 import torch
 
-from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, log_positive, needs_graph, row_chunked
+from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, log_positive, needs_graph, row_chunked, tiles
 from .gip_weight_space import GIPWeightSpace
 
 if TYPE_CHECKING:
@@ -18,6 +18,8 @@ if TYPE_CHECKING:
 __all__ = ["GIPKernel"]
 
 _JOINT_TYPES = ("revolute", "prismatic")
+#: Tile of the marginal likelihood's gradient: its 2n + 3 tile-sized temporaries stay in cache.
+_GRAD_TILE = (128, 1024)
 #: The positive hyperparameters: name -> shape as a function of the DoF n.
 _SIGMAS = {"acc": lambda n: (n + 1,), "vel1": lambda n: (n,), "vel2": lambda n: (n,),
            "pos1": lambda n: (n, 3), "pos2": lambda n: (n, 2), "pos3": lambda n: (n, 2)}
@@ -223,6 +225,48 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
     def dense_matrix(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
         """(T, N) kernel matrix, tiled internally (see :meth:`forward`)."""
         return self.forward(x1, x2)
+
+    def gram_with_grad(self, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
+        """``K(x, x)`` and the closed-form contraction of ``dK/dtheta`` with W (no autograd through K).
+
+        K is a product of n + 1 factors ``F_k = Phi_k diag(w_k) Phi_k^T`` (the motion factor and
+        one per joint, eq. 6), so ``sum_ij W_ij dK_ij/dw_k = colsum(Phi_k o (G_k Phi_k))`` with
+        ``G_k = W o prod_{l != k} F_l`` (leave-one-out products from prefix and suffix products:
+        no division by a factor, which may vanish). It is evaluated tile by tile, so the factors
+        never exist as M x M matrices and the elementwise work stays in cache; autograd then maps
+        the weight gradients to the raw ``sigma`` parameters.
+        """
+        if x.dim() != 2:
+            return super().gram_with_grad(x)
+        with torch.no_grad():
+            K = self.forward(x, x)
+
+        def backward(W: torch.Tensor) -> None:
+            wh, wp = self.motion_weights(), self.position_weights()  # differentiable: raw -> weights
+            with torch.no_grad():
+                phis = [self.motion_features(x)] + list(self.position_features(self.split(x)[0]).unbind(0))
+                weighted = [phi * w for phi, w in zip(phis, [wh.detach()] + list(wp.detach().unbind(0)))]
+                # transposed copies: skinny products are several times faster in these layouts
+                phis_t = [phi.T.contiguous() for phi in phis]
+                grads = [torch.zeros(phi.shape[-1], dtype=x.dtype, device=x.device) for phi in phis]
+                last = len(phis) - 1
+                for r, c in tiles(x.shape[0], x.shape[0], _GRAD_TILE):
+                    F = [torch.matmul(a[r], pt[:, c]) for a, pt in zip(weighted, phis_t)]
+                    suffix = [None] * len(F)  # suffix[k] = W o prod_{l > k} F_l
+                    acc = W[r, c].clone()
+                    for k in range(last, -1, -1):
+                        suffix[k] = acc
+                        if k > 0:
+                            acc = acc * F[k]
+                    prefix = None  # prod_{l < k} F_l
+                    for k in range(len(phis)):
+                        G = suffix[k] if prefix is None else suffix[k].mul_(prefix)
+                        grads[k].add_((torch.matmul(phis_t[k][:, r], G) * phis_t[k][:, c]).sum(1))
+                        if k < last:
+                            prefix = F[k] if prefix is None else prefix.mul_(F[k])
+            torch.autograd.backward([wh, wp], [grads[0], torch.stack(grads[1:])])
+
+        return K, backward
 
     @torch.no_grad()
     def kernel_matmul(self, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,7 @@
 """The ARD squared-exponential kernel (paper eq. 5) and its structured Inverse2Forward path."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import gpytorch
 import torch
@@ -52,6 +52,32 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
         """SE kernel on all input columns; output scale from the subset's target variance."""
         std = float(y.std()) if y.numel() > 1 else 1.0
         return cls(x.shape[-1], target_std=std).to(x.device)
+
+    def gram_with_grad(self, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
+        """``K(x, x)`` and the closed-form contraction of ``dK/dtheta`` with W (no autograd through K).
+
+        With ``A = W o K`` (elementwise), ``z = x / l`` and ``r = A 1``:
+        ``sum_ij W_ij dK_ij/d lambda = sum(A) / lambda`` and
+        ``sum_ij W_ij dK_ij/d l_d = (2 / l_d) (z_d^2 . r - z_d . (A z_d))`` (eq. 5; W symmetric),
+        one M x M x d product instead of autograd through M x M x d differences. The chain rule
+        through the positivity constraints is left to autograd on the two parameter vectors.
+        """
+        if x.dim() != 2 or self.active_dims is not None or self.base_kernel.active_dims is not None:
+            return super().gram_with_grad(x)
+        with torch.no_grad():
+            K = self.forward(x, x)
+
+        def backward(W: torch.Tensor) -> None:
+            lam, ls = self.outputscale, self.base_kernel.lengthscale  # differentiable: raw -> value
+            with torch.no_grad():
+                A = W * K
+                z = (x - x.mean(0, keepdim=True)) / ls.detach()
+                r = A.sum(1)
+                g_lam = A.sum() / lam.detach()
+                g_ls = 2.0 * ((z * z).T @ r - (z * (A @ z)).sum(0)) / ls.detach()[0]
+            torch.autograd.backward([lam, ls], [g_lam, g_ls.view_as(ls)])
+
+        return K, backward
 
     @torch.no_grad()
     def factor_matmul(self, x1: torch.Tensor, x2: torch.Tensor, dims: slice, m: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,146 @@
+"""Settings computed in parallel worker processes, one BLAS thread each (used by the runner).
+
+On few cores, independent settings run faster side by side in processes than one after another
+with every thread on one setting: the hyperparameter fits are sequences of small factorizations
+whose threading overhead rivals their work (measured on 2 cores: two processes with one thread
+each fit 1.46x faster than one process with two threads). Each worker computes whole settings
+through the same path as the serial runner (:meth:`Experiment.compute
+<i2f_tutorial.experiments.base.Experiment.compute>`) under the setting's lock and saves it in the
+cache before taking the next, so a killed run keeps every finished setting, and the parent only
+reads the sealed files back.
+
+Numbers depend (at the 1e-9 level) on the thread count, which is part of the cache key: every
+worker uses one thread, whatever the machine, so a parallel run on any number of cores fills the
+same cache entries.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+if TYPE_CHECKING:
+    from .base import Experiment
+    from .profiles import ExperimentConfig
+
+__all__ = ["WORKER_THREADS", "resolve_workers", "can_send", "compute_in_workers"]
+
+#: torch threads of each worker process (part of the cache key of a parallel run).
+WORKER_THREADS = 1
+#: Memory a worker may need at the paper's sizes (one N = 10,000 kernel matrix and its factor).
+_WORKER_GIB = 2.5
+
+_CONTEXTS: dict[str, Any] = {}  # per worker: the experiment's prepared context, by cache key
+
+
+def _memory_gib() -> float | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def resolve_workers(workers: int | str, device: str) -> int:
+    """How many processes compute settings: ``workers`` itself, or for ``"auto"`` one per CPU core
+    (as many as memory allows at about 2.5 GiB each); always 1 on a GPU.
+
+    Raises:
+        ValueError: not a positive integer or ``"auto"``.
+    """
+    if workers == "auto":
+        n = os.cpu_count() or 1
+        mem = _memory_gib()
+        if mem is not None:
+            n = min(n, max(1, int(mem // _WORKER_GIB)))
+    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer or 'auto', got {workers!r}")
+    else:
+        n = workers
+    return 1 if device != "cpu" else n
+
+
+def can_send(experiment: "Experiment", estimators: list) -> str | None:
+    """Why the experiment cannot be sent to worker processes (None: it can).
+
+    A spawned worker imports the library afresh: an experiment or estimator defined in a
+    notebook or a script's ``__main__`` does not exist there, and a lambda kernel cannot be pickled.
+    """
+    objs = [experiment, *estimators, *[e.kernel for e in estimators]]
+    for obj in objs:
+        mod = getattr(obj, "__module__", None) or type(obj).__module__
+        if mod == "__main__":
+            return f"{obj!r} is defined in __main__ (a notebook or script), which worker processes cannot import"
+    try:
+        pickle.dumps(objs)
+    except Exception as err:  # noqa: BLE001 - any pickling failure means: compute in this process
+        return f"it cannot be pickled ({err})"
+    return None
+
+
+def _init_worker(threads: int) -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _compute_one(job: bytes) -> tuple[str, float]:
+    """Compute and store one setting (in a worker); returns (label, seconds), or (label, 0) if it was done."""
+    from ..estimators import register_estimator
+    from .cache import SettingStore, config_key
+
+    experiment, estimators, cfg, setting, device, folder, base, label, model_dir, force = pickle.loads(job)
+    for est in estimators:  # the parent's registry entries (a user's estimator from an importable module)
+        register_estimator(est, replace=True)
+    store = SettingStore(folder, base)
+    with store.lock(label, setting):
+        if not force and store.load(label, setting, warn=False) is not None:
+            return label, 0.0  # another run finished it meanwhile
+        key = config_key(base)
+        if key not in _CONTEXTS:
+            _CONTEXTS.clear()
+            _CONTEXTS[key] = experiment.prepare(cfg)
+        t0 = time.perf_counter()
+        numbers, arr = experiment.compute(cfg, setting, _CONTEXTS[key], device=device, progress=False, status=None,
+                                          model_dir=model_dir)
+        numbers["wall_s"] = time.perf_counter() - t0
+        store.save(label, setting, numbers, arr, model_dir=model_dir)
+        return label, numbers["wall_s"]
+
+
+def compute_in_workers(experiment: "Experiment", cfg: "ExperimentConfig", settings: list, *, workers: int,
+                       device: str, folder: Path, base: dict, model_dirs: dict, force: bool = False,
+                       on_done: Callable[[str, float], Any] | None = None) -> None:
+    """Compute ``settings`` in ``workers`` spawned processes, the costliest first; each is saved in the cache.
+
+    Args:
+        force: recompute a setting even if another run has stored it meanwhile.
+        on_done: optional callback ``on_done(label, seconds)`` as each setting finishes.
+    Raises:
+        whatever a setting's computation raised (the other workers are cancelled).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from ..estimators import get_estimator
+
+    estimators = [get_estimator(n) for n in cfg.estimators]
+    order = sorted(settings, key=lambda s: -experiment.cost(cfg, s))
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(order)), mp_context=ctx, initializer=_init_worker,
+                             initargs=(WORKER_THREADS,)) as pool:
+        futures = [pool.submit(_compute_one, pickle.dumps((experiment, estimators, cfg, s, device, folder, base,
+                                                             experiment.label(s), model_dirs.get(s), force)))
+                   for s in order]
+        try:
+            for fut in as_completed(futures):
+                label, seconds = fut.result()
+                if on_done is not None:
+                    on_done(label, seconds)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
