@@ -55,7 +55,8 @@ class InverseDynamicsGP(PerJointGP):
     Fitted attributes (set by :meth:`fit` and :meth:`load`):
 
     * ``gps_``: one :class:`JointGP` per joint (its ``kernel``, ``x_train``, ``alpha``);
-    * ``loss_history``: per joint, the negative log marginal likelihood per sample at every step;
+    * ``loss_history``: per joint, the negative log marginal likelihood per sample at every step
+      (NaN where an L-BFGS line-search probe could not be evaluated; use ``np.nanmin``);
     * ``jitter_``: per joint, the jitter the posterior Cholesky needed (0 when none);
     * ``timings_``: seconds spent on ``"hyperparameters"`` and ``"posterior"``;
     * ``subset_``: indices of the hyperparameter subset.

@@ -28,7 +28,9 @@ least squares and counts the samples (``singular``, ``not_pd`` below); nothing i
                 "all_joints": the fewest seconds where that holds for every joint (None: never),
                 "pooled": the same for the medians pooled over joints}  (if both estimators ran),
       "paper_seconds_to_match": PAPER_SECONDS_TO_MATCH,
-      "timing": {"<s>": {"wall_s", "<est>": {"fit_s", "predict_s"}}},
+      "timing": {"<s>": {"wall_s", "phases_s": {"data", "save", "floor"},
+                          "<est>": {"fit_s", "predict_s", "hyperparameters_s", "posterior_s" (per joint),
+                                   "predict_phases_s"}}}  (seconds; see Experiment.timing),
       "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total",
       "integrity": {"files": {"errors.npz": its SHA-256}, "sha256": of this file (see experiments.cache)}
     }

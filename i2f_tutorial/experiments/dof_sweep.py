@@ -25,7 +25,9 @@ and scored on the second (:meth:`Experiment.score_setting <i2f_tutorial.experime
                      torques as input (if config.clean_torques), separating model error from torque noise,
       "noise_floor": {"<k>": {"median", "p90", ...}}: the same statistics for the exact model fed with the
                      measured torques (the error the torque noise alone causes),
-      "timing": {"<k>": {"wall_s", "<est>": {"fit_s", "predict_s"}}},
+      "timing": {"<k>": {"wall_s", "phases_s": {"data", "save", "floor"},
+                          "<est>": {"fit_s", "predict_s", "hyperparameters_s", "posterior_s" (per joint),
+                                   "predict_phases_s"}}}  (seconds; see Experiment.timing),
       "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total",
       "integrity": {"files": {"errors.npz": its SHA-256}, "sha256": of this file (see experiments.cache)}
     }

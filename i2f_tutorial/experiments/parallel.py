@@ -7,7 +7,8 @@ each fit 1.46x faster than one process with two threads). Each worker computes w
 through the same path as the serial runner (:meth:`Experiment.compute
 <i2f_tutorial.experiments.base.Experiment.compute>`) under the setting's lock and saves it in the
 cache before taking the next, so a killed run keeps every finished setting, and the parent only
-reads the sealed files back.
+reads the sealed files back. A worker ends with its parent (Linux ``PR_SET_PDEATHSIG``): killing
+a run leaves no process computing on.
 
 Numbers depend (at the 1e-9 level) on the thread count, which is part of the cache key: every
 worker uses one thread, whatever the machine, so a parallel run on any number of cores fills the
@@ -68,7 +69,7 @@ def can_send(experiment: "Experiment", estimators: list) -> str | None:
     A spawned worker imports the library afresh: an experiment or estimator defined in a
     notebook or a script's ``__main__`` does not exist there, and a lambda kernel cannot be pickled.
     """
-    objs = [experiment, *estimators, *[e.kernel for e in estimators]]
+    objs = [experiment, *estimators, *_kernels(estimators).values(), *[e.kernel for e in estimators]]
     for obj in objs:
         mod = getattr(obj, "__module__", None) or type(obj).__module__
         if mod == "__main__":
@@ -80,7 +81,29 @@ def can_send(experiment: "Experiment", estimators: list) -> str | None:
     return None
 
 
-def _init_worker(threads: int) -> None:
+def _kernels(estimators: list) -> dict[str, type]:
+    """The registered kernel classes the estimators name (a user's kernel must reach the workers too)."""
+    from ..kernels import kernel_class
+
+    return {e.kernel: kernel_class(e.kernel) for e in estimators if isinstance(e.kernel, str)}
+
+
+def _die_with_parent(parent: int) -> None:
+    """Ask Linux to end this worker when its parent ends (a killed run leaves no worker computing on)."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # pragma: no cover - not Linux: the pool's own checks remain
+        return
+    if os.getppid() != parent:  # the parent ended before the request took effect
+        os._exit(1)
+
+
+def _init_worker(threads: int, parent: int) -> None:
+    _die_with_parent(parent)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = str(threads)
     import torch
@@ -93,8 +116,13 @@ def _compute_one(job: bytes) -> tuple[str, float]:
     from ..estimators import register_estimator
     from .cache import SettingStore, config_key
 
-    experiment, estimators, cfg, setting, device, folder, base, label, model_dir, force = pickle.loads(job)
-    for est in estimators:  # the parent's registry entries (a user's estimator from an importable module)
+    from ..kernels import KERNELS, register_kernel
+
+    experiment, estimators, kernels, cfg, setting, device, folder, base, label, model_dir, force = pickle.loads(job)
+    for name, cls in kernels.items():  # the parent's registry entries (a user's, from an importable module)
+        if KERNELS.get(name) is not cls:
+            register_kernel(name, cls, replace=True)
+    for est in estimators:
         register_estimator(est, replace=True)
     store = SettingStore(folder, base)
     with store.lock(label, setting):
@@ -128,13 +156,14 @@ def compute_in_workers(experiment: "Experiment", cfg: "ExperimentConfig", settin
     from ..estimators import get_estimator
 
     estimators = [get_estimator(n) for n in cfg.estimators]
+    kernels = _kernels(estimators)
     order = sorted(settings, key=lambda s: -experiment.cost(cfg, s))
+    jobs = [pickle.dumps((experiment, estimators, kernels, cfg, s, device, folder, base, experiment.label(s),
+                          model_dirs.get(s), force)) for s in order]
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(workers, len(order)), mp_context=ctx, initializer=_init_worker,
-                             initargs=(WORKER_THREADS,)) as pool:
-        futures = [pool.submit(_compute_one, pickle.dumps((experiment, estimators, cfg, s, device, folder, base,
-                                                             experiment.label(s), model_dirs.get(s), force)))
-                   for s in order]
+                             initargs=(WORKER_THREADS, os.getpid())) as pool:
+        futures = [pool.submit(_compute_one, job) for job in jobs]
         try:
             for fut in as_completed(futures):
                 label, seconds = fut.result()
