@@ -17,6 +17,10 @@ Usage::
     python benchmarks/bench_experiments.py                          # both experiments, paper profile
     python benchmarks/bench_experiments.py dof-sweep --settings 5   # one setting
     python benchmarks/bench_experiments.py --profile smoke --json /tmp/bench.json
+    python benchmarks/bench_experiments.py --report ~/.cache/i2f-tutorial/dof_sweep/paper-*   # tables of a finished run
+
+``--report`` prints the same tables from experiment folders a run already wrote (the runner records
+every setting's phases in ``results.json``), e.g. those a first ``make book`` filled.
 """
 from __future__ import annotations
 
@@ -125,7 +129,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="result folder root (default: a temporary folder, removed afterwards)")
     ap.add_argument("--json", help="also write the timings to this JSON file")
     ap.add_argument("--workers", default=None, help="processes computing settings (default: the profile's)")
+    ap.add_argument("--report", nargs="+", metavar="DIR", help="only print the tables of finished experiment folders")
     args = ap.parse_args(argv)
+    if args.report:
+        for folder in args.report:
+            results = json.loads((Path(folder) / "results.json").read_text())
+            report(f"{results['experiment']} [{results['profile']}] from {folder}", results, 0.0)
+            print(f"  runner wall time of that call: {results['wall_s_this_call']:.1f} s "
+                  f"(torch threads per process: {results['config']['torch_threads']})")
+        return 0
 
     import torch
 
