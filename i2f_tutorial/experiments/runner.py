@@ -167,7 +167,6 @@ def _cached_results(folder: Path, run_key: str) -> dict | None:
     return res if res is not None and res.get("key") == run_key else None
 
 
-
 def _serial(experiment: "Experiment", cfg: ExperimentConfig, bar: Any, hits: dict, store: SettingStore,
             model_dirs: dict, force: bool, device: str, progress: bool | str, computed: list,
             loaded: list) -> tuple[dict, dict]:
