@@ -85,7 +85,7 @@ def _fmt(x: float) -> str:
 def report(name: str, results: dict, figures_s: float) -> dict:
     """Print the phase table of one experiment's ``results.json``; return its totals (s)."""
     timing = results["timing"]
-    estimators = [e for e in results["config"]["estimators"]]
+    estimators = list(results["config"]["estimators"])
     totals = {"wall": 0.0, "data": 0.0, "floor": 0.0, "save": 0.0, "figures": figures_s}
     per_est = {e: {"hyperparameters": 0.0, "posterior": 0.0, "i2f": 0.0, "torques": 0.0, "predict": 0.0}
                for e in estimators}
@@ -148,29 +148,26 @@ def main(argv: list[str] | None = None) -> int:
     root = Path(args.out) if args.out else Path(tmp := tempfile.mkdtemp(prefix="bench-experiments-"))
     out: dict = {"profile": args.profile, "load_before": _load(), "experiments": {}}
     t_all = time.perf_counter()
-    sampler = _RSSSampler()
-    sampler.__enter__()
     try:
-        for name in args.experiments:
-            exp = experiments.get_experiment(name)
-            settings = None if args.settings is None else [exp.normalize(s) for s in args.settings]
-            t0 = time.perf_counter()
-            run = exp.run(args.profile, settings=settings, estimators=args.estimators, out=root / exp.name,
-                          force=True, progress=True, figures=False,
-                          workers=None if args.workers is None else
-                          args.workers if args.workers == "auto" else int(args.workers))
-            t1 = time.perf_counter()
-            figs = exp.plot(run.results, run.errors)
-            figures_s = time.perf_counter() - t1
-            for fig_name, fig in figs.items():
-                fig.savefig(root / f"{exp.name}-{fig_name}.png", dpi=120)
-            figures_s = time.perf_counter() - t1
-            entry = report(exp.name, run.results, figures_s)
-            entry["elapsed_s"] = t1 - t0 + figures_s
-            out["experiments"][exp.name] = entry
-            print(f"  elapsed (runner + figures): {entry['elapsed_s']:.1f} s")
+        with _RSSSampler() as sampler:
+            for name in args.experiments:
+                exp = experiments.get_experiment(name)
+                settings = None if args.settings is None else [exp.normalize(s) for s in args.settings]
+                t0 = time.perf_counter()
+                run = exp.run(args.profile, settings=settings, estimators=args.estimators, out=root / exp.name,
+                              force=True, progress=True, figures=False,
+                              workers=None if args.workers is None else
+                              args.workers if args.workers == "auto" else int(args.workers))
+                t1 = time.perf_counter()
+                figs = exp.plot(run.results, run.errors)
+                for fig_name, fig in figs.items():
+                    fig.savefig(root / f"{exp.name}-{fig_name}.png", dpi=120)
+                figures_s = time.perf_counter() - t1
+                entry = report(exp.name, run.results, figures_s)
+                entry["elapsed_s"] = t1 - t0 + figures_s
+                out["experiments"][exp.name] = entry
+                print(f"  elapsed (runner + figures): {entry['elapsed_s']:.1f} s")
     finally:
-        sampler.__exit__()
         if tmp is not None:
             import shutil
 

@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from .base import Experiment
     from .profiles import ExperimentConfig
 
-__all__ = ["WORKER_THREADS", "resolve_workers", "can_send", "compute_in_workers"]
+__all__ = ["WORKER_THREADS", "resolve_workers", "can_send", "compute_in_workers", "compute_and_save"]
 
 #: torch threads of each worker process (part of the cache key of a parallel run).
 WORKER_THREADS = 1
@@ -132,12 +132,24 @@ def _compute_one(job: bytes) -> tuple[str, float]:
         if key not in _CONTEXTS:
             _CONTEXTS.clear()
             _CONTEXTS[key] = experiment.prepare(cfg)
-        t0 = time.perf_counter()
-        numbers, arr = experiment.compute(cfg, setting, _CONTEXTS[key], device=device, progress=False, status=None,
-                                          model_dir=model_dir)
-        numbers["wall_s"] = time.perf_counter() - t0
-        store.save(label, setting, numbers, arr, model_dir=model_dir)
+        numbers, _ = compute_and_save(experiment, cfg, setting, _CONTEXTS[key], store, label, model_dir, device=device)
         return label, numbers["wall_s"]
+
+
+def compute_and_save(experiment: "Experiment", cfg: "ExperimentConfig", setting: Any, context: Any, store: Any,
+                     label: str, model_dir: Path | None, *, device: str, progress: bool = False,
+                     status: Callable[[str], Any] | None = None) -> tuple[dict, dict]:
+    """One setting: :meth:`Experiment.compute`, its wall time as ``numbers["wall_s"]``, sealed in ``store``.
+
+    The step the serial runner and every worker share (the caller holds the setting's lock).
+    Returns ``(numbers, arrays)``.
+    """
+    t0 = time.perf_counter()
+    numbers, arr = experiment.compute(cfg, setting, context, device=device, progress=progress, status=status,
+                                      model_dir=model_dir)
+    numbers["wall_s"] = time.perf_counter() - t0
+    store.save(label, setting, numbers, arr, model_dir=model_dir)
+    return numbers, arr
 
 
 def compute_in_workers(experiment: "Experiment", cfg: "ExperimentConfig", settings: list, *, workers: int,

@@ -47,6 +47,12 @@ def _row(label: str, what: str, now: list, before: list) -> list[list[str]]:
             ["", "now / before"] + ratio]
 
 
+def _note_worst(worst: dict[str, float], block: str, now: list, before: list) -> None:
+    """Keep the largest ratio now / before of ``block`` (cells missing on either side skipped)."""
+    ratios = [a / b for a, b in zip(now, before) if a and b]
+    worst[block] = max([worst.get(block, 0.0), *ratios])
+
+
 def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
     """Today's ``results`` beside the reference figures of the same experiment, with the ratios.
 
@@ -73,13 +79,13 @@ def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
                 now = [per.get(str(d)) for d in cols]
                 before = [ref["rmse"][est].get(str(d)) for d in cols]
                 rows += _row(text.get(est, est), "torque RMSE", now, before)
-                worst["rmse"] = max(worst.get("rmse", 0.0), *(a / b for a, b in zip(now, before) if a and b))
+                _note_worst(worst, "rmse", now, before)
         for est, per in results["acc_error"].items():
             if est in ref["acc_error"]:
                 now = [per.get(str(d), {}).get("median") for d in cols]
                 before = [ref["acc_error"][est].get(str(d), {}).get("median") for d in cols]
                 rows += _row(text.get(est, est), "median |q̈ error|", now, before)
-                worst["acc_median"] = max(worst.get("acc_median", 0.0), *(a / b for a, b in zip(now, before) if a and b))
+                _note_worst(worst, "acc_median", now, before)
         head = [f"{d} DoF" for d in cols]
     else:
         cols = sorted({s for per in results["median_all"].values() for s in per}, key=float)
@@ -88,6 +94,6 @@ def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
                 now = [per.get(s) for s in cols]
                 before = [ref["median_all"][est].get(s) for s in cols]
                 rows += _row(text.get(est, est), "median |q̈ error|", now, before)
-                worst["acc_median"] = max(worst.get("acc_median", 0.0), *(a / b for a, b in zip(now, before) if a and b))
+                _note_worst(worst, "acc_median", now, before)
         head = [f"{s} s" for s in cols]
     return md_table(["estimator", ""] + head, rows), {k: float(np.round(v, 4)) for k, v in worst.items()}

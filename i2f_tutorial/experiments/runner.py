@@ -31,7 +31,7 @@ from .cache import (SettingStore, atomic_write_bytes, cache_root, config_key, fi
                     read_verified, seal, write_json, write_npz)
 from .checks import DEVICES, as_list, check_device, check_folder
 from .locks import clean_stale
-from .parallel import WORKER_THREADS, can_send, compute_in_workers, resolve_workers
+from .parallel import WORKER_THREADS, can_send, compute_and_save, compute_in_workers, resolve_workers
 from .profiles import ExperimentConfig, Profile, get_profile
 
 if TYPE_CHECKING:
@@ -189,15 +189,12 @@ def _serial(experiment: "Experiment", cfg: ExperimentConfig, bar: Any, hits: dic
                 if hit is None:
                     if not prepared:
                         context, prepared = experiment.prepare(cfg), True
-                    t0 = time.perf_counter()
 
                     def status(stage: str, label: str = label) -> None:
                         bar.set_postfix_str(f"{label}: {stage}")
 
-                    numbers, arr = experiment.compute(cfg, s, context, device=device, progress=progress == "all",
-                                                      status=status, model_dir=model_dirs.get(s))
-                    numbers["wall_s"] = time.perf_counter() - t0
-                    store.save(label, s, numbers, arr, model_dir=model_dirs.get(s))
+                    numbers, arr = compute_and_save(experiment, cfg, s, context, store, label, model_dirs.get(s),
+                                                    device=device, progress=progress == "all", status=status)
                     per[s] = numbers
                     computed.append(s)
         if hit is not None:
