@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .kernels import dense_matrix, gram_with_grad, posterior_mean
+from .kernels import dense_matrix, gram_upper, gram_with_grad, posterior_mean
 
 __all__ = ["JointGP", "cholesky_with_jitter", "random_subset", "MAX_JITTER_TRIES"]
 
@@ -189,8 +189,8 @@ class JointGP(torch.nn.Module):
     # -- posterior --------------------------------------------------------------------------------
     @torch.no_grad()
     def _gram(self, x: torch.Tensor, jitter: float = 0.0) -> torch.Tensor:
-        """``K(x, x) + (sigma^2 + jitter) I`` as a dense tensor."""
-        K = dense_matrix(self.kernel, x, x)
+        """``K(x, x) + (sigma^2 + jitter) I``, upper triangle only (all the Cholesky reads: :func:`~i2f_tutorial.kernels.gram_upper`)."""
+        K = gram_upper(self.kernel, x)
         K.diagonal().add_(self.noise_var + jitter)
         return K
 

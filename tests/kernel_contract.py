@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from i2f_tutorial import inverse2forward
-from i2f_tutorial.kernels import FastPaths, dense_matrix, gram_with_grad, kernel_matmul, posterior_mean
+from i2f_tutorial.kernels import FastPaths, dense_matrix, gram_upper, gram_with_grad, kernel_matmul, posterior_mean
 from i2f_tutorial.kernels._tiling import generic_dense, generic_gram_with_grad, generic_matmul
 
 
@@ -86,6 +86,23 @@ class KernelContract:
         torch.testing.assert_close(tiled, graph.detach(), rtol=1e-12, atol=1e-12 * float(graph.detach().abs().max()))
         torch.testing.assert_close(generic_dense(kernel, X, Y), tiled, rtol=1e-12, atol=1e-12 * float(tiled.abs().max()))
 
+    def test_gram_upper_is_the_upper_triangle_and_factors_alike(self, kernel):
+        """gram_upper sets every entry the Cholesky reads (row <= column) as dense_matrix does."""
+        n = self.big[1]
+        X = self.make_inputs(n, 12)
+        full = dense_matrix(kernel, X, X)
+        upper = gram_upper(kernel, X)
+        assert upper.shape == (n, n) and not upper.requires_grad
+        iu = torch.triu_indices(n, n)
+        torch.testing.assert_close(upper[iu[0], iu[1]], full[iu[0], iu[1]], rtol=1e-12,
+                                   atol=1e-12 * float(full.abs().max()))
+        shift = 1e-3 * float(full.diagonal().mean())
+        for K in (full, upper):
+            K.diagonal().add_(shift)
+        L_full = torch.linalg.cholesky(full)
+        L_upper = torch.linalg.cholesky(upper.mT)  # the column-major view the posterior factorizes
+        torch.testing.assert_close(L_upper, L_full, rtol=1e-9, atol=1e-9 * float(L_full.abs().max()))
+
     def test_matmul_and_posterior_mean_equal_dense(self, kernel):
         X, Y = self.make_inputs(self.big[0], 9), self.make_inputs(self.big[1], 10)
         m = torch.randn(self.big[1], 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
@@ -114,7 +131,9 @@ class KernelContract:
             K, backward = fn(kernel, X)
             backward(W)
             assert not K.requires_grad
-            torch.testing.assert_close(K, generic_dense(kernel, X, X), rtol=1e-12, atol=1e-12 * float(K.abs().max()))
+            iu = torch.triu_indices(*K.shape)  # the triangle the likelihood's Cholesky reads
+            ref = generic_dense(kernel, X, X)
+            torch.testing.assert_close(K[iu[0], iu[1]], ref[iu[0], iu[1]], rtol=1e-12, atol=1e-12 * float(ref.abs().max()))
             grads.append({n: p.grad.clone() for n, p in kernel.named_parameters()})
         for name, ref in grads[0].items():
             torch.testing.assert_close(grads[1][name], ref, rtol=1e-9, atol=1e-9 * float(ref.abs().max()), msg=name)

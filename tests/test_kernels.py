@@ -11,10 +11,13 @@ from i2f_tutorial.kernels import (
     GIPKernel,
     SemiparametricKernel,
     dense_matrix,
+    gram_with_grad,
     kernel_matmul,
     se_factor_matmul,
     se_kernel,
 )
+
+from i2f_tutorial.kernels._tiling import generic_gram_with_grad
 
 TYPES = ("revolute", "prismatic", "revolute")
 
@@ -155,6 +158,26 @@ def test_gip_gradients_match_finite_differences():
 
     params = tuple(p.detach().clone().requires_grad_(True) for p in k.parameters())
     assert torch.autograd.gradcheck(f, params)
+
+
+def test_gip_likelihood_gradient_visits_each_symmetric_tile_once(monkeypatch):
+    """With small gradient tiles (some above, some on, some below the diagonal) the symmetric
+    tile scheme gives autograd's contraction of dK/dtheta with a symmetric W."""
+    import i2f_tutorial.kernels.gip as gip_module
+
+    monkeypatch.setattr(gip_module, "_GRAD_TILE", (24, 40))
+    k = _randomize(GIPKernel(TYPES), seed=5)
+    X = _inputs(130, 3, 9)
+    W = torch.as_tensor(np.random.default_rng(3).normal(size=(130, 130)))
+    W = W + W.T
+    grads = []
+    for fn in (generic_gram_with_grad, gram_with_grad):
+        k.zero_grad(set_to_none=True)
+        _, backward = fn(k, X)
+        backward(W)
+        grads.append({n: p.grad.clone() for n, p in k.named_parameters()})
+    for name, ref in grads[0].items():
+        torch.testing.assert_close(grads[1][name], ref, rtol=1e-10, atol=1e-10 * float(ref.abs().max()), msg=name)
 
 
 def test_gip_scale_to_sets_mean_prior_variance():

@@ -19,7 +19,7 @@ Models take a registered name (:data:`KERNELS`; add one with :func:`register_ker
 """
 from __future__ import annotations
 
-from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, gram_with_grad, kernel_matmul, posterior_mean
+from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, gram_upper, gram_with_grad, kernel_matmul, posterior_mean
 from .gip import GIPKernel
 from .registry import KERNELS, check_kernel_instance, kernel_class, kernel_names, register_kernel
 from .se import SEKernel, se_factor_matmul, se_kernel
@@ -33,6 +33,7 @@ __all__ = [
     "SemiparametricKernel",
     "FastPaths",
     "dense_matrix",
+    "gram_upper",
     "kernel_matmul",
     "posterior_mean",
     "gram_with_grad",

@@ -1,12 +1,13 @@
 """Tiled kernel evaluation and the fast-path protocol every kernel of the library follows (private).
 
-The library needs five things of a kernel k: the dense matrix ``K(x1, x2)`` (the posterior's
-Cholesky, eq. 4), the product ``K(x*, X) alpha`` without holding K (the posterior mean), the
+The library needs five things of a kernel k: the dense matrix ``K(x1, x2)`` (and, for the
+posterior's Cholesky, eq. 4, only the upper triangle of ``K(X, X)``), the product ``K(x*, X) alpha`` without holding K (the posterior mean), the
 contraction of ``dK/dtheta`` with a matrix (the marginal likelihood's gradient) and,
 optionally, the Inverse2Forward components read straight off its structure (eqs. 7-9).
 :class:`FastPaths` gives every kernel generic, tiled versions of them; a kernel with structure
 (GIP, SE, semiparametric) overrides them in its own file. The free functions
-:func:`dense_matrix`, :func:`kernel_matmul`, :func:`posterior_mean` and :func:`gram_with_grad` accept any GPyTorch kernel
+:func:`dense_matrix`, :func:`gram_upper`, :func:`kernel_matmul`, :func:`posterior_mean` and :func:`gram_with_grad`
+accept any GPyTorch kernel
 and use its fast paths when it has them, so no code outside a kernel asks what class it is.
 """
 from __future__ import annotations
@@ -37,6 +38,13 @@ def tiles(n1: int, n2: int, tile: tuple[int, int] = TILE) -> Iterator[tuple[slic
             yield slice(r, min(r + tile[0], n1)), slice(c, min(c + tile[1], n2))
 
 
+def upper_tiles(n: int, tile: tuple[int, int] = TILE) -> Iterator[tuple[slice, slice]]:
+    """The tiles of an n x n matrix (as :func:`tiles`) that meet its upper triangle (row <= column)."""
+    for r, c in tiles(n, n, tile):
+        if r.start < c.stop:
+            yield r, c
+
+
 def row_chunked(fn: Callable, x1: torch.Tensor, x2: torch.Tensor, chunk: int) -> torch.Tensor:
     """Evaluate ``fn(x1_rows, x2)`` in row blocks of at most ``chunk`` entries and concatenate."""
     rows = max(1, chunk // max(x2.shape[-2], 1))
@@ -57,10 +65,15 @@ def log_positive() -> Positive:
 
 @torch.no_grad()
 def generic_dense(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Tensor,
-                  tile: tuple[int, int] = TILE) -> torch.Tensor:
-    """``K(x1, x2)`` of any kernel, tile by tile through ``kernel.forward`` (no autograd)."""
+                  tile: tuple[int, int] = TILE, *, upper: bool = False) -> torch.Tensor:
+    """``K(x1, x2)`` of any kernel, tile by tile through ``kernel.forward`` (no autograd).
+
+    With ``upper`` (x1 is x2) only the tiles that meet the upper triangle are evaluated; the
+    others are left unset (see :func:`gram_upper`).
+    """
     out = torch.empty(x1.shape[-2], x2.shape[-2], dtype=x1.dtype, device=x1.device)
-    for r, c in tiles(x1.shape[-2], x2.shape[-2], tile):
+    cover = upper_tiles(x1.shape[-2], tile) if upper else tiles(x1.shape[-2], x2.shape[-2], tile)
+    for r, c in cover:
         out[r, c] = kernel.forward(x1[r], x2[c])
     return out
 
@@ -122,6 +135,15 @@ class FastPaths:
         """(T, N) kernel matrix without autograd, peak memory about the output."""
         return generic_dense(self, x1, x2)
 
+    @torch.no_grad()
+    def gram_upper(self, x: torch.Tensor) -> torch.Tensor:
+        """(N, N) ``K(x, x)`` whose upper triangle (row <= column) is set; the rest is unspecified.
+
+        The posterior's Cholesky (eq. 4) reads only that triangle, so a kernel evaluates a little
+        over half of the matrix. Default: the tiles of :meth:`forward` that meet it.
+        """
+        return generic_dense(self, x, x, upper=True)
+
     def gram_with_grad(self, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
         """``K(x, x)`` for the marginal likelihood, and its vector-Jacobian product.
 
@@ -133,8 +155,9 @@ class FastPaths:
         Args:
             x: (M, d) inputs.
         Returns:
-            ``(K, backward)``: the (M, M) matrix (no autograd history; the caller may not modify
-            it before ``backward`` ran) and ``backward(W)``, which adds ``sum_ij W_ij dK_ij/dtheta``
+            ``(K, backward)``: the (M, M) matrix (no autograd history; the caller reads only its
+            upper triangle, row <= column, which is all a kernel must set, and may not modify it
+            before ``backward`` ran) and ``backward(W)``, which adds ``sum_ij W_ij dK_ij/dtheta``
             to the ``.grad`` of every hyperparameter of the kernel.
         """
         return generic_gram_with_grad(self, x)
@@ -195,6 +218,25 @@ def dense_matrix(kernel: gpytorch.kernels.Kernel, x1: torch.Tensor, x2: torch.Te
     if isinstance(kernel, FastPaths):
         return kernel.dense_matrix(x1, x2)
     return generic_dense(kernel, x1, x2, tile)
+
+
+@torch.no_grad()
+def gram_upper(kernel: gpytorch.kernels.Kernel, x: torch.Tensor) -> torch.Tensor:
+    """``K(x, x)`` with only its upper triangle (row <= column) set, for a Cholesky; the rest is unspecified.
+
+    ``cholesky_with_jitter`` factorizes the column-major view ``K.mT``, whose lower triangle is
+    this one, so the posterior (eq. 4) needs only these entries: about half the kernel evaluations
+    of :func:`dense_matrix`, through the kernel's own path when it has one.
+
+    Args:
+        kernel: any GPyTorch kernel. x: (N, d) rows.
+
+    Returns:
+        (N, N) float tensor (entries below the diagonal are arbitrary, possibly not finite).
+    """
+    if isinstance(kernel, FastPaths):
+        return kernel.gram_upper(x)
+    return generic_dense(kernel, x, x, upper=True)
 
 
 @torch.no_grad()

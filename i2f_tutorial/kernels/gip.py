@@ -18,8 +18,10 @@ if TYPE_CHECKING:
 __all__ = ["GIPKernel"]
 
 _JOINT_TYPES = ("revolute", "prismatic")
-#: Tile of the marginal likelihood's gradient: its 2n + 3 tile-sized temporaries stay in cache.
-_GRAD_TILE = (128, 1024)
+#: Tile of the marginal likelihood's gradient: its 2n + 3 tile-sized temporaries stay in cache, and narrow
+#: enough that about half the tiles lie below the diagonal (skipped: W and the factors are symmetric).
+#: M = 1,000, 5 DoF, one thread: 91 ms for K and the gradient with (128, 1024), 61 ms with (128, 256).
+_GRAD_TILE = (128, 256)
 #: The positive hyperparameters: name -> shape as a function of the DoF n.
 _SIGMAS = {"acc": lambda n: (n + 1,), "vel1": lambda n: (n,), "vel2": lambda n: (n,),
            "pos1": lambda n: (n, 3), "pos2": lambda n: (n, 2), "pos3": lambda n: (n, 2)}
@@ -153,11 +155,12 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         """Features of the right-hand rows, computed once for many tiles (no autograd)."""
         return {"h": self.motion_features(x2), "f": self.position_features(self.split(x2)[0])}
 
-    def _blocks(self, q1: torch.Tensor, x1: torch.Tensor | None, pre: dict) -> Iterator:
+    def _blocks(self, q1: torch.Tensor, x1: torch.Tensor | None, pre: dict, *, upper: bool = False) -> Iterator:
         """Yield ``(rows, cols, tile)`` covering ``K(x1, x2)`` (or the q-factor P when ``x1`` is None).
 
         No autograd; the row features are computed once per row block and each tile is built in
-        place in a reused buffer (valid until the next tile is yielded).
+        place in a reused buffer (valid until the next tile is yielded). With ``upper`` (x1 is x2)
+        only the tiles meeting the upper triangle (row <= column) are yielded.
         """
         w = self.position_weights().unsqueeze(-2)
         wh = self.motion_weights() if x1 is not None else None
@@ -171,6 +174,8 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
             h1 = None if x1 is None else self.motion_features(x1[r]) * wh
             for c0 in range(0, n2, TILE[1]):
                 c = slice(c0, min(c0 + TILE[1], n2))
+                if upper and r.start >= c.stop:
+                    continue
                 shape = (r.stop - r.start, c.stop - c.start)
                 o, t = out[: shape[0] * shape[1]].view(shape), tmp[: shape[0] * shape[1]].view(shape)
                 if h1 is not None:
@@ -226,6 +231,16 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         """(T, N) kernel matrix, tiled internally (see :meth:`forward`)."""
         return self.forward(x1, x2)
 
+    @torch.no_grad()
+    def gram_upper(self, x: torch.Tensor) -> torch.Tensor:
+        """``K(x, x)`` with the upper triangle set (the posterior's Cholesky reads no other entry)."""
+        if x.dim() != 2:
+            return super().gram_upper(x)
+        out = torch.empty(x.shape[0], x.shape[0], dtype=x.dtype, device=x.device)
+        for r, c, tile in self._blocks(self.split(x)[0], x, self.prepare(x), upper=True):
+            out[r, c] = tile
+        return out
+
     def gram_with_grad(self, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
         """``K(x, x)`` and the closed-form contraction of ``dK/dtheta`` with W (no autograd through K).
 
@@ -233,13 +248,15 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         one per joint, eq. 6), so ``sum_ij W_ij dK_ij/dw_k = colsum(Phi_k o (G_k Phi_k))`` with
         ``G_k = W o prod_{l != k} F_l`` (leave-one-out products from prefix and suffix products:
         no division by a factor, which may vanish). It is evaluated tile by tile, so the factors
-        never exist as M x M matrices and the elementwise work stays in cache; autograd then maps
-        the weight gradients to the raw ``sigma`` parameters.
+        never exist as M x M matrices and the elementwise work stays in cache; since W and every
+        factor are symmetric, only the tiles on and above the diagonal are visited, those above it
+        counted twice. Autograd then maps the weight gradients to the raw ``sigma`` parameters.
+        K is returned with its upper triangle set (:meth:`gram_upper`), all the likelihood's
+        Cholesky reads.
         """
         if x.dim() != 2:
             return super().gram_with_grad(x)
-        with torch.no_grad():
-            K = self.forward(x, x)
+        K = self.gram_upper(x)
 
         def backward(W: torch.Tensor) -> None:
             wh, wp = self.motion_weights(), self.position_weights()  # differentiable: raw -> weights
@@ -251,9 +268,14 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
                 grads = [torch.zeros(phi.shape[-1], dtype=x.dtype, device=x.device) for phi in phis]
                 last = len(phis) - 1
                 for r, c in tiles(x.shape[0], x.shape[0], _GRAD_TILE):
+                    if r.start >= c.stop:
+                        continue  # below the diagonal: its mirror image above counts twice
                     F = [torch.matmul(a[r], pt[:, c]) for a, pt in zip(weighted, phis_t)]
                     suffix = [None] * len(F)  # suffix[k] = W o prod_{l > k} F_l
-                    acc = W[r, c].clone()
+                    acc = W[r, c].mul(2.0)
+                    if r.stop > c.start:  # the tile meets the diagonal: weight 2 above it, 1 on it, 0 below
+                        d = r.start - c.start
+                        acc.triu_(d).diagonal(d).mul_(0.5)
                     for k in range(last, -1, -1):
                         suffix[k] = acc
                         if k > 0:

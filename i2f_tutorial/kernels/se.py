@@ -1,12 +1,12 @@
 """The ARD squared-exponential kernel (paper eq. 5) and its structured Inverse2Forward path."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Iterator
 
 import gpytorch
 import torch
 
-from ._tiling import TILE, FastPaths, log_positive, tiles
+from ._tiling import TILE, FastPaths, log_positive, tiles, upper_tiles
 
 if TYPE_CHECKING:
     from ..robots import Robot
@@ -62,10 +62,9 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
         one M x M x d product instead of autograd through M x M x d differences. The chain rule
         through the positivity constraints is left to autograd on the two parameter vectors.
         """
-        if x.dim() != 2 or self.active_dims is not None or self.base_kernel.active_dims is not None:
+        if not self._fast(x):
             return super().gram_with_grad(x)
-        with torch.no_grad():
-            K = self.forward(x, x)
+        K = self.dense_matrix(x, x)
 
         def backward(W: torch.Tensor) -> None:
             lam, ls = self.outputscale, self.base_kernel.lengthscale  # differentiable: raw -> value
@@ -78,6 +77,59 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
             torch.autograd.backward([lam, ls], [g_lam, g_ls.view_as(ls)])
 
         return K, backward
+
+    def _fast(self, *xs: torch.Tensor) -> bool:
+        """Whether the tiled closed-form paths apply (plain 2-D inputs, no ``active_dims``)."""
+        return all(x.dim() == 2 for x in xs) and self.active_dims is None and self.base_kernel.active_dims is None
+
+    def _exp_tiles(self, x1: torch.Tensor, x2: torch.Tensor, dims: slice, *,
+                   upper: bool = False) -> Iterator[tuple[slice, slice, torch.Tensor]]:
+        """Yield ``(rows, cols, E tile)`` covering ``E(x1, x2) = exp(-1/2 sum_{d in dims} (x1_d - x2_d)^2 / l_d^2)``.
+
+        Each tile is one matmul of augmented rows (``-1/2 |a - b|^2 = a.b - |a|^2/2 - |b|^2/2``)
+        and an in-place ``exp`` in a reused cache-sized buffer (valid until the next tile). With
+        ``upper`` (x1 is x2) only the tiles meeting the upper triangle are yielded.
+        """
+        ls = self.base_kernel.lengthscale[0, dims]
+        shift = x2.mean(0, keepdim=True)  # centring keeps the expansion below accurate (as GPyTorch does)
+        a, b = (x1 - shift) / ls, (x2 - shift) / ls
+        a = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=-1)
+        b = torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
+        buf = torch.empty(TILE, dtype=x1.dtype, device=x1.device).view(-1)
+        cover = upper_tiles(a.shape[0]) if upper else tiles(a.shape[0], b.shape[0])
+        for r, c in cover:
+            e = buf[: (r.stop - r.start) * (c.stop - c.start)].view(r.stop - r.start, c.stop - c.start)
+            torch.matmul(a[r], b[c].T, out=e)
+            yield r, c, e.exp_()  # the exponent is <= 0 up to rounding
+
+    @torch.no_grad()
+    def _fill(self, x1: torch.Tensor, x2: torch.Tensor, *, upper: bool) -> torch.Tensor:
+        out = torch.empty(x1.shape[0], x2.shape[0], dtype=x1.dtype, device=x1.device)
+        lam = self.outputscale
+        for r, c, e in self._exp_tiles(x1, x2, slice(0, x1.shape[-1]), upper=upper):
+            out[r, c] = e.mul_(lam)
+        return out
+
+    @torch.no_grad()
+    def dense_matrix(self, x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+        """(T, N) kernel matrix (eq. 5), tile by tile: one matmul and one ``exp`` per tile."""
+        if not self._fast(x1, x2):
+            return super().dense_matrix(x1, x2)
+        return self._fill(x1, x2, upper=False)
+
+    @torch.no_grad()
+    def gram_upper(self, x: torch.Tensor) -> torch.Tensor:
+        """``K(x, x)`` with the upper triangle set (the posterior's Cholesky reads no other entry)."""
+        if not self._fast(x):
+            return super().gram_upper(x)
+        return self._fill(x, x, upper=True)
+
+    @torch.no_grad()
+    def kernel_matmul(self, x1: torch.Tensor, x2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        """``K(x1, x2) @ m``, (T, k), tile by tile (:meth:`factor_matmul` over every column), never holding K."""
+        if not self._fast(x1, x2):
+            return super().kernel_matmul(x1, x2, m)
+        return self.factor_matmul(x1, x2, slice(0, x1.shape[-1]), self.outputscale * m)
 
     @torch.no_grad()
     def factor_matmul(self, x1: torch.Tensor, x2: torch.Tensor, dims: slice, m: torch.Tensor) -> torch.Tensor:
@@ -95,18 +147,9 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
         Returns:
             (T, k) tensor (without the output scale lambda).
         """
-        ls = self.base_kernel.lengthscale[0, dims]
-        shift = x2.mean(0, keepdim=True)  # centring keeps the expansion below accurate (as GPyTorch does)
-        a, b = (x1 - shift) / ls, (x2 - shift) / ls
-        # -1/2 |a - b|^2 = a.b - |a|^2/2 - |b|^2/2 as one matmul of augmented rows
-        a = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=-1)
-        b = torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
-        out = torch.zeros(a.shape[0], m.shape[-1], dtype=m.dtype, device=m.device)
-        buf = torch.empty(TILE, dtype=m.dtype, device=m.device)
-        for r, c in tiles(a.shape[0], b.shape[0]):
-            e = buf.view(-1)[: (r.stop - r.start) * (c.stop - c.start)].view(r.stop - r.start, c.stop - c.start)
-            torch.matmul(a[r], b[c].T, out=e)
-            out[r].addmm_(e.exp_(), m[c])  # the exponent is <= 0 up to rounding
+        out = torch.zeros(x1.shape[0], m.shape[-1], dtype=m.dtype, device=m.device)
+        for r, c, e in self._exp_tiles(x1, x2, dims):
+            out[r].addmm_(e, m[c])
         return out
 
     @torch.no_grad()
