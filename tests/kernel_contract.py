@@ -112,6 +112,30 @@ class KernelContract:
         torch.testing.assert_close(generic_matmul(kernel, X, Y, m), ref, rtol=1e-10, atol=scale)
         torch.testing.assert_close(posterior_mean(kernel, X, Y, m[:, :1]), ref[:, 0], rtol=1e-10, atol=scale)
 
+    def test_few_queries_and_remembered_training_features(self, kernel):
+        """A few query rows (wide tiles) give the dense result, also after the training rows change in
+        place or the hyperparameters change (the fast paths remember training-side features), and a
+        pickled kernel carries none of what it remembered."""
+        X, Y = self.make_inputs(3, 20), self.make_inputs(1500, 21)
+        m = torch.randn(1500, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+
+        def check():
+            ref = kernel.forward(X, Y)  # the differentiable evaluation: no tiles, nothing remembered
+            ref = (ref.to_dense() if hasattr(ref, "to_dense") else ref).detach() @ m
+            scale = 1e-11 * float(ref.abs().max())
+            torch.testing.assert_close(kernel_matmul(kernel, X, Y, m), ref, rtol=1e-10, atol=scale)
+            torch.testing.assert_close(posterior_mean(kernel, X, Y, m[:, :1]), ref[:, 0], rtol=1e-10, atol=scale)
+
+        check()
+        check()  # second call: from what the kernel remembered
+        with torch.no_grad():
+            Y.mul_(0.9)  # the same tensor, new values
+        check()
+        randomize(kernel, seed=7)
+        check()
+        clone = pickle.loads(pickle.dumps(kernel))
+        assert not any("memo" in k for k in vars(clone)), sorted(vars(clone))
+
     def test_gradients_are_finite_and_reach_every_hyperparameter(self, kernel):
         X = self.make_inputs(12, 11)
         kernel.zero_grad()

@@ -31,11 +31,44 @@ DEFAULT_CHUNK = 2**22
 TILE = (256, 1024)
 
 
+def tile_shape(n1: int, tile: tuple[int, int] = TILE) -> tuple[int, int]:
+    """The tile for a matrix of ``n1`` rows: ``tile``, or for fewer rows (a few queries) as many
+    more columns as keep its number of entries (one query against N = 10,000 rows: one tile, not 10)."""
+    rows, cols = tile
+    if 0 < n1 < rows:
+        return n1, max(cols, (rows * cols) // n1)
+    return rows, cols
+
+
 def tiles(n1: int, n2: int, tile: tuple[int, int] = TILE) -> Iterator[tuple[slice, slice]]:
-    """Yield (row slice, column slice) pairs covering an n1 x n2 matrix."""
-    for r in range(0, n1, tile[0]):
-        for c in range(0, n2, tile[1]):
-            yield slice(r, min(r + tile[0], n1)), slice(c, min(c + tile[1], n2))
+    """Yield (row slice, column slice) pairs covering an n1 x n2 matrix (tiles of :func:`tile_shape`)."""
+    rows, cols = tile_shape(n1, tile)
+    for r in range(0, n1, rows):
+        for c in range(0, n2, cols):
+            yield slice(r, min(r + rows, n1)), slice(c, min(c + cols, n2))
+
+
+def _tensor_key(t: torch.Tensor) -> tuple:
+    # Views share their base's version counter, and the memo keeps the tensor alive, so an equal key
+    # means the same, unmodified values.
+    return (t.data_ptr(), tuple(t.shape), t.stride(), t._version, t.dtype, t.device)
+
+
+def memo(kernel: torch.nn.Module, name: str, tensors: Sequence[torch.Tensor], extra: tuple, build: Callable[[], object]):
+    """``build()``, remembered on ``kernel`` under ``name`` while ``tensors`` (same storage, shape and
+    version) and ``extra`` (e.g. hyperparameter values) are unchanged: the training-side features of a
+    posterior, reused by every query of a rollout. One entry per name; never pickled or copied."""
+    store = kernel.__dict__.setdefault(_MEMO, {})
+    key = (tuple(_tensor_key(t) for t in tensors), extra)
+    hit = store.get(name)
+    if hit is not None and hit[0] == key:
+        return hit[2]
+    value = build()
+    store[name] = (key, tuple(tensors), value)
+    return value
+
+
+_MEMO = "_fast_path_memo"
 
 
 def upper_tiles(n: int, tile: tuple[int, int] = TILE) -> Iterator[tuple[slice, slice]]:
@@ -103,6 +136,11 @@ class FastPaths:
     """
 
     supported_dynamics: ClassVar[tuple[str, ...]] = ("inverse", "forward")
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state.pop(_MEMO, None)  # remembered features (:func:`memo`) are rebuilt, not pickled or copied
+        return state
 
     @property
     def has_components(self) -> bool:

@@ -9,7 +9,7 @@ from typing import Callable, Iterator, Sequence
 import gpytorch
 import torch
 
-from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, log_positive, needs_graph, row_chunked, tiles
+from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, log_positive, memo, needs_graph, row_chunked, tile_shape, tiles
 from .gip_weight_space import GIPWeightSpace
 
 if TYPE_CHECKING:
@@ -152,8 +152,11 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
 
     # -- evaluation -------------------------------------------------------------------------------
     def prepare(self, x2: torch.Tensor) -> dict:
-        """Features of the right-hand rows, computed once for many tiles (no autograd)."""
-        return {"h": self.motion_features(x2), "f": self.position_features(self.split(x2)[0])}
+        """Features of the right-hand rows, computed once for many tiles (no autograd); remembered
+        while ``x2`` is unchanged (:func:`~i2f_tutorial.kernels._tiling.memo`: the training rows of
+        a posterior, the same for every query of a rollout). They do not depend on the hyperparameters."""
+        return memo(self, "gip_prepare", [x2], (),
+                    lambda: {"h": self.motion_features(x2), "f": self.position_features(self.split(x2)[0])})
 
     def _blocks(self, q1: torch.Tensor, x1: torch.Tensor | None, pre: dict, *, upper: bool = False) -> Iterator:
         """Yield ``(rows, cols, tile)`` covering ``K(x1, x2)`` (or the q-factor P when ``x1`` is None).
@@ -168,12 +171,13 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         n1, n2 = q1.shape[0], f2.shape[1]
         out = torch.empty(TILE, dtype=f2.dtype, device=f2.device).view(-1)
         tmp = torch.empty_like(out)
-        for r0 in range(0, n1, TILE[0]):
-            r = slice(r0, min(r0 + TILE[0], n1))
+        rows, cols = tile_shape(n1)  # a few query rows: wider tiles (one query, N = 10,000: one tile)
+        for r0 in range(0, n1, rows):
+            r = slice(r0, min(r0 + rows, n1))
             f1 = self.position_features(q1[r]) * w
             h1 = None if x1 is None else self.motion_features(x1[r]) * wh
-            for c0 in range(0, n2, TILE[1]):
-                c = slice(c0, min(c0 + TILE[1], n2))
+            for c0 in range(0, n2, cols):
+                c = slice(c0, min(c0 + cols, n2))
                 if upper and r.start >= c.stop:
                     continue
                 shape = (r.stop - r.start, c.stop - c.start)
@@ -336,7 +340,8 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
             (T, k) tensor.
         """
         out = torch.zeros(q1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
-        for r, c, tile in self._blocks(q1, None, {"f": self.position_features(q2)}):
+        f2 = memo(self, "gip_position_features", [q2], (), lambda: self.position_features(q2))
+        for r, c, tile in self._blocks(q1, None, {"f": f2}):
             out[r].addmm_(tile, m[c])
         return out
 

@@ -13,6 +13,8 @@ import math
 
 import torch
 
+from ._tiling import memo
+
 __all__ = ["GIPWeightSpace"]
 
 
@@ -123,10 +125,11 @@ class GIPWeightSpace:
         sum, reordered.
         """
         X = x_train
+        # alpha * h(X) and W are the same for every query of a rollout: remembered while X, alpha
+        # (and, for W, the position weights) are unchanged
+        m = memo(self, "gip_alpha_h", [X, alpha], (), lambda: alpha * self.motion_features(X))
         if not self.uses_weight_space(X.shape[0]):
-            return self.position_matmul(q, self.split(X)[0], alpha * self.motion_features(X))
-        cache = self.__dict__.get("_weights")
-        if cache is None or cache[0] is not alpha:
-            cache = (alpha, self.weight_space_weights(self.split(X)[0], alpha * self.motion_features(X)))
-            self.__dict__["_weights"] = cache
-        return self.weight_space_matmul(q, cache[1])
+            return self.position_matmul(q, self.split(X)[0], m)
+        W = memo(self, "gip_weight_space", [X, alpha], tuple(self.position_weights().flatten().tolist()),
+                 lambda: self.weight_space_weights(self.split(X)[0], m))
+        return self.weight_space_matmul(q, W)

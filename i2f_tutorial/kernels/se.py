@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Callable, Iterator
 import gpytorch
 import torch
 
-from ._tiling import TILE, FastPaths, log_positive, tiles, upper_tiles
+from ._tiling import TILE, FastPaths, log_positive, memo, tiles, upper_tiles
 
 if TYPE_CHECKING:
     from ..robots import Robot
@@ -91,10 +91,16 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
         ``upper`` (x1 is x2) only the tiles meeting the upper triangle are yielded.
         """
         ls = self.base_kernel.lengthscale[0, dims]
-        shift = x2.mean(0, keepdim=True)  # centring keeps the expansion below accurate (as GPyTorch does)
-        a, b = (x1 - shift) / ls, (x2 - shift) / ls
+
+        def right_rows() -> tuple[torch.Tensor, torch.Tensor]:
+            shift = x2.mean(0, keepdim=True)  # centring keeps the expansion below accurate (as GPyTorch does)
+            b = (x2 - shift) / ls
+            return shift, torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
+
+        # the training side is the same for every query of a rollout: remembered while x2 and l are unchanged
+        shift, b = memo(self, f"se_rows_{dims.start}_{dims.stop}", [x2], tuple(ls.tolist()), right_rows)
+        a = (x1 - shift) / ls
         a = torch.cat([a, -0.5 * (a * a).sum(-1, keepdim=True), torch.ones_like(a[:, :1])], dim=-1)
-        b = torch.cat([b, torch.ones_like(b[:, :1]), -0.5 * (b * b).sum(-1, keepdim=True)], dim=-1)
         buf = torch.empty(TILE, dtype=x1.dtype, device=x1.device).view(-1)
         cover = upper_tiles(a.shape[0]) if upper else tiles(a.shape[0], b.shape[0])
         for r, c in cover:
