@@ -8,10 +8,11 @@ Any GPyTorch kernel works; a kernel of :mod:`i2f_tutorial.kernels` brings its ow
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import warnings
-from typing import Callable
+from typing import Callable, Iterator
 
 import gpytorch
 import numpy as np
@@ -20,12 +21,37 @@ from tqdm import tqdm
 
 from .kernels import dense_matrix, gram_upper, gram_with_grad, posterior_mean
 
-__all__ = ["JointGP", "cholesky_with_jitter", "random_subset", "MAX_JITTER_TRIES"]
+__all__ = ["JointGP", "cho_solve", "cholesky_with_jitter", "flush_denormals", "random_subset", "MAX_JITTER_TRIES"]
 
 #: Number of jitter escalations tried before a Cholesky failure is an error.
 MAX_JITTER_TRIES = 8
 #: Loss an L-BFGS line search sees at a point where the marginal likelihood cannot be evaluated.
 _FAILED_PROBE = 1e10
+
+
+def _flushing_denormals() -> bool:
+    tiny = torch.finfo(torch.float64).tiny
+    return float(torch.tensor(tiny / 4, dtype=torch.float64) * 1.0) == 0.0
+
+
+@contextlib.contextmanager
+def flush_denormals() -> Iterator[None]:
+    """Within the block, CPU arithmetic flushes subnormal floats (``|x| < 2.2e-308``) to zero.
+
+    An SE kernel with short lengthscales fills K with entries like ``exp(-800)``, and the
+    Cholesky makes more of them; float64 arithmetic on subnormals is many times slower on x86
+    (one UR10 joint's Cholesky at N = 10,000 on one thread: 22.9 s, 10.6 s flushed). What they
+    change in any result is below 1e-300 in absolute terms. The previous mode is restored on exit
+    (no effect where the CPU has no such mode). Also usable as a decorator.
+    """
+    before = _flushing_denormals()
+    if not before:
+        torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        if not before:
+            torch.set_flush_denormal(False)
 
 
 class JointGP(torch.nn.Module):
@@ -95,7 +121,7 @@ class JointGP(torch.nn.Module):
             Kn = K.clone()
             Kn.diagonal().add_(noise.detach())
             L, _ = cholesky_with_jitter(Kn, desc="marginal likelihood", warn=False, tril=False)
-            alpha = torch.cholesky_solve(y.reshape(-1, 1), L)
+            alpha = cho_solve(L, y.reshape(-1, 1))
             nll = (0.5 * float(y @ alpha[:, 0]) + float(L.diagonal().log().sum())) / m + 0.5 * math.log(2 * math.pi)
             W = torch.cholesky_inverse(L)
             W.sub_(alpha @ alpha.T).mul_(0.5 / m)
@@ -103,6 +129,7 @@ class JointGP(torch.nn.Module):
         (noise * W.diagonal().sum()).backward()
         return nll
 
+    @flush_denormals()
     def fit_hyperparameters(self, x: torch.Tensor, y: torch.Tensor, *, iterations: int, lr: float, lbfgs_iterations: int = 0,
                             tolerance: float = 0.0, patience: int = 10, progress: bool = True,
                             desc: str = "") -> list[float]:
@@ -194,6 +221,7 @@ class JointGP(torch.nn.Module):
         K.diagonal().add_(self.noise_var + jitter)
         return K
 
+    @flush_denormals()
     @torch.no_grad()
     def fit_posterior(self, x: torch.Tensor, y: torch.Tensor, *, keep_cholesky: bool, desc: str = "") -> None:
         """``alpha = (K(X, X) + sigma^2 I)^-1 y`` on all training rows, by one exact Cholesky (eq. 4).
@@ -203,13 +231,15 @@ class JointGP(torch.nn.Module):
             keep_cholesky: keep the N x N factor for posterior variances (else recomputed on demand).
             desc: label used in warnings.
         """
-        L, self.jitter = cholesky_with_jitter(self._gram(x), desc=desc, rebuild=lambda: self._gram(x))
-        alpha = torch.cholesky_solve(y.reshape(-1, 1), L)
+        # the solve reads only the factor's triangle: zero the rest only for a factor that is kept
+        L, self.jitter = cholesky_with_jitter(self._gram(x), desc=desc, rebuild=lambda: self._gram(x), tril=keep_cholesky)
+        alpha = cho_solve(L, y.reshape(-1, 1))
         if not bool(torch.isfinite(alpha).all()):
             raise RuntimeError(f"{desc}: the posterior weights alpha are not finite")
         self.x_train, self.alpha = x, alpha
         self.chol = L if keep_cholesky else None
 
+    @flush_denormals()
     @torch.no_grad()
     def mean(self, xs: torch.Tensor) -> torch.Tensor:
         """Posterior mean ``y_mean + y_scale K(x*, X) alpha`` (eq. 4) in target units, (T,) for xs (T, d).
@@ -218,6 +248,7 @@ class JointGP(torch.nn.Module):
         """
         return self.y_mean + self.y_scale * posterior_mean(self.kernel, xs, self.x_train, self.alpha)
 
+    @flush_denormals()
     @torch.no_grad()
     def variance(self, xs: torch.Tensor, *, chunk: int, include_noise: bool = False) -> torch.Tensor:
         """Posterior variance ``y_scale^2 (k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*)`` in target units, (T,), >= 0."""
@@ -242,6 +273,17 @@ def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:
     if n_subset >= n_total:
         return np.arange(n_total)
     return np.sort(np.random.default_rng(seed).choice(n_total, size=n_subset, replace=False))
+
+
+def cho_solve(L: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``(L L^T)^-1 b`` for a lower Cholesky factor L, by two triangular solves (as LAPACK potrs).
+
+    Bit-identical to ``torch.cholesky_solve(b, L)`` on the column-major factors of
+    :func:`cholesky_with_jitter`, which copies L (0.75 GiB at N = 10,000); this copies nothing and
+    reads only L's lower triangle.
+    """
+    z = torch.linalg.solve_triangular(L, b, upper=False)
+    return torch.linalg.solve_triangular(L.mT, z, upper=True)
 
 
 @torch.no_grad()

@@ -22,6 +22,7 @@ from . import inverse2forward
 from ._checks import as_batches, unbatch
 from ._per_joint import PerJointGP
 from ._training_config import TrainingConfig
+from .gp import flush_denormals
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "TrainingConfig"]
 
@@ -130,6 +131,35 @@ class InverseDynamicsGP(PerJointGP):
                 nh = nh + self.nominal_robot.nonlinear(q, qd)
         return unbatch(g, was_1d), unbatch(B, was_1d), unbatch(nh, was_1d)
 
+    @property
+    def affine_in_acceleration(self) -> bool:
+        """Whether the posterior mean is exactly ``B(q) qdd + n(q, qd)``: every joint's kernel is
+        (:attr:`FastPaths.affine_in_acceleration <i2f_tutorial.kernels.FastPaths.affine_in_acceleration>`, GIP),
+        and so is the prior mean (the rigid-body model, eq. 1)."""
+        self._check_fitted()
+        return all(getattr(gp.kernel, "affine_in_acceleration", False) for gp in self.gps_)
+
+    def torques_from_components(self, components: tuple[np.ndarray, np.ndarray, np.ndarray],
+                                qdd: npt.ArrayLike) -> np.ndarray:
+        """Predicted torques ``B_hat qdd + n_hat`` from :meth:`components` at the same (q, qd), (T, n).
+
+        Equal to :meth:`predict` (to round-off) when :attr:`affine_in_acceleration`, with no pass
+        over the training data: scoring a model's torques after its accelerations costs nothing more.
+
+        Raises:
+            ValueError: the model is not affine in qdd (SE, SP: use :meth:`predict`), or shapes disagree.
+        """
+        if not self.affine_in_acceleration:
+            raise ValueError(f"torques_from_components needs a model affine in qdd (kernel {self.kernel_name!r} "
+                             "is not): use predict(q, qd, qdd)")
+        _, B, nh = (np.asarray(c, dtype=np.float64) for c in components)
+        qdd = np.asarray(qdd, dtype=np.float64)
+        if B.ndim != 3 or nh.shape != B.shape[:2] or qdd.shape != nh.shape or B.shape[1:] != (self.n, self.n):
+            raise ValueError(f"expected components (g (T, {self.n}), B (T, {self.n}, {self.n}), n (T, {self.n})) and "
+                             f"qdd (T, {self.n}); got B {B.shape}, n {nh.shape}, qdd {qdd.shape}")
+        return np.einsum("tij,tj->ti", B, qdd) + nh
+
+    @flush_denormals()
     @torch.no_grad()
     def _components_structured(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         T, n = q.shape

@@ -351,3 +351,21 @@ def test_fit_joint_reproduces_fit(robot, small_noisy, test_set):
     assert hist == model.loss_history[1] and t_hyp >= 0 and t_post >= 0
     x = torch.as_tensor(np.concatenate([test_set.q, test_set.qd, test_set.qdd], axis=1))
     torch.testing.assert_close(gp.mean(x), model.gps_[1].mean(x), rtol=0, atol=0)
+
+
+def test_torques_from_components_equal_predict_for_gip_only(robot, gip, se, small_noisy, test_set):
+    """GIP's posterior mean is B(q) qdd + n(q, qd) exactly (motion features [qdd, 1, qd (x) qd]), with
+    and without the rigid-body prior mean; SE's is not affine in qdd, and says so."""
+    q, qd, qdd = test_set.q[:200], test_set.qd[:200], test_set.qdd[:200]
+    with_prior = InverseDynamicsGP(robot, "gip", prior_mean="rigid_body", nominal_robot=robot.with_friction(viscous=0.1),
+                                   n_subset=100, iterations=5, **FAST).fit(small_noisy)
+    for model in (gip, with_prior):
+        assert model.affine_in_acceleration
+        tau = model.torques_from_components(model.components(q, qd), qdd)
+        ref = model.predict(q, qd, qdd)
+        np.testing.assert_allclose(tau, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    assert not se.affine_in_acceleration
+    with pytest.raises(ValueError, match="affine in qdd"):
+        se.torques_from_components(se.components(q, qd), qdd)
+    with pytest.raises(ValueError, match="expected components"):
+        gip.torques_from_components(gip.components(q, qd), qdd[:10])

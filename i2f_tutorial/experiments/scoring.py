@@ -161,7 +161,9 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
             t2 = time.perf_counter()
             phases.update(components=t1 - t0, solve=t2 - t1)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
-            tau_hat = model.predict(test.q, test.qd, test.qdd)
+            # GIP: B_hat qdd + n_hat is its posterior mean exactly, no second pass over the training data
+            tau_hat = (model.torques_from_components(comps, test.qdd) if getattr(model, "affine_in_acceleration", False)
+                       else model.predict(test.q, test.qd, test.qdd))
             phases["torques"] = time.perf_counter() - t2
             d = tau_hat - test.tau_true
             entry.update(

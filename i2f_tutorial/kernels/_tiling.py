@@ -136,6 +136,11 @@ class FastPaths:
     """
 
     supported_dynamics: ClassVar[tuple[str, ...]] = ("inverse", "forward")
+    #: Whether every function of the kernel's space is affine in the last n input columns (qdd),
+    #: ``f(q, qd, qdd) = B(q) qdd + n(q, qd)`` exactly (GIP: motion features ``[qdd, 1, qd (x) qd]``).
+    #: Then the torques follow from the Inverse2Forward components (eqs. 7-9) with no further pass
+    #: over the training data (:meth:`~i2f_tutorial.models.InverseDynamicsGP.torques_from_components`).
+    affine_in_acceleration: ClassVar[bool] = False
 
     def __getstate__(self) -> dict:
         state = super().__getstate__()

@@ -77,6 +77,7 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
 
     has_lengthscale = False
     supported_dynamics = ("inverse",)
+    affine_in_acceleration = True  # h = [qdd, 1, qd (x) qd]: f = B(q) qdd + n(q, qd)
 
     def __init__(self, joint_types: Sequence[str], *, chunk: int = DEFAULT_CHUNK, **kwargs):
         super().__init__(**kwargs)
