@@ -181,9 +181,11 @@ class Profile:
 # 100 Adam steps + 50 / 20 L-BFGS iterations with 35-50 % fewer evaluations) and stops once a step
 # changes the loss by less than `tolerance` (nats per sample). GIP's seven UR10 factors need the longer
 # Adam phase of the data-efficiency profile.
-_PAPER_DOF = dict(n_subset=1000, iterations=30, lr=0.1, lbfgs_iterations=50, tolerance=1e-6, seed=0)
-_PAPER_EFF = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0)
-_SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0)
+# keep_cholesky=False: the experiments compute no posterior variances, so no model keeps its N x N
+# factor (the models' default keeps it up to N = 4,000: at 40 s of UR10 data, 18 factors, 2.2 GiB).
+_PAPER_DOF = dict(n_subset=1000, iterations=30, lr=0.1, lbfgs_iterations=50, tolerance=1e-6, seed=0, keep_cholesky=False)
+_PAPER_EFF = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0, keep_cholesky=False)
+_SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False)
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile("paper", {
