@@ -156,8 +156,9 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         """Features of the right-hand rows, computed once for many tiles (no autograd); remembered
         while ``x2`` is unchanged (:func:`~i2f_tutorial.kernels._tiling.memo`: the training rows of
         a posterior, the same for every query of a rollout). They do not depend on the hyperparameters."""
-        return memo(self, "gip_prepare", [x2], (),
-                    lambda: {"h": self.motion_features(x2), "f": self.position_features(self.split(x2)[0])})
+        q2 = self.split(x2)[0]
+        return {"h": memo(self, "gip_motion_features", [x2], (), lambda: self.motion_features(x2)),
+                "f": memo(self, "gip_position_features", [q2], (), lambda: self.position_features(q2))}
 
     def _blocks(self, q1: torch.Tensor, x1: torch.Tensor | None, pre: dict, *, upper: bool = False) -> Iterator:
         """Yield ``(rows, cols, tile)`` covering ``K(x1, x2)`` (or the q-factor P when ``x1`` is None).
