@@ -9,6 +9,7 @@ parts:
       - file: notebooks/03_inverse_to_forward
       - file: notebooks/04_dof_sweep
       - file: notebooks/05_data_efficiency
+      - file: notebooks/06_forward_model_in_use
   - caption: Reference
     chapters:
       - file: book/api

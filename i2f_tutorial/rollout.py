@@ -18,18 +18,25 @@ inverse-dynamics model through Inverse2Forward (Algorithm 1). A learned model ca
 open-loop simulation far from its training data, where its predictions are poor or, for
 a singular ``B̂``, huge: integration stops at the first non-finite state or one beyond
 ``max_speed``, and the rest of the rollout is NaN (see :attr:`Rollout.diverged_at`).
+
+:func:`integrate_batch` integrates many initial states side by side (one model call per stage
+for all of them), and :func:`k_step_errors` uses it for the comparison a user of a forward
+model makes: from many start states along a recorded trajectory, integrate each model for
+``k`` steps under the recorded torques and measure how far it is from the recorded states,
+against the horizon ``k``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import NonFiniteOutput, as_batch
+from ._checks import NonFiniteOutput, as_batch, check_number
 
-__all__ = ["METHODS", "HOLDS", "Rollout", "as_accel", "integrate", "simulate_models", "divergence", "hold_last_finite"]
+__all__ = ["METHODS", "HOLDS", "Rollout", "BatchRollout", "KStepErrors", "as_accel", "integrate", "integrate_batch",
+           "simulate_models", "k_step_errors", "divergence", "hold_last_finite"]
 
 #: Integration methods accepted by :func:`integrate`.
 METHODS = ("euler", "rk4")
@@ -70,7 +77,7 @@ class Rollout:
         return len(self.t)
 
 
-def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+def as_accel(model: Any, *, singular: str = "raise", **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """A batched acceleration function ``(q, q̇, τ) -> q̈`` from a robot or a learned model.
 
     Args:
@@ -85,6 +92,10 @@ def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray,
               :func:`~i2f_tutorial.inverse2forward.forward_dynamics` (Algorithm 1, eqs. 7-9);
             * any other callable ``(q, qd, tau) -> qdd``, used as is.
 
+        singular: what an inverse model's acceleration is at a state whose learned ``B̂`` is
+            singular (Inverse2Forward has no unique q̈ there): ``"raise"`` (a
+            ``NonFiniteOutput`` error for the whole batch; :func:`integrate` stops) or ``"nan"``
+            (NaN rows for those states only; :func:`integrate_batch` stops just them).
         **i2f_kwargs: for inverse models, keyword arguments of
             :func:`~i2f_tutorial.inverse2forward.forward_dynamics` (e.g. ``repair=True``), plus
             ``kind="inverse"`` or ``kind="forward"`` to say what a plain callable is.
@@ -95,6 +106,8 @@ def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray,
     from .robots import Robot
 
     kind = i2f_kwargs.pop("kind", None)
+    if singular not in ("raise", "nan"):
+        raise ValueError(f"singular must be 'raise' or 'nan', got {singular!r}")
     if kind not in (None, "inverse", "forward"):
         raise ValueError(f"kind must be None, 'inverse' or 'forward', got {kind!r}")
     if isinstance(model, Robot):
@@ -109,7 +122,20 @@ def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray,
     if kind == "inverse":
         if not callable(model) and not callable(getattr(model, "components", None)):
             raise TypeError(f"inverse-dynamics model {cls} must be callable f(q, qd, qdd) or have components(q, qd)")
+        rcond = i2f_kwargs.get("rcond", 1e-12)
+
         def inverse(q, qd, tau):
+            if singular == "nan":
+                comps = inverse2forward.components(model, q, qd)
+                qdd = _rows_or_nan(lambda rows: inverse2forward.forward_dynamics(
+                    None, q[rows], qd[rows], tau[rows], precomputed=tuple(c[rows] for c in comps), warn=False,
+                    **i2f_kwargs), len(q), q.shape[1])
+                repair = i2f_kwargs.get("repair", False)
+                B = comps[1] if not repair else inverse2forward.repair_inertia(
+                    comps[1], method=repair if isinstance(repair, str) else "reflect")
+                sv = np.linalg.svd(B, compute_uv=False)
+                qdd[sv[:, -1] <= rcond * sv[:, 0]] = np.nan  # the test forward_dynamics applies
+                return qdd
             qdd, rep = inverse2forward.forward_dynamics(model, q, qd, tau, return_report=True, warn=False, **i2f_kwargs)
             if rep.singular:
                 raise NonFiniteOutput(f"the learned B̂ is singular at {rep.singular} of {rep.n_samples} states "
@@ -124,6 +150,20 @@ def as_accel(model: Any, **i2f_kwargs: Any) -> Callable[[np.ndarray, np.ndarray,
     if not callable(fn):
         raise TypeError(f"model must be a Robot, a forward/inverse-dynamics model or a callable, got {cls}")
     return lambda q, qd, tau: np.asarray(fn(q, qd, tau), dtype=np.float64)
+
+
+def _rows_or_nan(fn: Callable[[Any], np.ndarray], T: int, n: int) -> np.ndarray:
+    """``fn(slice(None))`` of shape ``(T, n)``; if it raises ``NonFiniteOutput``, row by row with NaN for the rows that raise."""
+    try:
+        return np.array(fn(slice(None)), dtype=np.float64)
+    except NonFiniteOutput:
+        rows = []
+        for t in range(T):
+            try:
+                rows.append(np.asarray(fn(slice(t, t + 1)), dtype=np.float64).reshape(-1))
+            except NonFiniteOutput:
+                rows.append(None)
+        return np.array([np.full(n, np.nan) if r is None else r for r in rows]).reshape(T, n)
 
 
 def _accel_once(accel, q, qd, tau):
@@ -236,6 +276,247 @@ def _step(accel, method: str, x: np.ndarray, v: np.ndarray, t0: np.ndarray, tm: 
     x1 = x + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
     v1 = v + h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
     return a, x1, v1
+
+
+@dataclass(frozen=True)
+class BatchRollout:
+    """Trajectories of many initial states integrated side by side (:func:`integrate_batch`).
+
+    Attributes:
+        t: times in s, shape ``(T,)``.
+        q, qd: positions and velocities, shape ``(S, T, n)``; NaN from the step where a
+            trajectory stopped.
+        method, hold: how they were integrated.
+        diverged_at: shape ``(S,)``: index of each trajectory's first NaN sample, -1 where the
+            whole horizon was integrated.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    method: str
+    hold: str
+    diverged_at: np.ndarray
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+
+def _batch_accel(accel, q, qd, tau) -> np.ndarray:
+    """Accelerations of a batch; NaN for rows with non-finite inputs and rows the model cannot
+    evaluate (it raises NonFiniteOutput), so one bad trajectory never stops the others."""
+    S, n = q.shape
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(qd), axis=1) & np.all(np.isfinite(tau), axis=1)
+    if not ok.all():
+        out = np.full((S, n), np.nan)
+        if ok.any():
+            out[ok] = _batch_accel(accel, q[ok], qd[ok], tau[ok])
+        return out
+    out = _rows_or_nan(lambda rows: accel(q[rows], qd[rows], tau[rows]), S, n)
+    if out.shape != (S, n):
+        raise ValueError(f"the acceleration function must return shape (S, n) = ({S}, {n}); got {out.shape}")
+    return out
+
+
+def integrate_batch(
+    model: Any,
+    q0: npt.ArrayLike,
+    qd0: npt.ArrayLike,
+    tau: npt.ArrayLike,
+    rate: float,
+    *,
+    method: str = "rk4",
+    hold: str = "zoh",
+    max_speed: float = 1e3,
+) -> BatchRollout:
+    """Integrate ``S`` initial states at once, each under its own torque sequence.
+
+    The same schemes as :func:`integrate`, with one model call per stage for every trajectory
+    still running (a GP evaluates a batch far faster than its rows one by one). A trajectory
+    stops, NaN from there on, at the first non-finite acceleration or state or speed beyond
+    ``max_speed``; the others go on.
+
+    Args:
+        model: a robot, a learned model or an acceleration function (see :func:`as_accel`;
+            inverse models are wrapped with ``singular="nan"``, so a singular ``B̂`` stops only
+            the trajectories that meet it).
+        q0, qd0: initial states, shape ``(S, n)``.
+        tau: torques, shape ``(S, T, n)`` in N·m (``tau[s, k]`` applied at ``t = k / rate``).
+        rate: sampling rate in Hz. method, hold, max_speed: as in :func:`integrate`.
+    Returns:
+        A :class:`BatchRollout` with ``q``, ``qd`` of shape ``(S, T, n)``.
+    Raises:
+        ValueError: bad shapes, non-finite inputs, unknown ``method``/``hold``, non-positive rate.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+    check_number("rate", rate, low=0.0)
+    check_number("max_speed", max_speed, low=0.0)
+    q0_, _ = as_batch("q0", q0)
+    S, n = q0_.shape
+    qd0_, _ = as_batch("qd0", qd0, n)
+    if qd0_.shape != (S, n):
+        raise ValueError(f"qd0 must have the shape of q0, ({S}, {n}); got {qd0_.shape}")
+    tau = np.asarray(tau, dtype=np.float64)
+    if tau.ndim != 3 or tau.shape[0] != S or tau.shape[2] != n or tau.shape[1] < 1:
+        raise ValueError(f"tau must have shape (S, T, n) = ({S}, T, {n}) with T >= 1; got {tau.shape}")
+    if not np.all(np.isfinite(tau)):
+        raise ValueError("tau holds NaN or inf")
+    accel = as_accel(model, singular="nan") if _is_inverse(model) else as_accel(model)
+    T = tau.shape[1]
+    h = 1.0 / float(rate)
+    q = np.full((S, T, n), np.nan)
+    qd = np.full((S, T, n), np.nan)
+    q[:, 0], qd[:, 0] = q0_, qd0_
+    diverged = np.full(S, -1)
+    alive = np.ones(S, dtype=bool)
+    for k in range(T - 1):
+        idx = np.flatnonzero(alive)
+        if idx.size == 0:
+            break
+        x, v = q[idx, k], qd[idx, k]
+        t0 = tau[idx, k]
+        t1 = tau[idx, k + 1] if hold == "linear" else t0
+        a = _batch_accel(accel, x, v, t0)
+        if method == "euler":
+            v1 = v + h * a
+            x1 = x + h * v1
+        else:
+            tm = 0.5 * (t0 + t1)
+            k2v = v + 0.5 * h * a
+            k2a = _batch_accel(accel, x + 0.5 * h * v, k2v, tm)
+            k3v = v + 0.5 * h * k2a
+            k3a = _batch_accel(accel, x + 0.5 * h * k2v, k3v, tm)
+            k4v = v + h * k3a
+            k4a = _batch_accel(accel, x + h * k3v, k4v, t1)
+            x1 = x + h / 6.0 * (v + 2 * k2v + 2 * k3v + k4v)
+            v1 = v + h / 6.0 * (a + 2 * k2a + 2 * k3a + k4a)
+        with np.errstate(invalid="ignore"):
+            ok = np.all(np.isfinite(x1), axis=1) & np.all(np.isfinite(v1), axis=1) & (np.max(np.abs(v1), axis=1) <= max_speed)
+        q[idx[ok], k + 1], qd[idx[ok], k + 1] = x1[ok], v1[ok]
+        stop = idx[~ok]
+        diverged[stop] = k + 1
+        alive[stop] = False
+    return BatchRollout(np.arange(T) * h, q, qd, method, hold, diverged)
+
+
+def _model_dof(model: Any) -> int | None:
+    """The DoF a robot or a learned model (through its ``robot``) has; None for a plain callable."""
+    dof = getattr(model, "dof", None)
+    if dof is None:
+        dof = getattr(getattr(model, "robot", None), "dof", None)
+    return None if dof is None else int(dof)
+
+
+def _is_inverse(model: Any) -> bool:
+    return getattr(model, "dynamics", None) == "inverse" or (
+        getattr(model, "dynamics", None) is None and callable(getattr(model, "components", None)))
+
+
+@dataclass(frozen=True)
+class KStepErrors:
+    """k-step prediction errors of several models (:func:`k_step_errors`).
+
+    Attributes:
+        horizons: the horizons in s, shape ``(H,)``. steps: the same in samples, shape ``(H,)``.
+        starts: indices of the start states in the data set, shape ``(S,)``.
+        errors: model label -> ``‖q̂(t_s + k h) − q(t_s + k h)‖₂`` (rad) for each start and
+            horizon, shape ``(S, H)``; NaN where the model's trajectory had stopped.
+        velocity_errors: the same for the velocities (rad/s).
+    """
+
+    horizons: np.ndarray
+    steps: np.ndarray
+    starts: np.ndarray
+    errors: dict
+    velocity_errors: dict
+
+    def quantiles(self, label: str, qs: Sequence[float] = (0.25, 0.5, 0.75), velocity: bool = False) -> np.ndarray:
+        """Quantiles over the start states per horizon, shape ``(len(qs), H)``; a stopped trajectory
+        counts as an infinite error (order statistics, no interpolation)."""
+        err = (self.velocity_errors if velocity else self.errors)[label]
+        return np.quantile(np.where(np.isnan(err), np.inf, err), qs, axis=0, method="inverted_cdf")
+
+    def median(self, label: str, velocity: bool = False) -> np.ndarray:
+        """Median error over the start states per horizon, shape ``(H,)`` (inf once more than half stopped)."""
+        return self.quantiles(label, (0.5,), velocity)[0]
+
+    def stopped(self, label: str) -> np.ndarray:
+        """Fraction of the start states whose trajectory had stopped, per horizon, shape ``(H,)``."""
+        return np.mean(np.isnan(self.errors[label]), axis=0)
+
+
+def k_step_errors(
+    models: Mapping[str, Any],
+    data: Any,
+    horizons: Sequence[float],
+    *,
+    starts: int | Sequence[int] = 100,
+    method: str = "rk4",
+    hold: str = "linear",
+    max_speed: float = 1e3,
+) -> KStepErrors:
+    """k-step prediction error of each model against the horizon, from many start states.
+
+    From each start state ``(q_s, q̇_s)`` of a recorded trajectory, integrate every model
+    (:func:`integrate_batch`, all starts side by side) for ``k`` steps under the recorded
+    torques ``τ_s, ..., τ_{s+k}`` and compare with the recorded ``q_{s+k}``, ``q̇_{s+k}``.
+    The true robot under the same measured torques is the floor: torque noise and the
+    integration error alone.
+
+    Args:
+        models: label -> model (anything :func:`as_accel` accepts), e.g. ``{"true robot":
+            robot, "GIP (I2F)": gip, "SE_FD": se_fd}``.
+        data: a :class:`~i2f_tutorial.data.Dataset` (``q``, ``qd``, ``tau``, ``rate``).
+        horizons: horizons in s (each rounded to whole samples, at least one), e.g.
+            ``(0.01, 0.05, 0.1, 0.5, 1.0)``.
+        starts: the number of start states (evenly spaced over the trajectory, each leaving
+            room for the longest horizon) or their indices.
+        method, hold, max_speed: as in :func:`integrate` (``hold="linear"``: the recorded
+            torques are samples of a smooth signal).
+    Returns:
+        A :class:`KStepErrors`.
+    Raises:
+        ValueError: no models, horizons not positive or longer than the data, bad starts, a
+            model of another DoF than the data.
+    """
+    if not isinstance(models, Mapping) or not models:
+        raise ValueError("models must be a non-empty mapping label -> model")
+    for name in ("q", "qd", "tau", "rate"):
+        if not hasattr(data, name):
+            raise TypeError(f"data must be a Dataset (with q, qd, tau and rate), got {type(data).__name__}")
+    rate = float(data.rate)
+    T, n = data.q.shape
+    hz = np.asarray(horizons, dtype=np.float64).reshape(-1)
+    if hz.size == 0 or not np.all(np.isfinite(hz)) or np.any(hz <= 0):
+        raise ValueError(f"horizons must be positive numbers of seconds, got {horizons!r}")
+    steps = np.maximum(1, np.round(hz * rate).astype(int))
+    K = int(steps.max())
+    if K >= T:
+        raise ValueError(f"the longest horizon ({K} samples) must be shorter than the data ({T} samples)")
+    if isinstance(starts, (int, np.integer)) and not isinstance(starts, bool):
+        if starts < 1:
+            raise ValueError(f"starts must be a positive number of start states or their indices, got {starts}")
+        idx = np.unique(np.linspace(0, T - 1 - K, int(starts)).round().astype(int))
+    else:
+        idx = np.asarray(starts)
+        if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer) or idx.min() < 0 or idx.max() > T - 1 - K:
+            raise ValueError(f"start indices must be integers in [0, {T - 1 - K}] (the longest horizon must fit), got {starts!r}")
+    for label, m in models.items():
+        dof = _model_dof(m)
+        if dof is not None and dof != n:
+            raise ValueError(f"model {label!r} has {dof} DoF, the data {n}")
+    window = idx[:, None] + np.arange(K + 1)[None, :]
+    tau = data.tau[window]
+    errors, verrors = {}, {}
+    for label, m in models.items():
+        ro = integrate_batch(m, data.q[idx], data.qd[idx], tau, rate, method=method, hold=hold, max_speed=max_speed)
+        errors[label] = np.linalg.norm(ro.q[:, steps] - data.q[window[:, steps]], axis=2)
+        verrors[label] = np.linalg.norm(ro.qd[:, steps] - data.qd[window[:, steps]], axis=2)
+    return KStepErrors(steps / rate, steps, idx, errors, verrors)
 
 
 def simulate_models(models: Mapping[str, object], q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float,

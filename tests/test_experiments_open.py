@@ -178,3 +178,62 @@ def test_cache_key_needs_no_robot_and_no_model(tmp_path, monkeypatch):
     again = dof_sweep.run(config=TINY, out=tmp_path / "k", progress=False, figures=False)
     assert again.from_cache and again.results == first.results
     assert again.model_path("gip", 2) == first.model_path("gip", 2) and again.model_path("gip", 2).is_file()
+
+
+# ---------------------------------------------------------------------------- the forward models in use
+def test_forward_use_runs_on_the_models_of_the_other_experiments(tmp_path, monkeypatch):
+    monkeypatch.setenv("I2F_CACHE_DIR", str(tmp_path))
+    cfg = experiments.get_profile("smoke").experiment("forward_use")
+    cfg = cfg.replace(settings=("dof-sweep:2",), options={**cfg.options, "closed_loop": ("dof_sweep:2",),
+                                                           "mpc": ("dof_sweep:2",)})
+    run = experiments.run("forward_use", "smoke", config=cfg, progress=False, figures=False)
+    r = run.results
+    assert list(r["k_step"]) == ["dof_sweep:2"], "settings are normalized ('-' to '_')"
+    ks = r["k_step"]["dof_sweep:2"]
+    assert ks["horizons_s"] == [0.01, 0.05, 0.2] and ks["starts"] == 10
+    assert set(ks) - {"horizons_s", "starts"} == {"true", "se_fd", "se", "gip"}
+    floor = np.array(ks["true"]["median"])
+    assert np.all(np.isfinite(floor)) and np.all(np.diff(floor) > 0), "the floor grows with the horizon"
+    assert run.errors["kstep_gip_dof_sweep:2"].shape == (10, 3)
+    cl = r["closed_loop"]["dof_sweep:2"]
+    assert cl["true"]["rms_distance_to_true"] == 0.0 and cl["true"]["stopped"] == 0
+    assert run.errors["cl_se_fd_dof_sweep:2"].shape == (2, 50)
+    mpc = r["mpc"]["dof_sweep:2"]
+    assert set(mpc) >= {"true", "gip", "se_fd"} and mpc["true"]["rms_tracking"] < 5e-3
+    assert mpc["torque_limits"] == robots.load("panda", dof=2).model.effortLimit.tolist()
+    assert all(mpc[m]["queries_per_step"] > 0 and mpc[m]["median_step_s"] > 0 for m in ("true", "gip", "se_fd"))
+    # the sources were computed into the same cache root, and a second call loads everything
+    assert (tmp_path / "dof_sweep").is_dir()
+    again = experiments.run("forward_use", "smoke", config=cfg, progress=False, figures=False)
+    assert again.from_cache and again.results["k_step"] == r["k_step"]
+    # the key follows the source models: other source knobs, another folder
+    other = experiments.get_experiment("forward_use").cache_config(cfg, "cpu", threads=1)
+    assert other["sources"]["dof_sweep"]["knobs"]["gip"]["iterations"] == 10
+
+
+def test_forward_use_bad_input(tmp_path, monkeypatch):
+    monkeypatch.setenv("I2F_CACHE_DIR", str(tmp_path))
+    cfg = experiments.get_profile("smoke").experiment("forward_use")
+    for settings, match in ((("dof_sweep",), "'<experiment>:<setting>'"), (("nope:3",), "unknown source experiment"),
+                            (("dof_sweep:two",), "bad dof_sweep setting"), (("dof_sweep:2", "dof-sweep:2"), "distinct")):
+        with pytest.raises(ValueError, match=match):
+            experiments.run("forward_use", "smoke", config=cfg.replace(settings=settings), progress=False)
+    with pytest.raises(ValueError, match="unknown forward_use options"):
+        experiments.run("forward_use", "smoke", config=cfg.replace(options={"horizon": 3}), progress=False)
+    with pytest.raises(ValueError, match="mpc_estimators"):
+        experiments.run("forward_use", "smoke", config=cfg.replace(estimators=("gip",)), progress=False)
+    with pytest.raises(ValueError, match="horizons"):
+        experiments.run("forward_use", "smoke", config=cfg.replace(options={**cfg.options, "horizons": (0.1, -1)}),
+                        progress=False)
+    assert not list(tmp_path.iterdir()), "a rejected configuration must not write anything"
+
+
+def test_estimator_knobs_override_the_profile_for_one_estimator():
+    cfg = TINY.replace(estimator_knobs={"gip": {"iterations": 7}})
+    knobs = experiments.get_experiment("dof_sweep").cache_config(cfg, "cpu", threads=1)["knobs"]
+    assert knobs["gip"]["iterations"] == 7 and knobs["se_fd"]["iterations"] == TINY_KNOBS["iterations"]
+    assert "estimator_knobs" not in TINY.as_dict(), "absent when unused: older cache keys stay valid"
+    with pytest.raises(ValueError, match="unknown estimator"):
+        experiments.get_experiment("dof_sweep").cache_config(TINY.replace(estimator_knobs={"gpi": {}}), "cpu")
+    with pytest.raises(TypeError, match="estimator_knobs"):
+        TINY.replace(estimator_knobs={"gip": 3})

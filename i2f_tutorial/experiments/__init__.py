@@ -6,7 +6,9 @@ Registered experiments (:data:`EXPERIMENTS`, each an :class:`Experiment`):
   PANDA with 2-5 active joints, figure 2 and table 1 of the paper;
 * ``data_efficiency`` (:func:`run_data_efficiency`, module
   :mod:`~i2f_tutorial.experiments.data_efficiency`): UR10 trained on the first 10, 20, ..., 100 s,
-  figure 1.
+  figure 1;
+* ``forward_use`` (module :mod:`~i2f_tutorial.experiments.forward_use`): the models of the
+  other two in use, k-step prediction, closed-loop simulation and model-predictive control.
 
 Each runs under a named profile (:mod:`~i2f_tutorial.experiments.profiles`: ``paper`` or
 ``smoke``) on a robot given by name or URDF (:class:`RobotSpec`), compares the estimators of the
@@ -39,8 +41,9 @@ from .dof_sweep import PAPER_TABLE1, DofSweep, rmse_table
 from .dof_sweep import run as run_dof_sweep
 from .data_efficiency import PAPER_SECONDS_TO_MATCH, DataEfficiency, seconds_to_match
 from .data_efficiency import run as run_data_efficiency
+from .forward_use import DEFAULT_OPTIONS as FORWARD_USE_OPTIONS, ForwardUse
 # isort: on
-from .plots import plot_data_efficiency, plot_error_distributions
+from .plots import plot_data_efficiency, plot_error_distributions, plot_k_step
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .robot_spec import RobotSpec
@@ -61,6 +64,8 @@ __all__ = [
     "experiment_names",
     "DofSweep",
     "DataEfficiency",
+    "ForwardUse",
+    "FORWARD_USE_OPTIONS",
     "PAPER_TABLE1",
     "PAPER_SECONDS_TO_MATCH",
     "rmse_table",
@@ -68,6 +73,7 @@ __all__ = [
     "seconds_to_match",
     "plot_error_distributions",
     "plot_data_efficiency",
+    "plot_k_step",
     "PROFILES",
     "Profile",
     "ExperimentConfig",

@@ -245,16 +245,21 @@ class SettingStore:
     def _rel(self, path: Path) -> str:
         return path.relative_to(self.folder).as_posix()
 
-    def load(self, label: str, setting: Any, *, warn: bool = True) -> tuple[dict, dict[str, np.ndarray]] | None:
+    def load(self, label: str, setting: Any, *, warn: bool = True,
+             models: bool = False) -> tuple[dict, dict[str, np.ndarray]] | None:
         """``(numbers, arrays)`` of a finished, intact setting, or None (not finished, or damaged).
 
         A damaged setting (its JSON, NPZ or a model file truncated, corrupt, missing or edited) is
         reported by one ``RuntimeWarning`` naming the file (if ``warn``) and counts as not finished.
+        With ``models``, a setting finished without saving fitted models (by a version that kept
+        the models of fewer settings) counts as not finished too, silently.
         """
         js, nz = self.paths(label, setting)
         rec, problem = read_verified(js, self.folder)
         if rec is not None and self._rel(nz) not in rec[_INTEGRITY]["files"]:
             rec, problem = None, f"{js}: does not vouch for its arrays {nz.name}"
+        if rec is not None and models and not any(f.startswith("models/") for f in rec[_INTEGRITY]["files"]):
+            return None
         if problem is not None and warn:
             warnings.warn(f"experiment cache: {problem}; recomputing the setting {label}", RuntimeWarning, stacklevel=2)
         if rec is None:

@@ -116,8 +116,9 @@ class DataEfficiency(Experiment):
                 raise ValueError(f"seconds {s!r} exceed the training trajectory's {cfg.train_duration:g} s")
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
-        """Only the largest seconds value keeps its fitted models."""
-        return (max(cfg.settings),)
+        """The smallest and the largest seconds values keep their fitted models (the chapters and
+        the ``forward_use`` experiment use both)."""
+        return tuple(sorted({min(cfg.settings), max(cfg.settings)}))
 
     def prepare(self, cfg: ExperimentConfig) -> _Context:
         """The robot, the full training and test sets, and the noise floor on the test set (once)."""

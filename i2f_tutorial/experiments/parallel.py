@@ -126,7 +126,7 @@ def _compute_one(job: bytes) -> tuple[str, float]:
         register_estimator(est, replace=True)
     store = SettingStore(folder, base)
     with store.lock(label, setting):
-        if not force and store.load(label, setting, warn=False) is not None:
+        if not force and store.load(label, setting, warn=False, models=model_dir is not None) is not None:
             return label, 0.0  # another run finished it meanwhile
         key = config_key(base)
         if key not in _CONTEXTS:

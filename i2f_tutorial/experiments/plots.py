@@ -15,7 +15,7 @@ from ..estimators import ESTIMATORS, FLOOR_COLOR
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_error_distributions", "plot_data_efficiency"]
+__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step"]
 
 
 def _figure(fig: "Figure | None", **kw: Any) -> "Figure":
@@ -166,4 +166,70 @@ def plot_data_efficiency(results: dict, *, estimators: Sequence[str] | None = No
         ax.set_visible(False)
     h, lab = axes[0].get_legend_handles_labels()
     fig.legend(h, lab, loc="outside lower center", ncol=len(lab))
+    return fig
+
+
+def _setup_title(setup: str, source: dict | None) -> str:
+    """``"PANDA, 3 DoF"`` / ``"UR10, 100 s of data"`` for a forward_use setup."""
+    name, _, value = setup.partition(":")
+    robot = (source or {}).get("robot", "").upper() or name
+    if name == "dof_sweep":
+        return f"{robot}, {value} DoF"
+    if name == "data_efficiency":
+        return f"{robot}, {value} s of data"
+    return f"{robot}, {setup}"
+
+
+def plot_k_step(results: dict, *, setups: Sequence[str] | None = None, fig: "Figure | None" = None,
+                band: bool = True) -> "Figure":
+    """k-step prediction error against the horizon (``forward_use`` results), one panel per setup.
+
+    Each line is the median over the start states of ``‖q̂(t + k h) − q(t + k h)‖₂`` for one model
+    (the true robot, black: the floor set by the torque noise and the integrator), the band its
+    quartiles; log-log axes. A model whose integration stopped at more than half the start
+    states has no median there (the line ends).
+
+    Args:
+        results: ``run.results`` of the ``forward_use`` experiment.
+        setups: which setups (default: all, in the results' order).
+        fig: figure to draw into (default: a new one). band: draw the quartile bands.
+    Returns:
+        The figure.
+    Raises:
+        ValueError: results without ``k_step`` (not a ``forward_use`` run), or an unknown setup.
+    """
+    if "k_step" not in results:
+        raise ValueError("plot_k_step needs the results of the forward_use experiment (no 'k_step' block)")
+    blocks = results["k_step"]
+    names = list(blocks) if setups is None else list(setups)
+    for s in names:
+        if s not in blocks:
+            raise ValueError(f"no k-step results for setup {s!r}; there are {list(blocks)}")
+    fig = _figure(fig, figsize=(11, 6.5), layout="constrained")
+    cols = min(3, len(names))
+    rows = int(np.ceil(len(names) / cols))
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, s in zip(axes.ravel(), names):
+        b = blocks[s]
+        h = np.asarray(b["horizons_s"])
+        models = [m for m in b if isinstance(b[m], dict)]
+        for m in models:
+            med = np.array([np.nan if v is None else v for v in b[m]["median"]], dtype=float)
+            color = "k" if m == "true" else _color(m)
+            label = "true robot (floor)" if m == "true" else _label(m)
+            ax.plot(h, med, "o-", color=color, label=label, ms=3, lw=1.4)
+            if band:
+                lo = np.array([np.nan if v is None else v for v in b[m]["q25"]], dtype=float)
+                hi = np.array([np.nan if v is None else v for v in b[m]["q75"]], dtype=float)
+                ax.fill_between(h, lo, hi, color=color, alpha=0.15, lw=0)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(_setup_title(s, results.get("sources", {}).get(s)), fontsize=10)
+        ax.set_xlabel("horizon (s)")
+        ax.grid(True, which="major", alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("position error (rad)")
+    for ax in axes.ravel()[len(names):]:
+        ax.set_visible(False)
+    axes.ravel()[0].legend(fontsize=8, loc="upper left")
     return fig

@@ -50,11 +50,16 @@ class ExperimentConfig:
         inverse: training knobs of the inverse-dynamics estimators' models
             (:class:`~i2f_tutorial.models.TrainingConfig` fields).
         forward: training knobs of the forward-dynamics estimators' models.
+        estimator_knobs: training knobs of single estimators, over ``inverse`` / ``forward``
+            (estimator name -> knobs, e.g. ``{"gip": {"iterations": 100}}``); an estimator's own
+            :attr:`~i2f_tutorial.estimators.Estimator.knobs` still win.
         estimators: names in the registry :data:`i2f_tutorial.estimators.ESTIMATORS`, in the
             order figures and tables show them (default: the paper's ``se_fd``, ``se``, ``gip``).
         clean_torques: also score every estimator fed with the noise-free test torques (the
             main scores use the measured ones), to separate model error from torque noise.
         rollout_seconds: horizon of the open-loop rollouts shown in the chapters, s.
+        options: experiment-specific options (e.g. the horizons of ``forward_use``, see
+            :data:`~i2f_tutorial.experiments.forward_use.DEFAULT_OPTIONS`).
     """
 
     robot: str | RobotSpec
@@ -70,15 +75,24 @@ class ExperimentConfig:
     test_stride: int = 1
     inverse: dict = field(default_factory=dict)
     forward: dict = field(default_factory=dict)
+    estimator_knobs: dict = field(default_factory=dict)
     estimators: tuple[str, ...] = PAPER_ESTIMATORS
     clean_torques: bool = True
     rollout_seconds: float = 3.0
+    options: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "settings", tuple(self.settings))
         if isinstance(self.estimators, str):
             raise TypeError(f"estimators must be a sequence of names, got the string {self.estimators!r}")
         object.__setattr__(self, "estimators", tuple(self.estimators))
+        for name in ("inverse", "forward", "estimator_knobs", "options"):
+            if not isinstance(getattr(self, name), dict):
+                raise TypeError(f"{name} must be a dict, got {type(getattr(self, name)).__name__}")
+        for est, knobs in self.estimator_knobs.items():
+            if not isinstance(est, str) or not isinstance(knobs, dict):
+                raise TypeError("estimator_knobs maps estimator names to dicts of training knobs, "
+                                f"got {est!r}: {knobs!r}")
 
     def replace(self, **changes: Any) -> "ExperimentConfig":
         """A copy with some fields changed (e.g. ``settings=(2, 3)``)."""
@@ -91,7 +105,12 @@ class ExperimentConfig:
         if isinstance(robot, RobotSpec):  # a named robot keys the cache as its name, however it was given
             robot = robot.name if robot.name is not None else robot.as_dict()
         d.update(robot=robot, settings=list(self.settings),
-                 inverse=dict(self.inverse), forward=dict(self.forward), estimators=list(self.estimators))
+                 inverse=dict(self.inverse), forward=dict(self.forward), estimators=list(self.estimators),
+                 estimator_knobs={k: dict(v) for k, v in self.estimator_knobs.items()})
+        d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options.items()}
+        for name in ("estimator_knobs", "options"):  # absent when unused: the cache keys of configurations without them stay
+            if not d[name]:
+                del d[name]
         return d
 
     @property

@@ -185,7 +185,7 @@ def _serial(experiment: "Experiment", cfg: ExperimentConfig, bar: Any, hits: dic
 
             with store.lock(label, s, on_wait=waiting):
                 # another run may have finished it meanwhile (damage was reported above)
-                hit = None if force else store.load(label, s, warn=False)
+                hit = None if force else store.load(label, s, warn=False, models=s in model_dirs)
                 if hit is None:
                     if not prepared:
                         context, prepared = experiment.prepare(cfg), True
@@ -275,7 +275,8 @@ def run_experiment(
               definition=experiment)
 
     # what is cached and intact (reads only: a complete read-only cache still serves)
-    hits = {} if force else {s: hit for s in cfg.settings if (hit := store.load(experiment.label(s), s)) is not None}
+    hits = {} if force else {s: hit for s in cfg.settings
+                             if (hit := store.load(experiment.label(s), s, models=s in model_dirs)) is not None}
     if not force:
         cached = _cached_results(folder, run_key)
         if cached is not None and len(hits) == len(cfg.settings):
@@ -297,7 +298,7 @@ def run_experiment(
                                on_done=lambda label, sec: (wbar.update(1), wbar.set_postfix_str(f"{label} {sec:.0f} s")))
             wbar.close()
             for s in pending:  # read back what the workers sealed
-                if (hit := store.load(experiment.label(s), s)) is not None:
+                if (hit := store.load(experiment.label(s), s, models=s in model_dirs)) is not None:
                     hits[s] = hit
                     computed.append(s)
         else:

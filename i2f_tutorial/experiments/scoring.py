@@ -31,8 +31,9 @@ __all__ = ["effective_knobs", "fit_estimators", "score_estimators", "error_stats
 
 
 def _knobs(cfg: "ExperimentConfig", name: str) -> dict:
-    """The experiment's training knobs for estimator ``name`` (``inverse`` or ``forward``)."""
-    return dict(cfg.inverse if get_estimator(name).is_inverse else cfg.forward)
+    """The experiment's training knobs for estimator ``name``: ``inverse`` or ``forward``, then its ``estimator_knobs``."""
+    base = cfg.inverse if get_estimator(name).is_inverse else cfg.forward
+    return {**base, **cfg.estimator_knobs.get(name, {})}
 
 
 def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
@@ -47,8 +48,11 @@ def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
     Returns:
         estimator name -> :meth:`~i2f_tutorial.models.TrainingConfig.as_dict`.
     Raises:
-        ValueError: an unknown estimator, or a knob the models do not accept.
+        ValueError: an unknown estimator (in ``estimators`` or ``estimator_knobs``), or a knob
+            the models do not accept.
     """
+    for name in cfg.estimator_knobs:  # a misspelt name raises; a registered one the experiment does not run is ignored
+        get_estimator(name)
     out = {}
     for name in cfg.estimators:
         est = get_estimator(name)
@@ -56,7 +60,8 @@ def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
             out[name] = est.model_class().default_config().replace(**{**_knobs(cfg, name), **est.knobs}).as_dict()
         except (TypeError, ValueError) as err:
             raise ValueError(f"bad GP training knobs for estimator {name!r} in the configuration ({err}); "
-                             f"inverse={cfg.inverse}, forward={cfg.forward}, the estimator's own={est.knobs}") from err
+                             f"inverse={cfg.inverse}, forward={cfg.forward}, "
+                             f"estimator_knobs={cfg.estimator_knobs.get(name, {})}, the estimator's own={est.knobs}") from err
     return out
 
 

@@ -1,0 +1,369 @@
+"""The learned forward models in use: k-step prediction, closed-loop simulation and MPC.
+
+A forward model exists to be integrated ("needed for simulation and prediction purposes",
+section 1 of the paper). This experiment takes the models the paper's two experiments fitted
+(from their caches; they are run first if they are not cached) and uses each of them the way a
+user of a forward model would, against the true robot:
+
+* **k-step prediction** (:func:`~i2f_tutorial.rollout.k_step_errors`): from ``starts`` states
+  along the test trajectory, integrate each model (and the true robot, the floor: torque noise
+  and integration error only) under the recorded torques; the error against the recorded
+  positions as a function of the horizon;
+* **closed-loop simulation** (:func:`~i2f_tutorial.control.closed_loop`): one computed-torque
+  controller with the nominal (true) parameters tracks the test trajectory, cut into
+  consecutive segments, on the true robot and on each learned model used as the simulator; a
+  learned simulator is good if it predicts what the controller does on the true robot;
+* **model-predictive control** (:class:`~i2f_tutorial.control.MPCTracker`): DDP over a short
+  horizon on a model chooses the torques applied to the **true** robot, tracking a segment of
+  the test trajectory; with the exact model this is the reference.
+
+A *setting* names the source of the models, ``"<experiment>:<setting>"``: ``"dof_sweep:3"``
+(the PANDA with 3 joints, trained on the DoF sweep's data), ``"data_efficiency:100"`` (the
+UR10 trained on 100 s). The configuration's ``options`` hold the sizes (see
+:data:`DEFAULT_OPTIONS`); ``estimators`` the learned models used.
+
+``results.json`` schema (``<setup>`` a setting, ``<model>`` ``"true"`` or an estimator name)::
+
+    {
+      "k_step": {"<setup>": {"horizons_s": [...], "starts": S,
+                 "<model>": {"median": [per horizon, rad], "q25": [...], "q75": [...],
+                             "stopped": [fraction of starts whose integration had stopped]}}},
+      "closed_loop": {"<setup>": {"segments": S, "segment_s": s, "controller": "...",
+                      "<model>": {"rms_tracking": rad (inf if a segment stopped), "stopped": segments,
+                                  "rms_distance_to_true": rad, "final_distance_median": rad}}},
+      "mpc": {"<setup>": {"seconds": s, "horizon": H, "torque_limits": [N·m per joint] or None,
+              "<model>": {"rms_tracking": rad, "max_tracking": rad, "stopped_at_s": s or None,
+                          "median_step_s": s, "queries_per_s": ..., "queries_per_step": ...,
+                          "fallbacks": count}}},
+      "sources": {"<setup>": {"experiment", "setting", "robot", "dof"}},
+      "timing": {"<setup>": {"wall_s", "phases_s": {"k_step", "closed_loop", "mpc", "load"}}},
+      "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total", "integrity"
+    }
+
+``errors.npz`` holds, per setup ``<s>``: ``kstep_<model>_<s>`` (the ``(S, H)`` k-step errors),
+``cl_<model>_<s>`` (the ``(S, T)`` closed-loop tracking errors), ``mpc_q_<model>_<s>`` (the true
+robot's ``(T, n)`` positions under each MPC) and ``mpc_ref_<s>`` (the reference).
+"""
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+import numpy as np
+
+from ..estimators import get_estimator
+from .base import EXPERIMENTS, Experiment, get_experiment, register_experiment
+from .profiles import PROFILES, ExperimentConfig, get_profile
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .runner import ExperimentRun
+
+__all__ = ["ForwardUse", "FORWARD_USE", "DEFAULT_OPTIONS", "parse_setup"]
+
+#: The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
+DEFAULT_OPTIONS: dict = {
+    "profile": "paper",          # profile of the source experiments (the smoke configuration names "smoke")
+    "horizons": (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0),  # k-step horizons, s
+    "starts": 60,                # k-step start states along the test trajectory
+    "method": "rk4",             # integrator of the k-step predictions and closed loops
+    "closed_loop": ("dof_sweep:5", "data_efficiency:10", "data_efficiency:100"),  # setups simulated in closed loop
+    "segment_s": 1.0,            # closed loop: length of each segment, s
+    "segments": 100,             # closed loop: consecutive segments of the test trajectory (paper: all of it)
+    "ct_bandwidth": 10.0,        # computed torque: natural frequency of the error dynamics, rad/s (critically damped)
+    "mpc": ("dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:100"),  # setups controlled by MPC
+    "mpc_estimators": ("gip", "se_fd"),  # learned models MPC runs with (besides the exact one)
+    "mpc_seconds": 1.0,          # MPC: length of the tracked segment, s
+    "mpc_start_s": 1.0,          # MPC: where in the test trajectory the segment starts, s
+    "mpc_horizon": 5,            # MPC: horizon, control steps
+    "mpc_warmup": 10,            # MPC: DDP iterations at the first step (from zero torques)
+    "torque_limits": True,       # MPC: bound the torques by the robot's effort limits (model.effortLimit)
+}
+
+
+def parse_setup(setting: Any) -> tuple[str, Any]:
+    """``"dof_sweep:3"`` -> ``("dof_sweep", 3)`` (the source experiment and its setting).
+
+    Raises:
+        ValueError: not ``"<registered experiment>:<setting>"``.
+    """
+    if not isinstance(setting, str) or ":" not in setting:
+        raise ValueError(f"a forward_use setting is '<experiment>:<setting>' such as 'dof_sweep:3' or "
+                         f"'data_efficiency:100', got {setting!r}")
+    name, value = setting.split(":", 1)
+    name = name.replace("-", "_")
+    if name not in EXPERIMENTS or name == ForwardUse.name:
+        known = [e for e in EXPERIMENTS if e != ForwardUse.name]
+        raise ValueError(f"unknown source experiment {name!r} in {setting!r}; known: {known}")
+    src = EXPERIMENTS[name]
+    try:
+        return name, src.normalize(src.setting_type(value))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"bad {name} setting {value!r} in {setting!r}: {err}") from err
+
+
+class ForwardUse(Experiment):
+    """k-step prediction, closed-loop simulation and MPC with the models of other experiments."""
+
+    name = "forward_use"
+    setting_name = "setup"
+    setting_flag = "--setups"
+    setting_type = str
+    help = "the learned forward models in use: k-step prediction, closed-loop simulation, MPC"
+    description = ("Integrates the models the dof-sweep and data-efficiency experiments fitted (run first if not "
+                   "cached): k-step prediction errors against the horizon, a computed-torque closed loop on each "
+                   "model as the simulator, and DDP model-predictive control of the true robot.")
+    keep_floor_errors = False
+
+    def normalize(self, setting: Any) -> str:
+        """``"dof-sweep:3.0"`` -> ``"dof_sweep:3"``."""
+        name, value = parse_setup(setting)
+        return f"{name}:{value:g}" if isinstance(value, float) else f"{name}:{value}"
+
+    def label(self, setting: Any) -> str:
+        """``"dof_sweep-3"``."""
+        return self.normalize(setting).replace(":", "-")
+
+    def options(self, cfg: ExperimentConfig) -> dict:
+        """:data:`DEFAULT_OPTIONS` updated by ``cfg.options``."""
+        return {**DEFAULT_OPTIONS, **cfg.options}
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """Settings, estimators and options.
+
+        Raises:
+            ValueError: empty, repeated or malformed settings, an unknown estimator or option,
+                non-positive sizes, or MPC estimators that the configuration does not name.
+        """
+        if not cfg.settings:
+            raise ValueError("settings (the setups '<experiment>:<setting>') must not be empty")
+        norm = [self.normalize(s) for s in cfg.settings]
+        if len(set(norm)) != len(norm):
+            raise ValueError(f"settings must be distinct, got {cfg.settings}")
+        for name in cfg.estimators:
+            get_estimator(name)
+        unknown = sorted(set(cfg.options) - set(DEFAULT_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown forward_use options {unknown}; known: {sorted(DEFAULT_OPTIONS)}")
+        o = self.options(cfg)
+        hz = np.asarray(o["horizons"], dtype=float)
+        if hz.ndim != 1 or hz.size == 0 or not np.all(np.isfinite(hz)) or np.any(hz <= 0):
+            raise ValueError(f"options['horizons'] must be positive seconds, got {o['horizons']!r}")
+        for key in ("starts", "segments", "mpc_horizon", "mpc_warmup"):
+            if isinstance(o[key], bool) or not isinstance(o[key], int) or o[key] < 1:
+                raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
+        for key in ("segment_s", "mpc_seconds", "ct_bandwidth"):
+            if isinstance(o[key], bool) or not isinstance(o[key], (int, float)) or not math.isfinite(o[key]) or o[key] <= 0:
+                raise ValueError(f"options[{key!r}] must be a positive number, got {o[key]!r}")
+        if o["method"] not in ("rk4", "euler"):
+            raise ValueError(f"options['method'] must be 'rk4' or 'euler', got {o['method']!r}")
+        missing = [e for e in o["mpc_estimators"] if e not in cfg.estimators]
+        if missing:
+            raise ValueError(f"options['mpc_estimators'] names {missing}, which the configuration's estimators "
+                             f"{list(cfg.estimators)} do not")
+        for key in ("closed_loop", "mpc"):
+            for s in o[key]:
+                self.normalize(s)
+        get_profile(o["profile"])
+
+    def _source_config(self, cfg: ExperimentConfig, name: str, profile: str) -> ExperimentConfig:
+        src_cfg = get_profile(profile).experiment(name)
+        return src_cfg.replace(estimators=tuple(dict.fromkeys((*src_cfg.estimators, *cfg.estimators))))
+
+    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
+        """The base key, plus each source experiment's configuration (its models' identity)."""
+        d = super().cache_config(cfg, device, threads=threads)
+        d["knobs"] = {}  # nothing is fitted here; the sources' knobs enter below
+        d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options(cfg).items()}
+        prof = self._profile(cfg)
+        d["sources"] = {}
+        for name in self._sources(cfg):
+            src_cfg = self._source_config(cfg, name, prof)
+            base = get_experiment(name).cache_config(src_cfg, device, threads=1)
+            base.pop("torch_threads")
+            d["sources"][name] = base
+        return d
+
+    def _profile(self, cfg: ExperimentConfig) -> str:
+        return self.options(cfg)["profile"]
+
+    def _sources(self, cfg: ExperimentConfig) -> list[str]:
+        return sorted({parse_setup(s)[0] for s in cfg.settings})
+
+    def prepare(self, cfg: ExperimentConfig) -> dict:
+        """The source runs (loaded from their caches; computed there first if missing), once per process."""
+        prof = self._profile(cfg)
+        runs = {}
+        for name in self._sources(cfg):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a source computed in-process says so; fine here
+                runs[name] = get_experiment(name).run(prof, config=self._source_config(cfg, name, prof),
+                                                      progress=False, figures=False)
+        return runs
+
+    def run(self, profile: Any = None, **kwargs: Any) -> "ExperimentRun":
+        """Run the source experiments first (in this process, with their own workers and progress
+        bars; cached), then this one (see :meth:`Experiment.run <i2f_tutorial.experiments.Experiment.run>`)."""
+        prof = get_profile(profile) if profile is None or isinstance(profile, str) else profile
+        cfg = kwargs.get("config") or prof.experiment(self.name)
+        if kwargs.get("settings") is not None:
+            cfg = cfg.replace(settings=tuple(self.normalize(s) for s in kwargs["settings"]))
+        if kwargs.get("estimators") is not None:
+            cfg = cfg.replace(estimators=tuple(kwargs["estimators"]))
+        self.validate(cfg)
+        for name in self._sources(cfg):
+            get_experiment(name).run(self._profile(cfg), config=self._source_config(cfg, name, self._profile(cfg)),
+                                     progress=kwargs.get("progress", True), figures=kwargs.get("figures", True),
+                                     device=kwargs.get("device", "cpu"), workers=kwargs.get("workers"))
+        return super().run(profile, **kwargs)
+
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """A closed loop costs about as much as the k-step predictions; MPC less."""
+        o = self.options(cfg)
+        s = self.normalize(setting)
+        return 1.0 + (1.0 if s in {self.normalize(x) for x in o["closed_loop"]} else 0.0) + \
+            (0.3 if s in {self.normalize(x) for x in o["mpc"]} else 0.0)
+
+    def model_settings(self, cfg: ExperimentConfig) -> tuple:
+        """Nothing is fitted, so no models are saved."""
+        return ()
+
+    def compute(self, cfg: ExperimentConfig, setting: Any, context: dict, *, device: str = "cpu",
+                progress: bool = False, status: Callable[[str], Any] | None = None,
+                model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+        """k-step errors, closed loops and MPC of one setup."""
+        from .. import control, rollout
+
+        report = status if status is not None else (lambda stage: None)
+        o = self.options(cfg)
+        setup = self.normalize(setting)
+        src_name, src_setting = parse_setup(setup)
+        src = context[src_name]
+        t0 = time.perf_counter()
+        robot = src.robot(src_setting)
+        _, test = src.definition.datasets(src.config, robot, src_setting, None)
+        learned = {e: src.load_model(e, src_setting, robot) for e in cfg.estimators}
+        models = {"true": robot, **learned}
+        phases = {"load": time.perf_counter() - t0}
+        numbers: dict = {self.setting_name: setup, "robot": robot.name, "dof": robot.dof}
+        arrays: dict[str, np.ndarray] = {}
+
+        report("k-step prediction")
+        t0 = time.perf_counter()
+        ks = rollout.k_step_errors(models, test, o["horizons"], starts=o["starts"], method=o["method"])
+        numbers["k_step"] = {"horizons_s": ks.horizons.tolist(), "starts": int(len(ks.starts))}
+        for label in models:
+            qs = ks.quantiles(label, (0.25, 0.5, 0.75))
+            numbers["k_step"][label] = {"q25": _finite_list(qs[0]), "median": _finite_list(qs[1]),
+                                        "q75": _finite_list(qs[2]), "stopped": ks.stopped(label).tolist()}
+            arrays[f"kstep_{label}"] = ks.errors[label].astype(np.float32)
+        phases["k_step"] = time.perf_counter() - t0
+
+        if setup in {self.normalize(s) for s in o["closed_loop"]}:
+            report("closed loop")
+            t0 = time.perf_counter()
+            ref = control.Reference.from_dataset(test, o["segment_s"], segments=o["segments"])
+            w = float(o["ct_bandwidth"])
+            ctrl = control.ComputedTorque(robot, w * w, 2.0 * w)
+            loops = {label: control.closed_loop(m, ctrl, ref, method=o["method"]) for label, m in models.items()}
+            true = loops["true"]
+            block: dict = {"segments": int(ref.shape[0]), "segment_s": float(o["segment_s"]),
+                           "controller": f"computed torque with the true parameters, {w:g} rad/s, critically damped"}
+            for label, cl in loops.items():
+                d = cl.distance_to(true)
+                block[label] = {"rms_tracking": _finite(cl.rms_tracking_error()),
+                                "stopped": int(np.sum(cl.diverged_at >= 0)),
+                                "rms_distance_to_true": _finite(float(np.sqrt(np.mean(d ** 2)))) if np.isfinite(d).all() else None,
+                                "final_distance_median": _finite(float(np.median(d[:, -1])))}
+                arrays[f"cl_{label}"] = cl.tracking_error().astype(np.float32)
+            numbers["closed_loop"] = block
+            phases["closed_loop"] = time.perf_counter() - t0
+
+        if setup in {self.normalize(s) for s in o["mpc"]}:
+            report("MPC")
+            t0 = time.perf_counter()
+            ref = control.Reference.from_dataset(test, o["mpc_seconds"], start=o["mpc_start_s"])
+            block = {"seconds": float(o["mpc_seconds"]), "horizon": int(o["mpc_horizon"]),
+                     "torque_limits": robot.model.effortLimit.tolist() if o["torque_limits"] else None}
+            for label in ("true", *o["mpc_estimators"]):
+                mpc = control.MPCTracker(models[label], ref.rate, horizon=o["mpc_horizon"], warmup=o["mpc_warmup"],
+                                         u_max=robot.model.effortLimit if o["torque_limits"] else None)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # the fallbacks are counted below
+                    cl = control.closed_loop(robot, mpc, ref, method=o["method"])
+                e = cl.tracking_error()[0]
+                stop = int(cl.diverged_at[0])
+                st = mpc.stats
+                block[label] = {"rms_tracking": _finite(cl.rms_tracking_error()),
+                                "max_tracking": _finite(float(np.nanmax(e))),
+                                "stopped_at_s": None if stop < 0 else float(cl.t[stop]),
+                                "median_step_s": st.median_step_s, "queries_per_s": _finite(st.queries_per_s),
+                                "queries_per_step": st.queries / max(st.steps, 1), "fallbacks": len(st.fallbacks)}
+                arrays[f"mpc_q_{label}"] = cl.q[0].astype(np.float32)
+            arrays["mpc_ref"] = ref.q[0].astype(np.float32)
+            numbers["mpc"] = block
+            phases["mpc"] = time.perf_counter() - t0
+        numbers["phases_s"] = phases
+        numbers["source"] = {"experiment": src_name, "setting": src_setting, "robot": robot.name, "dof": robot.dof}
+        return numbers, arrays
+
+    def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
+        """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
+        res: dict = {"k_step": {}, "closed_loop": {}, "mpc": {}, "sources": {}, "timing": {}}
+        for s in cfg.settings:
+            p = per[s]
+            key = self.normalize(s)
+            res["k_step"][key] = p["k_step"]
+            for block in ("closed_loop", "mpc"):
+                if block in p:
+                    res[block][key] = p[block]
+            res["sources"][key] = p["source"]
+            res["timing"][key] = {"wall_s": p["wall_s"], "phases_s": p["phases_s"]}
+        return res
+
+    def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
+        """``k_step``: the k-step prediction errors against the horizon, one panel per setup."""
+        from matplotlib.figure import Figure
+
+        from .plots import plot_k_step
+
+        fig = Figure(figsize=(11, 6.5), layout="constrained")
+        plot_k_step(results, fig=fig)
+        return {"k_step": fig}
+
+    def summary(self, run: "ExperimentRun") -> str:
+        """The base lines and the MPC tracking errors."""
+        lines = [super().summary(run)]
+        for setup, block in run.results["mpc"].items():
+            lines.append(f"  MPC {setup}: " + ", ".join(
+                f"{m} {v['rms_tracking']:.3g} rad" if v["rms_tracking"] is not None else f"{m} stopped"
+                for m, v in block.items() if isinstance(v, dict)))
+        return "\n".join(lines)
+
+
+def _finite(x: float) -> float | None:
+    """JSON-friendly: None for inf/NaN (a stopped trajectory)."""
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def _finite_list(a: np.ndarray) -> list:
+    return [_finite(float(v)) for v in a]
+
+
+#: The registered instance (``experiments.EXPERIMENTS["forward_use"]``).
+FORWARD_USE = register_experiment(ForwardUse(), configs={
+    "paper": ExperimentConfig(
+        robot="panda", settings=("dof_sweep:2", "dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:10",
+                                 "data_efficiency:100"),
+        train_duration=100.0, test_duration=100.0, options={"profile": "paper"}),
+    "smoke": ExperimentConfig(
+        robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
+        options={"profile": "smoke", "horizons": (0.01, 0.05, 0.2), "starts": 10, "closed_loop": ("dof_sweep:3",),
+                 "segment_s": 0.5, "segments": 2, "mpc": ("dof_sweep:3",), "mpc_seconds": 0.2, "mpc_start_s": 0.5,
+                 "mpc_horizon": 3}),
+})
+assert set(FORWARD_USE.options(PROFILES["paper"].experiment("forward_use"))) == set(DEFAULT_OPTIONS)
