@@ -11,7 +11,10 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
   inverse-dynamics models (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD
   (section 2.2-2.3).
 - :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 7-9) for any inverse model.
-- :mod:`i2f_tutorial.rollout`: fixed-step integration of true and learned forward dynamics.
+- :mod:`i2f_tutorial.rollout`: fixed-step integration of true and learned forward dynamics,
+  k-step prediction errors.
+- :mod:`i2f_tutorial.control`: closed-loop simulation and model-predictive control (DDP) with
+  any forward model.
 - :mod:`i2f_tutorial.experiments`: the paper's two experiments, cached.
 - :mod:`i2f_tutorial.estimators`: the estimators the book compares (names, labels, colours).
 - :mod:`i2f_tutorial.animation`: meshcat animations recorded for a static book.
@@ -40,6 +43,7 @@ __all__ = [
     "models",
     "inverse2forward",
     "rollout",
+    "control",
     "estimators",
     "experiments",
     "animation",

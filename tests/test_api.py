@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = [m for m in i2f_tutorial.__all__ if m != "__version__"]
 SUBMODULES = ["experiments.profiles", "experiments.cache", "experiments.runner", "experiments.base", "experiments.scoring",
               "experiments.robot_spec", "experiments.locks", "experiments.checks", "experiments.parallel",
-              "experiments.reference", "kernels.registry"]
+              "experiments.reference", "experiments.forward_use", "kernels.registry"]
 
 
 def _public(module):
