@@ -9,6 +9,7 @@ import threading
 import time
 import warnings
 
+import numpy as np
 import pytest
 import torch
 
@@ -271,3 +272,20 @@ def test_torch_thread_count_is_in_the_cache_key(reference, monkeypatch):
     monkeypatch.setattr(torch, "get_num_threads", lambda: key["torch_threads"] + 1)
     other = exp.cache_config(TINY, "cpu")
     assert other["torch_threads"] == key["torch_threads"] + 1 and cache.config_key(other) != cache.config_key(key)
+
+
+def test_a_setting_saved_without_models_counts_as_unfinished_where_models_are_expected(tmp_path):
+    """A version that kept the models of fewer settings left records without them: recompute, silently."""
+    from i2f_tutorial.experiments.cache import SettingStore
+
+    store = SettingStore(tmp_path, {"experiment": "x"})
+    store.save("s10", 10, {"s": 10}, {"a": np.zeros(3)})
+    assert store.load("s10", 10) is not None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert store.load("s10", 10, models=True) is None
+    model_dir = store.model_dir("s10", 10)
+    model_dir.mkdir(parents=True)
+    (model_dir / "gip.pt").write_bytes(b"weights")
+    store.save("s10", 10, {"s": 10}, {"a": np.zeros(3)}, model_dir=model_dir)
+    assert store.load("s10", 10, models=True)[0] == {"s": 10}

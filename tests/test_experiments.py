@@ -188,8 +188,12 @@ def test_smoke_data_efficiency_schema(smoke_eff):
     assert smoke_eff.load_model("se_fd", max(cfg.settings)).n == 6
     # a setting as results.json keys it works too
     np.testing.assert_array_equal(smoke_eff.error("gip", secs[0]), smoke_eff.error("gip", cfg.settings[0]))
+    # the smallest and the largest seconds keep their models (chapter 6 uses both), no other
+    assert set(smoke_eff.model_dirs) == {min(cfg.settings), max(cfg.settings)}
+    assert smoke_eff.load_model("gip", min(cfg.settings)).n == 6
+    assert experiments.DataEfficiency().model_settings(cfg.replace(settings=(10, 20, 30))) == (10, 30)
     with pytest.raises(FileNotFoundError):
-        smoke_eff.load_model("se_fd", min(cfg.settings))
+        smoke_eff.load_model("se_fd", 2.5)
 
 
 def test_seconds_to_match_oracle():
