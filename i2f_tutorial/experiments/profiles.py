@@ -210,21 +210,21 @@ PROFILES: dict[str, Profile] = {
     "paper": Profile("paper", {
         "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3, 4, 5), train_duration=100.0, test_duration=100.0,
-            inverse=_PAPER_DOF, forward=_PAPER_DOF, rollout_seconds=3.0,
+            inverse=_PAPER_DOF, forward=_PAPER_DOF, rollout_seconds=1.0,
         ),
         "data_efficiency": ExperimentConfig(
             robot="ur10", settings=tuple(range(10, 101, 10)), train_duration=100.0, test_duration=100.0,
-            inverse=_PAPER_EFF, forward=_PAPER_EFF, rollout_seconds=3.0,
+            inverse=_PAPER_EFF, forward=_PAPER_EFF, rollout_seconds=1.0,
         ),
     }, description="the paper's sizes (section 4): 100 s at 100 Hz per data set", workers="auto"),
     "smoke": Profile("smoke", {
         "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3), train_duration=3.0, test_duration=2.0,
-            inverse=_SMOKE, forward=_SMOKE, rollout_seconds=1.0,
+            inverse=_SMOKE, forward=_SMOKE, rollout_seconds=0.5,
         ),
         "data_efficiency": ExperimentConfig(
             robot="ur10", settings=(2, 3), train_duration=3.0, test_duration=2.0,
-            inverse=_SMOKE, forward=_SMOKE, rollout_seconds=1.0,
+            inverse=_SMOKE, forward=_SMOKE, rollout_seconds=0.5,
         ),
     }, description="toy sizes for CI (a few seconds of data per setting)"),
 }
