@@ -172,7 +172,7 @@ def plot_data_efficiency(results: dict, *, estimators: Sequence[str] | None = No
 def _setup_title(setup: str, source: dict | None) -> str:
     """``"PANDA, 3 DoF"`` / ``"UR10, 100 s of data"`` for a forward_use setup."""
     name, _, value = setup.partition(":")
-    robot = (source or {}).get("robot", "").upper() or name
+    robot = (source or {}).get("robot", "").split("-")[0].upper() or name  # "panda-3dof" -> "PANDA"
     if name == "dof_sweep":
         return f"{robot}, {value} DoF"
     if name == "data_efficiency":
