@@ -130,6 +130,81 @@ class Robot:
         new.coulomb = np.zeros(self.dof) if coulomb is None else self._coeffs("coulomb", coulomb)
         return new
 
+    def with_parameters(self, w: npt.ArrayLike) -> "Robot":
+        """A copy whose inertial parameters are ``w`` (eq. 2), friction and geometry unchanged.
+
+        The model for a rigid-body prior with other parameters than the robot that recorded the
+        data (``prior_mean="rigid_body", nominal_robot=robot.with_parameters(w_nominal)``), or for
+        a robot carrying a payload; ``with_parameters(parameters())`` reproduces the robot.
+
+        Args:
+            w: shape ``(10 n,)`` in the order of :meth:`parameters` (per body: mass, first moments
+                m·c, inertia about the joint frame), e.g. from :meth:`perturbed_parameters`.
+        Returns:
+            A new :class:`Robot` (its own Pinocchio model; another :attr:`fingerprint` if ``w`` differs).
+        Raises:
+            ValueError: a wrong shape, non-finite values, or a body whose parameters are not
+                physically consistent (mass <= 0, or a pseudo-inertia matrix that is not positive
+                definite: Wensing et al. 2017).
+        """
+        w = np.asarray(w, dtype=np.float64)
+        nb = self.model.njoints - 1
+        if w.shape != (10 * nb,):
+            raise ValueError(f"w must have shape ({10 * nb},): 10 inertial parameters per body of {self.name}, "
+                             f"got shape {w.shape}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError("w holds NaN or inf")
+        model = self.model.copy()
+        for i in range(nb):
+            wi = w[10 * i:10 * (i + 1)]
+            if wi[0] <= 0 or np.linalg.eigvalsh(pin.PseudoInertia.FromDynamicParameters(wi).toMatrix())[0] <= 0:
+                raise ValueError(f"the parameters of body {i + 1} ({self.joint_names[i]}) are not physically "
+                                 f"consistent (mass {wi[0]:.4g}; its pseudo-inertia matrix must be positive definite)")
+            model.inertias[i + 1] = pin.Inertia.FromDynamicParameters(wi)
+        return Robot(self.name, model, self.visual_model, self.collision_model, self.q_home, self.viscous, self.coulomb)
+
+    def perturbed_parameters(self, seed: int, low: float = 0.8, high: float = 1.2) -> np.ndarray:
+        """The inertial parameters with each body's inertia scaled by its own seeded factor in ``[low, high]``.
+
+        Scaling a body's whole inertia (mass, first moments and rotational inertia by one factor)
+        keeps its centre of mass and physical consistency: the "nominal parameters off by up to
+        20 %" of a rigid-body prior that does not match the robot.
+
+        Args:
+            seed: seed of the factors (``numpy.random.default_rng``). low, high: their range, ``0 < low <= high``.
+        Returns:
+            ``w``, shape ``(10 n,)``, for :meth:`with_parameters`.
+        Raises:
+            ValueError: ``low`` or ``high`` not positive, or ``low > high``.
+        """
+        if not (np.isfinite(low) and np.isfinite(high) and 0 < low <= high):
+            raise ValueError(f"the factors' range must satisfy 0 < low <= high, got low={low!r}, high={high!r}")
+        nb = self.model.njoints - 1
+        f = np.random.default_rng(seed).uniform(low, high, size=nb)
+        return (self.parameters().reshape(nb, 10) * f[:, None]).reshape(-1)
+
+    def with_payload(self, mass: float, com: npt.ArrayLike = (0.0, 0.0, 0.0)) -> "Robot":
+        """A copy carrying a point mass rigidly attached to the last active body.
+
+        Args:
+            mass: payload mass, kg (> 0).
+            com: its position in the last body's joint frame, m, shape ``(3,)``.
+        Returns:
+            A new :class:`Robot` (:meth:`with_parameters` of the parameters plus the payload's).
+        Raises:
+            ValueError: a non-positive or non-finite mass, or ``com`` not 3 finite numbers.
+        """
+        if isinstance(mass, bool) or not isinstance(mass, (int, float, np.floating, np.integer)) or not np.isfinite(mass) \
+                or mass <= 0:
+            raise ValueError(f"mass must be a positive number of kg, got {mass!r}")
+        c = np.asarray(com, dtype=np.float64)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"com must be 3 finite numbers (m, in the last body's frame), got {com!r}")
+        point = pin.Inertia(float(mass), c, np.zeros((3, 3)))
+        w = self.parameters().copy()
+        w[-10:] += point.toDynamicParameters()  # dynamic parameters add for rigidly joined bodies
+        return self.with_parameters(w)
+
     # ------------------------------------------------------------------ dynamics
     def friction(self, qd: npt.ArrayLike) -> np.ndarray:
         """Friction torques ``F(q̇) = F_v q̇ + F_c sign(q̇)`` (eq. 1), shape ``(T, n)``."""

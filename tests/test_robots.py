@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from i2f_tutorial import robots
+from i2f_tutorial import data, robots
 
 
 @pytest.fixture(scope="module")
@@ -131,3 +131,67 @@ def test_bad_inputs_raise(panda5):
         panda5.gravity("abc")
     with pytest.raises(ValueError, match="friction"):
         panda5.with_friction(viscous=-1.0)
+
+
+# -- other inertial parameters: the prior of a model-mismatch study -----------------------------------
+def test_with_parameters_against_the_regressor_oracle():
+    r = robots.load("panda", dof=3)
+    ds = data.simulate(r, 1.0, seed=0)
+    tau0 = r.inverse_dynamics(ds.q, ds.qd, ds.qdd)
+    same = r.with_parameters(r.parameters())
+    np.testing.assert_allclose(same.inverse_dynamics(ds.q, ds.qd, ds.qdd), r.inverse_dynamics(ds.q, ds.qd, ds.qdd),
+                               rtol=0, atol=1e-12)
+    assert same.fingerprint == r.fingerprint
+    w = r.perturbed_parameters(seed=3)
+    other = r.with_parameters(w)
+    # RNEA of the copy equals Pinocchio's regressor of the original times the new parameters (eq. 2)
+    phi = r.regressor(ds.q, ds.qd, ds.qdd)
+    np.testing.assert_allclose(other.inverse_dynamics(ds.q, ds.qd, ds.qdd), np.einsum("tij,j->ti", phi, w),
+                               rtol=0, atol=1e-10)
+    np.testing.assert_allclose(other.parameters(), w, rtol=1e-12, atol=1e-12)
+    assert other.fingerprint != r.fingerprint and np.array_equal(other.viscous, r.viscous)
+    np.testing.assert_array_equal(r.inverse_dynamics(ds.q, ds.qd, ds.qdd), tau0)  # the original is untouched
+
+
+def test_perturbed_parameters_scale_each_body():
+    r = robots.load("ur10")
+    w = r.perturbed_parameters(seed=7)
+    f = w.reshape(-1, 10) / r.parameters().reshape(-1, 10)
+    factors = np.nanmax(np.where(r.parameters().reshape(-1, 10) != 0, f, np.nan), axis=1)
+    assert np.all((factors >= 0.8) & (factors <= 1.2)) and len(set(np.round(factors, 6))) == r.dof
+    np.testing.assert_array_equal(w, r.perturbed_parameters(seed=7))
+    assert not np.array_equal(w, r.perturbed_parameters(seed=8))
+    r.with_parameters(w)  # physically consistent
+    with pytest.raises(ValueError, match="0 < low <= high"):
+        r.perturbed_parameters(seed=1, low=1.2, high=0.8)
+
+
+def test_payload_adds_a_point_mass():
+    r = robots.load("panda", dof=3)
+    ds = data.simulate(r, 1.0, seed=1)
+    heavy = r.with_payload(2.0, (0.0, 0.0, 0.1))
+    assert np.isclose(heavy.parameters()[-10], r.parameters()[-10] + 2.0)
+    phi = r.regressor(ds.q, ds.qd, ds.qdd)
+    np.testing.assert_allclose(heavy.inverse_dynamics(ds.q, ds.qd, ds.qdd), phi @ heavy.parameters(), atol=1e-10)
+    assert np.max(np.abs(heavy.gravity(ds.q) - r.gravity(ds.q))) > 0.5
+
+
+def test_with_parameters_bad_input():
+    r = robots.load("panda", dof=2)
+    w = r.parameters()
+    with pytest.raises(ValueError, match=r"shape \(20,\)"):
+        r.with_parameters(w[:-1])
+    with pytest.raises(ValueError, match="NaN"):
+        r.with_parameters(np.where(np.arange(20) == 3, np.nan, w))
+    bad = w.copy()
+    bad[10] = -1.0  # a negative mass
+    with pytest.raises(ValueError, match="body 2 .* not physically consistent"):
+        r.with_parameters(bad)
+    bad = w.copy()
+    bad[4] = -5.0  # a negative rotational inertia
+    with pytest.raises(ValueError, match="body 1 .* not physically consistent"):
+        r.with_parameters(bad)
+    with pytest.raises(ValueError, match="mass"):
+        r.with_payload(0.0)
+    with pytest.raises(ValueError, match="com"):
+        r.with_payload(1.0, (0.0, 0.1))
