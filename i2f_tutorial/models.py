@@ -5,6 +5,8 @@
   exploiting the kernel's structure, for :mod:`i2f_tutorial.inverse2forward`.
 * :class:`ForwardDynamicsGP`: ``(q, qd, tau) -> qdd`` with the SE kernel (the paper's SE_FD
   baseline), optionally around the ABA prior mean (the residual model of section 2.3).
+* :class:`RigidBodyLS`: not a GP: the classic parametric baseline, eq. 2's inertial parameters
+  (and friction) identified by least squares, an inverse-dynamics callable like the GP models.
 
 Training (both): the hyperparameters maximize the exact marginal likelihood on a **random subset**
 of ``n_subset`` training samples (Adam, then L-BFGS); the posterior (eq. 4) then uses
@@ -24,7 +26,7 @@ from ._per_joint import PerJointGP
 from ._training_config import TrainingConfig
 from .gp import flush_denormals
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "TrainingConfig"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "TrainingConfig"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -205,3 +207,76 @@ class ForwardDynamicsGP(PerJointGP):
     def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """Posterior mean accelerations (T, n): ``predict(q, qd, tau)``."""
         return self.predict(q, qd, tau)
+
+
+class RigidBodyLS:
+    """The classic parametric baseline: inertial parameters (and friction) by least squares.
+
+    Eq. 2 makes the rigid-body torques linear in the inertial parameters,
+    ``τ = Φ(q, q̇, q̈) w``; with friction, ``τ = Φ w + F_v q̇ + F_c sign(q̇)``. :meth:`fit`
+    solves ``min ‖[Φ, diag(q̇), diag(sign q̇)] θ − τ‖²`` over the stacked training samples
+    (``numpy.linalg.lstsq``: the minimum-norm solution, since only the base parameters are
+    identifiable). The model is an inverse-dynamics callable, so Inverse2Forward and the
+    rollouts take it like the GP models.
+
+    Args:
+        robot: the :class:`~i2f_tutorial.robots.Robot` whose regressor (its kinematics) is used;
+            its own inertial parameters are not.
+        friction: also identify viscous and Coulomb coefficients per joint.
+
+    Attributes (after :meth:`fit`):
+        parameters_: identified ``w``, shape ``(10 n,)`` (minimum-norm: not each body's true
+            parameters, but the same torques). viscous_, coulomb_: shape ``(n,)`` (zeros without
+            friction). rank_: rank of the stacked regressor.
+    """
+
+    dynamics = "inverse"
+
+    def __init__(self, robot, *, friction: bool = True) -> None:
+        for name in ("regressor", "dof"):
+            if not hasattr(robot, name):
+                raise TypeError(f"robot must be a Robot (with a regressor), got {type(robot).__name__}")
+        self.robot = robot
+        self.friction = bool(friction)
+        self.parameters_: np.ndarray | None = None
+
+    def _features(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        phi = np.asarray(self.robot.regressor(q, qd, qdd)).reshape(len(q), self.robot.dof, -1)
+        if not self.friction:
+            return phi
+        n = self.robot.dof
+        eye = np.eye(n)
+        return np.concatenate([phi, qd[:, :, None] * eye, np.sign(qd)[:, :, None] * eye], axis=2)
+
+    def fit(self, dataset) -> "RigidBodyLS":
+        """Identify the parameters from a :class:`~i2f_tutorial.data.Dataset` (its measured torques).
+
+        Raises:
+            ValueError: data of another DoF, or non-finite data.
+        """
+        (q, qd, qdd, tau), _ = as_batches(self.robot.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        A = self._features(q, qd, qdd).reshape(-1, self._features(q[:1], qd[:1], qdd[:1]).shape[2])
+        theta, _, rank, _ = np.linalg.lstsq(A, tau.reshape(-1), rcond=None)
+        p = A.shape[1] - (2 * self.robot.dof if self.friction else 0)
+        n = self.robot.dof
+        self.parameters_ = theta[:p]
+        self.viscous_ = theta[p:p + n] if self.friction else np.zeros(n)
+        self.coulomb_ = theta[p + n:] if self.friction else np.zeros(n)
+        self.rank_ = int(rank)
+        return self
+
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
+        """Torques ``Φ ŵ + F̂_v q̇ + F̂_c sign(q̇)``, shape ``(T, n)`` (or ``(n,)`` for one sample).
+
+        Raises:
+            RuntimeError: not fitted. ValueError: bad shapes or non-finite inputs.
+        """
+        if self.parameters_ is None:
+            raise RuntimeError("RigidBodyLS is not fitted: call fit(dataset) first")
+        (q, qd, qdd), one = as_batches(self.robot.dof, q=q, qd=qd, qdd=qdd)
+        theta = np.concatenate([self.parameters_, self.viscous_, self.coulomb_]) if self.friction else self.parameters_
+        return unbatch(self._features(q, qd, qdd) @ theta, one)
+
+    def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
+        """Same as :meth:`predict` (an inverse-dynamics callable for Inverse2Forward)."""
+        return self.predict(q, qd, qdd)

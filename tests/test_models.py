@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, inverse2forward, robots
+from i2f_tutorial import data, inverse2forward, models, robots
 from i2f_tutorial.gp import cholesky_with_jitter
 from i2f_tutorial.kernels import kernel_matmul
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
@@ -369,3 +369,32 @@ def test_torques_from_components_equal_predict_for_gip_only(robot, gip, se, smal
         se.torques_from_components(se.components(q, qd), qdd)
     with pytest.raises(ValueError, match="expected components"):
         gip.torques_from_components(gip.components(q, qd), qdd[:10])
+
+
+# -- the parametric baseline (eq. 2 by least squares) ------------------------------------------------
+def test_rigid_body_ls_recovers_torques_and_friction_exactly():
+    nominal = robots.load("panda", dof=3)
+    true = nominal.with_friction(viscous=[0.5, 0.2, 0.1], coulomb=[0.3, 0.2, 0.1]).with_payload(1.5, (0.0, 0.0, 0.05))
+    train = data.simulate(true, 4.0, seed=1, noise_std=0.0)
+    test = data.simulate(true, 2.0, seed=2, noise_std=0.0)
+    ls = models.RigidBodyLS(nominal).fit(train)  # only the nominal robot's kinematics are used
+    np.testing.assert_allclose(ls.viscous_, true.viscous, atol=1e-8)
+    np.testing.assert_allclose(ls.coulomb_, true.coulomb, atol=1e-8)
+    np.testing.assert_allclose(ls.predict(test.q, test.qd, test.qdd), test.tau_true, atol=1e-8)
+    assert ls.rank_ < 10 * 3 + 6  # only the base parameters are identifiable
+    qdd = inverse2forward.forward_dynamics(ls, test.q, test.qd, test.tau_true)  # Algorithm 1 on it
+    np.testing.assert_allclose(qdd, test.qdd, atol=1e-7)
+    # without friction columns the same data leave a residual of the friction's size
+    rigid = models.RigidBodyLS(nominal, friction=False).fit(train)
+    assert np.sqrt(np.mean((rigid.predict(test.q, test.qd, test.qdd) - test.tau_true) ** 2)) > 0.05
+
+
+def test_rigid_body_ls_bad_input():
+    r = robots.load("panda", dof=2)
+    ls = models.RigidBodyLS(r)
+    with pytest.raises(RuntimeError, match="not fitted"):
+        ls.predict(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
+    with pytest.raises(ValueError):
+        ls.fit(data.simulate(robots.load("panda", dof=3), 0.5, seed=0))
+    with pytest.raises(TypeError, match="Robot"):
+        models.RigidBodyLS("panda")
