@@ -14,7 +14,7 @@ of ``n_subset`` training samples (Adam, then L-BFGS); the posterior (eq. 4) then
 """
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +25,10 @@ from ._checks import as_batches, unbatch
 from ._per_joint import PerJointGP
 from ._training_config import TrainingConfig
 from .gp import flush_denormals
+
+if TYPE_CHECKING:
+    from .data import Dataset
+    from .robots import Robot
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "TrainingConfig"]
 
@@ -232,7 +236,7 @@ class RigidBodyLS:
 
     dynamics = "inverse"
 
-    def __init__(self, robot, *, friction: bool = True) -> None:
+    def __init__(self, robot: "Robot", *, friction: bool = True) -> None:
         for name in ("regressor", "dof"):
             if not hasattr(robot, name):
                 raise TypeError(f"robot must be a Robot (with a regressor), got {type(robot).__name__}")
@@ -248,7 +252,7 @@ class RigidBodyLS:
         eye = np.eye(n)
         return np.concatenate([phi, qd[:, :, None] * eye, np.sign(qd)[:, :, None] * eye], axis=2)
 
-    def fit(self, dataset) -> "RigidBodyLS":
+    def fit(self, dataset: "Dataset") -> "RigidBodyLS":
         """Identify the parameters from a :class:`~i2f_tutorial.data.Dataset` (its measured torques).
 
         Raises:
