@@ -126,6 +126,10 @@ def _gains(name: str, value: npt.ArrayLike, n: int) -> np.ndarray:
 class PDGravity:
     """PD feedback plus gravity compensation: ``τ = ĝ(q) + K_p (q_ref − q) + K_d (q̇_ref − q̇)``.
 
+    Joint-space gains ignore the inertia coupling: a digital loop at rate ``1/h`` is unstable once
+    ``h K_d`` approaches twice the smallest eigenvalue of ``B(q)`` (light, coupled joints). Where
+    the inertia varies a lot, :class:`ComputedTorque` scales the gains by ``B`` and stays stable.
+
     Args:
         dof: number of joints.
         kp, kd: gains, a number or one per joint (N·m/rad, N·m·s/rad).

@@ -228,10 +228,10 @@ class RigidBodyLS:
             its own inertial parameters are not.
         friction: also identify viscous and Coulomb coefficients per joint.
 
-    Attributes (after :meth:`fit`):
-        parameters_: identified ``w``, shape ``(10 n,)`` (minimum-norm: not each body's true
-            parameters, but the same torques). viscous_, coulomb_: shape ``(n,)`` (zeros without
-            friction). rank_: rank of the stacked regressor.
+    After :meth:`fit`, ``parameters_`` holds the identified ``w``, shape ``(10 n,)`` (the
+    minimum-norm solution: not each body's true parameters, but the same torques),
+    ``viscous_`` and ``coulomb_`` the friction coefficients, shape ``(n,)`` (zeros without
+    friction), and ``rank_`` the rank of the stacked regressor.
     """
 
     dynamics = "inverse"
