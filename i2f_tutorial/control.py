@@ -188,9 +188,11 @@ class ClosedLoop:
     Attributes:
         t: times in s, shape ``(T,)``.
         q, qd: simulated states, shape ``(S, T, n)``; NaN from where a segment stopped.
-        tau: the controller's torques, shape ``(S, T, n)`` (NaN after a stop).
+        tau: the controller's torques, shape ``(S, T, n)``: NaN after a stop and at the last sample
+            (no step follows it).
         reference: the :class:`Reference` tracked.
-        diverged_at: per segment, index of the first NaN sample (-1: none), shape ``(S,)``.
+        diverged_at: per segment, the first sample whose state or torque is missing (NaN): the step
+            whose torque was not finite, or the step after the last finite state; -1: none; shape ``(S,)``.
         reason: per segment, why it stopped (None where it did not).
         controller_s: wall time of each controller call, s, shape ``(T - 1,)``.
     """
