@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._checks import as_batch, check_number
-from .rollout import METHODS, _batch_accel, _is_inverse, _model_dof, as_accel
+from .rollout import METHODS, _batch_accel, _model_dof, batch_accel_fn, batch_step
 
 __all__ = ["Reference", "PDGravity", "ComputedTorque", "ClosedLoop", "closed_loop", "MPCTracker", "MPCStats"]
 
@@ -222,21 +222,6 @@ class ClosedLoop:
         return np.linalg.norm(self.q - other.q, axis=2)
 
 
-def _rk4_step(accel, method, x, v, tau, h):
-    """One step with the torque held (zero-order hold, as a digital controller applies it)."""
-    a = _batch_accel(accel, x, v, tau)
-    if method == "euler":
-        v1 = v + h * a
-        return x + h * v1, v1
-    k2v = v + 0.5 * h * a
-    k2a = _batch_accel(accel, x + 0.5 * h * v, k2v, tau)
-    k3v = v + 0.5 * h * k2a
-    k3a = _batch_accel(accel, x + 0.5 * h * k2v, k3v, tau)
-    k4v = v + h * k3a
-    k4a = _batch_accel(accel, x + h * k3v, k4v, tau)
-    return x + h / 6.0 * (v + 2 * k2v + 2 * k3v + k4v), v + h / 6.0 * (a + 2 * k2a + 2 * k3a + k4a)
-
-
 def closed_loop(simulator: Any, controller: Callable[[int, np.ndarray, np.ndarray, Reference], np.ndarray],
                 reference: Reference, *, q0: npt.ArrayLike | None = None, qd0: npt.ArrayLike | None = None,
                 method: str = "rk4", max_speed: float = 1e3, progress: bool = False) -> ClosedLoop:
@@ -284,7 +269,7 @@ def closed_loop(simulator: Any, controller: Callable[[int, np.ndarray, np.ndarra
         if x0.shape != (S, n):
             raise ValueError(f"{name} must have shape ({S}, {n}) or ({n},), got {np.shape(x0)}")
         dst[:, 0] = x0
-    accel = as_accel(simulator, singular="nan") if _is_inverse(simulator) else as_accel(simulator)
+    accel = batch_accel_fn(simulator)
     h = 1.0 / reference.rate
     diverged = np.full(S, -1)
     reason: list = [None] * S
@@ -319,7 +304,7 @@ def closed_loop(simulator: Any, controller: Callable[[int, np.ndarray, np.ndarra
             idx, x, v, u = idx[~bad], x[~bad], v[~bad], u[~bad]
             if idx.size == 0:
                 continue
-            x1, v1 = _rk4_step(accel, method, x, v, u, h)
+            x1, v1 = batch_step(accel, method, x, v, u, u, u, h)  # the torque held over the step
             with np.errstate(invalid="ignore"):
                 finite = np.all(np.isfinite(x1), axis=1) & np.all(np.isfinite(v1), axis=1)
                 fast = finite & (np.max(np.abs(v1), axis=1) > max_speed)
@@ -464,7 +449,7 @@ class MPCTracker:
         self.u_max = None if u_max is None else _gains("u_max", u_max, dof)
         if self.u_max is not None and np.any(self.u_max <= 0):
             raise ValueError(f"u_max must be positive torque limits, got {u_max!r}")
-        self._accel = as_accel(model, singular="nan") if _is_inverse(model) else as_accel(model)
+        self._accel = batch_accel_fn(model)
         self.reset()
 
     def reset(self) -> None:

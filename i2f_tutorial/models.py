@@ -259,7 +259,8 @@ class RigidBodyLS:
             ValueError: data of another DoF, or non-finite data.
         """
         (q, qd, qdd, tau), _ = as_batches(self.robot.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
-        A = self._features(q, qd, qdd).reshape(-1, self._features(q[:1], qd[:1], qdd[:1]).shape[2])
+        feats = self._features(q, qd, qdd)
+        A = feats.reshape(-1, feats.shape[2])
         theta, _, rank, _ = np.linalg.lstsq(A, tau.reshape(-1), rcond=None)
         p = A.shape[1] - (2 * self.robot.dof if self.friction else 0)
         n = self.robot.dof

@@ -33,10 +33,10 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import NonFiniteOutput, as_batch, check_number
+from ._checks import NonFiniteOutput, as_batch
 
-__all__ = ["METHODS", "HOLDS", "Rollout", "BatchRollout", "KStepErrors", "as_accel", "integrate", "integrate_batch",
-           "simulate_models", "k_step_errors", "divergence", "hold_last_finite"]
+__all__ = ["METHODS", "HOLDS", "Rollout", "BatchRollout", "KStepErrors", "as_accel", "batch_accel_fn", "integrate",
+           "integrate_batch", "batch_step", "simulate_models", "k_step_errors", "divergence", "hold_last_finite"]
 
 #: Integration methods accepted by :func:`integrate`.
 METHODS = ("euler", "rk4")
@@ -176,6 +176,18 @@ def _accel_once(accel, q, qd, tau):
     return out[0]
 
 
+def _check_scheme(method: str, hold: str, rate: float, max_speed: float) -> None:
+    """The integration arguments shared by :func:`integrate` and :func:`integrate_batch`."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+    if not isinstance(rate, (int, float, np.floating, np.integer)) or not np.isfinite(rate) or rate <= 0:
+        raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
+    if not np.isfinite(max_speed) or max_speed <= 0:
+        raise ValueError(f"max_speed must be a positive number of rad/s, got {max_speed!r}")
+
+
 def integrate(
     model: Any,
     q0: npt.ArrayLike,
@@ -204,14 +216,7 @@ def integrate(
     Raises:
         ValueError: bad shapes, non-finite inputs, unknown ``method``/``hold``, non-positive rate.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if hold not in HOLDS:
-        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    if not isinstance(rate, (int, float, np.floating, np.integer)) or not np.isfinite(rate) or rate <= 0:
-        raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
-    if not np.isfinite(max_speed) or max_speed <= 0:
-        raise ValueError(f"max_speed must be a positive number of rad/s, got {max_speed!r}")
+    _check_scheme(method, hold, rate, max_speed)
     q0_, was_1d = as_batch("q0", q0)
     if not was_1d:
         raise ValueError(f"q0 must have shape (n,), got shape {np.shape(q0)}")
@@ -319,6 +324,37 @@ def _batch_accel(accel, q, qd, tau) -> np.ndarray:
     return out
 
 
+def batch_step(accel: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], method: str, x: np.ndarray,
+               v: np.ndarray, t0: np.ndarray, tm: np.ndarray, t1: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step of semi-implicit Euler or RK4 for a batch of states (no checks: a hot path).
+
+    Args:
+        accel: a batched acceleration function (e.g. :func:`batch_accel_fn`).
+        method: ``"euler"`` or ``"rk4"``. x, v: positions and velocities, shape ``(S, n)``.
+        t0, tm, t1: torques at the start, middle and end of the step, shape ``(S, n)``
+            (equal for a zero-order hold). h: the step, s.
+    Returns:
+        ``(x', v')``, shape ``(S, n)``; NaN rows where the model could not be evaluated.
+    """
+    a = _batch_accel(accel, x, v, t0)
+    if method == "euler":
+        v1 = v + h * a
+        return x + h * v1, v1
+    k2v = v + 0.5 * h * a
+    k2a = _batch_accel(accel, x + 0.5 * h * v, k2v, tm)
+    k3v = v + 0.5 * h * k2a
+    k3a = _batch_accel(accel, x + 0.5 * h * k2v, k3v, tm)
+    k4v = v + h * k3a
+    k4a = _batch_accel(accel, x + h * k3v, k4v, t1)
+    return x + h / 6.0 * (v + 2 * k2v + 2 * k3v + k4v), v + h / 6.0 * (a + 2 * k2a + 2 * k3a + k4a)
+
+
+def batch_accel_fn(model: Any) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """:func:`as_accel` for batches: inverse models with ``singular="nan"``, so a singular ``B̂``
+    costs only the rows that meet it (what :func:`integrate_batch` and :mod:`i2f_tutorial.control` use)."""
+    return as_accel(model, singular="nan") if _is_inverse(model) else as_accel(model)
+
+
 def integrate_batch(
     model: Any,
     q0: npt.ArrayLike,
@@ -349,12 +385,7 @@ def integrate_batch(
     Raises:
         ValueError: bad shapes, non-finite inputs, unknown ``method``/``hold``, non-positive rate.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if hold not in HOLDS:
-        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    check_number("rate", rate, low=0.0)
-    check_number("max_speed", max_speed, low=0.0)
+    _check_scheme(method, hold, rate, max_speed)
     q0_, _ = as_batch("q0", q0)
     S, n = q0_.shape
     qd0_, _ = as_batch("qd0", qd0, n)
@@ -365,7 +396,7 @@ def integrate_batch(
         raise ValueError(f"tau must have shape (S, T, n) = ({S}, T, {n}) with T >= 1; got {tau.shape}")
     if not np.all(np.isfinite(tau)):
         raise ValueError("tau holds NaN or inf")
-    accel = as_accel(model, singular="nan") if _is_inverse(model) else as_accel(model)
+    accel = batch_accel_fn(model)
     T = tau.shape[1]
     h = 1.0 / float(rate)
     q = np.full((S, T, n), np.nan)
@@ -380,20 +411,7 @@ def integrate_batch(
         x, v = q[idx, k], qd[idx, k]
         t0 = tau[idx, k]
         t1 = tau[idx, k + 1] if hold == "linear" else t0
-        a = _batch_accel(accel, x, v, t0)
-        if method == "euler":
-            v1 = v + h * a
-            x1 = x + h * v1
-        else:
-            tm = 0.5 * (t0 + t1)
-            k2v = v + 0.5 * h * a
-            k2a = _batch_accel(accel, x + 0.5 * h * v, k2v, tm)
-            k3v = v + 0.5 * h * k2a
-            k3a = _batch_accel(accel, x + 0.5 * h * k2v, k3v, tm)
-            k4v = v + h * k3a
-            k4a = _batch_accel(accel, x + h * k3v, k4v, t1)
-            x1 = x + h / 6.0 * (v + 2 * k2v + 2 * k3v + k4v)
-            v1 = v + h / 6.0 * (a + 2 * k2a + 2 * k3a + k4a)
+        x1, v1 = batch_step(accel, method, x, v, t0, 0.5 * (t0 + t1), t1, h)
         with np.errstate(invalid="ignore"):
             ok = np.all(np.isfinite(x1), axis=1) & np.all(np.isfinite(v1), axis=1) & (np.max(np.abs(v1), axis=1) <= max_speed)
         q[idx[ok], k + 1], qd[idx[ok], k + 1] = x1[ok], v1[ok]
