@@ -268,6 +268,43 @@ class JointGP(torch.nn.Module):
         return out * self.y_scale**2
 
 
+    @flush_denormals()
+    @torch.no_grad()
+    def covariance_blocks(self, xs: torch.Tensor, *, chunk: int) -> torch.Tensor:
+        """Posterior covariance among the queries of each block, in target units (eq. 4).
+
+        ``xs`` of shape (T, m, d) holds T blocks of m queries (e.g. the n + 2 Inverse2Forward
+        queries of one state, which share q and are correlated); block t gets
+        ``y_scale^2 (K(x_t, x_t) - V_t^T V_t)``, ``V_t = L^-1 K(X, x_t)``. Blocks are independent
+        computations: only their diagonal blocks of the full T m x T m covariance are formed. The cost
+        is one triangular solve per query, O(N^2) (the kept Cholesky factor, else one refactorization
+        per call).
+
+        Returns:
+            (T, m, m) symmetric positive semidefinite matrices (up to round-off).
+        """
+        L = self.chol
+        if L is None:
+            L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc="posterior covariance",
+                                         rebuild=lambda: self._gram(self.x_train, self.jitter))
+        T, m, d = xs.shape
+        N = self.x_train.shape[0]
+        rows = max(1, chunk // (N * m))
+        out = torch.empty(T, m, m, dtype=xs.dtype, device=xs.device)
+        for r in range(0, T, rows):
+            xr = xs[r : r + rows].reshape(-1, d)
+            R = xr.shape[0] // m
+            v = torch.linalg.solve_triangular(L, dense_matrix(self.kernel, self.x_train, xr), upper=False)
+            v = v.reshape(N, R, m)
+            kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
+            kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)  # (R, m, m) diagonal blocks
+            c = kss - torch.einsum("nra,nrb->rab", v, v)
+            c = 0.5 * (c + c.mT)
+            c.diagonal(dim1=1, dim2=2).clamp_min_(0.0)
+            out[r : r + rows] = c
+        return out * self.y_scale**2
+
+
 def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:
     """Sorted indices of a random subset of ``min(n_subset, n_total)`` rows (fixed by ``seed``)."""
     if n_subset >= n_total:

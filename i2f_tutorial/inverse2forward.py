@@ -27,7 +27,8 @@ import numpy.typing as npt
 
 from ._checks import as_batch, as_batches, check_finite_output, check_number
 
-__all__ = ["components", "query_sets", "forward_dynamics", "SolveReport", "repair_inertia", "REPAIR_METHODS"]
+__all__ = ["components", "query_sets", "forward_dynamics", "acceleration_covariance", "sample_forward_dynamics",
+           "SolveReport", "repair_inertia", "REPAIR_METHODS"]
 
 
 @dataclass(frozen=True)
@@ -156,8 +157,9 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "refle
 
 def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False,
                      rcond: float = 1e-12, return_report: bool = False,
-                     precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True
-                     ) -> np.ndarray | tuple[np.ndarray, SolveReport]:
+                     precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True,
+                     return_cov: bool = False, include_noise: bool = True, cov_method: str = "auto"
+                     ) -> np.ndarray | tuple:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
     Args:
@@ -173,11 +175,23 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
         warn: emit one ``RuntimeWarning`` per call when any sample's ``B̂`` is singular, or not
             positive definite and not repaired (their ``q̈`` is not trustworthy); ``False`` silences it
             (the counts stay in the report).
+        return_cov: also return the covariance of ``q̈`` propagated from the model's posterior to
+            first order (:func:`acceleration_covariance`); ``f`` must have a posterior
+            (``query_covariance``, e.g. :class:`~i2f_tutorial.models.InverseDynamicsGP`).
+        include_noise: with ``return_cov``: ``tau`` is a measurement with the model's learned noise
+            (``f.noise_std_``), which enters the covariance as well.
+        cov_method: with ``return_cov``: ``"auto"``, ``"blocks"`` or ``"affine"`` (see
+            :func:`acceleration_covariance`).
     Returns:
-        ``q̈`` of shape ``(T, n)``; with ``return_report``, ``(q̈, report)``.
+        ``q̈`` of shape ``(T, n)``; with ``return_cov``, ``(q̈, cov)`` with ``cov`` of shape
+        ``(T, n, n)``; with ``return_report`` the :class:`SolveReport` comes last:
+        ``(q̈, report)`` or ``(q̈, cov, report)``. A singular sample's covariance is NaN.
     Raises:
         ValueError: bad shapes or values, ``rcond`` outside (0, 1), or a non-finite result.
+        TypeError: ``return_cov`` for a model without a posterior.
     """
+    if return_cov:
+        _check_posterior(f)
     if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
         raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
     check_number("rcond", rcond, low=0.0)
@@ -217,4 +231,125 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
                       f"(sigma_min <= rcond sigma_max; q̈ is the least-squares guess) and {unrepaired} a B̂ that is not "
                       "positive definite; see return_report=True, repair=True, or pass warn=False",
                       RuntimeWarning, stacklevel=2)
-    return (qdd, report) if return_report else qdd
+    out: tuple = (qdd,)
+    if return_cov:
+        out += (acceleration_covariance(f, q, qd, qdd, B, include_noise=include_noise, method=cov_method,
+                                        singular=singular),)
+    if return_report:
+        out += (report,)
+    return out if len(out) > 1 else qdd
+
+
+COV_METHODS = ("auto", "blocks", "affine")
+
+
+def _check_posterior(f: Any) -> None:
+    if not callable(getattr(f, "query_covariance", None)):
+        raise TypeError(f"return_cov needs a model with a posterior (a query_covariance(q, qd) method, as "
+                        f"InverseDynamicsGP has); {type(f).__name__} has none")
+
+
+def acceleration_covariance(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, B: npt.ArrayLike, *,
+                            include_noise: bool = True, method: str = "auto",
+                            singular: np.ndarray | None = None) -> np.ndarray:
+    """First-order (delta-method) covariance of ``q̈ = B̂⁻¹(τ − n̂)`` from the model's posterior.
+
+    Perturbing eq. 3, ``B̂ δq̈ = ε − r`` with ``r_i = δn̂_i + Σ_j δB̂_ij q̈_j``. With
+    ``F_i = [ĝ_i, f_i(q,0,1_1), …, f_i(q,0,1_n), n̂_i]`` (joint i at the n + 2 queries of eqs. 7-9,
+    posterior covariance ``Σ_i``) and eq. 8, ``r_i = a_iᵀ δF_i`` with
+    ``a = [−Σ_j q̈_j, q̈_1, …, q̈_n, 1]``, so
+
+    ``cov(q̈) = B̂⁻¹ diag(a_iᵀ Σ_i a_i + σ_i²) B̂⁻ᵀ``
+
+    (joints are independent GPs; ``σ_i²`` the learned torque noise when ``include_noise``, since the
+    measured τ is noisy). Where the model's posterior functions are affine in q̈ (GIP and the
+    rigid-body prior: ``f = B(q) q̈ + n(q, q̇)`` for every posterior sample), ``a_iᵀ δF_i`` is
+    the posterior error of ``f_i`` at the single point ``(q, q̇, q̈)``, and its variance is one
+    predictive variance (``method="affine"``, a (n + 2)-fold saving; it equals ``"blocks"``).
+
+    Args:
+        f: a model with ``query_covariance(q, qd)`` (and ``noise_std_``; for ``"affine"``,
+            ``affine_in_acceleration`` and ``predict(..., return_var=True)``).
+        q, qd: (T, n) states. qdd: (T, n) the solved accelerations. B: (T, n, n) the B̂ solved with.
+        include_noise: add the torque noise ``σ_i²``.
+        method: ``"auto"`` (``"affine"`` where the model is affine in q̈, else ``"blocks"``),
+            ``"blocks"`` (the n + 2 query covariances), ``"affine"``.
+        singular: (T,) mask of samples whose B̂ is singular (their covariance is NaN).
+    Returns:
+        (T, n, n) covariances, (rad/s²)².
+    """
+    _check_posterior(f)
+    if method not in COV_METHODS:
+        raise ValueError(f"cov_method must be one of {COV_METHODS}, got {method!r}")
+    q, qd, qdd = (np.asarray(a, dtype=np.float64) for a in (q, qd, qdd))
+    B = np.asarray(B, dtype=np.float64)
+    T, n = q.shape
+    affine = bool(getattr(f, "affine_in_acceleration", False))
+    if method == "affine" and not affine:
+        raise ValueError(f"cov_method='affine' needs a model affine in q̈ (affine_in_acceleration); "
+                         f"{type(f).__name__} is not: use 'blocks'")
+    if method == "auto":
+        method = "affine" if affine else "blocks"
+    if method == "affine":
+        _, var = f.predict(q, qd, qdd, return_var=True)
+        var = np.asarray(var, dtype=np.float64)
+    else:
+        S = np.asarray(f.query_covariance(q, qd), dtype=np.float64)  # (T, n, n + 2, n + 2)
+        a = np.concatenate([-qdd.sum(axis=1, keepdims=True), qdd, np.ones((T, 1))], axis=1)
+        var = np.einsum("ta,tiab,tb->ti", a, S, a)
+    var = np.maximum(var, 0.0)
+    if include_noise:
+        var = var + np.asarray(f.noise_std_, dtype=np.float64) ** 2
+    singular = np.zeros(T, dtype=bool) if singular is None else np.asarray(singular, dtype=bool)
+    cov = np.full((T, n, n), np.nan)
+    ok = ~singular
+    if ok.any():
+        Binv = np.linalg.inv(B[ok])
+        c = (Binv * var[ok][:, None, :]) @ np.swapaxes(Binv, 1, 2)
+        cov[ok] = 0.5 * (c + np.swapaxes(c, 1, 2))
+    return cov
+
+
+def sample_forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, n_samples: int = 1000, *,
+                            seed: int = 0, include_noise: bool = True, repair: bool | str = False) -> np.ndarray:
+    """Monte Carlo ``q̈`` from the joint posterior of ``(ĝ, B̂, n̂)``: the check of the first-order covariance.
+
+    Per state and joint, ``F_i = [ĝ_i, f_i(q,0,1_1), …, f_i(q,0,1_n), n̂_i]`` is drawn from its
+    posterior (mean from :func:`components`, covariance from ``f.query_covariance``); each draw
+    gives ``B̂`` (eq. 8), ``n̂`` and, with ``include_noise``, a torque ``τ + ε``, ``ε ~ N(0, σ²)``;
+    then ``q̈ = B̂⁻¹(τ − n̂)`` is solved exactly (no linearization). Draws whose ``B̂`` is singular
+    give NaN.
+
+    Args:
+        f: a model with a posterior (as :func:`acceleration_covariance`).
+        q, qd, tau: (T, n). n_samples: draws per state. seed: of the draws.
+        include_noise: draw the torque noise as well. repair: as in :func:`forward_dynamics`.
+    Returns:
+        (n_samples, T, n) accelerations.
+    """
+    _check_posterior(f)
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    q, _ = as_batch("q", q)
+    n = q.shape[1]
+    (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
+    T = len(q)
+    g, B, nh = components(f, q, qd)
+    mu = np.concatenate([g[:, :, None], g[:, :, None] + B, nh[:, :, None]], axis=2)  # (T, n, n + 2)
+    S = np.asarray(f.query_covariance(q, qd), dtype=np.float64)  # (T, n, n + 2, n + 2)
+    lam, V = np.linalg.eigh(S)
+    root = V * np.sqrt(np.maximum(lam, 0.0))[..., None, :]  # S = root rootᵀ (PSD, also when singular)
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal((n_samples, T, n, n + 2))
+    F = mu + np.einsum("tiab,stib->stia", root, z)
+    Bs = F[..., 1 : n + 1] - F[..., :1]  # (S, T, n, n): B[i, j] = f_i(q, 0, 1_j) - g_i
+    if repair:
+        Bs = repair_inertia(Bs.reshape(-1, n, n), method=repair if isinstance(repair, str) else "reflect").reshape(Bs.shape)
+    rhs = tau - F[..., n + 1]
+    if include_noise:
+        rhs = rhs + rng.standard_normal(rhs.shape) * np.asarray(f.noise_std_, dtype=np.float64)
+    out = np.full((n_samples, T, n), np.nan)
+    s = np.linalg.svd(Bs, compute_uv=False)
+    ok = s[..., -1] > 1e-12 * s[..., 0]
+    out[ok] = np.linalg.solve(Bs[ok], rhs[ok][..., None])[..., 0]
+    return out

@@ -137,6 +137,35 @@ class InverseDynamicsGP(PerJointGP):
                 nh = nh + self.nominal_robot.nonlinear(q, qd)
         return unbatch(g, was_1d), unbatch(B, was_1d), unbatch(nh, was_1d)
 
+    @flush_denormals()
+    @torch.no_grad()
+    def query_covariance(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
+        """Posterior covariance of each joint's torques at the n + 2 Inverse2Forward queries of a state.
+
+        For state t and joint i the queries of eqs. 7-9 are ``(q_t, 0, 0)``, ``(q_t, 0, 1_1)`` ...
+        ``(q_t, 0, 1_n)`` and ``(q_t, qd_t, 0)`` (the blocks of
+        :func:`~i2f_tutorial.inverse2forward.query_sets`). They share ``q_t``, so their posterior
+        values are correlated; this returns their joint covariance (eq. 4's posterior covariance,
+        :meth:`JointGP.covariance_blocks <i2f_tutorial.gp.JointGP.covariance_blocks>`). Joints are
+        independent GPs, so joints do not covary. The prior mean (a deterministic function) adds no
+        covariance. Cost: ``n + 2`` triangular solves of size N per state and joint, O(N^2) each.
+
+        Args:
+            q, qd: (T, n) positions and velocities (or (n,)).
+        Returns:
+            (T, n, n + 2, n + 2) covariances in N^2 m^2 (or (n, n + 2, n + 2) for one state).
+        """
+        self._check_fitted()
+        (q, qd), was_1d = as_batches(self.n, q=q, qd=qd)
+        T, n = q.shape
+        Q, QD, QDD = inverse2forward.query_sets(q, qd)  # ((n + 2) T, n), block-major
+        x = np.concatenate([Q, QD, QDD], axis=1)
+        out = np.empty((T, n, n + 2, n + 2))
+        for i, (gp, xi) in enumerate(zip(self.gps_, self._joint_inputs(x, [Q, QD, QDD]))):
+            xb = self._t(xi).reshape(n + 2, T, -1).transpose(0, 1).contiguous()  # (T, n + 2, d_i)
+            out[:, i] = gp.covariance_blocks(xb, chunk=self.config.chunk).cpu().numpy()
+        return unbatch(out, was_1d)
+
     @property
     def affine_in_acceleration(self) -> bool:
         """Whether the posterior mean is exactly ``B(q) qdd + n(q, qd)``: every joint's kernel is

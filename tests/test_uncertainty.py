@@ -1,0 +1,171 @@
+"""Uncertainty on q̈: the posterior covariances against explicit Gram matrices, the delta method
+against Monte Carlo, and the calibration metrics against closed forms (fixed seeds, PANDA-2)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from i2f_tutorial import data, inverse2forward as i2f, robots, uncertainty
+from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
+
+FAST = dict(n_subset=300, iterations=60, lbfgs_iterations=0, progress=False)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return robots.load("panda", dof=2)
+
+
+@pytest.fixture(scope="module")
+def train(robot):
+    return data.simulate(robot, duration=3.0, noise_std=0.01, seed=0)
+
+
+@pytest.fixture(scope="module")
+def test_set(robot):
+    return data.simulate(robot, duration=2.0, noise_std=0.01, seed=1)
+
+
+@pytest.fixture(scope="module")
+def fitted(robot, train):
+    return {k: InverseDynamicsGP(robot, k, **FAST).fit(train) for k in ("gip", "se", "sp")}
+
+
+def _explicit_query_cov(model, q, qd, joint):
+    """The posterior covariance of eq. 4 from the full Gram matrices, numpy-free of the library's paths."""
+    Q, QD, QDD = i2f.query_sets(q, qd)
+    x = np.concatenate([Q, QD, QDD], axis=1)
+    xi = torch.as_tensor(model._joint_inputs(x, [Q, QD, QDD])[joint])
+    gp = model.gps_[joint]
+    X = gp.x_train
+    with torch.no_grad():
+        K = gp.kernel.forward(X, X) + gp.noise_var * torch.eye(X.shape[0], dtype=torch.float64)
+        ks = gp.kernel.forward(xi, X)
+        C = (gp.kernel.forward(xi, xi) - ks @ torch.linalg.solve(K, ks.T)).numpy() * gp.y_scale ** 2
+    T, n = q.shape
+    return C.reshape(n + 2, T, n + 2, T)
+
+
+@pytest.mark.parametrize("kernel", ["gip", "se", "sp"])
+def test_query_covariance_equals_explicit_gram(fitted, test_set, kernel):
+    m = fitted[kernel]
+    q, qd = test_set.q[:6], test_set.qd[:6]
+    S = m.query_covariance(q, qd)
+    assert S.shape == (6, 2, 4, 4)
+    for joint in range(2):
+        C = _explicit_query_cov(m, q, qd, joint)
+        for t in range(6):
+            np.testing.assert_allclose(S[t, joint], C[:, t, :, t], atol=1e-10 * max(np.abs(C).max(), 1e-12))
+    # one state (n,) gives (n, n + 2, n + 2)
+    assert m.query_covariance(q[0], qd[0]).shape == (2, 4, 4)
+
+
+def test_affine_shortcut_equals_blocks_for_gip(fitted, test_set):
+    m = fitted["gip"]
+    q, qd, tau = test_set.q[:50], test_set.qd[:50], test_set.tau[:50]
+    qdd1, c1 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="blocks")
+    qdd2, c2 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="affine")
+    np.testing.assert_array_equal(qdd1, qdd2)
+    np.testing.assert_allclose(c2, c1, rtol=1e-7, atol=1e-12 * np.abs(c1).max())
+    assert np.all(np.linalg.eigvalsh(c1) > 0)
+
+
+@pytest.mark.parametrize("kernel", ["gip", "sp"])
+def test_delta_method_matches_monte_carlo(fitted, test_set, kernel):
+    """Where B̂ is well determined (GIP, SP), the first-order covariance is the sampled one."""
+    m = fitted[kernel]
+    q, qd, tau = test_set.q[:15], test_set.qd[:15], test_set.tau[:15]
+    qdd, cov = i2f.forward_dynamics(m, q, qd, tau, return_cov=True)
+    s = i2f.sample_forward_dynamics(m, q, qd, tau, 20000, seed=0)
+    assert s.shape == (20000, 15, 2) and np.isfinite(s).all()
+    d = s - s.mean(axis=0)
+    mc = np.einsum("sti,stj->tij", d, d) / (len(s) - 1)
+    rel = np.abs(mc - cov).max(axis=(1, 2)) / np.abs(cov).max(axis=(1, 2))
+    assert np.max(rel) < 0.06, rel
+    # the sample mean is the delta method's mean to a fraction of a standard deviation
+    sd = np.sqrt(np.einsum("tii->ti", cov))
+    assert np.all(np.abs(s.mean(axis=0) - qdd) < 0.1 * sd)
+
+
+def test_noise_term_and_report(fitted, test_set):
+    m = fitted["gip"]
+    q, qd, tau = test_set.q[:20], test_set.qd[:20], test_set.tau[:20]
+    qdd, c_noise, rep = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, return_report=True)
+    _, c_model = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, include_noise=False)
+    assert rep.n_samples == 20
+    # the torque noise adds B⁻¹ diag(σ²) B⁻ᵀ exactly
+    _, B, _ = m.components(q, qd)
+    Binv = np.linalg.inv(B)
+    extra = (Binv * (m.noise_std_ ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
+    np.testing.assert_allclose(c_noise - c_model, extra, rtol=1e-6, atol=1e-12 * np.abs(extra).max())
+
+
+def test_forward_gp_variance_is_its_own(robot, train, test_set):
+    fd = ForwardDynamicsGP(robot, "se", **FAST).fit(train)
+    mean, var = fd.predict(test_set.q[:30], test_set.qd[:30], test_set.tau[:30], return_var=True, include_noise=True)
+    cal = uncertainty.calibration(test_set.qdd[:30], mean, var)
+    assert cal.coverage.shape == (len(uncertainty.DEFAULT_LEVELS), 2)
+    assert cal.n_invalid == 0 and math.isfinite(cal.nlpd)
+
+
+def test_bad_requests(fitted, robot, test_set):
+    q, qd, tau = test_set.q[:5], test_set.qd[:5], test_set.tau[:5]
+    with pytest.raises(TypeError, match="posterior"):
+        i2f.forward_dynamics(robot.inverse_dynamics, q, qd, tau, return_cov=True)
+    with pytest.raises(TypeError, match="posterior"):
+        i2f.sample_forward_dynamics(robot.inverse_dynamics, q, qd, tau, 10)
+    with pytest.raises(ValueError, match="cov_method"):
+        i2f.forward_dynamics(fitted["gip"], q, qd, tau, return_cov=True, cov_method="exactly")
+    with pytest.raises(ValueError, match="affine"):
+        i2f.forward_dynamics(fitted["se"], q, qd, tau, return_cov=True, cov_method="affine")
+    with pytest.raises(ValueError, match="n_samples"):
+        i2f.sample_forward_dynamics(fitted["gip"], q, qd, tau, 0)
+    with pytest.raises(ValueError, match="shape"):
+        fitted["gip"].query_covariance(q[:, :1], qd)
+
+
+def test_calibration_of_a_known_gaussian():
+    rng = np.random.default_rng(0)
+    T, n = 20000, 3
+    A = rng.normal(size=(T, n, n))
+    C = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(n)
+    e = np.einsum("tij,tj->ti", np.linalg.cholesky(C), rng.normal(size=(T, n)))
+    mean = rng.normal(size=(T, n))
+    cal = uncertainty.calibration(mean + e, mean, C)
+    np.testing.assert_allclose(cal.coverage, np.broadcast_to(cal.levels[:, None], cal.coverage.shape), atol=0.015)
+    assert cal.well_calibrated() and abs(cal.z2_mean - 1.0) < 0.03
+    # NLPD: the closed form of the multivariate normal log density
+    sign, logdet = np.linalg.slogdet(C)
+    maha = np.einsum("ti,ti->t", e, np.linalg.solve(C, e[..., None])[..., 0])
+    assert cal.nlpd == pytest.approx(np.mean(0.5 * (maha + logdet + n * math.log(2 * math.pi))), rel=1e-10)
+    # an overconfident prediction (covariance / 4) covers less and scores worse
+    over = uncertainty.calibration(mean + e, mean, C / 4)
+    assert np.all(over.at(0.95) < 0.8) and over.nlpd > cal.nlpd and over.z2_mean > 3.5
+    assert not over.well_calibrated()
+    # round trip through JSON-friendly numbers
+    back = uncertainty.Calibration.from_dict(cal.as_dict())
+    np.testing.assert_array_equal(back.coverage, cal.coverage)
+
+
+def test_calibration_bad_input_and_invalid_states():
+    truth = np.zeros((4, 2))
+    cov = np.broadcast_to(np.eye(2), (4, 2, 2)).copy()
+    cov[1] = np.nan          # a singular B̂: left out, counted
+    cov[2] = -np.eye(2)      # not PD: left out, counted
+    cal = uncertainty.calibration(truth, truth, cov, levels=(0.5, 0.95))
+    assert cal.n_samples == 2 and cal.n_invalid == 2
+    with pytest.raises(ValueError, match="same shape"):
+        uncertainty.calibration(truth, truth[:, :1], cov)
+    with pytest.raises(ValueError, match="cov must have shape"):
+        uncertainty.calibration(truth, truth, cov[:, :1])
+    with pytest.raises(ValueError, match="levels"):
+        uncertainty.calibration(truth, truth, cov, levels=(0.5, 1.0))
+    with pytest.raises(ValueError, match="finite"):
+        uncertainty.calibration(truth + np.nan, truth, cov)
+    with pytest.raises(ValueError, match="none of the"):
+        uncertainty.calibration(truth, truth, np.full((4, 2, 2), np.nan))
+    with pytest.raises(ValueError, match="not scored"):
+        cal.at(0.68)
