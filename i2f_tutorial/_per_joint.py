@@ -229,6 +229,27 @@ class PerJointGP:
             return unbatch(mean, was_1d), unbatch(var, was_1d)
         return unbatch(mean, was_1d)
 
+    def keep_cholesky(self, keep: bool = True) -> "PerJointGP":
+        """Factorize (``keep=True``) or drop (``False``) each joint's posterior Cholesky factor.
+
+        Posterior variances and covariances (``predict(..., return_var=True)``,
+        :meth:`InverseDynamicsGP.query_covariance <i2f_tutorial.models.InverseDynamicsGP.query_covariance>`)
+        need the N x N factor of ``K + sigma^2 I``. A model fitted with ``keep_cholesky=False`` (the
+        experiments' setting) or loaded from a file refactorizes it on every call (O(N^3), about 5 s
+        per joint at N = 10,000 on 2 cores); after ``keep_cholesky()`` each call costs only its
+        triangular solves. Memory: ``8 N^2`` bytes per joint (0.8 GB at N = 10,000).
+
+        Returns:
+            self.
+        """
+        self._check_fitted()
+        for i, gp in enumerate(self.gps_):
+            if keep and gp.chol is None:
+                gp.chol = gp.factor(desc=f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n}")
+            elif not keep:
+                gp.chol = None
+        return self
+
     @property
     def noise_std_(self) -> np.ndarray:
         """(n,) learned noise standard deviation per joint."""

@@ -250,12 +250,19 @@ class JointGP(torch.nn.Module):
 
     @flush_denormals()
     @torch.no_grad()
+    def factor(self, desc: str = "posterior") -> torch.Tensor:
+        """The lower Cholesky factor of ``K(X, X) + (sigma^2 + jitter) I`` (the kept one, else computed anew)."""
+        if self.chol is not None:
+            return self.chol
+        L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc=desc,
+                                    rebuild=lambda: self._gram(self.x_train, self.jitter))
+        return L
+
+    @flush_denormals()
+    @torch.no_grad()
     def variance(self, xs: torch.Tensor, *, chunk: int, include_noise: bool = False) -> torch.Tensor:
         """Posterior variance ``y_scale^2 (k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*)`` in target units, (T,), >= 0."""
-        L = self.chol
-        if L is None:
-            L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc="posterior variance",
-                                         rebuild=lambda: self._gram(self.x_train, self.jitter))
+        L = self.factor(desc="posterior variance")
         N = self.x_train.shape[0]
         rows = max(1, chunk // N)
         out = torch.empty(xs.shape[0], dtype=xs.dtype, device=xs.device)
@@ -283,10 +290,7 @@ class JointGP(torch.nn.Module):
         Returns:
             (T, m, m) symmetric positive semidefinite matrices (up to round-off).
         """
-        L = self.chol
-        if L is None:
-            L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc="posterior covariance",
-                                         rebuild=lambda: self._gram(self.x_train, self.jitter))
+        L = self.factor(desc="posterior covariance")
         T, m, d = xs.shape
         N = self.x_train.shape[0]
         rows = max(1, chunk // (N * m))

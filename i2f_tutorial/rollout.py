@@ -23,7 +23,8 @@ a singular ``B̂``, huge: integration stops at the first non-finite state or one
 for all of them), and :func:`k_step_errors` uses it for the comparison a user of a forward
 model makes: from many start states along a recorded trajectory, integrate each model for
 ``k`` steps under the recorded torques and measure how far it is from the recorded states,
-against the horizon ``k``.
+against the horizon ``k``. :func:`propagate_uncertainty` carries a model's uncertainty on q̈
+(its GP posterior, first order) along an open-loop rollout: the band that grows with the horizon.
 """
 from __future__ import annotations
 
@@ -35,8 +36,9 @@ import numpy.typing as npt
 
 from ._checks import NonFiniteOutput, as_batch
 
-__all__ = ["METHODS", "HOLDS", "Rollout", "BatchRollout", "KStepErrors", "as_accel", "batch_accel_fn", "integrate",
-           "integrate_batch", "batch_step", "simulate_models", "k_step_errors", "divergence", "hold_last_finite"]
+__all__ = ["METHODS", "HOLDS", "Rollout", "BatchRollout", "KStepErrors", "UncertainRollout", "as_accel", "batch_accel_fn",
+           "integrate", "integrate_batch", "batch_step", "simulate_models", "k_step_errors", "propagate_uncertainty",
+           "divergence", "hold_last_finite"]
 
 #: Integration methods accepted by :func:`integrate`.
 METHODS = ("euler", "rk4")
@@ -584,3 +586,129 @@ def hold_last_finite(q: npt.ArrayLike) -> np.ndarray:
         k = int(np.argmax(bad))
         q[k:] = q[k - 1]
     return q
+
+
+@dataclass(frozen=True)
+class UncertainRollout:
+    """A rollout with its first-order uncertainty (:func:`propagate_uncertainty`).
+
+    Attributes:
+        t: times in s, shape ``(T,)``.
+        q, qd: the mean trajectory, shape ``(T, n)`` (semi-implicit Euler on the model's mean).
+        cov: covariance of the state ``(q, q̇)``, shape ``(T, 2n, 2n)``: ``cov_model + cov_noise``.
+        cov_model: the part from the model's posterior, treated as one error function along the
+            trajectory (fully correlated in time).
+        cov_noise: the part from the torque noise, fresh at every step (independent in time).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    cov: np.ndarray
+    cov_model: np.ndarray
+    cov_noise: np.ndarray
+
+    @property
+    def q_std(self) -> np.ndarray:
+        """(T, n) standard deviation of each position."""
+        n = self.q.shape[1]
+        return np.sqrt(np.maximum(np.einsum("tii->ti", self.cov[:, :n, :n]), 0.0))
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _accel_cov(model: Any, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q̈, model covariance, torque-noise covariance) of one state, shapes (n,), (n, n), (n, n)."""
+    from . import inverse2forward as i2f
+
+    q, qd, tau = q[None], qd[None], tau[None]
+    if _is_inverse(model):
+        g, B, nh = i2f.components(model, q, qd)
+        a = i2f.forward_dynamics(None, q, qd, tau, precomputed=(g, B, nh), warn=False)
+        cm = i2f.acceleration_covariance(model, q, qd, a, B, include_noise=False)
+        Binv = np.linalg.inv(B)
+        cn = (Binv * (np.asarray(model.noise_std_) ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
+        return a[0], cm[0], cn[0]
+    a, var = model.predict(q, qd, tau, return_var=True)
+    return np.asarray(a)[0], np.diag(np.asarray(var)[0]), np.diag(np.asarray(model.noise_std_) ** 2)
+
+
+def propagate_uncertainty(model: Any, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float, *,
+                          hold: str = "linear", include_noise: bool = True, eps: float = 1e-6) -> UncertainRollout:
+    """Open-loop rollout of a model's mean with its first-order uncertainty band.
+
+    The mean is integrated with RK4 (as :func:`integrate`; at 100 Hz semi-implicit Euler alone
+    would be off by several centiradians after half a second). Its errors are propagated through
+    the semi-implicit Euler step ``q̇ₖ₊₁ = q̇ₖ + h q̈ₖ``, ``qₖ₊₁ = qₖ + h q̇ₖ₊₁`` (first order in h):
+    a state error ``δx = (δq, δq̇)`` and an acceleration error ``δa`` give
+    ``δxₖ₊₁ = Jₖ δxₖ + G δaₖ``, with ``Jₖ`` the step's Jacobian (``∂q̈/∂q`` and ``∂q̈/∂q̇`` by
+    forward differences of the mean, one batched model call of 2n + 1 states) and
+    ``G = [h² I; h I]``. The acceleration error has two parts, treated differently:
+
+    * the model's error (its posterior covariance ``C_k``, :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`
+      with ``include_noise=False``, or SE_FD's variance) is a smooth function of the state, so
+      along one trajectory it is nearly the same error: one draw ``ξ ~ N(0, I)`` for the whole
+      horizon, ``δaₖ = chol(C_k) ξ``, giving ``Mₖ₊₁ = Jₖ Mₖ + G chol(C_k)`` and ``Mₖ Mₖᵀ``;
+    * the torque noise (``B̂⁻¹ diag(σ²) B̂⁻ᵀ``, or SE_FD's learned noise) is fresh at every step:
+      ``Pₖ₊₁ = Jₖ Pₖ Jₖᵀ + G N_k Gᵀ``.
+
+    Args:
+        model: an inverse-dynamics model with a posterior (``query_covariance``), or a forward
+            model with ``predict(..., return_var=True)`` (SE_FD).
+        q0, qd0: initial state, shape ``(n,)``; it is known exactly (zero initial covariance).
+        tau: torques, shape ``(T, n)``, sample k held over step k.
+        rate: sampling rate in Hz. hold: ``"linear"`` (default: the torques are samples of a smooth
+            signal, as in the data sets) or ``"zoh"``, as in :func:`integrate`.
+        include_noise: add the torque-noise part. eps: relative step of the finite differences.
+    Returns:
+        an :class:`UncertainRollout` of T samples.
+    Raises:
+        TypeError: a model without a posterior. ValueError: bad shapes or non-finite inputs.
+    """
+    from . import inverse2forward as i2f
+
+    if _is_inverse(model):
+        i2f._check_posterior(model)
+    elif not callable(getattr(model, "predict", None)) or not hasattr(model, "noise_std_"):
+        raise TypeError(f"propagate_uncertainty needs a model with a posterior (an InverseDynamicsGP or a "
+                        f"ForwardDynamicsGP), got {type(model).__name__}")
+    _check_scheme("rk4", hold, rate, 1e3)
+    q0_, one = as_batch("q0", q0)
+    if not one:
+        raise ValueError(f"q0 must have shape (n,), got shape {np.shape(q0)}")
+    n = q0_.shape[1]
+    qd0_, one = as_batch("qd0", qd0, n)
+    if not one:
+        raise ValueError(f"qd0 must have shape ({n},), got shape {np.shape(qd0)}")
+    tau, _ = as_batch("tau", tau, n)
+    T, h = len(tau), 1.0 / float(rate)
+    accel = batch_accel_fn(model)
+    one_accel = as_accel(model)
+    q, qd = np.full((T, n), np.nan), np.full((T, n), np.nan)
+    Cm, Cn = np.zeros((T, 2 * n, 2 * n)), np.zeros((T, 2 * n, 2 * n))
+    q[0], qd[0] = q0_[0], qd0_[0]
+    M, P = np.zeros((2 * n, n)), np.zeros((2 * n, 2 * n))
+    G = np.concatenate([h * h * np.eye(n), h * np.eye(n)])
+    I = np.eye(n)
+    for k in range(T - 1):
+        a, cm, cn = _accel_cov(model, q[k], qd[k], tau[k])
+        # Jacobian of the mean acceleration, one batched call: the state and its 2n perturbations
+        dq = eps * np.maximum(1.0, np.abs(q[k]))
+        dv = eps * np.maximum(1.0, np.abs(qd[k]))
+        Q = np.concatenate([q[k][None], q[k] + np.diag(dq), np.broadcast_to(q[k], (n, n))])
+        V = np.concatenate([qd[k][None], np.broadcast_to(qd[k], (n, n)), qd[k] + np.diag(dv)])
+        A = accel(Q, V, np.broadcast_to(tau[k], (2 * n + 1, n)))
+        Aq = ((A[1 : n + 1] - A[0]) / dq[:, None]).T  # (n, n): d q̈_i / d q_j
+        Av = ((A[n + 1 :] - A[0]) / dv[:, None]).T
+        J = np.block([[I + h * h * Aq, h * I + h * h * Av], [h * Aq, I + h * Av]])
+        lam, U = np.linalg.eigh(0.5 * (cm + cm.T))
+        M = J @ M + G @ (U * np.sqrt(np.maximum(lam, 0.0)))
+        P = J @ P @ J.T + (G @ cn @ G.T if include_noise else 0.0)
+        t1 = tau[k + 1] if hold == "linear" else tau[k]
+        _, q[k + 1], qd[k + 1] = _step(one_accel, "rk4", q[k], qd[k], tau[k], 0.5 * (tau[k] + t1), t1, h)
+        Cm[k + 1], Cn[k + 1] = M @ M.T, P
+        if not (np.all(np.isfinite(q[k + 1])) and np.all(np.isfinite(Cm[k + 1]))):
+            q[k + 1 :], qd[k + 1 :], Cm[k + 1 :], Cn[k + 1 :] = np.nan, np.nan, np.nan, np.nan
+            break
+    return UncertainRollout(np.arange(T) * h, q, qd, Cm + Cn, Cm, Cn)

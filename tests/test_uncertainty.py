@@ -169,3 +169,45 @@ def test_calibration_bad_input_and_invalid_states():
         uncertainty.calibration(truth, truth, np.full((4, 2, 2), np.nan))
     with pytest.raises(ValueError, match="not scored"):
         cal.at(0.68)
+
+
+def test_propagated_band_matches_sampled_errors(fitted, robot, test_set):
+    """The linearized band equals the spread of rollouts that carry one drawn acceleration error
+    (the model part, fully correlated in time) for a short horizon."""
+    from i2f_tutorial import rollout
+
+    m, T = fitted["gip"], 30
+    te = test_set
+    ur = rollout.propagate_uncertainty(m, te.q[0], te.qd[0], te.tau[:T], te.rate)
+    assert ur.cov.shape == (T, 4, 4) and np.all(ur.cov[0] == 0)
+    sd = ur.q_std
+    assert np.all(np.diff(sd[5:], axis=0) > 0)  # the band grows
+    h = 1.0 / te.rate
+    roots = []
+    for k in range(T - 1):
+        _, cm, _ = rollout._accel_cov(m, ur.q[k], ur.qd[k], te.tau[k])
+        lam, U = np.linalg.eigh(cm)
+        roots.append(U * np.sqrt(np.maximum(lam, 0.0)))
+    accel = rollout.batch_accel_fn(m)
+    xi = np.random.default_rng(0).standard_normal((400, 2))
+    q, v = np.tile(te.q[0], (400, 1)), np.tile(te.qd[0], (400, 1))
+    for k in range(T - 1):
+        a = accel(q, v, np.tile(te.tau[k], (400, 1))) + xi @ roots[k].T
+        v = v + h * a
+        q = q + h * v
+    np.testing.assert_allclose(q.std(axis=0), np.sqrt(np.diag(ur.cov_model[-1])[:2]), rtol=0.1)
+    # the mean is the RK4 rollout of the model's mean
+    ref = rollout.integrate(m, te.q[0], te.qd[0], te.tau[:T], te.rate, method="rk4", hold="linear")
+    np.testing.assert_allclose(ur.q, ref.q, atol=1e-12)
+
+
+def test_propagate_forward_gp_and_bad_models(robot, train, test_set):
+    from i2f_tutorial import rollout
+
+    fd = ForwardDynamicsGP(robot, "se", **FAST).fit(train)
+    ur = rollout.propagate_uncertainty(fd, test_set.q[0], test_set.qd[0], test_set.tau[:20], test_set.rate)
+    assert np.all(np.isfinite(ur.cov)) and ur.q_std[-1].min() > ur.q_std[2].max()
+    with pytest.raises(TypeError, match="posterior"):
+        rollout.propagate_uncertainty(robot, test_set.q[0], test_set.qd[0], test_set.tau[:20], test_set.rate)
+    with pytest.raises(ValueError, match="shape"):
+        rollout.propagate_uncertainty(fd, test_set.q[:2], test_set.qd[0], test_set.tau[:20], test_set.rate)

@@ -8,7 +8,12 @@ Registered experiments (:data:`EXPERIMENTS`, each an :class:`Experiment`):
   :mod:`~i2f_tutorial.experiments.data_efficiency`): UR10 trained on the first 10, 20, ..., 100 s,
   figure 1;
 * ``forward_use`` (module :mod:`~i2f_tutorial.experiments.forward_use`): the models of the
-  other two in use, k-step prediction, closed-loop simulation and model-predictive control.
+  other two in use, k-step prediction, closed-loop simulation and model-predictive control;
+* ``uncertainty`` (module :mod:`~i2f_tutorial.experiments.uncertainty`): calibration of the
+  uncertainty on q̈ of the same models (Inverse2Forward's delta method, SE_FD's variance).
+
+``forward_use`` and ``uncertainty`` are :class:`DerivedExperiment` subclasses: they fit nothing
+and run on the models of the others (:mod:`~i2f_tutorial.experiments.derived`).
 
 Each runs under a named profile (:mod:`~i2f_tutorial.experiments.profiles`: ``paper`` or
 ``smoke``) on a robot given by name or URDF (:class:`RobotSpec`), compares the estimators of the
@@ -42,8 +47,10 @@ from .dof_sweep import run as run_dof_sweep
 from .data_efficiency import PAPER_SECONDS_TO_MATCH, DataEfficiency, seconds_to_match
 from .data_efficiency import run as run_data_efficiency
 from .forward_use import DEFAULT_OPTIONS as FORWARD_USE_OPTIONS, ForwardUse
+from .uncertainty import DEFAULT_OPTIONS as UNCERTAINTY_OPTIONS, Uncertainty
+from .derived import DerivedExperiment
 # isort: on
-from .plots import plot_data_efficiency, plot_error_distributions, plot_k_step
+from .plots import plot_data_efficiency, plot_error_distributions, plot_k_step, plot_reliability
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .robot_spec import RobotSpec
@@ -66,6 +73,9 @@ __all__ = [
     "DataEfficiency",
     "ForwardUse",
     "FORWARD_USE_OPTIONS",
+    "Uncertainty",
+    "UNCERTAINTY_OPTIONS",
+    "DerivedExperiment",
     "PAPER_TABLE1",
     "PAPER_SECONDS_TO_MATCH",
     "rmse_table",
@@ -74,6 +84,7 @@ __all__ = [
     "plot_error_distributions",
     "plot_data_efficiency",
     "plot_k_step",
+    "plot_reliability",
     "PROFILES",
     "Profile",
     "ExperimentConfig",

@@ -38,6 +38,9 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
     sp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     sp.add_argument("--quiet-models", action="store_true", help="only the bar over the settings, no per-joint bars")
     sp.add_argument("--no-figures", action="store_true", help="do not write figures/*.png")
+    sp.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                    help="repeat the experiment over these seeds (independent trajectories; 0 is the single run) "
+                         "and report the mean and 95 %% interval over them")
 
 
 def _workers(text: str) -> int | str:
@@ -85,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run = exp.run(args.profile, settings=args.settings, estimators=args.estimators, out=args.out,
                       device=args.device, force=args.force,
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
-                      figures=not args.no_figures, workers=args.workers)
+                      figures=not args.no_figures, workers=args.workers, seeds=args.seeds)
     except (ValueError, TypeError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2

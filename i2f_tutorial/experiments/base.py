@@ -246,6 +246,11 @@ class Experiment:
         """Figures written to ``figures/<name>.png`` (default: none)."""
         return {}
 
+    def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
+        """Figures of a run over seeds (``results`` of :func:`~i2f_tutorial.experiments.seeds.combine_seeds`),
+        written to ``figures/<name>.png`` of the combined run (default: none)."""
+        return {}
+
     def summary(self, run: ExperimentRun) -> str:
         """A few lines for the command line: where the results are, what was computed."""
         r = run.results
@@ -257,10 +262,12 @@ class Experiment:
     def run(self, profile: str | Profile | None = None, *, settings: Sequence[Any] | None = None,
             config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None,
             out: str | Path | None = None, device: str = "cpu", progress: bool | str = True, force: bool = False,
-            figures: bool = True, workers: int | str | None = None) -> ExperimentRun:
+            figures: bool = True, workers: int | str | None = None,
+            seeds: Sequence[int] | None = None) -> ExperimentRun:
         """Run (or load from the cache) this experiment: see :func:`~i2f_tutorial.experiments.runner.run_experiment`."""
         return run_experiment(self, profile, settings=settings, config=config, estimators=estimators, out=out,
-                              device=device, progress=progress, force=force, figures=figures, workers=workers)
+                              device=device, progress=progress, force=force, figures=figures, workers=workers,
+                              seeds=seeds)
 
 
 #: The registry: experiment name -> :class:`Experiment`, read by :func:`~i2f_tutorial.experiments.run`,

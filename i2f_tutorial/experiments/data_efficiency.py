@@ -142,7 +142,8 @@ class DataEfficiency(Experiment):
     def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
         inverse = self.inverse_estimators(cfg)
-        res: dict = {block: {e: {} for e in cfg.estimators} for block in ("median", "p90", "median_all", "median_clean")}
+        res: dict = {block: {e: {} for e in cfg.estimators}
+                     for block in ("median", "p90", "median_all", "median_clean", "median_all_clean")}
         res.update({block: {e: {} for e in inverse} for block in ("singular", "not_pd", "rmse")})
         for s in cfg.settings:
             p = per[s]
@@ -153,6 +154,7 @@ class DataEfficiency(Experiment):
                 res["median_all"][name][key] = e["median"]
                 if "clean" in e:
                     res["median_clean"][name][key] = e["clean"]["median_per_joint"]
+                    res["median_all_clean"][name][key] = e["clean"]["median"]
                 if name in inverse:
                     res["singular"][name][key] = e["singular"]
                     res["not_pd"][name][key] = e["not_pd"]
@@ -175,8 +177,20 @@ class DataEfficiency(Experiment):
         plot_data_efficiency(results, fig=fig)
         return {"data_efficiency": fig}
 
+    def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
+        """``over_seeds``: the q̈ error medians of every seed, with measured and with noise-free torques."""
+        from .plots import plot_seeds
+
+        return {"over_seeds": plot_seeds(results, {"median_all": "q̈ error median, measured τ (rad/s²)",
+                                                   "median_all_clean": "q̈ error median, noise-free τ (rad/s²)"},
+                                         setting_label="{} s of data")}
+
     def summary(self, run: ExperimentRun) -> str:
         """The base lines, the medians per joint, the singular counts and the match."""
+        if run.seed_runs:
+            from .seeds import seed_table
+
+            return "\n".join([super().summary(run), seed_table(run.results, "median_all_clean", fmt="{:.3g}")])
         import json
 
         r = run.results

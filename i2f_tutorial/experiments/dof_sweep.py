@@ -142,8 +142,22 @@ class DofSweep(Experiment):
         plot_error_distributions(errors, results, fig=fig)
         return {"error_distribution": fig}
 
+    def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
+        """``over_seeds``: every seed's torque RMSE and q̈ error median (noise-free torques)."""
+        from .plots import plot_seeds
+
+        return {"over_seeds": plot_seeds(results, {"rmse": "torque RMSE (N·m)",
+                                                   ("acc_error_clean", "median"): "q̈ error median, noise-free τ (rad/s²)",
+                                                   ("acc_error", "median"): "q̈ error median, measured τ (rad/s²)"},
+                                         setting_label="{} DoF")}
+
     def summary(self, run: ExperimentRun) -> str:
         """The base lines, the RMSE table and the acceleration-error statistics per estimator and DoF."""
+        if run.seed_runs:
+            from .seeds import seed_table
+
+            return "\n".join([super().summary(run), seed_table(run.results, "rmse"),
+                              seed_table(run.results, ("acc_error_clean", "median"), fmt="{:.3g}")])
         r = run.results
         lines = [super().summary(run), rmse_table(r)]
         for est, per in r["acc_error"].items():

@@ -54,9 +54,9 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from ..estimators import get_estimator
-from .base import EXPERIMENTS, Experiment, get_experiment, register_experiment
-from .profiles import PROFILES, ExperimentConfig, get_profile
+from .base import register_experiment
+from .derived import DerivedExperiment, parse_setup
+from .profiles import PROFILES, ExperimentConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -85,52 +85,15 @@ DEFAULT_OPTIONS: dict = {
 }
 
 
-def parse_setup(setting: Any) -> tuple[str, Any]:
-    """``"dof_sweep:3"`` -> ``("dof_sweep", 3)`` (the source experiment and its setting).
-
-    Raises:
-        ValueError: not ``"<registered experiment>:<setting>"``.
-    """
-    if not isinstance(setting, str) or ":" not in setting:
-        raise ValueError(f"a forward_use setting is '<experiment>:<setting>' such as 'dof_sweep:3' or "
-                         f"'data_efficiency:100', got {setting!r}")
-    name, value = setting.split(":", 1)
-    name = name.replace("-", "_")
-    if name not in EXPERIMENTS or name == ForwardUse.name:
-        known = [e for e in EXPERIMENTS if e != ForwardUse.name]
-        raise ValueError(f"unknown source experiment {name!r} in {setting!r}; known: {known}")
-    src = EXPERIMENTS[name]
-    try:
-        return name, src.normalize(src.setting_type(value))
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"bad {name} setting {value!r} in {setting!r}: {err}") from err
-
-
-class ForwardUse(Experiment):
+class ForwardUse(DerivedExperiment):
     """k-step prediction, closed-loop simulation and MPC with the models of other experiments."""
 
     name = "forward_use"
-    setting_name = "setup"
-    setting_flag = "--setups"
-    setting_type = str
     help = "the learned forward models in use: k-step prediction, closed-loop simulation, MPC"
     description = ("Integrates the models the dof-sweep and data-efficiency experiments fitted (run first if not "
                    "cached): k-step prediction errors against the horizon, a computed-torque closed loop on each "
                    "model as the simulator, and DDP model-predictive control of the true robot.")
-    keep_floor_errors = False
-
-    def normalize(self, setting: Any) -> str:
-        """``"dof-sweep:3.0"`` -> ``"dof_sweep:3"``."""
-        name, value = parse_setup(setting)
-        return f"{name}:{value:g}" if isinstance(value, float) else f"{name}:{value}"
-
-    def label(self, setting: Any) -> str:
-        """``"dof_sweep-3"``."""
-        return self.normalize(setting).replace(":", "-")
-
-    def options(self, cfg: ExperimentConfig) -> dict:
-        """:data:`DEFAULT_OPTIONS` updated by ``cfg.options``."""
-        return {**DEFAULT_OPTIONS, **cfg.options}
+    default_options = DEFAULT_OPTIONS
 
     def validate(self, cfg: ExperimentConfig) -> None:
         """Settings, estimators and options.
@@ -139,16 +102,7 @@ class ForwardUse(Experiment):
             ValueError: empty, repeated or malformed settings, an unknown estimator or option,
                 non-positive sizes, or MPC estimators that the configuration does not name.
         """
-        if not cfg.settings:
-            raise ValueError("settings (the setups '<experiment>:<setting>') must not be empty")
-        norm = [self.normalize(s) for s in cfg.settings]
-        if len(set(norm)) != len(norm):
-            raise ValueError(f"settings must be distinct, got {cfg.settings}")
-        for name in cfg.estimators:
-            get_estimator(name)
-        unknown = sorted(set(cfg.options) - set(DEFAULT_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown forward_use options {unknown}; known: {sorted(DEFAULT_OPTIONS)}")
+        super().validate(cfg)
         o = self.options(cfg)
         hz = np.asarray(o["horizons"], dtype=float)
         if hz.ndim != 1 or hz.size == 0 or not np.all(np.isfinite(hz)) or np.any(hz <= 0):
@@ -168,58 +122,6 @@ class ForwardUse(Experiment):
         for key in ("closed_loop", "mpc"):
             for s in o[key]:
                 self.normalize(s)
-        get_profile(o["profile"])
-
-    def _source_config(self, cfg: ExperimentConfig, name: str, profile: str) -> ExperimentConfig:
-        src_cfg = get_profile(profile).experiment(name)
-        return src_cfg.replace(estimators=tuple(dict.fromkeys((*src_cfg.estimators, *cfg.estimators))))
-
-    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
-        """The base key, plus each source experiment's configuration (its models' identity)."""
-        d = super().cache_config(cfg, device, threads=threads)
-        d["knobs"] = {}  # nothing is fitted here; the sources' knobs enter below
-        d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options(cfg).items()}
-        prof = self._profile(cfg)
-        d["sources"] = {}
-        for name in self._sources(cfg):
-            src_cfg = self._source_config(cfg, name, prof)
-            base = get_experiment(name).cache_config(src_cfg, device, threads=1)
-            base.pop("torch_threads")
-            d["sources"][name] = base
-        return d
-
-    def _profile(self, cfg: ExperimentConfig) -> str:
-        return self.options(cfg)["profile"]
-
-    def _sources(self, cfg: ExperimentConfig) -> list[str]:
-        return sorted({parse_setup(s)[0] for s in cfg.settings})
-
-    def prepare(self, cfg: ExperimentConfig) -> dict:
-        """The source runs (loaded from their caches; computed there first if missing), once per process."""
-        prof = self._profile(cfg)
-        runs = {}
-        for name in self._sources(cfg):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # a source computed in-process says so; fine here
-                runs[name] = get_experiment(name).run(prof, config=self._source_config(cfg, name, prof),
-                                                      progress=False, figures=False)
-        return runs
-
-    def run(self, profile: Any = None, **kwargs: Any) -> "ExperimentRun":
-        """Run the source experiments first (in this process, with their own workers and progress
-        bars; cached), then this one (see :meth:`Experiment.run <i2f_tutorial.experiments.Experiment.run>`)."""
-        prof = get_profile(profile) if profile is None or isinstance(profile, str) else profile
-        cfg = kwargs.get("config") or prof.experiment(self.name)
-        if kwargs.get("settings") is not None:
-            cfg = cfg.replace(settings=tuple(self.normalize(s) for s in kwargs["settings"]))
-        if kwargs.get("estimators") is not None:
-            cfg = cfg.replace(estimators=tuple(kwargs["estimators"]))
-        self.validate(cfg)
-        for name in self._sources(cfg):
-            get_experiment(name).run(self._profile(cfg), config=self._source_config(cfg, name, self._profile(cfg)),
-                                     progress=kwargs.get("progress", True), figures=kwargs.get("figures", True),
-                                     device=kwargs.get("device", "cpu"), workers=kwargs.get("workers"))
-        return super().run(profile, **kwargs)
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """A closed loop costs about as much as the k-step predictions; MPC less."""
@@ -227,10 +129,6 @@ class ForwardUse(Experiment):
         s = self.normalize(setting)
         return 1.0 + (1.0 if s in {self.normalize(x) for x in o["closed_loop"]} else 0.0) + \
             (0.3 if s in {self.normalize(x) for x in o["mpc"]} else 0.0)
-
-    def model_settings(self, cfg: ExperimentConfig) -> tuple:
-        """Nothing is fitted, so no models are saved."""
-        return ()
 
     def compute(self, cfg: ExperimentConfig, setting: Any, context: dict, *, device: str = "cpu",
                 progress: bool = False, status: Callable[[str], Any] | None = None,
@@ -242,11 +140,8 @@ class ForwardUse(Experiment):
         o = self.options(cfg)
         setup = self.normalize(setting)
         src_name, src_setting = parse_setup(setup)
-        src = context[src_name]
         t0 = time.perf_counter()
-        robot = src.robot(src_setting)
-        _, test = src.definition.datasets(src.config, robot, src_setting, None)
-        learned = {e: src.load_model(e, src_setting, robot) for e in cfg.estimators}
+        robot, _, test, learned = self.source_models(context, setup, cfg.estimators)
         models = {"true": robot, **learned}
         phases = {"load": time.perf_counter() - t0}
         numbers: dict = {self.setting_name: setup, "robot": robot.name, "dof": robot.dof}

@@ -15,7 +15,7 @@ from ..estimators import ESTIMATORS, FLOOR_COLOR
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step"]
+__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step", "plot_reliability", "plot_seeds"]
 
 
 def _figure(fig: "Figure | None", **kw: Any) -> "Figure":
@@ -232,4 +232,114 @@ def plot_k_step(results: dict, *, setups: Sequence[str] | None = None, fig: "Fig
     for ax in axes.ravel()[len(names):]:
         ax.set_visible(False)
     axes.ravel()[0].legend(fontsize=8, loc="upper left")
+    return fig
+
+
+def plot_reliability(results: dict, *, setups: Sequence[str] | None = None, which: str = "measured",
+                     fig: "Figure | None" = None) -> "Figure":
+    """Reliability diagram of the uncertainty on q̈ (``uncertainty`` results), one panel per setup.
+
+    For each model, the fraction of test states whose error lies within the nominal central
+    interval (averaged over the joints; the bars span the joints' range) against the nominal level.
+    A calibrated model lies on the diagonal; below it the model is overconfident (its intervals
+    are too narrow), above it underconfident. The grey band marks 90-98 % at the nominal 95 %.
+
+    Args:
+        results: ``run.results`` of the ``uncertainty`` experiment.
+        setups: which setups (default: all). which: ``"measured"`` (noisy torques) or ``"clean"``.
+        fig: figure to draw into (default: a new one).
+    Returns:
+        The figure.
+    Raises:
+        ValueError: results without ``calibration`` (not an ``uncertainty`` run), an unknown setup or ``which``.
+    """
+    if "calibration" not in results:
+        raise ValueError("plot_reliability needs the results of the uncertainty experiment (no 'calibration' block)")
+    if which not in ("measured", "clean"):
+        raise ValueError(f"which must be 'measured' or 'clean', got {which!r}")
+    blocks = results["calibration"]
+    names = list(blocks) if setups is None else list(setups)
+    for s in names:
+        if s not in blocks:
+            raise ValueError(f"no calibration results for setup {s!r}; there are {list(blocks)}")
+    fig = _figure(fig, figsize=(11, 3.4), layout="constrained")
+    axes = fig.subplots(1, len(names), squeeze=False)[0]
+    for ax, s in zip(axes, names):
+        b = blocks[s]
+        ax.plot([0, 1], [0, 1], color="0.4", lw=0.8, ls="--")
+        ax.fill_between([0.93, 0.97], [0.90, 0.90], [0.98, 0.98], color="0.85", lw=0)
+        for m, v in b.items():
+            if not isinstance(v, dict) or v.get(which) is None:
+                continue
+            lv = np.asarray(v[which]["levels"])
+            cov = np.asarray(v[which]["coverage"])
+            ax.errorbar(lv, cov.mean(axis=1), yerr=[cov.mean(axis=1) - cov.min(axis=1), cov.max(axis=1) - cov.mean(axis=1)],
+                        fmt="o-", ms=3, lw=1.3, capsize=2, color=_color(m), label=_label(m))
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.02)
+        ax.set_aspect("equal")
+        ax.set_title(_setup_title(s, results.get("sources", {}).get(s)), fontsize=10)
+        ax.set_xlabel("nominal coverage")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("observed coverage")
+    axes[0].legend(fontsize=8, loc="upper left")
+    return fig
+
+
+def plot_seeds(results: dict, blocks: dict, *, setting_label: str = "{}", fig: "Figure | None" = None,
+               log: bool = True) -> "Figure":
+    """Every seed's value of some scalar blocks, per setting and estimator, with the mean and its 95 % interval.
+
+    One row of panels per block, one panel per setting. In each panel every estimator has a
+    column of dots (one per seed; the same seed joined by a thin grey line across estimators, so
+    paired differences show) and a black bar: the mean and the 95 % interval of the mean over seeds
+    (Student's t; on log axes those of the logarithms, i.e. the geometric mean, so the interval
+    stays positive).
+
+    Args:
+        results: ``run.results`` of a run over seeds (:func:`~i2f_tutorial.experiments.seeds.combine_seeds`).
+        blocks: block (a name, or ``(name, key)``) -> y-axis label, e.g. ``{"rmse": "torque RMSE (N·m)"}``.
+        setting_label: format of a panel's title from its setting, e.g. ``"{} DoF"``.
+        fig: figure to draw into (default: a new one). log: logarithmic y axes.
+    Returns:
+        The figure.
+    Raises:
+        ValueError: not the results of a run over seeds.
+    """
+    from .seeds import _t95, seed_values
+
+    if "per_seed" not in results:
+        raise ValueError("plot_seeds needs the results of a run over seeds (no 'per_seed' block)")
+    first = results["per_seed"][str(results["seeds"][0])]
+    blocks = {b: lab for b, lab in blocks.items() if (b if isinstance(b, str) else b[0]) in first}
+    names = [b if isinstance(b, str) else b[0] for b in blocks]
+    settings = list(next(iter(first[names[0]].values())))
+    fig = _figure(fig, figsize=(3.2 * len(settings) + 1, 2.8 * len(blocks)), layout="constrained")
+    axes = fig.subplots(len(blocks), len(settings), squeeze=False)
+    for r, (block, ylabel) in enumerate(blocks.items()):
+        name = block if isinstance(block, str) else block[0]
+        ests = list(first[name])
+        for c, st in enumerate(settings):
+            ax = axes[r, c]
+            vals = np.array([seed_values(results, block, e, st) for e in ests])  # (E, k)
+            x = np.arange(len(ests))
+            ax.plot(x, vals, color="0.75", lw=0.6, zorder=1)
+            for i, e in enumerate(ests):
+                v = vals[i][np.isfinite(vals[i])]
+                ax.scatter(np.full(len(vals[i]), i), vals[i], s=14, color=_color(e), zorder=2)
+                if len(v) > 1 and (not log or np.all(v > 0)):
+                    w = np.log(v) if log else v
+                    m, half = w.mean(), _t95(len(w)) * w.std(ddof=1) / np.sqrt(len(w))
+                    lo, mid, hi = (np.exp([m - half, m, m + half]) if log else np.array([m - half, m, m + half]))
+                    ax.errorbar(i + 0.18, mid, yerr=[[mid - lo], [hi - mid]], fmt="_", color="k", ms=10, capsize=3,
+                                zorder=3)
+            ax.set_xticks(x, [_label(e) for e in ests], fontsize=8)
+            ax.set_xlim(-0.5, len(ests) - 0.3)
+            if log:
+                ax.set_yscale("log")
+            ax.set_title(setting_label.format(st), fontsize=10)
+            ax.grid(True, axis="y", alpha=0.3)
+        axes[r, 0].set_ylabel(ylabel, fontsize=9)
+    mean = "geometric mean" if log else "mean"
+    fig.suptitle(f"{len(results['seeds'])} seeds (dots), {mean} and its 95 % interval (bars)", fontsize=10)
     return fig

@@ -60,6 +60,9 @@ class ExperimentConfig:
         rollout_seconds: horizon of the open-loop rollouts shown in the chapters, s.
         options: experiment-specific options (e.g. the horizons of ``forward_use``, see
             :data:`~i2f_tutorial.experiments.forward_use.DEFAULT_OPTIONS`).
+        seeds: empty (one run, today's) or the seeds the experiment is repeated over, each on
+            independent trajectories (:func:`~i2f_tutorial.experiments.seeds.seed_config`; seed 0 is
+            the configuration itself); the results gather every seed and the statistics over them.
     """
 
     robot: str | RobotSpec
@@ -80,9 +83,13 @@ class ExperimentConfig:
     clean_torques: bool = True
     rollout_seconds: float = 3.0
     options: dict = field(default_factory=dict)
+    seeds: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        from .seeds import check_seeds
+
         object.__setattr__(self, "settings", tuple(self.settings))
+        object.__setattr__(self, "seeds", check_seeds(self.seeds))
         if isinstance(self.estimators, str):
             raise TypeError(f"estimators must be a sequence of names, got the string {self.estimators!r}")
         object.__setattr__(self, "estimators", tuple(self.estimators))
@@ -108,7 +115,8 @@ class ExperimentConfig:
                  inverse=dict(self.inverse), forward=dict(self.forward), estimators=list(self.estimators),
                  estimator_knobs={k: dict(v) for k, v in self.estimator_knobs.items()})
         d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options.items()}
-        for name in ("estimator_knobs", "options"):  # absent when unused: the cache keys of configurations without them stay
+        d["seeds"] = list(self.seeds)
+        for name in ("estimator_knobs", "options", "seeds"):  # absent when unused: the cache keys of configurations without them stay
             if not d[name]:
                 del d[name]
         return d
@@ -169,12 +177,29 @@ class Profile:
             per core as memory allows; see :mod:`~i2f_tutorial.experiments.parallel`). With more
             than one, each uses one torch thread. ``paper``: ``"auto"``; ``smoke``: 1 (its
             settings take seconds, less than starting a process).
+        seed_studies: experiment name -> the configuration changes of its study over seeds
+            (:meth:`seed_study`).
     """
 
     name: str
     experiments: dict[str, ExperimentConfig] = field(default_factory=dict)
     description: str = ""
     workers: int | str = 1
+    seed_studies: dict[str, dict] = field(default_factory=dict)
+
+    def seed_study(self, name: str) -> ExperimentConfig:
+        """The configuration of experiment ``name``'s study over seeds in this profile.
+
+        :attr:`seed_studies` maps an experiment to the changes of its configuration (``settings``
+        and ``seeds``): the fewest settings that test the paper's claims, repeated over the seeds.
+
+        Raises:
+            ValueError: this profile has no seed study for ``name`` (the message lists those it has).
+        """
+        key = str(name).replace("-", "_")
+        if key not in self.seed_studies:
+            raise ValueError(f"profile {self.name!r} has no seed study for {name!r}; it has {tuple(self.seed_studies)}")
+        return self.experiment(key).replace(**self.seed_studies[key])
 
     def experiment(self, name: str) -> ExperimentConfig:
         """The configuration of experiment ``name`` (``-`` also accepted for ``_``).
@@ -216,7 +241,11 @@ PROFILES: dict[str, Profile] = {
             robot="ur10", settings=tuple(range(10, 101, 10)), train_duration=100.0, test_duration=100.0,
             inverse=_PAPER_EFF, forward=_PAPER_EFF, rollout_seconds=1.0,
         ),
-    }, description="the paper's sizes (section 4): 100 s at 100 Hz per data set", workers="auto"),
+    }, description="the paper's sizes (section 4): 100 s at 100 Hz per data set", workers="auto",
+       # the fewest settings that test the paper's claims over 5 seeds: GIP < SE <= SE_FD (table 1, figure 2)
+       # at 4 DoF; GIP at 30 s matches the others at 100 s (figure 1)
+       seed_studies={"dof_sweep": {"settings": (4,), "seeds": (0, 1, 2, 3, 4)},
+                     "data_efficiency": {"settings": (30, 100), "seeds": (0, 1, 2, 3, 4)}}),
     "smoke": Profile("smoke", {
         "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3), train_duration=3.0, test_duration=2.0,
@@ -226,7 +255,9 @@ PROFILES: dict[str, Profile] = {
             robot="ur10", settings=(2, 3), train_duration=3.0, test_duration=2.0,
             inverse=_SMOKE, forward=_SMOKE, rollout_seconds=0.5,
         ),
-    }, description="toy sizes for CI (a few seconds of data per setting)"),
+    }, description="toy sizes for CI (a few seconds of data per setting)",
+       seed_studies={"dof_sweep": {"settings": (3,), "seeds": (0, 1, 2)},
+                     "data_efficiency": {"settings": (2, 3), "seeds": (0, 1, 2)}}),
 }
 
 

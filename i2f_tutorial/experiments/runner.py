@@ -63,6 +63,10 @@ class ExperimentRun:
         config: the :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` used.
         model_dirs: setting -> folder of its fitted models (the settings whose models are saved).
         definition: the :class:`~i2f_tutorial.experiments.base.Experiment` that ran.
+        seed_runs: for a run over seeds (``config.seeds``): seed -> that seed's own
+            :class:`ExperimentRun` (its errors, models, figures); ``results`` then holds every seed's
+            numbers and the statistics over them (:mod:`~i2f_tutorial.experiments.seeds`) and
+            ``errors`` is empty. Empty for a single run.
     """
 
     experiment: str
@@ -77,6 +81,7 @@ class ExperimentRun:
     config: ExperimentConfig
     model_dirs: dict = field(default_factory=dict)
     definition: "Experiment | None" = field(default=None, repr=False)
+    seed_runs: dict = field(default_factory=dict)
 
     def _setting(self, setting: Any) -> Any:
         """The canonical setting; a string as ``results.json`` keys it (``"3"``) is parsed first."""
@@ -141,13 +146,17 @@ def _save_figures(folder: Path, figs: dict) -> dict:
 
 
 def _config(experiment: "Experiment", prof: Profile, config: ExperimentConfig | None, settings: Sequence[Any] | None,
-            estimators: Sequence[str] | None) -> ExperimentConfig:
+            estimators: Sequence[str] | None, seeds: Sequence[int] | None = None) -> ExperimentConfig:
     cfg = config if config is not None else prof.experiment(experiment.name)
     if not isinstance(cfg, ExperimentConfig):
         raise TypeError(f"config must be an ExperimentConfig, got {type(cfg).__name__}")
     settings = as_list("settings", settings)
     estimators = as_list("estimators", estimators, "['se_fd', 'gip']")
     changes: dict[str, Any] = {} if estimators is None else {"estimators": tuple(estimators)}
+    if seeds is not None:
+        from .seeds import check_seeds
+
+        changes["seeds"] = check_seeds(seeds)
     try:
         changes["settings"] = tuple(experiment.normalize(s) for s in (cfg.settings if settings is None else settings))
     except (TypeError, ValueError) as err:
@@ -220,6 +229,7 @@ def run_experiment(
     force: bool = False,
     figures: bool = True,
     workers: int | str | None = None,
+    seeds: Sequence[int] | None = None,
 ) -> ExperimentRun:
     """Run (or load) one experiment under a profile; the engine behind every experiment.
 
@@ -241,6 +251,9 @@ def run_experiment(
             :attr:`~i2f_tutorial.experiments.profiles.Profile.workers`). With more than one, every
             setting is computed with one torch thread (recorded in the key, so the cache entries do
             not depend on the machine's core count).
+        seeds: repeat the experiment over these seeds (override ``config.seeds``; see
+            :mod:`~i2f_tutorial.experiments.seeds`): one cached run per seed (seed 0 is the single
+            run), then their numbers combined with the mean and 95 % interval over seeds.
     Returns:
         An :class:`ExperimentRun`.
     Raises:
@@ -261,8 +274,11 @@ def run_experiment(
     prof = profile if isinstance(profile, Profile) else get_profile(profile)
     check_device(device)
     n_workers = resolve_workers(prof.workers if workers is None else workers, device)
-    cfg = _config(experiment, prof, config, settings, estimators)
+    cfg = _config(experiment, prof, config, settings, estimators, seeds)
     experiment.validate(cfg)
+    if cfg.seeds:
+        return _run_seeds(experiment, prof, cfg, out=out, device=device, progress=progress, force=force,
+                          figures=figures, workers=workers)
     threads = WORKER_THREADS if n_workers > 1 else torch.get_num_threads()
     base = experiment.cache_config(cfg, device, threads=threads)
     folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
@@ -332,4 +348,43 @@ def run_experiment(
     # last: its presence means the run completed; it vouches for errors.npz
     write_json(folder / "results.json", seal(results, {"errors.npz": file_sha256(folder / "errors.npz")}))
     return ExperimentRun(results=read_json(folder / "results.json"), errors=arrays, computed=computed, loaded=loaded,
+                         from_cache=False, figures=figs, **kw)
+
+
+def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *, out: str | Path | None, device: str,
+               progress: bool | str, force: bool, figures: bool, workers: int | str | None) -> ExperimentRun:
+    """One cached run per seed (:func:`~i2f_tutorial.experiments.seeds.seed_config`), then their combination."""
+    from .seeds import combine_seeds, seed_config
+
+    runs: dict[int, ExperimentRun] = {}
+    for s in cfg.seeds:
+        runs[s] = run_experiment(experiment, prof, config=seed_config(cfg, s),
+                                 out=None if out is None else Path(out) / f"seed{s}", device=device, progress=progress,
+                                 force=force, figures=figures, workers=workers)
+    base = {"experiment": experiment.name, "seeds": list(cfg.seeds), "runs": [runs[s].results["key"] for s in cfg.seeds]}
+    run_key = config_key(base)
+    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-seeds-{run_key}"
+    check_folder(folder, probe=False)
+    kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs={},
+              definition=experiment, seed_runs=runs)
+    computed = [(s, x) for s in cfg.seeds for x in runs[s].computed]
+    loaded = [(s, x) for s in cfg.seeds for x in runs[s].loaded]
+    cached = None if force else _cached_results(folder, run_key)
+    if cached is not None and not computed:
+        figs = {p.stem: p for p in sorted((folder / "figures").glob("*.png"))}
+        return ExperimentRun(results=cached, errors={}, computed=[], loaded=loaded, from_cache=True, figures=figs, **kw)
+    check_folder(folder)
+    results = combine_seeds({s: r.results for s, r in runs.items()})
+    results.update(experiment=experiment.name, profile=prof.name, key=run_key,
+                   config={**cfg.as_dict(), "device": device}, version=runs[cfg.seeds[0]].results["version"],
+                   wall_s_total=float(sum(r.results.get("wall_s_total", 0.0) for r in runs.values())))
+    write_npz(folder / "errors.npz", {})
+    figs = {}
+    if figures:
+        import matplotlib
+
+        with matplotlib.rc_context():
+            figs = _save_figures(folder, experiment.plot_seeds(results))
+    write_json(folder / "results.json", seal(results, {"errors.npz": file_sha256(folder / "errors.npz")}))
+    return ExperimentRun(results=read_json(folder / "results.json"), errors={}, computed=computed, loaded=loaded,
                          from_cache=False, figures=figs, **kw)

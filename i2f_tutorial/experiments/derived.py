@@ -1,0 +1,160 @@
+"""Experiments on the models other experiments fitted: the base of ``forward_use`` and ``uncertainty``.
+
+A *derived* experiment fits nothing. Each of its settings names a source of models,
+``"<experiment>:<setting>"`` (``"dof_sweep:3"``: the PANDA with 3 joints trained on the DoF
+sweep's data; ``"data_efficiency:100"``: the UR10 trained on 100 s). :meth:`DerivedExperiment.run`
+runs the source experiments first (cached; with their own workers and progress bars), and the
+cache key holds the sources' configurations, so a change of the models recomputes what uses them.
+A subclass says what it does with one setup (:meth:`~i2f_tutorial.experiments.Experiment.compute`,
+given ``context[source name]``: the source's :class:`~i2f_tutorial.experiments.ExperimentRun`),
+its options and their defaults (:attr:`DerivedExperiment.default_options`), and how the setups
+are assembled.
+"""
+from __future__ import annotations
+
+import warnings
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from ..estimators import get_estimator
+from .base import EXPERIMENTS, Experiment, get_experiment
+from .profiles import ExperimentConfig, get_profile
+
+if TYPE_CHECKING:
+    from .runner import ExperimentRun
+
+__all__ = ["DerivedExperiment", "parse_setup"]
+
+
+def parse_setup(setting: Any) -> tuple[str, Any]:
+    """``"dof_sweep:3"`` -> ``("dof_sweep", 3)`` (the source experiment and its setting).
+
+    Raises:
+        ValueError: not ``"<registered experiment that fits models>:<setting>"``.
+    """
+    if not isinstance(setting, str) or ":" not in setting:
+        raise ValueError(f"a setup is '<experiment>:<setting>' such as 'dof_sweep:3' or "
+                         f"'data_efficiency:100', got {setting!r}")
+    name, value = setting.split(":", 1)
+    name = name.replace("-", "_")
+    sources = [e for e, x in EXPERIMENTS.items() if not isinstance(x, DerivedExperiment)]
+    if name not in sources:
+        raise ValueError(f"unknown source experiment {name!r} in {setting!r}; known: {sources}")
+    src = EXPERIMENTS[name]
+    try:
+        return name, src.normalize(src.setting_type(value))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"bad {name} setting {value!r} in {setting!r}: {err}") from err
+
+
+class DerivedExperiment(Experiment):
+    """Base of the experiments whose settings are setups ``"<experiment>:<setting>"`` of other experiments.
+
+    ``default_options`` (a class attribute) holds the options and their defaults;
+    ``ExperimentConfig.options`` overrides any of them. The option ``"profile"`` names the
+    profile of the source experiments.
+    """
+
+    setting_name = "setup"
+    setting_flag = "--setups"
+    setting_type = str
+    keep_floor_errors = False
+    default_options: ClassVar[dict] = {"profile": "paper"}
+
+    def normalize(self, setting: Any) -> str:
+        """``"dof-sweep:3.0"`` -> ``"dof_sweep:3"``."""
+        name, value = parse_setup(setting)
+        return f"{name}:{value:g}" if isinstance(value, float) else f"{name}:{value}"
+
+    def label(self, setting: Any) -> str:
+        """``"dof_sweep-3"``."""
+        return self.normalize(setting).replace(":", "-")
+
+    def options(self, cfg: ExperimentConfig) -> dict:
+        """:attr:`default_options` updated by ``cfg.options``."""
+        return {**self.default_options, **cfg.options}
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """Settings, estimators and option names (subclasses check the option values).
+
+        Raises:
+            ValueError: empty, repeated or malformed settings, an unknown estimator, option or profile.
+        """
+        if not cfg.settings:
+            raise ValueError("settings (the setups '<experiment>:<setting>') must not be empty")
+        norm = [self.normalize(s) for s in cfg.settings]
+        if len(set(norm)) != len(norm):
+            raise ValueError(f"settings must be distinct, got {cfg.settings}")
+        for name in cfg.estimators:
+            get_estimator(name)
+        unknown = sorted(set(cfg.options) - set(self.default_options))
+        if unknown:
+            raise ValueError(f"unknown {self.name} options {unknown}; known: {sorted(self.default_options)}")
+        get_profile(self.options(cfg)["profile"])
+        if cfg.seeds:
+            raise ValueError(f"{self.name} runs on the models of other experiments and has no seeds of its own; "
+                             "run the source experiments over seeds instead")
+
+    def _source_config(self, cfg: ExperimentConfig, name: str, profile: str) -> ExperimentConfig:
+        src_cfg = get_profile(profile).experiment(name)
+        return src_cfg.replace(estimators=tuple(dict.fromkeys((*src_cfg.estimators, *cfg.estimators))))
+
+    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
+        """The base key, plus each source experiment's configuration (its models' identity)."""
+        d = super().cache_config(cfg, device, threads=threads)
+        d["knobs"] = {}  # nothing is fitted here; the sources' knobs enter below
+        d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options(cfg).items()}
+        prof = self._profile(cfg)
+        d["sources"] = {}
+        for name in self._sources(cfg):
+            src_cfg = self._source_config(cfg, name, prof)
+            base = get_experiment(name).cache_config(src_cfg, device, threads=1)
+            base.pop("torch_threads")
+            d["sources"][name] = base
+        return d
+
+    def _profile(self, cfg: ExperimentConfig) -> str:
+        return self.options(cfg)["profile"]
+
+    def _sources(self, cfg: ExperimentConfig) -> list[str]:
+        return sorted({parse_setup(s)[0] for s in cfg.settings})
+
+    def prepare(self, cfg: ExperimentConfig) -> dict:
+        """The source runs (loaded from their caches; computed there first if missing), once per process."""
+        prof = self._profile(cfg)
+        runs = {}
+        for name in self._sources(cfg):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a source computed in-process says so; fine here
+                runs[name] = get_experiment(name).run(prof, config=self._source_config(cfg, name, prof),
+                                                      progress=False, figures=False)
+        return runs
+
+    def run(self, profile: Any = None, **kwargs: Any) -> "ExperimentRun":
+        """Run the source experiments first (in this process, with their own workers and progress
+        bars; cached), then this one (see :meth:`Experiment.run <i2f_tutorial.experiments.Experiment.run>`)."""
+        prof = get_profile(profile) if profile is None or isinstance(profile, str) else profile
+        cfg = kwargs.get("config") or prof.experiment(self.name)
+        if kwargs.get("settings") is not None:
+            cfg = cfg.replace(settings=tuple(self.normalize(s) for s in kwargs["settings"]))
+        if kwargs.get("estimators") is not None:
+            cfg = cfg.replace(estimators=tuple(kwargs["estimators"]))
+        if kwargs.get("seeds") is not None:
+            cfg = cfg.replace(seeds=kwargs["seeds"])
+        self.validate(cfg)
+        for name in self._sources(cfg):
+            get_experiment(name).run(self._profile(cfg), config=self._source_config(cfg, name, self._profile(cfg)),
+                                     progress=kwargs.get("progress", True), figures=kwargs.get("figures", True),
+                                     device=kwargs.get("device", "cpu"), workers=kwargs.get("workers"))
+        return super().run(profile, **kwargs)
+
+    def model_settings(self, cfg: ExperimentConfig) -> tuple:
+        """Nothing is fitted, so no models are saved."""
+        return ()
+
+    def source_models(self, context: dict, setup: Any, estimators) -> tuple[Any, Any, Any, dict]:
+        """``(robot, train, test, {estimator: model})`` of one setup, from the loaded source runs."""
+        src_name, src_setting = parse_setup(self.normalize(setup))
+        src = context[src_name]
+        robot = src.robot(src_setting)
+        train, test = src.definition.datasets(src.config, robot, src_setting, None)
+        return robot, train, test, {e: src.load_model(e, src_setting, robot) for e in estimators}

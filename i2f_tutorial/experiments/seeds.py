@@ -1,0 +1,251 @@
+"""Statistics over seeds: an experiment repeated on independent training and test trajectories.
+
+The paper reports one draw of data. With ``ExperimentConfig.seeds`` (``experiments.run(...,
+seeds=range(5))``, CLI ``--seeds 0 1 2 3 4``) the runner repeats the experiment once per seed
+(:func:`seed_config`: seed 0 is the configuration itself, so its cache is the single run's; seed
+``s`` shifts both trajectory seeds by ``100 s`` and the models' subset seed by ``s``). Each seed is
+an ordinary cached run (resumable, parallel over its settings); :func:`combine_seeds` then
+gathers every seed's numbers and their mean, standard deviation and 95 % interval of the mean
+(Student's t), leaf by leaf of ``results.json``. :func:`paired_comparison` tests a claim ("A's
+error is below B's") across seeds, pairing the two on the same data.
+
+``results.json`` of a seeds run::
+
+    {"seeds": [0, 1, ...], "per_seed": {"0": <that seed's results.json, without bookkeeping>, ...},
+     "over_seeds": {"n": k, "mean": <tree>, "std": <tree>, "ci95_low": <tree>, "ci95_high": <tree>},
+     "experiment", "profile", "key", "config", "version", "wall_s_total", "integrity"}
+
+where ``<tree>`` has the per-seed results' structure, with each number (and each list of numbers)
+replaced by its statistic over the seeds (None where a seed has None there).
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from .profiles import ExperimentConfig
+
+__all__ = ["seed_config", "combine_seeds", "seed_values", "seed_table", "paired_comparison", "PairedComparison",
+           "check_seeds", "SEED_STRIDE", "BOOKKEEPING"]
+
+#: Trajectory seeds of seed ``s`` are the configuration's plus ``SEED_STRIDE * s``.
+SEED_STRIDE = 100
+#: Keys of ``results.json`` that describe the run rather than its results (left out of ``per_seed``).
+BOOKKEEPING = ("experiment", "profile", "key", "config", "version", "wall_s_this_call", "integrity")
+
+
+def check_seeds(seeds: Any) -> tuple[int, ...]:
+    """``seeds`` as a tuple of distinct non-negative integers.
+
+    Raises:
+        TypeError: not a sequence of integers. ValueError: negative or repeated seeds.
+    """
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise TypeError(f"seeds must be a sequence of non-negative integers such as range(5), got {seeds!r}")
+    out = []
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral):
+            raise TypeError(f"seeds must be non-negative integers, got {s!r} in {seeds!r}")
+        if s < 0:
+            raise ValueError(f"seeds must be non-negative integers, got {s!r}")
+        out.append(int(s))
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must be distinct, got {list(out)}")
+    return tuple(out)
+
+
+def seed_config(cfg: ExperimentConfig, seed: int) -> ExperimentConfig:
+    """The single-run configuration of ``seed``: 0 is ``cfg`` itself; ``s`` moves the data and subset seeds.
+
+    Seed ``s`` draws independent training and test trajectories (``train_seed`` and
+    ``test_seed`` plus ``SEED_STRIDE * s``) and another hyperparameter subset (the models'
+    ``seed`` knob plus ``s``); everything else is ``cfg``'s.
+    """
+    (seed,) = check_seeds([seed])
+    base = cfg.replace(seeds=())
+    if seed == 0:
+        return base
+    from .._training_config import TrainingConfig
+
+    default = TrainingConfig().seed
+    knobs = {k: {**getattr(cfg, k), "seed": getattr(cfg, k).get("seed", default) + seed} for k in ("inverse", "forward")}
+    return base.replace(train_seed=cfg.train_seed + SEED_STRIDE * seed, test_seed=cfg.test_seed + SEED_STRIDE * seed,
+                        **knobs)
+
+
+def _t95(k: int) -> float:
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, k - 1))
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def _stat(values: list, kind: str) -> Any:
+    """One statistic over the seeds of one leaf (a number, a list of numbers, a dict of them)."""
+    first = values[0]
+    if isinstance(first, dict):
+        keys = [k for k in first if all(isinstance(v, dict) and k in v for v in values)]
+        return {k: _stat([v[k] for v in values], kind) for k in keys}
+    if isinstance(first, list):
+        if all(isinstance(v, list) and len(v) == len(first) for v in values):
+            return [_stat([v[i] for v in values], kind) for i in range(len(first))]
+        return None
+    if not all(_is_number(v) and math.isfinite(v) for v in values):
+        return None
+    a = np.asarray(values, dtype=float)
+    k = len(a)
+    if kind == "mean":
+        return float(a.mean())
+    sd = float(a.std(ddof=1)) if k > 1 else 0.0
+    if kind == "std":
+        return sd
+    half = _t95(k) * sd / math.sqrt(k) if k > 1 else 0.0
+    return float(a.mean() - half) if kind == "ci95_low" else float(a.mean() + half)
+
+
+def combine_seeds(per_seed: dict) -> dict:
+    """Every seed's results and, leaf by leaf, their mean, std and 95 % interval of the mean.
+
+    Args:
+        per_seed: seed -> that seed's ``results.json`` content (bookkeeping keys are dropped).
+    Returns:
+        ``{"seeds", "per_seed", "over_seeds"}`` (see this module's docstring).
+    Raises:
+        ValueError: no seeds.
+    """
+    if not per_seed:
+        raise ValueError("combine_seeds needs the results of at least one seed")
+    seeds = sorted(per_seed)
+    clean = {str(s): {k: v for k, v in per_seed[s].items() if k not in BOOKKEEPING} for s in seeds}
+    trees = [clean[str(s)] for s in seeds]
+    over = {"n": len(seeds)}
+    for kind in ("mean", "std", "ci95_low", "ci95_high"):
+        over[kind] = _stat(trees, kind)
+    return {"seeds": list(seeds), "per_seed": clean, "over_seeds": over}
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """A paired comparison of two estimators' errors across seeds (see :func:`paired_comparison`).
+
+    Attributes:
+        n: seeds compared. wins: seeds in which ``a < b``.
+        ratio: geometric mean over seeds of ``a / b``.
+        ratio_ci95: 95 % interval of that ratio (Student's t on the log ratios).
+        p_value: two-sided p-value of the paired t-test on the log ratios (1.0 for one seed).
+    """
+
+    n: int
+    wins: int
+    ratio: float
+    ratio_ci95: tuple[float, float]
+    p_value: float
+
+    @property
+    def a_below_b(self) -> bool:
+        """Whether ``a < b`` is supported: the whole 95 % interval of the ratio lies below 1."""
+        return self.ratio_ci95[1] < 1.0
+
+    @property
+    def a_not_above_b(self) -> bool:
+        """Whether ``a <= b`` is supported: the 95 % interval of the ratio reaches below 1 (no evidence a > b)."""
+        return self.ratio_ci95[0] <= 1.0
+
+    def as_dict(self) -> dict:
+        """JSON-friendly numbers."""
+        return {"n": self.n, "wins": self.wins, "ratio": self.ratio, "ratio_ci95": list(self.ratio_ci95),
+                "p_value": self.p_value}
+
+
+def paired_comparison(a: Sequence[float], b: Sequence[float]) -> PairedComparison:
+    """Compare positive errors ``a[k]`` and ``b[k]`` measured on the same seed ``k``.
+
+    The log ratio ``log(a_k / b_k)`` removes what the seeds share (an easy or hard trajectory) and
+    turns "how much smaller" into a symmetric quantity; its mean and 95 % interval (Student's t)
+    give the geometric-mean ratio and its interval.
+
+    Raises:
+        ValueError: lengths differ, fewer than 2 seeds, or values that are not positive and finite.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"a and b must be 1-D and of the same length (one value per seed), got {a.shape} and {b.shape}")
+    if len(a) < 2:
+        raise ValueError(f"a paired comparison needs at least 2 seeds, got {len(a)}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(a > 0) and np.all(b > 0)):
+        raise ValueError("paired_comparison compares positive, finite errors")
+    d = np.log(a / b)
+    k = len(d)
+    m, sd = float(d.mean()), float(d.std(ddof=1))
+    half = _t95(k) * sd / math.sqrt(k)
+    if sd > 0:
+        from scipy.stats import t
+
+        p = float(2 * t.sf(abs(m) / (sd / math.sqrt(k)), k - 1))
+    else:
+        p = 0.0 if m != 0 else 1.0
+    return PairedComparison(k, int(np.sum(a < b)), math.exp(m), (math.exp(m - half), math.exp(m + half)), p)
+
+
+def _leaf(tree: dict, block: str | tuple, estimator: str, setting: Any) -> Any:
+    name, sub = (block, None) if isinstance(block, str) else block
+    v = tree.get(name, {}).get(estimator, {}).get(str(setting))
+    if v is not None and sub is not None:
+        v = v.get(sub) if isinstance(v, dict) else None
+    return v
+
+
+def seed_values(results: dict, block: str | tuple, estimator: str, setting: Any) -> np.ndarray:
+    """One number per seed: ``per_seed[s][block][estimator][setting]`` (``block`` may be
+    ``(name, key)`` for a dict there, e.g. ``("acc_error_clean", "median")``).
+
+    Returns:
+        (k,) values in the order of ``results["seeds"]`` (NaN where a seed has none).
+    Raises:
+        ValueError: not the results of a run over seeds, or a leaf that is not a number.
+    """
+    if "per_seed" not in results:
+        raise ValueError("seed_values needs the results of a run over seeds (no 'per_seed' block)")
+    out = []
+    for s in results["seeds"]:
+        v = _leaf(results["per_seed"][str(s)], block, estimator, setting)
+        if v is not None and not _is_number(v):
+            raise ValueError(f"{block!r} of {estimator!r} at {setting!r} is not a number (got {type(v).__name__}); "
+                             "name a scalar leaf, e.g. ('acc_error_clean', 'median')")
+        out.append(np.nan if v is None else float(v))
+    return np.asarray(out)
+
+
+def seed_table(results: dict, block: str | tuple, *, fmt: str = "{:.4f}") -> str:
+    """Markdown table of one scalar block over seeds: rows estimators, columns settings, cells
+    ``mean [95 % interval]`` with the number of seeds in the header."""
+    from ..book import md_table
+    from ..estimators import labels
+
+    first = results["per_seed"][str(results["seeds"][0])]
+    name = block if isinstance(block, str) else block[0]
+    ests = list(first.get(name, {}))
+    settings = list(first[name][ests[0]]) if ests else []
+    text = labels()
+    rows = []
+    for e in ests:
+        row = [text.get(e, e)]
+        for st in settings:
+            v = seed_values(results, block, e, st)
+            v = v[np.isfinite(v)]
+            if len(v) == 0:
+                row.append("–")
+                continue
+            m = v.mean()
+            half = _t95(len(v)) * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+            row.append(f"{fmt.format(m)} [{fmt.format(m - half)}, {fmt.format(m + half)}]")
+        rows.append(row)
+    label = block if isinstance(block, str) else "/".join(block)
+    return md_table([f"{label} ({len(results['seeds'])} seeds)"] + [str(s) for s in settings], rows)

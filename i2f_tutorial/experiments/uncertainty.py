@@ -1,0 +1,216 @@
+"""How honest is the uncertainty on q̈: calibration of Inverse2Forward's covariance and of SE_FD's variance.
+
+The GP posterior of each joint's torques at the n + 2 query sets of a state is Gaussian and
+correlated (same q); :func:`~i2f_tutorial.inverse2forward.forward_dynamics` with
+``return_cov=True`` carries it through ``q̈ = B̂⁻¹(τ − n̂)`` to first order (the delta method),
+and SE_FD has its own predictive variance. This experiment takes the models the paper's two
+experiments fitted (from their caches, run first if missing) and measures, on ``test_points``
+states of the test trajectory:
+
+* **calibration** (:func:`~i2f_tutorial.uncertainty.calibration`): the coverage of the nominal
+  central intervals (68 %, 95 %, and the levels of a reliability diagram) per joint, the NLPD
+  of the true q̈, and the mean squared standardized error; once with the measured torques
+  (the torque noise enters the covariance) and once with the noise-free ones (model error only);
+* **the first-order check**: on ``mc_points`` of those states, the Monte Carlo spread of q̈
+  under the joint posterior of ``(ĝ, B̂, n̂)``
+  (:func:`~i2f_tutorial.inverse2forward.sample_forward_dynamics`) against the delta method's;
+* **speed**: states per second of the mean-only Inverse2Forward and of the one with covariance
+  (each joint's Cholesky factor kept, :meth:`keep_cholesky
+  <i2f_tutorial.models.InverseDynamicsGP.keep_cholesky>`, whose one-time cost is reported apart).
+
+``results.json`` schema (``<setup>`` a setting, ``<model>`` an estimator name)::
+
+    {
+      "calibration": {"<setup>": {"states": T, "<model>": {
+          "measured": Calibration.as_dict(), "clean": Calibration.as_dict(),
+          "mc": {"points", "samples", "median_rel_sd_diff", "max_rel_sd_diff"} (inverse models),
+          "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method"}}}},
+      "sources": {...}, "timing": {"<setup>": {"wall_s", "phases_s"}}, ...bookkeeping
+    }
+
+``errors.npz`` holds ``z_<model>_<setup>``: the standardized errors ``(q̈̂ − q̈) / σ``, (T, n), measured torques.
+"""
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+import numpy as np
+
+from ..estimators import get_estimator
+from ..uncertainty import DEFAULT_LEVELS, calibration
+from .base import register_experiment
+from .derived import DerivedExperiment
+from .profiles import ExperimentConfig
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["Uncertainty", "UNCERTAINTY", "DEFAULT_OPTIONS"]
+
+#: The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
+DEFAULT_OPTIONS: dict = {
+    "profile": "paper",       # profile of the source experiments
+    "test_points": 500,       # states of the test trajectory scored (evenly spaced)
+    "levels": DEFAULT_LEVELS,  # nominal levels of the central intervals
+    "mc_points": 20,          # states of the Monte Carlo check (the first of the scored ones, evenly spaced)
+    "mc_samples": 4000,       # draws per state of the Monte Carlo check
+}
+
+
+class Uncertainty(DerivedExperiment):
+    """Calibration, Monte Carlo check and speed of the uncertainty on q̈ of the other experiments' models."""
+
+    name = "uncertainty"
+    help = "calibration of the predicted uncertainty on q̈ (Inverse2Forward's delta method, SE_FD's variance)"
+    description = ("Propagates each inverse model's GP posterior through q̈ = B̂⁻¹(τ − n̂) (first order, with a "
+                   "Monte Carlo check) and scores the coverage and NLPD of it and of SE_FD's own variance on test data.")
+    default_options = DEFAULT_OPTIONS
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """Settings, estimators and options.
+
+        Raises:
+            ValueError: as :meth:`DerivedExperiment.validate`, or non-positive sizes, or levels outside (0, 1).
+        """
+        super().validate(cfg)
+        o = self.options(cfg)
+        for key in ("test_points", "mc_points", "mc_samples"):
+            if isinstance(o[key], bool) or not isinstance(o[key], int) or o[key] < 1:
+                raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
+        lv = np.asarray(o["levels"], dtype=float)
+        if lv.ndim != 1 or lv.size == 0 or np.any((lv <= 0) | (lv >= 1)) or not {0.68, 0.95} <= set(lv.round(6)):
+            raise ValueError(f"options['levels'] must be numbers in (0, 1) that include 0.68 and 0.95, got {o['levels']!r}")
+
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
+        return float(len(str(setting)))
+
+    def compute(self, cfg: ExperimentConfig, setting: Any, context: dict, *, device: str = "cpu",
+                progress: bool = False, status: Callable[[str], Any] | None = None,
+                model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+        """Calibration, Monte Carlo check and speed of one setup."""
+        from .. import inverse2forward as i2f
+
+        report = status if status is not None else (lambda stage: None)
+        o = self.options(cfg)
+        setup = self.normalize(setting)
+        t0 = time.perf_counter()
+        robot, _, test, models = self.source_models(context, setup, cfg.estimators)
+        phases = {"load": time.perf_counter() - t0}
+        idx = np.unique(np.linspace(0, len(test) - 1, min(o["test_points"], len(test))).round().astype(int))
+        q, qd, qdd, tau, tau_true = (getattr(test, k)[idx] for k in ("q", "qd", "qdd", "tau", "tau_true"))
+        mc = np.unique(np.linspace(0, len(idx) - 1, min(o["mc_points"], len(idx))).round().astype(int))
+        levels = tuple(float(x) for x in o["levels"])
+        block: dict = {"states": int(len(idx)), "levels": list(levels)}
+        arrays: dict[str, np.ndarray] = {}
+        for name, model in models.items():
+            report(f"{name}: uncertainty")
+            t0 = time.perf_counter()
+            entry: dict = {}
+            if get_estimator(name).is_inverse:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # singular / non-PD B̂ are counted in the report
+                    ts = time.perf_counter()
+                    i2f.forward_dynamics(model, q, qd, tau, warn=False)
+                    mean_s = time.perf_counter() - ts
+                    ts = time.perf_counter()
+                    model.keep_cholesky()
+                    factor_s = time.perf_counter() - ts
+                    ts = time.perf_counter()
+                    mean, cov, rep = i2f.forward_dynamics(model, q, qd, tau, warn=False, return_cov=True,
+                                                          return_report=True)
+                    cov_s = time.perf_counter() - ts
+                    mean_c, cov_c = i2f.forward_dynamics(model, q, qd, tau_true, warn=False, return_cov=True,
+                                                         include_noise=False)
+                    samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o["mc_samples"], seed=0)
+                model.keep_cholesky(False)
+                d = samples - np.nanmean(samples, axis=0)
+                sd_mc = np.sqrt(np.nanmean(d * d, axis=0))
+                sd_delta = np.sqrt(np.einsum("tii->ti", cov[mc]))
+                rel = np.abs(sd_mc / sd_delta - 1.0)
+                entry["mc"] = {"points": int(len(mc)), "samples": int(o["mc_samples"]),
+                               "median_rel_sd_diff": _finite(float(np.nanmedian(rel))),
+                               "max_rel_sd_diff": _finite(float(np.nanmax(rel)))}
+                method = "affine" if getattr(model, "affine_in_acceleration", False) else "blocks"
+                entry["speed"] = {"mean_s": mean_s, "cov_s": cov_s, "factor_s": factor_s, "ratio": cov_s / mean_s,
+                                  "mean_states_per_s": len(idx) / mean_s, "cov_states_per_s": len(idx) / cov_s,
+                                  "method": method}
+                entry["singular"] = int(rep.singular)
+                entry["not_pd"] = int(rep.not_pd)
+            else:
+                mean, var = model.predict(q, qd, tau, return_var=True, include_noise=True)
+                mean_c, var_c = model.predict(q, qd, tau_true, return_var=True, include_noise=False)
+                cov, cov_c = var, var_c
+            entry["measured"] = _calibration(qdd, mean, cov, levels)
+            entry["clean"] = _calibration(qdd, mean_c, cov_c, levels)
+            sd = np.sqrt(np.einsum("tii->ti", cov) if np.ndim(cov) == 3 else cov)
+            arrays[f"z_{name}"] = ((mean - qdd) / sd).astype(np.float32)
+            phases[name] = time.perf_counter() - t0
+            block[name] = entry
+        return {self.setting_name: setup, "calibration": block, "phases_s": phases,
+                "source": {"setup": setup, "robot": robot.name, "dof": robot.dof}}, arrays
+
+    def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
+        """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
+        res: dict = {"calibration": {}, "sources": {}, "timing": {}}
+        for s in cfg.settings:
+            p = per[s]
+            key = self.normalize(s)
+            res["calibration"][key] = p["calibration"]
+            res["sources"][key] = p["source"]
+            res["timing"][key] = {"wall_s": p["wall_s"], "phases_s": p["phases_s"]}
+        return res
+
+    def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
+        """``reliability``: observed against nominal coverage, one panel per setup."""
+        from matplotlib.figure import Figure
+
+        from .plots import plot_reliability
+
+        fig = Figure(figsize=(11, 3.4), layout="constrained")
+        plot_reliability(results, fig=fig)
+        return {"reliability": fig}
+
+    def summary(self, run) -> str:
+        """The base lines and each model's coverage of the nominal 95 % intervals."""
+        lines = [super().summary(run)]
+        for setup, block in run.results["calibration"].items():
+            parts = []
+            for m, v in block.items():
+                if isinstance(v, dict) and "measured" in v:
+                    if v["measured"] is None:
+                        parts.append(f"{m} none (every B̂ singular)")
+                        continue
+                    c = np.asarray(v["measured"]["coverage"])[list(np.isclose(block["levels"], 0.95)).index(True)]
+                    parts.append(f"{m} {100 * c.mean():.0f} %")
+            lines.append(f"  95 % coverage {setup}: " + ", ".join(parts))
+        return "\n".join(lines)
+
+
+def _calibration(truth, mean, cov, levels) -> dict | None:
+    """:func:`~i2f_tutorial.uncertainty.calibration` as a dict; None where no state has a valid covariance."""
+    try:
+        return calibration(truth, mean, cov, levels=levels).as_dict()
+    except ValueError as err:
+        if "none of the" not in str(err):
+            raise
+        return None
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+#: The registered instance (``experiments.EXPERIMENTS["uncertainty"]``).
+UNCERTAINTY = register_experiment(Uncertainty(), configs={
+    "paper": ExperimentConfig(
+        robot="panda", settings=("dof_sweep:3", "dof_sweep:5", "data_efficiency:10", "data_efficiency:100"),
+        train_duration=100.0, test_duration=100.0, options={"profile": "paper"}),
+    "smoke": ExperimentConfig(
+        robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
+        options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500}),
+})
