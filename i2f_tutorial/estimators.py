@@ -10,8 +10,12 @@ so an estimator has the same name and colour everywhere. The paper's three (sect
 * ``se``: SE kernel on the inverse map, then Inverse2Forward (Algorithm 1);
 * ``gip``: GIP kernel (eq. 6) on the inverse map, then Inverse2Forward.
 
-``sp`` (semiparametric kernel, section 2.2) is registered too. Add your own with
-:func:`register_estimator`::
+``sp`` (semiparametric kernel, section 2.2) is registered too, and the estimators of chapter 7's
+model-mismatch study: ``sp_prior`` (SP around the nominal rigid-body model), ``gip_friction``
+(GIP with odd velocity terms, :class:`~i2f_tutorial.kernels.GIPFrictionKernel`), and two that
+are not GPs: ``prior`` (the nominal rigid-body model alone, :class:`~i2f_tutorial.models.RigidBodyPrior`)
+and ``ls`` (least-squares identification with friction, :class:`~i2f_tutorial.models.RigidBodyLS`).
+Add your own with :func:`register_estimator`::
 
     from gpytorch.kernels import MaternKernel, ScaleKernel
     from i2f_tutorial import estimators
@@ -67,23 +71,30 @@ class Estimator:
             models, ``"aba"`` for forward models).
         knobs: training knobs that override the experiment's (see
             :class:`~i2f_tutorial.models.TrainingConfig`).
+        factory: for a model that is not one of the library's GPs (a parametric baseline):
+            ``factory(robot, nominal_robot=None)`` returns an unfitted model with ``fit(dataset)``
+            and ``predict``; ``kernel`` is then unused and no GP training knob applies.
     """
 
     name: str
     label: str
     color: str
     dynamics: Literal["inverse", "forward"]
-    kernel: str | Callable[[int], Any]
+    kernel: str | Callable[[int], Any] | None = None
     math_label: str = ""
     prior_mean: str | None = None
     knobs: dict = field(default_factory=dict)
+    factory: Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or any(c.isspace() for c in self.name):
             raise ValueError(f"estimator name must be a non-empty string without spaces, got {self.name!r}")
         if self.dynamics not in _DYNAMICS:
             raise ValueError(f"estimator {self.name!r}: dynamics must be one of {_DYNAMICS}, got {self.dynamics!r}")
-        if not (isinstance(self.kernel, str) or callable(self.kernel)):
+        if self.factory is not None:
+            if not callable(self.factory):
+                raise TypeError(f"estimator {self.name!r}: factory must be callable, got {type(self.factory).__name__}")
+        elif not (isinstance(self.kernel, str) or callable(self.kernel)):
             raise TypeError(f"estimator {self.name!r}: kernel must be a kernel name or a callable kernel(n_dof), "
                             f"got {type(self.kernel).__name__}")
         if not self.math_label:
@@ -94,31 +105,51 @@ class Estimator:
         """Whether the estimator learns the inverse dynamics (and so has a B̂ and torque errors)."""
         return self.dynamics == "inverse"
 
+    @property
+    def is_gp(self) -> bool:
+        """Whether the model is one of the library's GPs (no ``factory``): it takes training knobs and is saved."""
+        return self.factory is None
+
     def model_class(self) -> type:
-        """:class:`~i2f_tutorial.models.InverseDynamicsGP` or :class:`~i2f_tutorial.models.ForwardDynamicsGP`."""
+        """:class:`~i2f_tutorial.models.InverseDynamicsGP` or :class:`~i2f_tutorial.models.ForwardDynamicsGP`.
+
+        Raises:
+            TypeError: an estimator with a ``factory`` (not a GP).
+        """
         from . import models
 
+        if not self.is_gp:
+            raise TypeError(f"estimator {self.name!r} is not a GP model (it has a factory); it has no model class")
         return models.InverseDynamicsGP if self.is_inverse else models.ForwardDynamicsGP
 
-    def make(self, robot: "Robot", *, device: str = "cpu", progress: bool = True, **knobs) -> Any:
+    def make(self, robot: "Robot", *, nominal_robot: "Robot | None" = None, device: str = "cpu", progress: bool = True,
+             **knobs) -> Any:
         """A new, unfitted model of ``robot`` (``knobs`` are training knobs; the estimator's own win).
 
         Args:
             robot: the :class:`~i2f_tutorial.robots.Robot`.
+            nominal_robot: the robot of the prior mean (default: ``robot``), e.g. one with wrong
+                inertial parameters (:meth:`~i2f_tutorial.robots.Robot.with_parameters`).
             device: torch device. progress: show the per-joint progress bars.
-            **knobs: training knobs (:class:`~i2f_tutorial.models.TrainingConfig` fields).
+            **knobs: training knobs (:class:`~i2f_tutorial.models.TrainingConfig` fields; ignored by a factory).
         Returns:
             An unfitted model; call ``.fit(dataset)``.
         """
+        if not self.is_gp:
+            return self.factory(robot, nominal_robot=nominal_robot)
         kernel = self.kernel if isinstance(self.kernel, str) else self.kernel(robot.dof)
-        return self.model_class()(robot, kernel, prior_mean=self.prior_mean, device=device, progress=progress,
-                                  **{**knobs, **self.knobs})
+        return self.model_class()(robot, kernel, prior_mean=self.prior_mean, nominal_robot=nominal_robot, device=device,
+                                  progress=progress, **{**knobs, **self.knobs})
 
     def describe(self) -> dict:
         """JSON-friendly description (enters experiment cache keys): what changes the results."""
-        kernel = self.kernel if isinstance(self.kernel, str) else getattr(self.kernel, "__qualname__", repr(self.kernel))
-        return {"name": self.name, "dynamics": self.dynamics, "kernel": kernel, "prior_mean": self.prior_mean,
-                "knobs": dict(self.knobs)}
+        kernel = self.kernel if isinstance(self.kernel, str) or self.kernel is None else getattr(
+            self.kernel, "__qualname__", repr(self.kernel))
+        d = {"name": self.name, "dynamics": self.dynamics, "kernel": kernel, "prior_mean": self.prior_mean,
+             "knobs": dict(self.knobs)}
+        if not self.is_gp:
+            d["factory"] = getattr(self.factory, "__qualname__", repr(self.factory))
+        return d
 
 
 #: The registry: name -> :class:`Estimator`, in the order figures and tables show them.
@@ -178,3 +209,26 @@ register_estimator(Estimator("se_fd", label="SE_FD", math_label="SE$_{FD}$", col
 register_estimator(Estimator("se", label="SE (I2F)", color="#d62728", dynamics="inverse", kernel="se"))
 register_estimator(Estimator("gip", label="GIP (I2F)", color="#2ca02c", dynamics="inverse", kernel="gip"))
 register_estimator(Estimator("sp", label="SP (I2F)", color="#1f77b4", dynamics="inverse", kernel="sp"))
+# beyond the paper (chapter 7): a model-mismatch study's estimators
+register_estimator(Estimator("sp_prior", label="SP + prior (I2F)", math_label="SP + prior (I2F)", color="#9467bd",
+                             dynamics="inverse", kernel="sp", prior_mean="rigid_body"))
+register_estimator(Estimator("gip_friction", label="GIP + friction (I2F)", color="#bcbd22", dynamics="inverse",
+                             kernel="gip_friction"))
+
+
+def _prior_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> Any:
+    from .models import RigidBodyPrior
+
+    return RigidBodyPrior(nominal_robot if nominal_robot is not None else robot)
+
+
+def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> Any:
+    from .models import RigidBodyLS
+
+    return RigidBodyLS(robot, friction=True)
+
+
+register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f", dynamics="inverse",
+                             factory=_prior_model))
+register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8c564b", dynamics="inverse",
+                             factory=_ls_model))

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from .data import Dataset
     from .robots import Robot
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "TrainingConfig"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -313,4 +313,41 @@ class RigidBodyLS:
 
     def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Same as :meth:`predict` (an inverse-dynamics callable for Inverse2Forward)."""
+        return self.predict(q, qd, qdd)
+
+
+class RigidBodyPrior:
+    """The rigid-body model with nominal parameters, learned from nothing: the prior mean alone (eq. 1).
+
+    The baseline a learned model must beat when the nominal parameters are off (wrong masses, an
+    unknown payload, no friction). :meth:`fit` learns nothing (it checks the data's DoF), so the
+    class fits where the estimators' models do.
+
+    Args:
+        nominal_robot: the :class:`~i2f_tutorial.robots.Robot` whose RNEA is the model.
+    """
+
+    dynamics = "inverse"
+
+    def __init__(self, nominal_robot: "Robot") -> None:
+        if not callable(getattr(nominal_robot, "inverse_dynamics", None)) or not hasattr(nominal_robot, "dof"):
+            raise TypeError(f"nominal_robot must be a Robot, got {type(nominal_robot).__name__}")
+        self.nominal_robot = nominal_robot
+
+    def fit(self, dataset: "Dataset") -> "RigidBodyPrior":
+        """Nothing to learn; checks that ``dataset`` has the robot's DoF and finite values.
+
+        Raises:
+            ValueError: data of another DoF, or non-finite data.
+        """
+        as_batches(self.nominal_robot.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        return self
+
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
+        """The nominal robot's torques (RNEA), shape ``(T, n)`` (or ``(n,)``)."""
+        (q, qd, qdd), one = as_batches(self.nominal_robot.dof, q=q, qd=qd, qdd=qdd)
+        return unbatch(self.nominal_robot.inverse_dynamics(q, qd, qdd), one)
+
+    def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
+        """Same as :meth:`predict`."""
         return self.predict(q, qd, qdd)

@@ -36,6 +36,7 @@ class Calibration:
         coverage: (L, n) fraction of the scored test states whose error lies within
             ``± z_l σ`` (``σ`` the predicted marginal standard deviation), per joint.
         nlpd: mean NLPD per state (nats) of the joint Gaussian (the full covariance where given).
+        nlpd_median: its median over the states (a few nearly singular covariances can dominate the mean).
         nlpd_per_joint: (n,) mean NLPD of each joint's marginal Gaussian (nats).
         z2_mean: mean squared standardized error ``eᵀC⁻¹e / n``; 1 for a calibrated model, above 1
             when it is overconfident.
@@ -46,6 +47,7 @@ class Calibration:
     levels: np.ndarray
     coverage: np.ndarray
     nlpd: float
+    nlpd_median: float
     nlpd_per_joint: np.ndarray
     z2_mean: float
     n_samples: int
@@ -66,13 +68,14 @@ class Calibration:
     def as_dict(self) -> dict:
         """JSON-friendly numbers."""
         return {"levels": self.levels.tolist(), "coverage": self.coverage.tolist(), "nlpd": self.nlpd,
-                "nlpd_per_joint": self.nlpd_per_joint.tolist(), "z2_mean": self.z2_mean,
+                "nlpd_median": self.nlpd_median, "nlpd_per_joint": self.nlpd_per_joint.tolist(), "z2_mean": self.z2_mean,
                 "n_samples": self.n_samples, "n_invalid": self.n_invalid}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Calibration":
         """The inverse of :meth:`as_dict`."""
         return cls(np.asarray(d["levels"], dtype=float), np.asarray(d["coverage"], dtype=float), float(d["nlpd"]),
+                   float(d["nlpd_median"]),
                    np.asarray(d["nlpd_per_joint"], dtype=float), float(d["z2_mean"]), int(d["n_samples"]),
                    int(d["n_invalid"]))
 
@@ -126,7 +129,7 @@ def calibration(truth: npt.ArrayLike, mean: npt.ArrayLike, cov: npt.ArrayLike, *
     logdet = 2.0 * np.sum(np.log(np.einsum("tii->ti", L)), axis=1)
     nlpd = 0.5 * (maha + logdet + n * math.log(2 * math.pi))
     nlpd_j = 0.5 * ((e / sd) ** 2 + 2.0 * np.log(sd) + math.log(2 * math.pi))
-    return Calibration(lv, coverage, float(np.mean(nlpd)), np.mean(nlpd_j, axis=0), float(np.mean(maha) / n),
+    return Calibration(lv, coverage, float(np.mean(nlpd)), float(np.median(nlpd)), np.mean(nlpd_j, axis=0), float(np.mean(maha) / n),
                        int(valid.sum()), int(T - valid.sum()))
 
 

@@ -7,7 +7,7 @@ import torch
 from kernel_contract import KernelContract
 
 from i2f_tutorial import robots
-from i2f_tutorial.kernels import GIPKernel, SEKernel, SemiparametricKernel
+from i2f_tutorial.kernels import GIPFrictionKernel, GIPKernel, SEKernel, SemiparametricKernel
 
 
 class TestSEKernel(KernelContract):
@@ -27,6 +27,16 @@ class TestGIPKernelMixedJoints(KernelContract):
 
     def make_kernel(self):
         return GIPKernel(("revolute", "prismatic", "revolute"))
+
+
+class TestGIPFrictionKernel(KernelContract):
+    """GIP plus odd velocity terms: every fast path (gram, gradient, matmul, weight-space mean,
+    components) against the explicit matrices."""
+
+    n_dof = 3
+
+    def make_kernel(self):
+        return GIPFrictionKernel(("revolute", "prismatic", "revolute"), sign_speed=0.3)
 
 
 class TestSemiparametricKernel(KernelContract):

@@ -12,6 +12,13 @@ Registered experiments (:data:`EXPERIMENTS`, each an :class:`Experiment`):
 * ``uncertainty`` (module :mod:`~i2f_tutorial.experiments.uncertainty`): calibration of the
   uncertainty on q̈ of the same models (Inverse2Forward's delta method, SE_FD's variance).
 
+* ``model_mismatch`` (module :mod:`~i2f_tutorial.experiments.model_mismatch`): data of a robot
+  with friction and a payload, priors with wrong inertial parameters; the GP estimators against
+  the parametric baselines.
+
+Both paper experiments also run over seeds (``seeds=range(5)``, CLI ``--seeds``;
+:mod:`~i2f_tutorial.experiments.seeds`), each seed on independent trajectories.
+
 ``forward_use`` and ``uncertainty`` are :class:`DerivedExperiment` subclasses: they fit nothing
 and run on the models of the others (:mod:`~i2f_tutorial.experiments.derived`).
 
@@ -48,9 +55,12 @@ from .data_efficiency import PAPER_SECONDS_TO_MATCH, DataEfficiency, seconds_to_
 from .data_efficiency import run as run_data_efficiency
 from .forward_use import DEFAULT_OPTIONS as FORWARD_USE_OPTIONS, ForwardUse
 from .uncertainty import DEFAULT_OPTIONS as UNCERTAINTY_OPTIONS, Uncertainty
+from .model_mismatch import MISMATCH_ESTIMATORS, ModelMismatch
 from .derived import DerivedExperiment
 # isort: on
-from .plots import plot_data_efficiency, plot_error_distributions, plot_k_step, plot_reliability
+from .plots import (plot_data_efficiency, plot_error_distributions, plot_k_step, plot_mismatch, plot_reliability,
+                    plot_seeds)
+from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_config, seed_table, seed_values
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .robot_spec import RobotSpec
@@ -75,6 +85,14 @@ __all__ = [
     "FORWARD_USE_OPTIONS",
     "Uncertainty",
     "UNCERTAINTY_OPTIONS",
+    "ModelMismatch",
+    "MISMATCH_ESTIMATORS",
+    "seed_config",
+    "combine_seeds",
+    "seed_values",
+    "seed_table",
+    "paired_comparison",
+    "PairedComparison",
     "DerivedExperiment",
     "PAPER_TABLE1",
     "PAPER_SECONDS_TO_MATCH",
@@ -85,6 +103,8 @@ __all__ = [
     "plot_data_efficiency",
     "plot_k_step",
     "plot_reliability",
+    "plot_seeds",
+    "plot_mismatch",
     "PROFILES",
     "Profile",
     "ExperimentConfig",

@@ -15,7 +15,8 @@ from ..estimators import ESTIMATORS, FLOOR_COLOR
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step", "plot_reliability", "plot_seeds"]
+__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step", "plot_reliability", "plot_seeds",
+           "plot_mismatch"]
 
 
 def _figure(fig: "Figure | None", **kw: Any) -> "Figure":
@@ -342,4 +343,48 @@ def plot_seeds(results: dict, blocks: dict, *, setting_label: str = "{}", fig: "
         axes[r, 0].set_ylabel(ylabel, fontsize=9)
     mean = "geometric mean" if log else "mean"
     fig.suptitle(f"{len(results['seeds'])} seeds (dots), {mean} and its 95 % interval (bars)", fontsize=10)
+    return fig
+
+
+def plot_mismatch(results: dict, *, fig: "Figure | None" = None, clean: bool = True) -> "Figure":
+    """Torque RMSE and q̈ error median against the training seconds (``model_mismatch`` results), per robot.
+
+    Args:
+        results: ``run.results`` of the ``model_mismatch`` experiment.
+        fig: figure to draw into (default: a new one).
+        clean: the q̈ errors with the noise-free torques (model error only; ``False``: measured torques).
+    Returns:
+        The figure.
+    Raises:
+        ValueError: results without ``rmse`` per robot (not a ``model_mismatch`` run).
+    """
+    if "mismatch" not in results or "rmse" not in results:
+        raise ValueError("plot_mismatch needs the results of the model_mismatch experiment")
+    robots = list(results["acc_error"])
+    fig = _figure(fig, figsize=(11, 6.5), layout="constrained")
+    axes = fig.subplots(2, len(robots), squeeze=False)
+    acc = results["acc_error_clean" if clean else "acc_error"]
+    for c, r in enumerate(robots):
+        for row, (block, ylabel) in enumerate([(results["rmse"].get(r, {}), "torque RMSE (N·m)"),
+                                               (acc[r], f"q̈ error median{' (noise-free τ)' if clean else ''} (rad/s²)")]):
+            ax = axes[row, c]
+            for e in [x for x in _estimators(results, list(block)) if x in block]:
+                secs = sorted(block[e], key=float)
+                vals = [block[e][s] if row == 0 else block[e][s]["median"] for s in secs]
+                ax.plot([float(s) for s in secs], vals, "o-", color=_color(e), label=_label(e), ms=4, lw=1.4)
+            if row == 1:
+                fl = results["noise_floor"][r]
+                secs = sorted(fl, key=float)
+                if not clean:
+                    ax.plot([float(s) for s in secs], [fl[s]["median"] for s in secs], "--", color=FLOOR_COLOR,
+                            label="noise floor")
+                ax.set_xlabel("training data (s)")
+            ax.set_yscale("log")
+            ax.grid(True, which="major", alpha=0.3)
+            if c == 0:
+                ax.set_ylabel(ylabel)
+        dof = len(results["mismatch"][r]["mass_factors"])
+        axes[0, c].set_title(f"{r.upper().rstrip('0123456789') if r.startswith('panda') else r.upper()}, {dof} DoF",
+                             fontsize=10)
+    axes[0, -1].legend(fontsize=8, loc="upper right", ncol=2)
     return fig

@@ -56,6 +56,9 @@ def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
     out = {}
     for name in cfg.estimators:
         est = get_estimator(name)
+        if not est.is_gp:
+            out[name] = {}  # a parametric model (factory): no GP training knobs
+            continue
         try:
             out[name] = est.model_class().default_config().replace(**{**_knobs(cfg, name), **est.knobs}).as_dict()
         except (TypeError, ValueError) as err:

@@ -16,7 +16,10 @@ states of the test trajectory:
   (:func:`~i2f_tutorial.inverse2forward.sample_forward_dynamics`) against the delta method's;
 * **speed**: states per second of the mean-only Inverse2Forward and of the one with covariance
   (each joint's Cholesky factor kept, :meth:`keep_cholesky
-  <i2f_tutorial.models.InverseDynamicsGP.keep_cholesky>`, whose one-time cost is reported apart).
+  <i2f_tutorial.models.InverseDynamicsGP.keep_cholesky>`, whose one-time cost is reported apart);
+* **rollout bands**: from ``band_starts`` states, the open-loop rollout under the recorded torques
+  with its first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`); how often the
+  recorded positions after ``band_seconds`` lie within the band's 68 % and 95 % intervals.
 
 ``results.json`` schema (``<setup>`` a setting, ``<model>`` an estimator name)::
 
@@ -24,7 +27,8 @@ states of the test trajectory:
       "calibration": {"<setup>": {"states": T, "<model>": {
           "measured": Calibration.as_dict(), "clean": Calibration.as_dict(),
           "mc": {"points", "samples", "median_rel_sd_diff", "max_rel_sd_diff"} (inverse models),
-          "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method"}}}},
+          "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method"},
+          "band": {"starts", "seconds", "integrated", "coverage_68", "coverage_95", "median_abs_z", "median_sd_end"}}}},
       "sources": {...}, "timing": {"<setup>": {"wall_s", "phases_s"}}, ...bookkeeping
     }
 
@@ -54,10 +58,12 @@ __all__ = ["Uncertainty", "UNCERTAINTY", "DEFAULT_OPTIONS"]
 #: The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
 DEFAULT_OPTIONS: dict = {
     "profile": "paper",       # profile of the source experiments
-    "test_points": 500,       # states of the test trajectory scored (evenly spaced)
+    "test_points": 300,       # states of the test trajectory scored (evenly spaced)
     "levels": DEFAULT_LEVELS,  # nominal levels of the central intervals
     "mc_points": 20,          # states of the Monte Carlo check (the first of the scored ones, evenly spaced)
     "mc_samples": 4000,       # draws per state of the Monte Carlo check
+    "band_starts": 12,        # open-loop rollouts whose uncertainty band is checked (start states along the test set)
+    "band_seconds": 0.5,      # their horizon, s
 }
 
 
@@ -78,7 +84,10 @@ class Uncertainty(DerivedExperiment):
         """
         super().validate(cfg)
         o = self.options(cfg)
-        for key in ("test_points", "mc_points", "mc_samples"):
+        if isinstance(o["band_seconds"], bool) or not isinstance(o["band_seconds"], (int, float)) or \
+                not math.isfinite(o["band_seconds"]) or o["band_seconds"] <= 0:
+            raise ValueError(f"options['band_seconds'] must be a positive number, got {o['band_seconds']!r}")
+        for key in ("test_points", "mc_points", "mc_samples", "band_starts"):
             if isinstance(o[key], bool) or not isinstance(o[key], int) or o[key] < 1:
                 raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
         lv = np.asarray(o["levels"], dtype=float)
@@ -127,7 +136,6 @@ class Uncertainty(DerivedExperiment):
                     mean_c, cov_c = i2f.forward_dynamics(model, q, qd, tau_true, warn=False, return_cov=True,
                                                          include_noise=False)
                     samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o["mc_samples"], seed=0)
-                model.keep_cholesky(False)
                 d = samples - np.nanmean(samples, axis=0)
                 sd_mc = np.sqrt(np.nanmean(d * d, axis=0))
                 sd_delta = np.sqrt(np.einsum("tii->ti", cov[mc]))
@@ -142,9 +150,13 @@ class Uncertainty(DerivedExperiment):
                 entry["singular"] = int(rep.singular)
                 entry["not_pd"] = int(rep.not_pd)
             else:
+                model.keep_cholesky()
                 mean, var = model.predict(q, qd, tau, return_var=True, include_noise=True)
                 mean_c, var_c = model.predict(q, qd, tau_true, return_var=True, include_noise=False)
                 cov, cov_c = var, var_c
+            report(f"{name}: rollout bands")
+            entry["band"] = _band_check(model, test, o["band_starts"], o["band_seconds"])
+            model.keep_cholesky(False)
             entry["measured"] = _calibration(qdd, mean, cov, levels)
             entry["clean"] = _calibration(qdd, mean_c, cov_c, levels)
             sd = np.sqrt(np.einsum("tii->ti", cov) if np.ndim(cov) == 3 else cov)
@@ -191,6 +203,33 @@ class Uncertainty(DerivedExperiment):
         return "\n".join(lines)
 
 
+def _band_check(model, test, starts: int, seconds: float) -> dict:
+    """Open-loop rollouts with their first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`)
+    from ``starts`` states of the test trajectory, against the recorded positions after ``seconds``."""
+    from .. import rollout
+
+    k = max(1, int(round(seconds * test.rate)))
+    first = np.unique(np.linspace(0, len(test) - k - 1, starts).round().astype(int))
+    z = np.full((len(first), test.q.shape[1]), np.nan)
+    sd_end = np.full_like(z, np.nan)
+    for r, i in enumerate(first):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            try:
+                ur = rollout.propagate_uncertainty(model, test.q[i], test.qd[i], test.tau[i : i + k + 1], test.rate)
+            except ValueError:  # a learned model that cannot be integrated from here (a singular B̂)
+                continue
+        sd_end[r] = ur.q_std[-1]
+        z[r] = (ur.q[-1] - test.q[i + k]) / ur.q_std[-1]
+    ok = np.all(np.isfinite(z), axis=1)
+    az = np.abs(z[ok])
+    return {"starts": int(len(first)), "seconds": float(k / test.rate), "integrated": int(ok.sum()),
+            "coverage_68": (np.mean(az <= 1.0, axis=0).tolist() if ok.any() else None),
+            "coverage_95": (np.mean(az <= 1.959964, axis=0).tolist() if ok.any() else None),
+            "median_abs_z": (float(np.median(az)) if ok.any() else None),
+            "median_sd_end": (float(np.median(sd_end[ok])) if ok.any() else None)}
+
+
 def _calibration(truth, mean, cov, levels) -> dict | None:
     """:func:`~i2f_tutorial.uncertainty.calibration` as a dict; None where no state has a valid covariance."""
     try:
@@ -212,5 +251,6 @@ UNCERTAINTY = register_experiment(Uncertainty(), configs={
         train_duration=100.0, test_duration=100.0, options={"profile": "paper"}),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
-        options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500}),
+        options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500, "band_starts": 4,
+                 "band_seconds": 0.1}),
 })

@@ -12,7 +12,9 @@ the marginal likelihood's gradient contraction, structured Inverse2Forward compo
 * :mod:`~i2f_tutorial.kernels.se`: :class:`SEKernel` (eq. 5);
 * :mod:`~i2f_tutorial.kernels.gip`: :class:`GIPKernel` (eq. 6), with its weight-space form in
   :mod:`~i2f_tutorial.kernels.gip_weight_space`;
-* :mod:`~i2f_tutorial.kernels.semiparametric`: :class:`SemiparametricKernel`.
+* :mod:`~i2f_tutorial.kernels.semiparametric`: :class:`SemiparametricKernel`;
+* :mod:`~i2f_tutorial.kernels.gip_friction`: :class:`GIPFrictionKernel`, GIP with odd velocity
+  terms for friction (beyond the paper).
 
 Models take a registered name (:data:`KERNELS`; add one with :func:`register_kernel`) or any
 ``gpytorch.kernels.Kernel`` instance, which then runs on the generic paths.
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, gram_upper, gram_with_grad, kernel_matmul, posterior_mean
 from .gip import GIPKernel
+from .gip_friction import GIPFrictionKernel
 from .registry import KERNELS, check_kernel_instance, kernel_class, kernel_names, register_kernel
 from .se import SEKernel, se_factor_matmul, se_kernel
 from .semiparametric import SemiparametricKernel
@@ -30,6 +33,7 @@ __all__ = [
     "se_kernel",
     "se_factor_matmul",
     "GIPKernel",
+    "GIPFrictionKernel",
     "SemiparametricKernel",
     "FastPaths",
     "dense_matrix",

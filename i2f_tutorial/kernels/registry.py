@@ -8,6 +8,7 @@ import torch
 
 from ._tiling import FastPaths
 from .gip import GIPKernel
+from .gip_friction import GIPFrictionKernel
 from .se import SEKernel
 from .semiparametric import SemiparametricKernel
 
@@ -20,6 +21,7 @@ KERNELS: dict[str, type] = {
     "se": SEKernel,  # eq. 5
     "gip": GIPKernel,  # eq. 6
     "sp": SemiparametricKernel,  # section 2.2
+    "gip_friction": GIPFrictionKernel,  # eq. 6 plus odd velocity terms (beyond the paper)
 }
 
 
