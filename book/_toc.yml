@@ -10,6 +10,7 @@ parts:
       - file: notebooks/04_dof_sweep
       - file: notebooks/05_data_efficiency
       - file: notebooks/06_forward_model_in_use
+      - file: notebooks/07_beyond_the_paper
   - caption: Reference
     chapters:
       - file: book/api

@@ -237,13 +237,19 @@ class PerJointGP:
         need the N x N factor of ``K + sigma^2 I``. A model fitted with ``keep_cholesky=False`` (the
         experiments' setting) or loaded from a file refactorizes it on every call (O(N^3), about 5 s
         per joint at N = 10,000 on 2 cores); after ``keep_cholesky()`` each call costs only its
-        triangular solves. Memory: ``8 N^2`` bytes per joint (0.8 GB at N = 10,000).
+        triangular solves. Memory: ``8 N^2`` bytes per joint (0.8 GB at N = 10,000). A kernel whose
+        explicit features are fewer than N (GIP at up to 3 revolute joints,
+        :meth:`GIPKernel.weight_space_root <i2f_tutorial.kernels.GIPKernel.weight_space_root>`) computes
+        variances in weight space: its much smaller factor is built instead.
 
         Returns:
             self.
         """
         self._check_fitted()
         for i, gp in enumerate(self.gps_):
+            ws = getattr(gp.kernel, "weight_space_root", None)
+            if keep and callable(ws) and ws(gp.x_train[:1], gp.x_train, gp.noise_var + gp.jitter) is not None:
+                continue  # variances in weight space: its small factor is now built (and remembered), no N x N one
             if keep and gp.chol is None:
                 gp.chol = gp.factor(desc=f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n}")
             elif not keep:

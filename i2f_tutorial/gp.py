@@ -261,7 +261,19 @@ class JointGP(torch.nn.Module):
     @flush_denormals()
     @torch.no_grad()
     def variance(self, xs: torch.Tensor, *, chunk: int, include_noise: bool = False) -> torch.Tensor:
-        """Posterior variance ``y_scale^2 (k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*)`` in target units, (T,), >= 0."""
+        """Posterior variance ``y_scale^2 (k(x*, x*) - k*^T (K + sigma^2 I)^-1 k*)`` in target units, (T,), >= 0.
+
+        A kernel with explicit features smaller than the data (GIP at few joints,
+        :meth:`GIPKernel.weight_space_root <i2f_tutorial.kernels.GIPKernel.weight_space_root>`) gives the same
+        numbers in weight space, without the N x N factor.
+        """
+        noise = self.noise_var + self.jitter
+        ws = getattr(self.kernel, "weight_space_root", None)
+        V = ws(xs, self.x_train, noise) if callable(ws) else None
+        if V is not None:
+            out = noise * (V * V).sum(0)
+            out = out + self.noise_var if include_noise else out
+            return out * self.y_scale**2
         L = self.factor(desc="posterior variance")
         N = self.x_train.shape[0]
         rows = max(1, chunk // N)
@@ -290,8 +302,15 @@ class JointGP(torch.nn.Module):
         Returns:
             (T, m, m) symmetric positive semidefinite matrices (up to round-off).
         """
-        L = self.factor(desc="posterior covariance")
         T, m, d = xs.shape
+        noise = self.noise_var + self.jitter
+        ws = getattr(self.kernel, "weight_space_root", None)
+        V = ws(xs.reshape(-1, d), self.x_train, noise) if callable(ws) else None
+        if V is not None:  # explicit features smaller than the data: noise V^T V per block (Woodbury)
+            V = V.reshape(V.shape[0], T, m)
+            c = noise * torch.einsum("fta,ftb->tab", V, V)
+            return 0.5 * (c + c.mT) * self.y_scale**2
+        L = self.factor(desc="posterior covariance")
         N = self.x_train.shape[0]
         rows = max(1, chunk // (N * m))
         out = torch.empty(T, m, m, dtype=xs.dtype, device=xs.device)

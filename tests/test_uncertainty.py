@@ -211,3 +211,30 @@ def test_propagate_forward_gp_and_bad_models(robot, train, test_set):
         rollout.propagate_uncertainty(robot, test_set.q[0], test_set.qd[0], test_set.tau[:20], test_set.rate)
     with pytest.raises(ValueError, match="shape"):
         rollout.propagate_uncertainty(fd, test_set.q[:2], test_set.qd[0], test_set.tau[:20], test_set.rate)
+
+
+@pytest.mark.parametrize("kernel", ["gip", "gip_friction"])
+def test_weight_space_variance_equals_kernel_space(robot, train, test_set, kernel):
+    """GIP's explicit features (D F = 150 for 2 revolute joints, fewer than N = 300) give the posterior
+    variance and the query covariances of eq. 4 without the N x N factor (Woodbury)."""
+    m = InverseDynamicsGP(robot, kernel, keep_cholesky=False, **FAST).fit(train)
+    k = m.gps_[0].kernel
+    assert k.uses_weight_space_variance(len(train)) and k.weight_space_features_dim() < len(train)
+    # the features reproduce the kernel
+    x = torch.as_tensor(np.concatenate([test_set.q[:7], test_set.qd[:7], test_set.qdd[:7]], axis=1))
+    with torch.no_grad():
+        f = k.weight_space_features(x)
+        torch.testing.assert_close(f @ f.T, k.forward(x, x), rtol=1e-9, atol=1e-9)
+    q, qd, qdd = test_set.q[:40], test_set.qd[:40], test_set.qdd[:40]
+    _, v_ws = m.predict(q, qd, qdd, return_var=True)
+    S_ws = m.query_covariance(q, qd)
+    m.keep_cholesky()
+    assert all(gp.chol is None for gp in m.gps_)  # weight space: no N x N factor was kept
+    for gp in m.gps_:
+        gp.kernel.weight_space = False
+    _, v_k = m.predict(q, qd, qdd, return_var=True)
+    S_k = m.query_covariance(q, qd)
+    m.keep_cholesky()
+    assert all(gp.chol is not None for gp in m.gps_)
+    np.testing.assert_allclose(v_ws, v_k, rtol=1e-4, atol=1e-6 * v_k.max())
+    np.testing.assert_allclose(S_ws, S_k, rtol=1e-4, atol=1e-6 * np.abs(S_k).max())

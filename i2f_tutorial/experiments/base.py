@@ -57,7 +57,9 @@ class Experiment:
     * ``setting_type``: parses one setting from the command line (``int``, ``float``);
     * ``help``: one line for ``--help``; ``description``: the subcommand's description;
     * ``keep_floor_errors``: store the noise floor's error modules (``floor_<setting>`` in
-      ``errors.npz``) besides the statistics.
+      ``errors.npz``) besides the statistics;
+    * ``results_version``: raise it when :meth:`assemble` writes new blocks: a cached
+      ``results.json`` of an older version is re-assembled from the cached settings (nothing is refitted).
     """
 
     name: ClassVar[str] = ""
@@ -67,6 +69,7 @@ class Experiment:
     help: ClassVar[str] = ""
     description: ClassVar[str] = ""
     keep_floor_errors: ClassVar[bool] = True
+    results_version: ClassVar[int] = 0
 
     def __repr__(self) -> str:
         return f"<experiment {self.name!r}>"

@@ -19,6 +19,7 @@ least squares and counts the samples (``singular``, ``not_pd`` below); nothing i
       "median_all": {"<est>": {"<s>": median pooled over joints}},
       "median_clean": {"<est>": {"<s>": [per joint]}}: medians with the noise-free test torques as input
                   (if config.clean_torques): model error without the torque noise,
+      "median_all_clean": {"<est>": {"<s>": the same pooled over joints}},
       "singular": {"<inv>": {"<s>": test samples with a numerically singular B̂ (least-squares solve)}},
       "not_pd":   {"<inv>": {"<s>": test samples whose B̂ is not positive definite}},
       "rmse":     {"<inv>": {"<s>": [torque RMSE per joint, N·m, vs the noise-free test torques]}},
@@ -93,6 +94,8 @@ class DataEfficiency(Experiment):
     keep_floor_errors = False
     #: The paper's claim compared by ``results["match"]``: (estimator, reference).
     match = ("gip", "se_fd")
+
+    results_version = 1  # 1: median_all_clean
 
     def normalize(self, setting: Any) -> int | float:
         """Seconds as a number, integral ones as int (``20.0 -> 20``), so equal settings share files."""

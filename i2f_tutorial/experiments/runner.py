@@ -284,7 +284,10 @@ def run_experiment(
     folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
     check_folder(folder, probe=False)
     clean_stale(folder)
-    run_key = config_key({**base, "settings": list(cfg.settings)})
+    # results_version: bumped when assemble() writes a new block, so results.json is re-assembled from the
+    # cached settings (the folder key, and so every setting's file, stays)
+    version = getattr(experiment, "results_version", 0)
+    run_key = config_key({**base, "settings": list(cfg.settings), **({"results_version": version} if version else {})})
     store = SettingStore(folder, base)
     model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
     kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=model_dirs,

@@ -17,7 +17,7 @@ states of the test trajectory:
 * **speed**: states per second of the mean-only Inverse2Forward and of the one with covariance
   (each joint's Cholesky factor kept, :meth:`keep_cholesky
   <i2f_tutorial.models.InverseDynamicsGP.keep_cholesky>`, whose one-time cost is reported apart);
-* **rollout bands**: from ``band_starts`` states, the open-loop rollout under the recorded torques
+* **rollout bands** (of ``band_estimators``): from ``band_starts`` states, the open-loop rollout under the recorded torques
   with its first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`); how often the
   recorded positions after ``band_seconds`` lie within the band's 68 % and 95 % intervals.
 
@@ -28,7 +28,8 @@ states of the test trajectory:
           "measured": Calibration.as_dict(), "clean": Calibration.as_dict(),
           "mc": {"points", "samples", "median_rel_sd_diff", "max_rel_sd_diff"} (inverse models),
           "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method"},
-          "band": {"starts", "seconds", "integrated", "coverage_68", "coverage_95", "median_abs_z", "median_sd_end"}}}},
+          "band" (band_estimators): {"starts", "seconds", "integrated", "coverage_68", "coverage_95", "median_abs_z",
+                   "median_sd_end"}}}},
       "sources": {...}, "timing": {"<setup>": {"wall_s", "phases_s"}}, ...bookkeeping
     }
 
@@ -64,6 +65,7 @@ DEFAULT_OPTIONS: dict = {
     "mc_samples": 4000,       # draws per state of the Monte Carlo check
     "band_starts": 12,        # open-loop rollouts whose uncertainty band is checked (start states along the test set)
     "band_seconds": 0.5,      # their horizon, s
+    "band_estimators": ("gip", "se_fd"),  # models whose bands are checked (SE's n + 2 covariances per step cost 5x GIP's)
 }
 
 
@@ -87,12 +89,20 @@ class Uncertainty(DerivedExperiment):
         if isinstance(o["band_seconds"], bool) or not isinstance(o["band_seconds"], (int, float)) or \
                 not math.isfinite(o["band_seconds"]) or o["band_seconds"] <= 0:
             raise ValueError(f"options['band_seconds'] must be a positive number, got {o['band_seconds']!r}")
+        missing = [e for e in o["band_estimators"] if e not in cfg.estimators]
+        if missing:
+            raise ValueError(f"options['band_estimators'] names {missing}, which the configuration's estimators "
+                             f"{list(cfg.estimators)} do not")
         for key in ("test_points", "mc_points", "mc_samples", "band_starts"):
             if isinstance(o[key], bool) or not isinstance(o[key], int) or o[key] < 1:
                 raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
         lv = np.asarray(o["levels"], dtype=float)
         if lv.ndim != 1 or lv.size == 0 or np.any((lv <= 0) | (lv >= 1)) or not {0.68, 0.95} <= set(lv.round(6)):
             raise ValueError(f"options['levels'] must be numbers in (0, 1) that include 0.68 and 0.95, got {o['levels']!r}")
+
+    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
+        """The derived key plus the version of the covariance code (its paths change the last digits)."""
+        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 2}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
@@ -136,13 +146,16 @@ class Uncertainty(DerivedExperiment):
                     mean_c, cov_c = i2f.forward_dynamics(model, q, qd, tau_true, warn=False, return_cov=True,
                                                          include_noise=False)
                     samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o["mc_samples"], seed=0)
-                d = samples - np.nanmean(samples, axis=0)
-                sd_mc = np.sqrt(np.nanmean(d * d, axis=0))
-                sd_delta = np.sqrt(np.einsum("tii->ti", cov[mc]))
-                rel = np.abs(sd_mc / sd_delta - 1.0)
+                with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN where every draw's B̂ is singular
+                    d = samples - np.nanmean(samples, axis=0)
+                    sd_mc = np.sqrt(np.nanmean(d * d, axis=0))
+                    sd_delta = np.sqrt(np.einsum("tii->ti", cov[mc]))
+                    rel = np.abs(sd_mc / sd_delta - 1.0)
+                    rel = rel[np.isfinite(rel)]
                 entry["mc"] = {"points": int(len(mc)), "samples": int(o["mc_samples"]),
-                               "median_rel_sd_diff": _finite(float(np.nanmedian(rel))),
-                               "max_rel_sd_diff": _finite(float(np.nanmax(rel)))}
+                               "median_rel_sd_diff": _finite(float(np.median(rel))) if rel.size else None,
+                               "max_rel_sd_diff": _finite(float(np.max(rel))) if rel.size else None}
                 method = "affine" if getattr(model, "affine_in_acceleration", False) else "blocks"
                 entry["speed"] = {"mean_s": mean_s, "cov_s": cov_s, "factor_s": factor_s, "ratio": cov_s / mean_s,
                                   "mean_states_per_s": len(idx) / mean_s, "cov_states_per_s": len(idx) / cov_s,
@@ -154,8 +167,9 @@ class Uncertainty(DerivedExperiment):
                 mean, var = model.predict(q, qd, tau, return_var=True, include_noise=True)
                 mean_c, var_c = model.predict(q, qd, tau_true, return_var=True, include_noise=False)
                 cov, cov_c = var, var_c
-            report(f"{name}: rollout bands")
-            entry["band"] = _band_check(model, test, o["band_starts"], o["band_seconds"])
+            if name in o["band_estimators"]:
+                report(f"{name}: rollout bands")
+                entry["band"] = _band_check(model, test, o["band_starts"], o["band_seconds"])
             model.keep_cholesky(False)
             entry["measured"] = _calibration(qdd, mean, cov, levels)
             entry["clean"] = _calibration(qdd, mean_c, cov_c, levels)

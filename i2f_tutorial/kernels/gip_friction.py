@@ -84,6 +84,15 @@ class GIPFrictionKernel(GIPKernel):
         f1, f2 = self.friction_features(x1) * self.friction_weights(), self.friction_features(x2)
         return (f1 * f2).sum(-1) if diag else f1 @ f2.transpose(-1, -2)
 
+    def weight_space_features(self, x: torch.Tensor) -> torch.Tensor:
+        """GIP's explicit features followed by the friction ones, ``sqrt(w_f) [q̇, tanh(q̇ / v_s)]``."""
+        return torch.cat([super().weight_space_features(x), self.friction_features(x) * self.friction_weights().sqrt()],
+                         dim=-1)
+
+    def weight_space_features_dim(self) -> int:
+        """GIP's feature count plus 2n."""
+        return super().weight_space_features_dim() + 2 * self.n_dof
+
     def forward(self, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False, **params) -> torch.Tensor:
         """Dense kernel matrix (GIP's, eq. 6, plus the friction terms); (..., T, N), or (..., T) when ``diag``."""
         return super().forward(x1, x2, diag=diag) + self._friction(x1, x2, diag=diag)

@@ -133,3 +133,73 @@ class GIPWeightSpace:
         W = memo(self, "gip_weight_space", [X, alpha], tuple(self.position_weights().flatten().tolist()),
                  lambda: self.weight_space_weights(self.split(X)[0], m))
         return self.weight_space_matmul(q, W)
+
+    # -- the posterior covariance in weight space -------------------------------------------------
+    def _motion_unique(self, x: torch.Tensor) -> torch.Tensor:
+        """Motion features with each product ``qd_k qd_l`` once (k <= l), scaled by the square roots
+        of their weights (``w_kl + w_lk`` for k < l): ``k_acc + k_vel = g(x) g(x')^T``."""
+        n = self.n_dof
+        w = self.motion_weights()
+        h = self.motion_features(x)
+        iu = torch.triu_indices(n, n, device=x.device)
+        wv = w[n + 1 :].reshape(n, n)
+        wu = torch.where(iu[0] == iu[1], wv[iu[0], iu[1]], wv[iu[0], iu[1]] + wv[iu[1], iu[0]])
+        hv = h[..., n + 1 :].reshape(*h.shape[:-1], n, n)[..., iu[0], iu[1]]
+        return torch.cat([h[..., : n + 1] * w[: n + 1].sqrt(), hv * wu.sqrt()], dim=-1)
+
+    def weight_space_features(self, x: torch.Tensor) -> torch.Tensor:
+        """Explicit features ``phi(x)`` with ``k(x, x') = phi(x) phi(x')^T`` (eq. 6), (T, D F).
+
+        ``phi = (U(q) M^(1/2)) (x) g(x)``: the q-factor's reduced basis times the square root of
+        ``M_1 (x) ... (x) M_n`` (one mode product per joint), and the motion features with the
+        duplicate products ``qd_k qd_l`` merged (F = n + 1 + n(n + 1)/2).
+        """
+        q = self.split(x)[0]
+        dims = [5 if t == "revolute" else 3 for t in self.joint_types]
+        U = self.position_kron(q).reshape(-1, *dims)
+        for j, M in enumerate(self.position_basis_weights()):
+            lam, V = torch.linalg.eigh(M)
+            root = (V * lam.clamp_min(0.0).sqrt()) @ V.T
+            U = (U.movedim(j + 1, -1) @ root).movedim(-1, j + 1)
+        U = U.reshape(U.shape[0], -1)
+        g = self._motion_unique(x)
+        return (U.unsqueeze(-1) * g.unsqueeze(-2)).reshape(U.shape[0], -1)
+
+    def weight_space_features_dim(self) -> int:
+        """Number of columns of :meth:`weight_space_features`: D (n + 1 + n(n + 1)/2)."""
+        n = self.n_dof
+        return self.weight_space_dim * (n + 1 + n * (n + 1) // 2)
+
+    def uses_weight_space_variance(self, n_train: int) -> bool:
+        """Whether posterior variances on ``n_train`` rows are computed in weight space: the feature
+        space is smaller than the data (D F <= N; ``weight_space=False`` turns it off, ``True`` on)."""
+        if self.weight_space is not None:
+            return bool(self.weight_space)
+        return self.weight_space_features_dim() <= n_train
+
+    @torch.no_grad()
+    def weight_space_root(self, xs: torch.Tensor, x_train: torch.Tensor, noise: float) -> torch.Tensor | None:
+        """``V = L^-1 phi(xs)^T`` with ``L L^T = Phi^T Phi + noise I`` (Phi the training rows' features),
+        so that the posterior covariance is ``noise V^T V`` (Woodbury on eq. 4); None where the
+        feature space is not smaller than the data (use the kernel-space Cholesky).
+
+        The D F x D F factor is built once per training set, hyperparameters and noise (memory
+        ``8 (D F)^2`` bytes: 12 MB for 3 revolute joints) by accumulating ``Phi^T Phi`` over row
+        chunks, so no N x N matrix is ever formed.
+        """
+        if not self.uses_weight_space_variance(x_train.shape[0]):
+            return None
+        extra = (float(noise),) + tuple(torch.cat([p.detach().flatten() for p in self.parameters()]).tolist())
+
+        def build() -> torch.Tensor:
+            m = self.weight_space_features_dim()
+            A = torch.zeros(m, m, dtype=x_train.dtype, device=x_train.device)
+            rows = max(1, self.chunk // m)
+            for r in range(0, x_train.shape[0], rows):
+                f = self.weight_space_features(x_train[r : r + rows])
+                A.addmm_(f.T, f)
+            A.diagonal().add_(float(noise))
+            return torch.linalg.cholesky(A)
+
+        L = memo(self, "gip_weight_space_cov", [x_train], extra, build)
+        return torch.linalg.solve_triangular(L, self.weight_space_features(xs).T, upper=False)
