@@ -594,8 +594,8 @@ class UncertainRollout:
 
     Attributes:
         t: times in s, shape ``(T,)``.
-        q, qd: the mean trajectory, shape ``(T, n)`` (semi-implicit Euler on the model's mean).
-        cov: covariance of the state ``(q, q̇)``, shape ``(T, 2n, 2n)``: ``cov_model + cov_noise``.
+        q, qd: the mean trajectory, shape ``(T, n)`` (RK4 on the model's mean); ``(S, T, n)`` for S starts.
+        cov: covariance of the state ``(q, q̇)``, shape ``(T, 2n, 2n)`` (``(S, T, 2n, 2n)``): ``cov_model + cov_noise``.
         cov_model: the part from the model's posterior, treated as one error function along the
             trajectory (fully correlated in time).
         cov_noise: the part from the torque noise, fresh at every step (independent in time).
@@ -610,28 +610,28 @@ class UncertainRollout:
 
     @property
     def q_std(self) -> np.ndarray:
-        """(T, n) standard deviation of each position."""
-        n = self.q.shape[1]
-        return np.sqrt(np.maximum(np.einsum("tii->ti", self.cov[:, :n, :n]), 0.0))
+        """(T, n) standard deviation of each position (``(S, T, n)`` for several starts)."""
+        n = self.q.shape[-1]
+        return np.sqrt(np.maximum(np.einsum("...ii->...i", self.cov[..., :n, :n]), 0.0))
 
     def __len__(self) -> int:
         return len(self.t)
 
 
 def _accel_cov(model: Any, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q̈, model covariance, torque-noise covariance) of one state, shapes (n,), (n, n), (n, n)."""
+    """(q̈, model covariance, torque-noise covariance) of S states, shapes (S, n), (S, n, n), (S, n, n)."""
     from . import inverse2forward as i2f
 
-    q, qd, tau = q[None], qd[None], tau[None]
     if _is_inverse(model):
         g, B, nh = i2f.components(model, q, qd)
         a = i2f.forward_dynamics(None, q, qd, tau, precomputed=(g, B, nh), warn=False)
         cm = i2f.acceleration_covariance(model, q, qd, a, B, include_noise=False)
         Binv = np.linalg.inv(B)
         cn = (Binv * (np.asarray(model.noise_std_) ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
-        return a[0], cm[0], cn[0]
+        return a, cm, cn
     a, var = model.predict(q, qd, tau, return_var=True)
-    return np.asarray(a)[0], np.diag(np.asarray(var)[0]), np.diag(np.asarray(model.noise_std_) ** 2)
+    S, n = q.shape
+    return np.asarray(a), np.asarray(var)[:, :, None] * np.eye(n), np.broadcast_to(np.diag(np.asarray(model.noise_std_) ** 2), (S, n, n))
 
 
 def propagate_uncertainty(model: Any, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float, *,
@@ -653,16 +653,21 @@ def propagate_uncertainty(model: Any, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau
     * the torque noise (``B̂⁻¹ diag(σ²) B̂⁻ᵀ``, or SE_FD's learned noise) is fresh at every step:
       ``Pₖ₊₁ = Jₖ Pₖ Jₖᵀ + G N_k Gᵀ``.
 
+    Several start states go side by side (``q0`` of shape ``(S, n)``, ``tau`` ``(S, T, n)``): one
+    model call per step for all of them, so a posterior variance's triangular solves read the
+    N x N factor once for every trajectory.
+
     Args:
         model: an inverse-dynamics model with a posterior (``query_covariance``), or a forward
             model with ``predict(..., return_var=True)`` (SE_FD).
-        q0, qd0: initial state, shape ``(n,)``; it is known exactly (zero initial covariance).
-        tau: torques, shape ``(T, n)``, sample k held over step k.
+        q0, qd0: initial state, shape ``(n,)`` (or ``(S, n)``); it is known exactly (zero initial covariance).
+        tau: torques, shape ``(T, n)`` (or ``(S, T, n)``), sample k applied over step k.
         rate: sampling rate in Hz. hold: ``"linear"`` (default: the torques are samples of a smooth
             signal, as in the data sets) or ``"zoh"``, as in :func:`integrate`.
         include_noise: add the torque-noise part. eps: relative step of the finite differences.
     Returns:
-        an :class:`UncertainRollout` of T samples.
+        an :class:`UncertainRollout` of T samples (its arrays with a leading axis S for several starts);
+        a start whose rollout or band becomes non-finite (a singular B̂, a diverging model) is NaN from there.
     Raises:
         TypeError: a model without a posterior. ValueError: bad shapes or non-finite inputs.
     """
@@ -675,40 +680,61 @@ def propagate_uncertainty(model: Any, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau
                         f"ForwardDynamicsGP), got {type(model).__name__}")
     _check_scheme("rk4", hold, rate, 1e3)
     q0_, one = as_batch("q0", q0)
-    if not one:
-        raise ValueError(f"q0 must have shape (n,), got shape {np.shape(q0)}")
     n = q0_.shape[1]
-    qd0_, one = as_batch("qd0", qd0, n)
-    if not one:
-        raise ValueError(f"qd0 must have shape ({n},), got shape {np.shape(qd0)}")
-    tau, _ = as_batch("tau", tau, n)
-    T, h = len(tau), 1.0 / float(rate)
+    qd0_, one_v = as_batch("qd0", qd0, n)
+    if one != one_v or qd0_.shape != q0_.shape:
+        raise ValueError(f"q0 and qd0 must have the same shape, (n,) or (S, n); got {np.shape(q0)} and {np.shape(qd0)}")
+    tau = np.asarray(tau, dtype=np.float64)
+    S = q0_.shape[0]
+    if (one and tau.ndim != 2) or (not one and (tau.ndim != 3 or tau.shape[0] != S)) or tau.shape[-1] != n:
+        raise ValueError(f"tau must have shape (T, {n}) for one start or (S, T, {n}) for S = {S} starts; got shape "
+                         f"{tau.shape}")
+    tau = tau[None] if one else tau
+    if not np.all(np.isfinite(tau)):
+        raise ValueError("tau holds NaN or inf")
+    T, h = tau.shape[1], 1.0 / float(rate)
     accel = batch_accel_fn(model)
-    one_accel = as_accel(model)
-    q, qd = np.full((T, n), np.nan), np.full((T, n), np.nan)
-    Cm, Cn = np.zeros((T, 2 * n, 2 * n)), np.zeros((T, 2 * n, 2 * n))
-    q[0], qd[0] = q0_[0], qd0_[0]
-    M, P = np.zeros((2 * n, n)), np.zeros((2 * n, 2 * n))
+    q, qd = np.full((S, T, n), np.nan), np.full((S, T, n), np.nan)
+    Cm, Cn = np.full((S, T, 2 * n, 2 * n), np.nan), np.full((S, T, 2 * n, 2 * n), np.nan)
+    q[:, 0], qd[:, 0] = q0_, qd0_
+    Cm[:, 0], Cn[:, 0] = 0.0, 0.0
+    M, P = np.zeros((S, 2 * n, n)), np.zeros((S, 2 * n, 2 * n))
     G = np.concatenate([h * h * np.eye(n), h * np.eye(n)])
     I = np.eye(n)
+    live = np.ones(S, dtype=bool)  # a start whose rollout or band turns non-finite stops there (NaN on)
     for k in range(T - 1):
-        a, cm, cn = _accel_cov(model, q[k], qd[k], tau[k])
-        # Jacobian of the mean acceleration, one batched call: the state and its 2n perturbations
-        dq = eps * np.maximum(1.0, np.abs(q[k]))
-        dv = eps * np.maximum(1.0, np.abs(qd[k]))
-        Q = np.concatenate([q[k][None], q[k] + np.diag(dq), np.broadcast_to(q[k], (n, n))])
-        V = np.concatenate([qd[k][None], np.broadcast_to(qd[k], (n, n)), qd[k] + np.diag(dv)])
-        A = accel(Q, V, np.broadcast_to(tau[k], (2 * n + 1, n)))
-        Aq = ((A[1 : n + 1] - A[0]) / dq[:, None]).T  # (n, n): d q̈_i / d q_j
-        Av = ((A[n + 1 :] - A[0]) / dv[:, None]).T
-        J = np.block([[I + h * h * Aq, h * I + h * h * Av], [h * Aq, I + h * Av]])
-        lam, U = np.linalg.eigh(0.5 * (cm + cm.T))
-        M = J @ M + G @ (U * np.sqrt(np.maximum(lam, 0.0)))
-        P = J @ P @ J.T + (G @ cn @ G.T if include_noise else 0.0)
-        t1 = tau[k + 1] if hold == "linear" else tau[k]
-        _, q[k + 1], qd[k + 1] = _step(one_accel, "rk4", q[k], qd[k], tau[k], 0.5 * (tau[k] + t1), t1, h)
-        Cm[k + 1], Cn[k + 1] = M @ M.T, P
-        if not (np.all(np.isfinite(q[k + 1])) and np.all(np.isfinite(Cm[k + 1]))):
-            q[k + 1 :], qd[k + 1 :], Cm[k + 1 :], Cn[k + 1 :] = np.nan, np.nan, np.nan, np.nan
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
             break
-    return UncertainRollout(np.arange(T) * h, q, qd, Cm + Cn, Cm, Cn)
+        x, v, u = q[idx, k], qd[idx, k], tau[idx, k]
+        m = len(idx)
+        try:
+            a, cm, cn = _accel_cov(model, x, v, u)
+        except ValueError:  # non-finite model output (e.g. a singular B̂): these starts stop
+            live[idx] = False
+            break
+        # Jacobian of the mean acceleration, one batched call: every state and its 2n perturbations
+        dq = eps * np.maximum(1.0, np.abs(x))  # (m, n)
+        dv = eps * np.maximum(1.0, np.abs(v))
+        Q = np.concatenate([x[:, None], x[:, None] + dq[:, :, None] * I, np.broadcast_to(x[:, None], (m, n, n))], axis=1)
+        V = np.concatenate([v[:, None], np.broadcast_to(v[:, None], (m, n, n)), v[:, None] + dv[:, :, None] * I], axis=1)
+        A = _batch_accel(accel, Q.reshape(-1, n), V.reshape(-1, n), np.repeat(u, 2 * n + 1, axis=0)).reshape(m, 2 * n + 1, n)
+        Aq = np.swapaxes((A[:, 1 : n + 1] - A[:, :1]) / dq[:, :, None], 1, 2)  # (m, n, n): d q̈_i / d q_j
+        Av = np.swapaxes((A[:, n + 1 :] - A[:, :1]) / dv[:, :, None], 1, 2)
+        J = np.block([[I + h * h * Aq, h * I + h * h * Av], [h * Aq, I + h * Av]])
+        lam, U = np.linalg.eigh(0.5 * (cm + np.swapaxes(cm, 1, 2)))
+        M[idx] = J @ M[idx] + G @ (U * np.sqrt(np.maximum(lam, 0.0))[:, None, :])
+        P[idx] = J @ P[idx] @ np.swapaxes(J, 1, 2) + (G @ cn @ G.T if include_noise else 0.0)
+        t1 = tau[idx, k + 1] if hold == "linear" else u
+        x1, v1 = batch_step(accel, "rk4", x, v, u, 0.5 * (u + t1), t1, h)  # the mean: RK4, as integrate
+        c1 = M[idx] @ np.swapaxes(M[idx], 1, 2)
+        ok = (np.all(np.isfinite(x1), axis=1) & np.all(np.isfinite(v1), axis=1) & np.all(np.isfinite(c1), axis=(1, 2))
+              & np.all(np.isfinite(P[idx]), axis=(1, 2)) & (np.max(np.abs(v1), axis=1) <= 1e3))
+        good = idx[ok]
+        q[good, k + 1], qd[good, k + 1] = x1[ok], v1[ok]
+        Cm[good, k + 1], Cn[good, k + 1] = c1[ok], P[good]
+        live[idx[~ok]] = False
+    out = UncertainRollout(np.arange(T) * h, q, qd, Cm + Cn, Cm, Cn)
+    if one:
+        out = UncertainRollout(out.t, q[0], qd[0], out.cov[0], Cm[0], Cn[0])
+    return out

@@ -185,8 +185,8 @@ def test_propagated_band_matches_sampled_errors(fitted, robot, test_set):
     h = 1.0 / te.rate
     roots = []
     for k in range(T - 1):
-        _, cm, _ = rollout._accel_cov(m, ur.q[k], ur.qd[k], te.tau[k])
-        lam, U = np.linalg.eigh(cm)
+        _, cm, _ = rollout._accel_cov(m, ur.q[k][None], ur.qd[k][None], te.tau[k][None])
+        lam, U = np.linalg.eigh(cm[0])
         roots.append(U * np.sqrt(np.maximum(lam, 0.0)))
     accel = rollout.batch_accel_fn(m)
     xi = np.random.default_rng(0).standard_normal((400, 2))
@@ -199,6 +199,15 @@ def test_propagated_band_matches_sampled_errors(fitted, robot, test_set):
     # the mean is the RK4 rollout of the model's mean
     ref = rollout.integrate(m, te.q[0], te.qd[0], te.tau[:T], te.rate, method="rk4", hold="linear")
     np.testing.assert_allclose(ur.q, ref.q, atol=1e-12)
+    # several starts side by side: each equals its own single rollout
+    starts = [0, 40, 80]
+    many = rollout.propagate_uncertainty(m, te.q[starts], te.qd[starts], np.stack([te.tau[i : i + T] for i in starts]),
+                                         te.rate)
+    assert many.q.shape == (3, T, 2) and many.cov.shape == (3, T, 4, 4) and many.q_std.shape == (3, T, 2)
+    for r, i in enumerate(starts):
+        one = rollout.propagate_uncertainty(m, te.q[i], te.qd[i], te.tau[i : i + T], te.rate)
+        np.testing.assert_allclose(many.q[r], one.q, atol=1e-12)
+        np.testing.assert_allclose(many.cov[r], one.cov, rtol=1e-8, atol=1e-14)
 
 
 def test_propagate_forward_gp_and_bad_models(robot, train, test_set):
@@ -209,8 +218,10 @@ def test_propagate_forward_gp_and_bad_models(robot, train, test_set):
     assert np.all(np.isfinite(ur.cov)) and ur.q_std[-1].min() > ur.q_std[2].max()
     with pytest.raises(TypeError, match="posterior"):
         rollout.propagate_uncertainty(robot, test_set.q[0], test_set.qd[0], test_set.tau[:20], test_set.rate)
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match="same shape"):
         rollout.propagate_uncertainty(fd, test_set.q[:2], test_set.qd[0], test_set.tau[:20], test_set.rate)
+    with pytest.raises(ValueError, match="tau must have shape"):
+        rollout.propagate_uncertainty(fd, test_set.q[:2], test_set.qd[:2], test_set.tau[:20], test_set.rate)
 
 
 @pytest.mark.parametrize("kernel", ["gip", "gip_friction"])

@@ -13,7 +13,7 @@ are assembled.
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Sequence
 
 from ..estimators import get_estimator
 from .base import EXPERIMENTS, Experiment, get_experiment
@@ -151,7 +151,7 @@ class DerivedExperiment(Experiment):
         """Nothing is fitted, so no models are saved."""
         return ()
 
-    def source_models(self, context: dict, setup: Any, estimators) -> tuple[Any, Any, Any, dict]:
+    def source_models(self, context: dict, setup: Any, estimators: Sequence[str]) -> tuple[Any, Any, Any, dict]:
         """``(robot, train, test, {estimator: model})`` of one setup, from the loaded source runs."""
         src_name, src_setting = parse_setup(self.normalize(setup))
         src = context[src_name]

@@ -54,6 +54,8 @@ from .profiles import ExperimentConfig
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from .runner import ExperimentRun
+
 __all__ = ["Uncertainty", "UNCERTAINTY", "DEFAULT_OPTIONS"]
 
 #: The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
@@ -102,7 +104,7 @@ class Uncertainty(DerivedExperiment):
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The derived key plus the version of the covariance code (its paths change the last digits)."""
-        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 2}
+        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 3}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
@@ -201,7 +203,7 @@ class Uncertainty(DerivedExperiment):
         plot_reliability(results, fig=fig)
         return {"reliability": fig}
 
-    def summary(self, run) -> str:
+    def summary(self, run: "ExperimentRun") -> str:
         """The base lines and each model's coverage of the nominal 95 % intervals."""
         lines = [super().summary(run)]
         for setup, block in run.results["calibration"].items():
@@ -219,22 +221,17 @@ class Uncertainty(DerivedExperiment):
 
 def _band_check(model, test, starts: int, seconds: float) -> dict:
     """Open-loop rollouts with their first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`)
-    from ``starts`` states of the test trajectory, against the recorded positions after ``seconds``."""
+    from ``starts`` states of the test trajectory (side by side), against the recorded positions after ``seconds``."""
     from .. import rollout
 
     k = max(1, int(round(seconds * test.rate)))
     first = np.unique(np.linspace(0, len(test) - k - 1, starts).round().astype(int))
-    z = np.full((len(first), test.q.shape[1]), np.nan)
-    sd_end = np.full_like(z, np.nan)
-    for r, i in enumerate(first):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            try:
-                ur = rollout.propagate_uncertainty(model, test.q[i], test.qd[i], test.tau[i : i + k + 1], test.rate)
-            except ValueError:  # a learned model that cannot be integrated from here (a singular B̂)
-                continue
-        sd_end[r] = ur.q_std[-1]
-        z[r] = (ur.q[-1] - test.q[i + k]) / ur.q_std[-1]
+    tau = np.stack([test.tau[i : i + k + 1] for i in first])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ur = rollout.propagate_uncertainty(model, test.q[first], test.qd[first], tau, test.rate)
+    sd_end = ur.q_std[:, -1]
+    z = (ur.q[:, -1] - test.q[first + k]) / sd_end
     ok = np.all(np.isfinite(z), axis=1)
     az = np.abs(z[ok])
     return {"starts": int(len(first)), "seconds": float(k / test.rate), "integrated": int(ok.sum()),
