@@ -158,3 +158,16 @@ class DerivedExperiment(Experiment):
         robot = src.robot(src_setting)
         train, test = src.definition.datasets(src.config, robot, src_setting, None)
         return robot, train, test, {e: src.load_model(e, src_setting, robot) for e in estimators}
+
+    def assemble_blocks(self, cfg: ExperimentConfig, per: dict, blocks: Sequence[str]) -> dict:
+        """``results.json`` from the per-setup numbers: ``{block: {setup: per[setup][block]}}`` for each of
+        ``blocks`` a setup has, plus ``sources`` and ``timing`` (``wall_s``, ``phases_s``)."""
+        res: dict = {b: {} for b in (*blocks, "sources", "timing")}
+        for s in cfg.settings:
+            p, key = per[s], self.normalize(s)
+            for b in blocks:
+                if b in p:
+                    res[b][key] = p[b]
+            res["sources"][key] = p["source"]
+            res["timing"][key] = {"wall_s": p["wall_s"], "phases_s": p["phases_s"]}
+        return res

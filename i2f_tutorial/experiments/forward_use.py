@@ -208,17 +208,7 @@ class ForwardUse(DerivedExperiment):
 
     def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
-        res: dict = {"k_step": {}, "closed_loop": {}, "mpc": {}, "sources": {}, "timing": {}}
-        for s in cfg.settings:
-            p = per[s]
-            key = self.normalize(s)
-            res["k_step"][key] = p["k_step"]
-            for block in ("closed_loop", "mpc"):
-                if block in p:
-                    res[block][key] = p[block]
-            res["sources"][key] = p["source"]
-            res["timing"][key] = {"wall_s": p["wall_s"], "phases_s": p["phases_s"]}
-        return res
+        return self.assemble_blocks(cfg, per, ("k_step", "closed_loop", "mpc"))
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``k_step``: the k-step prediction errors against the horizon, one panel per setup."""

@@ -184,14 +184,7 @@ class Uncertainty(DerivedExperiment):
 
     def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
-        res: dict = {"calibration": {}, "sources": {}, "timing": {}}
-        for s in cfg.settings:
-            p = per[s]
-            key = self.normalize(s)
-            res["calibration"][key] = p["calibration"]
-            res["sources"][key] = p["source"]
-            res["timing"][key] = {"wall_s": p["wall_s"], "phases_s": p["phases_s"]}
-        return res
+        return self.assemble_blocks(cfg, per, ("calibration",))
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``reliability``: observed against nominal coverage, one panel per setup."""
