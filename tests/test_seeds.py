@@ -102,3 +102,22 @@ def test_run_over_seeds_is_its_single_runs(tmp_path, smoke_cfg):
     assert "GIP" in table and "2 seeds" in table
     with pytest.raises(ValueError, match="not a number"):
         S.seed_values(run.results, "acc_error", "gip", 2)
+
+
+def test_seeds_side_by_side_in_workers_equal_one_after_another(tmp_path, smoke_cfg):
+    """With worker processes, every seed's settings go to one pool; the numbers are the serial ones
+    (both with one torch thread per setting, as the cache key records)."""
+    import torch
+
+    kw = dict(config=smoke_cfg, progress=False, seeds=[0, 1])
+    par = experiments.run("dof_sweep", "smoke", out=tmp_path / "par", workers=2, **kw)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        ser = experiments.run("dof_sweep", "smoke", out=tmp_path / "ser", workers=1, **kw)
+    finally:
+        torch.set_num_threads(threads)
+    assert sorted(par.computed) == [(0, 2), (1, 2)]
+    for s in ("0", "1"):
+        for block in ("rmse", "acc_error", "acc_error_clean", "noise_floor"):
+            assert par.results["per_seed"][s][block] == ser.results["per_seed"][s][block]

@@ -163,15 +163,26 @@ def compute_in_workers(experiment: "Experiment", cfg: "ExperimentConfig", settin
     Raises:
         whatever a setting's computation raised (the other workers are cancelled).
     """
+    compute_jobs_in_workers(experiment, [(cfg, s, folder, base, model_dirs.get(s)) for s in settings], workers=workers,
+                            device=device, force=force, on_done=on_done)
+
+
+def compute_jobs_in_workers(experiment: "Experiment", jobs: list, *, workers: int, device: str, force: bool = False,
+                            on_done: Callable[[str, float], Any] | None = None) -> None:
+    """Compute ``(cfg, setting, folder, base, model_dir)`` jobs of one experiment, possibly of several
+    configurations (the seeds of a study), in one pool of ``workers`` processes, the costliest first."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from ..estimators import get_estimator
 
-    estimators = [get_estimator(n) for n in cfg.estimators]
+    if not jobs:
+        return
+    names = list(dict.fromkeys(n for job in jobs for n in job[0].estimators))
+    estimators = [get_estimator(n) for n in names]
     kernels = _kernels(estimators)
-    order = sorted(settings, key=lambda s: -experiment.cost(cfg, s))
+    order = sorted(jobs, key=lambda j: -experiment.cost(j[0], j[1]))
     jobs = [pickle.dumps((experiment, estimators, kernels, cfg, s, device, folder, base, experiment.label(s),
-                          model_dirs.get(s), force)) for s in order]
+                          model_dir, force)) for cfg, s, folder, base, model_dir in order]
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(workers, len(order)), mp_context=ctx, initializer=_init_worker,
                              initargs=(WORKER_THREADS, os.getpid())) as pool:

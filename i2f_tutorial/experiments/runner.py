@@ -31,7 +31,8 @@ from .cache import (SettingStore, atomic_write_bytes, cache_root, config_key, fi
                     read_verified, seal, write_json, write_npz)
 from .checks import DEVICES, as_list, check_device, check_folder
 from .locks import clean_stale
-from .parallel import WORKER_THREADS, can_send, compute_and_save, compute_in_workers, resolve_workers
+from .parallel import (WORKER_THREADS, can_send, compute_and_save, compute_in_workers, compute_jobs_in_workers,
+                       resolve_workers)
 from .profiles import ExperimentConfig, Profile, get_profile
 
 if TYPE_CHECKING:
@@ -359,6 +360,34 @@ def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *
     """One cached run per seed (:func:`~i2f_tutorial.experiments.seeds.seed_config`), then their combination."""
     from .seeds import combine_seeds, seed_config
 
+    n_workers = resolve_workers(prof.workers if workers is None else workers, device)
+    pooled: list = []  # (seed, setting) computed by the pool below
+    if n_workers > 1:  # every seed's missing settings in one pool: seeds side by side, not one after another
+        jobs, owners = [], []
+        for s in cfg.seeds:
+            scfg = seed_config(cfg, s)
+            experiment.validate(scfg)
+            base = experiment.cache_config(scfg, device, threads=WORKER_THREADS)
+            folder = (Path(out) / f"seed{s}" if out is not None
+                      else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}")
+            check_folder(folder)
+            clean_stale(folder)
+            store = SettingStore(folder, base)
+            model_dirs = {x: store.model_dir(experiment.label(x), x) for x in experiment.model_settings(scfg)}
+            missing = [x for x in scfg.settings if force or store.load(experiment.label(x), x, models=x in model_dirs) is None]
+            jobs += [(scfg, x, folder, base, model_dirs.get(x)) for x in missing]
+            owners += [(s, x) for x in missing]
+        why = can_send(experiment, [get_estimator(n) for n in cfg.estimators]) if len(jobs) > 1 else "one job"
+        if why is None:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(jobs), desc=f"{experiment.name} [{prof.name}] over seeds in "
+                       f"{min(n_workers, len(jobs))} processes", unit="setting", disable=not progress)
+            compute_jobs_in_workers(experiment, jobs, workers=n_workers, device=device, force=force,
+                                    on_done=lambda label, sec: (bar.update(1), bar.set_postfix_str(f"{label} {sec:.0f} s")))
+            bar.close()
+            force = False  # computed just now: the runs below load them
+            pooled = owners
     runs: dict[int, ExperimentRun] = {}
     for s in cfg.seeds:
         runs[s] = run_experiment(experiment, prof, config=seed_config(cfg, s),
@@ -370,8 +399,8 @@ def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *
     check_folder(folder, probe=False)
     kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs={},
               definition=experiment, seed_runs=runs)
-    computed = [(s, x) for s in cfg.seeds for x in runs[s].computed]
-    loaded = [(s, x) for s in cfg.seeds for x in runs[s].loaded]
+    computed = pooled + [(s, x) for s in cfg.seeds for x in runs[s].computed]
+    loaded = [(s, x) for s in cfg.seeds for x in runs[s].loaded if (s, x) not in pooled]
     cached = None if force else _cached_results(folder, run_key)
     if cached is not None and not computed:
         figs = {p.stem: p for p in sorted((folder / "figures").glob("*.png"))}
