@@ -78,3 +78,13 @@ def test_mismatch_bad_options():
                         ({"payload_kg": 0.0}, "positive mass"), ({"perturbation_range": (1.2, 0.8)}, "low <= high")):
         with pytest.raises(ValueError, match=match):
             experiments.run("model_mismatch", "smoke", config=cfg.replace(options=opts), progress=False)
+
+
+def test_parametric_estimators_in_the_paper_experiments(tmp_path):
+    """The registry's non-GP estimators run in any experiment; their models are not saved (no file format)."""
+    run = experiments.run("dof_sweep", "smoke", settings=[2], estimators=["ls", "prior", "gip"], out=tmp_path,
+                          progress=False)
+    assert set(run.results["rmse"]) == {"ls", "prior", "gip"} and run.results["rmse"]["prior"]["2"] == 0.0
+    assert run.model_path("gip", 2).is_file()
+    with pytest.raises(ValueError, match="parametric baseline"):
+        run.load_model("ls", 2)

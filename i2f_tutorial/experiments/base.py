@@ -201,11 +201,13 @@ class Experiment:
         t0 = time.perf_counter()
         if model_dir is not None:
             for name, m in fitted.items():
-                save_model(m, Path(model_dir) / f"{name}.pt")
+                if get_estimator(name).is_gp:  # a parametric baseline (factory) has no file format
+                    save_model(m, Path(model_dir) / f"{name}.pt")
         t1 = time.perf_counter()
         floor = scoring.noise_floor_errors(robot, test) if floor is None else floor
         phases = {"save": t1 - t0, "floor": time.perf_counter() - t1, "data": 0.0,
-                  "joints": {name: {k: list(v) for k, v in m.timings_.items()} for name, m in fitted.items()}}
+                  "joints": {name: {k: list(v) for k, v in m.timings_.items()} for name, m in fitted.items()
+                             if hasattr(m, "timings_")}}
         out = {"n_train": len(train), "n_test": len(test), "estimators": numbers,
                "noise_floor": scoring.error_stats(floor), "fit_s": fit_s, "phases_s": phases}
         arrays = {name: err.astype(np.float32) for name, err in errors.items()}

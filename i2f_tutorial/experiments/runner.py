@@ -109,7 +109,9 @@ class ExperimentRun:
         Raises:
             ValueError: an estimator this run did not fit. FileNotFoundError: no models saved for ``setting``.
         """
-        get_estimator(estimator)
+        if not get_estimator(estimator).is_gp:
+            raise ValueError(f"estimator {estimator!r} is a parametric baseline (no GP): its fitted models are not "
+                             "saved; refit it with estimators.get_estimator(name).make(robot).fit(train)")
         if estimator not in self.config.estimators:
             raise ValueError(f"this run has no estimator {estimator!r}; it ran {self.config.estimators}")
         s = self._setting(setting)
