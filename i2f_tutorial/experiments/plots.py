@@ -386,5 +386,6 @@ def plot_mismatch(results: dict, *, fig: "Figure | None" = None, clean: bool = T
         dof = len(results["mismatch"][r]["mass_factors"])
         axes[0, c].set_title(f"{r.upper().rstrip('0123456789') if r.startswith('panda') else r.upper()}, {dof} DoF",
                              fontsize=10)
-    axes[0, -1].legend(fontsize=8, loc="upper right", ncol=2)
+    handles, labels = axes[0, -1].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=4)
     return fig
