@@ -238,7 +238,7 @@ class PerJointGP:
         experiments' setting) or loaded from a file refactorizes it on every call (O(N^3), about 5 s
         per joint at N = 10,000 on 2 cores); after ``keep_cholesky()`` each call costs only its
         triangular solves. Memory: ``8 N^2`` bytes per joint (0.8 GB at N = 10,000). A kernel whose
-        explicit features are fewer than N (GIP at up to 3 revolute joints,
+        explicit features are fewer than N (GIP at up to 4 revolute joints at N = 10,000,
         :meth:`GIPKernel.weight_space_root <i2f_tutorial.kernels.GIPKernel.weight_space_root>`) computes
         variances in weight space: its much smaller factor is built instead.
 
