@@ -14,7 +14,8 @@ states of the test trajectory:
 * **the first-order check**: on ``mc_points`` of those states, the Monte Carlo spread of q̈
   under the joint posterior of ``(ĝ, B̂, n̂)``
   (:func:`~i2f_tutorial.inverse2forward.sample_forward_dynamics`) against the delta method's;
-* **speed**: states per second of the mean-only Inverse2Forward and of the one with covariance
+* **speed**: states per second of the mean-only Inverse2Forward (after a warm-up call: GIP builds its
+  weight-space weights once per model) and of the one with covariance
   (each joint's Cholesky factor kept, :meth:`keep_cholesky
   <i2f_tutorial.models.InverseDynamicsGP.keep_cholesky>`, whose one-time cost is reported apart);
 * **rollout bands** (of ``band_estimators``): from ``band_starts`` states, the open-loop rollout under the recorded torques
@@ -104,7 +105,7 @@ class Uncertainty(DerivedExperiment):
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The derived key plus the version of the covariance code (its paths change the last digits)."""
-        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 3}
+        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 4}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
@@ -135,6 +136,7 @@ class Uncertainty(DerivedExperiment):
             if get_estimator(name).is_inverse:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # singular / non-PD B̂ are counted in the report
+                    i2f.forward_dynamics(model, q[:2], qd[:2], tau[:2], warn=False)  # warm: one-time weight-space W
                     ts = time.perf_counter()
                     i2f.forward_dynamics(model, q, qd, tau, warn=False)
                     mean_s = time.perf_counter() - ts
