@@ -34,7 +34,6 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from ..estimators import get_estimator
 from . import scoring
 from .base import Experiment, register_experiment
 from .profiles import ExperimentConfig
@@ -168,14 +167,8 @@ class ModelMismatch(Experiment):
         train, test = cfg.datasets(true)
         train = train.first_seconds(seconds)
         phases: dict = {"data": time.perf_counter() - t0}
-        fitted, fit_s = {}, {}
-        for name in cfg.estimators:
-            report(f"fitting {name}")
-            t1 = time.perf_counter()
-            est = get_estimator(name)
-            knobs = scoring._knobs(cfg, name) if est.is_gp else {}
-            fitted[name] = est.make(true, nominal_robot=nominal, device=device, progress=progress, **knobs).fit(train)
-            fit_s[name] = time.perf_counter() - t1
+        fitted, fit_s = scoring.fit_estimators(true, train, cfg, device=device, progress=progress,
+                                               on_start=lambda name: report(f"fitting {name}"), nominal_robot=nominal)
         report("scoring")
         numbers, _ = scoring.score_estimators(fitted, test, clean_torques=cfg.clean_torques)
         floor = scoring.error_stats(scoring.noise_floor_errors(true, test))

@@ -219,6 +219,16 @@ def _serial(experiment: "Experiment", cfg: ExperimentConfig, bar: Any, hits: dic
     return per, arrays
 
 
+def _plan(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, device: str, threads: int,
+          out: str | Path | None) -> tuple[dict, Path, SettingStore, dict]:
+    """``(cache config, folder, store, model folders)`` of one single run (no seeds)."""
+    base = experiment.cache_config(cfg, device, threads=threads)
+    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
+    store = SettingStore(folder, base)
+    model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
+    return base, folder, store, model_dirs
+
+
 def run_experiment(
     experiment: "Experiment",
     profile: str | Profile | None = None,
@@ -283,16 +293,13 @@ def run_experiment(
         return _run_seeds(experiment, prof, cfg, out=out, device=device, progress=progress, force=force,
                           figures=figures, workers=workers)
     threads = WORKER_THREADS if n_workers > 1 else torch.get_num_threads()
-    base = experiment.cache_config(cfg, device, threads=threads)
-    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
+    base, folder, store, model_dirs = _plan(experiment, prof, cfg, device, threads, out)
     check_folder(folder, probe=False)
     clean_stale(folder)
     # results_version: bumped when assemble() writes a new block, so results.json is re-assembled from the
     # cached settings (the folder key, and so every setting's file, stays)
     version = getattr(experiment, "results_version", 0)
     run_key = config_key({**base, "settings": list(cfg.settings), **({"results_version": version} if version else {})})
-    store = SettingStore(folder, base)
-    model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
     kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=model_dirs,
               definition=experiment)
 
@@ -369,13 +376,10 @@ def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *
         for s in cfg.seeds:
             scfg = seed_config(cfg, s)
             experiment.validate(scfg)
-            base = experiment.cache_config(scfg, device, threads=WORKER_THREADS)
-            folder = (Path(out) / f"seed{s}" if out is not None
-                      else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}")
+            base, folder, store, model_dirs = _plan(experiment, prof, scfg, device, WORKER_THREADS,
+                                                    None if out is None else Path(out) / f"seed{s}")
             check_folder(folder)
             clean_stale(folder)
-            store = SettingStore(folder, base)
-            model_dirs = {x: store.model_dir(experiment.label(x), x) for x in experiment.model_settings(scfg)}
             missing = [x for x in scfg.settings if force or store.load(experiment.label(x), x, models=x in model_dirs) is None]
             jobs += [(scfg, x, folder, base, model_dirs.get(x)) for x in missing]
             owners += [(s, x) for x in missing]

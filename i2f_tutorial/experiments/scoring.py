@@ -70,7 +70,8 @@ def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
 
 def fit_estimators(robot: "Robot", train: "Dataset", cfg: "ExperimentConfig", *, device: str = "cpu",
                    progress: bool = True, names: Sequence[str] | None = None,
-                   on_start: Callable[[str], Any] | None = None) -> tuple[dict[str, Any], dict[str, float]]:
+                   on_start: Callable[[str], Any] | None = None,
+                   nominal_robot: "Robot | None" = None) -> tuple[dict[str, Any], dict[str, float]]:
     """Fit the estimators ``names`` (default: ``cfg.estimators``) on ``train``.
 
     Args:
@@ -81,6 +82,8 @@ def fit_estimators(robot: "Robot", train: "Dataset", cfg: "ExperimentConfig", *,
         device: torch device of the models. progress: the models' tqdm bars.
         names: registered estimator names.
         on_start: optional callback ``on_start(name)`` before each fit (progress display).
+        nominal_robot: the robot of the estimators' prior means and of the ``prior`` baseline
+            (default: ``robot``; see :meth:`~i2f_tutorial.estimators.Estimator.make`).
     Returns:
         ``(models, fit_seconds)``: dicts name -> fitted model and name -> wall time in s (each
         model's ``timings_`` has the split per joint into hyperparameters and posterior).
@@ -91,7 +94,8 @@ def fit_estimators(robot: "Robot", train: "Dataset", cfg: "ExperimentConfig", *,
         if on_start is not None:
             on_start(name)
         t0 = time.perf_counter()
-        fitted[name] = est.make(robot, device=device, progress=progress, **_knobs(cfg, name)).fit(train)
+        knobs = _knobs(cfg, name) if est.is_gp else {}
+        fitted[name] = est.make(robot, nominal_robot=nominal_robot, device=device, progress=progress, **knobs).fit(train)
         seconds[name] = time.perf_counter() - t0
     return fitted, seconds
 

@@ -225,27 +225,32 @@ def seed_values(results: dict, block: str | tuple, estimator: str, setting: Any)
 
 def seed_table(results: dict, block: str | tuple, *, fmt: str = "{:.4f}") -> str:
     """Markdown table of one scalar block over seeds: rows estimators, columns settings, cells
-    ``mean [95 % interval]`` with the number of seeds in the header."""
+    ``mean [95 % interval]`` (the ``over_seeds`` statistics of :func:`combine_seeds`; "–" where a
+    seed has no number) with the number of seeds in the header."""
     from ..book import md_table
     from ..estimators import labels
 
+    seed_values(results, block, *_first_leaf(results, block))  # a scalar leaf, or a clear error
     first = results["per_seed"][str(results["seeds"][0])]
     name = block if isinstance(block, str) else block[0]
     ests = list(first.get(name, {}))
     settings = list(first[name][ests[0]]) if ests else []
+    over = results["over_seeds"]
     text = labels()
     rows = []
     for e in ests:
         row = [text.get(e, e)]
         for st in settings:
-            v = seed_values(results, block, e, st)
-            v = v[np.isfinite(v)]
-            if len(v) == 0:
-                row.append("–")
-                continue
-            m = v.mean()
-            half = _t95(len(v)) * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
-            row.append(f"{fmt.format(m)} [{fmt.format(m - half)}, {fmt.format(m + half)}]")
+            m, lo, hi = (_leaf(over[k], block, e, st) for k in ("mean", "ci95_low", "ci95_high"))
+            row.append("–" if m is None else f"{fmt.format(m)} [{fmt.format(lo)}, {fmt.format(hi)}]")
         rows.append(row)
     label = block if isinstance(block, str) else "/".join(block)
     return md_table([f"{label} ({len(results['seeds'])} seeds)"] + [str(s) for s in settings], rows)
+
+
+def _first_leaf(results: dict, block: str | tuple) -> tuple[str, str]:
+    """(estimator, setting) of the first leaf of ``block`` in the first seed's results."""
+    name = block if isinstance(block, str) else block[0]
+    first = results["per_seed"][str(results["seeds"][0])][name]
+    est = next(iter(first))
+    return est, next(iter(first[est]))
