@@ -328,6 +328,47 @@ class JointGP(torch.nn.Module):
         return out * self.y_scale**2
 
 
+    @flush_denormals()
+    @torch.no_grad()
+    def functional_variance(self, xs: torch.Tensor, a: torch.Tensor, *, chunk: int) -> torch.Tensor:
+        """Posterior variance of one linear functional per block, ``sum_k a_tk f(x_tk)`` (eq. 4), in target units.
+
+        The delta method of Inverse2Forward needs only ``a_t^T Sigma_t a_t`` (see
+        :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`), not the whole block covariance of
+        :meth:`covariance_blocks`; by linearity it is ``a^T K(x_t, x_t) a - |L^-1 K(X, x_t) a|^2``: the
+        combined vector ``K(X, x_t) a`` is formed first, so each block costs one triangular solve of
+        size N instead of m (equal to ``einsum("ta,tab,tb->t", a, covariance_blocks(xs), a)`` to round-off).
+
+        Args:
+            xs: (T, m, d) blocks of m queries. a: (T, m) the coefficients. chunk: kernel entries held at once.
+        Returns:
+            (T,) variances, >= 0.
+        """
+        T, m, d = xs.shape
+        if a.shape != (T, m):
+            raise ValueError(f"a must have shape {(T, m)} (one coefficient per query of each block), got {tuple(a.shape)}")
+        noise = self.noise_var + self.jitter
+        ws = getattr(self.kernel, "weight_space_root", None)
+        V = ws(xs.reshape(-1, d), self.x_train, noise) if callable(ws) else None
+        if V is not None:  # explicit features smaller than the data: noise |V a|^2 per block (Woodbury)
+            v = torch.einsum("ftm,tm->ft", V.reshape(V.shape[0], T, m), a)
+            return noise * (v * v).sum(0) * self.y_scale**2
+        L = self.factor(desc="posterior variance")
+        N = self.x_train.shape[0]
+        rows = max(1, chunk // (N * m))
+        out = torch.empty(T, dtype=xs.dtype, device=xs.device)
+        for r in range(0, T, rows):
+            xr = xs[r : r + rows].reshape(-1, d)
+            ar = a[r : r + rows]
+            R = ar.shape[0]
+            kx = dense_matrix(self.kernel, self.x_train, xr).reshape(N, R, m)
+            v = torch.linalg.solve_triangular(L, torch.einsum("nrm,rm->nr", kx, ar), upper=False)
+            kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
+            kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)  # (R, m, m) diagonal blocks
+            out[r : r + rows] = (torch.einsum("ra,rab,rb->r", ar, kss, ar) - (v * v).sum(0)).clamp_min_(0.0)
+        return out * self.y_scale**2
+
+
 def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:
     """Sorted indices of a random subset of ``min(n_subset, n_total)`` rows (fixed by ``seed``)."""
     if n_subset >= n_total:

@@ -180,8 +180,8 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
             (``query_covariance``, e.g. :class:`~i2f_tutorial.models.InverseDynamicsGP`).
         include_noise: with ``return_cov``: ``tau`` is a measurement with the model's learned noise
             (``f.noise_std_``), which enters the covariance as well.
-        cov_method: with ``return_cov``: ``"auto"``, ``"blocks"`` or ``"affine"`` (see
-            :func:`acceleration_covariance`).
+        cov_method: with ``return_cov``: ``"auto"``, ``"functional"``, ``"blocks"`` or ``"affine"``
+            (see :func:`acceleration_covariance`).
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_cov``, ``(q̈, cov)`` with ``cov`` of shape
         ``(T, n, n)``; with ``return_report`` the :class:`SolveReport` comes last:
@@ -240,7 +240,7 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
     return out if len(out) > 1 else qdd
 
 
-COV_METHODS = ("auto", "blocks", "affine")
+COV_METHODS = ("auto", "functional", "blocks", "affine")
 
 
 def _check_posterior(f: Any) -> None:
@@ -265,15 +265,21 @@ def acceleration_covariance(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: np
     measured τ is noisy). Where the model's posterior functions are affine in q̈ (GIP and the
     rigid-body prior: ``f = B(q) q̈ + n(q, q̇)`` for every posterior sample), ``a_iᵀ δF_i`` is
     the posterior error of ``f_i`` at the single point ``(q, q̇, q̈)``, and its variance is one
-    predictive variance (``method="affine"``, a (n + 2)-fold saving; it equals ``"blocks"``).
+    predictive variance (``method="affine"``). For any kernel, ``a_iᵀ Σ_i a_i`` is the variance of
+    the one linear functional ``Σ_k a_k f_i(x_k)``, computed from the combined vector
+    ``K(X, x) a`` at one triangular solve per state and joint (``method="functional"``,
+    :meth:`~i2f_tutorial.models.InverseDynamicsGP.query_functional_variance`). Both are an
+    (n + 2)-fold saving over forming every ``Σ_i`` (``"blocks"``) and equal it to round-off.
 
     Args:
-        f: a model with ``query_covariance(q, qd)`` (and ``noise_std_``; for ``"affine"``,
-            ``affine_in_acceleration`` and ``predict(..., return_var=True)``).
+        f: a model with ``query_covariance(q, qd)`` (and ``noise_std_``; for ``"functional"``,
+            ``query_functional_variance(q, qd, a)``; for ``"affine"``, ``affine_in_acceleration`` and
+            ``predict(..., return_var=True)``).
         q, qd: (T, n) states. qdd: (T, n) the solved accelerations. B: (T, n, n) the B̂ solved with.
         include_noise: add the torque noise ``σ_i²``.
-        method: ``"auto"`` (``"affine"`` where the model is affine in q̈, else ``"blocks"``),
-            ``"blocks"`` (the n + 2 query covariances), ``"affine"``.
+        method: ``"auto"`` (``"affine"`` where the model is affine in q̈, else ``"functional"``
+            where the model has it, else ``"blocks"``), ``"functional"``, ``"blocks"`` (the n + 2
+            query covariances), ``"affine"``.
         singular: (T,) mask of samples whose B̂ is singular (their covariance is NaN).
     Returns:
         (T, n, n) covariances, (rad/s²)².
@@ -288,14 +294,20 @@ def acceleration_covariance(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: np
     if method == "affine" and not affine:
         raise ValueError(f"cov_method='affine' needs a model affine in q̈ (affine_in_acceleration); "
                          f"{type(f).__name__} is not: use 'blocks'")
+    functional = callable(getattr(f, "query_functional_variance", None))
+    if method == "functional" and not functional:
+        raise ValueError(f"cov_method='functional' needs a query_functional_variance(q, qd, a) method, which "
+                         f"{type(f).__name__} lacks: use 'blocks'")
     if method == "auto":
-        method = "affine" if affine else "blocks"
+        method = "affine" if affine else ("functional" if functional else "blocks")
+    a = np.concatenate([-qdd.sum(axis=1, keepdims=True), qdd, np.ones((T, 1))], axis=1)
     if method == "affine":
         _, var = f.predict(q, qd, qdd, return_var=True)
         var = np.asarray(var, dtype=np.float64)
+    elif method == "functional":
+        var = np.asarray(f.query_functional_variance(q, qd, a), dtype=np.float64)
     else:
         S = np.asarray(f.query_covariance(q, qd), dtype=np.float64)  # (T, n, n + 2, n + 2)
-        a = np.concatenate([-qdd.sum(axis=1, keepdims=True), qdd, np.ones((T, 1))], axis=1)
         var = np.einsum("ta,tiab,tb->ti", a, S, a)
     var = np.maximum(var, 0.0)
     if include_noise:

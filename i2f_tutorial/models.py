@@ -21,7 +21,7 @@ import numpy.typing as npt
 import torch
 
 from . import inverse2forward
-from ._checks import as_batches, unbatch
+from ._checks import as_batch, as_batches, unbatch
 from ._per_joint import PerJointGP
 from ._training_config import TrainingConfig
 from .gp import flush_denormals
@@ -164,6 +164,36 @@ class InverseDynamicsGP(PerJointGP):
         for i, (gp, xi) in enumerate(zip(self.gps_, self._joint_inputs(x, [Q, QD, QDD]))):
             xb = self._t(xi).reshape(n + 2, T, -1).transpose(0, 1).contiguous()  # (T, n + 2, d_i)
             out[:, i] = gp.covariance_blocks(xb, chunk=self.config.chunk).cpu().numpy()
+        return unbatch(out, was_1d)
+
+    def query_functional_variance(self, q: npt.ArrayLike, qd: npt.ArrayLike, a: npt.ArrayLike) -> np.ndarray:
+        """Posterior variance of ``sum_k a_tk f_i(x_tk)`` over the n + 2 Inverse2Forward queries of each state.
+
+        The same queries as :meth:`query_covariance` (eqs. 7-9, order ``[g, B_1 .. B_n, n]``), but
+        only the variance of one linear combination per state and joint, ``a_t^T Sigma_ti a_t``: all the
+        delta method of :func:`~i2f_tutorial.inverse2forward.acceleration_covariance` needs, at one
+        triangular solve of size N per state and joint instead of n + 2
+        (:meth:`JointGP.functional_variance <i2f_tutorial.gp.JointGP.functional_variance>`).
+
+        Args:
+            q, qd: (T, n) positions and velocities. a: (T, n + 2) the coefficients of each state's queries.
+        Returns:
+            (T, n) variances in N^2 m^2.
+        """
+        self._check_fitted()
+        (q, qd), was_1d = as_batches(self.n, q=q, qd=qd)
+        T, n = q.shape
+        if np.shape(a) != (T, n + 2) and not (was_1d and np.shape(a) == (n + 2,)):
+            raise ValueError(f"a must have shape {(T, n + 2)} (one coefficient per Inverse2Forward query of each "
+                             f"state), got {np.shape(a)}")
+        a, _ = as_batch("a", a)
+        Q, QD, QDD = inverse2forward.query_sets(q, qd)  # ((n + 2) T, n), block-major
+        x = np.concatenate([Q, QD, QDD], axis=1)
+        at = self._t(a)
+        out = np.empty((T, n))
+        for i, (gp, xi) in enumerate(zip(self.gps_, self._joint_inputs(x, [Q, QD, QDD]))):
+            xb = self._t(xi).reshape(n + 2, T, -1).transpose(0, 1).contiguous()  # (T, n + 2, d_i)
+            out[:, i] = gp.functional_variance(xb, at, chunk=self.config.chunk).cpu().numpy()
         return unbatch(out, was_1d)
 
     @property

@@ -73,6 +73,43 @@ def test_affine_shortcut_equals_blocks_for_gip(fitted, test_set):
     assert np.all(np.linalg.eigvalsh(c1) > 0)
 
 
+@pytest.mark.parametrize("kernel", ["gip", "se", "sp"])
+def test_functional_variance_equals_blocks(fitted, test_set, kernel):
+    """One combined solve per state and joint gives the blocks' a^T Sigma a (GIP: in weight space)."""
+    m = fitted[kernel]
+    q, qd, tau = test_set.q[:40], test_set.qd[:40], test_set.tau[:40]
+    qdd1, c1 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="blocks")
+    qdd2, c2 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="functional")
+    np.testing.assert_array_equal(qdd1, qdd2)
+    # both are k(x, x) minus a reduction almost as large: round-off of 1e-16 relative to the prior grows
+    # by prior / posterior variance (about 1e4 here)
+    np.testing.assert_allclose(c2, c1, rtol=1e-5, atol=1e-12 * np.abs(c1).max())
+    a = np.random.default_rng(0).normal(size=(40, 4))
+    S = m.query_covariance(q, qd)
+    np.testing.assert_allclose(m.query_functional_variance(q, qd, a), np.einsum("ta,tiab,tb->ti", a, S, a),
+                               rtol=1e-5, atol=1e-12 * np.abs(S).max())
+    with pytest.raises(ValueError, match=r"a must have shape \(40, 4\)"):
+        m.query_functional_variance(q, qd, a[:, :3])
+    with pytest.raises(ValueError, match="NaN"):
+        m.query_functional_variance(q, qd, np.full((40, 4), np.nan))
+
+
+def test_functional_variance_in_kernel_space_for_gip(fitted, test_set):
+    """GIP's kernel-space path (weight space off) gives the weight-space numbers."""
+    m = fitted["gip"]
+    q, qd = test_set.q[:10], test_set.qd[:10]
+    a = np.random.default_rng(1).normal(size=(10, 4))
+    ws = m.query_functional_variance(q, qd, a)
+    for gp in m.gps_:
+        gp.kernel.weight_space = False
+    try:
+        ks = m.query_functional_variance(q, qd, a)
+    finally:
+        for gp in m.gps_:
+            gp.kernel.weight_space = None
+    np.testing.assert_allclose(ks, ws, rtol=1e-6, atol=1e-10 * np.abs(ws).max())
+
+
 @pytest.mark.parametrize("kernel", ["gip", "sp"])
 def test_delta_method_matches_monte_carlo(fitted, test_set, kernel):
     """Where B̂ is well determined (GIP, SP), the first-order covariance is the sampled one."""

@@ -105,7 +105,7 @@ class Uncertainty(DerivedExperiment):
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The derived key plus the version of the covariance code (its paths change the last digits)."""
-        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 4}
+        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 5}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
@@ -160,7 +160,7 @@ class Uncertainty(DerivedExperiment):
                 entry["mc"] = {"points": int(len(mc)), "samples": int(o["mc_samples"]),
                                "median_rel_sd_diff": _finite(float(np.median(rel))) if rel.size else None,
                                "max_rel_sd_diff": _finite(float(np.max(rel))) if rel.size else None}
-                method = "affine" if getattr(model, "affine_in_acceleration", False) else "blocks"
+                method = "affine" if getattr(model, "affine_in_acceleration", False) else "functional"
                 entry["speed"] = {"mean_s": mean_s, "cov_s": cov_s, "factor_s": factor_s, "ratio": cov_s / mean_s,
                                   "mean_states_per_s": len(idx) / mean_s, "cov_states_per_s": len(idx) / cov_s,
                                   "method": method}
