@@ -125,7 +125,7 @@ def run(experiment: str | Experiment, profile: str | Profile | None = None, **kw
         experiment: a name of :data:`EXPERIMENTS` (``"dof_sweep"``, ``"data-efficiency"``, ...).
         profile: a profile name, a :class:`Profile` or None (see :func:`get_profile`).
         **kwargs: ``settings``, ``config``, ``estimators``, ``out``, ``device``, ``progress``,
-            ``force``, ``figures``, ``workers`` of :meth:`Experiment.run`.
+            ``force``, ``figures``, ``workers``, ``seeds``, ``scheduler`` of :meth:`Experiment.run`.
     Raises:
         ValueError: an unknown experiment (the message lists the known ones), or a bad argument.
     """

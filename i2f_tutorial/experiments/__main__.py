@@ -35,6 +35,10 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
     sp.add_argument("--force", action="store_true", help="recompute even what is cached")
     sp.add_argument("--workers", default=None, type=_workers, metavar="N",
                     help="processes computing settings side by side: a number or 'auto' (default: the profile's)")
+    sp.add_argument("--scheduler", default=None, metavar="WHERE",
+                    help="where settings are computed: 'processes' (default: this process or --workers processes), "
+                         "'local:K' (a Dask LocalCluster of K single-threaded workers) or 'dask://HOST:PORT' (a running "
+                         "Dask scheduler whose workers share the cache folder)")
     sp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     sp.add_argument("--quiet-models", action="store_true", help="only the bar over the settings, no per-joint bars")
     sp.add_argument("--no-figures", action="store_true", help="do not write figures/*.png")
@@ -88,7 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         run = exp.run(args.profile, settings=args.settings, estimators=args.estimators, out=args.out,
                       device=args.device, force=args.force,
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
-                      figures=not args.no_figures, workers=args.workers, seeds=args.seeds)
+                      figures=not args.no_figures, workers=args.workers, seeds=args.seeds,
+                      scheduler=args.scheduler)
     except (ValueError, TypeError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2

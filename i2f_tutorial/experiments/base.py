@@ -268,11 +268,11 @@ class Experiment:
             config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None,
             out: str | Path | None = None, device: str = "cpu", progress: bool | str = True, force: bool = False,
             figures: bool = True, workers: int | str | None = None,
-            seeds: Sequence[int] | None = None) -> ExperimentRun:
+            seeds: Sequence[int] | None = None, scheduler: str | None = None) -> ExperimentRun:
         """Run (or load from the cache) this experiment: see :func:`~i2f_tutorial.experiments.runner.run_experiment`."""
         return run_experiment(self, profile, settings=settings, config=config, estimators=estimators, out=out,
                               device=device, progress=progress, force=force, figures=figures, workers=workers,
-                              seeds=seeds)
+                              seeds=seeds, scheduler=scheduler)
 
 
 #: The registry: experiment name -> :class:`Experiment`, read by :func:`~i2f_tutorial.experiments.run`,

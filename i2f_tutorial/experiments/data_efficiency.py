@@ -215,7 +215,8 @@ DATA_EFFICIENCY = register_experiment(DataEfficiency())
 def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None = None,
         config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
         device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True,
-        workers: int | str | None = None) -> ExperimentRun:
+        workers: int | str | None = None, seeds: Sequence[int] | None = None,
+        scheduler: str | None = None) -> ExperimentRun:
     """Run (or load from the cache) the data-efficiency experiment (paper section 4.2, figure 1).
 
     Args:
@@ -230,6 +231,9 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
         figures: write ``figures/data_efficiency.png``.
         workers: processes computing settings side by side (None: the profile's; see
             :func:`~i2f_tutorial.experiments.runner.run_experiment`).
+        seeds: repeat over these seeds (:mod:`~i2f_tutorial.experiments.seeds`).
+        scheduler: ``"processes"`` (default), ``"local:K"`` or ``"dask://HOST:PORT"``
+            (:func:`~i2f_tutorial.experiments.parallel.parse_scheduler`).
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the
         largest seconds value are saved (``run.load_model``).
@@ -240,7 +244,7 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
     seconds = as_list("seconds", seconds, "[10, 20]")
     return DATA_EFFICIENCY.run(profile, settings=seconds, config=config, estimators=estimators, out=out, device=device,
                                progress=progress, force=force, figures=figures,
-                               workers=workers)
+                               workers=workers, seeds=seeds, scheduler=scheduler)
 
 
 def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se_fd",

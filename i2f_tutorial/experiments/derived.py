@@ -144,7 +144,8 @@ class DerivedExperiment(Experiment):
         for name in self._sources(cfg):
             get_experiment(name).run(self._profile(cfg), config=self._source_config(cfg, name, self._profile(cfg)),
                                      progress=kwargs.get("progress", True), figures=kwargs.get("figures", True),
-                                     device=kwargs.get("device", "cpu"), workers=kwargs.get("workers"))
+                                     device=kwargs.get("device", "cpu"), workers=kwargs.get("workers"),
+                                     scheduler=kwargs.get("scheduler"))
         return super().run(profile, **kwargs)
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:

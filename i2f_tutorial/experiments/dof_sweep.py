@@ -173,7 +173,8 @@ DOF_SWEEP = register_experiment(DofSweep())
 def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = None,
         config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
         device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True,
-        workers: int | str | None = None) -> ExperimentRun:
+        workers: int | str | None = None, seeds: Sequence[int] | None = None,
+        scheduler: str | None = None) -> ExperimentRun:
     """Run (or load from the cache) the DoF sweep (paper section 4.1, figure 2, table 1).
 
     Args:
@@ -188,6 +189,9 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
         figures: write ``figures/error_distribution.png``.
         workers: processes computing settings side by side (None: the profile's; see
             :func:`~i2f_tutorial.experiments.runner.run_experiment`).
+        seeds: repeat over these seeds (:mod:`~i2f_tutorial.experiments.seeds`).
+        scheduler: ``"processes"`` (default), ``"local:K"`` or ``"dask://HOST:PORT"``
+            (:func:`~i2f_tutorial.experiments.parallel.parse_scheduler`).
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; ``run.results`` follows the
         schema in this module's docstring.
@@ -198,7 +202,7 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
     dofs = as_list("dofs", dofs, "[2, 3]")
     return DOF_SWEEP.run(profile, settings=dofs, config=config, estimators=estimators, out=out, device=device,
                          progress=progress, force=force, figures=figures,
-                          workers=workers)
+                          workers=workers, seeds=seeds, scheduler=scheduler)
 
 
 def rmse_table(results: dict) -> str:

@@ -13,21 +13,35 @@ a run leaves no process computing on.
 Numbers depend (at the 1e-9 level) on the thread count, which is part of the cache key: every
 worker uses one thread, whatever the machine, so a parallel run on any number of cores fills the
 same cache entries.
+
+The same jobs run on a `Dask <https://distributed.dask.org>`_ cluster with ``scheduler="local:K"``
+(a ``distributed.LocalCluster`` of K single-threaded worker processes on this machine) or
+``scheduler="dask://HOST:PORT"`` (a running ``dask-scheduler``; its ``dask-worker`` processes, on
+any machines, need this library installed and the cache folder at the same path, e.g. a shared
+file system). Each task is one setting, computed and sealed in the cache by the worker exactly as
+here; a worker that dies while it holds a task has it rescheduled by Dask on another worker (its
+stale lock is taken over on the same host, see :mod:`~i2f_tutorial.experiments.locks`), so a study
+loses nothing but the killed setting's partial work.
 """
 from __future__ import annotations
 
+import contextlib
+import logging
 import multiprocessing
 import os
 import pickle
+import re
 import time
+import uuid
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 if TYPE_CHECKING:
     from .base import Experiment
     from .profiles import ExperimentConfig
 
-__all__ = ["WORKER_THREADS", "resolve_workers", "can_send", "compute_in_workers", "compute_and_save"]
+__all__ = ["WORKER_THREADS", "SCHEDULER_FORMS", "CONNECT_TIMEOUT_S", "parse_scheduler", "dask_client",
+           "resolve_workers", "can_send", "compute_in_workers", "compute_jobs_in_workers", "compute_and_save"]
 
 #: torch threads of each worker process (part of the cache key of a parallel run).
 WORKER_THREADS = 1
@@ -35,6 +49,77 @@ WORKER_THREADS = 1
 _WORKER_GIB = 2.5
 
 _CONTEXTS: dict[str, Any] = {}  # per worker: the experiment's prepared context, by cache key
+
+
+#: The accepted forms of ``scheduler`` (:func:`parse_scheduler`).
+SCHEDULER_FORMS = ("processes", "local:K", "dask://HOST:PORT", "tcp://HOST:PORT")
+#: Seconds to wait for a Dask scheduler to answer before the run fails.
+CONNECT_TIMEOUT_S = 10.0
+_ADDRESS = re.compile(r"^(?:dask|tcp)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+def parse_scheduler(scheduler: str | None) -> tuple[str, Any]:
+    """Where the settings are computed: ``("processes", None)``, ``("local", K)`` or ``("dask", "tcp://HOST:PORT")``.
+
+    Args:
+        scheduler: None or ``"processes"`` (this process, or a pool of ``workers`` processes: today's
+            default), ``"local:K"`` (a Dask ``LocalCluster`` of K single-threaded workers here),
+            ``"dask://HOST:PORT"`` or ``"tcp://HOST:PORT"`` (a running Dask scheduler).
+    Raises:
+        ValueError: any other value, naming the accepted forms.
+    """
+    if scheduler is None or scheduler == "processes":
+        return "processes", None
+    if not isinstance(scheduler, str):
+        raise ValueError(f"scheduler must be one of {', '.join(SCHEDULER_FORMS)}, got {scheduler!r}")
+    m = re.fullmatch(r"local:(\d+)", scheduler)
+    if m:
+        k = int(m.group(1))
+        if k < 1:
+            raise ValueError(f"scheduler 'local:K' needs K >= 1 workers, got {scheduler!r}")
+        return "local", k
+    m = _ADDRESS.match(scheduler)
+    if m and 0 < int(m.group(2)) < 65536:
+        return "dask", f"tcp://{m.group(1)}:{m.group(2)}"
+    raise ValueError(f"scheduler must be one of {', '.join(SCHEDULER_FORMS)} (e.g. 'local:2' or "
+                     f"'dask://10.0.0.5:8786'), got {scheduler!r}")
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``scheduler`` (``"local:K"`` or a scheduler's address), closed on exit.
+
+    ``local:K`` starts a ``LocalCluster`` of K worker processes with one thread each (and one BLAS
+    thread: ``OMP_NUM_THREADS=1``), no dashboard, and shuts it down afterwards.
+
+    Raises:
+        ValueError: a malformed ``scheduler``, or a scheduler that does not answer within
+            :data:`CONNECT_TIMEOUT_S` (the message names the address).
+    """
+    from distributed import Client, LocalCluster
+
+    kind, arg = parse_scheduler(scheduler)
+    if kind == "processes":
+        raise ValueError(f"dask_client needs 'local:K' or a scheduler address, got {scheduler!r}")
+    cluster = None
+    if kind == "local":
+        env = {var: str(WORKER_THREADS) for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        cluster = LocalCluster(n_workers=arg, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, env=env)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(arg, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except (OSError, TimeoutError) as err:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler} ({arg}) within {CONNECT_TIMEOUT_S:.0f} s: "
+                             f"{' '.join(str(err).split()) or type(err).__name__}; start one with `dask-scheduler` "
+                             f"and `dask-worker {arg}`, or use scheduler='local:K'") from None
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def _memory_gib() -> float | None:
@@ -118,7 +203,11 @@ def _compute_one(job: bytes) -> tuple[str, float]:
 
     from ..kernels import KERNELS, register_kernel
 
+    import torch
+
     experiment, estimators, kernels, cfg, setting, device, folder, base, label, model_dir, force = pickle.loads(job)
+    if torch.get_num_threads() != WORKER_THREADS:  # a Dask worker: one thread, as the cache key says
+        torch.set_num_threads(WORKER_THREADS)
     for name, cls in kernels.items():  # the parent's registry entries (a user's, from an importable module)
         if KERNELS.get(name) is not cls:
             register_kernel(name, cls, replace=True)
@@ -154,27 +243,31 @@ def compute_and_save(experiment: "Experiment", cfg: "ExperimentConfig", setting:
 
 def compute_in_workers(experiment: "Experiment", cfg: "ExperimentConfig", settings: list, *, workers: int,
                        device: str, folder: Path, base: dict, model_dirs: dict, force: bool = False,
-                       on_done: Callable[[str, float], Any] | None = None) -> None:
-    """Compute ``settings`` in ``workers`` spawned processes, the costliest first; each is saved in the cache.
+                       on_done: Callable[[str, float], Any] | None = None, scheduler: str | None = None) -> None:
+    """Compute ``settings`` in ``workers`` spawned processes (or on a Dask ``scheduler``), the costliest
+    first; each is saved in the cache.
 
     Args:
         force: recompute a setting even if another run has stored it meanwhile.
         on_done: optional callback ``on_done(label, seconds)`` as each setting finishes.
+        scheduler: see :func:`parse_scheduler` (None: the process pool).
     Raises:
         whatever a setting's computation raised (the other workers are cancelled).
     """
     compute_jobs_in_workers(experiment, [(cfg, s, folder, base, model_dirs.get(s)) for s in settings], workers=workers,
-                            device=device, force=force, on_done=on_done)
+                            device=device, force=force, on_done=on_done, scheduler=scheduler)
 
 
 def compute_jobs_in_workers(experiment: "Experiment", jobs: list, *, workers: int, device: str, force: bool = False,
-                            on_done: Callable[[str, float], Any] | None = None) -> None:
+                            on_done: Callable[[str, float], Any] | None = None, scheduler: str | None = None) -> None:
     """Compute ``(cfg, setting, folder, base, model_dir)`` jobs of one experiment, possibly of several
-    configurations (the seeds of a study), in one pool of ``workers`` processes, the costliest first."""
+    configurations (the seeds of a study), in one pool of ``workers`` processes, the costliest first,
+    or as tasks on a Dask cluster (``scheduler``, :func:`parse_scheduler`)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from ..estimators import get_estimator
 
+    kind, _ = parse_scheduler(scheduler)
     if not jobs:
         return
     names = list(dict.fromkeys(n for job in jobs for n in job[0].estimators))
@@ -183,6 +276,9 @@ def compute_jobs_in_workers(experiment: "Experiment", jobs: list, *, workers: in
     order = sorted(jobs, key=lambda j: -experiment.cost(j[0], j[1]))
     jobs = [pickle.dumps((experiment, estimators, kernels, cfg, s, device, folder, base, experiment.label(s),
                           model_dir, force)) for cfg, s, folder, base, model_dir in order]
+    if kind != "processes":
+        _compute_on_dask(scheduler, jobs, [experiment.label(j[1]) for j in order], on_done)
+        return
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(workers, len(order)), mp_context=ctx, initializer=_init_worker,
                              initargs=(WORKER_THREADS, os.getpid())) as pool:
@@ -195,4 +291,23 @@ def compute_jobs_in_workers(experiment: "Experiment", jobs: list, *, workers: in
         except BaseException:
             for fut in futures:
                 fut.cancel()
+            raise
+
+
+def _compute_on_dask(scheduler: str, jobs: list[bytes], labels: list[str],
+                     on_done: Callable[[str, float], Any] | None) -> None:
+    """One Dask task per job, submitted costliest first (Dask's priorities keep that order)."""
+    from distributed import as_completed
+
+    with dask_client(scheduler) as client:
+        tag = uuid.uuid4().hex[:8]
+        futures = [client.submit(_compute_one, job, key=f"i2f-{label}-{tag}-{i}", pure=False, priority=len(jobs) - i)
+                   for i, (job, label) in enumerate(zip(jobs, labels))]
+        try:
+            for fut in as_completed(futures):
+                label, seconds = fut.result()
+                if on_done is not None:
+                    on_done(label, seconds)
+        except BaseException:
+            client.cancel(futures)
             raise

@@ -32,7 +32,7 @@ from .cache import (SettingStore, atomic_write_bytes, cache_root, config_key, fi
 from .checks import DEVICES, as_list, check_device, check_folder
 from .locks import clean_stale
 from .parallel import (WORKER_THREADS, can_send, compute_and_save, compute_in_workers, compute_jobs_in_workers,
-                       resolve_workers)
+                       parse_scheduler, resolve_workers)
 from .profiles import ExperimentConfig, Profile, get_profile
 
 if TYPE_CHECKING:
@@ -243,6 +243,7 @@ def run_experiment(
     figures: bool = True,
     workers: int | str | None = None,
     seeds: Sequence[int] | None = None,
+    scheduler: str | None = None,
 ) -> ExperimentRun:
     """Run (or load) one experiment under a profile; the engine behind every experiment.
 
@@ -267,6 +268,11 @@ def run_experiment(
         seeds: repeat the experiment over these seeds (override ``config.seeds``; see
             :mod:`~i2f_tutorial.experiments.seeds`): one cached run per seed (seed 0 is the single
             run), then their numbers combined with the mean and 95 % interval over seeds.
+        scheduler: where the missing settings are computed (:func:`~i2f_tutorial.experiments.parallel.parse_scheduler`):
+            None or ``"processes"`` (this process, or ``workers`` processes), ``"local:K"`` (a Dask
+            ``LocalCluster`` of K single-threaded workers) or ``"dask://HOST:PORT"`` (a Dask
+            cluster whose workers see the cache folder at the same path). On Dask every setting is a
+            task computed with one torch thread, as in worker processes (same cache entries).
     Returns:
         An :class:`ExperimentRun`.
     Raises:
@@ -287,12 +293,13 @@ def run_experiment(
     prof = profile if isinstance(profile, Profile) else get_profile(profile)
     check_device(device)
     n_workers = resolve_workers(prof.workers if workers is None else workers, device)
+    on_dask = parse_scheduler(scheduler)[0] != "processes"
     cfg = _config(experiment, prof, config, settings, estimators, seeds)
     experiment.validate(cfg)
     if cfg.seeds:
         return _run_seeds(experiment, prof, cfg, out=out, device=device, progress=progress, force=force,
-                          figures=figures, workers=workers)
-    threads = WORKER_THREADS if n_workers > 1 else torch.get_num_threads()
+                          figures=figures, workers=workers, scheduler=scheduler)
+    threads = WORKER_THREADS if n_workers > 1 or on_dask else torch.get_num_threads()
     base, folder, store, model_dirs = _plan(experiment, prof, cfg, device, threads, out)
     check_folder(folder, probe=False)
     clean_stale(folder)
@@ -317,13 +324,14 @@ def run_experiment(
     t_start = time.perf_counter()
     per, arrays, computed, loaded = {}, {}, [], []
     pending = [s for s in cfg.settings if s not in hits]
-    if n_workers > 1 and len(pending) > 1:
+    if (n_workers > 1 and len(pending) > 1) or (on_dask and pending):
         why = can_send(experiment, [get_estimator(n) for n in cfg.estimators])
         if why is None:
-            wbar = tqdm(total=len(pending), desc=f"{experiment.name} [{prof.name}] in {min(n_workers, len(pending))} "
-                        "processes", unit="setting", disable=not progress)
+            where = f"on {scheduler}" if on_dask else f"in {min(n_workers, len(pending))} processes"
+            wbar = tqdm(total=len(pending), desc=f"{experiment.name} [{prof.name}] {where}", unit="setting",
+                        disable=not progress)
             compute_in_workers(experiment, cfg, pending, workers=n_workers, device=device, folder=folder, base=base,
-                               model_dirs=model_dirs, force=force,
+                               model_dirs=model_dirs, force=force, scheduler=scheduler,
                                on_done=lambda label, sec: (wbar.update(1), wbar.set_postfix_str(f"{label} {sec:.0f} s")))
             wbar.close()
             for s in pending:  # read back what the workers sealed
@@ -365,13 +373,15 @@ def run_experiment(
 
 
 def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *, out: str | Path | None, device: str,
-               progress: bool | str, force: bool, figures: bool, workers: int | str | None) -> ExperimentRun:
+               progress: bool | str, force: bool, figures: bool, workers: int | str | None,
+               scheduler: str | None = None) -> ExperimentRun:
     """One cached run per seed (:func:`~i2f_tutorial.experiments.seeds.seed_config`), then their combination."""
     from .seeds import combine_seeds, seed_config
 
     n_workers = resolve_workers(prof.workers if workers is None else workers, device)
+    on_dask = parse_scheduler(scheduler)[0] != "processes"
     pooled: list = []  # (seed, setting) computed by the pool below
-    if n_workers > 1:  # every seed's missing settings in one pool: seeds side by side, not one after another
+    if n_workers > 1 or on_dask:  # every seed's missing settings in one pool: seeds side by side, not one after another
         jobs, owners = [], []
         for s in cfg.seeds:
             scfg = seed_config(cfg, s)
@@ -383,13 +393,15 @@ def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *
             missing = [x for x in scfg.settings if force or store.load(experiment.label(x), x, models=x in model_dirs) is None]
             jobs += [(scfg, x, folder, base, model_dirs.get(x)) for x in missing]
             owners += [(s, x) for x in missing]
-        why = can_send(experiment, [get_estimator(n) for n in cfg.estimators]) if len(jobs) > 1 else "one job"
+        why = (can_send(experiment, [get_estimator(n) for n in cfg.estimators]) if len(jobs) > 1 or (on_dask and jobs)
+               else "one job")
         if why is None:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(jobs), desc=f"{experiment.name} [{prof.name}] over seeds in "
-                       f"{min(n_workers, len(jobs))} processes", unit="setting", disable=not progress)
-            compute_jobs_in_workers(experiment, jobs, workers=n_workers, device=device, force=force,
+            where = f"on {scheduler}" if on_dask else f"in {min(n_workers, len(jobs))} processes"
+            bar = tqdm(total=len(jobs), desc=f"{experiment.name} [{prof.name}] over seeds {where}", unit="setting",
+                       disable=not progress)
+            compute_jobs_in_workers(experiment, jobs, workers=n_workers, device=device, force=force, scheduler=scheduler,
                                     on_done=lambda label, sec: (bar.update(1), bar.set_postfix_str(f"{label} {sec:.0f} s")))
             bar.close()
             force = False  # computed just now: the runs below load them
@@ -398,7 +410,8 @@ def _run_seeds(experiment: "Experiment", prof: Profile, cfg: ExperimentConfig, *
     for s in cfg.seeds:
         runs[s] = run_experiment(experiment, prof, config=seed_config(cfg, s),
                                  out=None if out is None else Path(out) / f"seed{s}", device=device, progress=progress,
-                                 force=force, figures=figures, workers=workers)
+                                 force=force, figures=figures, workers=workers,
+                                 scheduler=scheduler)
     base = {"experiment": experiment.name, "seeds": list(cfg.seeds), "runs": [runs[s].results["key"] for s in cfg.seeds]}
     run_key = config_key(base)
     folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-seeds-{run_key}"
