@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Sequence, TypeVar
@@ -28,6 +29,17 @@ if TYPE_CHECKING:
 
 _M = TypeVar("_M", bound="PerJointGP")
 
+#: How a model computes its posterior on all N samples: ``"exact"`` (one N x N Cholesky, eq. 4) or
+#: ``"weight_space"`` (the same posterior in a GIP kernel's explicit feature space, for any N).
+METHODS = ("exact", "weight_space")
+
+
+def _memory_bytes() -> float | None:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
 
 class PerJointGP:
     """Base of the models: one :class:`~i2f_tutorial.gp.JointGP` per joint; validation, training, save/load.
@@ -43,7 +55,7 @@ class PerJointGP:
 
     def __init__(self, robot, kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
                  nominal_robot=None, config: TrainingConfig | None = None, device: str = "cpu",
-                 progress: bool = True, **knobs: Any):
+                 progress: bool = True, method: str = "exact", **knobs: Any):
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -66,7 +78,11 @@ class PerJointGP:
             raise ValueError(f"nominal_robot has {nominal_robot.dof} DoF, robot has {robot.dof}")
         if config is not None and not isinstance(config, TrainingConfig):
             raise TypeError(f"config must be a TrainingConfig, got {type(config).__name__}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.prior_mean = prior_mean
+        #: How the posterior on all N samples is computed (:data:`METHODS`).
+        self.method = method
         self.nominal_robot = (nominal_robot or robot) if prior_mean else None
         #: The training knobs (:class:`TrainingConfig`).
         self.config: TrainingConfig = (config or TrainingConfig()).replace(**knobs)
@@ -82,6 +98,22 @@ class PerJointGP:
     def default_config(cls) -> TrainingConfig:
         """The default training knobs (no robot needed: the experiments' cache keys use it)."""
         return TrainingConfig()
+
+    def _check_method(self, n_samples: int) -> None:
+        """Fail before any fit where the posterior method cannot serve ``n_samples`` rows."""
+        if self.method == "weight_space":
+            kern = self._template if self._template is not None else self._kernel_cls
+            if not hasattr(kern, "weight_space_posterior"):
+                raise ValueError(f"method='weight_space' needs a kernel with a finite feature space (GIP, "
+                                 f"'gip_friction'); {self.kernel_name!r} has none: use method='exact'")
+            return
+        need = 8.0 * n_samples**2  # the N x N kernel matrix (factorized in place)
+        total = _memory_bytes()
+        if total is not None and need > 0.8 * total:
+            hint = ("method='weight_space' (its memory does not grow with N)" if hasattr(self._kernel_cls, "weight_space_posterior")
+                    else "fewer samples, or a GIP kernel with method='weight_space'")
+            raise ValueError(f"the exact posterior on N = {n_samples:,} samples needs an N x N matrix of "
+                             f"{need / 2**30:.1f} GiB, more than this machine's {total / 2**30:.1f} GiB allow: use {hint}")
 
     # -- subclass hooks -------------------------------------------------------------------------
     def _prior(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
@@ -170,12 +202,17 @@ class PerJointGP:
         gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg.noise_floor / y_scale,
                      noise_std=cfg.noise_init * std).to(self.device)
         gp.y_mean, gp.y_scale = y_mean, y_scale
+        if self.method == "weight_space" and callable(getattr(gp.kernel, "check_weight_space_size", None)):
+            gp.kernel.check_weight_space_size()  # before the hyperparameters: fail fast
         t0 = time.perf_counter()
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                       lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                       patience=cfg.patience, progress=self.progress, desc=desc)
         t1 = time.perf_counter()
-        gp.fit_posterior(x, y, keep_cholesky=keep, desc=desc)
+        if self.method == "weight_space":
+            gp.fit_posterior_weight_space(x, y, desc=desc, progress=self.progress)
+        else:
+            gp.fit_posterior(x, y, keep_cholesky=keep, desc=desc)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
 
     def fit(self: _M, dataset) -> _M:
@@ -196,6 +233,7 @@ class PerJointGP:
             and ``subset_`` (indices of the hyperparameter subset).
         """
         xs, y = self.training_inputs(dataset)
+        self._check_method(y.shape[0])
         self.subset_ = random_subset(y.shape[0], self.config.n_subset, self.config.seed)
         gps, hist, tim = [], [], {"hyperparameters": [], "posterior": []}
         torch.manual_seed(self.config.seed)

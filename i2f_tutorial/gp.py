@@ -241,6 +241,31 @@ class JointGP(torch.nn.Module):
 
     @flush_denormals()
     @torch.no_grad()
+    def fit_posterior_weight_space(self, x: torch.Tensor, y: torch.Tensor, *, desc: str = "",
+                                   progress: bool = False) -> None:
+        """The same posterior as :meth:`fit_posterior`, in the kernel's explicit feature space (GIP):
+        Bayesian linear regression with chunked sufficient statistics, no N x N matrix, memory
+        independent of N (:meth:`GIPKernel.weight_space_posterior <i2f_tutorial.kernels.GIPKernel.weight_space_posterior>`).
+
+        Raises:
+            ValueError: the kernel has no explicit features, or too many (the message says how many).
+        """
+        post = getattr(self.kernel, "weight_space_posterior", None)
+        if not callable(post):
+            raise ValueError(f"method='weight_space' needs a kernel with a finite feature space (GIP, GIP with "
+                             f"friction); {type(self.kernel).__name__} has none: use method='exact'")
+        bar = tqdm(total=x.shape[0], desc=f"{desc} weight space", unit="row", unit_scale=True, disable=not progress,
+                   leave=False, mininterval=0.5)
+        try:
+            alpha = post(x, y, self.noise_var, progress=bar.update)
+        finally:
+            bar.close()
+        if not bool(torch.isfinite(alpha).all()):
+            raise RuntimeError(f"{desc}: the posterior weights alpha are not finite")
+        self.x_train, self.alpha, self.chol, self.jitter = x, alpha.reshape(-1, 1), None, 0.0
+
+    @flush_denormals()
+    @torch.no_grad()
     def mean(self, xs: torch.Tensor) -> torch.Tensor:
         """Posterior mean ``y_mean + y_scale K(x*, X) alpha`` (eq. 4) in target units, (T,) for xs (T, d).
 

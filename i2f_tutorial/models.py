@@ -54,6 +54,13 @@ class InverseDynamicsGP(PerJointGP):
         nominal_robot: robot of the prior mean (default: ``robot``).
         config: the training knobs, a :class:`TrainingConfig` (default ``TrainingConfig()``).
         device: torch device. progress: show a tqdm bar per joint.
+        method: how the posterior on all N samples is computed: ``"exact"`` (default; one N x N
+            Cholesky, eq. 4) or ``"weight_space"`` (GIP kernels only: the same posterior as Bayesian
+            linear regression on the kernel's explicit features, whose sufficient statistics are
+            summed over row chunks, so memory does not grow with N: for data sets far beyond
+            N = 10,000; :meth:`GIPKernel.weight_space_posterior
+            <i2f_tutorial.kernels.GIPKernel.weight_space_posterior>`). Hyperparameters are fitted on
+            the ``n_subset`` rows either way.
         **knobs: individual :class:`TrainingConfig` fields overriding ``config`` (``n_subset``,
             ``iterations``, ``lr``, ``lbfgs_iterations``, ``noise_floor``, ``noise_init``,
             ``min_samples``, ``keep_cholesky``, ``chunk``, ``seed``). Lengthscales start at 1, the
@@ -242,7 +249,8 @@ class ForwardDynamicsGP(PerJointGP):
 
     The paper's SE_FD baseline (``prior_mean=None``), or the residual model with ``prior_mean="aba"``
     (mean: the nominal robot's ABA, eq. 3). GIP and semiparametric kernels do not apply to the
-    forward map (section 2.3). Training knobs as in :class:`InverseDynamicsGP`.
+    forward map (section 2.3). Training knobs as in :class:`InverseDynamicsGP`; ``method`` is
+    ``"exact"`` (an SE kernel has no finite feature space, so ``"weight_space"`` is refused).
     """
 
     dynamics: ClassVar[str] = "forward"

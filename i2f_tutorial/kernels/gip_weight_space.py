@@ -10,6 +10,7 @@ O(N), which wins when D <= N (D = 3,125 for 5 revolute joints against N = 10,000
 from __future__ import annotations
 
 import math
+from typing import Any, Callable
 
 import torch
 
@@ -189,17 +190,70 @@ class GIPWeightSpace:
         """
         if not self.uses_weight_space_variance(x_train.shape[0]):
             return None
-        extra = (float(noise),) + tuple(torch.cat([p.detach().flatten() for p in self.parameters()]).tolist())
-
-        def build() -> torch.Tensor:
-            m = self.weight_space_features_dim()
-            A = torch.zeros(m, m, dtype=x_train.dtype, device=x_train.device)
-            rows = max(1, self.chunk // m)
-            for r in range(0, x_train.shape[0], rows):
-                f = self.weight_space_features(x_train[r : r + rows])
-                A.addmm_(f.T, f)
-            A.diagonal().add_(float(noise))
-            return torch.linalg.cholesky(A)
-
-        L = memo(self, "gip_weight_space_cov", [x_train], extra, build)
+        L = memo(self, "gip_weight_space_cov", [x_train], self._factor_key(noise),
+                 lambda: self._weight_space_factor(x_train, None, noise)[0])
         return torch.linalg.solve_triangular(L, self.weight_space_features(xs).T, upper=False)
+
+    def _factor_key(self, noise: float) -> tuple:
+        return (float(noise),) + tuple(torch.cat([p.detach().flatten() for p in self.parameters()]).tolist())
+
+    def _weight_space_factor(self, x: torch.Tensor, y: torch.Tensor | None, noise: float,
+                             progress: Callable[[int], Any] | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(L, Phi^T y)``: the lower factor of ``Phi^T Phi + noise I``, summed over row chunks (memory
+        ``8 (D F)^2`` bytes plus one chunk, whatever N), and ``Phi^T y`` in the same pass (None without y)."""
+        m = self.weight_space_features_dim()
+        A = torch.zeros(m, m, dtype=x.dtype, device=x.device)
+        b = torch.zeros(m, dtype=x.dtype, device=x.device) if y is not None else None
+        rows = max(1, self.chunk // m)
+        for r in range(0, x.shape[0], rows):
+            f = self.weight_space_features(x[r : r + rows])
+            A.addmm_(f.T, f)
+            if b is not None:
+                b.addmv_(f.T, y[r : r + rows])
+            if progress is not None:
+                progress(min(rows, x.shape[0] - r))
+        A.diagonal().add_(float(noise))
+        L, info = torch.linalg.cholesky_ex(A)
+        if int(info) != 0:
+            raise RuntimeError(f"Phi^T Phi + noise I ({m} x {m}) is not positive definite (noise {noise:.3g})")
+        return L, b
+
+    @torch.no_grad()
+    def weight_space_posterior(self, x: torch.Tensor, y: torch.Tensor, noise: float, *,
+                               progress: Callable[[int], Any] | None = None) -> torch.Tensor:
+        """The exact GP posterior of eq. 4 computed in weight space, for any N: ``alpha`` (N,).
+
+        Bayesian linear regression on the explicit features (``k = phi phi^T``): the sufficient
+        statistics ``Phi^T Phi`` and ``Phi^T y`` are accumulated over row chunks, so memory does not
+        grow with N beyond the data; ``w = (Phi^T Phi + noise I)^-1 Phi^T y`` and
+        ``alpha = (K + noise I)^-1 y = (y - Phi w) / noise`` (push-through identity), the same weights
+        an N x N Cholesky gives. The factor is remembered for :meth:`weight_space_root` (variances).
+
+        Args:
+            x: (N, d) inputs. y: (N,) targets. noise: the noise variance.
+            progress: optional callback with the number of rows of each chunk done.
+        Raises:
+            ValueError: the feature space is too large (see :meth:`check_weight_space_size`).
+        """
+        self.check_weight_space_size()
+        L, b = self._weight_space_factor(x, y, noise, progress)
+        w = torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
+        alpha = torch.empty_like(y)
+        rows = max(1, self.chunk // self.weight_space_features_dim())
+        for r in range(0, x.shape[0], rows):
+            alpha[r : r + rows] = (y[r : r + rows] - self.weight_space_features(x[r : r + rows]) @ w) / float(noise)
+        memo(self, "gip_weight_space_cov", [x], self._factor_key(noise), lambda: L)
+        return alpha
+
+    #: Largest feature space the weight-space method accepts: its Gram matrix is ``8 F^2`` bytes (0.8 GB here).
+    max_weight_space_features: int = 10_000
+
+    def check_weight_space_size(self) -> None:
+        """Raise ``ValueError`` where the explicit feature space is too large for the weight-space method."""
+        m = self.weight_space_features_dim()
+        if m > self.max_weight_space_features:
+            raise ValueError(f"method='weight_space' needs the {m:,}-dimensional feature space of this "
+                             f"{self.n_dof}-joint GIP kernel (D = {self.weight_space_dim:,} position features times "
+                             f"{m // self.weight_space_dim} motion features): its Gram matrix would take "
+                             f"{8 * m * m / 2**30:.1f} GiB, over the limit of {self.max_weight_space_features:,} "
+                             f"features; use method='exact' (an N x N Cholesky: up to a few 10,000 samples) instead")

@@ -1,0 +1,91 @@
+"""Large data sets: GIP's exact posterior in weight space against explicit solves, the exact model,
+and the errors that name what is too large (fixed seeds, small sizes)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from i2f_tutorial import data, inverse2forward as i2f, robots
+from i2f_tutorial import _per_joint
+from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
+
+FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return robots.load("panda", dof=2)
+
+
+@pytest.fixture(scope="module")
+def train(robot):
+    return data.simulate(robot, duration=6.0, noise_std=0.01, seed=0)
+
+
+@pytest.fixture(scope="module")
+def test_set(robot):
+    return data.simulate(robot, duration=2.0, noise_std=0.01, seed=1)
+
+
+@pytest.mark.parametrize("kernel", ["gip", "gip_friction"])
+def test_weight_space_alpha_is_the_explicit_solve(robot, train, kernel):
+    """alpha = (K + sigma^2 I)^-1 y from the chunked sufficient statistics, no N x N matrix."""
+    m = InverseDynamicsGP(robot, kernel, method="weight_space", chunk=20_000, **FAST).fit(train)
+    for i, gp in enumerate(m.gps_):
+        X = gp.x_train
+        with torch.no_grad():
+            K = gp.kernel.forward(X, X) + gp.noise_var * torch.eye(X.shape[0], dtype=torch.float64)
+        y = (torch.as_tensor(train.tau[:, i]) - gp.y_mean) / gp.y_scale
+        explicit = torch.linalg.solve(K, y)
+        torch.testing.assert_close(gp.alpha[:, 0], explicit, rtol=1e-6, atol=1e-8 * float(explicit.abs().max()))
+        assert gp.chol is None
+
+
+def test_weight_space_model_predicts_as_the_exact_one(robot, train, test_set):
+    kw = dict(FAST)
+    ex = InverseDynamicsGP(robot, "gip", **kw).fit(train)
+    ws = InverseDynamicsGP(robot, "gip", method="weight_space", **kw).fit(train)
+    assert ws.method == "weight_space" and ex.method == "exact"
+    q, qd, qdd, tau = test_set.q, test_set.qd, test_set.qdd, test_set.tau
+    a, b = ex.predict(q, qd, qdd), ws.predict(q, qd, qdd)
+    rmse = np.sqrt(np.mean((a - test_set.tau_true) ** 2))
+    assert np.abs(a - b).max() < 1e-2 * rmse, "the same posterior (up to the exact path's conditioning)"
+    qa, qb = i2f.forward_dynamics(ex, q, qd, tau), i2f.forward_dynamics(ws, q, qd, tau)
+    np.testing.assert_allclose(qb, qa, atol=1e-2 * np.sqrt(np.mean((qa - qdd) ** 2)))
+    _, va = ex.predict(q[:30], qd[:30], qdd[:30], return_var=True)
+    _, vb = ws.predict(q[:30], qd[:30], qdd[:30], return_var=True)
+    np.testing.assert_allclose(vb, va, rtol=1e-6)
+
+
+def test_weight_space_model_saves_and_loads(robot, train, test_set, tmp_path):
+    ws = InverseDynamicsGP(robot, "gip", method="weight_space", **FAST).fit(train)
+    ws.save(tmp_path / "m.pt")
+    back = InverseDynamicsGP.load(tmp_path / "m.pt", robot)
+    assert back.method == "weight_space"
+    np.testing.assert_array_equal(back.predict(test_set.q, test_set.qd, test_set.qdd),
+                                  ws.predict(test_set.q, test_set.qd, test_set.qdd))
+
+
+def test_bad_methods_are_named(robot, train):
+    with pytest.raises(ValueError, match=r"method must be one of \('exact', 'weight_space'\)"):
+        InverseDynamicsGP(robot, "gip", method="sparse")
+    with pytest.raises(ValueError, match="finite feature space"):
+        InverseDynamicsGP(robot, "se", method="weight_space", **FAST).fit(train)
+    with pytest.raises(ValueError, match="finite feature space"):
+        ForwardDynamicsGP(robot, "se", method="weight_space", **FAST).fit(train)
+
+
+def test_a_feature_space_too_large_says_how_large():
+    big = robots.load("panda", dof=5)
+    d = data.simulate(big, duration=0.5, noise_std=0.01, seed=0)
+    with pytest.raises(ValueError, match=r"65,625-dimensional feature space .* 32\.1 GiB"):
+        InverseDynamicsGP(big, "gip", method="weight_space", **FAST).fit(d)
+
+
+def test_an_exact_posterior_beyond_memory_is_refused_before_fitting(robot, train, monkeypatch):
+    monkeypatch.setattr(_per_joint, "_memory_bytes", lambda: 1e6)  # a 1 MB machine
+    with pytest.raises(ValueError, match=r"N = 600 samples needs an N x N matrix .* method='weight_space'"):
+        InverseDynamicsGP(robot, "gip", **FAST).fit(train)
+    with pytest.raises(ValueError, match="fewer samples, or a GIP kernel"):
+        InverseDynamicsGP(robot, "se", **FAST).fit(train)
