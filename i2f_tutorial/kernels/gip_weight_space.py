@@ -237,13 +237,39 @@ class GIPWeightSpace:
         """
         self.check_weight_space_size()
         L, b = self._weight_space_factor(x, y, noise, progress)
-        w = torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
-        alpha = torch.empty_like(y)
         rows = max(1, self.chunk // self.weight_space_features_dim())
-        for r in range(0, x.shape[0], rows):
-            alpha[r : r + rows] = (y[r : r + rows] - self.weight_space_features(x[r : r + rows]) @ w) / float(noise)
+        noise = float(noise)
+
+        def solve(rhs: torch.Tensor, phi_t_rhs: torch.Tensor | None = None) -> torch.Tensor:
+            """``(Phi Phi^T + noise I)^-1 rhs`` by the push-through identity, in chunks."""
+            if phi_t_rhs is None:
+                phi_t_rhs = torch.zeros(L.shape[0], dtype=rhs.dtype, device=rhs.device)
+                for r in range(0, x.shape[0], rows):
+                    phi_t_rhs.addmv_(self.weight_space_features(x[r : r + rows]).T, rhs[r : r + rows])
+            w = torch.cholesky_solve(phi_t_rhs.unsqueeze(-1), L).squeeze(-1)
+            out = torch.empty_like(rhs)
+            for r in range(0, x.shape[0], rows):
+                out[r : r + rows] = (rhs[r : r + rows] - self.weight_space_features(x[r : r + rows]) @ w) / noise
+            return out
+
+        def residual(alpha: torch.Tensor) -> torch.Tensor:
+            """``y - (Phi Phi^T + noise I) alpha``, in chunks."""
+            v = torch.zeros(L.shape[0], dtype=y.dtype, device=y.device)
+            for r in range(0, x.shape[0], rows):
+                v.addmv_(self.weight_space_features(x[r : r + rows]).T, alpha[r : r + rows])
+            out = torch.empty_like(y)
+            for r in range(0, x.shape[0], rows):
+                out[r : r + rows] = y[r : r + rows] - self.weight_space_features(x[r : r + rows]) @ v - noise * alpha[r : r + rows]
+            return out
+
+        alpha = solve(y, b)
+        for _ in range(self.refinement_steps):  # the normal equations square the condition number: refine
+            alpha += solve(residual(alpha))
         memo(self, "gip_weight_space_cov", [x], self._factor_key(noise), lambda: L)
         return alpha
+
+    #: Steps of iterative refinement of ``alpha`` in :meth:`weight_space_posterior`.
+    refinement_steps: int = 2
 
     #: Largest feature space the weight-space method accepts: its Gram matrix is ``8 F^2`` bytes (0.8 GB here).
     max_weight_space_features: int = 10_000
