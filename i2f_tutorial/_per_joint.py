@@ -29,9 +29,10 @@ if TYPE_CHECKING:
 
 _M = TypeVar("_M", bound="PerJointGP")
 
-#: How a model computes its posterior on all N samples: ``"exact"`` (one N x N Cholesky, eq. 4) or
-#: ``"weight_space"`` (the same posterior in a GIP kernel's explicit feature space, for any N).
-METHODS = ("exact", "weight_space")
+#: How a model computes its posterior on all N samples: ``"exact"`` (one N x N Cholesky, eq. 4),
+#: ``"weight_space"`` (the same posterior in a GIP kernel's explicit feature space, for any N) or
+#: ``"inducing"`` (SGPR's sparse posterior with M inducing inputs, any kernel, for any N).
+METHODS = ("exact", "weight_space", "inducing")
 
 
 def _memory_bytes() -> float | None:
@@ -55,7 +56,7 @@ class PerJointGP:
 
     def __init__(self, robot, kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
                  nominal_robot=None, config: TrainingConfig | None = None, device: str = "cpu",
-                 progress: bool = True, method: str = "exact", **knobs: Any):
+                 progress: bool = True, method: str = "exact", n_inducing: int | None = None, **knobs: Any):
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -81,8 +82,13 @@ class PerJointGP:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.prior_mean = prior_mean
+        if n_inducing is not None and (isinstance(n_inducing, bool) or not isinstance(n_inducing, (int, np.integer))
+                                       or n_inducing < 1):
+            raise ValueError(f"n_inducing must be a positive integer or None, got {n_inducing!r}")
         #: How the posterior on all N samples is computed (:data:`METHODS`).
         self.method = method
+        #: Inducing inputs of ``method="inducing"`` (None: ``n_subset``, the hyperparameter subset's rows).
+        self.n_inducing = None if n_inducing is None else int(n_inducing)
         self.nominal_robot = (nominal_robot or robot) if prior_mean else None
         #: The training knobs (:class:`TrainingConfig`).
         self.config: TrainingConfig = (config or TrainingConfig()).replace(**knobs)
@@ -107,11 +113,13 @@ class PerJointGP:
                 raise ValueError(f"method='weight_space' needs a kernel with a finite feature space (GIP, "
                                  f"'gip_friction'); {self.kernel_name!r} has none: use method='exact'")
             return
+        if self.method == "inducing":
+            return
         need = 8.0 * n_samples**2  # the N x N kernel matrix (factorized in place)
         total = _memory_bytes()
         if total is not None and need > 0.8 * total:
-            hint = ("method='weight_space' (its memory does not grow with N)" if hasattr(self._kernel_cls, "weight_space_posterior")
-                    else "fewer samples, or a GIP kernel with method='weight_space'")
+            hint = ("method='weight_space' (its memory does not grow with N) or method='inducing'"
+                    if hasattr(self._kernel_cls, "weight_space_posterior") else "method='inducing' (inducing points)")
             raise ValueError(f"the exact posterior on N = {n_samples:,} samples needs an N x N matrix of "
                              f"{need / 2**30:.1f} GiB, more than this machine's {total / 2**30:.1f} GiB allow: use {hint}")
 
@@ -211,6 +219,10 @@ class PerJointGP:
         t1 = time.perf_counter()
         if self.method == "weight_space":
             gp.fit_posterior_weight_space(x, y, desc=desc, progress=self.progress)
+        elif self.method == "inducing":
+            m = cfg.n_subset if self.n_inducing is None else self.n_inducing
+            z = x[torch.as_tensor(random_subset(N, m, cfg.seed), device=x.device)]
+            gp.fit_posterior_inducing(x, y, z, desc=desc, progress=self.progress)
         else:
             gp.fit_posterior(x, y, keep_cholesky=keep, desc=desc)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
@@ -285,6 +297,8 @@ class PerJointGP:
         """
         self._check_fitted()
         for i, gp in enumerate(self.gps_):
+            if gp.inducing is not None:
+                continue  # a sparse posterior: its M x M factors are all its variances need
             ws = getattr(gp.kernel, "weight_space_root", None)
             if keep and callable(ws) and ws(gp.x_train[:1], gp.x_train, gp.noise_var + gp.jitter) is not None:
                 continue  # variances in weight space: its small factor is now built (and remembered), no N x N one

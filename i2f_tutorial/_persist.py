@@ -37,12 +37,13 @@ def save_state(model: Any, path: str | Path) -> None:
         "format": FORMAT, "class": type(model).__name__, "config": model.config.as_dict(),
         "kernel": model.kernel_name if model._template is None else None,
         "kernel_pickle": None if model._template is None else pickle.dumps(model._template),
-        "prior_mean": model.prior_mean, "method": model.method,
+        "prior_mean": model.prior_mean, "method": model.method, "n_inducing": model.n_inducing,
         "robot": {"name": model.robot.name, "dof": model.n, "joint_types": list(model.robot.joint_types),
                   "joint_names": list(model.robot.joint_names), "fingerprint": model.robot.fingerprint},
         "nominal": None if nominal is None else robot_signature(nominal),
         "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
-                    "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale}
+                    "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale,
+                    "inducing": None if gp.inducing is None else [t.cpu() for t in gp.inducing]}
                    for gp in model.gps_],
         "loss_history": model.loss_history, "timings": model.timings_,
         "subset": torch.as_tensor(model.subset_),
@@ -77,7 +78,7 @@ def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robo
         spec = kernel if kernel is not None else pickle.loads(state["kernel_pickle"])
     model = cls(robot, spec, prior_mean=state["prior_mean"], nominal_robot=nominal_robot,
                 config=TrainingConfig(**state["config"]), device=device, progress=False,
-                method=state.get("method", "exact"))
+                method=state.get("method", "exact"), n_inducing=state.get("n_inducing"))
     if state["nominal"] is not None:
         now = robot_signature(model.nominal_robot)
         if any(not torch.equal(now[k], state["nominal"][k]) for k in now):
@@ -90,6 +91,8 @@ def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robo
                      noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(model.device)
         gp.load_state_dict(js["state"])
         gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(model.device), js["jitter"]
+        if js.get("inducing") is not None:
+            gp.inducing = tuple(t.to(model.device) for t in js["inducing"])
         gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
         gps.append(gp)
     model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]

@@ -89,6 +89,9 @@ class JointGP(torch.nn.Module):
         self.jitter = 0.0
         self.y_mean = 0.0
         self.y_scale = 1.0
+        #: ``(L_Z, L_B)`` of an inducing-point posterior (:meth:`fit_posterior_inducing`: ``L_Z L_Z^T = K_ZZ``,
+        #: ``L_B L_B^T = K_ZZ + K_ZX K_XZ / sigma^2``), else None.
+        self.inducing: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def noise(self) -> torch.Tensor:
         """Noise variance sigma^2 (a differentiable scalar)."""
@@ -266,6 +269,64 @@ class JointGP(torch.nn.Module):
 
     @flush_denormals()
     @torch.no_grad()
+    def fit_posterior_inducing(self, x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, *, desc: str = "",
+                               progress: bool = False) -> None:
+        """The sparse posterior of Titsias (2009) (SGPR; DTC predictive) on all N rows with M inducing inputs z.
+
+        For fixed inducing inputs and hyperparameters, SGPR's optimal posterior predicts
+        ``mean(x*) = K(x*, Z) alpha_Z`` with ``alpha_Z = S^-1 K_ZX y``, ``S = sigma^2 K_ZZ + K_ZX K_XZ``, and
+        ``var(x*) = k(x*, x*) - k_Z*^T K_ZZ^-1 k_Z* + sigma^2 k_Z*^T S^-1 k_Z*`` (GPyTorch's
+        ``InducingPointKernel`` in an ``ExactGP`` gives the same numbers, with its
+        ``sgpr_diagonal_correction`` off, while holding the N x M matrix ``K_XZ``). Here ``K_ZX K_XZ`` and ``K_ZX y`` are summed over row chunks: O(N M^2) time,
+        O(M^2 + chunk) memory, whatever N. ``K_ZZ`` gets a jitter of 1e-6 times its mean diagonal
+        (inducing inputs close together make it near singular), as GPflow's and GPyTorch's SGPR do.
+        Afterwards ``x_train`` holds Z and ``alpha`` holds ``alpha_Z``, so every fast path of the mean
+        (Inverse2Forward's components included) runs on the M inducing inputs.
+
+        Args:
+            x: (N, d) inputs. y: (N,) targets. z: (M, d) inducing inputs (e.g. a subset of x).
+            desc: label of warnings and the bar. progress: show a tqdm bar over the rows.
+        """
+        noise = self.noise_var
+        M = z.shape[0]
+        Kzz = dense_matrix(self.kernel, z, z)
+        Kzz = 0.5 * (Kzz + Kzz.T)
+        Kzz.diagonal().add_(1e-6 * float(Kzz.diagonal().mean()))
+        A = torch.zeros(M, M, dtype=x.dtype, device=x.device)
+        b = torch.zeros(M, dtype=x.dtype, device=x.device)
+        rows = max(1, self.kernel_chunk(M))
+        bar = tqdm(total=x.shape[0], desc=f"{desc} inducing", unit="row", unit_scale=True, disable=not progress,
+                   leave=False, mininterval=0.5)
+        try:
+            for r in range(0, x.shape[0], rows):
+                kzx = dense_matrix(self.kernel, z, x[r : r + rows])
+                A.addmm_(kzx, kzx.T)
+                b.addmv_(kzx, y[r : r + rows])
+                bar.update(kzx.shape[1])
+        finally:
+            bar.close()
+        S = noise * Kzz + 0.5 * (A + A.T)
+        Lz, _ = cholesky_with_jitter(Kzz, desc=f"{desc} inducing K_ZZ", tril=True)
+        Ls, _ = cholesky_with_jitter(S, desc=f"{desc} inducing S", tril=True)
+        alpha = torch.cholesky_solve(b.unsqueeze(-1), Ls)
+        if not bool(torch.isfinite(alpha).all()):
+            raise RuntimeError(f"{desc}: the inducing-point weights are not finite")
+        # variances: k** - |L_Z^-1 k|^2 + |L_B^-1 k|^2 with L_B = L_S / sigma
+        self.x_train, self.alpha, self.chol, self.jitter = z, alpha, None, 0.0
+        self.inducing = (Lz, Ls / math.sqrt(noise))
+
+    def kernel_chunk(self, m: int) -> int:
+        """Rows of a kernel block against m points held at once (about 2^22 entries)."""
+        return max(1, 2**22 // max(m, 1))
+
+    def _inducing_terms(self, kzx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(V1, V2) = (L_Z^-1 k, L_B^-1 k)``: the posterior covariance reduction is ``V1^T V1 - V2^T V2``."""
+        Lz, LB = self.inducing
+        return (torch.linalg.solve_triangular(Lz, kzx, upper=False),
+                torch.linalg.solve_triangular(LB, kzx, upper=False))
+
+    @flush_denormals()
+    @torch.no_grad()
     def mean(self, xs: torch.Tensor) -> torch.Tensor:
         """Posterior mean ``y_mean + y_scale K(x*, X) alpha`` (eq. 4) in target units, (T,) for xs (T, d).
 
@@ -277,6 +338,8 @@ class JointGP(torch.nn.Module):
     @torch.no_grad()
     def factor(self, desc: str = "posterior") -> torch.Tensor:
         """The lower Cholesky factor of ``K(X, X) + (sigma^2 + jitter) I`` (the kept one, else computed anew)."""
+        if self.inducing is not None:
+            raise RuntimeError("an inducing-point posterior has no N x N factor (its variances use L_Z and L_B)")
         if self.chol is not None:
             return self.chol
         L, _ = cholesky_with_jitter(self._gram(self.x_train, self.jitter), desc=desc,
@@ -292,6 +355,12 @@ class JointGP(torch.nn.Module):
         :meth:`GIPKernel.weight_space_root <i2f_tutorial.kernels.GIPKernel.weight_space_root>`) gives the same
         numbers in weight space, without the N x N factor.
         """
+        if self.inducing is not None:
+            v1, v2 = self._inducing_terms(dense_matrix(self.kernel, self.x_train, xs))
+            kss = self.kernel.forward(xs, xs, diag=True)
+            out = (kss - (v1 * v1).sum(0) + (v2 * v2).sum(0)).clamp_min_(0.0)
+            out = out + self.noise_var if include_noise else out
+            return out * self.y_scale**2
         noise = self.noise_var + self.jitter
         ws = getattr(self.kernel, "weight_space_root", None)
         V = ws(xs, self.x_train, noise) if callable(ws) else None
@@ -328,6 +397,20 @@ class JointGP(torch.nn.Module):
             (T, m, m) symmetric positive semidefinite matrices (up to round-off).
         """
         T, m, d = xs.shape
+        if self.inducing is not None:
+            out = torch.empty(T, m, m, dtype=xs.dtype, device=xs.device)
+            rows = max(1, self.kernel_chunk(self.x_train.shape[0] * m))
+            for r in range(0, T, rows):
+                xr = xs[r : r + rows].reshape(-1, d)
+                R = xr.shape[0] // m
+                v1, v2 = (v.reshape(-1, R, m) for v in self._inducing_terms(dense_matrix(self.kernel, self.x_train, xr)))
+                kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
+                kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)
+                c = kss - torch.einsum("nra,nrb->rab", v1, v1) + torch.einsum("nra,nrb->rab", v2, v2)
+                c = 0.5 * (c + c.mT)
+                c.diagonal(dim1=1, dim2=2).clamp_min_(0.0)
+                out[r : r + rows] = c
+            return out * self.y_scale**2
         noise = self.noise_var + self.jitter
         ws = getattr(self.kernel, "weight_space_root", None)
         V = ws(xs.reshape(-1, d), self.x_train, noise) if callable(ws) else None
@@ -372,6 +455,19 @@ class JointGP(torch.nn.Module):
         T, m, d = xs.shape
         if a.shape != (T, m):
             raise ValueError(f"a must have shape {(T, m)} (one coefficient per query of each block), got {tuple(a.shape)}")
+        if self.inducing is not None:
+            out = torch.empty(T, dtype=xs.dtype, device=xs.device)
+            rows = max(1, self.kernel_chunk(self.x_train.shape[0] * m))
+            for r in range(0, T, rows):
+                xr, ar = xs[r : r + rows].reshape(-1, d), a[r : r + rows]
+                R = ar.shape[0]
+                kx = torch.einsum("nrm,rm->nr", dense_matrix(self.kernel, self.x_train, xr).reshape(-1, R, m), ar)
+                v1, v2 = self._inducing_terms(kx)
+                kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
+                kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)
+                red = (v1 * v1).sum(0) - (v2 * v2).sum(0)
+                out[r : r + rows] = (torch.einsum("ra,rab,rb->r", ar, kss, ar) - red).clamp_min_(0.0)
+            return out * self.y_scale**2
         noise = self.noise_var + self.jitter
         ws = getattr(self.kernel, "weight_space_root", None)
         V = ws(xs.reshape(-1, d), self.x_train, noise) if callable(ws) else None

@@ -68,7 +68,7 @@ def test_weight_space_model_saves_and_loads(robot, train, test_set, tmp_path):
 
 
 def test_bad_methods_are_named(robot, train):
-    with pytest.raises(ValueError, match=r"method must be one of \('exact', 'weight_space'\)"):
+    with pytest.raises(ValueError, match=r"method must be one of \('exact', 'weight_space', 'inducing'\)"):
         InverseDynamicsGP(robot, "gip", method="sparse")
     with pytest.raises(ValueError, match="finite feature space"):
         InverseDynamicsGP(robot, "se", method="weight_space", **FAST).fit(train)
@@ -87,5 +87,84 @@ def test_an_exact_posterior_beyond_memory_is_refused_before_fitting(robot, train
     monkeypatch.setattr(_per_joint, "_memory_bytes", lambda: 1e6)  # a 1 MB machine
     with pytest.raises(ValueError, match=r"N = 600 samples needs an N x N matrix .* method='weight_space'"):
         InverseDynamicsGP(robot, "gip", **FAST).fit(train)
-    with pytest.raises(ValueError, match="fewer samples, or a GIP kernel"):
+    with pytest.raises(ValueError, match=r"method=.inducing. \(inducing points\)"):
         InverseDynamicsGP(robot, "se", **FAST).fit(train)
+
+
+# ---------------------------------------------------------------------------- inducing points
+def _gpytorch_sgpr(gp, x, y, z):
+    """GPyTorch's own SGPR (an ExactGP on ``InducingPointKernel``) with the JointGP's kernel and noise: the oracle."""
+    import copy
+
+    import gpytorch
+
+    lik = gpytorch.likelihoods.GaussianLikelihood(noise_constraint=gpytorch.constraints.GreaterThan(1e-12)).double()
+    lik.noise = gp.noise_var
+
+    class SGPR(gpytorch.models.ExactGP):
+        def __init__(self):
+            super().__init__(x, y, lik)
+            self.mean_module = gpytorch.means.ZeroMean()
+            self.covar_module = gpytorch.kernels.InducingPointKernel(copy.deepcopy(gp.kernel), inducing_points=z.clone(),
+                                                                     likelihood=lik)
+
+        def forward(self, t):
+            return gpytorch.distributions.MultivariateNormal(self.mean_module(t), self.covar_module(t))
+
+    model = SGPR().double()
+    model.eval()
+    lik.eval()
+    return model
+
+
+def test_inducing_posterior_is_gpytorchs_sgpr():
+    """JointGP's chunked SGPR posterior against GPyTorch's own (ExactGP on InducingPointKernel), same
+    kernel, noise and inducing inputs, on a well-conditioned toy problem."""
+    import gpytorch
+
+    from i2f_tutorial.gp import JointGP
+    from i2f_tutorial.kernels import SEKernel
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(500, 3, dtype=torch.float64, generator=g)
+    y = torch.sin(2 * x).sum(1) + 0.05 * torch.randn(500, dtype=torch.float64, generator=g)
+    gp = JointGP(SEKernel(3, target_std=float(y.std()), lengthscale=1.0), noise_floor=1e-4, noise_std=0.05)
+    z = x[:40]
+    gp.fit_posterior_inducing(x, y, z)
+    assert gp.x_train.shape == (40, 3) and gp.inducing is not None and gp.chol is None
+    xt = torch.randn(60, 3, dtype=torch.float64, generator=g)
+    oracle = _gpytorch_sgpr(gp, x, y, z)
+    # SGPR's own predictive (Titsias 2009; DTC): GPyTorch's default adds a FITC-like diagonal correction
+    with torch.no_grad(), gpytorch.settings.fast_pred_var(False), gpytorch.settings.max_cholesky_size(10**6), \
+            gpytorch.settings.sgpr_diagonal_correction(False):
+        f = oracle(xt)
+        q_diag = oracle.covar_module(xt, xt, diag=True)  # Q** = k*Z K_ZZ^-1 kZ*
+        k_diag = gp.kernel(xt, xt, diag=True)
+        mean, var = gp.mean(xt), gp.variance(xt, chunk=2**20)
+    # K_ZZ's jitter (1e-6 of its diagonal) is the one difference from GPyTorch
+    torch.testing.assert_close(mean, f.mean, rtol=1e-4, atol=1e-4 * float(f.mean.abs().max()))
+    # GPyTorch's variance is the subset-of-regressors one; SGPR's (DTC) adds back k** - Q**
+    dtc = f.variance + (k_diag - q_diag)
+    torch.testing.assert_close(var, dtc, rtol=1e-3, atol=1e-4 * float(dtc.max()))
+
+
+def test_inducing_model_runs_inverse2forward_and_covariances(robot, train, test_set, tmp_path):
+    m = InverseDynamicsGP(robot, "gip", method="inducing", n_inducing=100, **FAST).fit(train)
+    q, qd, tau = test_set.q[:30], test_set.qd[:30], test_set.tau[:30]
+    qdd1, c1 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="blocks")
+    qdd2, c2 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="functional")
+    _, c3 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, cov_method="affine")
+    np.testing.assert_array_equal(qdd1, qdd2)
+    np.testing.assert_allclose(c2, c1, rtol=1e-5, atol=1e-12 * np.abs(c1).max())
+    np.testing.assert_allclose(c3, c1, rtol=1e-5, atol=1e-12 * np.abs(c1).max())
+    assert m.keep_cholesky() is m and all(gp.chol is None for gp in m.gps_)
+    m.save(tmp_path / "ind.pt")
+    back = InverseDynamicsGP.load(tmp_path / "ind.pt", robot)
+    assert back.method == "inducing" and back.n_inducing == 100
+    np.testing.assert_array_equal(back.predict(q, qd, test_set.qdd[:30], return_var=True)[1],
+                                  m.predict(q, qd, test_set.qdd[:30], return_var=True)[1])
+    fd = ForwardDynamicsGP(robot, "se", method="inducing", n_inducing=80, **FAST).fit(train)
+    acc, var = fd.predict(q, qd, tau, return_var=True)
+    assert np.isfinite(acc).all() and (var > 0).all()
+    with pytest.raises(ValueError, match="n_inducing must be a positive integer"):
+        InverseDynamicsGP(robot, "gip", method="inducing", n_inducing=0)

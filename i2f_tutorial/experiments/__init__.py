@@ -33,6 +33,8 @@ loads instead of recomputing; a damaged cached file (checksums) is reported and 
 two runs into one folder compute each setting once (per-setting locks). The key includes torch's
 thread count (``torch.get_num_threads()``, or 1 when settings are computed side by side in worker
 processes: :mod:`~i2f_tutorial.experiments.parallel`, the ``paper`` profile's default).
+Settings can also be computed on a Dask cluster (``scheduler="local:K"`` or
+``"dask://HOST:PORT"``, :func:`parse_scheduler`), every setting one task sealed in the same cache.
 :func:`compare_with_reference` shows today's paper-profile numbers beside those the book
 showed before the fits were made faster (:mod:`~i2f_tutorial.experiments.reference`).
 
@@ -41,6 +43,7 @@ configurations for the profiles); it then runs with :func:`run` and from the she
 
     python -m i2f_tutorial.experiments dof-sweep --dof 2 3 4 5 --profile paper --out DIR
     python -m i2f_tutorial.experiments data-efficiency --seconds 10 20 30 --profile smoke
+    python -m i2f_tutorial.experiments dof-sweep --profile smoke --seeds 0 1 2 --scheduler local:2
 """
 from __future__ import annotations
 
@@ -65,6 +68,7 @@ from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_
 from .reference import compare_with_reference, reference_results
 from .robot_spec import RobotSpec
 from .runner import ExperimentRun
+from .parallel import SCHEDULER_FORMS, parse_scheduler
 
 if TYPE_CHECKING:
     from ..data import Dataset
@@ -72,6 +76,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "run",
+    "parse_scheduler",
+    "SCHEDULER_FORMS",
     "run_dof_sweep",
     "run_data_efficiency",
     "EXPERIMENTS",

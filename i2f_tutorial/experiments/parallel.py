@@ -283,15 +283,21 @@ def compute_jobs_in_workers(experiment: "Experiment", jobs: list, *, workers: in
     with ProcessPoolExecutor(max_workers=min(workers, len(order)), mp_context=ctx, initializer=_init_worker,
                              initargs=(WORKER_THREADS, os.getpid())) as pool:
         futures = [pool.submit(_compute_one, job) for job in jobs]
-        try:
-            for fut in as_completed(futures):
-                label, seconds = fut.result()
-                if on_done is not None:
-                    on_done(label, seconds)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+        _collect(futures, as_completed, lambda: [fut.cancel() for fut in futures], on_done)
+
+
+def _collect(futures: list, completed: Callable, cancel: Callable[[], Any],
+             on_done: Callable[[str, float], Any] | None) -> None:
+    """Wait for the jobs as they complete (``on_done`` each); on the first error (or an interrupt)
+    cancel the rest and raise it."""
+    try:
+        for fut in completed(futures):
+            label, seconds = fut.result()
+            if on_done is not None:
+                on_done(label, seconds)
+    except BaseException:
+        cancel()
+        raise
 
 
 def _compute_on_dask(scheduler: str, jobs: list[bytes], labels: list[str],
@@ -303,11 +309,4 @@ def _compute_on_dask(scheduler: str, jobs: list[bytes], labels: list[str],
         tag = uuid.uuid4().hex[:8]
         futures = [client.submit(_compute_one, job, key=f"i2f-{label}-{tag}-{i}", pure=False, priority=len(jobs) - i)
                    for i, (job, label) in enumerate(zip(jobs, labels))]
-        try:
-            for fut in as_completed(futures):
-                label, seconds = fut.result()
-                if on_done is not None:
-                    on_done(label, seconds)
-        except BaseException:
-            client.cancel(futures)
-            raise
+        _collect(futures, as_completed, lambda: client.cancel(futures), on_done)
