@@ -29,10 +29,6 @@ if TYPE_CHECKING:
 
 _M = TypeVar("_M", bound="PerJointGP")
 
-#: How a model computes its posterior on all N samples: ``"exact"`` (one N x N Cholesky, eq. 4),
-#: ``"weight_space"`` (the same posterior in a GIP kernel's explicit feature space, for any N) or
-#: ``"inducing"`` (SGPR's sparse posterior with M inducing inputs, any kernel, for any N).
-METHODS = ("exact", "weight_space", "inducing")
 
 
 def _memory_bytes() -> float | None:
@@ -56,7 +52,7 @@ class PerJointGP:
 
     def __init__(self, robot, kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
                  nominal_robot=None, config: TrainingConfig | None = None, device: str = "cpu",
-                 progress: bool = True, method: str = "exact", n_inducing: int | None = None, **knobs: Any):
+                 progress: bool = True, **knobs: Any):
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -79,16 +75,7 @@ class PerJointGP:
             raise ValueError(f"nominal_robot has {nominal_robot.dof} DoF, robot has {robot.dof}")
         if config is not None and not isinstance(config, TrainingConfig):
             raise TypeError(f"config must be a TrainingConfig, got {type(config).__name__}")
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.prior_mean = prior_mean
-        if n_inducing is not None and (isinstance(n_inducing, bool) or not isinstance(n_inducing, (int, np.integer))
-                                       or n_inducing < 1):
-            raise ValueError(f"n_inducing must be a positive integer or None, got {n_inducing!r}")
-        #: How the posterior on all N samples is computed (:data:`METHODS`).
-        self.method = method
-        #: Inducing inputs of ``method="inducing"`` (None: ``n_subset``, the hyperparameter subset's rows).
-        self.n_inducing = None if n_inducing is None else int(n_inducing)
         self.nominal_robot = (nominal_robot or robot) if prior_mean else None
         #: The training knobs (:class:`TrainingConfig`).
         self.config: TrainingConfig = (config or TrainingConfig()).replace(**knobs)
@@ -122,6 +109,11 @@ class PerJointGP:
                     if hasattr(self._kernel_cls, "weight_space_posterior") else "method='inducing' (inducing points)")
             raise ValueError(f"the exact posterior on N = {n_samples:,} samples needs an N x N matrix of "
                              f"{need / 2**30:.1f} GiB, more than this machine's {total / 2**30:.1f} GiB allow: use {hint}")
+
+    @property
+    def method(self) -> str:
+        """How the posterior on all N samples is computed (:attr:`TrainingConfig.method <i2f_tutorial.models.TrainingConfig>`)."""
+        return self.config.method
 
     # -- subclass hooks -------------------------------------------------------------------------
     def _prior(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
@@ -220,7 +212,7 @@ class PerJointGP:
         if self.method == "weight_space":
             gp.fit_posterior_weight_space(x, y, desc=desc, progress=self.progress)
         elif self.method == "inducing":
-            m = cfg.n_subset if self.n_inducing is None else self.n_inducing
+            m = cfg.n_subset if cfg.n_inducing is None else cfg.n_inducing
             z = x[torch.as_tensor(random_subset(N, m, cfg.seed), device=x.device)]
             gp.fit_posterior_inducing(x, y, z, desc=desc, progress=self.progress)
         else:

@@ -37,7 +37,7 @@ def save_state(model: Any, path: str | Path) -> None:
         "format": FORMAT, "class": type(model).__name__, "config": model.config.as_dict(),
         "kernel": model.kernel_name if model._template is None else None,
         "kernel_pickle": None if model._template is None else pickle.dumps(model._template),
-        "prior_mean": model.prior_mean, "method": model.method, "n_inducing": model.n_inducing,
+        "prior_mean": model.prior_mean,
         "robot": {"name": model.robot.name, "dof": model.n, "joint_types": list(model.robot.joint_types),
                   "joint_names": list(model.robot.joint_names), "fingerprint": model.robot.fingerprint},
         "nominal": None if nominal is None else robot_signature(nominal),
@@ -77,8 +77,7 @@ def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robo
     else:
         spec = kernel if kernel is not None else pickle.loads(state["kernel_pickle"])
     model = cls(robot, spec, prior_mean=state["prior_mean"], nominal_robot=nominal_robot,
-                config=TrainingConfig(**state["config"]), device=device, progress=False,
-                method=state.get("method", "exact"), n_inducing=state.get("n_inducing"))
+                config=TrainingConfig(**state["config"]), device=device, progress=False)
     if state["nominal"] is not None:
         now = robot_signature(model.nominal_robot)
         if any(not torch.equal(now[k], state["nominal"][k]) for k in now):

@@ -8,7 +8,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TrainingConfig"]
+__all__ = ["TrainingConfig", "METHODS"]
+
+#: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`).
+METHODS = ("exact", "weight_space", "inducing")
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,14 @@ class TrainingConfig:
             (over all N samples), and map predictions back. A constant offset or a change of units
             of the torques then leaves the errors unchanged (a zero-mean GP on raw targets does not:
             an offset of 1e6 N m multiplies GIP's error by about 1e5). ``noise_floor`` stays in target units.
+        method: how the posterior on all N samples is computed (:data:`METHODS`): ``"exact"`` (one
+            N x N Cholesky, eq. 4), ``"weight_space"`` (GIP kernels: the same posterior as Bayesian
+            linear regression on the kernel's explicit features, sufficient statistics summed over row
+            chunks, memory independent of N) or ``"inducing"`` (SGPR's sparse posterior, Titsias 2009,
+            on ``n_inducing`` inducing inputs; any kernel). Hyperparameters come from the ``n_subset``
+            rows either way.
+        n_inducing: inducing inputs of ``method="inducing"``: that many random training rows
+            (None: ``n_subset``, the hyperparameter subset's own rows).
     """
 
     n_subset: int = 1000
@@ -50,6 +61,8 @@ class TrainingConfig:
     chunk: int = 2**22
     seed: int = 0
     standardize: bool = True
+    method: str = "exact"
+    n_inducing: int | None = None
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
@@ -72,6 +85,12 @@ class TrainingConfig:
             raise ValueError(f"standardize must be True or False, got {self.standardize!r}")
         if self.keep_cholesky not in (None, True, False):
             raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.n_inducing is not None:
+            if isinstance(self.n_inducing, bool) or not isinstance(self.n_inducing, (int, np.integer)) or self.n_inducing < 1:
+                raise ValueError(f"n_inducing must be a positive integer or None, got {self.n_inducing!r}")
+            object.__setattr__(self, "n_inducing", int(self.n_inducing))
 
     @classmethod
     def knob_names(cls) -> tuple[str, ...]:
@@ -86,5 +105,10 @@ class TrainingConfig:
         return dataclasses.replace(self, **changes) if changes else self
 
     def as_dict(self) -> dict:
-        """JSON-friendly dict of every knob (the experiments' cache keys use it)."""
-        return dataclasses.asdict(self)
+        """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method`` and
+        ``n_inducing`` only where they differ from their defaults (so the keys of exact models stay)."""
+        d = dataclasses.asdict(self)
+        for name, default in (("method", "exact"), ("n_inducing", None)):
+            if d[name] == default:
+                del d[name]
+        return d

@@ -214,6 +214,13 @@ register_estimator(Estimator("sp_prior", label="SP + prior (I2F)", math_label="S
                              dynamics="inverse", kernel="sp", prior_mean="rigid_body"))
 register_estimator(Estimator("gip_friction", label="GIP + friction (I2F)", color="#bcbd22", dynamics="inverse",
                              kernel="gip_friction"))
+# large data sets: the posterior on all N samples without an N x N matrix (models' ``method``)
+register_estimator(Estimator("gip_ws", label="GIP, weight space (I2F)", color="#17becf", dynamics="inverse",
+                             kernel="gip", knobs={"method": "weight_space"}))
+register_estimator(Estimator("se_sgpr", label="SE, inducing points (I2F)", color="#e377c2", dynamics="inverse",
+                             kernel="se", knobs={"method": "inducing"}))
+register_estimator(Estimator("se_fd_sgpr", label="SE_FD, inducing points", math_label="SE$_{FD}$, inducing points",
+                             color="#ffbb78", dynamics="forward", kernel="se", knobs={"method": "inducing"}))
 
 
 def _prior_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> Any:

@@ -54,16 +54,11 @@ class InverseDynamicsGP(PerJointGP):
         nominal_robot: robot of the prior mean (default: ``robot``).
         config: the training knobs, a :class:`TrainingConfig` (default ``TrainingConfig()``).
         device: torch device. progress: show a tqdm bar per joint.
-        method: how the posterior on all N samples is computed: ``"exact"`` (default; one N x N
-            Cholesky, eq. 4) or ``"weight_space"`` (GIP kernels only: the same posterior as Bayesian
-            linear regression on the kernel's explicit features, whose sufficient statistics are
-            summed over row chunks, so memory does not grow with N: for data sets far beyond
-            N = 10,000; :meth:`GIPKernel.weight_space_posterior
-            <i2f_tutorial.kernels.GIPKernel.weight_space_posterior>`). Hyperparameters are fitted on
-            the ``n_subset`` rows either way.
         **knobs: individual :class:`TrainingConfig` fields overriding ``config`` (``n_subset``,
             ``iterations``, ``lr``, ``lbfgs_iterations``, ``noise_floor``, ``noise_init``,
-            ``min_samples``, ``keep_cholesky``, ``chunk``, ``seed``). Lengthscales start at 1, the
+            ``min_samples``, ``keep_cholesky``, ``chunk``, ``seed``, ``method``: ``"exact"``,
+            ``"weight_space"`` (GIP, any N) or ``"inducing"`` (SGPR, any kernel, with ``n_inducing``
+            inducing inputs), see :class:`TrainingConfig`). Lengthscales start at 1, the
             SE output scale at the target's variance, GIP's scale so that mean k(x, x) equals it.
 
     Fitted attributes (set by :meth:`fit` and :meth:`load`):

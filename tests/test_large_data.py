@@ -160,7 +160,7 @@ def test_inducing_model_runs_inverse2forward_and_covariances(robot, train, test_
     assert m.keep_cholesky() is m and all(gp.chol is None for gp in m.gps_)
     m.save(tmp_path / "ind.pt")
     back = InverseDynamicsGP.load(tmp_path / "ind.pt", robot)
-    assert back.method == "inducing" and back.n_inducing == 100
+    assert back.method == "inducing" and back.config.n_inducing == 100
     np.testing.assert_array_equal(back.predict(q, qd, test_set.qdd[:30], return_var=True)[1],
                                   m.predict(q, qd, test_set.qdd[:30], return_var=True)[1])
     fd = ForwardDynamicsGP(robot, "se", method="inducing", n_inducing=80, **FAST).fit(train)
