@@ -6,7 +6,9 @@ N = 10^3 ... 10^6 (10 s ... 10,000 s of data), with
 * GIP, ``method="weight_space"``: the exact posterior as Bayesian linear regression on GIP's
   1,250 explicit features, sufficient statistics summed over row chunks (memory independent of N);
 * GIP and SE, ``method="exact"``: one N x N Cholesky per joint, up to N = 10^4 (the paper's size;
-  10^5 would need 80 GB per joint).
+  10^5 would need 80 GB per joint);
+* SE (and, with ``--cases``, GIP), ``method="inducing"``: SGPR's sparse posterior on 1,000 inducing
+  inputs (the hyperparameter subset), O(N M^2) time and O(M^2) memory, from N = 10^4 on.
 
 Hyperparameters are fitted on the same 1,000-sample subset size in every case (the library's
 defaults), so the posterior on N rows is what grows. Each case runs in a fresh process, so its
@@ -20,6 +22,7 @@ Usage::
     python benchmarks/bench_large_data.py                                 # the full grid (about 15 min on 2 cores)
     python benchmarks/bench_large_data.py --sizes 1000 10000 --json /tmp/large.json --plot /tmp/large.png
     python benchmarks/bench_large_data.py --dof 2 --sizes 1000 3000       # a quick look
+    python benchmarks/bench_large_data.py --dof 5 --sizes 100000 --cases gip:inducing se:inducing
 """
 from __future__ import annotations
 
@@ -31,8 +34,9 @@ import subprocess
 import sys
 import time
 
-CASES = (("gip", "weight_space"), ("gip", "exact"), ("se", "exact"))
+CASES = (("gip", "weight_space"), ("gip", "exact"), ("se", "exact"), ("se", "inducing"))
 EXACT_MAX = 10_000
+INDUCING_MIN = 10_000  # below, the exact posterior is cheap: the default grid fits no sparse one
 
 
 def run_case(dof: int, kernel: str, method: str, n: int, seed: int) -> dict:
@@ -80,7 +84,7 @@ def _plot(rows: list[dict], path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), constrained_layout=True)
-    for kernel, method in CASES:
+    for kernel, method in dict.fromkeys((r["kernel"], r["method"]) for r in rows):
         rs = sorted((r for r in rows if r["kernel"] == kernel and r["method"] == method), key=lambda r: r["n"])
         if not rs:
             continue
@@ -102,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dof", type=int, default=3)
     p.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000, 1_000_000])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cases", nargs="+", metavar="KERNEL:METHOD", default=None,
+                   help="cases to run (default: " + " ".join(f"{k}:{m}" for k, m in CASES) + ")")
     p.add_argument("--json", help="write the rows to this file")
     p.add_argument("--plot", help="write the figure (PNG) to this file")
     p.add_argument("--case", nargs=3, metavar=("KERNEL", "METHOD", "N"), help=argparse.SUPPRESS)
@@ -110,12 +116,13 @@ def main(argv: list[str] | None = None) -> int:
         kernel, method, n = args.case
         print(json.dumps(run_case(args.dof, kernel, method, int(n), args.seed)))
         return 0
+    cases = CASES if args.cases is None else [tuple(c.split(":", 1)) for c in args.cases]
     rows = []
     print(f"== large-data benchmark: PANDA {args.dof} DoF, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}",
           flush=True)
     for n in args.sizes:
-        for kernel, method in CASES:
-            if method == "exact" and n > EXACT_MAX:
+        for kernel, method in cases:
+            if args.cases is None and ((method == "exact" and n > EXACT_MAX) or (method == "inducing" and n < INDUCING_MIN)):
                 continue
             out = subprocess.run([sys.executable, __file__, "--dof", str(args.dof), "--seed", str(args.seed),
                                   "--case", kernel, method, str(n)], capture_output=True, text=True)

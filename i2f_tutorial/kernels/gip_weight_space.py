@@ -156,15 +156,23 @@ class GIPWeightSpace:
         duplicate products ``qd_k qd_l`` merged (F = n + 1 + n(n + 1)/2).
         """
         q = self.split(x)[0]
-        dims = [5 if t == "revolute" else 3 for t in self.joint_types]
-        U = self.position_kron(q).reshape(-1, *dims)
-        for j, M in enumerate(self.position_basis_weights()):
-            lam, V = torch.linalg.eigh(M)
-            root = (V * lam.clamp_min(0.0).sqrt()) @ V.T
-            U = (U.movedim(j + 1, -1) @ root).movedim(-1, j + 1)
-        U = U.reshape(U.shape[0], -1)
+        U = self.position_kron(q) @ self._position_root()
         g = self._motion_unique(x)
         return (U.unsqueeze(-1) * g.unsqueeze(-2)).reshape(U.shape[0], -1)
+
+    def _position_root(self) -> torch.Tensor:
+        """``(M_1 (x) ... (x) M_n)^(1/2) = M_1^(1/2) (x) ... (x) M_n^(1/2)``, (D, D), remembered while the
+        position weights are unchanged (one matmul per feature chunk instead of n mode products)."""
+        def build() -> torch.Tensor:
+            R = None
+            for M in self.position_basis_weights():
+                lam, V = torch.linalg.eigh(M)
+                root = (V * lam.clamp_min(0.0).sqrt()) @ V.T
+                R = root if R is None else torch.kron(R, root)
+            return R
+
+        w = self.position_weights()
+        return memo(self, "gip_position_root", [], (str(w.device),) + tuple(w.detach().flatten().tolist()), build)
 
     def weight_space_features_dim(self) -> int:
         """Number of columns of :meth:`weight_space_features`: D (n + 1 + n(n + 1)/2)."""
@@ -239,32 +247,33 @@ class GIPWeightSpace:
         L, b = self._weight_space_factor(x, y, noise, progress)
         rows = max(1, self.chunk // self.weight_space_features_dim())
         noise = float(noise)
-
-        def solve(rhs: torch.Tensor, phi_t_rhs: torch.Tensor | None = None) -> torch.Tensor:
-            """``(Phi Phi^T + noise I)^-1 rhs`` by the push-through identity, in chunks."""
-            if phi_t_rhs is None:
-                phi_t_rhs = torch.zeros(L.shape[0], dtype=rhs.dtype, device=rhs.device)
-                for r in range(0, x.shape[0], rows):
-                    phi_t_rhs.addmv_(self.weight_space_features(x[r : r + rows]).T, rhs[r : r + rows])
-            w = torch.cholesky_solve(phi_t_rhs.unsqueeze(-1), L).squeeze(-1)
-            out = torch.empty_like(rhs)
-            for r in range(0, x.shape[0], rows):
-                out[r : r + rows] = (rhs[r : r + rows] - self.weight_space_features(x[r : r + rows]) @ w) / noise
-            return out
-
-        def residual(alpha: torch.Tensor) -> torch.Tensor:
-            """``y - (Phi Phi^T + noise I) alpha``, in chunks."""
-            v = torch.zeros(L.shape[0], dtype=y.dtype, device=y.device)
-            for r in range(0, x.shape[0], rows):
-                v.addmv_(self.weight_space_features(x[r : r + rows]).T, alpha[r : r + rows])
-            out = torch.empty_like(y)
-            for r in range(0, x.shape[0], rows):
-                out[r : r + rows] = y[r : r + rows] - self.weight_space_features(x[r : r + rows]) @ v - noise * alpha[r : r + rows]
-            return out
-
-        alpha = solve(y, b)
-        for _ in range(self.refinement_steps):  # the normal equations square the condition number: refine
-            alpha += solve(residual(alpha))
+        N = x.shape[0]
+        # alpha = (y - Phi w) / noise with w = (Phi^T Phi + noise I)^-1 Phi^T y (push-through identity); then
+        # iterative refinement, since the normal equations square the condition number: with
+        # v = Phi^T alpha, r = y - Phi v - noise alpha and alpha += (r - Phi dw) / noise, dw = (...)^-1 Phi^T r.
+        # Each step is two passes over the rows (features built once per chunk and pass).
+        w = torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
+        alpha = torch.empty_like(y)
+        v = torch.zeros_like(b)
+        for r in range(0, N, rows):
+            f = self.weight_space_features(x[r : r + rows])
+            alpha[r : r + rows] = (y[r : r + rows] - f @ w) / noise
+            v.addmv_(f.T, alpha[r : r + rows])
+        for step in range(self.refinement_steps):
+            res = torch.empty_like(y)
+            phi_t_res = torch.zeros_like(b)
+            for r in range(0, N, rows):
+                f = self.weight_space_features(x[r : r + rows])
+                res[r : r + rows] = y[r : r + rows] - f @ v - noise * alpha[r : r + rows]
+                phi_t_res.addmv_(f.T, res[r : r + rows])
+            dw = torch.cholesky_solve(phi_t_res.unsqueeze(-1), L).squeeze(-1)
+            last = step == self.refinement_steps - 1
+            v = torch.zeros_like(b)
+            for r in range(0, N, rows):
+                f = self.weight_space_features(x[r : r + rows])
+                alpha[r : r + rows] += (res[r : r + rows] - f @ dw) / noise
+                if not last:
+                    v.addmv_(f.T, alpha[r : r + rows])
         memo(self, "gip_weight_space_cov", [x], self._factor_key(noise), lambda: L)
         return alpha
 
