@@ -14,7 +14,7 @@ Numbers depend (at the 1e-9 level) on the thread count, which is part of the cac
 worker uses one thread, whatever the machine, so a parallel run on any number of cores fills the
 same cache entries.
 
-The same jobs run on a `Dask <https://distributed.dask.org>`_ cluster with ``scheduler="local:K"``
+The same jobs run on a Dask (``dask.distributed``) cluster with ``scheduler="local:K"``
 (a ``distributed.LocalCluster`` of K single-threaded worker processes on this machine) or
 ``scheduler="dask://HOST:PORT"`` (a running ``dask-scheduler``; its ``dask-worker`` processes, on
 any machines, need this library installed and the cache folder at the same path, e.g. a shared
