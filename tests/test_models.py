@@ -336,9 +336,13 @@ def test_training_config_is_typed_validated_and_shared(robot):
     model = InverseDynamicsGP(robot, "gip", config=cfg, seed=3, progress=False)
     assert model.config == cfg.replace(seed=3) and model.config.seed == 3 and cfg.seed == 0
     assert InverseDynamicsGP.default_config() == TrainingConfig() == ForwardDynamicsGP.default_config()
-    assert set(cfg.as_dict()) == set(TrainingConfig.knob_names())
+    # the posterior method's knobs enter the dict (and so the cache keys) only away from their defaults
+    assert set(cfg.as_dict()) == set(TrainingConfig.knob_names()) - {"method", "n_inducing"}
+    sparse = cfg.replace(method="inducing", n_inducing=300).as_dict()
+    assert sparse["method"] == "inducing" and sparse["n_inducing"] == 300 and TrainingConfig(**sparse) == cfg.replace(
+        method="inducing", n_inducing=300)
     for bad in (dict(n_subset=0), dict(lr=float("nan")), dict(noise_floor=-1.0), dict(keep_cholesky="yes"),
-                dict(iterations=True)):
+                dict(iterations=True), dict(method="sparse"), dict(n_inducing=0)):
         with pytest.raises(ValueError, match=next(iter(bad))):
             TrainingConfig(**bad)
 
