@@ -277,8 +277,9 @@ class JointGP(torch.nn.Module):
         ``mean(x*) = K(x*, Z) alpha_Z`` with ``alpha_Z = S^-1 K_ZX y``, ``S = sigma^2 K_ZZ + K_ZX K_XZ``, and
         ``var(x*) = k(x*, x*) - k_Z*^T K_ZZ^-1 k_Z* + sigma^2 k_Z*^T S^-1 k_Z*`` (GPyTorch's
         ``InducingPointKernel`` in an ``ExactGP`` gives the same numbers, with its
-        ``sgpr_diagonal_correction`` off, while holding the N x M matrix ``K_XZ``). Here ``K_ZX K_XZ`` and ``K_ZX y`` are summed over row chunks: O(N M^2) time,
-        O(M^2 + chunk) memory, whatever N. ``K_ZZ`` gets a jitter of 1e-6 times its mean diagonal
+        ``sgpr_diagonal_correction`` off, while holding the N x M matrix ``K_XZ``). Here ``S`` and ``alpha_Z`` come from a QR of the stacked ``[sigma L_Z^T; K_XZ]``
+        updated over row chunks (the stable least-squares form; the normal equations square the
+        condition number): O(N M^2) time, O(M^2 + chunk) memory, whatever N. ``K_ZZ`` gets a jitter of 1e-6 times its mean diagonal
         (inducing inputs close together make it near singular), as GPflow's and GPyTorch's SGPR do.
         Afterwards ``x_train`` holds Z and ``alpha`` holds ``alpha_Z``, so every fast path of the mean
         (Inverse2Forward's components included) runs on the M inducing inputs.
@@ -288,29 +289,35 @@ class JointGP(torch.nn.Module):
             desc: label of warnings and the bar. progress: show a tqdm bar over the rows.
         """
         noise = self.noise_var
+        sigma = math.sqrt(noise)
         M = z.shape[0]
         Kzz = dense_matrix(self.kernel, z, z)
         Kzz = 0.5 * (Kzz + Kzz.T)
         Kzz.diagonal().add_(1e-6 * float(Kzz.diagonal().mean()))
-        A = torch.zeros(M, M, dtype=x.dtype, device=x.device)
-        b = torch.zeros(M, dtype=x.dtype, device=x.device)
+        Lz, _ = cholesky_with_jitter(Kzz, desc=f"{desc} inducing K_ZZ", tril=True)
+        # alpha_Z solves min |y - K_XZ a|^2 + sigma^2 a^T K_ZZ a: the least-squares problem of the stacked
+        # [sigma L_Z^T; K_XZ] a = [0; y], by a QR updated chunk by chunk (TSQR). Its R gives S = R^T R without
+        # forming K_ZX K_XZ, whose condition number is the square of K_XZ's (with the small noise of
+        # nearly noise-free torques, a Cholesky of S itself fails).
+        R = sigma * Lz.T.contiguous()
+        qty = torch.zeros(M, dtype=x.dtype, device=x.device)
         rows = max(1, self.kernel_chunk(M))
         bar = tqdm(total=x.shape[0], desc=f"{desc} inducing", unit="row", unit_scale=True, disable=not progress,
                    leave=False, mininterval=0.5)
         try:
             for r in range(0, x.shape[0], rows):
-                kzx = dense_matrix(self.kernel, z, x[r : r + rows])
-                A.addmm_(kzx, kzx.T)
-                b.addmv_(kzx, y[r : r + rows])
-                bar.update(kzx.shape[1])
+                kxz = dense_matrix(self.kernel, x[r : r + rows], z)
+                Q, R = torch.linalg.qr(torch.cat([R, kxz]))
+                qty = Q.T @ torch.cat([qty, y[r : r + rows]])
+                bar.update(kxz.shape[0])
         finally:
             bar.close()
-        S = noise * Kzz + 0.5 * (A + A.T)
-        Lz, _ = cholesky_with_jitter(Kzz, desc=f"{desc} inducing K_ZZ", tril=True)
-        Ls, _ = cholesky_with_jitter(S, desc=f"{desc} inducing S", tril=True)
-        alpha = torch.cholesky_solve(b.unsqueeze(-1), Ls)
+        sign = torch.where(R.diagonal() < 0, -1.0, 1.0).to(R.dtype)
+        R, qty = sign.unsqueeze(-1) * R, sign * qty
+        alpha = torch.linalg.solve_triangular(R, qty.unsqueeze(-1), upper=True)
         if not bool(torch.isfinite(alpha).all()):
             raise RuntimeError(f"{desc}: the inducing-point weights are not finite")
+        Ls = R.T.contiguous()  # L_S L_S^T = S = sigma^2 K_ZZ + K_ZX K_XZ
         # variances: k** - |L_Z^-1 k|^2 + |L_B^-1 k|^2 with L_B = L_S / sigma
         self.x_train, self.alpha, self.chol, self.jitter = z, alpha, None, 0.0
         self.inducing = (Lz, Ls / math.sqrt(noise))
