@@ -79,7 +79,7 @@ def test_bad_methods_are_named(robot, train):
 def test_a_feature_space_too_large_says_how_large():
     big = robots.load("panda", dof=5)
     d = data.simulate(big, duration=0.5, noise_std=0.01, seed=0)
-    with pytest.raises(ValueError, match=r"65,625-dimensional feature space .* 32\.1 GiB"):
+    with pytest.raises(ValueError, match=r"65,625-dimensional feature space .* 32\.1 GiB.*method='inducing'"):
         InverseDynamicsGP(big, "gip", method="weight_space", **FAST).fit(d)
 
 

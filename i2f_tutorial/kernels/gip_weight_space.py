@@ -291,4 +291,4 @@ class GIPWeightSpace:
                              f"{self.n_dof}-joint GIP kernel (D = {self.weight_space_dim:,} position features times "
                              f"{m // self.weight_space_dim} motion features): its Gram matrix would take "
                              f"{8 * m * m / 2**30:.1f} GiB, over the limit of {self.max_weight_space_features:,} "
-                             f"features; use method='exact' (an N x N Cholesky: up to a few 10,000 samples) instead")
+                             f"features; use method='inducing' (inducing points, any N) or method='exact' (up to a few 10,000 samples)")
