@@ -30,7 +30,6 @@ if TYPE_CHECKING:
 _M = TypeVar("_M", bound="PerJointGP")
 
 
-
 def _memory_bytes() -> float | None:
     try:
         return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
