@@ -280,7 +280,7 @@ class JointGP(torch.nn.Module):
         ``sgpr_diagonal_correction`` off, while holding the N x M matrix ``K_XZ``). Here ``S`` and ``alpha_Z`` come from a QR of the stacked ``[sigma L_Z^T; K_XZ]``
         updated over row chunks (the stable least-squares form; the normal equations square the
         condition number): O(N M^2) time, O(M^2 + chunk) memory, whatever N. ``K_ZZ`` gets a jitter of 1e-6 times its mean diagonal
-        (inducing inputs close together make it near singular), as GPflow's and GPyTorch's SGPR do.
+        (inducing inputs close together make it near singular), as GPflow's SGPR does.
         Afterwards ``x_train`` holds Z and ``alpha`` holds ``alpha_Z``, so every fast path of the mean
         (Inverse2Forward's components included) runs on the M inducing inputs.
 
