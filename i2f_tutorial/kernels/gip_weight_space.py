@@ -244,30 +244,15 @@ class GIPWeightSpace:
             ValueError: the feature space is too large (see :meth:`check_weight_space_size`).
         """
         self.check_weight_space_size()
-        m = self.weight_space_features_dim()
-        rows = max(1, self.chunk // m)
+        L, b = self._weight_space_factor(x, y, noise, progress)
+        rows = max(1, self.chunk // self.weight_space_features_dim())
         noise = float(noise)
         N = x.shape[0]
-        # w = argmin |y - Phi w|^2 + noise |w|^2 by a QR of the stacked [sqrt(noise) I; Phi] updated chunk by
-        # chunk (TSQR; Q^T applied to [.; y] by its Householder reflectors): the normal equations would square
-        # the condition number, beyond what refinement repairs at 10^6 rows. L = R^T factors Phi^T Phi + noise I.
-        R = math.sqrt(noise) * torch.eye(m, dtype=x.dtype, device=x.device)
-        qty = torch.zeros(m, dtype=x.dtype, device=x.device)
-        for r in range(0, N, rows):
-            a, tau = torch.geqrf(torch.cat([R, self.weight_space_features(x[r : r + rows])]))
-            qty = torch.ormqr(a, tau, torch.cat([qty, y[r : r + rows]]).unsqueeze(-1), left=True, transpose=True)[:m, 0]
-            R = torch.triu(a[:m])
-            if progress is not None:
-                progress(min(rows, N - r))
-        sign = torch.where(R.diagonal() < 0, -1.0, 1.0).to(R.dtype)
-        R, qty = sign.unsqueeze(-1) * R, sign * qty
-        L = R.T.contiguous()
-        b = qty  # the shape of the feature-space vectors below
         # alpha = (y - Phi w) / noise with w = (Phi^T Phi + noise I)^-1 Phi^T y (push-through identity); then
         # iterative refinement, since the normal equations square the condition number: with
         # v = Phi^T alpha, r = y - Phi v - noise alpha and alpha += (r - Phi dw) / noise, dw = (...)^-1 Phi^T r.
         # Each step is two passes over the rows (features built once per chunk and pass).
-        w = torch.linalg.solve_triangular(R, qty.unsqueeze(-1), upper=True).squeeze(-1)
+        w = torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
         alpha = torch.empty_like(y)
         v = torch.zeros_like(b)
         for r in range(0, N, rows):
@@ -292,8 +277,8 @@ class GIPWeightSpace:
         memo(self, "gip_weight_space_cov", [x], self._factor_key(noise), lambda: L)
         return alpha
 
-    #: Steps of iterative refinement of ``alpha`` in :meth:`weight_space_posterior` (after the QR solve).
-    refinement_steps: int = 1
+    #: Steps of iterative refinement of ``alpha`` in :meth:`weight_space_posterior`.
+    refinement_steps: int = 2
 
     #: Largest feature space the weight-space method accepts: its Gram matrix is ``8 F^2`` bytes (0.8 GB here).
     max_weight_space_features: int = 10_000
