@@ -326,6 +326,12 @@ class JointGP(torch.nn.Module):
         """Rows of a kernel block against m points held at once (about 2^22 entries)."""
         return max(1, 2**22 // max(m, 1))
 
+    def _block_prior(self, xr: torch.Tensor, m: int) -> torch.Tensor:
+        """The prior covariance ``K(x_t, x_t)`` of each block of m consecutive queries of ``xr``, (R, m, m)."""
+        R = xr.shape[0] // m
+        kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
+        return torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)
+
     def _inducing_terms(self, kzx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(V1, V2) = (L_Z^-1 k, L_B^-1 k)``: the posterior covariance reduction is ``V1^T V1 - V2^T V2``."""
         Lz, LB = self.inducing
@@ -411,8 +417,7 @@ class JointGP(torch.nn.Module):
                 xr = xs[r : r + rows].reshape(-1, d)
                 R = xr.shape[0] // m
                 v1, v2 = (v.reshape(-1, R, m) for v in self._inducing_terms(dense_matrix(self.kernel, self.x_train, xr)))
-                kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
-                kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)
+                kss = self._block_prior(xr, m)
                 c = kss - torch.einsum("nra,nrb->rab", v1, v1) + torch.einsum("nra,nrb->rab", v2, v2)
                 c = 0.5 * (c + c.mT)
                 c.diagonal(dim1=1, dim2=2).clamp_min_(0.0)
@@ -434,8 +439,7 @@ class JointGP(torch.nn.Module):
             R = xr.shape[0] // m
             v = torch.linalg.solve_triangular(L, dense_matrix(self.kernel, self.x_train, xr), upper=False)
             v = v.reshape(N, R, m)
-            kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
-            kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)  # (R, m, m) diagonal blocks
+            kss = self._block_prior(xr, m)
             c = kss - torch.einsum("nra,nrb->rab", v, v)
             c = 0.5 * (c + c.mT)
             c.diagonal(dim1=1, dim2=2).clamp_min_(0.0)
@@ -470,8 +474,7 @@ class JointGP(torch.nn.Module):
                 R = ar.shape[0]
                 kx = torch.einsum("nrm,rm->nr", dense_matrix(self.kernel, self.x_train, xr).reshape(-1, R, m), ar)
                 v1, v2 = self._inducing_terms(kx)
-                kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
-                kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)
+                kss = self._block_prior(xr, m)
                 red = (v1 * v1).sum(0) - (v2 * v2).sum(0)
                 out[r : r + rows] = (torch.einsum("ra,rab,rb->r", ar, kss, ar) - red).clamp_min_(0.0)
             return out * self.y_scale**2
@@ -491,8 +494,7 @@ class JointGP(torch.nn.Module):
             R = ar.shape[0]
             kx = dense_matrix(self.kernel, self.x_train, xr).reshape(N, R, m)
             v = torch.linalg.solve_triangular(L, torch.einsum("nrm,rm->nr", kx, ar), upper=False)
-            kss = dense_matrix(self.kernel, xr, xr).reshape(R, m, R, m)
-            kss = torch.diagonal(kss, dim1=0, dim2=2).permute(2, 0, 1)  # (R, m, m) diagonal blocks
+            kss = self._block_prior(xr, m)
             out[r : r + rows] = (torch.einsum("ra,rab,rb->r", ar, kss, ar) - (v * v).sum(0)).clamp_min_(0.0)
         return out * self.y_scale**2
 
