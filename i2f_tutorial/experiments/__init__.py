@@ -15,6 +15,9 @@ Registered experiments (:data:`EXPERIMENTS`, each an :class:`Experiment`):
 * ``model_mismatch`` (module :mod:`~i2f_tutorial.experiments.model_mismatch`): data of a robot
   with friction and a payload, priors with wrong inertial parameters; the GP estimators against
   the parametric baselines.
+* ``large_data`` (module :mod:`~i2f_tutorial.experiments.large_data`): accuracy and fit time
+  against the training-set size, 10^3 samples to 10^6, exact, weight-space and inducing-point
+  posteriors.
 
 Both paper experiments also run over seeds (``seeds=range(5)``, CLI ``--seeds``;
 :mod:`~i2f_tutorial.experiments.seeds`), each seed on independent trajectories.
@@ -59,10 +62,11 @@ from .data_efficiency import run as run_data_efficiency
 from .forward_use import DEFAULT_OPTIONS as FORWARD_USE_OPTIONS, ForwardUse
 from .uncertainty import DEFAULT_OPTIONS as UNCERTAINTY_OPTIONS, Uncertainty
 from .model_mismatch import MISMATCH_ESTIMATORS, ModelMismatch
+from .large_data import LARGE_DATA_ESTIMATORS, PAPER_N, LargeData
 from .derived import DerivedExperiment
 # isort: on
-from .plots import (plot_data_efficiency, plot_error_distributions, plot_k_step, plot_mismatch, plot_reliability,
-                    plot_seeds)
+from .plots import (plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,
+                    plot_reliability, plot_seeds)
 from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_config, seed_table, seed_values
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
@@ -93,6 +97,9 @@ __all__ = [
     "UNCERTAINTY_OPTIONS",
     "ModelMismatch",
     "MISMATCH_ESTIMATORS",
+    "LargeData",
+    "LARGE_DATA_ESTIMATORS",
+    "PAPER_N",
     "seed_config",
     "combine_seeds",
     "seed_values",
@@ -111,6 +118,7 @@ __all__ = [
     "plot_reliability",
     "plot_seeds",
     "plot_mismatch",
+    "plot_large_data",
     "PROFILES",
     "Profile",
     "ExperimentConfig",

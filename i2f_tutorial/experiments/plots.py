@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step", "plot_reliability", "plot_seeds",
-           "plot_mismatch"]
+           "plot_mismatch", "plot_large_data"]
 
 
 def _figure(fig: "Figure | None", **kw: Any) -> "Figure":
@@ -388,4 +388,52 @@ def plot_mismatch(results: dict, *, fig: "Figure | None" = None, clean: bool = T
                              fontsize=10)
     handles, labels = axes[0, -1].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=4)
+    return fig
+
+
+def plot_large_data(results: dict, *, fig: "Figure | None" = None, clean: bool = True,
+                    paper: dict | None = None) -> "Figure":
+    """Torque RMSE, q̈ error median and fit time against the training-set size N (``large_data`` results).
+
+    Args:
+        results: ``run.results`` of the ``large_data`` experiment.
+        fig: figure to draw into (default: a new one).
+        clean: the q̈ errors with the noise-free torques (model error only; ``False``: measured torques).
+        paper: optional ``{estimator: torque RMSE}`` at the paper's N (its table 1, 3 DoF), drawn as
+            stars at ``results["paper_n"]``.
+    Returns:
+        The figure.
+    Raises:
+        ValueError: results without ``fit_s`` per estimator (not a ``large_data`` run).
+    """
+    if "fit_s" not in results or "paper_n" not in results:
+        raise ValueError("plot_large_data needs the results of the large_data experiment")
+    fig = _figure(fig, figsize=(12, 3.8), layout="constrained")
+    axes = fig.subplots(1, 3)
+    acc = results["acc_error_clean" if clean else "acc_error"]
+    blocks = [(results["rmse"], lambda v: v, "torque RMSE (N·m)"),
+              (acc, lambda v: v["median"], f"q̈ error median{' (noise-free τ)' if clean else ''} (rad/s²)"),
+              (results["fit_s"], lambda v: v, "fit time (s)")]
+    for ax, (block, value, title) in zip(axes, blocks):
+        for e in [x for x in _estimators(results, list(block)) if x in block]:
+            ns = sorted(block[e], key=int)
+            ax.plot([int(n) for n in ns], [value(block[e][n]) for n in ns], "o-", color=_color(e), label=_label(e),
+                    ms=4, lw=1.4)
+        ax.axvline(results["paper_n"], color="0.6", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("training samples N")
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="major", alpha=0.3)
+    for e, v in (paper or {}).items():
+        axes[0].plot([results["paper_n"]], [v], "*", color=_color(e), ms=11, mec="k", mew=0.6,
+                     label=f"{_label(e)}, paper")
+    if not clean:
+        fl = results["noise_floor"]
+        ns = sorted(fl, key=int)
+        axes[1].plot([int(n) for n in ns], [fl[n]["median"] for n in ns], "--", color=FLOOR_COLOR, label="noise floor")
+    axes[0].text(results["paper_n"], 1.02, " paper's N", transform=axes[0].get_xaxis_transform(), fontsize=8,
+                 color="0.4", va="bottom")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=6)
     return fig
