@@ -7,8 +7,9 @@ N = 10^3 ... 10^6 (10 s ... 10,000 s of data), with
   1,250 explicit features, sufficient statistics summed over row chunks (memory independent of N);
 * GIP and SE, ``method="exact"``: one N x N Cholesky per joint, up to N = 10^4 (the paper's size;
   10^5 would need 80 GB per joint);
-* SE (and, with ``--cases``, GIP), ``method="inducing"``: SGPR's sparse posterior on 1,000 inducing
-  inputs (the hyperparameter subset), O(N M^2) time and O(M^2) memory, from N = 10^4 on.
+* GIP and SE, ``method="inducing"``: SGPR's sparse posterior on 1,000 inducing inputs (the
+  hyperparameter subset), O(N M^2) time and O(M^2) memory, from N = 10^4 on;
+* with ``--cases se:svgp``: GPyTorch's SVGP (``method="svgp"``), inducing inputs learned on mini-batches.
 
 Hyperparameters are fitted on the same 1,000-sample subset size in every case (the library's
 defaults), so the posterior on N rows is what grows. Each case runs in a fresh process, so its
@@ -34,7 +35,7 @@ import subprocess
 import sys
 import time
 
-CASES = (("gip", "weight_space"), ("gip", "exact"), ("se", "exact"), ("se", "inducing"))
+CASES = (("gip", "weight_space"), ("gip", "exact"), ("gip", "inducing"), ("se", "exact"), ("se", "inducing"))
 EXACT_MAX = 10_000
 INDUCING_MIN = 10_000  # below, the exact posterior is cheap: the default grid fits no sparse one
 
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     for n in args.sizes:
         for kernel, method in cases:
-            if args.cases is None and ((method == "exact" and n > EXACT_MAX) or (method == "inducing" and n < INDUCING_MIN)):
+            if args.cases is None and ((method == "exact" and n > EXACT_MAX) or (method in ("inducing", "svgp") and n < INDUCING_MIN)):
                 continue
             out = subprocess.run([sys.executable, __file__, "--dof", str(args.dof), "--seed", str(args.seed),
                                   "--case", kernel, method, str(n)], capture_output=True, text=True)

@@ -29,6 +29,39 @@ if TYPE_CHECKING:
 
 _M = TypeVar("_M", bound="PerJointGP")
 
+#: Floating-point types the models compute in (``dtype=``): float64, the default, or float32.
+DTYPES = ("float64", "float32")
+
+
+def torch_dtype(dtype: str | torch.dtype) -> torch.dtype:
+    """The torch dtype of a name of :data:`DTYPES` (or of ``torch.float64`` / ``torch.float32`` themselves).
+
+    Raises:
+        ValueError: any other value (the message lists the valid names).
+    """
+    name = str(dtype).removeprefix("torch.") if isinstance(dtype, (str, torch.dtype)) else None
+    if name not in DTYPES:
+        raise ValueError(f"unknown dtype {dtype!r}; valid dtypes: {DTYPES}")
+    return getattr(torch, name)
+
+
+def torch_device(device: str | torch.device) -> torch.device:
+    """The torch device of ``device`` (``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...), checked before any work.
+
+    Raises:
+        ValueError: not a torch device name, or ``"cuda"`` where torch sees no CUDA GPU (the message
+            lists the valid names).
+    """
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as err:
+        raise ValueError(f"unknown device {device!r}; valid devices: 'cpu', 'cuda' or 'cuda:<index>' "
+                         f"(any torch device type): {err}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} asked for, but this torch ({torch.__version__}) sees no CUDA GPU; "
+                         "valid devices here: 'cpu'")
+    return dev
+
 
 def _memory_bytes() -> float | None:
     try:
@@ -51,7 +84,7 @@ class PerJointGP:
 
     def __init__(self, robot, kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
                  nominal_robot=None, config: TrainingConfig | None = None, device: str = "cpu",
-                 progress: bool = True, **knobs: Any):
+                 dtype: str = "float64", progress: bool = True, **knobs: Any):
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -78,7 +111,10 @@ class PerJointGP:
         self.nominal_robot = (nominal_robot or robot) if prior_mean else None
         #: The training knobs (:class:`TrainingConfig`).
         self.config: TrainingConfig = (config or TrainingConfig()).replace(**knobs)
-        self.device = torch.device(device)
+        #: The torch device every tensor of the fitted model lives on.
+        self.device = torch_device(device)
+        #: The torch dtype of every tensor of the fitted model (``torch.float64`` unless ``dtype="float32"``).
+        self.dtype = torch_dtype(dtype)
         self.progress = bool(progress)
         self.gps_: list[JointGP] | None = None
         self.loss_history: list[list[float]] = []
@@ -99,13 +135,14 @@ class PerJointGP:
                 raise ValueError(f"method='weight_space' needs a kernel with a finite feature space (GIP, "
                                  f"'gip_friction'); {self.kernel_name!r} has none: use method='exact'")
             return
-        if self.method == "inducing":
+        if self.method in ("inducing", "svgp"):
             return
         need = 8.0 * n_samples**2  # the N x N kernel matrix (factorized in place)
         total = _memory_bytes()
         if total is not None and need > 0.8 * total:
             hint = ("method='weight_space' (its memory does not grow with N) or method='inducing'"
-                    if hasattr(self._kernel_cls, "weight_space_posterior") else "method='inducing' (inducing points)")
+                    if hasattr(self._kernel_cls, "weight_space_posterior")
+                    else "method='inducing' (inducing points) or method='svgp' (mini-batches)")
             raise ValueError(f"the exact posterior on N = {n_samples:,} samples needs an N x N matrix of "
                              f"{need / 2**30:.1f} GiB, more than this machine's {total / 2**30:.1f} GiB allow: use {hint}")
 
@@ -126,12 +163,12 @@ class PerJointGP:
 
     def _make_kernel(self, i: int, x_sub: torch.Tensor, y_sub: torch.Tensor) -> gpytorch.kernels.Kernel:
         if self._template is not None:
-            return copy.deepcopy(self._template).to(x_sub.device)
+            return copy.deepcopy(self._template).to(device=x_sub.device, dtype=x_sub.dtype)
         return self._kernel_cls.for_joint(self.robot, x_sub, y_sub, chunk=self.config.chunk)
 
     # -- helpers --------------------------------------------------------------------------------
     def _t(self, a) -> torch.Tensor:
-        return torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float64, device=self.device)
+        return torch.as_tensor(np.ascontiguousarray(a), dtype=self.dtype, device=self.device)
 
     def _check_fitted(self) -> None:
         if self.gps_ is None:
@@ -164,7 +201,7 @@ class PerJointGP:
 
         Returns:
             ``(xs, y)``: ``xs[i]`` the (N, d_i) inputs of joint i, ``y`` the (N, n) targets minus the
-            prior mean (float64 tensors on the model's device).
+            prior mean (tensors of the model's ``dtype`` on its ``device``).
         """
         inputs, target = self._dataset_arrays(dataset)
         x = np.concatenate(inputs, axis=1)
@@ -199,7 +236,7 @@ class PerJointGP:
         std = float(ys.std()) if ys.numel() > 1 else 1.0
         std = std if std > 0 else 1.0
         gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg.noise_floor / y_scale,
-                     noise_std=cfg.noise_init * std).to(self.device)
+                     noise_std=cfg.noise_init * std).to(device=self.device, dtype=self.dtype)
         gp.y_mean, gp.y_scale = y_mean, y_scale
         if self.method == "weight_space" and callable(getattr(gp.kernel, "check_weight_space_size", None)):
             gp.kernel.check_weight_space_size()  # before the hyperparameters: fail fast
@@ -214,6 +251,12 @@ class PerJointGP:
             m = cfg.n_subset if cfg.n_inducing is None else cfg.n_inducing
             z = x[torch.as_tensor(random_subset(N, m, cfg.seed), device=x.device)]
             gp.fit_posterior_inducing(x, y, z, desc=desc, progress=self.progress)
+        elif self.method == "svgp":  # GPyTorch's SVGP on mini-batches, from SGPR's optimum on the same random Z
+            m = cfg.n_subset if cfg.n_inducing is None else cfg.n_inducing
+            z = x[torch.as_tensor(random_subset(N, m, cfg.seed), device=x.device)]
+            gp.fit_posterior_svgp(x, y, z, batch_size=cfg.svgp_batch_size, epochs=cfg.svgp_epochs, lr=cfg.svgp_lr,
+                                  learn_inducing=cfg.learn_inducing, optimal_q=cfg.svgp_optimal_q, seed=cfg.seed,
+                                  desc=desc, progress=self.progress)
         else:
             gp.fit_posterior(x, y, keep_cholesky=keep, desc=desc)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
@@ -309,15 +352,15 @@ class PerJointGP:
     def save(self, path: str | Path) -> None:
         """Save hyperparameters, alpha, training inputs, kernel, config and the robot's identity (``torch.save``).
 
-        A kernel instance (not a registered name) is stored pickled. Predictions of :meth:`load`
-        are bit-identical.
+        A kernel instance (not a registered name) is stored pickled. The file records the model's
+        ``dtype`` (tensors are stored in it, on the CPU); predictions of :meth:`load` are bit-identical.
         """
         self._check_fitted()
         save_state(self, path)
 
     @classmethod
     def load(cls: type[_M], path: str | Path, robot: "Robot", nominal_robot: "Robot | None" = None, *,
-             kernel: gpytorch.kernels.Kernel | None = None, device: str = "cpu") -> _M:
+             kernel: gpytorch.kernels.Kernel | None = None, device: str = "cpu", dtype: str | None = None) -> _M:
         """Load a model saved by :meth:`save` for ``robot`` (the same robot: name, joints and parameters).
 
         Args:
@@ -328,10 +371,15 @@ class PerJointGP:
             kernel: for a model trained with a kernel instance: the same kernel (structure) to load
                 the hyperparameters into; default: the pickled copy saved with the model.
             device: torch device for the loaded tensors.
+            dtype: ``"float64"`` or ``"float32"`` (:data:`DTYPES`) for the loaded tensors; default: the
+                dtype the model was saved in (float64 for files that do not record one). Another dtype
+                converts the saved tensors (predictions then differ from the saved model's at that
+                precision).
 
         Returns:
             The fitted model. Cholesky factors are not saved: a variance request refactorizes.
         Raises:
-            ValueError: not a model file of this class, or saved for another robot.
+            ValueError: not a model file of this class, saved for another robot, or an unknown
+                ``device`` / ``dtype``.
         """
-        return load_state(cls, path, robot, nominal_robot, kernel=kernel, device=device)
+        return load_state(cls, path, robot, nominal_robot, kernel=kernel, device=device, dtype=dtype)

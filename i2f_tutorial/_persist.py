@@ -3,7 +3,8 @@
 A model file (``torch.save``, loaded with ``weights_only=True``) holds the training config, the
 kernel (a registered name, or the user's kernel instance pickled as bytes), the robot's identity
 (name, joint names, parameter fingerprint) and, per joint, the GP's state, training inputs,
-weights alpha, jitter and target standardization.
+weights alpha (and a weight-space posterior's mean weights w), jitter and target standardization, and the torch dtype the model computes in
+(``"float64"`` when absent: files written before models had a ``dtype``).
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ def save_state(model: Any, path: str | Path) -> None:
     nominal = model.nominal_robot
     state = {
         "format": FORMAT, "class": type(model).__name__, "config": model.config.as_dict(),
+        "dtype": str(model.dtype).removeprefix("torch."),
         "kernel": model.kernel_name if model._template is None else None,
         "kernel_pickle": None if model._template is None else pickle.dumps(model._template),
         "prior_mean": model.prior_mean,
@@ -43,7 +45,8 @@ def save_state(model: Any, path: str | Path) -> None:
         "nominal": None if nominal is None else robot_signature(nominal),
         "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
                     "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale,
-                    "inducing": None if gp.inducing is None else [t.cpu() for t in gp.inducing]}
+                    "inducing": None if gp.inducing is None else [t.cpu() for t in gp.inducing],
+                    "weights": None if gp.weights is None else gp.weights.cpu()}
                    for gp in model.gps_],
         "loss_history": model.loss_history, "timings": model.timings_,
         "subset": torch.as_tensor(model.subset_),
@@ -52,7 +55,7 @@ def save_state(model: Any, path: str | Path) -> None:
 
 
 def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robot | None" = None, *,
-               kernel: gpytorch.kernels.Kernel | None = None, device: str = "cpu") -> Any:
+               kernel: gpytorch.kernels.Kernel | None = None, device: str = "cpu", dtype: str | None = None) -> Any:
     """A fitted ``cls`` model read from ``path`` (see ``PerJointGP.load``)."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -77,7 +80,8 @@ def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robo
     else:
         spec = kernel if kernel is not None else pickle.loads(state["kernel_pickle"])
     model = cls(robot, spec, prior_mean=state["prior_mean"], nominal_robot=nominal_robot,
-                config=TrainingConfig(**state["config"]), device=device, progress=False)
+                config=TrainingConfig(**state["config"]), device=device,
+                dtype=state.get("dtype", "float64") if dtype is None else dtype, progress=False)
     if state["nominal"] is not None:
         now = robot_signature(model.nominal_robot)
         if any(not torch.equal(now[k], state["nominal"][k]) for k in now):
@@ -85,13 +89,16 @@ def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robo
                              "pass the nominal_robot the model was trained with")
     gps = []
     for i, js in enumerate(state["joints"]):
-        x_train = js["x_train"].to(model.device)
+        to = {"device": model.device, "dtype": model.dtype}
+        x_train = js["x_train"].to(**to)
         gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
-                     noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(model.device)
+                     noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(**to)
         gp.load_state_dict(js["state"])
-        gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(model.device), js["jitter"]
+        gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(**to), js["jitter"]
         if js.get("inducing") is not None:
-            gp.inducing = tuple(t.to(model.device) for t in js["inducing"])
+            gp.inducing = tuple(t.to(**to) for t in js["inducing"])
+        if js.get("weights") is not None:
+            gp.weights = js["weights"].to(**to)
         gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
         gps.append(gp)
     model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]

@@ -11,7 +11,7 @@ import numpy as np
 __all__ = ["TrainingConfig", "METHODS"]
 
 #: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`).
-METHODS = ("exact", "weight_space", "inducing")
+METHODS = ("exact", "weight_space", "inducing", "svgp")
 
 
 @dataclass(frozen=True)
@@ -41,11 +41,22 @@ class TrainingConfig:
         method: how the posterior on all N samples is computed (:data:`METHODS`): ``"exact"`` (one
             N x N Cholesky, eq. 4), ``"weight_space"`` (GIP kernels: the same posterior as Bayesian
             linear regression on the kernel's explicit features, sufficient statistics summed over row
-            chunks, memory independent of N) or ``"inducing"`` (SGPR's sparse posterior, Titsias 2009,
-            on ``n_inducing`` inducing inputs; any kernel). Hyperparameters come from the ``n_subset``
-            rows either way.
-        n_inducing: inducing inputs of ``method="inducing"``: that many random training rows
-            (None: ``n_subset``, the hyperparameter subset's own rows).
+            chunks, memory independent of N), ``"inducing"`` (SGPR's sparse posterior, Titsias 2009,
+            on ``n_inducing`` inducing inputs; any kernel) or ``"svgp"`` (GPyTorch's stochastic variational
+            GP, Hensman et al. 2013: its ELBO by Adam on mini-batches, q(u) started at SGPR's optimum, the
+            inducing inputs learned; any kernel). Hyperparameters come from the ``n_subset`` rows either way.
+        n_inducing: inducing inputs of ``method="inducing"`` and ``"svgp"``: that many random training rows
+            (None: ``n_subset``, the hyperparameter subset's own rows; svgp's starting Z).
+        svgp_batch_size: rows per mini-batch of ``method="svgp"`` (default 1024).
+        svgp_epochs: passes over the N rows of ``method="svgp"``, in shuffled mini-batches (default 2;
+            0: SGPR's optimum on the initial Z, in GPyTorch's form).
+        svgp_lr: Adam's learning rate on the ELBO of ``method="svgp"`` (default 0.01).
+        learn_inducing: whether ``method="svgp"`` learns the inducing inputs Z (default True; False:
+            only q(u) is trained, Z stays the random rows; with ``svgp_optimal_q`` that is SGPR's posterior).
+        svgp_optimal_q: whether ``method="svgp"`` ends with q(u) at the ELBO's closed-form maximizer for
+            the learned Z (Titsias 2009; default True) instead of Adam's stochastic q(u), which a few epochs
+            leave far from it on nearly noise-free torques (see ``JointGP.fit_posterior_svgp``). The
+            ``svgp_*`` knobs and ``learn_inducing`` enter :meth:`as_dict` only away from their defaults.
     """
 
     n_subset: int = 1000
@@ -63,15 +74,20 @@ class TrainingConfig:
     standardize: bool = True
     method: str = "exact"
     n_inducing: int | None = None
+    svgp_batch_size: int = 1024
+    svgp_epochs: int = 2
+    svgp_lr: float = 0.01
+    learn_inducing: bool = True
+    svgp_optimal_q: bool = True
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
-                         ("min_samples", 1), ("chunk", 1), ("seed", 0)):
+                         ("min_samples", 1), ("chunk", 1), ("seed", 0), ("svgp_batch_size", 1), ("svgp_epochs", 0)):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
             object.__setattr__(self, name, int(val))
-        for name in ("lr", "noise_init"):
+        for name in ("lr", "noise_init", "svgp_lr"):
             val = getattr(self, name)
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
@@ -81,8 +97,10 @@ class TrainingConfig:
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
             object.__setattr__(self, name, float(val))
-        if not isinstance(self.standardize, (bool, np.bool_)):
-            raise ValueError(f"standardize must be True or False, got {self.standardize!r}")
+        for name in ("standardize", "learn_inducing", "svgp_optimal_q"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
         if self.keep_cholesky not in (None, True, False):
             raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
         if self.method not in METHODS:
@@ -105,10 +123,13 @@ class TrainingConfig:
         return dataclasses.replace(self, **changes) if changes else self
 
     def as_dict(self) -> dict:
-        """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method`` and
-        ``n_inducing`` only where they differ from their defaults (so the keys of exact models stay)."""
+        """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method``,
+        ``n_inducing``, the ``svgp_*`` knobs and ``learn_inducing`` only where they differ from their
+        defaults (so the keys of exact models stay)."""
         d = dataclasses.asdict(self)
-        for name, default in (("method", "exact"), ("n_inducing", None)):
-            if d[name] == default:
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for name in ("method", "n_inducing", "svgp_batch_size", "svgp_epochs", "svgp_lr", "learn_inducing",
+                     "svgp_optimal_q"):
+            if d[name] == defaults[name]:
                 del d[name]
         return d

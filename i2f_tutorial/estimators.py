@@ -221,6 +221,8 @@ register_estimator(Estimator("se_sgpr", label="SE, inducing points (I2F)", color
                              kernel="se", knobs={"method": "inducing"}))
 register_estimator(Estimator("se_fd_sgpr", label="SE_FD, inducing points", math_label="SE$_{FD}$, inducing points",
                              color="#ffbb78", dynamics="forward", kernel="se", knobs={"method": "inducing"}))
+register_estimator(Estimator("se_svgp", label="SE, SVGP mini-batches (I2F)", color="#c5b0d5", dynamics="inverse",
+                             kernel="se", knobs={"method": "svgp"}))
 
 
 def _prior_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> Any:

@@ -61,7 +61,9 @@ class JointGP(torch.nn.Module):
     keeps the Cholesky of low-rank kernels such as GIP stable).
 
     Args:
-        kernel: a GPyTorch kernel (float64).
+        kernel: a GPyTorch kernel, float64 (the default) or float32; the noise parameter takes its
+            dtype and device (``.to(device=..., dtype=...)`` moves the whole GP), and every tensor the
+            GP computes follows its inputs' dtype and device.
         noise_floor: smallest noise standard deviation (same units as y).
         noise_std: initial noise standard deviation.
 
@@ -82,7 +84,9 @@ class JointGP(torch.nn.Module):
         self.kernel = kernel
         self.noise_floor = max(float(noise_floor), 0.0)
         init = max(noise_std**2 - self.noise_floor**2, self.noise_floor**2, 1e-24)
-        self.log_noise_std = torch.nn.Parameter(torch.tensor(0.5 * math.log(init), dtype=torch.float64))
+        like = next(iter(kernel.parameters()), None)  # the noise parameter takes the kernel's dtype and device
+        self.log_noise_std = torch.nn.Parameter(torch.tensor(
+            0.5 * math.log(init), dtype=torch.float64 if like is None else like.dtype, device=None if like is None else like.device))
         self.x_train: torch.Tensor | None = None  # (N, d), set by fit_posterior
         self.alpha: torch.Tensor | None = None  # (N, 1)
         self.chol: torch.Tensor | None = None  # (N, N) lower factor, kept only when asked
@@ -92,6 +96,9 @@ class JointGP(torch.nn.Module):
         #: ``(L_Z, L_B)`` of an inducing-point posterior (:meth:`fit_posterior_inducing`: ``L_Z L_Z^T = K_ZZ``,
         #: ``L_B L_B^T = K_ZZ + K_ZX K_XZ / sigma^2``), else None.
         self.inducing: tuple[torch.Tensor, torch.Tensor] | None = None
+        #: The weight-space mean ``w`` (D F,) of a ``method="weight_space"`` posterior
+        #: (:meth:`fit_posterior_weight_space`), else None: the mean and the components come from it.
+        self.weights: torch.Tensor | None = None
 
     def noise(self) -> torch.Tensor:
         """Noise variance sigma^2 (a differentiable scalar)."""
@@ -239,7 +246,7 @@ class JointGP(torch.nn.Module):
         alpha = cho_solve(L, y.reshape(-1, 1))
         if not bool(torch.isfinite(alpha).all()):
             raise RuntimeError(f"{desc}: the posterior weights alpha are not finite")
-        self.x_train, self.alpha = x, alpha
+        self.x_train, self.alpha, self.weights = x, alpha, None
         self.chol = L if keep_cholesky else None
 
     @flush_denormals()
@@ -248,24 +255,27 @@ class JointGP(torch.nn.Module):
                                    progress: bool = False) -> None:
         """The same posterior as :meth:`fit_posterior`, in the kernel's explicit feature space (GIP):
         Bayesian linear regression with chunked sufficient statistics, no N x N matrix, memory
-        independent of N (:meth:`GIPKernel.weight_space_posterior <i2f_tutorial.kernels.GIPKernel.weight_space_posterior>`).
+        independent of N (:meth:`GIPKernel.weight_space_solve <i2f_tutorial.kernels.GIPKernel.weight_space_solve>`).
+        Keeps the weight-space mean in :attr:`weights`: :meth:`mean` and :meth:`components` read it
+        (at 10^6 rows the sum over alpha cancels to a few per cent); ``alpha`` serves the rest.
 
         Raises:
             ValueError: the kernel has no explicit features, or too many (the message says how many).
         """
-        post = getattr(self.kernel, "weight_space_posterior", None)
+        post = getattr(self.kernel, "weight_space_solve", None)
         if not callable(post):
             raise ValueError(f"method='weight_space' needs a kernel with a finite feature space (GIP, GIP with "
                              f"friction); {type(self.kernel).__name__} has none: use method='exact'")
         bar = tqdm(total=x.shape[0], desc=f"{desc} weight space", unit="row", unit_scale=True, disable=not progress,
                    leave=False, mininterval=0.5)
         try:
-            alpha = post(x, y, self.noise_var, progress=bar.update)
+            w, alpha = post(x, y, self.noise_var, progress=bar.update)
         finally:
             bar.close()
-        if not bool(torch.isfinite(alpha).all()):
-            raise RuntimeError(f"{desc}: the posterior weights alpha are not finite")
+        if not (bool(torch.isfinite(alpha).all()) and bool(torch.isfinite(w).all())):
+            raise RuntimeError(f"{desc}: the weight-space posterior weights are not finite")
         self.x_train, self.alpha, self.chol, self.jitter = x, alpha.reshape(-1, 1), None, 0.0
+        self.weights = w
 
     @flush_denormals()
     @torch.no_grad()
@@ -319,8 +329,149 @@ class JointGP(torch.nn.Module):
             raise RuntimeError(f"{desc}: the inducing-point weights are not finite")
         Ls = R.T.contiguous()  # L_S L_S^T = S = sigma^2 K_ZZ + K_ZX K_XZ
         # variances: k** - |L_Z^-1 k|^2 + |L_B^-1 k|^2 with L_B = L_S / sigma
-        self.x_train, self.alpha, self.chol, self.jitter = z, alpha, None, 0.0
+        self.x_train, self.alpha, self.chol, self.jitter, self.weights = z, alpha, None, 0.0, None
         self.inducing = (Lz, Ls / math.sqrt(noise))
+
+    @flush_denormals()
+    def fit_posterior_svgp(self, x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, *, batch_size: int = 1024,
+                           epochs: int = 2, lr: float = 0.01, learn_inducing: bool = True, optimal_q: bool = True,
+                           seed: int = 0, desc: str = "", progress: bool = False) -> tuple["SVGPModel", list[float]]:
+        """GPyTorch's stochastic variational GP (SVGP, Hensman et al. 2013) on all N rows, by mini-batches.
+
+        The model is GPyTorch's own (:class:`SVGPModel`: ``ApproximateGP``, ``CholeskyVariationalDistribution``,
+        whitened ``VariationalStrategy``, ``ZeroMean`` since the targets are standardized, this GP's kernel),
+        trained on GPyTorch's ``VariationalELBO`` (Hensman et al. 2013, eq. 4 there):
+        ``ELBO = sum_i E_q(f_i)[log N(y_i | f_i, sigma^2)] - KL(q(u) || p(u))``, its sum estimated on shuffled
+        mini-batches of ``batch_size`` rows (``N / |B|`` times the batch's sum; GPyTorch divides by N), by Adam
+        at rate ``lr`` for ``epochs`` passes over the N rows (a ``torch.Generator`` seeded with ``seed`` draws the
+        batches: the same seed gives identical numbers). Whitening (Matthews 2017): ``u = f(Z) = L_Z v`` with
+        ``L_Z L_Z^T = K_ZZ + jitter I``, ``p(v) = N(0, I)``, ``q(v) = N(m~, S~)``, ``S~ = C C^T``; then
+        ``q(f*)`` has mean ``k_Z*^T L_Z^-T m~`` and variance ``k** - a^T a + a^T S~ a``, ``a = L_Z^-1 k_Z*``.
+
+        q(v) starts at SGPR's optimum on the initial Z (:meth:`fit_posterior_inducing`; Titsias 2009: the
+        ELBO's maximizer over q(u) for fixed Z, ``mu_u = K_ZZ alpha_Z``, ``Sigma_u = sigma^2 K_ZZ S^-1 K_ZZ``),
+        whitened: ``m~ = L_Z^T alpha_Z``, ``S~ = G^-T G^-1`` with ``G = L_Z^-1 L_B``. The epochs then mainly move
+        Z (with ``learn_inducing``; q(v) follows it). With ``optimal_q`` (the default) q(v) is set at the end to
+        the same closed-form maximizer for the learned Z and written into GPyTorch's distribution: on nearly
+        noise-free torques (sigma^2 of 1e-5 to 1e-7 in standardized units) the ELBO is so stiff in q(u)
+        (curvature ``K_ZX K_XZ / sigma^2``) that a few epochs of mini-batch Adam leave q(u) far from its
+        optimum, test errors 3 to 100 times SGPR's (2-DoF PANDA, N = 1,500, M = 60), while the learned Z
+        does raise the bound. ``optimal_q=False`` keeps Adam's q(v) as trained.
+
+        Trained: q(v) and Z only. The kernel's hyperparameters stay the exact marginal likelihood's of the
+        subset (as for every method; a noisy mini-batch ELBO over few epochs would add little and make the
+        methods incomparable), and the ``GaussianLikelihood`` is initialized to and kept at this GP's noise:
+        the ELBO's trace term ``-tr(K_XX - Q_XX) / 2 sigma^2`` pulls sigma up where M is small, and
+        ``include_noise`` predictions and the SGPR start use this GP's sigma. ``K_ZZ``'s jitter is
+        :meth:`fit_posterior_inducing`'s, 1e-6 times its mean diagonal (GPyTorch's ``jitter_val``).
+
+        Afterwards q(v) is in the inducing representation that every fast path reads (mean, variance,
+        ``covariance_blocks``, ``functional_variance``, Inverse2Forward's components, save/load): ``x_train``
+        the learned Z, ``alpha = L_Z^-T m~`` and ``inducing = (L_Z, L_B)`` with ``L_B = L_Z H``,
+        ``H H^T = S~^-1``, so that ``|L_B^-1 k|^2 = a^T H^-T H^-1 a = a^T S~ a`` (L_Z from the final Z).
+        ``H^-1`` is the lower factor of the QL decomposition ``C^T = Q H^-1`` (:func:`_ql_lower`:
+        ``H^-T H^-1 = C C^T``, no inverse of C: Adam's C can have a condition number of 1e14, where
+        inverting it costs four digits of the variances).
+        GPyTorch's own predictive (``model(x*)``, eval mode) adds ``jitter_val`` to ``k**``; this does not.
+
+        Args:
+            x: (N, d) inputs. y: (N,) targets (standardized). z: (M, d) initial inducing inputs.
+            batch_size: rows per mini-batch. epochs: passes over the N rows (0: SGPR's optimum, GPyTorch's form).
+            lr: Adam's learning rate. learn_inducing: train Z (else a buffer: only q(v) moves).
+            optimal_q: end with q(v)'s closed-form optimum for the learned Z (else Adam's q(v)).
+            seed: seeds the batches' shuffling. desc: label of warnings and the bar. progress: a tqdm bar over steps.
+        Returns:
+            ``(model, losses)``: the trained GPyTorch model (eval mode; ``model.likelihood`` its likelihood)
+            and the negative ELBO per sample of every step.
+        """
+        N = x.shape[0]
+        self.fit_posterior_inducing(x, y, z, desc=desc, progress=progress)  # q(u)'s start: SGPR's optimum
+        jitter = self._svgp_jitter(z)
+        model = SVGPModel(self.kernel, z, learn_inducing=learn_inducing, jitter=jitter).to(device=z.device, dtype=z.dtype)
+        strategy = model.variational_strategy
+        vd = strategy._variational_distribution
+        self._set_whitened_q(vd)
+        strategy.variational_params_initialized.fill_(1)  # else GPyTorch resets q(v) to the prior on its first call
+        lik = gpytorch.likelihoods.GaussianLikelihood(noise_constraint=gpytorch.constraints.GreaterThan(0.0))
+        lik = lik.to(device=z.device, dtype=z.dtype)
+        lik.noise = torch.tensor(self.noise_var, dtype=z.dtype, device=z.device)
+        lik.requires_grad_(False)
+        model.likelihood = lik
+        params = [vd.variational_mean, vd.chol_variational_covar] + ([strategy.inducing_points] if learn_inducing else [])
+        frozen = [(p, p.requires_grad) for p in self.kernel.parameters()]
+        for p, _ in frozen:
+            p.requires_grad_(False)
+        mll = gpytorch.mlls.VariationalELBO(lik, model, num_data=N)
+        opt = torch.optim.Adam(params, lr=lr)
+        gen = torch.Generator().manual_seed(int(seed))
+        steps = math.ceil(N / batch_size)
+        history: list[float] = []
+        good = [p.detach().clone() for p in params]  # the last parameters with a finite ELBO
+        bar = tqdm(total=epochs * steps, desc=f"{desc} svgp", unit="step", disable=not progress, leave=False,
+                   mininterval=0.5)
+        model.train()
+        lik.train()
+        try:
+            for _ in range(epochs):
+                perm = torch.randperm(N, generator=gen).to(x.device)
+                for s in range(steps):
+                    idx = perm[s * batch_size : (s + 1) * batch_size]
+                    opt.zero_grad(set_to_none=True)
+                    loss = -mll(model(x[idx]), y[idx])
+                    val = float(loss.detach())
+                    if not math.isfinite(val):
+                        raise RuntimeError(f"non-finite ELBO at step {len(history)}")
+                    good = [p.detach().clone() for p in params]
+                    loss.backward()
+                    opt.step()
+                    history.append(val)
+                    bar.update(1)
+                    if len(history) % 10 == 0:
+                        bar.set_postfix(nelbo=f"{val:.4g}")
+        except RuntimeError as err:  # a K_ZZ beyond repair or a diverging step: keep the last good parameters
+            warnings.warn(f"{desc}: SVGP training stopped early ({err})", RuntimeWarning, stacklevel=3)
+            with torch.no_grad():
+                for p, g in zip(params, good):
+                    p.copy_(g)
+        finally:
+            bar.close()
+            for p, req in frozen:
+                p.requires_grad_(req)
+            model.eval()  # also clears GPyTorch's caches (its K_ZZ factor of the last step's Z)
+            lik.eval()
+        zf = strategy.inducing_points.detach().clone()
+        if optimal_q and epochs > 0:  # q(v) <- its closed-form optimum for the learned Z (Titsias 2009)
+            self.fit_posterior_inducing(x, y, zf, desc=desc, progress=progress)
+            strategy.jitter_val = jitter = self._svgp_jitter(zf)
+            self._set_whitened_q(vd)
+            strategy._clear_cache()
+        with torch.no_grad():
+            kzz = dense_matrix(self.kernel, zf, zf)
+            kzz = 0.5 * (kzz + kzz.mT)
+            kzz.diagonal().add_(jitter)
+            Lz, _ = cholesky_with_jitter(kzz, desc=f"{desc} svgp K_ZZ", tril=True)
+            alpha = torch.linalg.solve_triangular(Lz.mT, vd.variational_mean.detach().reshape(-1, 1), upper=True)
+            Hinv = _ql_lower(vd.chol_variational_covar.detach().tril().mT)  # H^-T H^-1 = C C^T = S~
+            LB = Lz @ torch.linalg.solve_triangular(Hinv, torch.eye(Hinv.shape[0], dtype=Hinv.dtype, device=Hinv.device),
+                                                    upper=False)  # L_Z H
+        if not (bool(torch.isfinite(alpha).all()) and bool(torch.isfinite(LB).all())):
+            raise RuntimeError(f"{desc}: the SVGP posterior is not finite (a singular q(u) covariance)")
+        self.x_train, self.alpha, self.chol, self.jitter = zf, alpha, None, 0.0
+        self.inducing = (Lz.contiguous(), LB)
+        return model, history
+
+    @torch.no_grad()
+    def _svgp_jitter(self, z: torch.Tensor) -> float:
+        """K_ZZ's jitter of :meth:`fit_posterior_inducing`: 1e-6 times its mean diagonal."""
+        return 1e-6 * float(dense_matrix(self.kernel, z, z).diagonal().mean())
+
+    @torch.no_grad()
+    def _set_whitened_q(self, vd: gpytorch.variational.CholeskyVariationalDistribution) -> None:
+        """Write the current SGPR posterior (:meth:`fit_posterior_inducing`) into ``vd`` as GPyTorch's whitened q(v):
+        ``m~ = L_Z^T alpha_Z`` and ``C`` with ``C C^T = S~ = (G G^T)^-1``, ``G = L_Z^-1 L_B``."""
+        Lz, LB = self.inducing
+        vd.variational_mean.copy_((Lz.mT @ self.alpha)[:, 0])
+        vd.chol_variational_covar.copy_(_chol_of_inverse(torch.linalg.solve_triangular(Lz, LB, upper=False)))
 
     def kernel_chunk(self, m: int) -> int:
         """Rows of a kernel block against m points held at once (about 2^22 entries)."""
@@ -343,9 +494,21 @@ class JointGP(torch.nn.Module):
     def mean(self, xs: torch.Tensor) -> torch.Tensor:
         """Posterior mean ``y_mean + y_scale K(x*, X) alpha`` (eq. 4) in target units, (T,) for xs (T, d).
 
-        ``K(x*, X) alpha`` goes through the kernel's fastest path (:func:`~i2f_tutorial.kernels.posterior_mean`).
+        ``K(x*, X) alpha`` goes through the kernel's fastest path (:func:`~i2f_tutorial.kernels.posterior_mean`);
+        a weight-space posterior predicts ``phi(x*)^T w`` from :attr:`weights` instead.
         """
+        if self.weights is not None:
+            return self.y_mean + self.y_scale * self.kernel.weight_space_mean(xs, self.weights)
         return self.y_mean + self.y_scale * posterior_mean(self.kernel, xs, self.x_train, self.alpha)
+
+    @flush_denormals()
+    @torch.no_grad()
+    def components(self, q: torch.Tensor, qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """This joint's ``(g_i, B_i, n_i)`` (eqs. 7-9) in standardized units, from the kernel's
+        structured path (``kernel.components``; from :attr:`weights` for a weight-space posterior)."""
+        if self.weights is not None:
+            return self.kernel.weight_space_components(q, qd, self.weights)
+        return self.kernel.components(q, qd, self.x_train, self.alpha)
 
     @flush_denormals()
     @torch.no_grad()
@@ -499,6 +662,50 @@ class JointGP(torch.nn.Module):
         return out * self.y_scale**2
 
 
+class SVGPModel(gpytorch.models.ApproximateGP):
+    """GPyTorch's SVGP of :meth:`JointGP.fit_posterior_svgp`: zero mean, a given kernel, whitened q(u) on M inducing inputs.
+
+    Args:
+        kernel: the covariance (shared with the JointGP, not copied). z: (M, d) initial inducing inputs.
+        learn_inducing: Z a parameter (else a buffer). jitter: ``jitter_val`` added to K_ZZ (and to k**).
+    """
+
+    def __init__(self, kernel: gpytorch.kernels.Kernel, z: torch.Tensor, *, learn_inducing: bool = True,
+                 jitter: float | None = None):
+        dist = gpytorch.variational.CholeskyVariationalDistribution(z.shape[0])
+        strategy = gpytorch.variational.VariationalStrategy(self, z, dist, learn_inducing_locations=learn_inducing,
+                                                            jitter_val=jitter)
+        super().__init__(strategy)
+        self.mean_module = gpytorch.means.ZeroMean()
+        self.covar_module = kernel
+
+    def forward(self, x: torch.Tensor) -> gpytorch.distributions.MultivariateNormal:
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+
+def _chol_of_inverse(L: torch.Tensor) -> torch.Tensor:
+    """The lower factor C of ``(L L^T)^-1`` for a lower triangular, invertible L, without forming either matrix.
+
+    ``(L L^T)^-1 = L^-T L^-1``; with the QR ``L^-1 = Q R`` it is ``R^T R``, so ``C = R^T`` (rows of R
+    sign-flipped to a positive diagonal).
+    """
+    eye = torch.eye(L.shape[-1], dtype=L.dtype, device=L.device)
+    _, R = torch.linalg.qr(torch.linalg.solve_triangular(L, eye, upper=False))
+    sign = torch.where(R.diagonal() < 0, -1.0, 1.0).to(R.dtype)
+    return (sign.unsqueeze(-1) * R).mT.contiguous()
+
+
+def _ql_lower(A: torch.Tensor) -> torch.Tensor:
+    """The lower triangular L (positive diagonal) of the QL decomposition ``A = Q L`` of a square A: ``L^T L = A^T A``.
+
+    With J the reversal permutation, the QR ``J A J = Q' R`` gives ``A = (J Q' J)(J R J)``, J R J lower.
+    """
+    _, R = torch.linalg.qr(A.flip(-2, -1))
+    L = R.flip(-2, -1)
+    sign = torch.where(L.diagonal() < 0, -1.0, 1.0).to(L.dtype)
+    return (sign.unsqueeze(-1) * L).contiguous()
+
+
 def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:
     """Sorted indices of a random subset of ``min(n_subset, n_total)`` rows (fixed by ``seed``)."""
     if n_subset >= n_total:
@@ -522,7 +729,8 @@ def cholesky_with_jitter(K: torch.Tensor, *, desc: str, rebuild: Callable[[], to
                           tril: bool = True) -> tuple[torch.Tensor, float]:
     """Lower Cholesky factor of the SPD matrix ``K``, computed in place; escalating jitter on failure.
 
-    Tries ``K``, then ``K + j I`` with ``j = 1e-10 mean(diag K)`` growing tenfold, at most
+    Tries ``K``, then ``K + j I`` with ``j = 1e-10 mean(diag K)`` (float64; float32 starts at its
+    machine epsilon, 1.2e-7, below which jitter rounds away) growing tenfold, at most
     ``MAX_JITTER_TRIES`` times. Since the factorization overwrites ``K``, ``rebuild()`` must return a
     fresh copy for a retry (else a copy is kept before the first try).
 
@@ -536,11 +744,13 @@ def cholesky_with_jitter(K: torch.Tensor, *, desc: str, rebuild: Callable[[], to
         raise RuntimeError(f"{desc}: the kernel matrix has non-finite entries")
     backup = None if rebuild is not None else K.clone()
     jitter = 0.0
+    # float64: 1e-10 (as always); float32: its machine epsilon, since smaller jitter rounds away
+    start = max(1e-10, torch.finfo(K.dtype).eps)
     info = torch.empty((), dtype=torch.int32, device=K.device)
     for attempt in range(MAX_JITTER_TRIES + 1):
         if attempt > 0:
             K = rebuild() if rebuild is not None else backup.clone()
-            jitter = 1e-10 * scale if attempt == 1 else jitter * 10.0
+            jitter = start * scale if attempt == 1 else jitter * 10.0
             K.diagonal().add_(jitter)
         # K is symmetric, so its transpose view is the same matrix in column-major (LAPACK) order:
         # factorizing that view in place spares torch two N x N copies and an out-of-place tril
@@ -552,4 +762,7 @@ def cholesky_with_jitter(K: torch.Tensor, *, desc: str, rebuild: Callable[[], to
                 warnings.warn(f"{desc}: Cholesky of K + sigma^2 I needed jitter {jitter:.3g} on the diagonal",
                               RuntimeWarning, stacklevel=3)
             return (L.tril_() if tril else L), jitter
-    raise RuntimeError(f"{desc}: K + sigma^2 I is not positive definite even with jitter {jitter:.3g}")
+    hint = "" if K.dtype == torch.float64 else (
+        f" in {str(K.dtype).removeprefix('torch.')}, whose round-off (about {torch.finfo(K.dtype).eps:.0e} of the "
+        "largest eigenvalue) exceeds the noise: use dtype='float64'")
+    raise RuntimeError(f"{desc}: K + sigma^2 I is not positive definite even with jitter {jitter:.3g}{hint}")

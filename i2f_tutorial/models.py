@@ -22,7 +22,7 @@ import torch
 
 from . import inverse2forward
 from ._checks import as_batch, as_batches, unbatch
-from ._per_joint import PerJointGP
+from ._per_joint import DTYPES, PerJointGP
 from ._training_config import TrainingConfig
 from .gp import flush_denormals
 
@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from .data import Dataset
     from .robots import Robot
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -53,12 +53,27 @@ class InverseDynamicsGP(PerJointGP):
             RNEA (eq. 1), so that the GP models the residual.
         nominal_robot: robot of the prior mean (default: ``robot``).
         config: the training knobs, a :class:`TrainingConfig` (default ``TrainingConfig()``).
-        device: torch device. progress: show a tqdm bar per joint.
+        device: torch device (``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...): every tensor of the fitted model
+            (training inputs, ``alpha``, hyperparameters, Cholesky and inducing factors) lives there, and
+            nothing is moved to the CPU until results are handed back as numpy arrays. An unknown name,
+            or ``"cuda"`` where torch sees no GPU, is a ``ValueError`` listing the valid ones.
+        dtype: ``"float64"`` (default) or ``"float32"`` (:data:`DTYPES`): the floating-point type of every
+            tensor of the model and of its computations; predictions are returned as float64 numpy
+            arrays either way. float32 halves the memory, but its round-off (about 1e-7 of the kernel
+            matrix's largest eigenvalue) exceeds the noise variance of nearly noise-free torques: the
+            Choleskys need jitter (added automatically, with a ``RuntimeWarning``) and the model is
+            less accurate. Measured on a 3-DoF PANDA, 0.01 N m noise, N = 2,000-5,000, one CPU thread
+            (``benchmarks/bench_dtype.py``): fits 1.2-2x faster, torque RMSE 5-10x higher (GIP 0.036
+            against 0.0041 N m at N = 5,000); with more noise (0.05 N m, 2 DoF, Adam only) the two agree to a few
+            percent. ``method="weight_space"`` squares the features' condition number and generally needs
+            float64 (a failure says so). An unknown name is a ``ValueError`` listing the valid ones.
+        progress: show a tqdm bar per joint.
         **knobs: individual :class:`TrainingConfig` fields overriding ``config`` (``n_subset``,
             ``iterations``, ``lr``, ``lbfgs_iterations``, ``noise_floor``, ``noise_init``,
             ``min_samples``, ``keep_cholesky``, ``chunk``, ``seed``, ``method``: ``"exact"``,
-            ``"weight_space"`` (GIP, any N) or ``"inducing"`` (SGPR, any kernel, with ``n_inducing``
-            inducing inputs), see :class:`TrainingConfig`). Lengthscales start at 1, the
+            ``"weight_space"`` (GIP, any N), ``"inducing"`` (SGPR, any kernel, with ``n_inducing``
+            inducing inputs) or ``"svgp"`` (GPyTorch's SVGP on mini-batches, ``svgp_batch_size``,
+            ``svgp_epochs``, ``svgp_lr``, ``learn_inducing``), see :class:`TrainingConfig`). Lengthscales start at 1, the
             SE output scale at the target's variance, GIP's scale so that mean k(x, x) equals it.
 
     Fitted attributes (set by :meth:`fit` and :meth:`load`):
@@ -233,7 +248,7 @@ class InverseDynamicsGP(PerJointGP):
         qt, qdt = self._t(q), self._t(qd)
         g, nh, B = np.empty((T, n)), np.empty((T, n)), np.empty((T, n, n))
         for i, gp in enumerate(self.gps_):
-            gi, bi, ni = gp.kernel.components(qt, qdt, gp.x_train, gp.alpha)  # standardized units
+            gi, bi, ni = gp.components(qt, qdt)  # standardized units
             m, s = gp.y_mean, gp.y_scale  # B_ij = f_i(q, 0, 1_j) - g_i: the offset cancels
             g[:, i], B[:, i, :], nh[:, i] = m + s * gi.cpu().numpy(), s * bi.cpu().numpy(), m + s * ni.cpu().numpy()
         return g, B, nh
@@ -244,8 +259,8 @@ class ForwardDynamicsGP(PerJointGP):
 
     The paper's SE_FD baseline (``prior_mean=None``), or the residual model with ``prior_mean="aba"``
     (mean: the nominal robot's ABA, eq. 3). GIP and semiparametric kernels do not apply to the
-    forward map (section 2.3). Training knobs as in :class:`InverseDynamicsGP`; ``method`` is
-    ``"exact"`` (an SE kernel has no finite feature space, so ``"weight_space"`` is refused).
+    forward map (section 2.3). Training knobs, ``device`` and ``dtype`` as in :class:`InverseDynamicsGP`;
+    ``method`` is ``"exact"`` (an SE kernel has no finite feature space, so ``"weight_space"`` is refused).
     """
 
     dynamics: ClassVar[str] = "forward"

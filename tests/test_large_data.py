@@ -42,6 +42,36 @@ def test_weight_space_alpha_is_the_explicit_solve(robot, train, kernel):
         assert gp.chol is None
 
 
+@pytest.mark.parametrize("kernel", ["gip", "gip_friction"])
+def test_weight_space_mean_comes_from_w(robot, train, test_set, kernel):
+    """The mean and the components read the weight-space mean w (the explicit solve), and equal the
+    sums over alpha where those do not cancel (small N)."""
+    m = InverseDynamicsGP(robot, kernel, method="weight_space", **FAST).fit(train)
+    xs = m.training_inputs(test_set)[0]
+    q, qd = (torch.as_tensor(a) for a in (test_set.q[:40], test_set.qd[:40]))
+    for i, gp in enumerate(m.gps_):
+        k, X = gp.kernel, gp.x_train
+        with torch.no_grad():
+            Phi = k.weight_space_features(X)
+            y = (torch.as_tensor(train.tau[:, i]) - gp.y_mean) / gp.y_scale
+            # the ridge regression as least squares of the stacked [Phi; sigma I] (an SVD solve: no squared
+            # condition number, unlike the normal equations the model uses with refinement)
+            F = Phi.shape[1]
+            stacked = torch.cat([Phi, gp.noise_var**0.5 * torch.eye(F, dtype=torch.float64)])
+            w = torch.linalg.lstsq(stacked, torch.cat([y, torch.zeros(F, dtype=torch.float64)]), driver="gelsd").solution
+            torch.testing.assert_close(gp.weights, w, rtol=1e-6, atol=1e-9 * float(w.abs().max()))
+            via_alpha = k.posterior_mean(xs[i], X, gp.alpha)
+            via_w = (gp.mean(xs[i]) - gp.y_mean) / gp.y_scale
+            torch.testing.assert_close(via_w, (k.weight_space_features(xs[i]) @ w), rtol=1e-6, atol=1e-8)
+            torch.testing.assert_close(via_w, via_alpha, rtol=1e-5, atol=1e-6 * float(via_alpha.abs().max()))
+            for a, b in zip(gp.components(q, qd), k.components(q, qd, X, gp.alpha)):
+                torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6 * float(b.abs().max()))
+            if kernel == "gip":
+                W_alpha = k.weight_space_weights(k.split(X)[0], gp.alpha * k.motion_features(X))
+                torch.testing.assert_close(k.mean_weights(gp.weights), W_alpha, rtol=1e-5,
+                                           atol=1e-6 * float(W_alpha.abs().max()))
+
+
 def test_weight_space_model_predicts_as_the_exact_one(robot, train, test_set):
     kw = dict(FAST)
     ex = InverseDynamicsGP(robot, "gip", **kw).fit(train)
@@ -63,12 +93,14 @@ def test_weight_space_model_saves_and_loads(robot, train, test_set, tmp_path):
     ws.save(tmp_path / "m.pt")
     back = InverseDynamicsGP.load(tmp_path / "m.pt", robot)
     assert back.method == "weight_space"
+    for a, b in zip(ws.gps_, back.gps_):
+        assert a.weights is not None and torch.equal(a.weights, b.weights)
     np.testing.assert_array_equal(back.predict(test_set.q, test_set.qd, test_set.qdd),
                                   ws.predict(test_set.q, test_set.qd, test_set.qdd))
 
 
 def test_bad_methods_are_named(robot, train):
-    with pytest.raises(ValueError, match=r"method must be one of \('exact', 'weight_space', 'inducing'\)"):
+    with pytest.raises(ValueError, match=r"method must be one of \('exact', 'weight_space', 'inducing', 'svgp'\)"):
         InverseDynamicsGP(robot, "gip", method="sparse")
     with pytest.raises(ValueError, match="finite feature space"):
         InverseDynamicsGP(robot, "se", method="weight_space", **FAST).fit(train)

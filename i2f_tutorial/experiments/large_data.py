@@ -26,9 +26,8 @@ samples a GIP model in weight space keeps its 10^6 training rows).
      "methods": {"<e>": method}, "paper_n": 10000, "noise_floor": {"<N>": {"median", "p90"}},
      "timing", ...bookkeeping}
 
-Run it with ``python -m i2f_tutorial.experiments large-data --samples 1000 10000 100000`` (the
-``paper`` profile's settings, about 10 minutes on 2 cores) or add ``1000000`` (10,000 s of data;
-about 20 minutes more). ``benchmarks/bench_large_data.py`` measures the same fits' peak memory,
+Run it with ``python -m i2f_tutorial.experiments large-data --profile paper`` (N = 10^3, 10^4, 10^5
+and 10^6; see the README for its time on 2 cores) or choose N with ``--samples 1000 30000``. ``benchmarks/bench_large_data.py`` measures the same fits' peak memory,
 each in its own process.
 """
 from __future__ import annotations
@@ -214,9 +213,8 @@ class LargeData(Experiment):
 
 #: The registered instance (``experiments.EXPERIMENTS["large_data"]``).
 LARGE_DATA = register_experiment(LargeData(), configs={
-    # the DoF sweep's knobs (hyperparameters on 1,000 rows); 10,000 s of training data, so N = 10^6 runs
-    # with --samples 1000000 under the same cache key
-    "paper": ExperimentConfig(robot="panda", settings=(1_000, 3_000, 10_000, 30_000, 100_000),
+    # the DoF sweep's knobs (hyperparameters on 1,000 rows); one decade per setting, 10 s to 10,000 s of data
+    "paper": ExperimentConfig(robot="panda", settings=(1_000, 10_000, 100_000, 1_000_000),
                               train_duration=10_000.0, test_duration=30.0, estimators=LARGE_DATA_ESTIMATORS,
                               inverse=_PAPER_DOF, test_stride=3),
     "smoke": ExperimentConfig(robot="panda", settings=(300, 1_000, 3_000), train_duration=30.0, test_duration=3.0,

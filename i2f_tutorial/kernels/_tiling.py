@@ -156,6 +156,9 @@ class FastPaths:
     def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "FastPaths":
         """A kernel for one joint of ``robot``, initialized from its hyperparameter subset.
 
+        The kernel's parameters must take ``x``'s device and dtype (``.to(device=x.device,
+        dtype=x.dtype)``): the models build ``x`` in their ``device`` and ``dtype``.
+
         Args:
             robot: the :class:`~i2f_tutorial.robots.Robot`.
             x: (M, d) subset inputs (as :meth:`joint_inputs` builds them). y: (M,) targets.

@@ -104,7 +104,7 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
     def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = DEFAULT_CHUNK) -> "GIPKernel":
         """GIP for the robot's joint types, scaled so that the mean prior variance is the target's."""
         std = float(y.std()) if y.numel() > 1 else 1.0
-        k = cls(robot.joint_types, chunk=chunk).to(x.device)
+        k = cls(robot.joint_types, chunk=chunk).to(device=x.device, dtype=x.dtype)
         k.scale_to(x, std**2 if std > 0 else 1.0)
         return k
 
@@ -309,7 +309,10 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         """Posterior mean (eq. 4), (T,): in weight space when D <= N, else the tiled N-sum."""
         if not self.uses_weight_space(x_train.shape[0]):
             return self.kernel_matmul(xs, x_train, alpha)[:, 0]
-        R = self.position_products(self.split(xs)[0], x_train, alpha)
+        return self._mean_from_products(self.position_products(self.split(xs)[0], x_train, alpha), xs)
+
+    def _mean_from_products(self, R: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
+        """The posterior mean ``sum_f h_f(x*) w_h,f R_f`` from the q-factor products R (T, n + 1 + n^2)."""
         return (R * self.motion_features(xs) * self.motion_weights()).sum(-1)
 
     @torch.no_grad()
@@ -321,9 +324,12 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         (:meth:`position_products`): ``g_i = w_n R_n``, ``B_ij = w_j R_j`` and
         ``n_i = g_i + sum_kl qd_k qd_l w_kl R_kl``. One pass over P serves all n + 2 query sets.
         """
+        return self._components_from_products(self.position_products(q, x_train, alpha), qd)
+
+    def _components_from_products(self, R: torch.Tensor, qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(g_i, B_i, n_i)`` (eqs. 7-9) read off the q-factor products R (T, n + 1 + n^2)."""
         n = self.n_dof
         w = self.motion_weights()
-        R = self.position_products(q, x_train, alpha)
         g = R[:, n] * w[n]
         b = R[:, :n] * w[:n]
         vv = (qd.unsqueeze(-1) * qd.unsqueeze(-2)).flatten(-2)

@@ -131,6 +131,21 @@ class GIPFrictionKernel(GIPKernel):
         return super().posterior_mean(xs, x_train, alpha) + ((self.friction_features(xs) * self.friction_weights()) @ fa)[:, 0]
 
     @torch.no_grad()
+    def weight_space_mean(self, xs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """GIP's weight-space mean plus the friction part ``(Φ(xs) sqrt(w_f)) w_fr`` (the last 2n weights)."""
+        wf = w[-2 * self.n_dof :]
+        return super().weight_space_mean(xs, w) + (self.friction_features(xs) * self.friction_weights().sqrt()) @ wf
+
+    @torch.no_grad()
+    def weight_space_components(self, q: torch.Tensor, qd: torch.Tensor,
+                                w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """GIP's weight-space ``(g_i, B_i, n_i)`` (eqs. 7-9); friction enters ``n_i`` only."""
+        g, b, nh = super().weight_space_components(q, qd, w)
+        xs = torch.cat([q, qd, torch.zeros_like(q)], dim=-1)
+        wf = w[-2 * self.n_dof :]
+        return g, b, nh + (self.friction_features(xs) * self.friction_weights().sqrt()) @ wf
+
+    @torch.no_grad()
     def components(self, q: torch.Tensor, qd: torch.Tensor, x_train: torch.Tensor,
                    alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """GIP's ``(g_i, B_i, n_i)`` (eqs. 7-9); friction enters ``n_i`` only (it vanishes at q̇ = 0)."""

@@ -41,7 +41,7 @@ class GIPWeightSpace:
                     [0, 0, 0, 0, 1], [1, 0, 0, -1, 0]]
         else:
             rows = [[0, 1, 0], [0, 0, 0], [1, 0, 0], [0, 0, 1], [0, 0, 0], [0, 0, 0], [0, 0, 0]]
-        return torch.tensor(rows, dtype=torch.float64, device=self.raw_sigma_acc.device)
+        return torch.tensor(rows, dtype=self.raw_sigma_acc.dtype, device=self.raw_sigma_acc.device)
 
     @property
     def weight_space_dim(self) -> int:
@@ -172,7 +172,7 @@ class GIPWeightSpace:
             return R
 
         w = self.position_weights()
-        return memo(self, "gip_position_root", [], (str(w.device),) + tuple(w.detach().flatten().tolist()), build)
+        return memo(self, "gip_position_root", [], (str(w.device), w.dtype) + tuple(w.detach().flatten().tolist()), build)
 
     def weight_space_features_dim(self) -> int:
         """Number of columns of :meth:`weight_space_features`: D (n + 1 + n(n + 1)/2)."""
@@ -223,7 +223,10 @@ class GIPWeightSpace:
         A.diagonal().add_(float(noise))
         L, info = torch.linalg.cholesky_ex(A)
         if int(info) != 0:
-            raise RuntimeError(f"Phi^T Phi + noise I ({m} x {m}) is not positive definite (noise {noise:.3g})")
+            hint = "" if A.dtype == torch.float64 else (  # the normal equations square the condition number
+                f" in {str(A.dtype).removeprefix('torch.')}: Phi^T Phi squares the features' condition number beyond "
+                "its precision; use dtype='float64' for method='weight_space'")
+            raise RuntimeError(f"Phi^T Phi + noise I ({m} x {m}) is not positive definite (noise {noise:.3g}){hint}")
         return L, b
 
     @torch.no_grad()
@@ -231,15 +234,34 @@ class GIPWeightSpace:
                                progress: Callable[[int], Any] | None = None) -> torch.Tensor:
         """The exact GP posterior of eq. 4 computed in weight space, for any N: ``alpha`` (N,).
 
+        The weights ``alpha = (K + noise I)^-1 y`` of :meth:`weight_space_solve` (which also gives the
+        weight-space mean ``w``; prefer that one for predictions, see there).
+        """
+        return self.weight_space_solve(x, y, noise, progress=progress)[1]
+
+    @torch.no_grad()
+    def weight_space_solve(self, x: torch.Tensor, y: torch.Tensor, noise: float, *,
+                           progress: Callable[[int], Any] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The exact GP posterior of eq. 4 in weight space, for any N: ``(w (D F,), alpha (N,))``.
+
         Bayesian linear regression on the explicit features (``k = phi phi^T``): the sufficient
         statistics ``Phi^T Phi`` and ``Phi^T y`` are accumulated over row chunks, so memory does not
-        grow with N beyond the data; ``w = (Phi^T Phi + noise I)^-1 Phi^T y`` and
-        ``alpha = (K + noise I)^-1 y = (y - Phi w) / noise`` (push-through identity), the same weights
-        an N x N Cholesky gives. The factor is remembered for :meth:`weight_space_root` (variances).
+        grow with N beyond the data; ``w = (Phi^T Phi + noise I)^-1 Phi^T y`` is the posterior mean
+        of the feature weights and ``alpha = (y - Phi w) / noise`` (push-through identity) the same
+        weights an N x N Cholesky gives. The normal equations square the features' condition number
+        (about 1e13 for nearly noise-free torques at 10^6 rows), so ``w`` gets
+        :attr:`refinement_steps` steps of iterative refinement, ``w += (Phi^T Phi + noise I)^-1
+        (Phi^T (y - Phi w) - noise w)``, each one pass over the rows.
+
+        Predict from ``w`` (:meth:`weight_space_mean`, :meth:`weight_space_components`), not from
+        alpha: ``Phi^T alpha = w`` holds exactly, but summed over 10^6 rows with small noise the
+        terms ``alpha_i phi_i`` cancel to a few per cent of the result (measured: 108 N m torque RMSE
+        through alpha against 0.011 N m through w on a 3-DoF PANDA joint). The factor is remembered
+        for :meth:`weight_space_root` (variances).
 
         Args:
             x: (N, d) inputs. y: (N,) targets. noise: the noise variance.
-            progress: optional callback with the number of rows of each chunk done.
+            progress: optional callback with the number of rows of each chunk done (first pass).
         Raises:
             ValueError: the feature space is too large (see :meth:`check_weight_space_size`).
         """
@@ -248,36 +270,61 @@ class GIPWeightSpace:
         rows = max(1, self.chunk // self.weight_space_features_dim())
         noise = float(noise)
         N = x.shape[0]
-        # alpha = (y - Phi w) / noise with w = (Phi^T Phi + noise I)^-1 Phi^T y (push-through identity); then
-        # iterative refinement, since the normal equations square the condition number: with
-        # v = Phi^T alpha, r = y - Phi v - noise alpha and alpha += (r - Phi dw) / noise, dw = (...)^-1 Phi^T r.
-        # Each step is two passes over the rows (features built once per chunk and pass).
         w = torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
+        for _ in range(self.refinement_steps):
+            r = -noise * w
+            for s in range(0, N, rows):
+                f = self.weight_space_features(x[s : s + rows])
+                r.addmv_(f.T, y[s : s + rows] - f @ w)
+            w = w + torch.cholesky_solve(r.unsqueeze(-1), L).squeeze(-1)
         alpha = torch.empty_like(y)
-        v = torch.zeros_like(b)
-        for r in range(0, N, rows):
-            f = self.weight_space_features(x[r : r + rows])
-            alpha[r : r + rows] = (y[r : r + rows] - f @ w) / noise
-            v.addmv_(f.T, alpha[r : r + rows])
-        for step in range(self.refinement_steps):
-            res = torch.empty_like(y)
-            phi_t_res = torch.zeros_like(b)
-            for r in range(0, N, rows):
-                f = self.weight_space_features(x[r : r + rows])
-                res[r : r + rows] = y[r : r + rows] - f @ v - noise * alpha[r : r + rows]
-                phi_t_res.addmv_(f.T, res[r : r + rows])
-            dw = torch.cholesky_solve(phi_t_res.unsqueeze(-1), L).squeeze(-1)
-            last = step == self.refinement_steps - 1
-            v = torch.zeros_like(b)
-            for r in range(0, N, rows):
-                f = self.weight_space_features(x[r : r + rows])
-                alpha[r : r + rows] += (res[r : r + rows] - f @ dw) / noise
-                if not last:
-                    v.addmv_(f.T, alpha[r : r + rows])
+        for s in range(0, N, rows):
+            alpha[s : s + rows] = (y[s : s + rows] - self.weight_space_features(x[s : s + rows]) @ w) / noise
         memo(self, "gip_weight_space_cov", [x], self._factor_key(noise), lambda: L)
-        return alpha
+        return w, alpha
 
-    #: Steps of iterative refinement of ``alpha`` in :meth:`weight_space_posterior`.
+    def mean_weights(self, w: torch.Tensor) -> torch.Tensor:
+        """The q-factor weights ``W`` (D, n + 1 + n^2) of the weight-space mean ``w`` (D F,) of
+        :meth:`weight_space_solve`, so that ``U(q) @ W`` is :meth:`position_products` (eqs. 4 and 6)
+        without the N-row sum ``sum_i alpha_i U(q_i)^T h(x_i)``.
+
+        With ``phi = (U R) (x) g`` (``R`` the Kronecker root of the position weights, ``g`` the motion
+        features with the products ``qd_k qd_l`` merged and scaled by the square roots of their weights),
+        ``phi^T w = sum_u g_u (U R w_u)``; so ``W[:, f] = (R w)[:, f] / sqrt(weight_f)``, the merged
+        column written to both ``(k, l)`` and ``(l, k)``. A zero weight's column is zero (its feature
+        is, too). Remembered while ``w`` and the weights are unchanged.
+        """
+        def build() -> torch.Tensor:
+            n, D = self.n_dof, self.weight_space_dim
+            m = self.motion_weights()
+            iu = torch.triu_indices(n, n, device=w.device)
+            wv = m[n + 1 :].reshape(n, n)
+            wu = torch.where(iu[0] == iu[1], wv[iu[0], iu[1]], wv[iu[0], iu[1]] + wv[iu[1], iu[0]])
+            scale = torch.cat([m[: n + 1], wu]).sqrt()
+            C = self._position_root() @ w[: D * scale.shape[0]].reshape(D, -1)
+            C = torch.where(scale > 0, C / torch.where(scale > 0, scale, 1.0), 0.0)
+            W = torch.zeros(D, n + 1 + n * n, dtype=w.dtype, device=w.device)
+            W[:, : n + 1] = C[:, : n + 1]
+            W[:, n + 1 + iu[0] * n + iu[1]] = C[:, n + 1 :]
+            W[:, n + 1 + iu[1] * n + iu[0]] = C[:, n + 1 :]
+            return W
+
+        extra = tuple(torch.cat([p.detach().flatten() for p in self.parameters()]).tolist())
+        return memo(self, "gip_mean_weights", [w], extra, build)
+
+    @torch.no_grad()
+    def weight_space_mean(self, xs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """The posterior mean (eq. 4) ``phi(xs)^T w`` from the weight-space mean w (:meth:`weight_space_solve`), (T,)."""
+        R = self.weight_space_matmul(self.split(xs)[0], self.mean_weights(w))
+        return self._mean_from_products(R, xs)
+
+    @torch.no_grad()
+    def weight_space_components(self, q: torch.Tensor, qd: torch.Tensor,
+                                w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One joint's ``(g_i, B_i, n_i)`` (eqs. 7-9) from the weight-space mean w (:meth:`weight_space_solve`)."""
+        return self._components_from_products(self.weight_space_matmul(q, self.mean_weights(w)), qd)
+
+    #: Steps of iterative refinement of ``w`` in :meth:`weight_space_solve`.
     refinement_steps: int = 2
 
     #: Largest feature space the weight-space method accepts: its Gram matrix is ``8 F^2`` bytes (0.8 GB here).

@@ -15,7 +15,7 @@ __all__ = ["SEKernel", "se_kernel", "se_factor_matmul"]
 
 
 class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
-    r"""ARD squared-exponential kernel with an output scale (eq. 5), float64.
+    r"""ARD squared-exponential kernel with an output scale (eq. 5), float64 (``.to(dtype=...)`` converts it).
 
     .. math:: k(x, x') = \lambda \exp\Big(-\tfrac12 \sum_d (x_d - x'_d)^2 / \ell_d^2\Big)
 
@@ -51,7 +51,7 @@ class SEKernel(FastPaths, gpytorch.kernels.ScaleKernel):
     def for_joint(cls, robot: "Robot", x: torch.Tensor, y: torch.Tensor, *, chunk: int = 2**22) -> "SEKernel":
         """SE kernel on all input columns; output scale from the subset's target variance."""
         std = float(y.std()) if y.numel() > 1 else 1.0
-        return cls(x.shape[-1], target_std=std).to(x.device)
+        return cls(x.shape[-1], target_std=std).to(device=x.device, dtype=x.dtype)
 
     def gram_with_grad(self, x: torch.Tensor) -> tuple[torch.Tensor, Callable[[torch.Tensor], None]]:
         """``K(x, x)`` and the closed-form contraction of ``dK/dtheta`` with W (no autograd through K).

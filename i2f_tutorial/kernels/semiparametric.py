@@ -66,7 +66,7 @@ class SemiparametricKernel(FastPaths, gpytorch.kernels.Kernel):
         """Regressor features of one joint (``x`` augmented by :meth:`joint_inputs`) plus SE on (q, qd, qdd)."""
         std = float(y.std()) if y.numel() > 1 else 1.0
         n = robot.dof
-        return cls(3 * n, x.shape[-1] - 3 * n, target_std=std, chunk=chunk).to(x.device)
+        return cls(3 * n, x.shape[-1] - 3 * n, target_std=std, chunk=chunk).to(device=x.device, dtype=x.dtype)
 
     @classmethod
     def joint_inputs(cls, robot: "Robot", x: np.ndarray, arrays: Sequence[np.ndarray]) -> list[np.ndarray]:
