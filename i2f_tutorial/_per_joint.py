@@ -20,7 +20,7 @@ import torch
 
 from ._checks import as_batches, check_finite_output, unbatch
 from ._persist import load_state, save_state
-from ._training_config import TrainingConfig
+from ._training_config import DTYPES, TrainingConfig
 from .gp import JointGP, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
@@ -29,8 +29,6 @@ if TYPE_CHECKING:
 
 _M = TypeVar("_M", bound="PerJointGP")
 
-#: Floating-point types the models compute in (``dtype=``): float64, the default, or float32.
-DTYPES = ("float64", "float32")
 
 
 def torch_dtype(dtype: str | torch.dtype) -> torch.dtype:
@@ -84,7 +82,7 @@ class PerJointGP:
 
     def __init__(self, robot, kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
                  nominal_robot=None, config: TrainingConfig | None = None, device: str = "cpu",
-                 dtype: str = "float64", progress: bool = True, **knobs: Any):
+                 progress: bool = True, **knobs: Any):
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -113,8 +111,9 @@ class PerJointGP:
         self.config: TrainingConfig = (config or TrainingConfig()).replace(**knobs)
         #: The torch device every tensor of the fitted model lives on.
         self.device = torch_device(device)
-        #: The torch dtype of every tensor of the fitted model (``torch.float64`` unless ``dtype="float32"``).
-        self.dtype = torch_dtype(dtype)
+        #: The torch dtype of every tensor of the fitted model (the ``dtype`` knob: ``torch.float64`` unless
+        #: ``dtype="float32"``).
+        self.dtype = torch_dtype(self.config.dtype)
         self.progress = bool(progress)
         self.gps_: list[JointGP] | None = None
         self.loss_history: list[list[float]] = []

@@ -8,7 +8,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TrainingConfig", "METHODS"]
+__all__ = ["TrainingConfig", "METHODS", "DTYPES"]
+
+#: Floating-point types the models compute in (:attr:`TrainingConfig.dtype`): float64, the default, or float32.
+DTYPES = ("float64", "float32")
 
 #: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`).
 METHODS = ("exact", "weight_space", "inducing", "svgp")
@@ -57,6 +60,11 @@ class TrainingConfig:
             the learned Z (Titsias 2009; default True) instead of Adam's stochastic q(u), which a few epochs
             leave far from it on nearly noise-free torques (see ``JointGP.fit_posterior_svgp``). The
             ``svgp_*`` knobs and ``learn_inducing`` enter :meth:`as_dict` only away from their defaults.
+        dtype: the floating-point type every tensor of the model computes in (:data:`DTYPES`):
+            ``"float64"`` (default) or ``"float32"`` (faster, far less accurate on nearly noise-free
+            torques: ``benchmarks/bench_dtype.py``; ``torch.float32`` is accepted too). A knob, so the
+            experiments take it like any other (``inverse=dict(dtype="float32")``, CLI ``--dtype``)
+            and it keys their caches; omitted from :meth:`as_dict` at its default.
     """
 
     n_subset: int = 1000
@@ -79,6 +87,7 @@ class TrainingConfig:
     svgp_lr: float = 0.01
     learn_inducing: bool = True
     svgp_optimal_q: bool = True
+    dtype: str = "float64"
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
@@ -103,6 +112,10 @@ class TrainingConfig:
             object.__setattr__(self, name, bool(getattr(self, name)))
         if self.keep_cholesky not in (None, True, False):
             raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
+        name = str(self.dtype).removeprefix("torch.")  # a name, or torch.float64 / torch.float32 themselves
+        if isinstance(self.dtype, bool) or name not in DTYPES:
+            raise ValueError(f"unknown dtype {self.dtype!r}; valid dtypes: {DTYPES}")
+        object.__setattr__(self, "dtype", name)
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.n_inducing is not None:
@@ -129,7 +142,7 @@ class TrainingConfig:
         d = dataclasses.asdict(self)
         defaults = {f.name: f.default for f in dataclasses.fields(self)}
         for name in ("method", "n_inducing", "svgp_batch_size", "svgp_epochs", "svgp_lr", "learn_inducing",
-                     "svgp_optimal_q"):
+                     "svgp_optimal_q", "dtype"):
             if d[name] == defaults[name]:
                 del d[name]
         return d

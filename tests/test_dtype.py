@@ -249,3 +249,23 @@ def test_a_kernel_moved_to_float32_rebuilds_what_it_remembered():
     k.to(torch.float32)
     assert k._position_root().dtype == torch.float32
     assert k.position_basis_weights()[0].dtype == torch.float32
+
+
+def test_the_runner_takes_dtype_as_a_training_knob(tmp_path):
+    """dtype is a TrainingConfig knob: an experiment's config carries it to every model, it keys the
+    cache, and the default leaves the keys of float64 runs as they were (omitted from as_dict)."""
+    from i2f_tutorial import experiments
+    from i2f_tutorial.models import TrainingConfig
+
+    assert "dtype" not in TrainingConfig().as_dict()
+    assert TrainingConfig(dtype=torch.float32).as_dict()["dtype"] == "float32"
+    exp = experiments.get_experiment("large_data")
+    cfg = experiments.get_profile("smoke").experiment("large_data").replace(estimators=("gip",))
+    cfg32 = cfg.replace(inverse={**cfg.inverse, "dtype": "float32"})
+    assert exp.cache_config(cfg32, "cpu") != exp.cache_config(cfg, "cpu")
+    run = experiments.run("large_data", "smoke", config=cfg32, settings=[300], out=tmp_path, progress=False)
+    assert run.results["config"]["knobs"]["gip"]["dtype"] == "float32"
+    assert np.isfinite(run.results["rmse"]["gip"]["300"])
+    with pytest.raises(ValueError, match="valid dtypes"):
+        experiments.run("large_data", "smoke", config=cfg.replace(inverse={**cfg.inverse, "dtype": "half"}),
+                        settings=[300], progress=False)

@@ -15,10 +15,11 @@ import argparse
 import sys
 from typing import Sequence
 
+from .._training_config import DTYPES
 from ..estimators import estimator_names
 from . import EXPERIMENTS, get_experiment
 from .base import Experiment
-from .profiles import profile_names
+from .profiles import get_profile, profile_names
 from .runner import DEVICES
 
 
@@ -32,6 +33,9 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
                     help="sizes and knobs (default: smoke if I2F_SMOKE=1, else paper)")
     sp.add_argument("--out", metavar="DIR", default=None, help="result folder (default: in the cache)")
     sp.add_argument("--device", choices=DEVICES, default="cpu", help="torch device of the GP models")
+    sp.add_argument("--dtype", choices=DTYPES, default=None,
+                    help="floating-point type of the GP models (default: the profile's, float64); a training knob, "
+                         "so it keys the cache")
     sp.add_argument("--force", action="store_true", help="recompute even what is cached")
     sp.add_argument("--workers", default=None, type=_workers, metavar="N",
                     help="processes computing settings side by side: a number or 'auto' (default: the profile's)")
@@ -89,7 +93,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         exp = get_experiment(args.experiment)
-        run = exp.run(args.profile, settings=args.settings, estimators=args.estimators, out=args.out,
+        config = None
+        if args.dtype is not None:  # the knob of every model the experiment fits
+            from .derived import DerivedExperiment
+
+            if isinstance(exp, DerivedExperiment):
+                raise ValueError(f"--dtype sets the models' training knob; {exp.name} fits no model (it uses the "
+                                 "models of its source experiments: run those with --dtype)")
+            cfg = get_profile(args.profile).experiment(exp.name)
+            config = cfg.replace(inverse={**cfg.inverse, "dtype": args.dtype}, forward={**cfg.forward, "dtype": args.dtype})
+        run = exp.run(args.profile, settings=args.settings, config=config, estimators=args.estimators, out=args.out,
                       device=args.device, force=args.force,
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
                       figures=not args.no_figures, workers=args.workers, seeds=args.seeds,
