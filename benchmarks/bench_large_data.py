@@ -24,6 +24,7 @@ Usage::
     python benchmarks/bench_large_data.py --sizes 1000 10000 --json /tmp/large.json --plot /tmp/large.png
     python benchmarks/bench_large_data.py --dof 2 --sizes 1000 3000       # a quick look
     python benchmarks/bench_large_data.py --dof 5 --sizes 100000 --cases gip:inducing se:inducing
+    python benchmarks/bench_large_data.py --sizes 1000000 --cases gip:weight_space --n-subset 3000
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ EXACT_MAX = 10_000
 INDUCING_MIN = 10_000  # below, the exact posterior is cheap: the default grid fits no sparse one
 
 
-def run_case(dof: int, kernel: str, method: str, n: int, seed: int) -> dict:
+def run_case(dof: int, kernel: str, method: str, n: int, seed: int, n_subset: int = 1000) -> dict:
     """One fit in this process: times, peak memory and test errors."""
     import numpy as np
 
@@ -52,13 +53,13 @@ def run_case(dof: int, kernel: str, method: str, n: int, seed: int) -> dict:
     train = data.simulate(robot, duration=n / 100.0, noise_std=0.01, seed=seed)
     test = data.simulate(robot, duration=30.0, noise_std=0.01, seed=seed + 1)
     t_sim = time.perf_counter() - t0
-    model = InverseDynamicsGP(robot, kernel, method=method, progress=False).fit(train)
+    model = InverseDynamicsGP(robot, kernel, method=method, n_subset=n_subset, progress=False).fit(train)
     t0 = time.perf_counter()
     tau = model.predict(test.q, test.qd, test.qdd)
     qdd = i2f.forward_dynamics(model, test.q, test.qd, test.tau, warn=False)
     t_pred = time.perf_counter() - t0
     err = np.linalg.norm(qdd - test.qdd, axis=1)
-    return {"dof": dof, "kernel": kernel, "method": method, "n": len(train), "simulate_s": t_sim,
+    return {"dof": dof, "kernel": kernel, "method": method, "n": len(train), "n_subset": n_subset, "simulate_s": t_sim,
             "hyperparameters_s": float(sum(model.timings_["hyperparameters"])),
             "posterior_s": float(sum(model.timings_["posterior"])), "predict_s": t_pred,
             "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
@@ -67,12 +68,12 @@ def run_case(dof: int, kernel: str, method: str, n: int, seed: int) -> dict:
 
 
 def _table(rows: list[dict]) -> str:
-    head = f"{'kernel':<6} {'method':<13} {'N':>9} {'sim s':>7} {'hyper s':>8} {'post s':>8} {'total s':>8} " \
+    head = f"{'kernel':<6} {'method':<13} {'N':>9} {'subset':>6} {'sim s':>7} {'hyper s':>8} {'post s':>8} {'total s':>8} " \
            f"{'peak GiB':>9} {'tau RMSE':>9} {'qdd med':>8} {'qdd p90':>8}"
     lines = [head, "-" * len(head)]
     for r in rows:
         total = r["simulate_s"] + r["hyperparameters_s"] + r["posterior_s"]
-        lines.append(f"{r['kernel']:<6} {r['method']:<13} {r['n']:>9,} {r['simulate_s']:>7.1f} "
+        lines.append(f"{r['kernel']:<6} {r['method']:<13} {r['n']:>9,} {r.get('n_subset', 1000):>6,} {r['simulate_s']:>7.1f} "
                      f"{r['hyperparameters_s']:>8.1f} {r['posterior_s']:>8.1f} {total:>8.1f} {r['peak_rss_gib']:>9.2f} "
                      f"{r['tau_rmse']:>9.2e} {r['qdd_median']:>8.4f} {r['qdd_p90']:>8.4f}")
     return "\n".join(lines)
@@ -107,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dof", type=int, default=3)
     p.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000, 1_000_000])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-subset", type=int, default=1000,
+                   help="rows the hyperparameters are fitted on (default 1000, the models' default)")
     p.add_argument("--cases", nargs="+", metavar="KERNEL:METHOD", default=None,
                    help="cases to run (default: " + " ".join(f"{k}:{m}" for k, m in CASES) + ")")
     p.add_argument("--json", help="write the rows to this file")
@@ -115,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.case:
         kernel, method, n = args.case
-        print(json.dumps(run_case(args.dof, kernel, method, int(n), args.seed)))
+        print(json.dumps(run_case(args.dof, kernel, method, int(n), args.seed, args.n_subset)))
         return 0
     cases = CASES if args.cases is None else [tuple(c.split(":", 1)) for c in args.cases]
     rows = []
@@ -126,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.cases is None and ((method == "exact" and n > EXACT_MAX) or (method in ("inducing", "svgp") and n < INDUCING_MIN)):
                 continue
             out = subprocess.run([sys.executable, __file__, "--dof", str(args.dof), "--seed", str(args.seed),
+                                  "--n-subset", str(args.n_subset),
                                   "--case", kernel, method, str(n)], capture_output=True, text=True)
             if out.returncode != 0:
                 print(f"{kernel} {method} N={n}: failed\n{out.stderr[-2000:]}", file=sys.stderr)
