@@ -86,20 +86,20 @@ def _plot(rows: list[dict], path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), constrained_layout=True)
-    for kernel, method in dict.fromkeys((r["kernel"], r["method"]) for r in rows):
-        rs = sorted((r for r in rows if r["kernel"] == kernel and r["method"] == method), key=lambda r: r["n"])
-        if not rs:
-            continue
+    for kernel, method, sub in dict.fromkeys((r["kernel"], r["method"], r.get("n_subset", 1000)) for r in rows):
+        rs = sorted((r for r in rows if (r["kernel"], r["method"], r.get("n_subset", 1000)) == (kernel, method, sub)),
+                    key=lambda r: r["n"])
         n = [r["n"] for r in rs]
-        label = f"{kernel.upper()} {method.replace('_', ' ')}"
+        label = f"{kernel.upper()} {method.replace('_', ' ')}" + ("" if sub == 1000 else f", hyperparameters on {sub:,} rows")
         axes[0].loglog(n, [r["tau_rmse"] for r in rs], "o-", label=label)
         axes[1].loglog(n, [r["qdd_median"] for r in rs], "o-", label=label)
         axes[2].loglog(n, [r["hyperparameters_s"] + r["posterior_s"] for r in rs], "o-", label=label)
-    for ax, title in zip(axes, ("torque RMSE (N m)", "median q̈ error (rad/s²)", "fit time (s)")):
+    for ax, title in zip(axes, ("torque RMSE (N m)", "median q̈ error (rad/s²)", "fit time (s): hyperparameters + posterior")):
         ax.axvline(10_000, color="0.6", ls=":", lw=1)
         ax.set_xlabel("training samples N")
         ax.set_title(title)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=7)
+    axes[0].text(10_000, 1.02, " paper's N", transform=axes[0].get_xaxis_transform(), fontsize=8, color="0.4")
     fig.savefig(path, dpi=110)
 
 
@@ -113,12 +113,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cases", nargs="+", metavar="KERNEL:METHOD", default=None,
                    help="cases to run (default: " + " ".join(f"{k}:{m}" for k, m in CASES) + ")")
     p.add_argument("--json", help="write the rows to this file")
+    p.add_argument("--from-json", nargs="+", metavar="FILE",
+                   help="run nothing: print the table (and --plot) of rows written by earlier --json runs")
     p.add_argument("--plot", help="write the figure (PNG) to this file")
     p.add_argument("--case", nargs=3, metavar=("KERNEL", "METHOD", "N"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.case:
         kernel, method, n = args.case
         print(json.dumps(run_case(args.dof, kernel, method, int(n), args.seed, args.n_subset)))
+        return 0
+    if args.from_json:
+        rows = [r for f in args.from_json for r in json.load(open(f))]
+        print(_table(sorted(rows, key=lambda r: (r["n"], r["kernel"], r["method"], r.get("n_subset", 1000)))))
+        if args.plot:
+            _plot(rows, args.plot)
         return 0
     cases = CASES if args.cases is None else [tuple(c.split(":", 1)) for c in args.cases]
     rows = []

@@ -414,11 +414,15 @@ def plot_large_data(results: dict, *, fig: "Figure | None" = None, clean: bool =
     blocks = [(results["rmse"], lambda v: v, "torque RMSE (N·m)"),
               (acc, lambda v: v["median"], f"q̈ error median{' (noise-free τ)' if clean else ''} (rad/s²)"),
               (results["fit_s"], lambda v: v, "fit time (s)")]
+    # the exact posterior as open circles, so a weight-space curve on top of it (the same posterior) leaves it visible
+    marker = {"exact": dict(marker="o", ms=8, mfc="none", mew=1.4), "weight_space": dict(marker="s", ms=4),
+              "inducing": dict(marker="^", ms=5), "svgp": dict(marker="v", ms=5)}
     for ax, (block, value, title) in zip(axes, blocks):
         for e in [x for x in _estimators(results, list(block)) if x in block]:
             ns = sorted(block[e], key=int)
-            ax.plot([int(n) for n in ns], [value(block[e][n]) for n in ns], "o-", color=_color(e), label=_label(e),
-                    ms=4, lw=1.4)
+            style = marker.get(results.get("methods", {}).get(e, "exact"), marker["exact"])
+            ax.plot([int(n) for n in ns], [value(block[e][n]) for n in ns], "-", color=_color(e), label=_label(e),
+                    lw=1.4, **style)
         ax.axvline(results["paper_n"], color="0.6", ls=":", lw=1)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -432,8 +436,9 @@ def plot_large_data(results: dict, *, fig: "Figure | None" = None, clean: bool =
         fl = results["noise_floor"]
         ns = sorted(fl, key=int)
         axes[1].plot([int(n) for n in ns], [fl[n]["median"] for n in ns], "--", color=FLOOR_COLOR, label="noise floor")
-    axes[0].text(results["paper_n"], 1.02, " paper's N", transform=axes[0].get_xaxis_transform(), fontsize=8,
-                 color="0.4", va="bottom")
+    for ax in axes:
+        ax.text(results["paper_n"], 0.02, " paper's N", transform=ax.get_xaxis_transform(), fontsize=8, color="0.4",
+                va="bottom")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=6)
     return fig
