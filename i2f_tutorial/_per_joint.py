@@ -30,7 +30,6 @@ if TYPE_CHECKING:
 _M = TypeVar("_M", bound="PerJointGP")
 
 
-
 def torch_dtype(dtype: str | torch.dtype) -> torch.dtype:
     """The torch dtype of a name of :data:`DTYPES` (or of ``torch.float64`` / ``torch.float32`` themselves).
 
