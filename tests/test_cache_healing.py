@@ -240,6 +240,27 @@ def test_file_lock_waits_times_out_and_never_breaks_a_live_or_foreign_lock(tmp_p
     assert not locks.pid_alive(_dead_pid()) and locks.pid_alive(os.getpid())
 
 
+def test_a_foreign_lock_is_taken_over_once_its_heartbeat_stops(tmp_path):
+    """Another host's lock (a Dask worker elsewhere): live while its holder refreshes its mtime, stale
+    REMOTE_STALE_S after the last refresh (the worker died), then taken over and cleaned."""
+    path = tmp_path / "y.lock"
+    path.write_text(f"{os.getpid()} another-host {time.time()}\n")
+    old = time.time() - locks.REMOTE_STALE_S - 5
+    os.utime(path, (old, old))  # its heartbeat stopped
+    with locks.FileLock(path, poll_s=0.05, timeout_s=5) as taken:
+        assert taken.took_over and locks.lock_owner(path)["host"] != "another-host"
+    path.write_text(f"{os.getpid()} another-host {time.time()}\n")
+    os.utime(path, (old, old))
+    assert path in locks.clean_stale(tmp_path) and not path.exists()
+    with locks.FileLock(path, heartbeat_s=0.05) as held:  # this holder's heartbeat keeps its lock fresh
+        os.utime(path, (old, old))
+        deadline = time.time() + 5
+        while time.time() - path.stat().st_mtime > 1 and time.time() < deadline:
+            time.sleep(0.02)
+        assert time.time() - path.stat().st_mtime < 1 and held._content is not None
+    assert not path.exists()
+
+
 SCRIPT = """
 import json, sys
 from i2f_tutorial.experiments import dof_sweep, profiles

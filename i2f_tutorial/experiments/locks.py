@@ -6,8 +6,11 @@ created with ``os.open(..., O_CREAT | O_EXCL)`` and holds ``<pid>``, the host na
 a second run waits until it is gone and then reuses the finished setting. A lock whose process
 is dead (same host) is *stale*: it is taken over, under a short-lived guard file
 (``<lock>.break``) so that two waiters never remove each other's fresh lock. A lock written by
-another host is never taken over (its pid cannot be checked there): remove it by hand if that
-run is gone.
+another host (a Dask worker elsewhere, sharing the cache folder) cannot have its pid checked: its
+holder refreshes the file's modification time every :data:`HEARTBEAT_S` seconds while it computes,
+and a lock from another host that has not been refreshed for :data:`REMOTE_STALE_S` seconds is
+stale (its worker died or lost the shared folder), so Dask's retry of the task on another worker
+takes it over.
 
 :func:`clean_stale` removes at the start of a run what a killed one left: temporaries of the
 atomic writes (``.<name>.tmp-<pid>``, see :func:`~i2f_tutorial.experiments.cache.atomic_write_bytes`)
@@ -18,17 +21,25 @@ from __future__ import annotations
 import os
 import re
 import socket
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["STALE_TMP_S", "pid_alive", "lock_owner", "FileLock", "clean_stale"]
+__all__ = ["STALE_TMP_S", "HEARTBEAT_S", "REMOTE_STALE_S", "pid_alive", "lock_owner", "FileLock", "clean_stale"]
 
 #: A temporary older than this (seconds) is stale even if a process with its pid is alive (pid reuse).
 STALE_TMP_S = 600.0
 #: A lock or guard file without a readable owner is stale once older than this (its writer died
 #: between creating and filling it).
 _UNREADABLE_GRACE_S = 30.0
+#: Seconds between two refreshes of a held lock's modification time (its heartbeat).
+HEARTBEAT_S = 20.0
+
+#: A lock of another host is stale once its heartbeat has stopped for this many seconds (15 missed beats:
+#: generous, since the hosts' clocks and a shared file system's times may differ by a few seconds).
+REMOTE_STALE_S = 300.0
+
 _TMP = re.compile(r"^\..+\.tmp-(\d+)$")
 
 
@@ -72,7 +83,9 @@ def lock_owner(path: str | Path) -> dict[str, Any] | None:
 def _is_stale(path: Path, owner: dict[str, Any] | None) -> bool:
     if owner is None:
         return path.exists() and _age(path) > _UNREADABLE_GRACE_S
-    return owner["host"] == socket.gethostname() and not pid_alive(owner["pid"])
+    if owner["host"] != socket.gethostname():  # no pid to check: the heartbeat
+        return _age(path) > REMOTE_STALE_S
+    return not pid_alive(owner["pid"])
 
 
 def _break(path: Path, seen: str | None) -> bool:
@@ -103,18 +116,23 @@ class FileLock:
 
     Use as a context manager (``with FileLock(path, on_wait=...) as lock:``): entering waits until
     the lock is free (or stale, then taken over); :attr:`waited` says whether another process held
-    it. Leaving removes the file if it is still this process's.
+    it. While held, a daemon thread refreshes the file's modification time every ``heartbeat_s``
+    seconds (how other hosts tell a live holder from a dead one). Leaving removes the file if it is
+    still this process's.
 
     Args:
         path: the lock file.
         poll_s: seconds between two tries while another process holds the lock.
         timeout_s: give up after this many seconds (None: wait as long as it takes).
         on_wait: called once with the owner (``{"pid", "host", "time"}`` or None) when waiting starts.
+        heartbeat_s: seconds between two refreshes of the held lock's modification time.
     """
 
     def __init__(self, path: str | Path, *, poll_s: float = 0.5, timeout_s: float | None = None,
-                 on_wait: Callable[[dict | None], Any] | None = None):
+                 on_wait: Callable[[dict | None], Any] | None = None, heartbeat_s: float = HEARTBEAT_S):
         self.path = Path(path)
+        self.heartbeat_s = float(heartbeat_s)
+        self._beat: threading.Event | None = None
         self.poll_s = poll_s
         self.timeout_s = timeout_s
         self.on_wait = on_wait
@@ -140,6 +158,7 @@ class FileLock:
                 with os.fdopen(fd, "w") as fh:
                     fh.write(content)
                 self._content = content
+                self._start_heartbeat()
                 return self
             try:
                 seen: str | None = self.path.read_text()
@@ -159,8 +178,23 @@ class FileLock:
                 raise TimeoutError(f"lock {self.path} is still held by {owner} after {self.timeout_s:g} s")
             time.sleep(self.poll_s)
 
+    def _start_heartbeat(self) -> None:
+        stop = self._beat = threading.Event()
+
+        def beat() -> None:
+            while not stop.wait(self.heartbeat_s):
+                try:
+                    os.utime(self.path)
+                except OSError:  # removed (taken over as stale) or the folder is gone: nothing to refresh
+                    return
+
+        threading.Thread(target=beat, name=f"heartbeat {self.path.name}", daemon=True).start()
+
     def release(self) -> None:
         """Remove the lock file if it is still this process's (a no-op otherwise)."""
+        if self._beat is not None:
+            self._beat.set()
+            self._beat = None
         if self._content is None:
             return
         try:
@@ -182,7 +216,8 @@ def clean_stale(folder: str | Path, max_age_s: float = STALE_TMP_S) -> list[Path
 
     Looks only in the folders the cache writes (``folder``, ``settings/``, ``figures/``,
     ``models/*/``): temporaries ``.<name>.tmp-<pid>`` whose pid is dead or that are older than
-    ``max_age_s``, locks whose process is dead (same host) and guard files older than 30 s.
+    ``max_age_s``, locks whose process is dead (same host) or whose heartbeat stopped
+    :data:`REMOTE_STALE_S` ago (another host), and guard files older than 30 s.
     Files that cannot be removed (a read-only folder) are left alone.
     """
     folder = Path(folder)
