@@ -57,8 +57,9 @@ class InverseDynamicsGP(PerJointGP):
             (training inputs, ``alpha``, hyperparameters, Cholesky and inducing factors) lives there, and
             nothing is moved to the CPU until results are handed back as numpy arrays. An unknown name,
             or ``"cuda"`` where torch sees no GPU, is a ``ValueError`` listing the valid ones.
-        dtype: ``"float64"`` (default) or ``"float32"`` (:data:`DTYPES`): the floating-point type of every
-            tensor of the model and of its computations; predictions are returned as float64 numpy
+        dtype: a training knob (:attr:`TrainingConfig.dtype`), ``"float64"`` (default) or ``"float32"``
+            (:data:`DTYPES`): the floating-point type of every tensor of the model and of its
+            computations; predictions are returned as float64 numpy
             arrays either way. float32 halves the memory, but its round-off (about 1e-7 of the kernel
             matrix's largest eigenvalue) exceeds the noise variance of nearly noise-free torques: the
             Choleskys need jitter (added automatically, with a ``RuntimeWarning``) and the model is
@@ -260,7 +261,8 @@ class ForwardDynamicsGP(PerJointGP):
     The paper's SE_FD baseline (``prior_mean=None``), or the residual model with ``prior_mean="aba"``
     (mean: the nominal robot's ABA, eq. 3). GIP and semiparametric kernels do not apply to the
     forward map (section 2.3). Training knobs, ``device`` and ``dtype`` as in :class:`InverseDynamicsGP`;
-    ``method`` is ``"exact"`` (an SE kernel has no finite feature space, so ``"weight_space"`` is refused).
+    ``method`` is ``"exact"``, ``"inducing"`` or ``"svgp"`` (an SE kernel has no finite feature space, so
+    ``"weight_space"`` is refused).
     """
 
     dynamics: ClassVar[str] = "forward"

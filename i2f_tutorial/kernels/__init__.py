@@ -2,8 +2,8 @@
 
 All kernels are GPyTorch :class:`~gpytorch.kernels.Kernel` subclasses that work in float64 (or,
 moved with ``.to(dtype=torch.float32)``, in float32: every tensor they create follows their
-inputs' dtype and device) and return dense tensors, so that an exact Cholesky factorization is possible at any size. Inputs
-are rows ``x = (q, qd, qdd)`` of ``3n`` columns (rad, rad/s, rad/s^2 for revolute joints).
+inputs' dtype and device) and return dense tensors, so that an exact Cholesky factorization is
+possible at any size. Inputs are rows ``x = (q, qd, qdd)`` of ``3n`` columns (rad, rad/s, rad/s^2 for revolute joints).
 Positive hyperparameters are GPyTorch raw parameters with a positivity constraint, read through
 plain-named properties (``SEKernel.outputscale``, ``GIPKernel.sigma_acc``, ...).
 
