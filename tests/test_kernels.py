@@ -120,7 +120,8 @@ def test_gip_tiled_path_equals_autograd_path_and_products():
         tiled = k.forward(X, Y)
     graph = k.forward(X, Y)
     assert graph.requires_grad and not tiled.requires_grad
-    torch.testing.assert_close(tiled, graph.detach(), rtol=1e-13, atol=0)
+    # round-off on the scale of the entries: an entry near 0 (a cancelling sum) has no relative precision
+    torch.testing.assert_close(tiled, graph.detach(), rtol=1e-13, atol=1e-13 * float(tiled.abs().max()))
     m = torch.as_tensor(np.random.default_rng(0).normal(size=(1100, 3)))
     torch.testing.assert_close(kernel_matmul(k, X, Y, m), tiled @ m, rtol=1e-11, atol=1e-11)
     n = k.n_dof
