@@ -137,8 +137,8 @@ class TrainingConfig:
 
     def as_dict(self) -> dict:
         """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method``,
-        ``n_inducing``, the ``svgp_*`` knobs and ``learn_inducing`` only where they differ from their
-        defaults (so the keys of exact models stay)."""
+        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing`` and ``dtype`` only where they differ
+        from their defaults (so the keys of exact float64 models stay)."""
         d = dataclasses.asdict(self)
         defaults = {f.name: f.default for f in dataclasses.fields(self)}
         for name in ("method", "n_inducing", "svgp_batch_size", "svgp_epochs", "svgp_lr", "learn_inducing",
