@@ -20,7 +20,7 @@ import torch
 
 from ._checks import as_batches, check_finite_output, unbatch
 from ._persist import load_state, save_state
-from ._training_config import DTYPES, TrainingConfig
+from ._training_config import DTYPES, TrainingConfig, dtype_name
 from .gp import JointGP, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
@@ -36,10 +36,7 @@ def torch_dtype(dtype: str | torch.dtype) -> torch.dtype:
     Raises:
         ValueError: any other value (the message lists the valid names).
     """
-    name = str(dtype).removeprefix("torch.") if isinstance(dtype, (str, torch.dtype)) else None
-    if name not in DTYPES:
-        raise ValueError(f"unknown dtype {dtype!r}; valid dtypes: {DTYPES}")
-    return getattr(torch, name)
+    return getattr(torch, dtype_name(dtype))
 
 
 def torch_device(device: str | torch.device) -> torch.device:

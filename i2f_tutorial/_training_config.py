@@ -13,6 +13,18 @@ __all__ = ["TrainingConfig", "METHODS", "DTYPES"]
 #: Floating-point types the models compute in (:attr:`TrainingConfig.dtype`): float64, the default, or float32.
 DTYPES = ("float64", "float32")
 
+
+def dtype_name(dtype: Any) -> str:
+    """The :data:`DTYPES` name of ``dtype`` (a name, or ``torch.float64`` / ``torch.float32`` themselves).
+
+    Raises:
+        ValueError: any other value (the message lists the valid names).
+    """
+    name = str(dtype).removeprefix("torch.")
+    if isinstance(dtype, bool) or name not in DTYPES:
+        raise ValueError(f"unknown dtype {dtype!r}; valid dtypes: {DTYPES}")
+    return name
+
 #: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`).
 METHODS = ("exact", "weight_space", "inducing", "svgp")
 
@@ -112,10 +124,7 @@ class TrainingConfig:
             object.__setattr__(self, name, bool(getattr(self, name)))
         if self.keep_cholesky not in (None, True, False):
             raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
-        name = str(self.dtype).removeprefix("torch.")  # a name, or torch.float64 / torch.float32 themselves
-        if isinstance(self.dtype, bool) or name not in DTYPES:
-            raise ValueError(f"unknown dtype {self.dtype!r}; valid dtypes: {DTYPES}")
-        object.__setattr__(self, "dtype", name)
+        object.__setattr__(self, "dtype", dtype_name(self.dtype))
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.n_inducing is not None:

@@ -301,10 +301,7 @@ class JointGP(torch.nn.Module):
         noise = self.noise_var
         sigma = math.sqrt(noise)
         M = z.shape[0]
-        Kzz = dense_matrix(self.kernel, z, z)
-        Kzz = 0.5 * (Kzz + Kzz.T)
-        Kzz.diagonal().add_(1e-6 * float(Kzz.diagonal().mean()))
-        Lz, _ = cholesky_with_jitter(Kzz, desc=f"{desc} inducing K_ZZ", tril=True)
+        Lz, _ = cholesky_with_jitter(self._inducing_kzz(z)[0], desc=f"{desc} inducing K_ZZ", tril=True)
         # alpha_Z solves min |y - K_XZ a|^2 + sigma^2 a^T K_ZZ a: the least-squares problem of the stacked
         # [sigma L_Z^T; K_XZ] a = [0; y], by a QR updated chunk by chunk (TSQR). Its R gives S = R^T R without
         # forming K_ZX K_XZ, whose condition number is the square of K_XZ's (with the small noise of
@@ -386,8 +383,7 @@ class JointGP(torch.nn.Module):
         """
         N = x.shape[0]
         self.fit_posterior_inducing(x, y, z, desc=desc, progress=progress)  # q(u)'s start: SGPR's optimum
-        jitter = self._svgp_jitter(z)
-        model = SVGPModel(self.kernel, z, learn_inducing=learn_inducing, jitter=jitter).to(device=z.device, dtype=z.dtype)
+        model = SVGPModel(self.kernel, z, learn_inducing=learn_inducing, jitter=self._inducing_kzz(z)[1]).to(device=z.device, dtype=z.dtype)
         strategy = model.variational_strategy
         vd = strategy._variational_distribution
         self._set_whitened_q(vd)
@@ -442,14 +438,14 @@ class JointGP(torch.nn.Module):
         zf = strategy.inducing_points.detach().clone()
         if optimal_q and epochs > 0:  # q(v) <- its closed-form optimum for the learned Z (Titsias 2009)
             self.fit_posterior_inducing(x, y, zf, desc=desc, progress=progress)
-            strategy.jitter_val = jitter = self._svgp_jitter(zf)
+            strategy.jitter_val = self._inducing_kzz(zf)[1]
             self._set_whitened_q(vd)
             strategy._clear_cache()
         with torch.no_grad():
-            kzz = dense_matrix(self.kernel, zf, zf)
-            kzz = 0.5 * (kzz + kzz.mT)
-            kzz.diagonal().add_(jitter)
-            Lz, _ = cholesky_with_jitter(kzz, desc=f"{desc} svgp K_ZZ", tril=True)
+            if optimal_q or epochs == 0:  # the last fit_posterior_inducing was on zf: its L_Z serves
+                Lz = self.inducing[0]
+            else:
+                Lz, _ = cholesky_with_jitter(self._inducing_kzz(zf)[0], desc=f"{desc} svgp K_ZZ", tril=True)
             alpha = torch.linalg.solve_triangular(Lz.mT, vd.variational_mean.detach().reshape(-1, 1), upper=True)
             Hinv = _ql_lower(vd.chol_variational_covar.detach().tril().mT)  # H^-T H^-1 = C C^T = S~
             LB = Lz @ torch.linalg.solve_triangular(Hinv, torch.eye(Hinv.shape[0], dtype=Hinv.dtype, device=Hinv.device),
@@ -461,9 +457,14 @@ class JointGP(torch.nn.Module):
         return model, history
 
     @torch.no_grad()
-    def _svgp_jitter(self, z: torch.Tensor) -> float:
-        """K_ZZ's jitter of :meth:`fit_posterior_inducing`: 1e-6 times its mean diagonal."""
-        return 1e-6 * float(dense_matrix(self.kernel, z, z).diagonal().mean())
+    def _inducing_kzz(self, z: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """``(K_ZZ + j I, j)``, K_ZZ symmetrized and ``j = 1e-6 mean(diag K_ZZ)``: the jitter inducing inputs
+        close together need (as GPflow's SGPR adds), also GPyTorch's ``jitter_val`` in :meth:`fit_posterior_svgp`."""
+        Kzz = dense_matrix(self.kernel, z, z)
+        Kzz = 0.5 * (Kzz + Kzz.mT)
+        jitter = 1e-6 * float(Kzz.diagonal().mean())
+        Kzz.diagonal().add_(jitter)
+        return Kzz, jitter
 
     @torch.no_grad()
     def _set_whitened_q(self, vd: gpytorch.variational.CholeskyVariationalDistribution) -> None:

@@ -33,13 +33,11 @@ each in its own process.
 from __future__ import annotations
 
 import numbers
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from ..estimators import get_estimator
 from . import scoring
 from .base import Experiment, register_experiment
 from .profiles import _PAPER_DOF, ExperimentConfig
@@ -47,6 +45,7 @@ from .profiles import _PAPER_DOF, ExperimentConfig
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from ..data import Dataset
     from ..robots import Robot
 
 __all__ = ["LargeData", "LARGE_DATA", "DEFAULT_OPTIONS", "LARGE_DATA_ESTIMATORS", "PAPER_N", "fitted_at"]
@@ -157,21 +156,21 @@ class LargeData(Experiment):
         """The robot with its first ``options['dof']`` joints active."""
         return cfg.robot_spec.load(dof=int(self.options(cfg)["dof"]))
 
+    def datasets(self, cfg: ExperimentConfig, robot: "Robot", setting: Any = None,
+                 context: Any = None) -> tuple["Dataset", "Dataset"]:
+        """The first N = ``setting`` samples of the training trajectory, and the test trajectory."""
+        train, test = cfg.datasets(robot)
+        return train.subset(slice(0, self.normalize(setting))), test
+
     def compute(self, cfg: ExperimentConfig, setting: Any, context: Any, *, device: str = "cpu",
                 progress: bool = False, status: Callable[[str], Any] | None = None,
                 model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
-        """Fit the estimators whose method suits N = ``setting`` on the first N training samples; score them."""
+        """:meth:`Experiment.compute <i2f_tutorial.experiments.Experiment.compute>` with the estimators whose
+        method suits N = ``setting`` (:func:`fitted_at`); no error arrays are kept."""
         n = self.normalize(setting)
-        t0 = time.perf_counter()
-        robot = self.robot(cfg, n)
-        train, test = cfg.datasets(robot)
-        train = train.subset(slice(0, n))
-        data_s = time.perf_counter() - t0
         sub = cfg.replace(estimators=tuple(e for e in cfg.estimators if fitted_at(cfg, e, n)))
-        numbers_, arrays = self.score_setting(robot, train, test, sub, device=device, progress=progress,
-                                              status=status, model_dir=None)
-        numbers_["phases_s"]["data"] = data_s
-        return {self.setting_name: n, **numbers_}, {}
+        numbers_, _ = super().compute(sub, n, context, device=device, progress=progress, status=status, model_dir=None)
+        return numbers_, {}
 
     def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""

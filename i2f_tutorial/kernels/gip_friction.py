@@ -86,8 +86,11 @@ class GIPFrictionKernel(GIPKernel):
 
     def weight_space_features(self, x: torch.Tensor) -> torch.Tensor:
         """GIP's explicit features followed by the friction ones, ``sqrt(w_f) [q̇, tanh(q̇ / v_s)]``."""
-        return torch.cat([super().weight_space_features(x), self.friction_features(x) * self.friction_weights().sqrt()],
-                         dim=-1)
+        return torch.cat([super().weight_space_features(x), self._friction_root_features(x)], dim=-1)
+
+    def _friction_root_features(self, x: torch.Tensor) -> torch.Tensor:
+        """The friction part of :meth:`weight_space_features`: ``sqrt(w_f) [q̇, tanh(q̇ / v_s)]``, (T, 2n)."""
+        return self.friction_features(x) * self.friction_weights().sqrt()
 
     def weight_space_features_dim(self) -> int:
         """GIP's feature count plus 2n."""
@@ -134,7 +137,7 @@ class GIPFrictionKernel(GIPKernel):
     def weight_space_mean(self, xs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
         """GIP's weight-space mean plus the friction part ``(Φ(xs) sqrt(w_f)) w_fr`` (the last 2n weights)."""
         wf = w[-2 * self.n_dof :]
-        return super().weight_space_mean(xs, w) + (self.friction_features(xs) * self.friction_weights().sqrt()) @ wf
+        return super().weight_space_mean(xs, w) + self._friction_root_features(xs) @ wf
 
     @torch.no_grad()
     def weight_space_components(self, q: torch.Tensor, qd: torch.Tensor,
@@ -143,7 +146,7 @@ class GIPFrictionKernel(GIPKernel):
         g, b, nh = super().weight_space_components(q, qd, w)
         xs = torch.cat([q, qd, torch.zeros_like(q)], dim=-1)
         wf = w[-2 * self.n_dof :]
-        return g, b, nh + (self.friction_features(xs) * self.friction_weights().sqrt()) @ wf
+        return g, b, nh + self._friction_root_features(xs) @ wf
 
     @torch.no_grad()
     def components(self, q: torch.Tensor, qd: torch.Tensor, x_train: torch.Tensor,

@@ -140,13 +140,20 @@ class GIPWeightSpace:
         """Motion features with each product ``qd_k qd_l`` once (k <= l), scaled by the square roots
         of their weights (``w_kl + w_lk`` for k < l): ``k_acc + k_vel = g(x) g(x')^T``."""
         n = self.n_dof
-        w = self.motion_weights()
         h = self.motion_features(x)
-        iu = torch.triu_indices(n, n, device=x.device)
+        iu, scale = self._unique_motion_weights()
+        hv = h[..., n + 1 :].reshape(*h.shape[:-1], n, n)[..., iu[0], iu[1]]
+        return torch.cat([h[..., : n + 1], hv], dim=-1) * scale.sqrt()
+
+    def _unique_motion_weights(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(iu, weights)``: the pairs ``k <= l`` (``triu_indices``) and the weights of the motion features
+        with each product ``qd_k qd_l`` once, ``[w_0 .. w_n, w_kl (+ w_lk for k < l)]`` (n + 1 + n(n + 1)/2,)."""
+        n = self.n_dof
+        w = self.motion_weights()
+        iu = torch.triu_indices(n, n, device=w.device)
         wv = w[n + 1 :].reshape(n, n)
         wu = torch.where(iu[0] == iu[1], wv[iu[0], iu[1]], wv[iu[0], iu[1]] + wv[iu[1], iu[0]])
-        hv = h[..., n + 1 :].reshape(*h.shape[:-1], n, n)[..., iu[0], iu[1]]
-        return torch.cat([h[..., : n + 1] * w[: n + 1].sqrt(), hv * wu.sqrt()], dim=-1)
+        return iu, torch.cat([w[: n + 1], wu])
 
     def weight_space_features(self, x: torch.Tensor) -> torch.Tensor:
         """Explicit features ``phi(x)`` with ``k(x, x') = phi(x) phi(x')^T`` (eq. 6), (T, D F).
@@ -296,11 +303,8 @@ class GIPWeightSpace:
         """
         def build() -> torch.Tensor:
             n, D = self.n_dof, self.weight_space_dim
-            m = self.motion_weights()
-            iu = torch.triu_indices(n, n, device=w.device)
-            wv = m[n + 1 :].reshape(n, n)
-            wu = torch.where(iu[0] == iu[1], wv[iu[0], iu[1]], wv[iu[0], iu[1]] + wv[iu[1], iu[0]])
-            scale = torch.cat([m[: n + 1], wu]).sqrt()
+            iu, scale = self._unique_motion_weights()
+            scale = scale.sqrt()
             C = self._position_root() @ w[: D * scale.shape[0]].reshape(D, -1)
             C = torch.where(scale > 0, C / torch.where(scale > 0, scale, 1.0), 0.0)
             W = torch.zeros(D, n + 1 + n * n, dtype=w.dtype, device=w.device)
