@@ -15,7 +15,7 @@ import pinocchio as pin
 import pytest
 import umsgpack
 
-from i2f_tutorial import animation, book, robots
+from i2f_tutorial import animation, book
 
 RATE = 100.0  # Hz
 FPS = 10.0  # -> one frame every 10 samples
@@ -51,8 +51,8 @@ def child_pids() -> set[int]:
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=3)
+def robot(panda3):
+    return panda3
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import pytest
 import umsgpack
 from matplotlib.colors import to_rgb
 
-from i2f_tutorial import book, estimators, robots, rollout
+from i2f_tutorial import book, estimators, rollout
 
 PAGE = '<!DOCTYPE html><html><body><p class="x">a & b "quoted" &amp; done</p></body></html>'
 
@@ -87,11 +87,6 @@ def test_embed_roundtrips_the_page(tmp_path):
 # --------------------------------------------------------------------------- show_rollouts
 RATE = 100.0
 STEPS = 20
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=2)
 
 
 @pytest.fixture(scope="module")

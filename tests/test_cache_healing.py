@@ -16,7 +16,7 @@ import torch
 from i2f_tutorial import experiments
 from i2f_tutorial.experiments import cache, dof_sweep, locks, profiles, scoring
 
-TINY_KNOBS = dict(n_subset=40, iterations=2, lbfgs_iterations=0)
+from conftest import TINY_KNOBS
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
                                  inverse=TINY_KNOBS, forward=TINY_KNOBS)
 NUMBERS = ("rmse", "rmse_measured", "rmse_per_joint", "acc_error", "acc_error_clean", "noise_floor")

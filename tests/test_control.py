@@ -3,17 +3,7 @@ the single-trajectory integrator, the exact robot (Pinocchio's ABA / RNEA) and k
 import numpy as np
 import pytest
 
-from i2f_tutorial import control, data, robots, rollout
-
-
-@pytest.fixture(scope="module")
-def panda2():
-    return robots.load("panda", dof=2)
-
-
-@pytest.fixture(scope="module")
-def panda3():
-    return robots.load("panda", dof=3)
+from i2f_tutorial import control, data, rollout
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ import torch
 from i2f_tutorial.experiments import dof_sweep, parallel, profiles
 from i2f_tutorial.experiments.__main__ import main
 
-TINY_KNOBS = dict(n_subset=40, iterations=3, lbfgs_iterations=2)
+from conftest import TINY_KNOBS_LBFGS as TINY_KNOBS
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
                                  inverse=TINY_KNOBS, forward=TINY_KNOBS, estimators=("se_fd", "gip"))
 # long enough per setting (a few seconds) that a worker can be killed while it computes one

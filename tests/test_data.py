@@ -3,12 +3,7 @@ import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from i2f_tutorial import data, robots
-
-
-@pytest.fixture(scope="module")
-def panda3():
-    return robots.load("panda", dof=3)
+from i2f_tutorial import data
 
 
 @pytest.fixture(scope="module")

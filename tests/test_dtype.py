@@ -15,18 +15,13 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, inverse2forward as i2f, robots
+from i2f_tutorial import data, inverse2forward as i2f
 from i2f_tutorial._per_joint import DTYPES, torch_device, torch_dtype
 from i2f_tutorial.gp import cholesky_with_jitter
 from i2f_tutorial.kernels import GIPKernel
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
-FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False)
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=2)
+from conftest import FAST
 
 
 @pytest.fixture(scope="module")

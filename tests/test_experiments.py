@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import i2f_tutorial
-from i2f_tutorial import experiments, inverse2forward, robots
+from i2f_tutorial import experiments, inverse2forward
 from i2f_tutorial.experiments import cache, data_efficiency, dof_sweep, profiles, scoring
 
-TINY_KNOBS = dict(n_subset=40, iterations=2, lbfgs_iterations=0)
+from conftest import TINY_KNOBS
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
                                  inverse=TINY_KNOBS, forward=TINY_KNOBS)
 
@@ -155,9 +155,9 @@ def test_smoke_dof_sweep_schema(smoke_dof):
     assert (smoke_dof.folder / "figures" / "error_distribution.png").stat().st_size > 10_000
 
 
-def test_smoke_saved_model_reproduces_errors(smoke_dof):
+def test_smoke_saved_model_reproduces_errors(smoke_dof, panda3):
     cfg = smoke_dof.config
-    robot = robots.load("panda", dof=3)
+    robot = panda3
     assert smoke_dof.robot(3).name == robot.name and smoke_dof.robot(3).dof == 3
     _, test = experiments.datasets(cfg, robot)
     np.testing.assert_array_equal(cfg.datasets(robot)[1].tau, test.tau)
@@ -395,10 +395,10 @@ class _SingularInverseModel:
         return np.zeros_like(q)
 
 
-def test_scoring_records_singular_counts_without_warning():
+def test_scoring_records_singular_counts_without_warning(panda2):
     from i2f_tutorial import data
 
-    test = data.simulate(robots.load("panda", dof=2), 0.2, seed=2)
+    test = data.simulate(panda2, 0.2, seed=2)
     model = _SingularInverseModel()
     with pytest.warns(RuntimeWarning, match="singular"):  # what forward_dynamics does by default
         inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau)

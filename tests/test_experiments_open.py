@@ -12,7 +12,7 @@ from i2f_tutorial import estimators, experiments, kernels, models, robots
 from i2f_tutorial.experiments import base, dof_sweep, profiles
 from i2f_tutorial.experiments.__main__ import main
 
-TINY_KNOBS = dict(n_subset=40, iterations=2, lbfgs_iterations=0)
+from conftest import TINY_KNOBS
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2,), train_duration=0.8, test_duration=0.4,
                                  inverse=TINY_KNOBS, forward=TINY_KNOBS)
 
@@ -181,7 +181,7 @@ def test_cache_key_needs_no_robot_and_no_model(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------------- the forward models in use
-def test_forward_use_runs_on_the_models_of_the_other_experiments(tmp_path, monkeypatch):
+def test_forward_use_runs_on_the_models_of_the_other_experiments(tmp_path, monkeypatch, panda2):
     monkeypatch.setenv("I2F_CACHE_DIR", str(tmp_path))
     cfg = experiments.get_profile("smoke").experiment("forward_use")
     cfg = cfg.replace(settings=("dof-sweep:2",), options={**cfg.options, "closed_loop": ("dof_sweep:2",),
@@ -200,7 +200,7 @@ def test_forward_use_runs_on_the_models_of_the_other_experiments(tmp_path, monke
     assert run.errors["cl_se_fd_dof_sweep:2"].shape == (2, 50)
     mpc = r["mpc"]["dof_sweep:2"]
     assert set(mpc) >= {"true", "gip", "se_fd"} and mpc["true"]["rms_tracking"] < 5e-3
-    assert mpc["torque_limits"] == robots.load("panda", dof=2).model.effortLimit.tolist()
+    assert mpc["torque_limits"] == panda2.model.effortLimit.tolist()
     assert all(mpc[m]["queries_per_step"] > 0 and mpc[m]["median_step_s"] > 0 for m in ("true", "gip", "se_fd"))
     # the sources were computed into the same cache root, and a second call loads everything
     assert (tmp_path / "dof_sweep").is_dir()

@@ -14,11 +14,6 @@ FAST = dict(n_subset=40, iterations=3, lbfgs_iterations=0, progress=False)
 
 
 @pytest.fixture(scope="module")
-def panda2():
-    return robots.load("panda", dof=2)
-
-
-@pytest.fixture(scope="module")
 def ds(panda2):
     return data.simulate(panda2, duration=1.0, seed=0)
 

@@ -26,8 +26,8 @@ def test_exact_rnea_gives_pinocchio(name, dof):
     assert rep.singular == 0 and rep.not_pd == 0 and rep.max_asymmetry < 1e-12
 
 
-def test_friction_lands_in_n():
-    r = robots.load("panda", dof=3).with_friction(viscous=0.3, coulomb=0.1)
+def test_friction_lands_in_n(panda3):
+    r = panda3.with_friction(viscous=0.3, coulomb=0.1)
     q, qd, tau = _samples(r)
     g, B, n = i2f.components(r.inverse_dynamics, q, qd)
     np.testing.assert_allclose(n, r.nonlinear(q, qd), atol=1e-9)
@@ -47,8 +47,8 @@ def test_single_call_for_all_query_sets():
     assert calls == [(60, 4)]
 
 
-def test_fast_path_is_used():
-    r = robots.load("panda", dof=2)
+def test_fast_path_is_used(panda2):
+    r = panda2
 
     class Model:
         def __call__(self, q, qd, qdd):  # pragma: no cover - must not be called
@@ -114,8 +114,8 @@ def test_not_pd_counted_and_repair_option():
         i2f.forward_dynamics(f, q, q, np.ones((4, 2)), repair="project")
 
 
-def test_bad_inputs():
-    r = robots.load("panda", dof=3)
+def test_bad_inputs(panda3):
+    r = panda3
     q, qd, tau = _samples(r, T=5)
     with pytest.raises(ValueError, match="must return torques of shape"):
         i2f.forward_dynamics(lambda a, b, c: a[:, :2], q, qd, tau)
@@ -129,8 +129,8 @@ def test_bad_inputs():
         i2f.components(42, q, qd)
 
 
-def test_precomputed_components_give_the_same_solve():
-    r = robots.load("panda", dof=3)
+def test_precomputed_components_give_the_same_solve(panda3):
+    r = panda3
     q, qd, tau = _samples(r)
     comps = i2f.components(r.inverse_dynamics, q, qd)
     np.testing.assert_array_equal(

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import gpytorch
 import numpy as np
+import pytest
 import torch
 from kernel_contract import KernelContract
 
-from i2f_tutorial import robots
 from i2f_tutorial.kernels import GIPFrictionKernel, GIPKernel, SEKernel, SemiparametricKernel
 
 
@@ -42,7 +42,9 @@ class TestGIPFrictionKernel(KernelContract):
 class TestSemiparametricKernel(KernelContract):
     """Augmented inputs [x, phi(x)] with a real regressor row (2-DoF PANDA, 20 parameters)."""
 
-    robot = robots.load("panda", dof=2)
+    @pytest.fixture(autouse=True)
+    def _robot(self, panda2):
+        self.robot = panda2
 
     def make_kernel(self):
         return SemiparametricKernel(3 * self.n_dof, 10 * self.n_dof)
@@ -76,8 +78,8 @@ def test_kernels_own_their_hyperparameters_as_plain_properties():
     assert float(se.outputscale.detach()) == 4.0 and se.base_kernel.lengthscale.shape == (1, 6)
 
 
-def test_for_joint_builds_from_the_subset():
-    robot = robots.load("panda", dof=2)
+def test_for_joint_builds_from_the_subset(panda2):
+    robot = panda2
     x = torch.as_tensor(np.random.default_rng(0).normal(size=(50, 6)))
     y = 3.0 * torch.as_tensor(np.random.default_rng(1).normal(size=50))
     gip = GIPKernel.for_joint(robot, x, y)

@@ -6,26 +6,16 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, inverse2forward as i2f, robots
+from i2f_tutorial import data, inverse2forward as i2f
 from i2f_tutorial import _per_joint
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
-FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False)
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=2)
+from conftest import FAST
 
 
 @pytest.fixture(scope="module")
 def train(robot):
     return data.simulate(robot, duration=6.0, noise_std=0.01, seed=0)
-
-
-@pytest.fixture(scope="module")
-def test_set(robot):
-    return data.simulate(robot, duration=2.0, noise_std=0.01, seed=1)
 
 
 @pytest.mark.parametrize("kernel", ["gip", "gip_friction"])
@@ -108,8 +98,8 @@ def test_bad_methods_are_named(robot, train):
         ForwardDynamicsGP(robot, "se", method="weight_space", **FAST).fit(train)
 
 
-def test_a_feature_space_too_large_says_how_large():
-    big = robots.load("panda", dof=5)
+def test_a_feature_space_too_large_says_how_large(panda5):
+    big = panda5
     d = data.simulate(big, duration=0.5, noise_std=0.01, seed=0)
     with pytest.raises(ValueError, match=r"65,625-dimensional feature space .* 32\.1 GiB.*method='inducing'"):
         InverseDynamicsGP(big, "gip", method="weight_space", **FAST).fit(d)

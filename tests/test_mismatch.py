@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from i2f_tutorial import data, experiments, robots
+from i2f_tutorial import data, experiments
 from i2f_tutorial.estimators import get_estimator
 from i2f_tutorial.models import InverseDynamicsGP, RigidBodyPrior
 
@@ -15,9 +15,9 @@ def rmse(a, b):
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
-def test_friction_aware_gip_learns_what_gip_cannot():
+def test_friction_aware_gip_learns_what_gip_cannot(panda2):
     """GIP's velocity features are even in q̇; friction is odd: only the extended kernel fits it."""
-    r = robots.load("panda", dof=2).with_friction(viscous=0.8, coulomb=1.0)
+    r = panda2.with_friction(viscous=0.8, coulomb=1.0)
     train = data.simulate(r, duration=6.0, noise_std=0.01, seed=0)
     test = data.simulate(r, duration=3.0, noise_std=0.01, seed=1)
     e = {k: rmse(InverseDynamicsGP(r, k, **FAST).fit(train).predict(test.q, test.qd, test.qdd), test.tau_true)
@@ -30,9 +30,9 @@ def test_friction_aware_gip_learns_what_gip_cannot():
     np.testing.assert_allclose(n, m.predict(test.q[:50], test.qd[:50], 0 * test.qdd[:50]), atol=1e-8)
 
 
-def test_parametric_estimators_from_the_registry():
-    r = robots.load("panda", dof=2).with_friction(viscous=0.3, coulomb=0.5)
-    nominal = robots.load("panda", dof=2)
+def test_parametric_estimators_from_the_registry(panda2, panda3):
+    r = panda2.with_friction(viscous=0.3, coulomb=0.5)
+    nominal = panda2
     train = data.simulate(r, duration=2.0, noise_std=0.0, seed=0)
     prior = get_estimator("prior").make(r, nominal_robot=nominal).fit(train)
     assert isinstance(prior, RigidBodyPrior)
@@ -46,7 +46,7 @@ def test_parametric_estimators_from_the_registry():
     with pytest.raises(TypeError, match="Robot"):
         RigidBodyPrior("panda")
     with pytest.raises(ValueError, match="shape"):
-        prior.fit(data.simulate(robots.load("panda", dof=3), duration=0.5, noise_std=0.0, seed=0))
+        prior.fit(data.simulate(panda3, duration=0.5, noise_std=0.0, seed=0))
 
 
 def test_mismatch_experiment_smoke(tmp_path):

@@ -21,11 +21,6 @@ def rmse(a, b):
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=2)
-
-
-@pytest.fixture(scope="module")
 def train(robot):
     return data.simulate(robot, duration=5.0, noise_std=0.0, seed=0)
 
@@ -92,12 +87,12 @@ def _dual_predict(model):
 
 
 @pytest.mark.parametrize("dof, seconds", [(2, 5.0), (3, 1.0)])
-def test_gip_weight_space_equals_the_n_sum(dof, seconds, robot, gip, test_set):
+def test_gip_weight_space_equals_the_n_sum(dof, seconds, robot, gip, test_set, panda3):
     """GIP's mean is evaluated as a linear model in its D features when D <= N; else as the N-sum."""
     if dof == 2:
         model, sim = gip, test_set
     else:  # D = 125 > N = 100: the N-sum (tiled) path
-        bot = robots.load("panda", dof=3)
+        bot = panda3
         model = InverseDynamicsGP(bot, "gip", n_subset=100, iterations=10, **FAST).fit(
             data.simulate(bot, duration=seconds, noise_std=0.01, seed=3))
         sim = data.simulate(bot, duration=1.0, noise_std=0.0, seed=4)
@@ -155,7 +150,7 @@ def test_same_seed_gives_identical_model(robot, small_noisy, test_set):
     assert not np.array_equal(a.predict(*args), c.predict(*args))
 
 
-def test_save_load_roundtrip_is_exact(gip, robot, small_noisy, test_set, tmp_path):
+def test_save_load_roundtrip_is_exact(gip, robot, small_noisy, test_set, tmp_path, panda3):
     args = (test_set.q, test_set.qd, test_set.qdd)
     gip.save(tmp_path / "gip.pt")
     loaded = InverseDynamicsGP.load(tmp_path / "gip.pt", robot)
@@ -167,7 +162,7 @@ def test_save_load_roundtrip_is_exact(gip, robot, small_noisy, test_set, tmp_pat
     sp.save(tmp_path / "sp.pt")
     np.testing.assert_array_equal(InverseDynamicsGP.load(tmp_path / "sp.pt", robot).predict(*args), sp.predict(*args))
     with pytest.raises(ValueError, match="DoF"):
-        InverseDynamicsGP.load(tmp_path / "gip.pt", robots.load("panda", dof=3))
+        InverseDynamicsGP.load(tmp_path / "gip.pt", panda3)
     with pytest.raises(ValueError, match="nominal"):
         InverseDynamicsGP.load(tmp_path / "sp.pt", robot, nominal_robot=robot.with_friction(0.1))
     heavier = robots.load("panda", dof=2)
@@ -377,8 +372,8 @@ def test_torques_from_components_equal_predict_for_gip_only(robot, gip, se, smal
 
 
 # -- the parametric baseline (eq. 2 by least squares) ------------------------------------------------
-def test_rigid_body_ls_recovers_torques_and_friction_exactly():
-    nominal = robots.load("panda", dof=3)
+def test_rigid_body_ls_recovers_torques_and_friction_exactly(panda3):
+    nominal = panda3
     true = nominal.with_friction(viscous=[0.5, 0.2, 0.1], coulomb=[0.3, 0.2, 0.1]).with_payload(1.5, (0.0, 0.0, 0.05))
     train = data.simulate(true, 4.0, seed=1, noise_std=0.0)
     test = data.simulate(true, 2.0, seed=2, noise_std=0.0)
@@ -394,12 +389,12 @@ def test_rigid_body_ls_recovers_torques_and_friction_exactly():
     assert np.sqrt(np.mean((rigid.predict(test.q, test.qd, test.qdd) - test.tau_true) ** 2)) > 0.05
 
 
-def test_rigid_body_ls_bad_input():
-    r = robots.load("panda", dof=2)
+def test_rigid_body_ls_bad_input(robot, panda3):
+    r = robot
     ls = models.RigidBodyLS(r)
     with pytest.raises(RuntimeError, match="not fitted"):
         ls.predict(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
     with pytest.raises(ValueError):
-        ls.fit(data.simulate(robots.load("panda", dof=3), 0.5, seed=0))
+        ls.fit(data.simulate(panda3, 0.5, seed=0))
     with pytest.raises(TypeError, match="Robot"):
         models.RigidBodyLS("panda")

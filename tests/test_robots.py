@@ -8,11 +8,6 @@ import pytest
 from i2f_tutorial import data, robots
 
 
-@pytest.fixture(scope="module")
-def panda5():
-    return robots.load("panda", dof=5)
-
-
 def _samples(robot, T=50, seed=0):
     rng = np.random.default_rng(seed)
     q = robot.random_configuration(rng, T)
@@ -134,8 +129,8 @@ def test_bad_inputs_raise(panda5):
 
 
 # -- other inertial parameters: the prior of a model-mismatch study -----------------------------------
-def test_with_parameters_against_the_regressor_oracle():
-    r = robots.load("panda", dof=3)
+def test_with_parameters_against_the_regressor_oracle(panda3):
+    r = panda3
     ds = data.simulate(r, 1.0, seed=0)
     tau0 = r.inverse_dynamics(ds.q, ds.qd, ds.qdd)
     same = r.with_parameters(r.parameters())
@@ -153,8 +148,8 @@ def test_with_parameters_against_the_regressor_oracle():
     np.testing.assert_array_equal(r.inverse_dynamics(ds.q, ds.qd, ds.qdd), tau0)  # the original is untouched
 
 
-def test_perturbed_parameters_scale_each_body():
-    r = robots.load("ur10")
+def test_perturbed_parameters_scale_each_body(ur10):
+    r = ur10
     w = r.perturbed_parameters(seed=7)
     f = w.reshape(-1, 10) / r.parameters().reshape(-1, 10)
     factors = np.nanmax(np.where(r.parameters().reshape(-1, 10) != 0, f, np.nan), axis=1)
@@ -166,8 +161,8 @@ def test_perturbed_parameters_scale_each_body():
         r.perturbed_parameters(seed=1, low=1.2, high=0.8)
 
 
-def test_payload_adds_a_point_mass():
-    r = robots.load("panda", dof=3)
+def test_payload_adds_a_point_mass(panda3):
+    r = panda3
     ds = data.simulate(r, 1.0, seed=1)
     heavy = r.with_payload(2.0, (0.0, 0.0, 0.1))
     assert np.isclose(heavy.parameters()[-10], r.parameters()[-10] + 2.0)
@@ -176,8 +171,8 @@ def test_payload_adds_a_point_mass():
     assert np.max(np.abs(heavy.gravity(ds.q) - r.gravity(ds.q))) > 0.5
 
 
-def test_with_parameters_bad_input():
-    r = robots.load("panda", dof=2)
+def test_with_parameters_bad_input(panda2):
+    r = panda2
     w = r.parameters()
     with pytest.raises(ValueError, match=r"shape \(20,\)"):
         r.with_parameters(w[:-1])

@@ -2,12 +2,7 @@
 import numpy as np
 import pytest
 
-from i2f_tutorial import data, robots, rollout
-
-
-@pytest.fixture(scope="module")
-def panda3():
-    return robots.load("panda", dof=3)
+from i2f_tutorial import data, rollout
 
 
 @pytest.fixture(scope="module")

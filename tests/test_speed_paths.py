@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, models, robots
+from i2f_tutorial import data, models
 from i2f_tutorial.experiments import dof_sweep, parallel, profiles
 from i2f_tutorial.experiments.__main__ import main
 from i2f_tutorial.gp import JointGP, cholesky_with_jitter
 from i2f_tutorial.kernels import SEKernel
 from i2f_tutorial.models import TrainingConfig
 
-TINY_KNOBS = dict(n_subset=40, iterations=3, lbfgs_iterations=2)
+from conftest import TINY_KNOBS_LBFGS as TINY_KNOBS
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
                                  inverse=TINY_KNOBS, forward=TINY_KNOBS, estimators=("se_fd", "gip"))
 
@@ -93,9 +93,9 @@ def test_an_adam_failure_still_stops_with_a_warning(toy_gp, monkeypatch):
         gp.fit_hyperparameters(x, y, iterations=5, lr=0.05, lbfgs_iterations=3, progress=False)
 
 
-def test_gip_at_five_dof_fits_without_stopping_early():
+def test_gip_at_five_dof_fits_without_stopping_early(panda5):
     """The paper-size failure (GIP joints 2 and 5 at 5 DoF: an L-BFGS probe overflowed) at a small size."""
-    robot = robots.load("panda", dof=5)
+    robot = panda5
     train = data.simulate(robot, 4.0, seed=1)
     model = models.InverseDynamicsGP(robot, "gip", n_subset=200, iterations=30, lbfgs_iterations=30, progress=False)
     with warnings.catch_warnings():

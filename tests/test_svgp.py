@@ -12,27 +12,17 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, estimators, inverse2forward as i2f, robots
+from i2f_tutorial import data, estimators, inverse2forward as i2f
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP, TrainingConfig
 
-FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False)
+from conftest import FAST
 M = 60
 SVGP = dict(method="svgp", n_inducing=M, svgp_batch_size=256)
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=2)
-
-
-@pytest.fixture(scope="module")
 def train(robot):
     return data.simulate(robot, duration=15.0, noise_std=0.01, seed=0)  # 1,500 samples
-
-
-@pytest.fixture(scope="module")
-def test_set(robot):
-    return data.simulate(robot, duration=2.0, noise_std=0.01, seed=1)
 
 
 @pytest.fixture(scope="module")
@@ -214,9 +204,9 @@ def test_svgp_knobs_are_validated_and_keep_cache_keys(robot):
     assert TrainingConfig(**d) == cfg
 
 
-def test_se_svgp_estimator_is_registered():
+def test_se_svgp_estimator_is_registered(robot):
     e = estimators.get_estimator("se_svgp")
     assert e.is_inverse and e.kernel == "se" and e.knobs == {"method": "svgp"}
     others = [o for n, o in estimators.ESTIMATORS.items() if n != "se_svgp"]
     assert e.color not in {o.color for o in others} and e.label not in {o.label for o in others}
-    assert e.make(robots.load("panda", dof=2), progress=False).method == "svgp"
+    assert e.make(robot, progress=False).method == "svgp"

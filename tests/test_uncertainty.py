@@ -8,25 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial import data, inverse2forward as i2f, robots, uncertainty
+from i2f_tutorial import data, inverse2forward as i2f, uncertainty
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
 FAST = dict(n_subset=300, iterations=60, lbfgs_iterations=0, progress=False)
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return robots.load("panda", dof=2)
-
-
-@pytest.fixture(scope="module")
 def train(robot):
     return data.simulate(robot, duration=3.0, noise_std=0.01, seed=0)
-
-
-@pytest.fixture(scope="module")
-def test_set(robot):
-    return data.simulate(robot, duration=2.0, noise_std=0.01, seed=1)
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,75 @@
+"""Shared test fixtures: the robots, a short test set and the fast training knobs several test files use.
+
+The robots are session-scoped (loading a PANDA takes a Pinocchio model reduction): a test must not mutate
+one (``robot.model`` and friends). Each shared robot checks at the end of the session that its fingerprint
+(inertial parameters and friction) is unchanged. A test that mutates a robot loads its own
+(``robots.load(...)``) or works on a copy (``with_friction``, ``with_parameters`` and ``with_payload`` copy).
+
+The knobs are plain dicts imported by the test modules (``from conftest import FAST``); spread them
+(``**FAST``, ``{**TINY_KNOBS, ...}``) rather than mutating them.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from i2f_tutorial import data, robots
+from i2f_tutorial.data import Dataset
+from i2f_tutorial.robots import Robot
+
+#: A GP fit in seconds: 200 samples, 30 Adam steps, no L-BFGS (test_dtype, test_large_data, test_svgp).
+FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False)
+
+#: The smallest experiment configuration's model knobs (test_cache_healing, test_experiments, test_experiments_open).
+TINY_KNOBS = dict(n_subset=40, iterations=2, lbfgs_iterations=0)
+
+#: As :data:`TINY_KNOBS` with a short L-BFGS phase, for tests of the L-BFGS path (test_dask, test_speed_paths).
+TINY_KNOBS_LBFGS = dict(n_subset=40, iterations=3, lbfgs_iterations=2)
+
+
+def _shared(name: str, dof: int | None = None) -> Iterator[Robot]:
+    robot = robots.load(name, dof=dof)
+    before = robot.fingerprint
+    yield robot
+    assert robot.fingerprint == before, (f"a test mutated the shared {robot.name} fixture; "
+                                         "load a fresh robot or work on a copy")
+
+
+@pytest.fixture(scope="session")
+def panda2() -> Iterator[Robot]:
+    """The PANDA with its first 2 joints active."""
+    yield from _shared("panda", 2)
+
+
+@pytest.fixture(scope="session")
+def panda3() -> Iterator[Robot]:
+    """The PANDA with its first 3 joints active."""
+    yield from _shared("panda", 3)
+
+
+@pytest.fixture(scope="session")
+def panda5() -> Iterator[Robot]:
+    """The PANDA with its first 5 joints active."""
+    yield from _shared("panda", 5)
+
+
+@pytest.fixture(scope="session")
+def ur10() -> Iterator[Robot]:
+    """The 6-DoF UR10."""
+    yield from _shared("ur10")
+
+
+@pytest.fixture(scope="session")
+def robot(panda2: Robot) -> Robot:
+    """The default robot of the model tests: the 2-DoF PANDA (a module may override it, as test_animation does)."""
+    return panda2
+
+
+@pytest.fixture(scope="session")
+def test_set(panda2: Robot) -> Dataset:
+    """2 s (200 samples) of the 2-DoF PANDA with 0.01 N m torque noise, seed 1.
+
+    test_models and test_dtype override it with their own test sets (other durations and noise).
+    """
+    return data.simulate(panda2, duration=2.0, noise_std=0.01, seed=1)
