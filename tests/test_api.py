@@ -23,15 +23,37 @@ def _public(module):
         yield name, getattr(module, name)
 
 
+def _library_members(cls):
+    """``name -> (defining class, raw member)`` over the MRO, the nearest definition first, for the library's classes.
+
+    Inherited methods count: ``InverseDynamicsGP.fit`` is ``PerJointGP.fit``. Members a library class inherits
+    from outside the library (``torch.nn.Module``, ``object``) are not the library's to annotate.
+    """
+    members = {}
+    for klass in cls.__mro__:
+        for name, member in vars(klass).items():
+            members.setdefault(name, (klass, member))
+    return {name: (klass, member) for name, (klass, member) in members.items()
+            if klass.__module__.split(".")[0] == "i2f_tutorial"}
+
+
 def _callables(obj):
-    """The object itself (a function) or a class with its public methods defined in the library."""
+    """The object itself (a function) or a class with its public methods (inherited too) defined in the library."""
     if inspect.isclass(obj):
-        yield obj.__init__ if "__init__" in vars(obj) else None
-        for name, member in vars(obj).items():
-            if not name.startswith("_") and (inspect.isfunction(member) or isinstance(member, (classmethod, staticmethod))):
+        for name, (klass, member) in _library_members(obj).items():
+            if (name == "__init__" or not name.startswith("_")) and (
+                    inspect.isfunction(member) or isinstance(member, (classmethod, staticmethod))):
                 yield getattr(member, "__func__", member)
     elif inspect.isfunction(obj):
         yield obj
+
+
+def _where(fn):
+    """``module.py:line`` of a function, for the failure message."""
+    try:
+        return f"{Path(inspect.getsourcefile(fn)).relative_to(ROOT)}:{inspect.getsourcelines(fn)[1]}"
+    except (TypeError, OSError, ValueError):
+        return fn.__module__
 
 
 @pytest.mark.parametrize("name", MODULES + SUBMODULES)
@@ -47,16 +69,15 @@ def test_public_names_are_documented_and_typed(name):
         if not (obj.__doc__ and obj.__doc__.strip()):
             missing.append(f"{attr}: no docstring")
         for fn in _callables(obj):
-            if fn is None:
-                continue
             sig = inspect.signature(fn)
+            label = attr if inspect.isfunction(obj) else f"{attr}.{fn.__name__}"
             untyped = [p.name for p in sig.parameters.values()
                        if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
                        and p.annotation is inspect.Parameter.empty]
             if untyped:
-                missing.append(f"{attr}.{fn.__name__}: untyped parameters {untyped}")
+                missing.append(f"{label} ({fn.__qualname__}, {_where(fn)}): untyped parameters {untyped}")
             if sig.return_annotation is inspect.Signature.empty and fn.__name__ != "__init__":
-                missing.append(f"{attr}.{fn.__name__}: no return annotation")
+                missing.append(f"{label} ({fn.__qualname__}, {_where(fn)}): no return annotation")
     assert not missing, "\n".join(missing)
 
 
