@@ -11,6 +11,7 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
   inverse-dynamics models (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD
   (section 2.2-2.3).
 - :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 7-9) for any inverse model.
+- :mod:`i2f_tutorial.protocols`: what a model can do (inverse, structured, posterior, forward).
 - :mod:`i2f_tutorial.uncertainty`: calibration of predicted uncertainty on q̈ (coverage, NLPD).
 - :mod:`i2f_tutorial.rollout`: fixed-step integration of true and learned forward dynamics,
   k-step prediction errors.
@@ -43,6 +44,7 @@ __all__ = [
     "gp",
     "models",
     "inverse2forward",
+    "protocols",
     "uncertainty",
     "rollout",
     "control",

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Literal
 
 if TYPE_CHECKING:
+    from .models import RigidBodyLS, RigidBodyPrior
+    from .protocols import ForwardModel, InverseModel
     from .robots import Robot
 
 __all__ = [
@@ -84,7 +86,7 @@ class Estimator:
     math_label: str = ""
     prior_mean: str | None = None
     knobs: dict = field(default_factory=dict)
-    factory: Callable[..., Any] | None = None
+    factory: "Callable[..., InverseModel | ForwardModel] | None" = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or any(c.isspace() for c in self.name):
@@ -123,7 +125,7 @@ class Estimator:
         return models.InverseDynamicsGP if self.is_inverse else models.ForwardDynamicsGP
 
     def make(self, robot: "Robot", *, nominal_robot: "Robot | None" = None, device: str = "cpu", progress: bool = True,
-             **knobs) -> Any:
+             **knobs: Any) -> "InverseModel | ForwardModel":
         """A new, unfitted model of ``robot`` (``knobs`` are training knobs; the estimator's own win).
 
         Args:
@@ -225,13 +227,13 @@ register_estimator(Estimator("se_svgp", label="SE, SVGP mini-batches (I2F)", col
                              kernel="se", knobs={"method": "svgp"}))
 
 
-def _prior_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> Any:
+def _prior_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBodyPrior":
     from .models import RigidBodyPrior
 
     return RigidBodyPrior(nominal_robot if nominal_robot is not None else robot)
 
 
-def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> Any:
+def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBodyLS":
     from .models import RigidBodyLS
 
     return RigidBodyLS(robot, friction=True)

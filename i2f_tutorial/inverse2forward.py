@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 import numpy.typing as npt
 
 from ._checks import as_batch, as_batches, check_finite_output, check_number
+from .protocols import (AffinePosteriorModel, FunctionalPosteriorModel, InverseModel, PosteriorModel,
+                        StructuredInverseModel, check_posterior)
 
 __all__ = ["components", "query_sets", "forward_dynamics", "acceleration_covariance", "sample_forward_dynamics",
            "SolveReport", "repair_inertia", "REPAIR_METHODS"]
@@ -83,27 +83,28 @@ def query_sets(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return Q, QD, QDD
 
 
-def components(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 7-9).
 
     Args:
         f: batched callable ``f(q, qd, qdd) -> tau`` with arrays of shape ``(T, n)``, or an
-            object with a ``components(q, qd)`` method returning the same triple.
+            object with a ``components(q, qd)`` method returning the same triple
+            (a :class:`~i2f_tutorial.protocols.StructuredInverseModel`).
         q: positions, shape ``(T, n)``.
         qd: velocities, shape ``(T, n)``.
     Returns:
         ``(g, B, n_hat)``: ``ĝ(q)`` of shape ``(T, n)`` (eq. 7), ``B̂(q)`` of shape ``(T, n, n)``
         (eq. 8) and ``n̂(q, q̇)`` of shape ``(T, n)`` (eq. 9).
     """
-    if not callable(f) and not callable(getattr(f, "components", None)):
+    structured = isinstance(f, StructuredInverseModel)
+    if not callable(f) and not structured:
         raise TypeError(f"f must be a callable f(q, qd, qdd) -> tau, got {type(f).__name__}")
     q, _ = as_batch("q", q)
     n = q.shape[1]
     (q, qd), _ = as_batches(n, q=q, qd=qd)
     T = q.shape[0]
-    fast = getattr(f, "components", None)
-    if callable(fast):
-        g, B, nh = (np.asarray(a, dtype=np.float64) for a in fast(q, qd))
+    if structured:
+        g, B, nh = (np.asarray(a, dtype=np.float64) for a in f.components(q, qd))
         if g.shape != (T, n) or B.shape != (T, n, n) or nh.shape != (T, n):
             raise ValueError(
                 f"f.components must return shapes (T, n), (T, n, n), (T, n) = {(T, n)}, {(T, n, n)}, {(T, n)}; "
@@ -155,7 +156,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "refle
     return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False,
+def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False,
                      rcond: float = 1e-12, return_report: bool = False,
                      precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True,
                      return_cov: bool = False, include_noise: bool = True, cov_method: str = "auto"
@@ -191,7 +192,7 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
         TypeError: ``return_cov`` for a model without a posterior.
     """
     if return_cov:
-        _check_posterior(f)
+        check_posterior(f)
     if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
         raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
     check_number("rcond", rcond, low=0.0)
@@ -243,13 +244,7 @@ def forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.Array
 COV_METHODS = ("auto", "functional", "blocks", "affine")
 
 
-def _check_posterior(f: Any) -> None:
-    if not callable(getattr(f, "query_covariance", None)):
-        raise TypeError(f"return_cov needs a model with a posterior (a query_covariance(q, qd) method, as "
-                        f"InverseDynamicsGP has); {type(f).__name__} has none")
-
-
-def acceleration_covariance(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, B: npt.ArrayLike, *,
+def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, B: npt.ArrayLike, *,
                             include_noise: bool = True, method: str = "auto",
                             singular: np.ndarray | None = None) -> np.ndarray:
     """First-order (delta-method) covariance of ``q̈ = B̂⁻¹(τ − n̂)`` from the model's posterior.
@@ -284,17 +279,17 @@ def acceleration_covariance(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: np
     Returns:
         (T, n, n) covariances, (rad/s²)².
     """
-    _check_posterior(f)
+    check_posterior(f)
     if method not in COV_METHODS:
         raise ValueError(f"cov_method must be one of {COV_METHODS}, got {method!r}")
     q, qd, qdd = (np.asarray(a, dtype=np.float64) for a in (q, qd, qdd))
     B = np.asarray(B, dtype=np.float64)
     T, n = q.shape
-    affine = bool(getattr(f, "affine_in_acceleration", False))
+    affine = isinstance(f, AffinePosteriorModel) and bool(f.affine_in_acceleration)
     if method == "affine" and not affine:
         raise ValueError(f"cov_method='affine' needs a model affine in q̈ (affine_in_acceleration); "
                          f"{type(f).__name__} is not: use 'blocks'")
-    functional = callable(getattr(f, "query_functional_variance", None))
+    functional = isinstance(f, FunctionalPosteriorModel)
     if method == "functional" and not functional:
         raise ValueError(f"cov_method='functional' needs a query_functional_variance(q, qd, a) method, which "
                          f"{type(f).__name__} lacks: use 'blocks'")
@@ -322,7 +317,7 @@ def acceleration_covariance(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: np
     return cov
 
 
-def sample_forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, n_samples: int = 1000, *,
+def sample_forward_dynamics(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, n_samples: int = 1000, *,
                             seed: int = 0, include_noise: bool = True, repair: bool | str = False) -> np.ndarray:
     """Monte Carlo ``q̈`` from the joint posterior of ``(ĝ, B̂, n̂)``: the check of the first-order covariance.
 
@@ -339,7 +334,7 @@ def sample_forward_dynamics(f: Any, q: npt.ArrayLike, qd: npt.ArrayLike, tau: np
     Returns:
         (n_samples, T, n) accelerations.
     """
-    _check_posterior(f)
+    check_posterior(f)
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
         raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
     q, _ = as_batch("q", q)

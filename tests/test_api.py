@@ -26,7 +26,8 @@ def _public(module):
 def _callables(obj):
     """The object itself (a function) or a class with its public methods defined in the library."""
     if inspect.isclass(obj):
-        yield obj.__init__ if "__init__" in vars(obj) else None
+        init = vars(obj).get("__init__")  # typing.Protocol classes carry typing's own placeholder
+        yield init if init is not None and getattr(init, "__module__", "").startswith("i2f_tutorial") else None
         for name, member in vars(obj).items():
             if not name.startswith("_") and (inspect.isfunction(member) or isinstance(member, (classmethod, staticmethod))):
                 yield getattr(member, "__func__", member)

@@ -3,6 +3,10 @@
 The integrator core was moved without changing a number: every array and stop text of
 ``tests/golden/capture_rollouts.py`` hashes as it did. The bits depend on the libraries and the CPU,
 so the comparison is skipped (with the reason) where the environment's fingerprint differs.
+
+One behaviour changed on purpose (issue 22): ``propagate_uncertainty`` stops each start on its own
+where its B̂ is singular (at f6ca469 one such start stopped every start), so the five
+``propagate/degenerate_point/batch/*`` hashes were captured again after the move; all others are f6ca469's.
 """
 from __future__ import annotations
 

@@ -136,3 +136,105 @@ def test_bad_inputs(panda3, clean):
         rollout.divergence(clean.q[:4], clean.q[:5])
     with pytest.raises(ValueError, match="non-empty"):
         rollout.simulate_models({}, q0, qd0, tau, 100.0)
+
+
+# -- the integrator core, the stop rule and the model protocols ------------------------------------
+class _ToyPosterior:
+    """The exact robot as an inverse model with a small constant posterior; B̂ loses column 1 where lo < q_0 < hi."""
+
+    dynamics = "inverse"
+
+    def __init__(self, robot, lo=np.inf, hi=np.inf):
+        self.robot, self.lo, self.hi = robot, lo, hi
+        self.noise_std_ = np.full(robot.dof, 0.01)
+
+    def components(self, q, qd):
+        B = np.array(self.robot.inertia(q))
+        B[(q[:, 0] > self.lo) & (q[:, 0] < self.hi), :, 1] = 0.0
+        return self.robot.gravity(q), B, self.robot.nonlinear(q, qd)
+
+    def query_covariance(self, q, qd):
+        T, n = q.shape
+        return np.broadcast_to(1e-6 * np.eye(n + 2), (T, n, n + 2, n + 2)).copy()
+
+
+def test_propagate_uncertainty_stops_each_start_on_its_own(panda3, clean):
+    # a B̂ exactly singular at start 0's state of step 10: that start stops there, the others go on
+    # unchanged (before issue 22 one singular B̂ stopped every start)
+    starts, K, k = np.array([0, 30, 60]), 20, 10
+    tau = clean.tau[starts[:, None] + np.arange(K)]
+    plain = rollout.propagate_uncertainty(_ToyPosterior(panda3), clean.q[starts], clean.qd[starts], tau, clean.rate)
+    assert np.all(np.isfinite(plain.q))
+    x = plain.q[0, k, 0]
+    assert np.all(np.abs(plain.q[1:, :, 0] - x) > 1e-3)  # the others never come near it
+    ur = rollout.propagate_uncertainty(_ToyPosterior(panda3, x - 1e-9, x + 1e-9), clean.q[starts], clean.qd[starts], tau,
+                                       clean.rate)
+    assert np.all(np.isfinite(ur.q[0, : k + 1])) and np.all(np.isnan(ur.q[0, k + 1 :]))
+    assert np.all(np.isnan(ur.cov[0, k + 1 :]))
+    for f in ("q", "qd", "cov", "cov_model", "cov_noise"):
+        np.testing.assert_array_equal(getattr(ur, f)[1:], getattr(plain, f)[1:])
+        np.testing.assert_array_equal(getattr(ur, f)[0, : k + 1], getattr(plain, f)[0, : k + 1])
+
+
+def test_integrate_never_feeds_a_non_finite_stage_to_the_model(panda3, clean):
+    # a model that fails at the mid-step stage: integrate stops with a reason and never asks it at NaN states
+    seen = []
+
+    def midstep_nan(q, qd, tau):
+        seen.append(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
+        return np.full_like(q, np.nan) if len(seen) == 2 else panda3.forward_dynamics(q, qd, tau)
+
+    ro = rollout.integrate(midstep_nan, clean.q[0], clean.qd[0], clean.tau[:5], clean.rate, method="rk4")
+    assert all(seen) and len(seen) == 2
+    assert ro.diverged_at == 1 and ro.reason == "t = 0.010 s: non-finite state"
+    np.testing.assert_array_equal(ro.qdd[0], panda3.forward_dynamics(clean.q[:1], clean.qd[:1], clean.tau[:1])[0])
+
+
+def test_single_and_batched_rollouts_share_one_step(panda3, clean):
+    # integrate (one-row batches) and batch_step are the same scheme, bit for bit
+    x, v, t = clean.q[:3], clean.qd[:3], clean.tau[:3]
+    for method in rollout.INTEGRATORS:
+        x1, v1 = rollout.batch_step(rollout.batch_accel_fn(panda3), method, x, v, t, t, t, 0.01)
+        for s in range(3):
+            one = rollout.integrate(panda3, x[s], v[s], np.stack([t[s], t[s]]), 100.0, method=method)
+            np.testing.assert_array_equal(one.q[1], x1[s])
+            np.testing.assert_array_equal(one.qd[1], v1[s])
+    assert rollout.METHODS is rollout.INTEGRATORS
+
+
+def test_forward_differences_of_a_linear_map_are_exact():
+    from i2f_tutorial._integrator import fd_jacobian, fd_points
+
+    A = np.array([[1.0, -2.0, 0.5], [0.25, 4.0, -1.0]])
+    z = np.array([[0.5, -3.0, 2.0], [0.0, 1.0, -8.0]])
+    Z, steps = fd_points(z, 2.0 ** -10)
+    assert Z.shape == (2, 4, 3) and np.array_equal(Z[:, 0], z)
+    Y0, J = fd_jacobian(Z @ A.T, steps)
+    np.testing.assert_array_equal(Y0, z @ A.T)
+    np.testing.assert_allclose(J, np.broadcast_to(A, (2, 2, 3)), rtol=1e-9)
+
+
+def test_models_are_told_apart_by_protocol(panda3):
+    from i2f_tutorial import protocols as P
+
+    toy = _ToyPosterior(panda3)
+    assert isinstance(toy, P.StructuredInverseModel) and isinstance(toy, P.PosteriorModel)
+    assert not isinstance(toy, P.FunctionalPosteriorModel) and not isinstance(toy, P.AffinePosteriorModel)
+    assert P.model_kind(toy) == "inverse" and P.is_inverse(toy) and P.model_dof(toy) == 3
+    assert P.model_kind(panda3) is None and P.model_dof(panda3) == 3
+    assert P.model_kind(panda3.inverse_dynamics) is None and P.model_dof(panda3.inverse_dynamics) is None
+    assert P.check_posterior(toy) is toy
+    with pytest.raises(TypeError, match="posterior"):
+        P.check_posterior(panda3)
+
+    class Forward:
+        dynamics = "forward"
+
+        def predict(self, q, qd, tau, return_var=False):
+            return panda3.forward_dynamics(q, qd, tau)
+
+    assert isinstance(Forward(), P.ForwardModel) and not isinstance(Forward(), P.ForwardPosteriorModel)
+    with pytest.raises(TypeError, match="posterior"):
+        rollout.propagate_uncertainty(Forward(), np.zeros(3), np.zeros(3), np.zeros((3, 3)), 100.0)
+    np.testing.assert_array_equal(rollout.as_accel(Forward())(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))),
+                                  panda3.forward_dynamics(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))))

@@ -222,7 +222,7 @@ def test_propagated_band_matches_sampled_errors(fitted, robot, test_set):
     h = 1.0 / te.rate
     roots = []
     for k in range(T - 1):
-        _, cm, _ = rollout._accel_cov(m, ur.q[k][None], ur.qd[k][None], te.tau[k][None])
+        _, cm, _ = rollout.accel_and_covariance(m, ur.q[k][None], ur.qd[k][None], te.tau[k][None])
         lam, U = np.linalg.eigh(cm[0])
         roots.append(U * np.sqrt(np.maximum(lam, 0.0)))
     accel = rollout.batch_accel_fn(m)

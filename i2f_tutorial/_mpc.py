@@ -1,0 +1,285 @@
+"""Model-predictive tracking with a forward model, solved by Crocoddyl's FDDP (private; see :mod:`i2f_tutorial.control`)."""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from ._accel import accel_batch, batch_accel_fn
+from ._checks import check_number
+from ._integrator import fd_jacobian, fd_points, finite_rows
+from ._reference import Reference, check_gains
+from .protocols import DynamicsModel, model_dof
+
+__all__ = ["MPCStats", "MPCTracker"]
+
+
+@dataclass
+class MPCStats:
+    """Bookkeeping of an :class:`MPCTracker` since its last :meth:`~MPCTracker.reset`.
+
+    Attributes:
+        steps: control steps computed. queries: states the model evaluated.
+        compute_s: wall time of each control step, s. model_s: of it, time in the model.
+        fallbacks: ``(step, reason)`` of the steps whose optimization met non-finite
+            predictions (the previous plan's torque was applied instead).
+    """
+
+    steps: int = 0
+    queries: int = 0
+    compute_s: list = field(default_factory=list)
+    model_s: float = 0.0
+    fallbacks: list = field(default_factory=list)
+
+    @property
+    def queries_per_s(self) -> float:
+        """Model queries per second of model time."""
+        return self.queries / self.model_s if self.model_s > 0 else float("nan")
+
+    @property
+    def median_step_s(self) -> float:
+        """Median wall time of one control step, s."""
+        return float(np.median(self.compute_s)) if self.compute_s else float("nan")
+
+
+def _node_class():
+    """The Crocoddyl action model of one horizon step (defined on first use: crocoddyl loads lazily)."""
+    import crocoddyl
+
+    class _TrackingNode(crocoddyl.ActionModelAbstract):
+        """``x' = (q + h q̇', q̇')``, ``q̇' = q̇ + h f(q, q̇, u)`` (semi-implicit Euler on the model), cost
+        ``w_q ‖q − q_ref‖² + w_qd ‖q̇ − q̇_ref‖² + w_u ‖u‖²``; the dynamics and their forward-difference
+        derivatives come from :meth:`MPCTracker._linearize` (one model call for many nodes)."""
+
+        def __init__(self, owner: "MPCTracker") -> None:
+            n = owner.dof
+            crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(2 * n), n, 0)
+            self.owner = owner
+            self.xref = np.zeros(2 * n)
+            self.w = np.r_[np.full(n, owner.w_q), np.full(n, owner.w_qd)]
+
+        def calc(self, data, x, u=None):
+            x = np.asarray(x)
+            e = x - self.xref
+            data.cost = float(self.w @ (e * e))
+            if u is None:  # the terminal node
+                data.xnext[:] = x
+                return
+            u = np.asarray(u)
+            data.cost += self.owner.w_u * float(u @ u)
+            data.xnext[:] = self.owner._linearize(x, u)[0]
+
+        def calcDiff(self, data, x, u=None):
+            n = self.owner.dof
+            x = np.asarray(x)
+            data.Lx[:] = 2 * self.w * (x - self.xref)
+            data.Lxx[:] = np.diag(2 * self.w)
+            if u is None:
+                return
+            u = np.asarray(u)
+            data.Lu[:] = 2 * self.owner.w_u * u
+            data.Luu[:] = 2 * self.owner.w_u * np.eye(n)
+            data.Lxu[:] = 0.0
+            _, Fx, Fu = self.owner._linearize(x, u)
+            data.Fx[:] = Fx
+            data.Fu[:] = Fu
+
+    return _TrackingNode
+
+
+class MPCTracker:
+    """Model-predictive tracking control with a (learned) forward-dynamics model, solved by DDP.
+
+    At control step ``k`` the controller solves, from the measured state ``x_k = (q_k, q̇_k)``,
+
+    ``min_u Σ_{j=0}^{H-1} [w_q ‖q_{k+j} − q_ref,k+j‖² + w_qd ‖q̇_{k+j} − q̇_ref,k+j‖² + w_u ‖u_j‖²] + (same at k+H)``
+
+    subject to the model's dynamics ``q̇_{j+1} = q̇_j + h f(q_j, q̇_j, u_j)``, ``q_{j+1} = q_j + h q̇_{j+1}``
+    (``f``: the forward model, ``h = 1 / rate``), with Crocoddyl's FDDP solver warm-started from
+    the previous step's plan shifted by one step, and returns ``u_0``. The model is queried in
+    batches: the derivatives of all horizon steps at the warm start in one call of
+    ``H (3n + 1)`` states (forward differences), then each point the solver's line search tries
+    in one call of ``3n + 1`` states. The same controller with the true robot as ``model`` is MPC
+    with the exact model, the reference the learned ones are compared with.
+
+    The first step starts from zero torques and runs ``warmup`` iterations (no model is asked
+    for a gravity guess: SE_FD has none). A step at which any prediction of the model is not
+    finite (it left its domain, e.g. a singular ``B̂`` in Inverse2Forward), or whose solution is
+    not, applies the previous plan's torque for that instant instead; :attr:`stats` records it
+    and a ``RuntimeWarning`` says so.
+
+    Args:
+        model: the controller's forward model (anything :func:`~i2f_tutorial.rollout.as_accel`
+            accepts: a :class:`~i2f_tutorial.robots.Robot`, an I2F model, SE_FD).
+        rate: control rate, Hz (that of the reference).
+        horizon: prediction horizon H, control steps (>= 1).
+        iterations: DDP iterations per control step (>= 1; warm-started, one is usually enough).
+        warmup: DDP iterations at the first step.
+        w_q, w_qd, w_u: cost weights (1/rad², s²/rad², 1/(N·m)²).
+        fd_step: relative step of the finite differences.
+        u_max: torque limits ``|u_i| <= u_max_i`` (N·m, a number or one per joint; e.g. the
+            robot's ``model.effortLimit``), enforced by Crocoddyl's box-constrained FDDP; None:
+            unbounded.
+    Raises:
+        ValueError: a model without a known DoF, non-positive horizon, iterations, weights or limits.
+    """
+
+    def __init__(self, model: DynamicsModel, rate: float, *, horizon: int = 10, iterations: int = 1, warmup: int = 30,
+                 w_q: float = 1e4, w_qd: float = 10.0, w_u: float = 1e-4, fd_step: float = 1e-6,
+                 u_max: npt.ArrayLike | None = None) -> None:
+        dof = model_dof(model)
+        if dof is None:
+            raise ValueError("MPCTracker needs a model with a known DoF (a Robot or a learned model)")
+        self.dof = dof
+        self.model = model
+        self.rate = check_number("rate", rate, low=0.0)
+        self.horizon = check_number("horizon", horizon, low=0, integer=True)
+        self.iterations = check_number("iterations", iterations, low=0, integer=True)
+        self.warmup = check_number("warmup", warmup, low=0, integer=True)
+        self.w_q = check_number("w_q", w_q, low=0.0)
+        self.w_qd = check_number("w_qd", w_qd, low=0.0, strict=False)
+        self.w_u = check_number("w_u", w_u, low=0.0)
+        self.fd_step = check_number("fd_step", fd_step, low=0.0)
+        self.u_max = None if u_max is None else check_gains("u_max", u_max, dof)
+        if self.u_max is not None and np.any(self.u_max <= 0):
+            raise ValueError(f"u_max must be positive torque limits, got {u_max!r}")
+        self._accel = batch_accel_fn(model)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan and the statistics (call before tracking a new reference)."""
+        self._solver = None
+        self._cache: dict = {}
+        self._step_queries = self._step_nonfinite = 0
+        self._ref: Reference | None = None
+        self._k_last = -1
+        self.stats = MPCStats()
+
+    def _discrete_dynamics(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """The model's discrete dynamics for a batch of states ``(B, 2n)`` and torques ``(B, n)``.
+
+        Semi-implicit Euler as in :func:`~i2f_tutorial.rollout.batch_step`, but written ``q̈ / rate`` (the
+        numbers of the MPC steps; ``h q̈`` with ``h = 1 / rate`` differs in the last bit), so not through it.
+        """
+        n = self.dof
+        q, qd = X[:, :n], X[:, n:]
+        t0 = time.perf_counter()
+        with np.errstate(all="ignore"):
+            a = accel_batch(self._accel, q, qd, U)
+        self.stats.model_s += time.perf_counter() - t0
+        self.stats.queries += len(X)
+        self._step_queries += len(X)
+        self._step_nonfinite += int(np.sum(~finite_rows(a)))
+        qd1 = qd + a / self.rate
+        return np.concatenate([q + qd1 / self.rate, qd1], axis=1)
+
+    def _linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x', ∂x'/∂x, ∂x'/∂u)`` at one node, from the cache :meth:`_prefill` filled or one model call."""
+        key = (x.tobytes(), u.tobytes())
+        hit = self._cache.get(key)
+        if hit is None:
+            self._prefill([x], [u])
+            hit = self._cache[key]
+        return hit
+
+    def _prefill(self, xs: Sequence[np.ndarray], us: Sequence[np.ndarray]) -> None:
+        """Dynamics and forward-difference derivatives at the nodes ``(xs[j], us[j])``: one model call of ``m (3n + 1)`` states."""
+        n = self.dof
+        xs = [np.asarray(x, dtype=np.float64) for x in xs]
+        us = [np.asarray(u, dtype=np.float64) for u in us]
+        m = len(xs)
+        Z, steps = fd_points(np.stack([np.r_[x, u] for x, u in zip(xs, us)]), self.fd_step)  # (m, 3n + 1, 3n)
+        Y = self._discrete_dynamics(Z[..., :2 * n].reshape(-1, 2 * n), Z[..., 2 * n:].reshape(-1, n))
+        Y0, D = fd_jacobian(Y.reshape(m, 1 + 3 * n, 2 * n), steps)  # D: (m, 2n, 3n)
+        for j in range(m):
+            self._cache[(xs[j].tobytes(), us[j].tobytes())] = (Y0[j], D[j, :, :2 * n].copy(), D[j, :, 2 * n:].copy())
+
+    def _build(self, ref: Reference) -> None:
+        import crocoddyl
+
+        Node = _node_class()
+        self._nodes = [Node(self) for _ in range(self.horizon + 1)]
+        n = self.dof
+        if self.u_max is not None:
+            for node in self._nodes[:-1]:
+                node.u_lb, node.u_ub = -self.u_max, self.u_max.copy()
+        x0 = np.r_[ref.q[0, 0], ref.qd[0, 0]]
+        self._problem = crocoddyl.ShootingProblem(x0, self._nodes[:-1], self._nodes[-1])
+        self._solver = (crocoddyl.SolverFDDP if self.u_max is None else crocoddyl.SolverBoxFDDP)(self._problem)
+        self._xs = [x0.copy() for _ in range(self.horizon + 1)]
+        self._us = [np.zeros(n) for _ in range(self.horizon)]
+        self._ref = ref
+
+    def __call__(self, k: int, q: np.ndarray, qd: np.ndarray, ref: Reference) -> np.ndarray:
+        """The torque ``(1, n)`` at step ``k`` of ``ref`` (one segment) for the state ``q, qd`` of shape ``(1, n)``.
+
+        Raises:
+            ValueError: a reference of several segments or another DoF, a non-finite state, or
+                steps out of order (call :meth:`reset` to start again).
+        """
+        if not isinstance(ref, Reference) or ref.shape[0] != 1 or ref.dof != self.dof:
+            raise ValueError(f"MPCTracker tracks one segment of a {self.dof}-DoF Reference; got "
+                             f"{getattr(ref, 'shape', type(ref).__name__)}")
+        q = np.asarray(q, dtype=np.float64).reshape(1, self.dof)
+        qd = np.asarray(qd, dtype=np.float64).reshape(1, self.dof)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            raise ValueError(f"the state at step {k} is not finite: q = {q[0]}, qd = {qd[0]}")
+        if self._solver is None or (self._ref is not ref and not _same_ref(self._ref, ref)):
+            if self._solver is not None and k != 0:
+                raise ValueError("a new reference: call reset() and start at step 0")
+            self.reset()
+            self._build(ref)
+        if k != self._k_last + 1:
+            raise ValueError(f"steps must come in order: expected step {self._k_last + 1}, got {k} (reset() to restart)")
+        self._k_last = k
+        t0 = time.perf_counter()
+        T = ref.q.shape[1]
+        for j, node in enumerate(self._nodes):
+            kk = min(k + j, T - 1)  # past the end of the reference: hold its last sample
+            node.xref = np.r_[ref.q[0, kk], ref.qd[0, kk]]
+        x = np.r_[q[0], qd[0]]
+        self._problem.x0 = x
+        self._xs[0] = x
+        self._cache = {}
+        self._step_queries = self._step_nonfinite = 0
+        self._prefill(self._xs[:-1], self._us)  # the solver's first linearization, all nodes in one call
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            try:
+                self._solver.solve(self._xs, self._us, self.warmup if k == 0 else self.iterations, False)
+                us = [np.array(u) for u in self._solver.us]
+                xs = [np.array(v) for v in self._solver.xs]
+                ok = all(np.all(np.isfinite(u)) for u in us) and all(np.all(np.isfinite(v)) for v in xs)
+            except (RuntimeError, ValueError, ArithmeticError) as err:  # the solver gave up on non-finite values
+                ok, why = False, str(err)
+            else:
+                why = "non-finite plan"
+        bad = self._step_nonfinite
+        if ok and not bad:
+            u = us[0]
+            self._us = us[1:] + [us[-1]]  # warm start of the next step: the plan shifted by one
+            self._xs = xs[1:] + [xs[-1]]
+        else:
+            # the model left its domain during this step: apply the previous plan's torque, never a
+            # plan computed from non-finite predictions (Crocoddyl rejects such candidates, but a
+            # linearization with NaN derivatives leaves nothing it could improve on)
+            u = self._us[0] if np.all(np.isfinite(self._us[0])) else np.zeros(self.dof)
+            if self.u_max is not None:
+                u = np.clip(u, -self.u_max, self.u_max)
+            self._us = self._us[1:] + [self._us[-1]]
+            self._xs = [x.copy() for _ in range(self.horizon + 1)]
+            what = f"{bad} of {self._step_queries} predictions" if bad else why
+            msg = f"the model's predictions were not finite ({what}): the previous plan's torque is applied"
+            self.stats.fallbacks.append((k, msg))
+            warnings.warn(f"MPCTracker step {k}: {msg}", RuntimeWarning, stacklevel=2)
+        self.stats.steps += 1
+        self.stats.compute_s.append(time.perf_counter() - t0)
+        return u[None]
+
+
+def _same_ref(a: Reference | None, b: Reference) -> bool:
+    return a is not None and a.q.shape == b.q.shape and np.array_equal(a.q, b.q) and np.array_equal(a.qd, b.qd)
