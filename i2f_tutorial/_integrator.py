@@ -1,7 +1,8 @@
 """The integrator core shared by the rollouts, the uncertainty bands, the closed loops and MPC (private).
 
 * :func:`step`: one step of semi-implicit Euler or RK4 for a batch of states, written once;
-* :class:`StopBook`: which trajectories still run, where each stopped and why, one rule for all;
+* :class:`StopBook` (with :func:`finite_rows`): which trajectories still run, where each stopped and why,
+  one rule for all;
 * :func:`fd_points` / :func:`fd_jacobian`: forward-difference derivatives from one batched call.
 """
 from __future__ import annotations
@@ -13,7 +14,8 @@ import numpy as np
 from ._accel import accel_batch
 from .protocols import AccelerationFn
 
-__all__ = ["INTEGRATORS", "HOLDS", "check_scheme", "step", "batch_step", "StopBook", "fd_points", "fd_jacobian"]
+__all__ = ["INTEGRATORS", "HOLDS", "check_scheme", "step", "batch_step", "finite_rows", "StopBook", "fd_points",
+           "fd_jacobian"]
 
 #: Integration methods accepted by :func:`~i2f_tutorial.rollout.integrate` (and the closed loops).
 INTEGRATORS = ("euler", "rk4")
@@ -94,8 +96,9 @@ class StopBook:
     """The stop book-keeping of ``S`` trajectories integrated side by side: who runs, where each stopped and why.
 
     Shared by :func:`~i2f_tutorial.rollout.integrate` (``S = 1``), :func:`~i2f_tutorial.rollout.integrate_batch`,
-    :func:`~i2f_tutorial.rollout.propagate_uncertainty`, :func:`~i2f_tutorial.control.closed_loop` and
-    :class:`~i2f_tutorial.control.MPCTracker` (its count of non-finite predictions).
+    :func:`~i2f_tutorial.rollout.propagate_uncertainty` and :func:`~i2f_tutorial.control.closed_loop`;
+    :class:`~i2f_tutorial.control.MPCTracker`, which falls back instead of stopping, counts its non-finite
+    predictions with the same row test (:func:`finite_rows`).
 
     Args:
         S: number of trajectories. T: samples of each. h: the step, s (for the times in the reasons).

@@ -48,17 +48,8 @@ class Rollout:
         return len(self.t)
 
 
-def integrate(
-    model: DynamicsModel,
-    q0: npt.ArrayLike,
-    qd0: npt.ArrayLike,
-    tau: npt.ArrayLike,
-    rate: float,
-    *,
-    method: str = "rk4",
-    hold: str = "zoh",
-    max_speed: float = 1e3,
-) -> Rollout:
+def integrate(model: DynamicsModel, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float, *,
+              method: str = "rk4", hold: str = "zoh", max_speed: float = 1e3) -> Rollout:
     """Integrate ``q̈ = f_FD(q, q̇, τ)`` at a fixed step under a torque sequence.
 
     Args:
@@ -147,17 +138,8 @@ class BatchRollout:
         return self.q.shape[0]
 
 
-def integrate_batch(
-    model: DynamicsModel,
-    q0: npt.ArrayLike,
-    qd0: npt.ArrayLike,
-    tau: npt.ArrayLike,
-    rate: float,
-    *,
-    method: str = "rk4",
-    hold: str = "zoh",
-    max_speed: float = 1e3,
-) -> BatchRollout:
+def integrate_batch(model: DynamicsModel, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float, *,
+                    method: str = "rk4", hold: str = "zoh", max_speed: float = 1e3) -> BatchRollout:
     """Integrate ``S`` initial states at once, each under its own torque sequence.
 
     The same schemes as :func:`integrate`, with one model call per stage for every trajectory

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 
@@ -83,7 +84,8 @@ def query_sets(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return Q, QD, QDD
 
 
-def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: npt.ArrayLike
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gravity, inertia and nonlinear terms extracted from an inverse-dynamics model (eqs. 7-9).
 
     Args:
@@ -156,8 +158,8 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "refle
     return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, repair: bool | str = False,
-                     rcond: float = 1e-12, return_report: bool = False,
+def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.ArrayLike, qd: npt.ArrayLike,
+                     tau: npt.ArrayLike, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
                      precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True,
                      return_cov: bool = False, include_noise: bool = True, cov_method: str = "auto"
                      ) -> np.ndarray | tuple:
