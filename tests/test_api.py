@@ -41,8 +41,11 @@ def _callables(obj):
     """The object itself (a function) or a class with its public methods (inherited too) defined in the library."""
     if inspect.isclass(obj):
         for name, (klass, member) in _library_members(obj).items():
+            func = getattr(member, "__func__", member)
             if (name == "__init__" or not name.startswith("_")) and (
-                    inspect.isfunction(member) or isinstance(member, (classmethod, staticmethod))):
+                    inspect.isfunction(member) or isinstance(member, (classmethod, staticmethod))) and (
+                    # typing.Protocol classes carry typing's own placeholder __init__
+                    getattr(func, "__module__", "").startswith("i2f_tutorial")):
                 yield getattr(member, "__func__", member)
     elif inspect.isfunction(obj):
         yield obj
