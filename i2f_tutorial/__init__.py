@@ -6,7 +6,10 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
 
 - :mod:`i2f_tutorial.robots`: robots from example-robot-data or your URDF, batched
   Pinocchio dynamics (eqs. 1-3).
-- :mod:`i2f_tutorial.data`: filtered-noise reference trajectories and data sets.
+- :mod:`i2f_tutorial.data`: filtered-noise reference trajectories and data sets; data sets from
+  a robot's log (``Dataset.from_arrays``).
+- :mod:`i2f_tutorial.logs`: a log's validation, resampling and q̈ estimate (zero-phase filter).
+- :mod:`i2f_tutorial.real_logs`: public logs of a real UR10 and a real Panda, by name.
 - :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.gp`, :mod:`i2f_tutorial.models`: GP
   inverse-dynamics models (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD
   (section 2.2-2.3).
@@ -39,6 +42,8 @@ __version__ = "0.1.0"
 __all__ = [
     "robots",
     "data",
+    "logs",
+    "real_logs",
     "kernels",
     "gp",
     "models",

@@ -19,6 +19,7 @@ import numpy.typing as npt
 from scipy import signal
 
 from ._checks import as_batches, check_number
+from .logs import DEFAULT_ORDER, prepare_log
 
 if TYPE_CHECKING:
     from .robots import Robot
@@ -97,8 +98,9 @@ class Dataset:
     Attributes:
         q, qd, qdd: positions, velocities, accelerations, shape ``(T, n)``.
         tau: measured torques (``tau_true`` plus Gaussian noise), shape ``(T, n)``, N·m.
-        tau_true: noise-free torques, shape ``(T, n)``.
-        robot_name, dof, seed, rate (Hz), noise_std (N·m): metadata.
+        tau_true: noise-free torques, shape ``(T, n)``; None for a real robot's log (no noise-free
+            torques exist: :meth:`true_torques` says so, metrics use ``tau``).
+        robot_name, dof, seed, rate (Hz), noise_std (N·m; NaN: unknown, a real log): metadata.
         robot_id: the recording robot's :attr:`~i2f_tutorial.robots.Robot.fingerprint` ("" when
             unknown, e.g. data from hardware); models refuse data recorded on another robot.
     """
@@ -107,7 +109,7 @@ class Dataset:
     qd: np.ndarray
     qdd: np.ndarray
     tau: np.ndarray
-    tau_true: np.ndarray
+    tau_true: np.ndarray | None = None
     robot_name: str = ""
     dof: int = 0
     seed: int = 0
@@ -120,12 +122,72 @@ class Dataset:
 
     def __post_init__(self):
         n = int(np.shape(self.q)[1]) if np.ndim(self.q) == 2 else None
-        arrays, _ = as_batches(n, **{k: getattr(self, k) for k in self._ARRAYS})
-        for k, arr in zip(self._ARRAYS, arrays):
+        names = self._present()
+        arrays, _ = as_batches(n, **{k: getattr(self, k) for k in names})
+        for k, arr in zip(names, arrays):
             setattr(self, k, arr)
         if self.dof and self.dof != arrays[0].shape[1]:
             raise ValueError(f"dof={self.dof} does not match arrays of shape {arrays[0].shape}")
         self.dof = arrays[0].shape[1]
+
+    def _present(self) -> tuple[str, ...]:
+        return self._ARRAYS if self.tau_true is not None else self._ARRAYS[:-1]
+
+    @property
+    def has_true_torques(self) -> bool:
+        """Whether noise-free torques ``tau_true`` exist (simulated data; False for a real log)."""
+        return self.tau_true is not None
+
+    def true_torques(self) -> np.ndarray:
+        """The noise-free torques ``tau_true``, shape ``(T, n)``.
+
+        Raises:
+            ValueError: not available (a real robot's log has only the measured ``tau``).
+        """
+        if self.tau_true is None:
+            raise ValueError(f"noise-free torques (tau_true) are not available for {self.robot_name or 'this data set'!r}: "
+                             "a real robot's log has only the measured torques (dataset.tau); score against those")
+        return self.tau_true
+
+    @classmethod
+    def from_arrays(cls, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate: float | None = None,
+                    t: npt.ArrayLike | None = None, qdd: npt.ArrayLike | None = None, robot: "Robot | None" = None,
+                    name: str = "", cutoff: float | None = None, order: int = DEFAULT_ORDER,
+                    smooth: bool = False) -> "Dataset":
+        """A data set from a robot's log (no noise-free torques: ``tau_true`` is None).
+
+        Uneven time stamps ``t`` are resampled to ``rate`` (linear interpolation, anti-aliased when
+        downsampling: :func:`i2f_tutorial.logs.resample`); a missing q̈ is estimated from q̇ by a
+        zero-phase Butterworth low-pass and central differences (:func:`i2f_tutorial.logs.estimate_acceleration`;
+        check it with :func:`i2f_tutorial.logs.filter_check`).
+
+        Args:
+            q, qd, tau: positions (rad; m for prismatic joints), velocities, measured torques (N·m),
+                shape ``(T, n)``.
+            rate: Hz: the rate of a uniform log (``t`` None), or the rate to resample ``t``'s samples
+                to (default: their median rate, rounded to 4 significant digits).
+            t: time stamps in s, shape ``(T,)``, strictly increasing; None: uniform at ``rate``.
+            qdd: measured accelerations ``(T, n)``, or None to estimate them.
+            robot: the robot that made the log (:func:`~i2f_tutorial.robots.black_box`, or a model from
+                :func:`~i2f_tutorial.robots.from_urdf`): its DoF is checked and its fingerprint recorded.
+                None: the data set belongs to no robot (any model of its DoF takes it).
+            name: the log's name (``meta["name"]``; also ``robot_name`` when ``robot`` is None).
+            cutoff: the q̈ filter's cut-off, Hz (default 10 Hz, or ``rate / 5`` below 50 Hz:
+                :func:`i2f_tutorial.logs.default_cutoff`). order: its Butterworth order (default 4,
+                applied forward and backward). smooth: low-pass q, q̇ and τ with the same filter too.
+        Returns:
+            A :class:`Dataset` with ``tau_true=None``, ``noise_std`` NaN (unknown), ``meta`` saying how
+            q̈ was obtained.
+        Raises:
+            ValueError: NaN or inf, arrays of different lengths or DoF, a robot of another DoF, time
+                stamps that go backwards or repeat, a log too short for the filter, no rate and no ``t``.
+        """
+        dof = None if robot is None else int(robot.dof)
+        log = prepare_log(q, qd, tau, rate=rate, t=t, qdd=qdd, dof=dof, cutoff=cutoff, order=order, smooth=smooth)
+        meta = dict(log.meta, name=str(name), source="log")
+        return cls(log.q, log.qd, log.qdd, log.tau, None, robot_name=robot.name if robot is not None else str(name),
+                   dof=log.q.shape[1], rate=log.rate, noise_std=float("nan"), meta=meta,
+                   robot_id=getattr(robot, "fingerprint", "") if robot is not None else "")
 
     def __len__(self) -> int:
         return self.q.shape[0]
@@ -154,7 +216,7 @@ class Dataset:
     def subset(self, idx: slice | npt.ArrayLike) -> "Dataset":
         """The samples at ``idx`` (indices, slice or boolean mask) as a new data set."""
         kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        for k in self._ARRAYS:
+        for k in self._present():
             kw[k] = getattr(self, k)[idx]
         kw["meta"] = dict(self.meta)
         if np.ndim(kw["q"]) == 2 and kw["q"].shape[0] == 0:
@@ -192,7 +254,7 @@ class Dataset:
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez(
             tmp,
-            **{k: getattr(self, k) for k in self._ARRAYS},
+            **{k: getattr(self, k) for k in self._present()},
             robot_name=np.array(self.robot_name),
             dof=np.array(self.dof),
             seed=np.array(self.seed),
@@ -211,11 +273,12 @@ class Dataset:
             raise ValueError(f"no data set file at {path}")
         try:
             with np.load(path, allow_pickle=False) as z:
-                missing = [k for k in cls._ARRAYS + ("robot_name", "dof", "seed", "rate", "noise_std") if k not in z]
+                missing = [k for k in cls._ARRAYS[:-1] + ("robot_name", "dof", "seed", "rate", "noise_std") if k not in z]
                 if missing:
                     raise ValueError(f"missing arrays {missing}")
                 return cls(
-                    **{k: z[k] for k in cls._ARRAYS},
+                    **{k: z[k] for k in cls._ARRAYS[:-1]},
+                    tau_true=z["tau_true"] if "tau_true" in z else None,
                     robot_name=str(z["robot_name"]),
                     dof=int(z["dof"]),
                     seed=int(z["seed"]),

@@ -17,10 +17,11 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from ._black_box import BlackBoxRobot
 from ._checks import as_batch
 from ._robot import Robot, _joint_type
 
-__all__ = ["Robot", "load", "from_urdf", "ROBOTS", "PANDA_HOME", "UR10_HOME"]
+__all__ = ["Robot", "BlackBoxRobot", "load", "from_urdf", "black_box", "ROBOTS", "PANDA_HOME", "UR10_HOME"]
 
 #: Names accepted by :func:`load`.
 ROBOTS = ("panda", "ur10")
@@ -130,3 +131,27 @@ def from_urdf(path: str | Path, package_dirs: str | Path | Sequence[str | Path] 
             raise ValueError(f"active_joints must be a non-empty list of joint names from {names}; unknown: {unknown}")
         active_ids = {names.index(a) + 1 for a in active_joints}
     return _reduce(name or model.name, model, collision, visual, q_full, active_ids, viscous=viscous, coulomb=coulomb)
+
+
+def black_box(dof: int, *, joint_types: Sequence[str] | None = None, name: str = "",
+              joint_names: Sequence[str] | None = None) -> BlackBoxRobot:
+    """A robot known only by its joints, for a log without a URDF.
+
+    The models that learn from data alone take it: ``InverseDynamicsGP`` with the SE, GIP (eq. 6) or
+    GIP + friction kernels, ``ForwardDynamicsGP`` (SE_FD), and Inverse2Forward (Algorithm 1) on a
+    fitted inverse model. What needs the rigid-body model (the semiparametric kernel ``"sp"``,
+    ``prior_mean="rigid_body"``, ``RigidBodyLS``, ``RigidBodyPrior``, ``data.simulate``, the true
+    robot's rollouts, animations, RNEA/ABA/CRBA) raises ``ValueError`` naming what is missing.
+
+    Args:
+        dof: the number of joints n (>= 1).
+        joint_types: ``"revolute"`` or ``"prismatic"`` per joint (default: all revolute); GIP
+            treats a revolute joint's position through ``cos``/``sin`` and a prismatic one's as is.
+        name: robot name (default ``"black-box-<n>dof"``); it enters :attr:`BlackBoxRobot.fingerprint`.
+        joint_names: names of the joints (default ``joint_1`` ... ``joint_n``).
+    Returns:
+        A :class:`BlackBoxRobot`.
+    Raises:
+        ValueError: ``dof`` not a positive integer, or ``joint_types``/``joint_names`` of another length.
+    """
+    return BlackBoxRobot(dof, joint_types, name, joint_names)

@@ -1,0 +1,324 @@
+"""Robot logs to data-set arrays: validation, resampling and the estimate of q̈.
+
+A real robot's log holds positions, velocities and torques, often with uneven time stamps and
+without accelerations. Identification practice (e.g. Gaz et al., RA-L 2019, for the Panda)
+resamples the log to a uniform rate, low-pass filters it with a zero-phase Butterworth filter and
+differentiates q̇ by central differences; this module does the same, with the cut-off and the
+order as documented arguments, and lets the filter be checked (:func:`filter_check`).
+:meth:`i2f_tutorial.data.Dataset.from_arrays` is the entry point; the functions here return arrays.
+
+The filter: ``scipy.signal.butter(order, cutoff, fs=rate)`` applied forward and backward
+(``sosfiltfilt``): no phase lag, a gain of ``1 / (1 + (f / cutoff)^(2 order))`` (the square of
+the Butterworth magnitude), so -6 dB at the cut-off. The default cut-off, :data:`DEFAULT_CUTOFF`
+= 10 Hz (or ``rate / 5`` for logs slower than 50 Hz), keeps the band where a manipulator's
+rigid-body motion lives (a few Hz) and removes the differentiated sensor noise above it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy import signal
+
+__all__ = ["DEFAULT_CUTOFF", "DEFAULT_ORDER", "LogArrays", "FilterCheck", "default_cutoff", "check_log", "check_times",
+           "min_samples", "lowpass", "estimate_acceleration", "resample", "prepare_log", "filter_check"]
+
+#: Default low-pass cut-off of the q̈ estimate, Hz (capped at ``rate / 5``: :func:`default_cutoff`).
+DEFAULT_CUTOFF = 10.0
+#: Default Butterworth order (applied twice, forward and backward: an effective order of 8).
+DEFAULT_ORDER = 4
+
+
+@dataclass
+class LogArrays:
+    """A validated log on a uniform time grid: what :meth:`~i2f_tutorial.data.Dataset.from_arrays` wraps.
+
+    Attributes:
+        q, qd, qdd, tau: shape ``(T, n)``. rate: samples per second (Hz).
+        meta: how the arrays were made (``"qdd"``: ``"given"`` or ``"estimated"``, ``"cutoff_hz"``,
+            ``"filter_order"``, ``"resampled_from_hz"``, ``"t0"``, ``"smooth"``).
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    rate: float
+    meta: dict = field(default_factory=dict)
+
+
+def default_cutoff(rate: float) -> float:
+    """The default cut-off at a sampling rate: :data:`DEFAULT_CUTOFF` (10 Hz), or ``rate / 5`` if lower (Hz)."""
+    return float(min(DEFAULT_CUTOFF, rate / 5.0))
+
+
+def _check_rate(rate) -> float:
+    if isinstance(rate, bool) or not isinstance(rate, (int, float, np.integer, np.floating)) or not np.isfinite(rate) \
+            or rate <= 0:
+        raise ValueError(f"rate must be a positive number of samples per second (Hz), got {rate!r}")
+    return float(rate)
+
+
+def _check_filter(rate: float, cutoff, order) -> tuple[float, int]:
+    cutoff = default_cutoff(rate) if cutoff is None else cutoff
+    if isinstance(cutoff, bool) or not isinstance(cutoff, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(cutoff) or not 0 < cutoff < rate / 2:
+        raise ValueError(f"cutoff must be a frequency in Hz between 0 and the Nyquist frequency rate/2 = {rate / 2:g} Hz, "
+                         f"got {cutoff!r}")
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 12:
+        raise ValueError(f"order must be an integer Butterworth order in 1..12, got {order!r}")
+    return float(cutoff), int(order)
+
+
+def check_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, qdd: npt.ArrayLike | None = None, *,
+              dof: int | None = None) -> dict[str, np.ndarray]:
+    """Validate a log's arrays: each ``(T, n)`` of finite numbers, one length T, one DoF n.
+
+    Args:
+        q, qd, tau: positions (rad or m), velocities, torques (N·m or N), shape ``(T, n)``.
+        qdd: accelerations, shape ``(T, n)``, or None.
+        dof: the robot's DoF n, if known (a log of another DoF is an error).
+    Returns:
+        ``{"q": ..., "qd": ..., "tau": ...[, "qdd": ...]}`` as float64 arrays.
+    Raises:
+        ValueError: another shape or DoF, different lengths, NaN or inf (with the first sample holding one).
+        TypeError: non-numeric input.
+    """
+    given = {"q": q, "qd": qd, "tau": tau} if qdd is None else {"q": q, "qd": qd, "qdd": qdd, "tau": tau}
+    out = {}
+    for name, x in given.items():
+        if np.iscomplexobj(x):
+            raise TypeError(f"{name} must be real, got complex values")
+        try:
+            arr = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise TypeError(f"{name} must be a numeric array of shape (T, n), got {type(x).__name__}") from err
+        if arr.ndim == 1:
+            arr = arr[:, None]  # a 1-DoF log given as (T,)
+        if arr.ndim != 2 or arr.shape[0] == 0:
+            raise ValueError(f"{name} must have shape (T, n) (one row per sample, one column per joint), "
+                             f"got shape {np.shape(x)}")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            t, j = np.argwhere(bad)[0]
+            raise ValueError(f"{name} holds {int(bad.sum())} NaN or inf value(s) (the first at sample {t}, joint {j + 1}); "
+                             "expected finite numbers: drop or repair those samples before making a data set")
+        out[name] = arr
+    n = out["q"].shape[1] if dof is None else dof
+    wrong = {k: a.shape for k, a in out.items() if a.shape[1] != n}
+    if wrong:
+        who = f"the robot has {dof} DoF" if dof is not None else f"q has {n} columns"
+        raise ValueError(f"every array must have {n} columns (one per joint; {who}); got shapes "
+                         + ", ".join(f"{k}: {a.shape}" for k, a in out.items()))
+    lengths = {a.shape[0] for a in out.values()}
+    if len(lengths) > 1:
+        raise ValueError("the log's arrays must have the same number of samples T; got "
+                         + ", ".join(f"{k}: {a.shape[0]}" for k, a in out.items()))
+    return out
+
+
+def check_times(t: npt.ArrayLike, T: int) -> np.ndarray:
+    """Validate time stamps: ``T`` finite numbers (s), strictly increasing.
+
+    Raises:
+        ValueError: another length, NaN or inf, or a stamp that goes backwards or repeats (its index is named).
+    """
+    arr = np.asarray(t, dtype=np.float64)
+    if arr.ndim != 1 or arr.shape[0] != T:
+        raise ValueError(f"t must hold one time stamp (s) per sample, shape ({T},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"t holds {int(np.sum(~np.isfinite(arr)))} NaN or inf time stamp(s); expected finite seconds")
+    step = np.diff(arr)
+    if np.any(step <= 0):
+        k = int(np.argmax(step <= 0))
+        how = "repeats" if step[k] == 0 else "goes backwards"
+        raise ValueError(f"time stamps must be strictly increasing; t {how} at sample {k + 1} "
+                         f"(t[{k}] = {arr[k]!r}, t[{k + 1}] = {arr[k + 1]!r}): sort the log and drop duplicate samples")
+    return arr
+
+
+def min_samples(order: int = DEFAULT_ORDER) -> int:
+    """The fewest samples the zero-phase filter of this order accepts (``sosfiltfilt``'s padding + 1)."""
+    sos = signal.butter(order, 0.1, output="sos")
+    return 3 * (2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))) + 1
+
+
+def lowpass(x: npt.ArrayLike, rate: float, cutoff: float | None = None, order: int = DEFAULT_ORDER) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along time (``butter`` + ``sosfiltfilt``), shape of ``x``.
+
+    Args:
+        x: ``(T, n)`` (or ``(T,)``) samples at ``rate`` Hz.
+        cutoff: Hz, below ``rate / 2`` (default :func:`default_cutoff`). order: Butterworth order.
+    Raises:
+        ValueError: a cut-off outside ``(0, rate/2)``, a bad order, or fewer samples than
+            :func:`min_samples` (the log is too short for the filter).
+    """
+    rate = _check_rate(rate)
+    cutoff, order = _check_filter(rate, cutoff, order)
+    x = np.asarray(x, dtype=np.float64)
+    need = min_samples(order)
+    if x.shape[0] < need:
+        raise ValueError(f"the log is too short for the filter: {x.shape[0]} samples, but the order-{order} zero-phase "
+                         f"filter needs at least {need} ({need / rate:g} s at {rate:g} Hz); give a longer log or a "
+                         "lower order")
+    sos = signal.butter(order, cutoff, btype="low", fs=rate, output="sos")
+    # pad (odd extension) over about three periods of the cut-off, not scipy's few samples: the ends
+    # then err by a few percent instead of tens (a 1 Hz sine at 200 Hz, 10 Hz cut-off: 2 % against 11 %)
+    pad = int(min(x.shape[0] - 1, max(need - 1, 3 * int(np.ceil(rate / cutoff)))))
+    return signal.sosfiltfilt(sos, x, axis=0, padlen=pad)
+
+
+def estimate_acceleration(qd: npt.ArrayLike, rate: float, cutoff: float | None = None,
+                          order: int = DEFAULT_ORDER) -> np.ndarray:
+    """q̈ from q̇ as identification practice does: zero-phase low-pass, then central differences.
+
+    ``q̈_t = (q̇f_{t+1} - q̇f_{t-1}) · rate / 2`` with ``q̇f = lowpass(q̇)`` (second-order one-sided
+    differences at the two ends, ``numpy.gradient``). For a component of frequency f the
+    estimate's gain is ``|H(f)|² · sin(2πf/rate) / (2πf/rate)``: within ``(f/cutoff)^(2 order)
+    + (2πf/rate)²/6`` of 1 well inside the pass band, 1/2 at the cut-off.
+
+    Args:
+        qd: velocities ``(T, n)`` at ``rate`` Hz (uniform). cutoff: Hz (default :func:`default_cutoff`).
+        order: Butterworth order (default 4).
+    Returns:
+        q̈, shape ``(T, n)``.
+    Raises:
+        ValueError: see :func:`lowpass`.
+    """
+    rate = _check_rate(rate)
+    return np.gradient(lowpass(qd, rate, cutoff, order), 1.0 / rate, axis=0, edge_order=2)
+
+
+def resample(t: npt.ArrayLike, arrays: dict[str, np.ndarray], rate: float | None = None, *,
+             order: int = DEFAULT_ORDER) -> tuple[np.ndarray, dict[str, np.ndarray], float]:
+    """Arrays at uneven time stamps onto the uniform grid ``t[0] + k / rate`` (linear interpolation).
+
+    Downsampling (``rate`` below the log's median rate) first interpolates onto a uniform grid at
+    the median rate and low-passes every signal at ``0.4 · rate`` (zero phase, ``order``), so that
+    content above the new Nyquist frequency does not alias into the band.
+
+    Args:
+        t: time stamps (s), strictly increasing, shape ``(T,)``.
+        arrays: name -> ``(T, n)`` array. rate: the new rate, Hz (default: the median rate
+            ``1 / median(diff t)``, rounded to 4 significant digits).
+    Returns:
+        ``(t_new, arrays_new, rate)``.
+    Raises:
+        ValueError: bad time stamps (:func:`check_times`), or too few samples for the filter.
+    """
+    T = len(next(iter(arrays.values())))
+    t = check_times(t, T)
+    native = 1.0 / float(np.median(np.diff(t)))
+    rate = float(f"{native:.4g}") if rate is None else _check_rate(rate)
+    m = int(np.floor((t[-1] - t[0]) * rate + 1e-9)) + 1
+    if m < 3:
+        raise ValueError(f"the log spans {t[-1] - t[0]:g} s: too short for even 3 samples at {rate:g} Hz")
+    t_new = t[0] + np.arange(m) / rate
+    out = {}
+    if rate < native / 1.01:
+        k = int(np.floor((t[-1] - t[0]) * native + 1e-9)) + 1
+        t_fine = t[0] + np.arange(k) / native
+        for name, x in arrays.items():
+            fine = np.stack([np.interp(t_fine, t, x[:, j]) for j in range(x.shape[1])], axis=1)
+            fine = lowpass(fine, native, 0.4 * rate, order)
+            out[name] = np.stack([np.interp(t_new, t_fine, fine[:, j]) for j in range(x.shape[1])], axis=1)
+    else:
+        for name, x in arrays.items():
+            out[name] = np.stack([np.interp(t_new, t, x[:, j]) for j in range(x.shape[1])], axis=1)
+    return t_new, out, rate
+
+
+def prepare_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate: float | None = None,
+                t: npt.ArrayLike | None = None, qdd: npt.ArrayLike | None = None, dof: int | None = None,
+                cutoff: float | None = None, order: int = DEFAULT_ORDER, smooth: bool = False) -> LogArrays:
+    """Validate, resample and complete a log (the work of :meth:`~i2f_tutorial.data.Dataset.from_arrays`).
+
+    Args:
+        q, qd, tau: ``(T, n)`` arrays. rate: Hz of the (uniform) log, or the rate to resample
+            time-stamped samples to. t: time stamps, s, ``(T,)``, or None (uniform at ``rate``).
+        qdd: measured accelerations, or None: estimated by :func:`estimate_acceleration`.
+        dof: the robot's DoF, if known. cutoff, order: the q̈ filter (and of ``smooth``).
+        smooth: also low-pass q, q̇ and τ with the same zero-phase filter (all signals in one band).
+    Returns:
+        A :class:`LogArrays`.
+    Raises:
+        ValueError: any of the bad inputs of :func:`check_log`, :func:`check_times`, :func:`lowpass`;
+            neither ``rate`` nor ``t`` given.
+    """
+    arrays = check_log(q, qd, tau, qdd, dof=dof)
+    T = arrays["q"].shape[0]
+    meta: dict = {"qdd": "given" if qdd is not None else "estimated", "smooth": bool(smooth), "t0": 0.0}
+    if t is None:
+        if rate is None:
+            raise ValueError("give the log's sampling rate (rate=, Hz) or its time stamps (t=, s)")
+        rate = _check_rate(rate)
+    else:
+        t_arr = check_times(t, T)
+        _, arrays, rate = resample(t_arr, arrays, rate, order=order)
+        meta["resampled_from_hz"] = float(f"{1.0 / float(np.median(np.diff(t_arr))):.6g}")
+        meta["t0"] = float(t_arr[0])
+    if T < 3 or arrays["q"].shape[0] < 3:
+        raise ValueError(f"the log has {arrays['q'].shape[0]} samples; at least 3 are needed")
+    if qdd is None or smooth:
+        cutoff, order = _check_filter(rate, cutoff, order)
+        meta.update(cutoff_hz=cutoff, filter_order=order)
+    if smooth:
+        for k in ("q", "qd", "tau") + (("qdd",) if qdd is not None else ()):
+            arrays[k] = lowpass(arrays[k], rate, cutoff, order)
+    qdd_arr = arrays["qdd"] if qdd is not None else estimate_acceleration(arrays["qd"], rate, cutoff, order)
+    return LogArrays(arrays["q"], arrays["qd"], qdd_arr, arrays["tau"], float(rate), meta)
+
+
+@dataclass
+class FilterCheck:
+    """What the q̈ filter does to a log (for a chapter figure): spectra and time series of one joint.
+
+    Attributes:
+        freqs: Hz, shape ``(F,)``. gain: the zero-phase filter's power gain ``|H(f)|²`` per frequency.
+        psd_raw: Welch PSD of the unfiltered central difference of q̇, ``(rad/s²)²/Hz``, shape ``(F,)``.
+        psd_estimated: PSD of the estimated q̈. psd_given: PSD of a measured q̈ (or None).
+        qdd_raw, qdd_estimated, qdd_given: the time series, shape ``(T,)`` (``qdd_given`` may be None).
+        rate, cutoff, order, joint: the settings.
+    """
+
+    freqs: np.ndarray
+    gain: np.ndarray
+    psd_raw: np.ndarray
+    psd_estimated: np.ndarray
+    psd_given: np.ndarray | None
+    qdd_raw: np.ndarray
+    qdd_estimated: np.ndarray
+    qdd_given: np.ndarray | None
+    rate: float
+    cutoff: float
+    order: int
+    joint: int
+
+
+def filter_check(qd: npt.ArrayLike, rate: float, cutoff: float | None = None, order: int = DEFAULT_ORDER, *,
+                 joint: int = 0, qdd: npt.ArrayLike | None = None) -> FilterCheck:
+    """The q̈ estimate of one joint against the unfiltered central difference of q̇ (and a measured q̈).
+
+    Args:
+        qd: velocities ``(T, n)`` at ``rate`` Hz. cutoff, order: as :func:`estimate_acceleration`.
+        joint: the joint (0-based). qdd: a measured q̈ ``(T, n)`` to compare with, or None.
+    Returns:
+        A :class:`FilterCheck`: Welch spectra (segments of about 4 s) and the three time series.
+    """
+    rate = _check_rate(rate)
+    cutoff, order = _check_filter(rate, cutoff, order)
+    arrays = check_log(qd, qd, qd, qdd)
+    v = arrays["qd"]
+    if not (isinstance(joint, (int, np.integer)) and 0 <= joint < v.shape[1]):
+        raise ValueError(f"joint must be an index in 0..{v.shape[1] - 1}, got {joint!r}")
+    raw = np.gradient(v[:, joint], 1.0 / rate, edge_order=2)
+    est = estimate_acceleration(v[:, [joint]], rate, cutoff, order)[:, 0]
+    nper = int(min(len(raw), 2 ** int(np.ceil(np.log2(4.0 * rate)))))
+    f, p_raw = signal.welch(raw, fs=rate, nperseg=nper)
+    _, p_est = signal.welch(est, fs=rate, nperseg=nper)
+    given = None if qdd is None else arrays["qdd"][:, joint]
+    p_given = None if given is None else signal.welch(given, fs=rate, nperseg=nper)[1]
+    sos = signal.butter(order, cutoff, btype="low", fs=rate, output="sos")
+    _, h = signal.sosfreqz(sos, worN=f, fs=rate)
+    return FilterCheck(f, np.abs(h) ** 2, p_raw, p_est, p_given, raw, est, given, rate, cutoff, order, int(joint))

@@ -1,0 +1,303 @@
+"""Public logs of real robots, by name, as data sets (fetched with pooch, hashes checked).
+
+=====================  =========================================================================
+``"ur10_picknplace"``  a real UR10 moving a 5 kg object (Polydoros, Nalpantidis and Krüger, IROS
+                       2015): q, q̇, q̈, τ at 125 Hz, 12,349 samples (98.8 s), MIT licence.
+``"panda_exciting"``   a real Franka Emika Panda on an identification trajectory (Gaz, Cognetti,
+                       Oliva, Robuffo Giordano and De Luca, RA-L 2019): q, q̇, τ at about 1 kHz with
+                       uneven time stamps, 21 s, GPL-3.0; resampled to 200 Hz, q̈ estimated.
+=====================  =========================================================================
+
+Where the files come from, in this order (:func:`fetch`):
+
+1. ``data_dir=`` or the environment variable ``I2F_DATA_DIR`` (:data:`ENV_VAR`): a folder laid out
+   as ``ur10-picknplace/URpickNplace.mat`` and ``panda-exciting/exciting_traj_*.txt`` (the layout
+   of the project's ``../shared/data`` mirror). Nothing is downloaded for a file found there.
+2. The cache, ``$I2F_CACHE_DIR/real-logs`` (default ``~/.cache/i2f-tutorial/real-logs``), filled by
+   pooch from each log's origin URL pinned to a commit (never when ``I2F_OFFLINE=1``).
+
+Every file's SHA-256 is checked wherever it comes from. The logs are never part of the repository.
+
+Splits (:func:`load_split`) are fixed: train on the first part of a log, test on its last part,
+one second apart (so that the zero-phase filter, a few tenths of a second long, does not carry
+test samples into the training set): UR10 train ``[0, 78) s`` (9,750 samples), test
+``[79, 98.8) s`` (2,474 samples); Panda train ``[0, 14) s`` (2,800 at 200 Hz), test ``[15, 21) s``
+(1,200).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from .data import Dataset
+from .logs import DEFAULT_ORDER
+
+if TYPE_CHECKING:
+    from .robots import Robot
+
+__all__ = ["LOGS", "ENV_VAR", "OFFLINE_VAR", "LogInfo", "info", "cache_dir", "fetch", "load", "load_split",
+           "nominal_robot", "panda_friction", "PANDA_FRICTION"]
+
+#: Environment variable naming a folder that holds the log files (offline use).
+ENV_VAR = "I2F_DATA_DIR"
+#: Set to ``1`` to never download (a missing file is then an error saying where to put it).
+OFFLINE_VAR = "I2F_OFFLINE"
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """A public log: where it comes from, its files and hashes, licence, citation and fixed split.
+
+    Attributes:
+        name: the log's name. robot: the example-robot-data model of the same robot (:func:`nominal_robot`).
+        folder: its sub-folder in a data folder and in the cache. files: file name -> SHA-256.
+        repository, commit: the origin (GitHub), pinned. base_url: the raw download prefix of ``files``.
+        licence, citation: of the data. rate: the data set's rate (Hz).
+        train, test: the fixed split, ``(start, end)`` in seconds (``end`` None: the log's end).
+        notes: what is known of the log (columns, conventions, numbers observed).
+    """
+
+    name: str
+    robot: str
+    folder: str
+    files: dict
+    repository: str
+    commit: str
+    base_url: str
+    licence: str
+    citation: str
+    rate: float
+    train: tuple
+    test: tuple
+    notes: str = ""
+
+
+_UR10_COMMIT = "3e6d5f77a015ebdf0bafc4998b7d24f4413afabd"
+_PANDA_COMMIT = "24d85ce4e648e2e894c832bfeee9b16711eb1a1a"
+_GITHUB_RAW = "https://raw.githubusercontent.com"
+
+_INFO = {
+    "ur10_picknplace": LogInfo(
+        name="ur10_picknplace", robot="ur10", folder="ur10-picknplace",
+        files={"URpickNplace.mat": "47aa0fab415c8a7d835901efd3caeb8554e7a80e53a1609bf99fbacc52863c7a"},
+        repository="woutervandijk0/Inverse_dynamics_learning", commit=_UR10_COMMIT,
+        base_url=f"{_GITHUB_RAW}/woutervandijk0/Inverse_dynamics_learning/{_UR10_COMMIT}/Data/InverseDynamics/",
+        licence="MIT",
+        citation=("A. S. Polydoros, L. Nalpantidis and V. Krüger, \"Real-time deep learning of robotic manipulator "
+                  "inverse dynamics\", IEEE/RSJ IROS 2015 (data mirrored by W. van Dijk, Inverse_dynamics_learning)"),
+        rate=125.0, train=(0.0, 78.0), test=(79.0, None),
+        notes=("MATLAB v5 variable urPicknPlace (12,349 x 24): columns 0-5 q (rad), 6-11 qd (rad/s), 12-17 qdd "
+               "(rad/s^2), 18-23 tau (N m). urPicknPlaceHyper (2,000 rows) repeats rows of it and is not used. "
+               "125 Hz: central differences of q match qd best at an 8 ms period. Pick and place of a 5 kg object "
+               "that no model knows; the pauses all sit at one configuration."),
+    ),
+    "panda_exciting": LogInfo(
+        name="panda_exciting", robot="panda", folder="panda-exciting",
+        files={"exciting_traj_positions.txt": "50bf82a082c439aff8220e8142985c8dd783f7ddc1415987cd75c9efb88bcf69",
+               "exciting_traj_velocity.txt": "3340f299e926c501b66d540fa461ea0a7184b8dda32e505ebed062db57860d49",
+               "exciting_traj_torques.txt": "11fda32785bb29ce444e14e0f45f4893aab7142dc6ee29576d828ab154852f9c",
+               "exciting_traj_time.txt": "031063612f297011dc005ab29830903e36f4bfeba77bce59c0fbde13620fb20d"},
+        repository="marcocognetti/FrankaEmikaPandaDynModel", commit=_PANDA_COMMIT,
+        base_url=(f"{_GITHUB_RAW}/marcocognetti/FrankaEmikaPandaDynModel/{_PANDA_COMMIT}"
+                  "/matlab/data/Exciting_Traj/Trajectory_1/rbt_log/"),
+        licence="GPL-3.0",
+        citation=("C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano and A. De Luca, \"Dynamic identification of the "
+                  "Franka Emika Panda robot with retrieval of feasible parameters using penalty-based optimization\", "
+                  "IEEE Robotics and Automation Letters 4(4), 2019"),
+        rate=200.0, train=(0.0, 14.0), test=(15.0, None),
+        notes=("One number per line, 7 per sample (joints 1-7) for positions (rad), velocities (rad/s) and torques "
+               "(N m), one time stamp (s) per sample: 20,544 samples over 0-21.0 s, steps of 0.7-8.8 ms. No qdd: "
+               "resampled to 200 Hz (anti-aliased) and estimated (4th-order Butterworth at 10 Hz, zero phase)."),
+    ),
+}
+
+#: Names accepted by :func:`load`.
+LOGS = tuple(_INFO)
+
+#: The Panda's friction identified by Gaz et al. (2019), per joint 1-7: ``A``, ``s``, ``alpha`` of
+#: ``tau_f(qd) = -A / (1 + exp(-alpha s)) + A / (1 + exp(-alpha (qd + s)))`` (N m; :func:`panda_friction`).
+PANDA_FRICTION = {
+    "A": (0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489),
+    "s": (0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526),
+    "alpha": (5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336),
+}
+
+
+def info(name: str) -> LogInfo:
+    """The :class:`LogInfo` of a log by name (one of :data:`LOGS`).
+
+    Raises:
+        ValueError: an unknown name (the message lists the known ones).
+    """
+    if not isinstance(name, str) or name not in _INFO:
+        raise ValueError(f"unknown log {name!r}; the known logs are {list(LOGS)} (for your own log use "
+                         "data.Dataset.from_arrays)")
+    return _INFO[name]
+
+
+def cache_dir() -> Path:
+    """Where pooch keeps downloaded logs: ``$I2F_CACHE_DIR/real-logs``, else ``~/.cache/i2f-tutorial/real-logs``."""
+    env = os.environ.get("I2F_CACHE_DIR")
+    root = Path(env).expanduser() if env else Path.home() / ".cache" / "i2f-tutorial"
+    return root / "real-logs"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _checked(path: Path, expected: str) -> Path:
+    got = _sha256(path)
+    if got != expected:
+        raise ValueError(f"{path} has SHA-256 {got}, but {expected} was expected: the file is not the published "
+                         "log (truncated, edited or another version); replace it or delete it to download it again")
+    return path
+
+
+def fetch(name: str, *, data_dir: str | Path | None = None) -> dict[str, Path]:
+    """The local paths of a log's files, checked against their SHA-256 (downloaded if needed).
+
+    Args:
+        name: one of :data:`LOGS`.
+        data_dir: a folder holding ``<folder>/<file>`` (see the module docstring); default
+            ``$I2F_DATA_DIR``. A file not found there is looked up in (or downloaded into)
+            :func:`cache_dir` with pooch, unless ``I2F_OFFLINE=1``.
+    Returns:
+        file name -> path.
+    Raises:
+        ValueError: an unknown name; a file whose hash differs (naming the file and both hashes); a
+            file neither on disk nor downloadable (saying where to put it).
+    """
+    meta = info(name)
+    root = data_dir if data_dir is not None else os.environ.get(ENV_VAR) or None
+    local = None if root is None else Path(root).expanduser() / meta.folder
+    offline = os.environ.get(OFFLINE_VAR, "") not in ("", "0")
+    out = {}
+    for fname, sha in meta.files.items():
+        if local is not None and (local / fname).is_file():
+            out[fname] = _checked(local / fname, sha)
+            continue
+        cached = cache_dir() / meta.folder / fname
+        if cached.is_file():
+            out[fname] = _checked(cached, sha)
+            continue
+        where = (f"put it at {local / fname}" if local is not None else
+                 f"put it at {cached}, or set {ENV_VAR} to a folder holding {meta.folder}/{fname}")
+        if offline:
+            raise ValueError(f"{fname} of log {name!r} is not on disk and {OFFLINE_VAR} forbids downloading it from "
+                             f"{meta.base_url + fname}: {where}")
+        try:
+            import pooch
+
+            got = pooch.retrieve(meta.base_url + fname, known_hash=None, fname=fname, path=cached.parent,
+                                 progressbar=False)
+        except Exception as err:  # no network, a proxy, a 404: say where the file goes instead
+            raise ValueError(f"{fname} of log {name!r} is not on disk and could not be downloaded from "
+                             f"{meta.base_url + fname} ({type(err).__name__}: {err}): {where}") from err
+        try:
+            out[fname] = _checked(Path(got), sha)
+        except ValueError:
+            Path(got).unlink(missing_ok=True)  # never keep a bad download in the cache
+            raise
+    return out
+
+
+def _slice(ds: Dataset, start: float, end: float | None) -> Dataset:
+    i = int(round(start * ds.rate))
+    j = len(ds) if end is None else int(round(end * ds.rate))
+    return ds.subset(slice(i, j))
+
+
+def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = None, cutoff: float | None = None,
+         order: int = DEFAULT_ORDER, qdd: str = "estimated") -> Dataset:
+    """A public log as a :class:`~i2f_tutorial.data.Dataset` (measured torques only: ``tau_true`` None).
+
+    The data set's ``robot_id`` is empty (the real robot is not the nominal model, so any model of its
+    DoF takes it) and ``robot_name`` names the robot; ``meta`` holds the log's name, licence, citation
+    and how q̈ was obtained.
+
+    Args:
+        name: one of :data:`LOGS`. data_dir: see :func:`fetch`.
+        rate: Panda only: the rate to resample to (default 200 Hz); the UR10 log is uniform at 125 Hz.
+        cutoff, order: the q̈ filter (default 10 Hz, order 4: :meth:`Dataset.from_arrays`).
+        qdd: ``"estimated"`` (default, both logs: filtered q̇, central differences) or, UR10 only,
+            ``"logged"`` (the log's own q̈ column, much noisier than the estimate).
+    Raises:
+        ValueError: an unknown name or ``qdd``; see :func:`fetch`.
+    """
+    meta = info(name)
+    allowed = ("estimated", "logged") if name == "ur10_picknplace" else ("estimated",)
+    if qdd not in allowed:
+        raise ValueError(f"qdd must be one of {allowed} for log {name!r}, got {qdd!r}")
+    paths = fetch(name, data_dir=data_dir)
+    if name == "ur10_picknplace":
+        from scipy.io import loadmat
+
+        if rate not in (None, meta.rate):
+            raise ValueError(f"the UR10 log is uniform at {meta.rate:g} Hz; rate must be None or {meta.rate:g}, got {rate!r}")
+        x = np.asarray(loadmat(paths["URpickNplace.mat"])["urPicknPlace"], dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 24:
+            raise ValueError(f"{paths['URpickNplace.mat']}: urPicknPlace must have 24 columns (q, qd, qdd, tau of 6 "
+                             f"joints), got shape {x.shape}")
+        ds = Dataset.from_arrays(x[:, 0:6], x[:, 6:12], x[:, 18:24], rate=meta.rate,
+                                 qdd=x[:, 12:18] if qdd == "logged" else None, name=name, cutoff=cutoff, order=order)
+    else:
+        cols = {}
+        for key in ("positions", "velocity", "torques"):
+            v = np.loadtxt(paths[f"exciting_traj_{key}.txt"], dtype=np.float64).reshape(-1)
+            if v.size % 7:
+                raise ValueError(f"{paths[f'exciting_traj_{key}.txt']}: {v.size} numbers, not 7 per sample")
+            cols[key] = v.reshape(-1, 7)
+        t = np.loadtxt(paths["exciting_traj_time.txt"], dtype=np.float64).reshape(-1)
+        ds = Dataset.from_arrays(cols["positions"], cols["velocity"], cols["torques"], t=t,
+                                 rate=meta.rate if rate is None else rate, name=name, cutoff=cutoff, order=order)
+    ds.robot_name = f"{meta.robot} (real)"
+    ds.meta.update(log=name, licence=meta.licence, citation=meta.citation,
+                   origin=f"https://github.com/{meta.repository}/tree/{meta.commit}")
+    return ds
+
+
+def load_split(name: str, **kwargs) -> tuple[Dataset, Dataset]:
+    """The fixed ``(train, test)`` split of a log: its first part and its last, 1 s apart (module docstring).
+
+    Args:
+        name: one of :data:`LOGS`. **kwargs: as :func:`load`.
+    Returns:
+        ``(train, test)`` data sets.
+    """
+    meta = info(name)
+    ds = load(name, **kwargs)
+    return _slice(ds, *meta.train), _slice(ds, *meta.test)
+
+
+def nominal_robot(name: str) -> "Robot":
+    """The example-robot-data model of the log's robot (vendor kinematics and inertia; no payload, no friction)."""
+    from . import robots
+
+    return robots.load(info(name).robot)
+
+
+def panda_friction(qd: npt.ArrayLike) -> np.ndarray:
+    """The Panda's identified friction torques (Gaz et al. 2019), shape ``(T, 7)``, N m.
+
+    ``tau_f,i = -A_i / (1 + exp(-alpha_i s_i)) + A_i / (1 + exp(-alpha_i (qd_i + s_i)))``, coefficients
+    :data:`PANDA_FRICTION`; it enters the measured torque as ``tau = RNEA(q, qd, qdd) + tau_f(qd)``.
+
+    Args:
+        qd: joint velocities, shape ``(T, 7)`` (or ``(7,)``), rad/s.
+    """
+    v = np.asarray(qd, dtype=np.float64)
+    if v.shape[-1:] != (7,) or v.ndim > 2 or not np.all(np.isfinite(v)):
+        raise ValueError(f"qd must be finite velocities of the Panda's 7 joints, shape (T, 7), got shape {v.shape}")
+    A, s, a = (np.asarray(PANDA_FRICTION[k]) for k in ("A", "s", "alpha"))
+    return -A / (1 + np.exp(-a * s)) + A / (1 + np.exp(-a * (v + s)))
