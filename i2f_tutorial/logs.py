@@ -138,10 +138,17 @@ def check_times(t: npt.ArrayLike, T: int) -> np.ndarray:
     return arr
 
 
-def min_samples(order: int = DEFAULT_ORDER) -> int:
-    """The fewest samples the zero-phase filter of this order accepts (``sosfiltfilt``'s padding + 1)."""
+def min_samples(rate: float, cutoff: float | None = None, order: int = DEFAULT_ORDER) -> int:
+    """The fewest samples the zero-phase filter accepts: three periods of the cut-off (and ``sosfiltfilt``'s padding).
+
+    The filter pads each end with an odd extension of ``3 · ceil(rate / cutoff)`` samples (about three
+    periods of the cut-off, so the ends err by a few percent rather than tens); a log must be longer.
+    """
+    rate = _check_rate(rate)
+    cutoff, order = _check_filter(rate, cutoff, order)
     sos = signal.butter(order, 0.1, output="sos")
-    return 3 * (2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))) + 1
+    scipy_pad = 3 * (2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum())))
+    return max(scipy_pad, 3 * int(np.ceil(rate / cutoff))) + 1
 
 
 def lowpass(x: npt.ArrayLike, rate: float, cutoff: float | None = None, order: int = DEFAULT_ORDER) -> np.ndarray:
@@ -152,21 +159,20 @@ def lowpass(x: npt.ArrayLike, rate: float, cutoff: float | None = None, order: i
         cutoff: Hz, below ``rate / 2`` (default :func:`default_cutoff`). order: Butterworth order.
     Raises:
         ValueError: a cut-off outside ``(0, rate/2)``, a bad order, or fewer samples than
-            :func:`min_samples` (the log is too short for the filter).
+            :func:`min_samples` (the log is too short for the filter: three periods of the cut-off).
     """
     rate = _check_rate(rate)
     cutoff, order = _check_filter(rate, cutoff, order)
     x = np.asarray(x, dtype=np.float64)
-    need = min_samples(order)
+    need = min_samples(rate, cutoff, order)
     if x.shape[0] < need:
-        raise ValueError(f"the log is too short for the filter: {x.shape[0]} samples, but the order-{order} zero-phase "
-                         f"filter needs at least {need} ({need / rate:g} s at {rate:g} Hz); give a longer log or a "
-                         "lower order")
+        raise ValueError(f"the log is too short for the filter: {x.shape[0]} samples, but the zero-phase filter "
+                         f"(order {order}, cut-off {cutoff:g} Hz) needs at least {need} ({need / rate:g} s at {rate:g} Hz, "
+                         "three periods of the cut-off); give a longer log or a higher cut-off")
     sos = signal.butter(order, cutoff, btype="low", fs=rate, output="sos")
     # pad (odd extension) over about three periods of the cut-off, not scipy's few samples: the ends
     # then err by a few percent instead of tens (a 1 Hz sine at 200 Hz, 10 Hz cut-off: 2 % against 11 %)
-    pad = int(min(x.shape[0] - 1, max(need - 1, 3 * int(np.ceil(rate / cutoff)))))
-    return signal.sosfiltfilt(sos, x, axis=0, padlen=pad)
+    return signal.sosfiltfilt(sos, x, axis=0, padlen=need - 1)
 
 
 def estimate_acceleration(qd: npt.ArrayLike, rate: float, cutoff: float | None = None,
@@ -217,11 +223,12 @@ def resample(t: npt.ArrayLike, arrays: dict[str, np.ndarray], rate: float | None
     t_new = t[0] + np.arange(m) / rate
     out = {}
     if rate < native / 1.01:
-        k = int(np.floor((t[-1] - t[0]) * native + 1e-9)) + 1
-        t_fine = t[0] + np.arange(k) / native
+        k = int(np.ceil((t[-1] - t[0]) * native)) + 1
+        t_fine = np.linspace(t[0], t[-1], k)  # uniform, about the median rate, spanning the whole log
+        fine_rate = (k - 1) / (t[-1] - t[0])
         for name, x in arrays.items():
             fine = np.stack([np.interp(t_fine, t, x[:, j]) for j in range(x.shape[1])], axis=1)
-            fine = lowpass(fine, native, 0.4 * rate, order)
+            fine = lowpass(fine, fine_rate, 0.4 * rate, order)
             out[name] = np.stack([np.interp(t_new, t_fine, fine[:, j]) for j in range(x.shape[1])], axis=1)
     else:
         for name, x in arrays.items():

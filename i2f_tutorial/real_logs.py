@@ -41,7 +41,8 @@ from .logs import DEFAULT_ORDER
 if TYPE_CHECKING:
     from .robots import Robot
 
-__all__ = ["LOGS", "ENV_VAR", "OFFLINE_VAR", "LogInfo", "info", "cache_dir", "fetch", "load", "load_split",
+__all__ = ["LOGS", "ENV_VAR", "OFFLINE_VAR", "LogInfo", "info", "cache_dir", "fetch", "load", "load_split", "read_ur10",
+           "read_panda",
            "nominal_robot", "panda_friction", "PANDA_FRICTION"]
 
 #: Environment variable naming a folder that holds the log files (offline use).
@@ -218,6 +219,60 @@ def _slice(ds: Dataset, start: float, end: float | None) -> Dataset:
     return ds.subset(slice(i, j))
 
 
+def read_ur10(path: str | Path, *, cutoff: float | None = None, order: int = DEFAULT_ORDER,
+              qdd: str = "estimated", name: str = "ur10_picknplace") -> Dataset:
+    """A log in the format of ``URpickNplace.mat`` as a data set (no hash check: :func:`load` checks).
+
+    Args:
+        path: a MATLAB file with a variable ``urPicknPlace`` of shape ``(T, 24)``: columns 0-5 q (rad),
+            6-11 q̇ (rad/s), 12-17 q̈ (rad/s²), 18-23 τ (N·m), uniform at 125 Hz.
+        cutoff, order: the q̈ filter (:meth:`Dataset.from_arrays`). qdd: ``"estimated"`` (default:
+            filtered q̇, central differences) or ``"logged"`` (the file's q̈ columns, much noisier).
+        name: the data set's name.
+    Raises:
+        ValueError: no such variable, another number of columns, or the bad inputs of ``from_arrays``.
+    """
+    from scipy.io import loadmat
+
+    if qdd not in ("estimated", "logged"):
+        raise ValueError(f"qdd must be 'estimated' or 'logged', got {qdd!r}")
+    mat = loadmat(str(path))
+    if "urPicknPlace" not in mat:
+        raise ValueError(f"{path}: expected a variable urPicknPlace (T x 24), found {sorted(k for k in mat if k[0] != '_')}")
+    x = np.asarray(mat["urPicknPlace"], dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 24:
+        raise ValueError(f"{path}: urPicknPlace must have 24 columns (q, qd, qdd, tau of 6 joints), got shape {x.shape}")
+    return Dataset.from_arrays(x[:, 0:6], x[:, 6:12], x[:, 18:24], rate=_INFO["ur10_picknplace"].rate,
+                               qdd=x[:, 12:18] if qdd == "logged" else None, name=name, cutoff=cutoff, order=order)
+
+
+def read_panda(folder: str | Path, *, rate: float | None = None, cutoff: float | None = None,
+               order: int = DEFAULT_ORDER, name: str = "panda_exciting") -> Dataset:
+    """Logs in the format of the Panda's ``exciting_traj_*.txt`` as a data set (no hash check).
+
+    Args:
+        folder: holds ``exciting_traj_{positions,velocity,torques}.txt`` (one number per line, 7 per
+            sample: rad, rad/s, N·m) and ``exciting_traj_time.txt`` (one time stamp per sample, s).
+        rate: the rate to resample to (default 200 Hz). cutoff, order: the q̈ filter. name: the data set's name.
+    Raises:
+        ValueError: a missing file, a count of numbers that is not 7 per sample, or the bad inputs of
+            :meth:`Dataset.from_arrays` (uneven lengths, time stamps going backwards, ...).
+    """
+    folder = Path(folder)
+    cols = {}
+    for key in ("positions", "velocity", "torques", "time"):
+        p = folder / f"exciting_traj_{key}.txt"
+        if not p.is_file():
+            raise ValueError(f"{p} is missing: a Panda log needs exciting_traj_{{positions,velocity,torques,time}}.txt")
+        v = np.loadtxt(p, dtype=np.float64, ndmin=1).reshape(-1)
+        if key != "time" and v.size % 7:
+            raise ValueError(f"{p}: {v.size} numbers, not 7 per sample (joints 1-7)")
+        cols[key] = v if key == "time" else v.reshape(-1, 7)
+    return Dataset.from_arrays(cols["positions"], cols["velocity"], cols["torques"], t=cols["time"],
+                               rate=_INFO["panda_exciting"].rate if rate is None else rate, name=name, cutoff=cutoff,
+                               order=order)
+
+
 def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = None, cutoff: float | None = None,
          order: int = DEFAULT_ORDER, qdd: str = "estimated") -> Dataset:
     """A public log as a :class:`~i2f_tutorial.data.Dataset` (measured torques only: ``tau_true`` None).
@@ -233,34 +288,19 @@ def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = 
         qdd: ``"estimated"`` (default, both logs: filtered q̇, central differences) or, UR10 only,
             ``"logged"`` (the log's own q̈ column, much noisier than the estimate).
     Raises:
-        ValueError: an unknown name or ``qdd``; see :func:`fetch`.
+        ValueError: an unknown name, ``qdd`` or ``rate``; see :func:`fetch`.
     """
     meta = info(name)
     allowed = ("estimated", "logged") if name == "ur10_picknplace" else ("estimated",)
     if qdd not in allowed:
         raise ValueError(f"qdd must be one of {allowed} for log {name!r}, got {qdd!r}")
+    if name == "ur10_picknplace" and rate not in (None, meta.rate):
+        raise ValueError(f"the UR10 log is uniform at {meta.rate:g} Hz; rate must be None or {meta.rate:g}, got {rate!r}")
     paths = fetch(name, data_dir=data_dir)
     if name == "ur10_picknplace":
-        from scipy.io import loadmat
-
-        if rate not in (None, meta.rate):
-            raise ValueError(f"the UR10 log is uniform at {meta.rate:g} Hz; rate must be None or {meta.rate:g}, got {rate!r}")
-        x = np.asarray(loadmat(paths["URpickNplace.mat"])["urPicknPlace"], dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != 24:
-            raise ValueError(f"{paths['URpickNplace.mat']}: urPicknPlace must have 24 columns (q, qd, qdd, tau of 6 "
-                             f"joints), got shape {x.shape}")
-        ds = Dataset.from_arrays(x[:, 0:6], x[:, 6:12], x[:, 18:24], rate=meta.rate,
-                                 qdd=x[:, 12:18] if qdd == "logged" else None, name=name, cutoff=cutoff, order=order)
+        ds = read_ur10(paths["URpickNplace.mat"], cutoff=cutoff, order=order, qdd=qdd, name=name)
     else:
-        cols = {}
-        for key in ("positions", "velocity", "torques"):
-            v = np.loadtxt(paths[f"exciting_traj_{key}.txt"], dtype=np.float64).reshape(-1)
-            if v.size % 7:
-                raise ValueError(f"{paths[f'exciting_traj_{key}.txt']}: {v.size} numbers, not 7 per sample")
-            cols[key] = v.reshape(-1, 7)
-        t = np.loadtxt(paths["exciting_traj_time.txt"], dtype=np.float64).reshape(-1)
-        ds = Dataset.from_arrays(cols["positions"], cols["velocity"], cols["torques"], t=t,
-                                 rate=meta.rate if rate is None else rate, name=name, cutoff=cutoff, order=order)
+        ds = read_panda(paths["exciting_traj_time.txt"].parent, rate=rate, cutoff=cutoff, order=order, name=name)
     ds.robot_name = f"{meta.robot} (real)"
     ds.meta.update(log=name, licence=meta.licence, citation=meta.citation,
                    origin=f"https://github.com/{meta.repository}/tree/{meta.commit}")
