@@ -331,3 +331,21 @@ def test_real_panda_log():
     with_friction = pred + real_logs.panda_friction(te.qd)
     nmse_f = ((with_friction - te.tau) ** 2).mean(axis=0) / te.tau.var(axis=0)
     assert nmse_f[6] < 0.1 < nmse[6]  # the identified friction explains the wrist
+
+
+def test_simulated_data_sets_are_unchanged_by_optional_true_torques(tmp_path):
+    """Golden: a simulated data set keeps tau_true through subset, split, first_seconds and save/load, exactly."""
+    sim = data.simulate(robots.load("panda", dof=2), duration=3.0, rate=100.0, seed=1)
+    assert sim.has_true_torques and sim.noise_std == 0.01
+    again = data.simulate(robots.load("panda", dof=2), duration=3.0, rate=100.0, seed=1)
+    assert all(np.array_equal(getattr(sim, k), getattr(again, k)) for k in ("q", "qd", "qdd", "tau", "tau_true"))
+    path = sim.save(tmp_path / "sim.npz")
+    with np.load(path) as z:
+        assert set(z.files) == {"q", "qd", "qdd", "tau", "tau_true", "robot_name", "dof", "seed", "rate", "noise_std",
+                                "robot_id"}
+    back = data.Dataset.load(path)
+    tr, te = sim.split(0.3, seed=2)
+    for d, ref in ((back, sim), (sim.first_seconds(1.0), sim.subset(slice(0, 100))), (tr, sim.subset(np.sort(
+            np.random.default_rng(2).permutation(300)[90:])))):
+        assert all(np.array_equal(getattr(d, k), getattr(ref, k)) for k in ("q", "qd", "qdd", "tau", "tau_true"))
+    assert back.robot_id == sim.robot_id and len(te) == 90
