@@ -18,6 +18,22 @@ Where the files come from, in this order (:func:`fetch`):
 
 Every file's SHA-256 is checked wherever it comes from. The logs are never part of the repository.
 
+What the UR10 log's torques are (checked against example-robot-data's UR10, :func:`nominal_robot`):
+its RNEA on the test split gives a torque nMSE per joint of 1.50, 41.8, 21.4, 1.08, 1.38, 1.16 (q̈
+estimated; 1.53, 42.0, 21.6, ... with the logged q̈), worse than predicting the mean. No joint
+convention repairs it: over 384 sign and zero-offset conventions for joints 2-4 (signs ±1,
+offsets 0, ±π/2, π), a per-joint least-squares fit ``τ ≈ a·RNEA + b·q̇ + c·sign q̇ + d`` on the
+moving samples explains at best 14 % of the shoulder's torque variance (friction terms alone: 11 %;
+the log's own convention: 11 %), and no time shift within ±8 s lifts the correlation above 0.28.
+The log is two pick-and-place cycles (home, pick, place, home: 3.7-43.8 s and 50.8-92.6 s); the test
+split is the second cycle's return home and its final stop. At rest the torques are no function of
+the state: the three full stops (Σ|q̇| < 0.001 rad/s, at 0-3.7, 43.8-50.8 and 92.6-98.8 s) sit at the
+same home configuration (within 0.03 rad) with mean torques of -9.2, +13.0 and -9.3 N·m on the base
+and 1.5, -10.2 and 9.2 N·m on the shoulder (static friction holding whatever torque the motion
+left, and perhaps the held 5 kg object). Treat the nominal UR10 as a weak prior for this log. The
+Panda's nominal model fits its log (test nMSE 0.10, 0.035, 0.053, 0.34, 0.37, 0.20, 0.98; with the
+identified friction :func:`panda_friction`: 0.095, 0.036, 0.046, 0.33, 0.21, 0.22, 0.038).
+
 Splits (:func:`load_split`) are fixed: train on the first part of a log, test on its last part,
 one second apart (so that the zero-phase filter, a few tenths of a second long, does not carry
 test samples into the training set): UR10 train ``[0, 78) s`` (9,750 samples), test
@@ -93,10 +109,8 @@ _INFO = {
         citation=("A. S. Polydoros, L. Nalpantidis and V. Krüger, \"Real-time deep learning of robotic manipulator "
                   "inverse dynamics\", IEEE/RSJ IROS 2015 (data mirrored by W. van Dijk, Inverse_dynamics_learning)"),
         rate=125.0, train=(0.0, 78.0), test=(79.0, None),
-        notes=("MATLAB v5 variable urPicknPlace (12,349 x 24): columns 0-5 q (rad), 6-11 qd (rad/s), 12-17 qdd "
-               "(rad/s^2), 18-23 tau (N m). urPicknPlaceHyper (2,000 rows) repeats rows of it and is not used. "
-               "125 Hz: central differences of q match qd best at an 8 ms period. Pick and place of a 5 kg object "
-               "that no model knows; the pauses all sit at one configuration."),
+        notes=("urPicknPlace (12,349 x 24): q, qd, qdd, tau of joints 1-6 (rad, rad/s, rad/s^2, N m); "
+               "urPicknPlaceHyper repeats its rows (unused). 125 Hz: differences of q match qd at 8 ms."),
     ),
     "panda_exciting": LogInfo(
         name="panda_exciting", robot="panda", folder="panda-exciting",
@@ -112,9 +126,8 @@ _INFO = {
                   "Franka Emika Panda robot with retrieval of feasible parameters using penalty-based optimization\", "
                   "IEEE Robotics and Automation Letters 4(4), 2019"),
         rate=200.0, train=(0.0, 14.0), test=(15.0, None),
-        notes=("One number per line, 7 per sample (joints 1-7) for positions (rad), velocities (rad/s) and torques "
-               "(N m), one time stamp (s) per sample: 20,544 samples over 0-21.0 s, steps of 0.7-8.8 ms. No qdd: "
-               "resampled to 200 Hz (anti-aliased) and estimated (4th-order Butterworth at 10 Hz, zero phase)."),
+        notes=("One number per line, 7 per sample for q, qd, tau (rad, rad/s, N m), one time stamp (s) per sample: "
+               "20,544 samples over 0-21.0 s, steps of 0.7-8.8 ms, no qdd."),
     ),
 }
 
