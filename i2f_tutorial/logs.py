@@ -218,6 +218,9 @@ def resample(t: npt.ArrayLike, arrays: dict[str, np.ndarray], rate: float | None
     native = 1.0 / float(np.median(np.diff(t)))
     rate = float(f"{native:.4g}") if rate is None else _check_rate(rate)
     m = int(np.floor((t[-1] - t[0]) * rate + 1e-9)) + 1
+    if m > 10 * T + 100:
+        raise ValueError(f"resampling {T} samples spanning {t[-1] - t[0]:g} s to {rate:g} Hz would make {m} samples: "
+                         "t must be in seconds (not ms or ns), and rate near the log's own")
     if m < 3:
         raise ValueError(f"the log spans {t[-1] - t[0]:g} s: too short for even 3 samples at {rate:g} Hz")
     t_new = t[0] + np.arange(m) / rate

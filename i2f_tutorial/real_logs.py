@@ -46,7 +46,7 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -162,16 +162,12 @@ def cache_dir() -> Path:
     return root / "real-logs"
 
 
-def _sha256(path: Path) -> str:
+def _checked(path: Path, expected: str) -> Path:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
-    return h.hexdigest()
-
-
-def _checked(path: Path, expected: str) -> Path:
-    got = _sha256(path)
+    got = h.hexdigest()
     if got != expected:
         raise ValueError(f"{path} has SHA-256 {got}, but {expected} was expected: the file is not the published "
                          "log (truncated, edited or another version); replace it or delete it to download it again")
@@ -224,12 +220,6 @@ def fetch(name: str, *, data_dir: str | Path | None = None) -> dict[str, Path]:
             Path(got).unlink(missing_ok=True)  # never keep a bad download in the cache
             raise
     return out
-
-
-def _slice(ds: Dataset, start: float, end: float | None) -> Dataset:
-    i = int(round(start * ds.rate))
-    j = len(ds) if end is None else int(round(end * ds.rate))
-    return ds.subset(slice(i, j))
 
 
 def read_ur10(path: str | Path, *, cutoff: float | None = None, order: int = DEFAULT_ORDER,
@@ -320,7 +310,7 @@ def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = 
     return ds
 
 
-def load_split(name: str, **kwargs) -> tuple[Dataset, Dataset]:
+def load_split(name: str, **kwargs: Any) -> tuple[Dataset, Dataset]:
     """The fixed ``(train, test)`` split of a log: its first part and its last, 1 s apart (module docstring).
 
     Args:
@@ -328,9 +318,10 @@ def load_split(name: str, **kwargs) -> tuple[Dataset, Dataset]:
     Returns:
         ``(train, test)`` data sets.
     """
-    meta = info(name)
-    ds = load(name, **kwargs)
-    return _slice(ds, *meta.train), _slice(ds, *meta.test)
+    meta, ds = info(name), load(name, **kwargs)
+    (a, b), (c, d) = meta.train, meta.test
+    cut = [len(ds) if x is None else int(round(x * ds.rate)) for x in (a, b, c, d)]
+    return ds.subset(slice(cut[0], cut[1])), ds.subset(slice(cut[2], cut[3]))
 
 
 def nominal_robot(name: str) -> "Robot":

@@ -146,6 +146,7 @@ def test_downsampling_does_not_alias():
     ("no rate", "rate="),
     ("cutoff", "Nyquist"),
     ("t length", "one time stamp"),
+    ("t in ms", "must be in seconds"),
 ])
 def test_bad_logs_are_clear_value_errors(case, match):
     t, q, qd, qdd = _sines(T=300)
@@ -172,6 +173,8 @@ def test_bad_logs_are_clear_value_errors(case, match):
         kw["cutoff"] = 150.0
     elif case == "t length":
         kw = {"t": t[:-3]}
+    elif case == "t in ms":
+        kw = {"t": 1000.0 * t, "rate": 200.0}
     with pytest.raises(ValueError, match=match):
         data.Dataset.from_arrays(q, qd, qdd, **kw)
 
