@@ -75,7 +75,8 @@ def plot_trajectory(
     """Plot q, q̇, q̈ and τ of a dataset against time, one curve per joint.
 
     The torque panel shows the noise-free ``tau_true`` as lines and the measured
-    ``tau`` (with its Gaussian noise) as dots.
+    ``tau`` (with its Gaussian noise) as dots; a real log (``tau_true`` None) shows
+    the measured torques as lines.
 
     Args:
         ds: a :class:`~i2f_tutorial.data.Dataset` (fields ``q, qd, qdd, tau, tau_true``
@@ -87,6 +88,7 @@ def plot_trajectory(
         The matplotlib ``Figure`` (4 stacked axes sharing the time axis).
     """
     _check_dataset(ds, ("q", "qd", "qdd", "tau", "tau_true"))
+    measured_only = ds.tau_true is None  # a real log: no noise-free torques
     q = np.asarray(ds.q)
     T, n = q.shape
     sel = _joint_selection(joints, n)
@@ -98,7 +100,7 @@ def plot_trajectory(
         (ds.q, "$q$ [rad]"),
         (ds.qd, r"$\dot q$ [rad/s]"),
         (ds.qdd, r"$\ddot q$ [rad/s$^2$]"),
-        (ds.tau_true, r"$\tau$ [N$\cdot$m]"),
+        (ds.tau if measured_only else ds.tau_true, r"$\tau$ [N$\cdot$m]"),
     ]
     for ax, (x, label) in zip(axes, rows):
         x = np.asarray(x)
@@ -106,11 +108,11 @@ def plot_trajectory(
             ax.plot(t, x[:m, j], color=f"C{j % 10}", label=f"joint {j + 1}")
         ax.set_ylabel(label)
     tau = np.asarray(ds.tau)
-    for j in sel:
+    for j in ([] if measured_only else sel):
         axes[3].plot(t, tau[:m, j], ".", ms=1.5, alpha=0.5, color=f"C{j % 10}")
     handles = list(axes[0].lines)
-    handles += axes[3].plot([], [], "-", color="0.4", label="true")
-    handles += axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
+    handles += axes[3].plot([], [], "-", color="0.4", label="measured" if measured_only else "true")
+    handles += [] if measured_only else axes[3].plot([], [], ".", color="0.4", label="measured (noisy)")
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5))
     axes[-1].set_xlabel("time [s]")
     return fig
@@ -145,6 +147,8 @@ def plot_spectrum(
     if signal not in signals:
         raise ValueError(f"signal must be one of {signals}, got {signal!r}")
     _check_dataset(ds, (signal,))
+    if getattr(ds, signal) is None:
+        raise ValueError(f"{signal} is not available for this data set (a real log has only the measured tau)")
     x = np.asarray(getattr(ds, signal))
     T, n = x.shape
     sel = _joint_selection(joints, n)

@@ -352,3 +352,19 @@ def test_simulated_data_sets_are_unchanged_by_optional_true_torques(tmp_path):
             np.random.default_rng(2).permutation(300)[90:])))):
         assert all(np.array_equal(getattr(d, k), getattr(ref, k)) for k in ("q", "qd", "qdd", "tau", "tau_true"))
     assert back.robot_id == sim.robot_id and len(te) == 90
+
+
+def test_plots_of_a_log_use_the_measured_torques():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from i2f_tutorial import plots
+
+    _, q, qd, qdd = _sines(T=400)
+    ds = data.Dataset.from_arrays(q, qd, 2.0 * qdd, rate=200.0)
+    fig = plots.plot_trajectory(ds)
+    torque_lines = fig.axes[3].lines
+    assert any(np.array_equal(np.asarray(line.get_ydata()), ds.tau[:, 0]) for line in torque_lines)
+    assert "measured" in [h.get_text() for h in fig.legends[0].get_texts()]
+    with pytest.raises(ValueError, match="tau_true is not available"):
+        plots.plot_spectrum(ds, signal="tau_true")
