@@ -22,7 +22,7 @@ from ._checks import as_batches, check_number
 from .logs import DEFAULT_ORDER, prepare_log
 
 if TYPE_CHECKING:
-    from .robots import Robot
+    from .robots import BlackBoxRobot, Robot
 
 __all__ = ["Dataset", "reference_trajectory", "simulate"]
 
@@ -151,9 +151,9 @@ class Dataset:
 
     @classmethod
     def from_arrays(cls, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate: float | None = None,
-                    t: npt.ArrayLike | None = None, qdd: npt.ArrayLike | None = None, robot: "Robot | None" = None,
-                    name: str = "", cutoff: float | None = None, order: int = DEFAULT_ORDER,
-                    smooth: bool = False) -> "Dataset":
+                    t: npt.ArrayLike | None = None, qdd: npt.ArrayLike | None = None,
+                    robot: "Robot | BlackBoxRobot | None" = None, name: str = "", cutoff: float | None = None,
+                    order: int = DEFAULT_ORDER, smooth: bool = False) -> "Dataset":
         """A data set from a robot's log (no noise-free torques: ``tau_true`` is None).
 
         Uneven time stamps ``t`` are resampled to ``rate`` (linear interpolation, anti-aliased when
