@@ -1,0 +1,347 @@
+"""Public logs of real robots, by name, as data sets (fetched with pooch, hashes checked).
+
+=====================  =========================================================================
+``"ur10_picknplace"``  a real UR10 moving a 5 kg object (Polydoros, Nalpantidis and Krüger, IROS
+                       2015): q, q̇, q̈, τ at 125 Hz, 12,349 samples (98.8 s), MIT licence.
+``"panda_exciting"``   a real Franka Emika Panda on an identification trajectory (Gaz, Cognetti,
+                       Oliva, Robuffo Giordano and De Luca, RA-L 2019): q, q̇, τ at about 1 kHz with
+                       uneven time stamps, 21 s, GPL-3.0; resampled to 200 Hz, q̈ estimated.
+=====================  =========================================================================
+
+Where the files come from, in this order (:func:`fetch`):
+
+1. ``data_dir=`` or the environment variable ``I2F_DATA_DIR`` (:data:`ENV_VAR`): a folder laid out
+   as ``ur10-picknplace/URpickNplace.mat`` and ``panda-exciting/exciting_traj_*.txt`` (the layout
+   of the project's ``../shared/data`` mirror). Nothing is downloaded for a file found there.
+2. The cache, ``$I2F_CACHE_DIR/real-logs`` (default ``~/.cache/i2f-tutorial/real-logs``), filled by
+   pooch from each log's origin URL pinned to a commit (never when ``I2F_OFFLINE=1``).
+
+Every file's SHA-256 is checked wherever it comes from. The logs are never part of the repository.
+
+What the UR10 log's torques are (checked against example-robot-data's UR10, :func:`nominal_robot`):
+its RNEA on the test split gives a torque nMSE per joint of 1.50, 41.8, 21.4, 1.08, 1.38, 1.16 (q̈
+estimated; 1.53, 42.0, 21.6, ... with the logged q̈), worse than predicting the mean. No joint
+convention repairs it: over 384 sign and zero-offset conventions for joints 2-4 (signs ±1,
+offsets 0, ±π/2, π), a per-joint least-squares fit ``τ ≈ a·RNEA + b·q̇ + c·sign q̇ + d`` on the
+moving samples explains at best 14 % of the shoulder's torque variance (friction terms alone: 11 %;
+the log's own convention: 11 %), and no time shift within ±8 s lifts the correlation above 0.28.
+The log is two pick-and-place cycles (home, pick, place, home: 3.7-43.8 s and 50.8-92.6 s); the test
+split is the second cycle's return home and its final stop. At rest the torques are no function of
+the state: the three full stops (Σ|q̇| < 0.001 rad/s, at 0-3.7, 43.8-50.8 and 92.6-98.8 s) sit at the
+same home configuration (within 0.03 rad) with mean torques of -9.2, +13.0 and -9.3 N·m on the base
+and 1.5, -10.2 and 9.2 N·m on the shoulder (static friction holding whatever torque the motion
+left, and perhaps the held 5 kg object). Treat the nominal UR10 as a weak prior for this log. The
+Panda's nominal model fits its log (test nMSE 0.10, 0.035, 0.053, 0.34, 0.37, 0.20, 0.98; with the
+identified friction :func:`panda_friction`: 0.095, 0.036, 0.046, 0.33, 0.21, 0.22, 0.038).
+
+Splits (:func:`load_split`) are fixed: train on the first part of a log, test on its last part,
+one second apart (so that the zero-phase filter, a few tenths of a second long, does not carry
+test samples into the training set): UR10 train ``[0, 78) s`` (9,750 samples), test
+``[79, 98.8) s`` (2,474 samples); Panda train ``[0, 14) s`` (2,800 at 200 Hz), test ``[15, 21) s``
+(1,200).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .data import Dataset
+from .logs import DEFAULT_ORDER
+
+if TYPE_CHECKING:
+    from .robots import Robot
+
+__all__ = ["LOGS", "ENV_VAR", "OFFLINE_VAR", "LogInfo", "info", "cache_dir", "fetch", "load", "load_split", "read_ur10",
+           "read_panda",
+           "nominal_robot", "panda_friction", "PANDA_FRICTION"]
+
+#: Environment variable naming a folder that holds the log files (offline use).
+ENV_VAR = "I2F_DATA_DIR"
+#: Set to ``1`` to never download (a missing file is then an error saying where to put it).
+OFFLINE_VAR = "I2F_OFFLINE"
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """A public log: where it comes from, its files and hashes, licence, citation and fixed split.
+
+    Attributes:
+        name: the log's name. robot: the example-robot-data model of the same robot (:func:`nominal_robot`).
+        folder: its sub-folder in a data folder and in the cache. files: file name -> SHA-256.
+        repository, commit: the origin (GitHub), pinned. base_url: the raw download prefix of ``files``.
+        licence, citation: of the data. rate: the data set's rate (Hz).
+        train, test: the fixed split, ``(start, end)`` in seconds (``end`` None: the log's end).
+        notes: what is known of the log (columns, conventions, numbers observed).
+    """
+
+    name: str
+    robot: str
+    folder: str
+    files: dict
+    repository: str
+    commit: str
+    base_url: str
+    licence: str
+    citation: str
+    rate: float
+    train: tuple
+    test: tuple
+    notes: str = ""
+
+
+_UR10_COMMIT = "3e6d5f77a015ebdf0bafc4998b7d24f4413afabd"
+_PANDA_COMMIT = "24d85ce4e648e2e894c832bfeee9b16711eb1a1a"
+_GITHUB_RAW = "https://raw.githubusercontent.com"
+
+_INFO = {
+    "ur10_picknplace": LogInfo(
+        name="ur10_picknplace", robot="ur10", folder="ur10-picknplace",
+        files={"URpickNplace.mat": "47aa0fab415c8a7d835901efd3caeb8554e7a80e53a1609bf99fbacc52863c7a"},
+        repository="woutervandijk0/Inverse_dynamics_learning", commit=_UR10_COMMIT,
+        base_url=f"{_GITHUB_RAW}/woutervandijk0/Inverse_dynamics_learning/{_UR10_COMMIT}/Data/InverseDynamics/",
+        licence="MIT",
+        citation=("A. S. Polydoros, L. Nalpantidis and V. Krüger, \"Real-time deep learning of robotic manipulator "
+                  "inverse dynamics\", IEEE/RSJ IROS 2015 (data mirrored by W. van Dijk, Inverse_dynamics_learning)"),
+        rate=125.0, train=(0.0, 78.0), test=(79.0, None),
+        notes=("urPicknPlace (12,349 x 24): q, qd, qdd, tau of joints 1-6 (rad, rad/s, rad/s^2, N m); "
+               "urPicknPlaceHyper repeats its rows (unused). 125 Hz: differences of q match qd at 8 ms."),
+    ),
+    "panda_exciting": LogInfo(
+        name="panda_exciting", robot="panda", folder="panda-exciting",
+        files={"exciting_traj_positions.txt": "50bf82a082c439aff8220e8142985c8dd783f7ddc1415987cd75c9efb88bcf69",
+               "exciting_traj_velocity.txt": "3340f299e926c501b66d540fa461ea0a7184b8dda32e505ebed062db57860d49",
+               "exciting_traj_torques.txt": "11fda32785bb29ce444e14e0f45f4893aab7142dc6ee29576d828ab154852f9c",
+               "exciting_traj_time.txt": "031063612f297011dc005ab29830903e36f4bfeba77bce59c0fbde13620fb20d"},
+        repository="marcocognetti/FrankaEmikaPandaDynModel", commit=_PANDA_COMMIT,
+        base_url=(f"{_GITHUB_RAW}/marcocognetti/FrankaEmikaPandaDynModel/{_PANDA_COMMIT}"
+                  "/matlab/data/Exciting_Traj/Trajectory_1/rbt_log/"),
+        licence="GPL-3.0",
+        citation=("C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano and A. De Luca, \"Dynamic identification of the "
+                  "Franka Emika Panda robot with retrieval of feasible parameters using penalty-based optimization\", "
+                  "IEEE Robotics and Automation Letters 4(4), 2019"),
+        rate=200.0, train=(0.0, 14.0), test=(15.0, None),
+        notes=("One number per line, 7 per sample for q, qd, tau (rad, rad/s, N m), one time stamp (s) per sample: "
+               "20,544 samples over 0-21.0 s, steps of 0.7-8.8 ms, no qdd."),
+    ),
+}
+
+#: Names accepted by :func:`load`.
+LOGS = tuple(_INFO)
+
+#: The Panda's friction identified by Gaz et al. (2019), per joint 1-7: ``A``, ``s``, ``alpha`` of
+#: ``tau_f(qd) = -A / (1 + exp(-alpha s)) + A / (1 + exp(-alpha (qd + s)))`` (N m; :func:`panda_friction`).
+PANDA_FRICTION = {
+    "A": (0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489),
+    "s": (0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526),
+    "alpha": (5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336),
+}
+
+
+def info(name: str) -> LogInfo:
+    """The :class:`LogInfo` of a log by name (one of :data:`LOGS`).
+
+    Raises:
+        ValueError: an unknown name (the message lists the known ones).
+    """
+    if not isinstance(name, str) or name not in _INFO:
+        raise ValueError(f"unknown log {name!r}; the known logs are {list(LOGS)} (for your own log use "
+                         "data.Dataset.from_arrays)")
+    return _INFO[name]
+
+
+def cache_dir() -> Path:
+    """Where pooch keeps downloaded logs: ``$I2F_CACHE_DIR/real-logs``, else ``~/.cache/i2f-tutorial/real-logs``."""
+    env = os.environ.get("I2F_CACHE_DIR")
+    root = Path(env).expanduser() if env else Path.home() / ".cache" / "i2f-tutorial"
+    return root / "real-logs"
+
+
+def _checked(path: Path, expected: str) -> Path:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    got = h.hexdigest()
+    if got != expected:
+        raise ValueError(f"{path} has SHA-256 {got}, but {expected} was expected: the file is not the published "
+                         "log (truncated, edited or another version); replace it or delete it to download it again")
+    return path
+
+
+def fetch(name: str, *, data_dir: str | Path | None = None) -> dict[str, Path]:
+    """The local paths of a log's files, checked against their SHA-256 (downloaded if needed).
+
+    Args:
+        name: one of :data:`LOGS`.
+        data_dir: a folder holding ``<folder>/<file>`` (see the module docstring); default
+            ``$I2F_DATA_DIR``. A file not found there is looked up in (or downloaded into)
+            :func:`cache_dir` with pooch, unless ``I2F_OFFLINE=1``.
+    Returns:
+        file name -> path.
+    Raises:
+        ValueError: an unknown name; a file whose hash differs (naming the file and both hashes); a
+            file neither on disk nor downloadable (saying where to put it).
+    """
+    meta = info(name)
+    root = data_dir if data_dir is not None else os.environ.get(ENV_VAR) or None
+    local = None if root is None else Path(root).expanduser() / meta.folder
+    offline = os.environ.get(OFFLINE_VAR, "") not in ("", "0")
+    out = {}
+    for fname, sha in meta.files.items():
+        if local is not None and (local / fname).is_file():
+            out[fname] = _checked(local / fname, sha)
+            continue
+        cached = cache_dir() / meta.folder / fname
+        if cached.is_file():
+            out[fname] = _checked(cached, sha)
+            continue
+        where = (f"put it at {local / fname}" if local is not None else
+                 f"put it at {cached}, or set {ENV_VAR} to a folder holding {meta.folder}/{fname}")
+        if offline:
+            raise ValueError(f"{fname} of log {name!r} is not on disk and {OFFLINE_VAR} forbids downloading it from "
+                             f"{meta.base_url + fname}: {where}")
+        try:
+            import pooch
+
+            got = pooch.retrieve(meta.base_url + fname, known_hash=None, fname=fname, path=cached.parent,
+                                 progressbar=False)
+        except Exception as err:  # no network, a proxy, a 404: say where the file goes instead
+            raise ValueError(f"{fname} of log {name!r} is not on disk and could not be downloaded from "
+                             f"{meta.base_url + fname} ({type(err).__name__}: {err}): {where}") from err
+        try:
+            out[fname] = _checked(Path(got), sha)
+        except ValueError:
+            Path(got).unlink(missing_ok=True)  # never keep a bad download in the cache
+            raise
+    return out
+
+
+def read_ur10(path: str | Path, *, cutoff: float | None = None, order: int = DEFAULT_ORDER,
+              qdd: str = "estimated", name: str = "ur10_picknplace") -> Dataset:
+    """A log in the format of ``URpickNplace.mat`` as a data set (no hash check: :func:`load` checks).
+
+    Args:
+        path: a MATLAB file with a variable ``urPicknPlace`` of shape ``(T, 24)``: columns 0-5 q (rad),
+            6-11 q̇ (rad/s), 12-17 q̈ (rad/s²), 18-23 τ (N·m), uniform at 125 Hz.
+        cutoff, order: the q̈ filter (:meth:`Dataset.from_arrays`). qdd: ``"estimated"`` (default:
+            filtered q̇, central differences) or ``"logged"`` (the file's q̈ columns, much noisier).
+        name: the data set's name.
+    Raises:
+        ValueError: no such variable, another number of columns, or the bad inputs of ``from_arrays``.
+    """
+    from scipy.io import loadmat
+
+    if qdd not in ("estimated", "logged"):
+        raise ValueError(f"qdd must be 'estimated' or 'logged', got {qdd!r}")
+    mat = loadmat(str(path))
+    if "urPicknPlace" not in mat:
+        raise ValueError(f"{path}: expected a variable urPicknPlace (T x 24), found {sorted(k for k in mat if k[0] != '_')}")
+    x = np.asarray(mat["urPicknPlace"], dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 24:
+        raise ValueError(f"{path}: urPicknPlace must have 24 columns (q, qd, qdd, tau of 6 joints), got shape {x.shape}")
+    return Dataset.from_arrays(x[:, 0:6], x[:, 6:12], x[:, 18:24], rate=_INFO["ur10_picknplace"].rate,
+                               qdd=x[:, 12:18] if qdd == "logged" else None, name=name, cutoff=cutoff, order=order)
+
+
+def read_panda(folder: str | Path, *, rate: float | None = None, cutoff: float | None = None,
+               order: int = DEFAULT_ORDER, name: str = "panda_exciting") -> Dataset:
+    """Logs in the format of the Panda's ``exciting_traj_*.txt`` as a data set (no hash check).
+
+    Args:
+        folder: holds ``exciting_traj_{positions,velocity,torques}.txt`` (one number per line, 7 per
+            sample: rad, rad/s, N·m) and ``exciting_traj_time.txt`` (one time stamp per sample, s).
+        rate: the rate to resample to (default 200 Hz). cutoff, order: the q̈ filter. name: the data set's name.
+    Raises:
+        ValueError: a missing file, a count of numbers that is not 7 per sample, or the bad inputs of
+            :meth:`Dataset.from_arrays` (uneven lengths, time stamps going backwards, ...).
+    """
+    folder = Path(folder)
+    cols = {}
+    for key in ("positions", "velocity", "torques", "time"):
+        p = folder / f"exciting_traj_{key}.txt"
+        if not p.is_file():
+            raise ValueError(f"{p} is missing: a Panda log needs exciting_traj_{{positions,velocity,torques,time}}.txt")
+        v = np.loadtxt(p, dtype=np.float64, ndmin=1).reshape(-1)
+        if key != "time" and v.size % 7:
+            raise ValueError(f"{p}: {v.size} numbers, not 7 per sample (joints 1-7)")
+        cols[key] = v if key == "time" else v.reshape(-1, 7)
+    return Dataset.from_arrays(cols["positions"], cols["velocity"], cols["torques"], t=cols["time"],
+                               rate=_INFO["panda_exciting"].rate if rate is None else rate, name=name, cutoff=cutoff,
+                               order=order)
+
+
+def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = None, cutoff: float | None = None,
+         order: int = DEFAULT_ORDER, qdd: str = "estimated") -> Dataset:
+    """A public log as a :class:`~i2f_tutorial.data.Dataset` (measured torques only: ``tau_true`` None).
+
+    The data set's ``robot_id`` is empty (the real robot is not the nominal model, so any model of its
+    DoF takes it) and ``robot_name`` names the robot; ``meta`` holds the log's name, licence, citation
+    and how q̈ was obtained.
+
+    Args:
+        name: one of :data:`LOGS`. data_dir: see :func:`fetch`.
+        rate: Panda only: the rate to resample to (default 200 Hz); the UR10 log is uniform at 125 Hz.
+        cutoff, order: the q̈ filter (default 10 Hz, order 4: :meth:`Dataset.from_arrays`).
+        qdd: ``"estimated"`` (default, both logs: filtered q̇, central differences) or, UR10 only,
+            ``"logged"`` (the log's own q̈ column, much noisier than the estimate).
+    Raises:
+        ValueError: an unknown name, ``qdd`` or ``rate``; see :func:`fetch`.
+    """
+    meta = info(name)
+    allowed = ("estimated", "logged") if name == "ur10_picknplace" else ("estimated",)
+    if qdd not in allowed:
+        raise ValueError(f"qdd must be one of {allowed} for log {name!r}, got {qdd!r}")
+    if name == "ur10_picknplace" and rate not in (None, meta.rate):
+        raise ValueError(f"the UR10 log is uniform at {meta.rate:g} Hz; rate must be None or {meta.rate:g}, got {rate!r}")
+    paths = fetch(name, data_dir=data_dir)
+    if name == "ur10_picknplace":
+        ds = read_ur10(paths["URpickNplace.mat"], cutoff=cutoff, order=order, qdd=qdd, name=name)
+    else:
+        ds = read_panda(paths["exciting_traj_time.txt"].parent, rate=rate, cutoff=cutoff, order=order, name=name)
+    ds.robot_name = f"{meta.robot} (real)"
+    ds.meta.update(log=name, licence=meta.licence, citation=meta.citation,
+                   origin=f"https://github.com/{meta.repository}/tree/{meta.commit}")
+    return ds
+
+
+def load_split(name: str, **kwargs: Any) -> tuple[Dataset, Dataset]:
+    """The fixed ``(train, test)`` split of a log: its first part and its last, 1 s apart (module docstring).
+
+    Args:
+        name: one of :data:`LOGS`. **kwargs: as :func:`load`.
+    Returns:
+        ``(train, test)`` data sets.
+    """
+    meta, ds = info(name), load(name, **kwargs)
+    (a, b), (c, d) = meta.train, meta.test
+    cut = [len(ds) if x is None else int(round(x * ds.rate)) for x in (a, b, c, d)]
+    return ds.subset(slice(cut[0], cut[1])), ds.subset(slice(cut[2], cut[3]))
+
+
+def nominal_robot(name: str) -> "Robot":
+    """The example-robot-data model of the log's robot (vendor kinematics and inertia; no payload, no friction)."""
+    from . import robots
+
+    return robots.load(info(name).robot)
+
+
+def panda_friction(qd: npt.ArrayLike) -> np.ndarray:
+    """The Panda's identified friction torques (Gaz et al. 2019), shape ``(T, 7)``, N m.
+
+    ``tau_f,i = -A_i / (1 + exp(-alpha_i s_i)) + A_i / (1 + exp(-alpha_i (qd_i + s_i)))``, coefficients
+    :data:`PANDA_FRICTION`; it enters the measured torque as ``tau = RNEA(q, qd, qdd) + tau_f(qd)``.
+
+    Args:
+        qd: joint velocities, shape ``(T, 7)`` (or ``(7,)``), rad/s.
+    """
+    v = np.asarray(qd, dtype=np.float64)
+    if v.shape[-1:] != (7,) or v.ndim > 2 or not np.all(np.isfinite(v)):
+        raise ValueError(f"qd must be finite velocities of the Panda's 7 joints, shape (T, 7), got shape {v.shape}")
+    A, s, a = (np.asarray(PANDA_FRICTION[k]) for k in ("A", "s", "alpha"))
+    return -A / (1 + np.exp(-a * s)) + A / (1 + np.exp(-a * (v + s)))
