@@ -14,10 +14,11 @@ import pinocchio as pin
 
 from ._checks import as_batch, as_batches, check_finite_output, unbatch
 
-__all__ = ["Robot"]
+__all__ = ["Robot", "joint_type"]
 
 
-def _joint_type(joint) -> str:
+def joint_type(joint: "pin.JointModel") -> str:
+    """``"revolute"`` or ``"prismatic"`` for a 1-DoF Pinocchio joint model; a ValueError names any other type."""
     short = joint.shortname()
     if joint.nq != 1 or joint.nv != 1:
         raise ValueError(
@@ -65,7 +66,7 @@ class Robot:
         if model.nq != model.nv:
             raise ValueError(f"model has nq={model.nq} != nv={model.nv}; only 1-DoF joints are supported")
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
-        self.joint_types = tuple(_joint_type(model.joints[i]) for i in range(1, model.njoints))
+        self.joint_types = tuple(joint_type(model.joints[i]) for i in range(1, model.njoints))
         self.q_lower = np.array(model.lowerPositionLimit, dtype=float)
         self.q_upper = np.array(model.upperPositionLimit, dtype=float)
         self.qd_limit = np.array(model.velocityLimit, dtype=float)

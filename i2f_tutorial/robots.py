@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from ._black_box import BlackBoxRobot
 from ._checks import as_batch
-from ._robot import Robot, _joint_type
+from ._robot import Robot, joint_type
 
 __all__ = ["Robot", "BlackBoxRobot", "load", "from_urdf", "black_box", "ROBOTS", "PANDA_HOME", "UR10_HOME"]
 
@@ -111,7 +111,7 @@ def from_urdf(path: str | Path, package_dirs: str | Path | Sequence[str | Path] 
         raise ValueError(f"{path.name}: only 1-DoF revolute/prismatic joints are supported (nq={model.nq}, nv={model.nv})")
     names = [model.names[i] for i in range(1, model.njoints)]
     for j in range(1, model.njoints):
-        _joint_type(model.joints[j])
+        joint_type(model.joints[j])
     lo, hi = np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
     bounded = np.isfinite(lo) & np.isfinite(hi) & (np.abs(lo) < 1e10) & (np.abs(hi) < 1e10)
     q_full = np.where(bounded, 0.5 * (lo + hi), 0.0)
