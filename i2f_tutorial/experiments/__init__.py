@@ -35,7 +35,7 @@ finished setting (resumable) and the fitted models. A second call with the same 
 loads instead of recomputing; a damaged cached file (checksums) is reported and recomputed, and
 two runs into one folder compute each setting once (per-setting locks). The key includes torch's
 thread count (``torch.get_num_threads()``, or 1 when settings are computed side by side in worker
-processes: :mod:`~i2f_tutorial.experiments.parallel`, the ``paper`` profile's default).
+processes: :mod:`~i2f_tutorial.experiments.executors`, the ``paper`` profile's default).
 Settings can also be computed on a Dask cluster (``scheduler="local:K"`` or
 ``"dask://HOST:PORT"``, :func:`parse_scheduler`), every setting one task sealed in the same cache.
 :func:`compare_with_reference` shows today's paper-profile numbers beside those the book
@@ -71,8 +71,8 @@ from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_conf
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .robot_spec import RobotSpec
-from .runner import ExperimentRun
-from .parallel import SCHEDULER_FORMS, parse_scheduler
+from .records import ExperimentRun, RunRequest
+from .executors import SCHEDULER_FORMS, Executor, parse_scheduler
 
 if TYPE_CHECKING:
     from ..data import Dataset
@@ -126,6 +126,8 @@ __all__ = [
     "get_profile",
     "profile_names",
     "ExperimentRun",
+    "RunRequest",
+    "Executor",
     "cache_root",
     "compare_with_reference",
     "reference_results",
@@ -139,7 +141,8 @@ def run(experiment: str | Experiment, profile: str | Profile | None = None, **kw
         experiment: a name of :data:`EXPERIMENTS` (``"dof_sweep"``, ``"data-efficiency"``, ...).
         profile: a profile name, a :class:`Profile` or None (see :func:`get_profile`).
         **kwargs: ``settings``, ``config``, ``estimators``, ``out``, ``device``, ``progress``,
-            ``force``, ``figures``, ``workers``, ``seeds``, ``scheduler`` of :meth:`Experiment.run`.
+            ``force``, ``figures``, ``workers``, ``seeds``, ``scheduler``, ``knobs`` of :meth:`Experiment.run`
+            (the fields of :class:`RunRequest`).
     Raises:
         ValueError: an unknown experiment (the message lists the known ones), or a bad argument.
     """

@@ -2,7 +2,9 @@
 
 One subcommand per registered experiment (:data:`~i2f_tutorial.experiments.EXPERIMENTS`, with
 ``-`` for ``_``), each with the generic options and its own settings flag (``--dof``,
-``--seconds``, an alias of ``--settings``).
+``--seconds``, an alias of ``--settings``). ``--knob NAME=VALUE`` (repeatable) sets a training
+knob of every model the experiment fits (:class:`~i2f_tutorial.models.TrainingConfig` fields; the
+value is read as a Python literal, else kept as text); ``--dtype T`` is ``--knob dtype=T``.
 
 Exit status 0 on success, 2 on an error: argparse's usage errors (usage line and message), and
 any bad argument, configuration, device or result folder found by the run (``ValueError``,
@@ -12,15 +14,16 @@ any bad argument, configuration, device or result folder found by the run (``Val
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
-from typing import Sequence
+from typing import Any, Sequence
 
-from .._training_config import DTYPES
 from ..estimators import estimator_names
+from ..models import DTYPES
 from . import EXPERIMENTS, get_experiment
 from .base import Experiment
-from .profiles import get_profile, profile_names
-from .runner import DEVICES
+from .checks import DEVICES
+from .profiles import profile_names
 
 
 def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
@@ -35,7 +38,10 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
     sp.add_argument("--device", choices=DEVICES, default="cpu", help="torch device of the GP models")
     sp.add_argument("--dtype", choices=DTYPES, default=None,
                     help="floating-point type of the GP models (default: the profile's, float64); a training knob, "
-                         "so it keys the cache")
+                         "so it keys the cache (an alias of --knob dtype=T)")
+    sp.add_argument("--knob", dest="knobs", action="append", type=_knob, default=None, metavar="NAME=VALUE",
+                    help="a training knob of every model fitted (a TrainingConfig field, e.g. iterations=20); it keys "
+                         "the cache; repeat for more")
     sp.add_argument("--force", action="store_true", help="recompute even what is cached")
     sp.add_argument("--workers", default=None, type=_workers, metavar="N",
                     help="processes computing settings side by side: a number or 'auto' (default: the profile's)")
@@ -49,6 +55,17 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
     sp.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
                     help="repeat the experiment over these seeds (independent trajectories; 0 is the single run) "
                          "and report the mean and 95 %% interval over them")
+
+
+def _knob(text: str) -> tuple[str, Any]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip().isidentifier():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE such as dtype=float32 or iterations=20, got {text!r}")
+    try:
+        parsed = ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        parsed = {"true": True, "false": False, "none": None}.get(value.lower(), value)
+    return name.strip(), parsed
 
 
 def _workers(text: str) -> int | str:
@@ -93,20 +110,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         exp = get_experiment(args.experiment)
-        config = None
-        if args.dtype is not None:  # the knob of every model the experiment fits
-            from .derived import DerivedExperiment
-
-            if isinstance(exp, DerivedExperiment):
-                raise ValueError(f"--dtype sets the models' training knob; {exp.name} fits no model (it uses the "
-                                 "models of its source experiments: run those with --dtype)")
-            cfg = get_profile(args.profile).experiment(exp.name)
-            config = cfg.replace(inverse={**cfg.inverse, "dtype": args.dtype}, forward={**cfg.forward, "dtype": args.dtype})
-        run = exp.run(args.profile, settings=args.settings, config=config, estimators=args.estimators, out=args.out,
+        knobs = dict(args.knobs or [])
+        if args.dtype is not None:  # the alias of --knob dtype=T
+            knobs["dtype"] = args.dtype
+        run = exp.run(args.profile, settings=args.settings, estimators=args.estimators, out=args.out,
                       device=args.device, force=args.force,
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
                       figures=not args.no_figures, workers=args.workers, seeds=args.seeds,
-                      scheduler=args.scheduler)
+                      scheduler=args.scheduler, knobs=knobs or None)
     except (ValueError, TypeError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2

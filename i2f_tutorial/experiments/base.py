@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping
 
 import numpy as np
 
@@ -35,7 +35,9 @@ from ..estimators import get_estimator
 from . import scoring
 from .cache import FORMAT, save_model
 from .profiles import PROFILES, ExperimentConfig, Profile
-from .runner import ExperimentRun, run_experiment, setting_str
+from .options import ExperimentOptions
+from .records import ExperimentRun, RunRequest, setting_str
+from .runner import run_experiment
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -59,7 +61,10 @@ class Experiment:
     * ``keep_floor_errors``: store the noise floor's error modules (``floor_<setting>`` in
       ``errors.npz``) besides the statistics;
     * ``results_version``: raise it when :meth:`assemble` writes new blocks: a cached
-      ``results.json`` of an older version is re-assembled from the cached settings (nothing is refitted).
+      ``results.json`` of an older version is re-assembled from the cached settings (nothing is refitted);
+    * ``Options``: the experiment's options, a frozen :class:`~i2f_tutorial.experiments.options.ExperimentOptions`
+      dataclass (None: the experiment has none); :meth:`options` builds it from ``cfg.options``;
+    * ``fits_models``: False for an experiment that fits nothing (training knobs are refused).
     """
 
     name: ClassVar[str] = ""
@@ -70,6 +75,8 @@ class Experiment:
     description: ClassVar[str] = ""
     keep_floor_errors: ClassVar[bool] = True
     results_version: ClassVar[int] = 0
+    Options: ClassVar[type[ExperimentOptions] | None] = None
+    fits_models: ClassVar[bool] = True
 
     def __repr__(self) -> str:
         return f"<experiment {self.name!r}>"
@@ -106,6 +113,19 @@ class Experiment:
         for name in cfg.estimators:
             get_estimator(name)
         cfg.validate_data()
+        self.options(cfg)
+
+    def options(self, cfg: ExperimentConfig) -> Any:
+        """The experiment's :attr:`Options` from ``cfg.options`` over the defaults (None without ``Options``).
+
+        Raises:
+            ValueError: an unknown option or a bad value.
+        """
+        return None if self.Options is None else self.Options.of(self.name, cfg.options)
+
+    def before_run(self, cfg: ExperimentConfig, request: RunRequest) -> None:
+        """Called by the runner once the configuration is resolved and checked, before anything is
+        planned (default: nothing; a derived experiment runs its source experiments here)."""
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The configuration every setting shares, with the library version: the cache key's content.
@@ -128,6 +148,8 @@ class Experiment:
         d.pop("settings")
         d.pop("rollout_seconds")  # only the chapters use it
         d["estimators"] = [get_estimator(n).describe() for n in cfg.estimators]
+        if self.Options is not None:  # every option with its default
+            d["options"] = self.options(cfg).key()
         return {"experiment": self.name, "version": __version__, "cache_format": FORMAT, "device": device,
                 "torch_threads": torch.get_num_threads() if threads is None else int(threads), **d,
                 "knobs": scoring.effective_knobs(cfg)}
@@ -264,15 +286,17 @@ class Experiment:
                 f"  {state}; wall time of all settings {r.get('wall_s_total', float('nan')):.1f} s")
 
     # -- running --------------------------------------------------------------------------------
-    def run(self, profile: str | Profile | None = None, *, settings: Sequence[Any] | None = None,
-            config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None,
-            out: str | Path | None = None, device: str = "cpu", progress: bool | str = True, force: bool = False,
-            figures: bool = True, workers: int | str | None = None,
-            seeds: Sequence[int] | None = None, scheduler: str | None = None) -> ExperimentRun:
-        """Run (or load from the cache) this experiment: see :func:`~i2f_tutorial.experiments.runner.run_experiment`."""
-        return run_experiment(self, profile, settings=settings, config=config, estimators=estimators, out=out,
-                              device=device, progress=progress, force=force, figures=figures, workers=workers,
-                              seeds=seeds, scheduler=scheduler)
+    def run(self, profile: str | Profile | None = None, request: RunRequest | None = None,
+            **kwargs: Any) -> ExperimentRun:
+        """Run (or load from the cache) this experiment: see :func:`~i2f_tutorial.experiments.runner.run_experiment`.
+
+        Args:
+            profile: a profile name, a :class:`Profile` or None.
+            request: a :class:`~i2f_tutorial.experiments.records.RunRequest`, or its fields as keywords:
+                ``settings``, ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``,
+                ``figures``, ``workers``, ``seeds``, ``scheduler``, ``knobs``.
+        """
+        return run_experiment(self, profile, request, **kwargs)
 
 
 #: The registry: experiment name -> :class:`Experiment`, read by :func:`~i2f_tutorial.experiments.run`,

@@ -52,7 +52,7 @@ from . import scoring
 from .base import Experiment, register_experiment
 from .checks import as_list
 from .profiles import ExperimentConfig, Profile
-from .runner import ExperimentRun
+from .records import ExperimentRun
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -212,28 +212,16 @@ class DataEfficiency(Experiment):
 DATA_EFFICIENCY = register_experiment(DataEfficiency())
 
 
-def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None = None,
-        config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
-        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True,
-        workers: int | str | None = None, seeds: Sequence[int] | None = None,
-        scheduler: str | None = None) -> ExperimentRun:
+def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None = None, **kwargs: Any) -> ExperimentRun:
     """Run (or load from the cache) the data-efficiency experiment (paper section 4.2, figure 1).
 
     Args:
         profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         seconds: seconds of training data to sweep (default: the profile's, 10, 20, ..., 100 for ``paper``).
-        config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
-        estimators: registered estimator names replacing the configuration's.
-        out: result folder (default: a folder of the cache keyed by the configuration).
-        device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
-            (plus the models' per-joint bars). force: recompute everything.
-        figures: write ``figures/data_efficiency.png``.
-        workers: processes computing settings side by side (None: the profile's; see
-            :func:`~i2f_tutorial.experiments.runner.run_experiment`).
-        seeds: repeat over these seeds (:mod:`~i2f_tutorial.experiments.seeds`).
-        scheduler: ``"processes"`` (default), ``"local:K"`` or ``"dask://HOST:PORT"``
-            (:func:`~i2f_tutorial.experiments.parallel.parse_scheduler`).
+        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.records.RunRequest`):
+            ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``,
+            ``workers``, ``seeds``, ``scheduler``, ``knobs``.
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; the fitted models of the
         largest seconds value are saved (``run.load_model``).
@@ -242,9 +230,7 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
         ValueError, OSError: see :func:`~i2f_tutorial.experiments.runner.run_experiment`.
     """
     seconds = as_list("seconds", seconds, "[10, 20]")
-    return DATA_EFFICIENCY.run(profile, settings=seconds, config=config, estimators=estimators, out=out, device=device,
-                               progress=progress, force=force, figures=figures,
-                               workers=workers, seeds=seeds, scheduler=scheduler)
+    return DATA_EFFICIENCY.run(profile, settings=seconds, **kwargs)
 
 
 def seconds_to_match(results: dict, estimator: str = "gip", reference: str = "se_fd",

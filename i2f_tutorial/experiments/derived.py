@@ -2,27 +2,41 @@
 
 A *derived* experiment fits nothing. Each of its settings names a source of models,
 ``"<experiment>:<setting>"`` (``"dof_sweep:3"``: the PANDA with 3 joints trained on the DoF
-sweep's data; ``"data_efficiency:100"``: the UR10 trained on 100 s). :meth:`DerivedExperiment.run`
+sweep's data; ``"data_efficiency:100"``: the UR10 trained on 100 s). :meth:`DerivedExperiment.before_run`
 runs the source experiments first (cached; with their own workers and progress bars), and the
 cache key holds the sources' configurations, so a change of the models recomputes what uses them.
 A subclass says what it does with one setup (:meth:`~i2f_tutorial.experiments.Experiment.compute`,
 given ``context[source name]``: the source's :class:`~i2f_tutorial.experiments.ExperimentRun`),
-its options and their defaults (:attr:`DerivedExperiment.default_options`), and how the setups
-are assembled.
+its options (a :class:`DerivedOptions` subclass as ``Options``, with the profile of the sources), and
+how the setups are assembled.
 """
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Any, ClassVar, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Sequence
 
 from ..estimators import get_estimator
 from .base import EXPERIMENTS, Experiment, get_experiment
+from .options import ExperimentOptions
 from .profiles import ExperimentConfig, get_profile
+from .records import RunRequest
 
-if TYPE_CHECKING:
-    from .runner import ExperimentRun
+__all__ = ["DerivedExperiment", "DerivedOptions", "parse_setup"]
 
-__all__ = ["DerivedExperiment", "parse_setup"]
+
+@dataclass(frozen=True)
+class DerivedOptions(ExperimentOptions):
+    """The option every derived experiment has: ``profile``, the profile of the source experiments.
+
+    Raises:
+        ValueError: an unknown profile.
+    """
+
+    profile: str = "paper"
+
+    def __post_init__(self) -> None:
+        get_profile(self.profile)
 
 
 def parse_setup(setting: Any) -> tuple[str, Any]:
@@ -49,16 +63,18 @@ def parse_setup(setting: Any) -> tuple[str, Any]:
 class DerivedExperiment(Experiment):
     """Base of the experiments whose settings are setups ``"<experiment>:<setting>"`` of other experiments.
 
-    ``default_options`` (a class attribute) holds the options and their defaults;
-    ``ExperimentConfig.options`` overrides any of them. The option ``"profile"`` names the
-    profile of the source experiments.
+    ``Options`` (a :class:`DerivedOptions` subclass) holds the options and their defaults
+    (``default_options``: the same, read-only); ``ExperimentConfig.options`` overrides any of them.
+    The option ``"profile"`` names the profile of the source experiments.
     """
 
     setting_name = "setup"
     setting_flag = "--setups"
     setting_type = str
     keep_floor_errors = False
-    default_options: ClassVar[dict] = {"profile": "paper"}
+    fits_models = False
+    Options: ClassVar[type[DerivedOptions]] = DerivedOptions
+    default_options: ClassVar[Mapping[str, Any]] = DerivedOptions.defaults()
 
     def normalize(self, setting: Any) -> str:
         """``"dof-sweep:3.0"`` -> ``"dof_sweep:3"``."""
@@ -68,10 +84,6 @@ class DerivedExperiment(Experiment):
     def label(self, setting: Any) -> str:
         """``"dof_sweep-3"``."""
         return self.normalize(setting).replace(":", "-")
-
-    def options(self, cfg: ExperimentConfig) -> dict:
-        """:attr:`default_options` updated by ``cfg.options``."""
-        return {**self.default_options, **cfg.options}
 
     def validate(self, cfg: ExperimentConfig) -> None:
         """Settings, estimators and option names (subclasses check the option values).
@@ -86,10 +98,7 @@ class DerivedExperiment(Experiment):
             raise ValueError(f"settings must be distinct, got {cfg.settings}")
         for name in cfg.estimators:
             get_estimator(name)
-        unknown = sorted(set(cfg.options) - set(self.default_options))
-        if unknown:
-            raise ValueError(f"unknown {self.name} options {unknown}; known: {sorted(self.default_options)}")
-        get_profile(self.options(cfg)["profile"])
+        self.options(cfg)
         if cfg.seeds:
             raise ValueError(f"{self.name} runs on the models of other experiments and has no seeds of its own; "
                              "run the source experiments over seeds instead")
@@ -102,7 +111,6 @@ class DerivedExperiment(Experiment):
         """The base key, plus each source experiment's configuration (its models' identity)."""
         d = super().cache_config(cfg, device, threads=threads)
         d["knobs"] = {}  # nothing is fitted here; the sources' knobs enter below
-        d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options(cfg).items()}
         prof = self._profile(cfg)
         d["sources"] = {}
         for name in self._sources(cfg):
@@ -113,7 +121,7 @@ class DerivedExperiment(Experiment):
         return d
 
     def _profile(self, cfg: ExperimentConfig) -> str:
-        return self.options(cfg)["profile"]
+        return self.options(cfg).profile
 
     def _sources(self, cfg: ExperimentConfig) -> list[str]:
         return sorted({parse_setup(s)[0] for s in cfg.settings})
@@ -129,24 +137,14 @@ class DerivedExperiment(Experiment):
                                                       progress=False, figures=False)
         return runs
 
-    def run(self, profile: Any = None, **kwargs: Any) -> "ExperimentRun":
+    def before_run(self, cfg: ExperimentConfig, request: RunRequest) -> None:
         """Run the source experiments first (in this process, with their own workers and progress
-        bars; cached), then this one (see :meth:`Experiment.run <i2f_tutorial.experiments.Experiment.run>`)."""
-        prof = get_profile(profile) if profile is None or isinstance(profile, str) else profile
-        cfg = kwargs.get("config") or prof.experiment(self.name)
-        if kwargs.get("settings") is not None:
-            cfg = cfg.replace(settings=tuple(self.normalize(s) for s in kwargs["settings"]))
-        if kwargs.get("estimators") is not None:
-            cfg = cfg.replace(estimators=tuple(kwargs["estimators"]))
-        if kwargs.get("seeds") is not None:
-            cfg = cfg.replace(seeds=kwargs["seeds"])
-        self.validate(cfg)
+        bars, on the request's device; cached)."""
+        prof = self._profile(cfg)
         for name in self._sources(cfg):
-            get_experiment(name).run(self._profile(cfg), config=self._source_config(cfg, name, self._profile(cfg)),
-                                     progress=kwargs.get("progress", True), figures=kwargs.get("figures", True),
-                                     device=kwargs.get("device", "cpu"), workers=kwargs.get("workers"),
-                                     scheduler=kwargs.get("scheduler"))
-        return super().run(profile, **kwargs)
+            get_experiment(name).run(prof, config=self._source_config(cfg, name, prof), progress=request.progress,
+                                     figures=request.figures, device=request.device, workers=request.workers,
+                                     scheduler=request.scheduler)
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """Nothing is fitted, so no models are saved."""

@@ -48,7 +48,7 @@ from ..estimators import labels
 from .base import Experiment, register_experiment
 from .checks import as_list
 from .profiles import ExperimentConfig, Profile
-from .runner import ExperimentRun
+from .records import ExperimentRun
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -170,28 +170,16 @@ class DofSweep(Experiment):
 DOF_SWEEP = register_experiment(DofSweep())
 
 
-def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = None,
-        config: ExperimentConfig | None = None, estimators: Sequence[str] | None = None, out: str | Path | None = None,
-        device: str = "cpu", progress: bool | str = True, force: bool = False, figures: bool = True,
-        workers: int | str | None = None, seeds: Sequence[int] | None = None,
-        scheduler: str | None = None) -> ExperimentRun:
+def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = None, **kwargs: Any) -> ExperimentRun:
     """Run (or load from the cache) the DoF sweep (paper section 4.1, figure 2, table 1).
 
     Args:
         profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         dofs: DoFs to run (default: the profile's, ``(2, 3, 4, 5)`` for ``paper``).
-        config: an :class:`~i2f_tutorial.experiments.profiles.ExperimentConfig` replacing the profile's.
-        estimators: registered estimator names replacing the configuration's.
-        out: result folder (default: a folder of the cache keyed by the configuration).
-        device: ``"cpu"`` or ``"cuda"``. progress: False, True (a bar over the settings) or ``"all"``
-            (plus the models' per-joint bars). force: recompute everything.
-        figures: write ``figures/error_distribution.png``.
-        workers: processes computing settings side by side (None: the profile's; see
-            :func:`~i2f_tutorial.experiments.runner.run_experiment`).
-        seeds: repeat over these seeds (:mod:`~i2f_tutorial.experiments.seeds`).
-        scheduler: ``"processes"`` (default), ``"local:K"`` or ``"dask://HOST:PORT"``
-            (:func:`~i2f_tutorial.experiments.parallel.parse_scheduler`).
+        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.records.RunRequest`):
+            ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``,
+            ``workers``, ``seeds``, ``scheduler``, ``knobs``.
     Returns:
         An :class:`~i2f_tutorial.experiments.runner.ExperimentRun`; ``run.results`` follows the
         schema in this module's docstring.
@@ -200,9 +188,7 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
         ValueError, OSError: see :func:`~i2f_tutorial.experiments.runner.run_experiment`.
     """
     dofs = as_list("dofs", dofs, "[2, 3]")
-    return DOF_SWEEP.run(profile, settings=dofs, config=config, estimators=estimators, out=out, device=device,
-                         progress=progress, force=force, figures=figures,
-                          workers=workers, seeds=seeds, scheduler=scheduler)
+    return DOF_SWEEP.run(profile, settings=dofs, **kwargs)
 
 
 def rmse_table(results: dict) -> str:

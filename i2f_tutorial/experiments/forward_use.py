@@ -20,7 +20,7 @@ user of a forward model would, against the true robot:
 A *setting* names the source of the models, ``"<experiment>:<setting>"``: ``"dof_sweep:3"``
 (the PANDA with 3 joints, trained on the DoF sweep's data), ``"data_efficiency:100"`` (the
 UR10 trained on 100 s). The configuration's ``options`` hold the sizes (see
-:data:`DEFAULT_OPTIONS`); ``estimators`` the learned models used.
+:class:`ForwardUseOptions`); ``estimators`` the learned models used.
 
 ``results.json`` schema (``<setup>`` a setting, ``<model>`` ``"true"`` or an estimator name)::
 
@@ -50,39 +50,62 @@ import math
 import time
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
 from .base import register_experiment
-from .derived import DerivedExperiment, parse_setup
-from .profiles import PROFILES, ExperimentConfig
+from .derived import DerivedExperiment, DerivedOptions, parse_setup
+from .options import check_positive_int, check_positive_number
+from .profiles import ExperimentConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .runner import ExperimentRun
+    from .records import ExperimentRun
 
-__all__ = ["ForwardUse", "FORWARD_USE", "DEFAULT_OPTIONS", "parse_setup"]
+__all__ = ["ForwardUse", "ForwardUseOptions", "FORWARD_USE", "DEFAULT_OPTIONS", "parse_setup"]
 
-#: The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
-DEFAULT_OPTIONS: dict = {
-    "profile": "paper",          # profile of the source experiments (the smoke configuration names "smoke")
-    "horizons": (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0),  # k-step horizons, s
-    "starts": 60,                # k-step start states along the test trajectory
-    "method": "rk4",             # integrator of the k-step predictions and closed loops
-    "closed_loop": ("dof_sweep:5", "data_efficiency:10", "data_efficiency:100"),  # setups simulated in closed loop
-    "segment_s": 1.0,            # closed loop: length of each segment, s
-    "segments": 100,             # closed loop: consecutive segments of the test trajectory (paper: all of it)
-    "ct_bandwidth": 10.0,        # computed torque: natural frequency of the error dynamics, rad/s (critically damped)
-    "mpc": ("dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:100"),  # setups controlled by MPC
-    "mpc_estimators": ("gip", "se_fd"),  # learned models MPC runs with (besides the exact one)
-    "mpc_seconds": 1.0,          # MPC: length of the tracked segment, s
-    "mpc_start_s": 1.0,          # MPC: where in the test trajectory the segment starts, s
-    "mpc_horizon": 5,            # MPC: horizon, control steps
-    "mpc_warmup": 10,            # MPC: DDP iterations at the first step (from zero torques)
-    "torque_limits": True,       # MPC: bound the torques by the robot's effort limits (model.effortLimit)
-}
+@dataclass(frozen=True)
+class ForwardUseOptions(DerivedOptions):
+    """The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
+
+    Raises:
+        ValueError: non-positive horizons, counts or seconds, or an unknown integrator.
+    """
+
+    profile: str = "paper"          # profile of the source experiments (the smoke configuration names "smoke")
+    horizons: tuple = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)  # k-step horizons, s
+    starts: int = 60                # k-step start states along the test trajectory
+    method: str = "rk4"             # integrator of the k-step predictions and closed loops
+    closed_loop: tuple = ("dof_sweep:5", "data_efficiency:10", "data_efficiency:100")  # setups simulated in closed loop
+    segment_s: float = 1.0          # closed loop: length of each segment, s
+    segments: int = 100             # closed loop: consecutive segments of the test trajectory (paper: all of it)
+    ct_bandwidth: float = 10.0      # computed torque: natural frequency of the error dynamics, rad/s (critically damped)
+    mpc: tuple = ("dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:100")  # setups controlled by MPC
+    mpc_estimators: tuple = ("gip", "se_fd")  # learned models MPC runs with (besides the exact one)
+    mpc_seconds: float = 1.0        # MPC: length of the tracked segment, s
+    mpc_start_s: float = 1.0        # MPC: where in the test trajectory the segment starts, s
+    mpc_horizon: int = 5            # MPC: horizon, control steps
+    mpc_warmup: int = 10            # MPC: DDP iterations at the first step (from zero torques)
+    torque_limits: bool = True      # MPC: bound the torques by the robot's effort limits (model.effortLimit)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        hz = np.asarray(self.horizons, dtype=float)
+        if hz.ndim != 1 or hz.size == 0 or not np.all(np.isfinite(hz)) or np.any(hz <= 0):
+            raise ValueError(f"options['horizons'] must be positive seconds, got {self.horizons!r}")
+        for key in ("starts", "segments", "mpc_horizon", "mpc_warmup"):
+            check_positive_int(key, getattr(self, key))
+        for key in ("segment_s", "mpc_seconds", "ct_bandwidth"):
+            check_positive_number(key, getattr(self, key))
+        if self.method not in ("rk4", "euler"):
+            raise ValueError(f"options['method'] must be 'rk4' or 'euler', got {self.method!r}")
+
+
+#: The options and their defaults, read-only (:class:`ForwardUseOptions`).
+DEFAULT_OPTIONS: Mapping[str, Any] = ForwardUseOptions.defaults()
 
 
 class ForwardUse(DerivedExperiment):
@@ -93,6 +116,7 @@ class ForwardUse(DerivedExperiment):
     description = ("Integrates the models the dof-sweep and data-efficiency experiments fitted (run first if not "
                    "cached): k-step prediction errors against the horizon, a computed-torque closed loop on each "
                    "model as the simulator, and DDP model-predictive control of the true robot.")
+    Options = ForwardUseOptions
     default_options = DEFAULT_OPTIONS
 
     def validate(self, cfg: ExperimentConfig) -> None:
@@ -104,18 +128,7 @@ class ForwardUse(DerivedExperiment):
         """
         super().validate(cfg)
         o = self.options(cfg)
-        hz = np.asarray(o["horizons"], dtype=float)
-        if hz.ndim != 1 or hz.size == 0 or not np.all(np.isfinite(hz)) or np.any(hz <= 0):
-            raise ValueError(f"options['horizons'] must be positive seconds, got {o['horizons']!r}")
-        for key in ("starts", "segments", "mpc_horizon", "mpc_warmup"):
-            if isinstance(o[key], bool) or not isinstance(o[key], int) or o[key] < 1:
-                raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
-        for key in ("segment_s", "mpc_seconds", "ct_bandwidth"):
-            if isinstance(o[key], bool) or not isinstance(o[key], (int, float)) or not math.isfinite(o[key]) or o[key] <= 0:
-                raise ValueError(f"options[{key!r}] must be a positive number, got {o[key]!r}")
-        if o["method"] not in ("rk4", "euler"):
-            raise ValueError(f"options['method'] must be 'rk4' or 'euler', got {o['method']!r}")
-        missing = [e for e in o["mpc_estimators"] if e not in cfg.estimators]
+        missing = [e for e in o.mpc_estimators if e not in cfg.estimators]
         if missing:
             raise ValueError(f"options['mpc_estimators'] names {missing}, which the configuration's estimators "
                              f"{list(cfg.estimators)} do not")
@@ -127,8 +140,8 @@ class ForwardUse(DerivedExperiment):
         """A closed loop costs about as much as the k-step predictions; MPC less."""
         o = self.options(cfg)
         s = self.normalize(setting)
-        return 1.0 + (1.0 if s in {self.normalize(x) for x in o["closed_loop"]} else 0.0) + \
-            (0.3 if s in {self.normalize(x) for x in o["mpc"]} else 0.0)
+        return 1.0 + (1.0 if s in {self.normalize(x) for x in o.closed_loop} else 0.0) + \
+            (0.3 if s in {self.normalize(x) for x in o.mpc} else 0.0)
 
     def compute(self, cfg: ExperimentConfig, setting: Any, context: dict, *, device: str = "cpu",
                 progress: bool = False, status: Callable[[str], Any] | None = None,
@@ -149,7 +162,7 @@ class ForwardUse(DerivedExperiment):
 
         report("k-step prediction")
         t0 = time.perf_counter()
-        ks = rollout.k_step_errors(models, test, o["horizons"], starts=o["starts"], method=o["method"])
+        ks = rollout.k_step_errors(models, test, o.horizons, starts=o.starts, method=o.method)
         numbers["k_step"] = {"horizons_s": ks.horizons.tolist(), "starts": int(len(ks.starts))}
         for label in models:
             qs = ks.quantiles(label, (0.25, 0.5, 0.75))
@@ -158,15 +171,15 @@ class ForwardUse(DerivedExperiment):
             arrays[f"kstep_{label}"] = ks.errors[label].astype(np.float32)
         phases["k_step"] = time.perf_counter() - t0
 
-        if setup in {self.normalize(s) for s in o["closed_loop"]}:
+        if setup in {self.normalize(s) for s in o.closed_loop}:
             report("closed loop")
             t0 = time.perf_counter()
-            ref = control.Reference.from_dataset(test, o["segment_s"], segments=o["segments"])
-            w = float(o["ct_bandwidth"])
+            ref = control.Reference.from_dataset(test, o.segment_s, segments=o.segments)
+            w = float(o.ct_bandwidth)
             ctrl = control.ComputedTorque(robot, w * w, 2.0 * w)
-            loops = {label: control.closed_loop(m, ctrl, ref, method=o["method"]) for label, m in models.items()}
+            loops = {label: control.closed_loop(m, ctrl, ref, method=o.method) for label, m in models.items()}
             true = loops["true"]
-            block: dict = {"segments": int(ref.shape[0]), "segment_s": float(o["segment_s"]),
+            block: dict = {"segments": int(ref.shape[0]), "segment_s": float(o.segment_s),
                            "controller": f"computed torque with the true parameters, {w:g} rad/s, critically damped"}
             for label, cl in loops.items():
                 d = cl.distance_to(true)
@@ -178,18 +191,18 @@ class ForwardUse(DerivedExperiment):
             numbers["closed_loop"] = block
             phases["closed_loop"] = time.perf_counter() - t0
 
-        if setup in {self.normalize(s) for s in o["mpc"]}:
+        if setup in {self.normalize(s) for s in o.mpc}:
             report("MPC")
             t0 = time.perf_counter()
-            ref = control.Reference.from_dataset(test, o["mpc_seconds"], start=o["mpc_start_s"])
-            block = {"seconds": float(o["mpc_seconds"]), "horizon": int(o["mpc_horizon"]),
-                     "torque_limits": robot.model.effortLimit.tolist() if o["torque_limits"] else None}
-            for label in ("true", *o["mpc_estimators"]):
-                mpc = control.MPCTracker(models[label], ref.rate, horizon=o["mpc_horizon"], warmup=o["mpc_warmup"],
-                                         u_max=robot.model.effortLimit if o["torque_limits"] else None)
+            ref = control.Reference.from_dataset(test, o.mpc_seconds, start=o.mpc_start_s)
+            block = {"seconds": float(o.mpc_seconds), "horizon": int(o.mpc_horizon),
+                     "torque_limits": robot.model.effortLimit.tolist() if o.torque_limits else None}
+            for label in ("true", *o.mpc_estimators):
+                mpc = control.MPCTracker(models[label], ref.rate, horizon=o.mpc_horizon, warmup=o.mpc_warmup,
+                                         u_max=robot.model.effortLimit if o.torque_limits else None)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # the fallbacks are counted below
-                    cl = control.closed_loop(robot, mpc, ref, method=o["method"])
+                    cl = control.closed_loop(robot, mpc, ref, method=o.method)
                 e = cl.tracking_error()[0]
                 stop = int(cl.diverged_at[0])
                 st = mpc.stats
@@ -251,4 +264,3 @@ FORWARD_USE = register_experiment(ForwardUse(), configs={
                  "segment_s": 0.5, "segments": 2, "mpc": ("dof_sweep:3",), "mpc_seconds": 0.2, "mpc_start_s": 0.5,
                  "mpc_horizon": 3}),
 })
-assert set(FORWARD_USE.options(PROFILES["paper"].experiment("forward_use"))) == set(DEFAULT_OPTIONS)

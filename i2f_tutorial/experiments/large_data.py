@@ -34,13 +34,15 @@ from __future__ import annotations
 
 import numbers
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
 from . import scoring
 from .base import Experiment, register_experiment
-from .profiles import _PAPER_DOF, ExperimentConfig
+from .options import ExperimentOptions, check_positive_int
+from .profiles import PAPER_DOF_KNOBS, ExperimentConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -48,7 +50,7 @@ if TYPE_CHECKING:
     from ..data import Dataset
     from ..robots import Robot
 
-__all__ = ["LargeData", "LARGE_DATA", "DEFAULT_OPTIONS", "LARGE_DATA_ESTIMATORS", "PAPER_N", "fitted_at"]
+__all__ = ["LargeData", "LargeDataOptions", "LARGE_DATA", "DEFAULT_OPTIONS", "LARGE_DATA_ESTIMATORS", "PAPER_N", "fitted_at"]
 
 #: The estimators compared: GIP exact and in weight space, SE exact and with inducing points.
 LARGE_DATA_ESTIMATORS = ("gip", "gip_ws", "se", "se_sgpr")
@@ -56,12 +58,26 @@ LARGE_DATA_ESTIMATORS = ("gip", "gip_ws", "se", "se_sgpr")
 #: The paper's training-set size (100 s at 100 Hz), marked in the figures.
 PAPER_N = 10_000
 
-#: The options and their defaults (``ExperimentConfig.options`` overrides any of them).
-DEFAULT_OPTIONS: dict = {
-    "dof": 3,               # active joints of the robot
-    "exact_max": 10_000,    # largest N an exact ("exact" method) estimator is fitted at
-    "sparse_min": 10_000,   # smallest N a sparse ("inducing" / "svgp" method) estimator is fitted at
-}
+@dataclass(frozen=True)
+class LargeDataOptions(ExperimentOptions):
+    """The options and their defaults (``ExperimentConfig.options`` overrides any of them).
+
+    Raises:
+        ValueError: a bound that is not a positive integer (the DoF is checked against the robot by
+            :meth:`LargeData.validate`).
+    """
+
+    dof: int = 3               # active joints of the robot
+    exact_max: int = 10_000    # largest N an exact ("exact" method) estimator is fitted at
+    sparse_min: int = 10_000   # smallest N a sparse ("inducing" / "svgp" method) estimator is fitted at
+
+    def __post_init__(self) -> None:
+        for key in ("exact_max", "sparse_min"):
+            check_positive_int(key, getattr(self, key))
+
+
+#: The options and their defaults, read-only (:class:`LargeDataOptions`).
+DEFAULT_OPTIONS: Mapping[str, Any] = LargeDataOptions.defaults()
 
 _SPARSE = ("inducing", "svgp")
 
@@ -74,12 +90,12 @@ def _method(cfg: ExperimentConfig, name: str) -> str:
 def fitted_at(cfg: ExperimentConfig, name: str, n: int) -> bool:
     """Whether estimator ``name`` is fitted at N = ``n`` samples under ``cfg`` (its method's range,
     :data:`DEFAULT_OPTIONS`)."""
-    o = {**DEFAULT_OPTIONS, **cfg.options}
+    o = LargeDataOptions.of("large_data", cfg.options)
     method = _method(cfg, name)
     if method == "exact":
-        return n <= o["exact_max"]
+        return n <= o.exact_max
     if method in _SPARSE:
-        return n >= o["sparse_min"]
+        return n >= o.sparse_min
     return True
 
 
@@ -95,6 +111,7 @@ class LargeData(Experiment):
                    "samples of one long trajectory of the 3-DoF PANDA and scores them on an independent test "
                    "trajectory: torque RMSE, q̈ error and fit time against N.")
     keep_floor_errors = False
+    Options = LargeDataOptions
 
     def normalize(self, setting: Any) -> int:
         """N as an int (``1e4 -> 10000``).
@@ -106,10 +123,6 @@ class LargeData(Experiment):
             raise ValueError(f"a large_data setting is a number of training samples (an integer), got {setting!r}")
         return int(setting)
 
-    def options(self, cfg: ExperimentConfig) -> dict:
-        """:data:`DEFAULT_OPTIONS` updated by ``cfg.options``."""
-        return {**DEFAULT_OPTIONS, **cfg.options}
-
     def validate(self, cfg: ExperimentConfig) -> None:
         """The base checks, the options, and every N within the training trajectory.
 
@@ -118,16 +131,10 @@ class LargeData(Experiment):
                 ``train_duration * rate``, or an N at which no configured estimator is fitted.
         """
         super().validate(cfg)
-        unknown = sorted(set(cfg.options) - set(DEFAULT_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown large_data options {unknown}; known: {sorted(DEFAULT_OPTIONS)}")
         o = self.options(cfg)
         choices = cfg.robot_spec.dof_choices()
-        if not isinstance(o["dof"], numbers.Integral) or isinstance(o["dof"], bool) or o["dof"] not in choices:
-            raise ValueError(f"options['dof'] must be an integer in {min(choices)}..{max(choices)}, got {o['dof']!r}")
-        for key in ("exact_max", "sparse_min"):
-            if not isinstance(o[key], numbers.Integral) or isinstance(o[key], bool) or o[key] < 1:
-                raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
+        if not isinstance(o.dof, numbers.Integral) or isinstance(o.dof, bool) or o.dof not in choices:
+            raise ValueError(f"options['dof'] must be an integer in {min(choices)}..{max(choices)}, got {o.dof!r}")
         n_max = int(round(cfg.train_duration * cfg.rate))
         for n in cfg.settings:
             if not isinstance(n, numbers.Integral) or isinstance(n, bool) or not 10 <= n <= n_max:
@@ -135,14 +142,8 @@ class LargeData(Experiment):
                                  f"{cfg.train_duration:g} s at {cfg.rate:g} Hz), got {n!r}")
             if not any(fitted_at(cfg, e, n) for e in cfg.estimators):
                 raise ValueError(f"no configured estimator is fitted at N = {n:,}: exact ones up to exact_max = "
-                                 f"{o['exact_max']:,}, sparse ones from sparse_min = {o['sparse_min']:,}; "
+                                 f"{o.exact_max:,}, sparse ones from sparse_min = {o.sparse_min:,}; "
                                  f"estimators {cfg.estimators}")
-
-    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
-        """The base key plus the options (their defaults included)."""
-        d = super().cache_config(cfg, device, threads=threads)
-        d["options"] = self.options(cfg)
-        return d
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """No models are saved (a large-N model keeps its training rows)."""
@@ -154,7 +155,7 @@ class LargeData(Experiment):
 
     def robot(self, cfg: ExperimentConfig, setting: Any = None) -> "Robot":
         """The robot with its first ``options['dof']`` joints active."""
-        return cfg.robot_spec.load(dof=int(self.options(cfg)["dof"]))
+        return cfg.robot_spec.load(dof=int(self.options(cfg).dof))
 
     def datasets(self, cfg: ExperimentConfig, robot: "Robot", setting: Any = None,
                  context: Any = None) -> tuple["Dataset", "Dataset"]:
@@ -176,7 +177,7 @@ class LargeData(Experiment):
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
         res: dict = {"rmse": {}, "acc_error": {}, "acc_error_clean": {}, "fit_s": {}, "noise_floor": {},
                      "methods": {e: _method(cfg, e) for e in cfg.estimators}, "paper_n": PAPER_N,
-                     "dof": int(self.options(cfg)["dof"])}
+                     "dof": int(self.options(cfg).dof)}
         for n in sorted(cfg.settings):
             key, p = str(n), per[n]
             for name, e in p["estimators"].items():
@@ -215,7 +216,7 @@ LARGE_DATA = register_experiment(LargeData(), configs={
     # the DoF sweep's knobs (hyperparameters on 1,000 rows); one decade per setting, 10 s to 10,000 s of data
     "paper": ExperimentConfig(robot="panda", settings=(1_000, 10_000, 100_000, 1_000_000),
                               train_duration=10_000.0, test_duration=30.0, estimators=LARGE_DATA_ESTIMATORS,
-                              inverse=_PAPER_DOF, test_stride=3),
+                              inverse=PAPER_DOF_KNOBS, test_stride=3),
     "smoke": ExperimentConfig(robot="panda", settings=(300, 1_000, 3_000), train_duration=30.0, test_duration=3.0,
                               estimators=LARGE_DATA_ESTIMATORS, options={"exact_max": 1_000, "sparse_min": 1_000},
                               inverse=dict(n_subset=100, iterations=10, lbfgs_iterations=0, seed=0,

@@ -30,12 +30,14 @@ import math
 import re
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
 from . import scoring
 from .base import Experiment, register_experiment
+from .options import ExperimentOptions, check_nonnegative_number
 from .profiles import ExperimentConfig
 
 if TYPE_CHECKING:
@@ -43,20 +45,39 @@ if TYPE_CHECKING:
 
     from ..robots import Robot
 
-__all__ = ["ModelMismatch", "MODEL_MISMATCH", "DEFAULT_OPTIONS", "MISMATCH_ESTIMATORS"]
+__all__ = ["ModelMismatch", "MismatchOptions", "MODEL_MISMATCH", "DEFAULT_OPTIONS", "MISMATCH_ESTIMATORS"]
 
 #: The estimators compared (chapter 7's order).
 MISMATCH_ESTIMATORS = ("prior", "ls", "se", "gip", "gip_friction", "sp", "sp_prior")
 
-#: The mismatch and its defaults (``ExperimentConfig.options`` overrides any of them).
-DEFAULT_OPTIONS: dict = {
-    "viscous": 0.5,              # true viscous friction of every joint, N·m·s/rad
-    "coulomb": 0.8,              # true Coulomb friction of every joint, N·m
-    "payload_kg": 1.5,           # the payload on the last body (unknown to the prior), kg
-    "payload_com": (0.0, 0.0, 0.05),  # its position in the last body's joint frame, m
-    "perturbation_seed": 0,      # seed of the nominal model's inertia factors
-    "perturbation_range": (0.8, 1.2),  # range of those factors
-}
+@dataclass(frozen=True)
+class MismatchOptions(ExperimentOptions):
+    """The mismatch and its defaults (``ExperimentConfig.options`` overrides any of them).
+
+    Raises:
+        ValueError: negative friction, a non-positive payload or a bad perturbation range.
+    """
+
+    viscous: float = 0.5              # true viscous friction of every joint, N·m·s/rad
+    coulomb: float = 0.8              # true Coulomb friction of every joint, N·m
+    payload_kg: float = 1.5           # the payload on the last body (unknown to the prior), kg
+    payload_com: tuple = (0.0, 0.0, 0.05)  # its position in the last body's joint frame, m
+    perturbation_seed: int = 0        # seed of the nominal model's inertia factors
+    perturbation_range: tuple = (0.8, 1.2)  # range of those factors
+
+    def __post_init__(self) -> None:
+        for key in ("viscous", "coulomb"):
+            check_nonnegative_number(key, getattr(self, key))
+        p = self.payload_kg
+        if not (isinstance(p, (int, float)) and math.isfinite(p) and p > 0):
+            raise ValueError(f"options['payload_kg'] must be a positive mass, got {p!r}")
+        lo, hi = self.perturbation_range
+        if not 0 < lo <= hi:
+            raise ValueError(f"options['perturbation_range'] must be (low, high) with 0 < low <= high, got {(lo, hi)}")
+
+
+#: The mismatch and its defaults, read-only (:class:`MismatchOptions`).
+DEFAULT_OPTIONS: Mapping[str, Any] = MismatchOptions.defaults()
 
 _SETTING = re.compile(r"^(panda([1-7])|ur10):([0-9.]+)$")
 
@@ -84,6 +105,7 @@ class ModelMismatch(Experiment):
                    "and compares the rigid-body prior, least squares, SE, GIP, GIP with friction, SP and SP with the "
                    "prior as mean against the training seconds.")
     keep_floor_errors = False
+    Options = MismatchOptions
 
     def normalize(self, setting: Any) -> str:
         """``"PANDA5:30.0"`` -> ``"panda5:30"``."""
@@ -93,10 +115,6 @@ class ModelMismatch(Experiment):
     def label(self, setting: Any) -> str:
         """``"panda5-30"``."""
         return self.normalize(setting).replace(":", "-")
-
-    def options(self, cfg: ExperimentConfig) -> dict:
-        """:data:`DEFAULT_OPTIONS` updated by ``cfg.options``."""
-        return {**DEFAULT_OPTIONS, **cfg.options}
 
     def validate(self, cfg: ExperimentConfig) -> None:
         """The base checks, the settings' form and seconds, and the options.
@@ -109,24 +127,6 @@ class ModelMismatch(Experiment):
         for s in cfg.settings:
             if _parse(s)[2] > cfg.train_duration + 1e-9:
                 raise ValueError(f"setting {s!r}: more seconds than the {cfg.train_duration:g} s training trajectory")
-        unknown = sorted(set(cfg.options) - set(DEFAULT_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown model_mismatch options {unknown}; known: {sorted(DEFAULT_OPTIONS)}")
-        o = self.options(cfg)
-        for key in ("viscous", "coulomb"):
-            if not (isinstance(o[key], (int, float)) and math.isfinite(o[key]) and o[key] >= 0):
-                raise ValueError(f"options[{key!r}] must be a non-negative number, got {o[key]!r}")
-        if not (isinstance(o["payload_kg"], (int, float)) and math.isfinite(o["payload_kg"]) and o["payload_kg"] > 0):
-            raise ValueError(f"options['payload_kg'] must be a positive mass, got {o['payload_kg']!r}")
-        lo, hi = o["perturbation_range"]
-        if not 0 < lo <= hi:
-            raise ValueError(f"options['perturbation_range'] must be (low, high) with 0 < low <= high, got {(lo, hi)}")
-
-    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
-        """The base key plus the mismatch options."""
-        d = super().cache_config(cfg, device, threads=threads)
-        d["options"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.options(cfg).items()}
-        return d
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """No models are saved (the parametric baselines have no file format)."""
@@ -148,9 +148,9 @@ class ModelMismatch(Experiment):
         name, dof, _ = _parse(setting)
         o = self.options(cfg)
         base = robots.load(name, dof=dof)
-        true = base.with_friction(viscous=o["viscous"], coulomb=o["coulomb"]).with_payload(o["payload_kg"], o["payload_com"])
-        lo, hi = o["perturbation_range"]
-        w = base.perturbed_parameters(o["perturbation_seed"], lo, hi)
+        true = base.with_friction(viscous=o.viscous, coulomb=o.coulomb).with_payload(o.payload_kg, o.payload_com)
+        lo, hi = o.perturbation_range
+        w = base.perturbed_parameters(o.perturbation_seed, lo, hi)
         w0 = base.parameters()
         factors = (w.reshape(-1, 10)[:, 0] / w0.reshape(-1, 10)[:, 0])
         return true, base.with_parameters(w), factors
@@ -175,8 +175,8 @@ class ModelMismatch(Experiment):
         o = self.options(cfg)
         out = {self.setting_name: setup, "robot": true.name, "dof": true.dof, "n_train": len(train),
                "estimators": numbers, "fit_s": fit_s, "noise_floor": floor,
-               "mismatch": {"mass_factors": factors.tolist(), "payload_kg": float(o["payload_kg"]),
-                            "viscous": float(o["viscous"]), "coulomb": float(o["coulomb"])},
+               "mismatch": {"mass_factors": factors.tolist(), "payload_kg": float(o.payload_kg),
+                            "viscous": float(o.viscous), "coulomb": float(o.coulomb)},
                "phases_s": phases}
         if "ls" in fitted:
             out["ls_friction"] = {"viscous": fitted["ls"].viscous_.tolist(), "coulomb": fitted["ls"].coulomb_.tolist()}

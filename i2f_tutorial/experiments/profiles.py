@@ -29,7 +29,27 @@ if TYPE_CHECKING:
     from ..data import Dataset
     from ..robots import Robot
 
-__all__ = ["ExperimentConfig", "Profile", "PROFILES", "get_profile", "profile_names"]
+__all__ = ["ExperimentConfig", "Profile", "PROFILES", "get_profile", "profile_names", "check_seeds", "PAPER_DOF_KNOBS"]
+
+
+def check_seeds(seeds: Any) -> tuple[int, ...]:
+    """``seeds`` as a tuple of distinct non-negative integers.
+
+    Raises:
+        TypeError: not a sequence of integers. ValueError: negative or repeated seeds.
+    """
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise TypeError(f"seeds must be a sequence of non-negative integers such as range(5), got {seeds!r}")
+    out = []
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral):
+            raise TypeError(f"seeds must be non-negative integers, got {s!r} in {seeds!r}")
+        if s < 0:
+            raise ValueError(f"seeds must be non-negative integers, got {s!r}")
+        out.append(int(s))
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must be distinct, got {list(out)}")
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -86,8 +106,6 @@ class ExperimentConfig:
     seeds: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
-        from .seeds import check_seeds
-
         object.__setattr__(self, "settings", tuple(self.settings))
         object.__setattr__(self, "seeds", check_seeds(self.seeds))
         if isinstance(self.estimators, str):
@@ -227,7 +245,9 @@ class Profile:
 # Adam phase of the data-efficiency profile.
 # keep_cholesky=False: the experiments compute no posterior variances, so no model keeps its N x N
 # factor (the models' default keeps it up to N = 4,000: at 40 s of UR10 data, 18 factors, 2.2 GiB).
-_PAPER_DOF = dict(n_subset=1000, iterations=30, lr=0.1, lbfgs_iterations=50, tolerance=1e-6, seed=0, keep_cholesky=False)
+#: The DoF sweep's training knobs in the paper profile (the large-data experiment reuses them).
+PAPER_DOF_KNOBS = dict(n_subset=1000, iterations=30, lr=0.1, lbfgs_iterations=50, tolerance=1e-6, seed=0, keep_cholesky=False)
+_PAPER_DOF = PAPER_DOF_KNOBS
 _PAPER_EFF = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0, keep_cholesky=False)
 _SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False)
 

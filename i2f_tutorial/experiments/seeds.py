@@ -27,10 +27,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .profiles import ExperimentConfig
+from .profiles import ExperimentConfig, check_seeds
 
 __all__ = ["seed_config", "combine_seeds", "seed_values", "seed_table", "paired_comparison", "PairedComparison",
-           "check_seeds", "SEED_STRIDE", "BOOKKEEPING"]
+           "check_seeds", "t95", "SEED_STRIDE", "BOOKKEEPING"]
 
 #: Trajectory seeds of seed ``s`` are the configuration's plus ``SEED_STRIDE * s``.
 SEED_STRIDE = 100
@@ -38,46 +38,40 @@ SEED_STRIDE = 100
 BOOKKEEPING = ("experiment", "profile", "key", "config", "version", "wall_s_this_call", "integrity")
 
 
-def check_seeds(seeds: Any) -> tuple[int, ...]:
-    """``seeds`` as a tuple of distinct non-negative integers.
-
-    Raises:
-        TypeError: not a sequence of integers. ValueError: negative or repeated seeds.
-    """
-    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
-        raise TypeError(f"seeds must be a sequence of non-negative integers such as range(5), got {seeds!r}")
-    out = []
-    for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, numbers.Integral):
-            raise TypeError(f"seeds must be non-negative integers, got {s!r} in {seeds!r}")
-        if s < 0:
-            raise ValueError(f"seeds must be non-negative integers, got {s!r}")
-        out.append(int(s))
-    if len(set(out)) != len(out):
-        raise ValueError(f"seeds must be distinct, got {list(out)}")
-    return tuple(out)
-
-
 def seed_config(cfg: ExperimentConfig, seed: int) -> ExperimentConfig:
     """The single-run configuration of ``seed``: 0 is ``cfg`` itself; ``s`` moves the data and subset seeds.
 
     Seed ``s`` draws independent training and test trajectories (``train_seed`` and
     ``test_seed`` plus ``SEED_STRIDE * s``) and another hyperparameter subset (the models'
-    ``seed`` knob plus ``s``); everything else is ``cfg``'s.
+    ``seed`` knob plus ``s``, in ``inverse``, ``forward`` and every ``estimator_knobs`` entry that
+    sets its own ``seed``); everything else is ``cfg``'s.
+
+    Raises:
+        ValueError: an estimator whose own knobs (:attr:`Estimator.knobs
+            <i2f_tutorial.estimators.Estimator.knobs>`, which win over the configuration's) fix ``seed``:
+            its subset would not vary across seeds.
     """
     (seed,) = check_seeds([seed])
     base = cfg.replace(seeds=())
     if seed == 0:
         return base
-    from .._training_config import TrainingConfig
+    from ..estimators import get_estimator
+    from ..models import TrainingConfig
 
+    frozen = [n for n in cfg.estimators if "seed" in get_estimator(n).knobs]
+    if frozen:
+        raise ValueError(f"estimators {frozen} fix the 'seed' knob in their own knobs, which win over the "
+                         "configuration's: their hyperparameter subset would be the same for every seed of the study; "
+                         "register them without 'seed' (set it in estimator_knobs, which the seeds shift)")
     default = TrainingConfig().seed
     knobs = {k: {**getattr(cfg, k), "seed": getattr(cfg, k).get("seed", default) + seed} for k in ("inverse", "forward")}
+    own = {e: ({**k, "seed": k["seed"] + seed} if "seed" in k else k) for e, k in cfg.estimator_knobs.items()}
     return base.replace(train_seed=cfg.train_seed + SEED_STRIDE * seed, test_seed=cfg.test_seed + SEED_STRIDE * seed,
-                        **knobs)
+                        estimator_knobs=own, **knobs)
 
 
-def _t95(k: int) -> float:
+def t95(k: int) -> float:
+    """The 97.5 % quantile of Student's t with ``k - 1`` degrees of freedom (a 95 % interval of a mean of ``k``)."""
     from scipy.stats import t
 
     return float(t.ppf(0.975, k - 1))
@@ -106,7 +100,7 @@ def _stat(values: list, kind: str) -> Any:
     sd = float(a.std(ddof=1)) if k > 1 else 0.0
     if kind == "std":
         return sd
-    half = _t95(k) * sd / math.sqrt(k) if k > 1 else 0.0
+    half = t95(k) * sd / math.sqrt(k) if k > 1 else 0.0
     return float(a.mean() - half) if kind == "ci95_low" else float(a.mean() + half)
 
 
@@ -184,7 +178,7 @@ def paired_comparison(a: Sequence[float], b: Sequence[float]) -> PairedCompariso
     d = np.log(a / b)
     k = len(d)
     m, sd = float(d.mean()), float(d.std(ddof=1))
-    half = _t95(k) * sd / math.sqrt(k)
+    half = t95(k) * sd / math.sqrt(k)
     if sd > 0:
         from scipy.stats import t
 

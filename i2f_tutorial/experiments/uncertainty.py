@@ -42,34 +42,54 @@ import math
 import time
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
 from ..estimators import get_estimator
 from ..uncertainty import DEFAULT_LEVELS, calibration
 from .base import register_experiment
-from .derived import DerivedExperiment
+from .derived import DerivedExperiment, DerivedOptions
+from .options import check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .runner import ExperimentRun
+    from .records import ExperimentRun
 
-__all__ = ["Uncertainty", "UNCERTAINTY", "DEFAULT_OPTIONS"]
+__all__ = ["Uncertainty", "UncertaintyOptions", "UNCERTAINTY", "DEFAULT_OPTIONS"]
 
-#: The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
-DEFAULT_OPTIONS: dict = {
-    "profile": "paper",       # profile of the source experiments
-    "test_points": 300,       # states of the test trajectory scored (evenly spaced)
-    "levels": DEFAULT_LEVELS,  # nominal levels of the central intervals
-    "mc_points": 20,          # states of the Monte Carlo check (the first of the scored ones, evenly spaced)
-    "mc_samples": 4000,       # draws per state of the Monte Carlo check
-    "band_starts": 12,        # open-loop rollouts whose uncertainty band is checked (start states along the test set)
-    "band_seconds": 0.5,      # their horizon, s
-    "band_estimators": ("gip", "se_fd"),  # models whose bands are checked (SE's n + 2 covariances per step cost 5x GIP's)
-}
+@dataclass(frozen=True)
+class UncertaintyOptions(DerivedOptions):
+    """The sizes of the experiment and their defaults (``ExperimentConfig.options`` overrides any of them).
+
+    Raises:
+        ValueError: non-positive sizes or seconds, or levels outside (0, 1) or without 0.68 and 0.95.
+    """
+
+    profile: str = "paper"       # profile of the source experiments
+    test_points: int = 300       # states of the test trajectory scored (evenly spaced)
+    levels: tuple = DEFAULT_LEVELS  # nominal levels of the central intervals
+    mc_points: int = 20          # states of the Monte Carlo check (the first of the scored ones, evenly spaced)
+    mc_samples: int = 4000       # draws per state of the Monte Carlo check
+    band_starts: int = 12        # open-loop rollouts whose uncertainty band is checked (start states along the test set)
+    band_seconds: float = 0.5    # their horizon, s
+    band_estimators: tuple = ("gip", "se_fd")  # models whose bands are checked (SE's n + 2 covariances per step cost 5x GIP's)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_positive_number("band_seconds", self.band_seconds)
+        for key in ("test_points", "mc_points", "mc_samples", "band_starts"):
+            check_positive_int(key, getattr(self, key))
+        lv = np.asarray(self.levels, dtype=float)
+        if lv.ndim != 1 or lv.size == 0 or np.any((lv <= 0) | (lv >= 1)) or not {0.68, 0.95} <= set(lv.round(6)):
+            raise ValueError(f"options['levels'] must be numbers in (0, 1) that include 0.68 and 0.95, got {self.levels!r}")
+
+
+#: The options and their defaults, read-only (:class:`UncertaintyOptions`).
+DEFAULT_OPTIONS: Mapping[str, Any] = UncertaintyOptions.defaults()
 
 
 class Uncertainty(DerivedExperiment):
@@ -79,6 +99,7 @@ class Uncertainty(DerivedExperiment):
     help = "calibration of the predicted uncertainty on q̈ (Inverse2Forward's delta method, SE_FD's variance)"
     description = ("Propagates each inverse model's GP posterior through q̈ = B̂⁻¹(τ − n̂) (first order, with a "
                    "Monte Carlo check) and scores the coverage and NLPD of it and of SE_FD's own variance on test data.")
+    Options = UncertaintyOptions
     default_options = DEFAULT_OPTIONS
 
     def validate(self, cfg: ExperimentConfig) -> None:
@@ -88,20 +109,10 @@ class Uncertainty(DerivedExperiment):
             ValueError: as :meth:`DerivedExperiment.validate`, or non-positive sizes, or levels outside (0, 1).
         """
         super().validate(cfg)
-        o = self.options(cfg)
-        if isinstance(o["band_seconds"], bool) or not isinstance(o["band_seconds"], (int, float)) or \
-                not math.isfinite(o["band_seconds"]) or o["band_seconds"] <= 0:
-            raise ValueError(f"options['band_seconds'] must be a positive number, got {o['band_seconds']!r}")
-        missing = [e for e in o["band_estimators"] if e not in cfg.estimators]
+        missing = [e for e in self.options(cfg).band_estimators if e not in cfg.estimators]
         if missing:
             raise ValueError(f"options['band_estimators'] names {missing}, which the configuration's estimators "
                              f"{list(cfg.estimators)} do not")
-        for key in ("test_points", "mc_points", "mc_samples", "band_starts"):
-            if isinstance(o[key], bool) or not isinstance(o[key], int) or o[key] < 1:
-                raise ValueError(f"options[{key!r}] must be a positive integer, got {o[key]!r}")
-        lv = np.asarray(o["levels"], dtype=float)
-        if lv.ndim != 1 or lv.size == 0 or np.any((lv <= 0) | (lv >= 1)) or not {0.68, 0.95} <= set(lv.round(6)):
-            raise ValueError(f"options['levels'] must be numbers in (0, 1) that include 0.68 and 0.95, got {o['levels']!r}")
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The derived key plus the version of the covariance code (its paths change the last digits)."""
@@ -123,10 +134,10 @@ class Uncertainty(DerivedExperiment):
         t0 = time.perf_counter()
         robot, _, test, models = self.source_models(context, setup, cfg.estimators)
         phases = {"load": time.perf_counter() - t0}
-        idx = np.unique(np.linspace(0, len(test) - 1, min(o["test_points"], len(test))).round().astype(int))
+        idx = np.unique(np.linspace(0, len(test) - 1, min(o.test_points, len(test))).round().astype(int))
         q, qd, qdd, tau, tau_true = (getattr(test, k)[idx] for k in ("q", "qd", "qdd", "tau", "tau_true"))
-        mc = np.unique(np.linspace(0, len(idx) - 1, min(o["mc_points"], len(idx))).round().astype(int))
-        levels = tuple(float(x) for x in o["levels"])
+        mc = np.unique(np.linspace(0, len(idx) - 1, min(o.mc_points, len(idx))).round().astype(int))
+        levels = tuple(float(x) for x in o.levels)
         block: dict = {"states": int(len(idx)), "levels": list(levels)}
         arrays: dict[str, np.ndarray] = {}
         for name, model in models.items():
@@ -149,7 +160,7 @@ class Uncertainty(DerivedExperiment):
                     cov_s = time.perf_counter() - ts
                     mean_c, cov_c = i2f.forward_dynamics(model, q, qd, tau_true, warn=False, return_cov=True,
                                                          include_noise=False)
-                    samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o["mc_samples"], seed=0)
+                    samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o.mc_samples, seed=0)
                 with np.errstate(invalid="ignore"), warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN where every draw's B̂ is singular
                     d = samples - np.nanmean(samples, axis=0)
@@ -157,7 +168,7 @@ class Uncertainty(DerivedExperiment):
                     sd_delta = np.sqrt(np.einsum("tii->ti", cov[mc]))
                     rel = np.abs(sd_mc / sd_delta - 1.0)
                     rel = rel[np.isfinite(rel)]
-                entry["mc"] = {"points": int(len(mc)), "samples": int(o["mc_samples"]),
+                entry["mc"] = {"points": int(len(mc)), "samples": int(o.mc_samples),
                                "median_rel_sd_diff": _finite(float(np.median(rel))) if rel.size else None,
                                "max_rel_sd_diff": _finite(float(np.max(rel))) if rel.size else None}
                 method = "affine" if getattr(model, "affine_in_acceleration", False) else "functional"
@@ -171,9 +182,9 @@ class Uncertainty(DerivedExperiment):
                 mean, var = model.predict(q, qd, tau, return_var=True, include_noise=True)
                 mean_c, var_c = model.predict(q, qd, tau_true, return_var=True, include_noise=False)
                 cov, cov_c = var, var_c
-            if name in o["band_estimators"]:
+            if name in o.band_estimators:
                 report(f"{name}: rollout bands")
-                entry["band"] = _band_check(model, test, o["band_starts"], o["band_seconds"])
+                entry["band"] = _band_check(model, test, o.band_starts, o.band_seconds)
             model.keep_cholesky(False)
             entry["measured"] = _calibration(qdd, mean, cov, levels)
             entry["clean"] = _calibration(qdd, mean_c, cov_c, levels)

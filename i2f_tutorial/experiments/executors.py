@@ -1,0 +1,299 @@
+"""Where the settings are computed: an :class:`Executor` parsed once from ``(workers, scheduler, device)``.
+
+:meth:`Executor.parse` gives a :class:`SerialExecutor` (this process), a :class:`ProcessExecutor`
+(spawned worker processes, one BLAS thread each) or a :class:`DaskExecutor` (a Dask cluster); each
+answers :attr:`~Executor.threads` (the torch thread count the cache key records) and runs jobs with
+:meth:`~Executor.map`. The work of one job is :mod:`~i2f_tutorial.experiments.jobs`'.
+
+On few cores, independent settings run faster side by side in processes than one after another
+with every thread on one setting: the hyperparameter fits are sequences of small factorizations
+whose threading overhead rivals their work (measured on 2 cores: two processes with one thread
+each fit 1.46x faster than one process with two threads). Each worker computes whole settings
+through the same path as the serial runner (:meth:`Experiment.compute
+<i2f_tutorial.experiments.base.Experiment.compute>`) under the setting's lock and saves it in the
+cache before taking the next, so a killed run keeps every finished setting, and the parent only
+reads the sealed files back. A worker ends with its parent (Linux ``PR_SET_PDEATHSIG``): killing
+a run leaves no process computing on.
+
+Numbers depend (at the 1e-9 level) on the thread count, which is part of the cache key: every
+worker uses one thread, whatever the machine, so a parallel run on any number of cores fills the
+same cache entries.
+
+The same jobs run on a Dask (``dask.distributed``) cluster with ``scheduler="local:K"``
+(a ``distributed.LocalCluster`` of K single-threaded worker processes on this machine) or
+``scheduler="dask://HOST:PORT"`` (a running ``dask-scheduler``; its ``dask-worker`` processes, on
+any machines, need this library installed and the cache folder at the same path, e.g. a shared
+file system). Each task is one setting, computed and sealed in the cache by the worker exactly as
+here; a worker that dies while it holds a task has it rescheduled by Dask on another worker (its
+stale lock is taken over on the same host, see :mod:`~i2f_tutorial.experiments.locks`), so a study
+loses nothing but the killed setting's partial work.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import os
+import re
+import uuid
+from typing import TYPE_CHECKING, Any, Callable, Iterator
+
+from .jobs import WORKER_THREADS, collect, compute_one, init_worker, job_bytes
+
+if TYPE_CHECKING:
+    from .records import ExperimentHooks
+
+__all__ = ["WORKER_THREADS", "SCHEDULER_FORMS", "CONNECT_TIMEOUT_S", "parse_scheduler", "dask_client",
+           "resolve_workers", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor"]
+
+#: Memory a worker may need at the paper's sizes (one N = 10,000 kernel matrix and its factor).
+_WORKER_GIB = 2.5
+
+#: The accepted forms of ``scheduler`` (:func:`parse_scheduler`).
+SCHEDULER_FORMS = ("processes", "local:K", "dask://HOST:PORT", "tcp://HOST:PORT")
+#: Seconds to wait for a Dask scheduler to answer before the run fails.
+CONNECT_TIMEOUT_S = 10.0
+_ADDRESS = re.compile(r"^(?:dask|tcp)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+def parse_scheduler(scheduler: str | None) -> tuple[str, Any]:
+    """Where the settings are computed: ``("processes", None)``, ``("local", K)`` or ``("dask", "tcp://HOST:PORT")``.
+
+    Args:
+        scheduler: None or ``"processes"`` (this process, or a pool of ``workers`` processes: today's
+            default), ``"local:K"`` (a Dask ``LocalCluster`` of K single-threaded workers here),
+            ``"dask://HOST:PORT"`` or ``"tcp://HOST:PORT"`` (a running Dask scheduler).
+    Raises:
+        ValueError: any other value, naming the accepted forms.
+    """
+    if scheduler is None or scheduler == "processes":
+        return "processes", None
+    if not isinstance(scheduler, str):
+        raise ValueError(f"scheduler must be one of {', '.join(SCHEDULER_FORMS)}, got {scheduler!r}")
+    m = re.fullmatch(r"local:(\d+)", scheduler)
+    if m:
+        k = int(m.group(1))
+        if k < 1:
+            raise ValueError(f"scheduler 'local:K' needs K >= 1 workers, got {scheduler!r}")
+        return "local", k
+    m = _ADDRESS.match(scheduler)
+    if m and 0 < int(m.group(2)) < 65536:
+        return "dask", f"tcp://{m.group(1)}:{m.group(2)}"
+    raise ValueError(f"scheduler must be one of {', '.join(SCHEDULER_FORMS)} (e.g. 'local:2' or "
+                     f"'dask://10.0.0.5:8786'), got {scheduler!r}")
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``scheduler`` (``"local:K"`` or a scheduler's address), closed on exit.
+
+    ``local:K`` starts a ``LocalCluster`` of K worker processes with one thread each (and one BLAS
+    thread: ``OMP_NUM_THREADS=1``), no dashboard, and shuts it down afterwards.
+
+    Raises:
+        ValueError: a malformed ``scheduler``, or a scheduler that does not answer within
+            :data:`CONNECT_TIMEOUT_S` (the message names the address).
+    """
+    kind, arg = parse_scheduler(scheduler)
+    if kind == "processes":
+        raise ValueError(f"dask_client needs 'local:K' or a scheduler address, got {scheduler!r}")
+    with _client(kind, arg, scheduler) as client:
+        yield client
+
+
+@contextlib.contextmanager
+def _client(kind: str, arg: Any, scheduler: str) -> Iterator[Any]:
+    """:func:`dask_client` of a parsed scheduler: ``("local", K)`` or ``("dask", address)``."""
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if kind == "local":
+        env = {var: str(WORKER_THREADS) for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        cluster = LocalCluster(n_workers=arg, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, env=env)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(arg, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except (OSError, TimeoutError) as err:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler} ({arg}) within {CONNECT_TIMEOUT_S:.0f} s: "
+                             f"{' '.join(str(err).split()) or type(err).__name__}; start one with `dask-scheduler` "
+                             f"and `dask-worker {arg}`, or use scheduler='local:K'") from None
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _memory_gib() -> float | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def resolve_workers(workers: int | str, device: str) -> int:
+    """How many processes compute settings: ``workers`` itself, or for ``"auto"`` one per CPU core
+    (as many as memory allows at about 2.5 GiB each); always 1 on a GPU.
+
+    Raises:
+        ValueError: not a positive integer or ``"auto"``.
+    """
+    if workers == "auto":
+        n = os.cpu_count() or 1
+        mem = _memory_gib()
+        if mem is not None:
+            n = min(n, max(1, int(mem // _WORKER_GIB)))
+    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer or 'auto', got {workers!r}")
+    else:
+        n = workers
+    return 1 if device != "cpu" else n
+
+
+
+
+class Executor:
+    """Where the missing settings of a run are computed, chosen once (:meth:`parse`).
+
+    Attributes:
+        device: the torch device of the models.
+        parallel: False for this process (:class:`SerialExecutor`), True for workers elsewhere.
+    """
+
+    parallel: bool = False
+
+    def __init__(self, device: str = "cpu") -> None:
+        self.device = device
+
+    @staticmethod
+    def check(workers: int | str | None, scheduler: str | None) -> None:
+        """Check the forms of ``workers`` (None: the profile's) and ``scheduler`` without choosing.
+
+        Raises:
+            ValueError: not a positive integer or ``"auto"``, or not a form of :data:`SCHEDULER_FORMS`.
+        """
+        if workers is not None:
+            resolve_workers(workers, "cpu")
+        parse_scheduler(scheduler)
+
+    @staticmethod
+    def parse(workers: int | str, scheduler: str | None, device: str = "cpu") -> "Executor":
+        """The executor of ``scheduler`` (:func:`parse_scheduler`): a Dask one for ``local:K`` or an
+        address; else a pool of ``workers`` processes (:func:`resolve_workers`; one on a GPU: this process).
+
+        Raises:
+            ValueError: a malformed ``workers`` or ``scheduler``.
+        """
+        kind, arg = parse_scheduler(scheduler)
+        n = resolve_workers(workers, device)
+        if kind != "processes":
+            return DaskExecutor(scheduler, device, parsed=(kind, arg))
+        return ProcessExecutor(n, device) if n > 1 else SerialExecutor(device)
+
+    @property
+    def threads(self) -> int:
+        """torch threads each setting is computed with (recorded in the cache key): one off this process."""
+        return WORKER_THREADS
+
+    def worth(self, n_jobs: int) -> bool:
+        """Whether ``n_jobs`` missing settings are sent to the workers (else they run in this process)."""
+        return False
+
+    def where(self, n_jobs: int) -> str:
+        """Words for the progress bar: where ``n_jobs`` settings run."""
+        return "in this process"
+
+    def map(self, experiment: "ExperimentHooks", jobs: list, *, force: bool = False,
+            on_done: Callable[[str, float], Any] | None = None) -> None:
+        """Compute ``(cfg, setting, folder, base, model_dir)`` jobs of one experiment (possibly of several
+        configurations: the seeds of a study), costliest first; each is sealed in its cache folder.
+
+        Args:
+            force: recompute a setting even if another run has stored it meanwhile.
+            on_done: optional callback ``on_done(label, seconds)`` as each setting finishes.
+        Raises:
+            whatever a setting's computation raised (the other jobs are cancelled).
+        """
+        raise NotImplementedError(f"{type(self).__name__} computes in the runner's process")
+
+
+class SerialExecutor(Executor):
+    """This process, one setting after another, with torch's current thread count."""
+
+    @property
+    def threads(self) -> int:
+        """``torch.get_num_threads()``."""
+        import torch
+
+        return torch.get_num_threads()
+
+
+class ProcessExecutor(Executor):
+    """A pool of ``workers`` spawned processes with one BLAS thread each (see the module docstring)."""
+
+    parallel = True
+
+    def __init__(self, workers: int, device: str = "cpu") -> None:
+        super().__init__(device)
+        self.workers = int(workers)
+
+    def worth(self, n_jobs: int) -> bool:
+        """More than one job."""
+        return n_jobs > 1
+
+    def where(self, n_jobs: int) -> str:
+        """``"in K processes"``."""
+        return f"in {min(self.workers, n_jobs)} processes"
+
+    def map(self, experiment: "ExperimentHooks", jobs: list, *, force: bool = False,
+            on_done: Callable[[str, float], Any] | None = None) -> None:
+        """See :meth:`Executor.map`."""
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        if not jobs:
+            return
+        payloads, _ = job_bytes(experiment, jobs, device=self.device, force=force)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx, initializer=init_worker,
+                                 initargs=(WORKER_THREADS, os.getpid())) as pool:
+            futures = [pool.submit(compute_one, job) for job in payloads]
+            collect(futures, as_completed, lambda: [fut.cancel() for fut in futures], on_done)
+
+
+class DaskExecutor(Executor):
+    """One Dask task per setting on ``scheduler`` (``"local:K"`` or a scheduler's address), one torch thread each."""
+
+    parallel = True
+
+    def __init__(self, scheduler: str, device: str = "cpu", *, parsed: tuple[str, Any] | None = None) -> None:
+        super().__init__(device)
+        self.scheduler = scheduler
+        self._parsed = parse_scheduler(scheduler) if parsed is None else parsed
+        if self._parsed[0] == "processes":
+            raise ValueError(f"a DaskExecutor needs 'local:K' or a scheduler address, got {scheduler!r}")
+
+    def worth(self, n_jobs: int) -> bool:
+        """Any job."""
+        return n_jobs > 0
+
+    def where(self, n_jobs: int) -> str:
+        """``"on <scheduler>"``."""
+        return f"on {self.scheduler}"
+
+    def map(self, experiment: "ExperimentHooks", jobs: list, *, force: bool = False,
+            on_done: Callable[[str, float], Any] | None = None) -> None:
+        """See :meth:`Executor.map`; submitted costliest first (Dask's priorities keep that order)."""
+        from distributed import as_completed
+
+        if not jobs:
+            return
+        payloads, labels = job_bytes(experiment, jobs, device=self.device, force=force)
+        with _client(*self._parsed, self.scheduler) as client:
+            tag = uuid.uuid4().hex[:8]
+            futures = [client.submit(compute_one, job, key=f"i2f-{label}-{tag}-{i}", pure=False,
+                                     priority=len(payloads) - i)
+                       for i, (job, label) in enumerate(zip(payloads, labels))]
+            collect(futures, as_completed, lambda: client.cancel(futures), on_done)
