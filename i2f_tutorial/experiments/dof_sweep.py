@@ -38,7 +38,6 @@ and scored on the second (:meth:`Experiment.score_setting <i2f_tutorial.experime
 from __future__ import annotations
 
 import numbers
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator
 from .jobs import WORKER_THREADS, collect, compute_one, init_worker, job_bytes
 
 if TYPE_CHECKING:
-    from .records import ExperimentHooks
+    from .hooks import ExperimentHooks
 
 __all__ = ["WORKER_THREADS", "SCHEDULER_FORMS", "CONNECT_TIMEOUT_S", "parse_scheduler", "dask_client",
            "resolve_workers", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor"]

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 if TYPE_CHECKING:
     from .profiles import ExperimentConfig
-    from .records import ExperimentHooks
+    from .hooks import ExperimentHooks
 
 __all__ = ["WORKER_THREADS", "can_send", "kernel_classes", "init_worker", "compute_one", "compute_and_save",
            "job_bytes", "collect"]

@@ -1,46 +1,28 @@
-"""The paper's two figures, drawn from ``results.json`` / ``errors.npz`` of the experiments.
+"""The experiments' figures, drawn from their ``results.json`` / ``errors.npz``.
 
-Colours and labels come from the estimator registry (:mod:`i2f_tutorial.estimators`), so an
-estimator looks the same here, in the chapters and in the animations. Rollouts are drawn by
+The paper's two figures (error distributions against the DoF, accuracy against the seconds of
+data), the statistics over seeds, the model-mismatch and large-data figures; the derived
+experiments' k-step and reliability figures are :mod:`~i2f_tutorial.experiments.plots_derived`
+(re-exported here). Colours and labels come from the estimator registry
+(:mod:`~i2f_tutorial.experiments.plot_style`). Rollouts are drawn by
 :func:`i2f_tutorial.plots.plot_rollouts`.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from ..estimators import ESTIMATORS, FLOOR_COLOR
+from ..estimators import FLOOR_COLOR
+from .plot_style import color_of as _color, figure_of as _figure, label_of as _label, patch as _patch
+from .plot_style import run_estimators as _estimators
+from .plots_derived import plot_k_step, plot_reliability
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step", "plot_reliability", "plot_seeds",
            "plot_mismatch", "plot_large_data"]
-
-
-def _figure(fig: "Figure | None", **kw: Any) -> "Figure":
-    if fig is not None:
-        return fig
-    import matplotlib.pyplot as plt
-
-    return plt.figure(**kw)
-
-
-def _color(name: str) -> str:
-    return ESTIMATORS[name].color if name in ESTIMATORS else "C0"
-
-
-def _label(name: str) -> str:
-    return ESTIMATORS[name].math_label if name in ESTIMATORS else name
-
-
-def _estimators(results: dict | None, available: Sequence[str]) -> list[str]:
-    """The run's estimators (``results["config"]["estimators"]``), else the registered ones in ``available``."""
-    names = (results or {}).get("config", {}).get("estimators")
-    if names:
-        return list(names)
-    return [e for e in ESTIMATORS if e in available] or list(available)
 
 
 def _settings(errors: dict, prefix: str) -> list:
@@ -115,12 +97,6 @@ def plot_error_distributions(errors: dict[str, np.ndarray], results: dict | None
     return fig
 
 
-def _patch(color: str, label: str) -> Any:
-    from matplotlib.patches import Patch
-
-    return Patch(facecolor=color, alpha=0.7, label=label)
-
-
 def plot_data_efficiency(results: dict, *, estimators: Sequence[str] | None = None, fig: "Figure | None" = None,
                          floor: bool = True, torques: str = "measured") -> "Figure":
     """The paper's figure 1: median ``|q̈̂_i − q̈_i|`` per joint vs the seconds of training data.
@@ -170,123 +146,6 @@ def plot_data_efficiency(results: dict, *, estimators: Sequence[str] | None = No
     return fig
 
 
-def _setup_title(setup: str, source: dict | None) -> str:
-    """``"PANDA, 3 DoF"`` / ``"UR10, 100 s of data"`` for a forward_use setup."""
-    name, _, value = setup.partition(":")
-    robot = (source or {}).get("robot", "").split("-")[0].upper() or name  # "panda-3dof" -> "PANDA"
-    if name == "dof_sweep":
-        return f"{robot}, {value} DoF"
-    if name == "data_efficiency":
-        return f"{robot}, {value} s of data"
-    return f"{robot}, {setup}"
-
-
-def plot_k_step(results: dict, *, setups: Sequence[str] | None = None, fig: "Figure | None" = None,
-                band: bool = True) -> "Figure":
-    """k-step prediction error against the horizon (``forward_use`` results), one panel per setup.
-
-    Each line is the median over the start states of ``‖q̂(t + k h) − q(t + k h)‖₂`` for one model
-    (the true robot, black: the floor set by the torque noise and the integrator), the band its
-    quartiles; log-log axes. A model whose integration stopped at more than half the start
-    states has no median there (the line ends).
-
-    Args:
-        results: ``run.results`` of the ``forward_use`` experiment.
-        setups: which setups (default: all, in the results' order).
-        fig: figure to draw into (default: a new one). band: draw the quartile bands.
-    Returns:
-        The figure.
-    Raises:
-        ValueError: results without ``k_step`` (not a ``forward_use`` run), or an unknown setup.
-    """
-    if "k_step" not in results:
-        raise ValueError("plot_k_step needs the results of the forward_use experiment (no 'k_step' block)")
-    blocks = results["k_step"]
-    names = list(blocks) if setups is None else list(setups)
-    for s in names:
-        if s not in blocks:
-            raise ValueError(f"no k-step results for setup {s!r}; there are {list(blocks)}")
-    fig = _figure(fig, figsize=(11, 6.5), layout="constrained")
-    cols = min(3, len(names))
-    rows = int(np.ceil(len(names) / cols))
-    axes = fig.subplots(rows, cols, squeeze=False)
-    for ax, s in zip(axes.ravel(), names):
-        b = blocks[s]
-        h = np.asarray(b["horizons_s"])
-        models = [m for m in b if isinstance(b[m], dict)]
-        for m in models:
-            med = np.array([np.nan if v is None else v for v in b[m]["median"]], dtype=float)
-            color = "k" if m == "true" else _color(m)
-            label = "true robot (floor)" if m == "true" else _label(m)
-            ax.plot(h, med, "o-", color=color, label=label, ms=3, lw=1.4)
-            if band:
-                lo = np.array([np.nan if v is None else v for v in b[m]["q25"]], dtype=float)
-                hi = np.array([np.nan if v is None else v for v in b[m]["q75"]], dtype=float)
-                ax.fill_between(h, lo, hi, color=color, alpha=0.15, lw=0)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(_setup_title(s, results.get("sources", {}).get(s)), fontsize=10)
-        ax.set_xlabel("horizon (s)")
-        ax.grid(True, which="major", alpha=0.3)
-    for ax in axes[:, 0]:
-        ax.set_ylabel("position error (rad)")
-    for ax in axes.ravel()[len(names):]:
-        ax.set_visible(False)
-    axes.ravel()[0].legend(fontsize=8, loc="upper left")
-    return fig
-
-
-def plot_reliability(results: dict, *, setups: Sequence[str] | None = None, which: str = "measured",
-                     fig: "Figure | None" = None) -> "Figure":
-    """Reliability diagram of the uncertainty on q̈ (``uncertainty`` results), one panel per setup.
-
-    For each model, the fraction of test states whose error lies within the nominal central
-    interval (averaged over the joints; the bars span the joints' range) against the nominal level.
-    A calibrated model lies on the diagonal; below it the model is overconfident (its intervals
-    are too narrow), above it underconfident. The grey band marks 90-98 % at the nominal 95 %.
-
-    Args:
-        results: ``run.results`` of the ``uncertainty`` experiment.
-        setups: which setups (default: all). which: ``"measured"`` (noisy torques) or ``"clean"``.
-        fig: figure to draw into (default: a new one).
-    Returns:
-        The figure.
-    Raises:
-        ValueError: results without ``calibration`` (not an ``uncertainty`` run), an unknown setup or ``which``.
-    """
-    if "calibration" not in results:
-        raise ValueError("plot_reliability needs the results of the uncertainty experiment (no 'calibration' block)")
-    if which not in ("measured", "clean"):
-        raise ValueError(f"which must be 'measured' or 'clean', got {which!r}")
-    blocks = results["calibration"]
-    names = list(blocks) if setups is None else list(setups)
-    for s in names:
-        if s not in blocks:
-            raise ValueError(f"no calibration results for setup {s!r}; there are {list(blocks)}")
-    fig = _figure(fig, figsize=(11, 3.4), layout="constrained")
-    axes = fig.subplots(1, len(names), squeeze=False)[0]
-    for ax, s in zip(axes, names):
-        b = blocks[s]
-        ax.plot([0, 1], [0, 1], color="0.4", lw=0.8, ls="--")
-        ax.fill_between([0.93, 0.97], [0.90, 0.90], [0.98, 0.98], color="0.85", lw=0)
-        for m, v in b.items():
-            if not isinstance(v, dict) or v.get(which) is None:
-                continue
-            lv = np.asarray(v[which]["levels"])
-            cov = np.asarray(v[which]["coverage"])
-            ax.errorbar(lv, cov.mean(axis=1), yerr=[cov.mean(axis=1) - cov.min(axis=1), cov.max(axis=1) - cov.mean(axis=1)],
-                        fmt="o-", ms=3, lw=1.3, capsize=2, color=_color(m), label=_label(m))
-        ax.set_xlim(0, 1)
-        ax.set_ylim(0, 1.02)
-        ax.set_aspect("equal")
-        ax.set_title(_setup_title(s, results.get("sources", {}).get(s)), fontsize=10)
-        ax.set_xlabel("nominal coverage")
-        ax.grid(True, alpha=0.3)
-    axes[0].set_ylabel("observed coverage")
-    axes[0].legend(fontsize=8, loc="upper left")
-    return fig
-
-
 def plot_seeds(results: dict, blocks: dict, *, setting_label: str = "{}", fig: "Figure | None" = None,
                log: bool = True) -> "Figure":
     """Every seed's value of some scalar blocks, per setting and estimator, with the mean and its 95 % interval.
@@ -307,7 +166,7 @@ def plot_seeds(results: dict, blocks: dict, *, setting_label: str = "{}", fig: "
     Raises:
         ValueError: not the results of a run over seeds.
     """
-    from .seeds import _t95, seed_values
+    from .seeds import seed_values, t95
 
     if "per_seed" not in results:
         raise ValueError("plot_seeds needs the results of a run over seeds (no 'per_seed' block)")
@@ -330,7 +189,7 @@ def plot_seeds(results: dict, blocks: dict, *, setting_label: str = "{}", fig: "
                 ax.scatter(np.full(len(vals[i]), i), vals[i], s=14, color=_color(e), zorder=2)
                 if len(v) > 1 and (not log or np.all(v > 0)):
                     w = np.log(v) if log else v
-                    m, half = w.mean(), _t95(len(w)) * w.std(ddof=1) / np.sqrt(len(w))
+                    m, half = w.mean(), t95(len(w)) * w.std(ddof=1) / np.sqrt(len(w))
                     lo, mid, hi = (np.exp([m - half, m, m + half]) if log else np.array([m - half, m, m + half]))
                     ax.errorbar(i + 0.18, mid, yerr=[[mid - lo], [hi - mid]], fmt="_", color="k", ms=10, capsize=3,
                                 zorder=3)

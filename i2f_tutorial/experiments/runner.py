@@ -33,7 +33,8 @@ from .executors import Executor
 from .jobs import can_send, compute_and_save
 from .locks import clean_stale
 from .profiles import ExperimentConfig, Profile, get_profile
-from .records import ExperimentHooks, ExperimentRun, RunRequest, setting_str
+from .hooks import ExperimentHooks
+from .records import ExperimentRun, RunRequest, setting_str
 from .seeds import combine_seeds, seed_config
 
 __all__ = ["ExperimentRun", "RunRequest", "run_experiment", "setting_str", "DEVICES"]
