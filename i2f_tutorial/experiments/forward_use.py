@@ -133,7 +133,7 @@ class ForwardUse(DerivedExperiment):
             raise ValueError(f"options['mpc_estimators'] names {missing}, which the configuration's estimators "
                              f"{list(cfg.estimators)} do not")
         for key in ("closed_loop", "mpc"):
-            for s in o[key]:
+            for s in getattr(o, key):
                 self.normalize(s)
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
