@@ -95,3 +95,15 @@ def test_cache_config_unchanged(case):
 if __name__ == "__main__":  # regenerate (deliberately)
     GOLDEN.write_text(json.dumps(cases(), indent=1, sort_keys=True) + "\n")
     print(f"wrote {GOLDEN} ({len(cases())} cases)", file=sys.stderr)
+
+
+def test_the_knobs_of_a_request_key_the_cache_as_the_dtype_knob_did():
+    """``knobs={"dtype": ...}`` (the CLI's ``--knob dtype=T`` and its alias ``--dtype T``) resolves to the
+    configuration the CLI built by hand before, so its folder is the golden one."""
+    from i2f_tutorial.experiments import RunRequest, get_experiment, get_profile
+
+    golden = _golden()
+    for name in ("dof_sweep", "large_data"):
+        exp, prof = get_experiment(name), get_profile("smoke")
+        cfg = RunRequest(knobs={"dtype": "float32"}).resolve(exp, prof)
+        assert _entry(exp, "smoke", cfg, 1) == golden[f"{name}/smoke/dtype_float32"]

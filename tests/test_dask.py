@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial.experiments import dof_sweep, parallel, profiles
+from i2f_tutorial.experiments import dof_sweep, executors, parallel, profiles
 from i2f_tutorial.experiments.__main__ import main
 
 TINY_KNOBS = dict(n_subset=40, iterations=3, lbfgs_iterations=2)
@@ -58,7 +58,7 @@ def test_scheduler_forms_are_parsed_and_bad_ones_named(capsys):
 
 
 def test_an_unreachable_scheduler_fails_fast_naming_it(tmp_path, monkeypatch):
-    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT_S", 2.0)
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 2.0)
     with pytest.raises(ValueError, match=r"cannot reach the Dask scheduler at dask://127\.0\.0\.1:9 "):
         dof_sweep.run(config=TINY, out=tmp_path / "x", scheduler="dask://127.0.0.1:9", progress=False, figures=False)
     assert not list((tmp_path / "x").glob("settings/*.json")), "nothing was computed"

@@ -237,3 +237,112 @@ def test_estimator_knobs_override_the_profile_for_one_estimator():
         experiments.get_experiment("dof_sweep").cache_config(TINY.replace(estimator_knobs={"gpi": {}}), "cpu")
     with pytest.raises(TypeError, match="estimator_knobs"):
         TINY.replace(estimator_knobs={"gip": 3})
+
+
+# ---------------------------------------------------------------------------- the seams (issue 22)
+def test_cli_knobs_and_their_errors(tmp_path, capsys):
+    """``--knob NAME=VALUE`` and ``--dtype``: a malformed knob is a usage error, an unknown knob or a knob
+    for an experiment that fits nothing an ``error:`` line; both exit 2 before anything is fitted."""
+    with pytest.raises(SystemExit) as e:
+        main(["dof-sweep", "--profile", "smoke", "--knob", "iterations", "--out", str(tmp_path / "a")])
+    assert e.value.code == 2
+    assert main(["dof-sweep", "--profile", "smoke", "--knob", "no_such_knob=3", "--no-progress",
+                 "--out", str(tmp_path / "b")]) == 2
+    assert "no_such_knob" in capsys.readouterr().err
+    assert main(["forward-use", "--profile", "smoke", "--dtype", "float32", "--no-progress",
+                 "--out", str(tmp_path / "c")]) == 2
+    assert "fits no model" in capsys.readouterr().err
+    assert not (tmp_path / "b" / "settings").exists()
+
+
+def test_typed_options():
+    """Each experiment's options are a frozen dataclass checked when built; the read-only defaults stay."""
+    import dataclasses
+
+    from i2f_tutorial.experiments.forward_use import ForwardUseOptions
+    from i2f_tutorial.experiments.large_data import LargeDataOptions
+    from i2f_tutorial.experiments.model_mismatch import MismatchOptions
+    from i2f_tutorial.experiments.uncertainty import UncertaintyOptions
+
+    assert dict(experiments.FORWARD_USE_OPTIONS) == ForwardUseOptions().as_dict()
+    assert dict(experiments.UNCERTAINTY_OPTIONS)["mc_samples"] == UncertaintyOptions().mc_samples == 4000
+    with pytest.raises(TypeError):
+        experiments.FORWARD_USE_OPTIONS["starts"] = 3
+    o = ForwardUseOptions.of("forward_use", {"starts": 5, "horizons": [0.1]})
+    assert o.starts == 5 and o.key()["horizons"] == [0.1] and o.key()["mpc"] == list(ForwardUseOptions().mpc)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.starts = 3
+    for cls, bad, match in [(ForwardUseOptions, {"starts": 0}, "starts"), (ForwardUseOptions, {"method": "x"}, "rk4"),
+                            (ForwardUseOptions, {"profile": "nope"}, "unknown profile"),
+                            (UncertaintyOptions, {"levels": (0.5,)}, "0.68"), (LargeDataOptions, {"exact_max": 0}, "exact_max"),
+                            (MismatchOptions, {"viscous": -1.0}, "non-negative"),
+                            (MismatchOptions, {"perturbation_range": (1.2, 0.8)}, "low <= high"),
+                            (LargeDataOptions, {"nope": 1}, r"unknown large_data options \['nope'\]")]:
+        with pytest.raises(ValueError, match=match):
+            cls.of("large_data", bad)
+    cfg = experiments.get_profile("smoke").experiment("model_mismatch").replace(options={"payload_kg": 0.0})
+    with pytest.raises(ValueError, match="payload_kg"):
+        experiments.get_experiment("model_mismatch").validate(cfg)
+
+
+def test_executor_is_chosen_once():
+    """(workers, scheduler, device) -> one executor, which also answers the thread count the key records."""
+    import torch
+
+    from i2f_tutorial.experiments import RunRequest
+    from i2f_tutorial.experiments.executors import (WORKER_THREADS, DaskExecutor, Executor, ProcessExecutor,
+                                                    SerialExecutor)
+
+    serial = Executor.parse(1, None)
+    assert isinstance(serial, SerialExecutor) and serial.threads == torch.get_num_threads() and not serial.worth(5)
+    pool = Executor.parse(3, "processes")
+    assert isinstance(pool, ProcessExecutor) and pool.threads == WORKER_THREADS and pool.worth(2) and not pool.worth(1)
+    assert pool.where(2) == "in 2 processes"
+    assert isinstance(Executor.parse(3, None, "cuda"), SerialExecutor)  # one process on a GPU
+    dask = Executor.parse(1, "local:2")
+    assert isinstance(dask, DaskExecutor) and dask.threads == WORKER_THREADS and dask.worth(1) and dask.parallel
+    assert isinstance(RunRequest(workers=2).executor("auto"), ProcessExecutor)
+    assert isinstance(RunRequest().executor(1), SerialExecutor)
+    for bad in (dict(workers=0), dict(scheduler="local:0"), dict(progress="x")):
+        with pytest.raises(ValueError):
+            RunRequest(**bad)
+    with pytest.raises(TypeError):
+        RunRequest(settings=3)
+
+
+def test_derived_experiments_run_their_sources_in_before_run():
+    """No experiment overrides ``run``: the runner resolves the configuration once and calls ``before_run``."""
+    from i2f_tutorial.experiments import DerivedExperiment, Experiment
+
+    for exp in experiments.EXPERIMENTS.values():
+        assert type(exp).run is Experiment.run
+    assert "before_run" in vars(DerivedExperiment) and not DerivedExperiment.fits_models
+
+
+def test_no_import_circle_in_the_experiments():
+    """No cycle among the experiments' modules, counting function-level and type-only imports."""
+    import ast
+    from pathlib import Path
+
+    folder = Path(experiments.__file__).parent
+    graph = {}
+    for p in folder.glob("*.py"):
+        deps = set()
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                deps |= {node.module} if node.module else {a.name for a in node.names}
+        graph[p.stem] = {d.split(".")[0] for d in deps} - {p.stem}
+    graph.pop("__init__")
+    graph.pop("__main__")
+
+    def reach(start, node, seen):
+        for d in graph.get(node, ()):
+            if d == start:
+                return True
+            if d not in seen:
+                seen.add(d)
+                if reach(start, d, seen):
+                    return True
+        return False
+
+    assert [m for m in graph if reach(m, m, set())] == []

@@ -121,3 +121,55 @@ def test_seeds_side_by_side_in_workers_equal_one_after_another(tmp_path, smoke_c
     for s in ("0", "1"):
         for block in ("rmse", "acc_error", "acc_error_clean", "noise_floor"):
             assert par.results["per_seed"][s][block] == ser.results["per_seed"][s][block]
+
+
+def test_seed_config_shifts_the_estimator_knobs_seed_and_refuses_a_frozen_one(smoke_cfg):
+    """An ``estimator_knobs`` entry named ``seed`` moves with the seeds (it used to freeze that
+    estimator's subset across seeds); an estimator whose own knobs fix ``seed`` is an error."""
+    from i2f_tutorial import estimators
+
+    cfg = smoke_cfg.replace(estimator_knobs={"gip": {"seed": 7, "iterations": 3}, "se": {"iterations": 2}})
+    c = S.seed_config(cfg, 2)
+    assert c.estimator_knobs == {"gip": {"seed": 9, "iterations": 3}, "se": {"iterations": 2}}
+    knobs = experiments.scoring.effective_knobs(c)
+    assert knobs["gip"]["seed"] == 9 and knobs["se"]["seed"] == cfg.inverse["seed"] + 2
+    assert S.seed_config(cfg, 0).estimator_knobs == cfg.estimator_knobs
+    est = estimators.register_estimator(estimators.Estimator(
+        "gip_seed7", label="GIP seed 7", color="#9467bd", dynamics="inverse", kernel="gip", knobs={"seed": 7}))
+    try:
+        frozen = smoke_cfg.replace(estimators=("se_fd", est.name))
+        assert S.seed_config(frozen, 0).estimators == frozen.estimators  # seed 0 is the configuration itself
+        with pytest.raises(ValueError, match="gip_seed7.*'seed'"):
+            S.seed_config(frozen, 1)
+        with pytest.raises(ValueError, match="same for every seed"):
+            experiments.run("dof_sweep", "smoke", config=frozen, seeds=[0, 1], progress=False, workers=1)
+    finally:
+        del estimators.ESTIMATORS[est.name]
+
+
+def test_a_run_over_seeds_reads_each_cached_setting_once(tmp_path, smoke_cfg, monkeypatch):
+    """Every seed is planned once: a second run over seeds with workers reads each cached setting
+    once (it used to read them for the pool and again for each seed's run)."""
+    import torch
+
+    from i2f_tutorial.experiments.cache import SettingStore
+
+    kw = dict(config=smoke_cfg, progress=False, seeds=[0, 1], out=tmp_path / "s", figures=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the key of a run with workers records one thread
+    try:
+        first = experiments.run("dof_sweep", "smoke", workers=1, **kw)
+    finally:
+        torch.set_num_threads(threads)
+    reads = []
+    load = SettingStore.load
+
+    def counting(self, label, setting, **k):
+        reads.append((str(self.folder), label))
+        return load(self, label, setting, **k)
+
+    monkeypatch.setattr(SettingStore, "load", counting)
+    again = experiments.run("dof_sweep", "smoke", workers=2, **kw)
+    assert again.from_cache and again.computed == [] and again.results["key"] == first.results["key"]
+    assert sorted(again.loaded) == [(0, 2), (1, 2)]
+    assert len(reads) == 2 and len(set(reads)) == 2
