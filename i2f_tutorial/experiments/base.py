@@ -288,14 +288,10 @@ class Experiment:
     # -- running --------------------------------------------------------------------------------
     def run(self, profile: str | Profile | None = None, request: RunRequest | None = None,
             **kwargs: Any) -> ExperimentRun:
-        """Run (or load from the cache) this experiment: see :func:`~i2f_tutorial.experiments.runner.run_experiment`.
-
-        Args:
-            profile: a profile name, a :class:`Profile` or None.
-            request: a :class:`~i2f_tutorial.experiments.records.RunRequest`, or its fields as keywords:
-                ``settings``, ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``,
-                ``figures``, ``workers``, ``seeds``, ``scheduler``, ``knobs``.
-        """
+        """Run (or load from the cache) this experiment under ``profile`` (a name, a :class:`Profile` or None)
+        with a :class:`~i2f_tutorial.experiments.records.RunRequest` or its fields as keywords (``settings``,
+        ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``, ``workers``,
+        ``seeds``, ``scheduler``, ``knobs``): see :func:`~i2f_tutorial.experiments.runner.run_experiment`."""
         return run_experiment(self, profile, request, **kwargs)
 
 

@@ -169,25 +169,28 @@ class Executor:
         self.device = device
 
     @staticmethod
-    def check(workers: int | str | None, scheduler: str | None) -> None:
-        """Check the forms of ``workers`` (None: the profile's) and ``scheduler`` without choosing.
+    def check(workers: int | str | None, scheduler: str | None) -> tuple[str, Any]:
+        """Check the forms of ``workers`` (None: the profile's) and ``scheduler`` without choosing;
+        returns the parsed scheduler (:func:`parse_scheduler`, for :meth:`parse`).
 
         Raises:
             ValueError: not a positive integer or ``"auto"``, or not a form of :data:`SCHEDULER_FORMS`.
         """
         if workers is not None:
             resolve_workers(workers, "cpu")
-        parse_scheduler(scheduler)
+        return parse_scheduler(scheduler)
 
     @staticmethod
-    def parse(workers: int | str, scheduler: str | None, device: str = "cpu") -> "Executor":
-        """The executor of ``scheduler`` (:func:`parse_scheduler`): a Dask one for ``local:K`` or an
-        address; else a pool of ``workers`` processes (:func:`resolve_workers`; one on a GPU: this process).
+    def parse(workers: int | str, scheduler: str | None, device: str = "cpu", *,
+              parsed: tuple[str, Any] | None = None) -> "Executor":
+        """The executor of ``scheduler`` (:func:`parse_scheduler`, unless ``parsed`` is its result): a Dask
+        one for ``local:K`` or an address; else a pool of ``workers`` processes (:func:`resolve_workers`;
+        one on a GPU: this process).
 
         Raises:
             ValueError: a malformed ``workers`` or ``scheduler``.
         """
-        kind, arg = parse_scheduler(scheduler)
+        kind, arg = parse_scheduler(scheduler) if parsed is None else parsed
         n = resolve_workers(workers, device)
         if kind != "processes":
             return DaskExecutor(scheduler, device, parsed=(kind, arg))

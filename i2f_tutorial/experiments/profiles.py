@@ -192,7 +192,7 @@ class Profile:
         experiments: experiment name (``"dof_sweep"``, ...) -> its :class:`ExperimentConfig`.
         description: one line for ``--help`` and the docs.
         workers: processes that compute settings side by side (an integer, or ``"auto"``: one
-            per core as memory allows; see :mod:`~i2f_tutorial.experiments.parallel`). With more
+            per core as memory allows; see :mod:`~i2f_tutorial.experiments.executors`). With more
             than one, each uses one torch thread. ``paper``: ``"auto"``; ``smoke``: 1 (its
             settings take seconds, less than starting a process).
         seed_studies: experiment name -> the configuration changes of its study over seeds

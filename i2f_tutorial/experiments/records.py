@@ -59,12 +59,13 @@ class RunRequest:
     seeds: Sequence[int] | None = None
     scheduler: str | None = None
     knobs: Mapping[str, Any] | None = None
+    _where: tuple = field(init=False, repr=False, compare=False, default=("processes", None))
 
     def __post_init__(self) -> None:
         if self.progress not in (False, True, "all"):
             raise ValueError(f"progress must be False, True or 'all', got {self.progress!r}")
         check_device(self.device)
-        Executor.check(self.workers, self.scheduler)
+        object.__setattr__(self, "_where", Executor.check(self.workers, self.scheduler))  # parsed once
         if self.config is not None and not isinstance(self.config, ExperimentConfig):
             raise TypeError(f"config must be an ExperimentConfig, got {type(self.config).__name__}")
         settings = as_list("settings", self.settings)
@@ -87,7 +88,8 @@ class RunRequest:
     def executor(self, profile_workers: int | str = 1) -> Executor:
         """Where the settings are computed: ``workers`` (else ``profile_workers``), ``scheduler`` and
         ``device`` parsed once (:meth:`Executor.parse <i2f_tutorial.experiments.executors.Executor.parse>`)."""
-        return Executor.parse(profile_workers if self.workers is None else self.workers, self.scheduler, self.device)
+        return Executor.parse(profile_workers if self.workers is None else self.workers, self.scheduler, self.device,
+                              parsed=self._where)
 
     def resolve(self, experiment: ExperimentHooks, profile: Profile) -> ExperimentConfig:
         """The configuration of this run: :attr:`config` (default: ``profile``'s for the experiment) with
