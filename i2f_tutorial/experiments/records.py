@@ -20,7 +20,7 @@ from .profiles import ExperimentConfig, Profile, check_seeds
 if TYPE_CHECKING:
     from ..robots import Robot
 
-__all__ = ["ExperimentRun", "RunRequest", "ExperimentHooks", "setting_str"]
+__all__ = ["ExperimentRun", "RunRequest", "setting_str"]
 
 
 @dataclass(frozen=True)
