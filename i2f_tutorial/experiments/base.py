@@ -253,21 +253,7 @@ class Experiment:
         joint) and ``predict_phases_s``; ``phases_s`` has the setting's ``data``, ``save`` and
         ``floor`` seconds (settings cached before these were recorded lack the split).
         """
-        out = {}
-        for s in cfg.settings:
-            p, est = per[s], per[s]["estimators"]
-            phases = p.get("phases_s", {})
-            joints = phases.get("joints", {})
-            entry: dict = {"wall_s": p["wall_s"], "phases_s": {k: v for k, v in phases.items() if k != "joints"}}
-            for n in est:
-                e = {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
-                if n in joints:
-                    e.update(hyperparameters_s=joints[n]["hyperparameters"], posterior_s=joints[n]["posterior"])
-                if "phases_s" in est[n]:
-                    e["predict_phases_s"] = est[n]["phases_s"]
-                entry[n] = e
-            out[setting_str(s)] = entry
-        return out
+        return scoring.timing_block(cfg.settings, per, setting_str)
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """Figures written to ``figures/<name>.png`` (default: none)."""

@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from ..robots import Robot
     from .profiles import ExperimentConfig
 
-__all__ = ["effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors"]
+__all__ = ["effective_knobs", "fit_estimators", "score_estimators", "error_stats", "noise_floor_errors", "timing_block"]
 
 
 def _knobs(cfg: "ExperimentConfig", name: str) -> dict:
@@ -191,3 +191,23 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
         entry["phases_s"] = phases
         numbers[name], errors[name] = entry, err
     return numbers, errors
+
+
+def timing_block(settings: Sequence, per: dict, label: Callable[[Any], str]) -> dict:
+    """The ``timing`` block of ``results.json`` (:meth:`Experiment.timing <i2f_tutorial.experiments.Experiment.timing>`):
+    ``label(setting) -> {"wall_s", "phases_s", <estimator>: {"fit_s", "predict_s", ...}}`` from ``per``."""
+    out = {}
+    for s in settings:
+        p, est = per[s], per[s]["estimators"]
+        phases = p.get("phases_s", {})
+        joints = phases.get("joints", {})
+        entry: dict = {"wall_s": p["wall_s"], "phases_s": {k: v for k, v in phases.items() if k != "joints"}}
+        for n in est:
+            e = {"fit_s": p["fit_s"][n], "predict_s": est[n]["predict_s"]}
+            if n in joints:
+                e.update(hyperparameters_s=joints[n]["hyperparameters"], posterior_s=joints[n]["posterior"])
+            if "phases_s" in est[n]:
+                e["predict_phases_s"] = est[n]["phases_s"]
+            entry[n] = e
+        out[label(s)] = entry
+    return out
