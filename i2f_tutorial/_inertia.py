@@ -1,7 +1,10 @@
-"""What Inverse2Forward does to a learned inertia matrix B̂: the report of a solve and the PD repair.
+"""What Inverse2Forward does to a learned inertia matrix B̂: the report of a solve and the repairs.
 
 Part of :mod:`i2f_tutorial.inverse2forward` (re-exported there): nothing makes a learned ``B̂``
-symmetric, positive definite or even invertible (paper section 3, eq. 3 needs ``B̂⁻¹``).
+symmetric, positive definite or even invertible (paper section 3, eq. 3 needs ``B̂⁻¹``). On a real
+log the inertia is often weakly excited, and ``B̂`` read off a learned model can be indefinite on
+most states; :func:`repair_solve` then fails soft: ``"bounded"`` never returns a larger ``q̈`` than
+the unrepaired solve, and ``"nominal"`` falls back on a nominal inertia where ``B̂`` is not PD.
 """
 from __future__ import annotations
 
@@ -10,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["SolveReport", "repair_inertia", "REPAIR_METHODS"]
+__all__ = ["SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "MIN_EIG",
+           "REPAIR_WARN_SHARE"]
 
 
 @dataclass(frozen=True)
@@ -19,11 +23,18 @@ class SolveReport:
 
     Attributes:
         n_samples: T.
-        singular: samples whose B̂ was numerically singular (solved by least squares).
+        singular: samples solved by least squares because the ``B̂`` solved with was numerically
+            singular (after any repair).
         not_pd: samples whose B̂ is not positive definite (its symmetric part has an
             eigenvalue <= 0), counted before any repair.
         max_asymmetry: max over samples of ||B̂ − B̂ᵀ||_F / ||B̂||_F.
-        repaired: whether the PD repair was applied.
+        repaired: whether a repair was requested (``repair`` not False).
+        method: the repair method, ``"none"`` without one.
+        n_repaired: samples whose ``B̂`` the repair changed beyond symmetrizing it: those not PD or
+            numerically singular before the repair (:func:`needs_repair`).
+        raw_singular: samples whose unrepaired ``B̂`` was numerically singular.
+        capped: ``"bounded"``: repaired samples whose ``q̈`` was shrunk to the unrepaired solve's norm.
+        nominal: ``"nominal"``: samples solved with the nominal inertia instead of ``B̂``.
     """
 
     n_samples: int
@@ -31,13 +42,50 @@ class SolveReport:
     not_pd: int
     max_asymmetry: float
     repaired: bool
+    method: str = "none"
+    n_repaired: int = 0
+    raw_singular: int = 0
+    capped: int = 0
+    nominal: int = 0
 
 
-REPAIR_METHODS = ("reflect", "clip")
+REPAIR_METHODS = ("reflect", "clip", "bounded", "nominal")
+#: default relative eigenvalue floor of each method (``"nominal"`` has none)
+MIN_EIG = {"reflect": 1e-6, "clip": 1e-6, "bounded": 1e-4}
+#: :func:`forward_dynamics` warns when at least this share of a batch's samples needed a repair
+REPAIR_WARN_SHARE = 0.1
 
 
-def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "reflect") -> np.ndarray:
-    """Symmetrize each ``B̂`` and make it positive definite, keeping its eigenvectors.
+def needs_repair(B: npt.ArrayLike, rcond: float = 1e-12) -> np.ndarray:
+    """The samples a repair must change: ``B̂`` not PD (symmetric part has an eigenvalue <= 0) or singular.
+
+    Args:
+        B: shape ``(T, n, n)``. rcond: ``σ_min <= rcond · σ_max`` counts as singular (as in
+            :func:`forward_dynamics`).
+    Returns:
+        boolean mask of shape ``(T,)``. A ``B̂`` whose symmetric part is PD is invertible, so only
+        round-off makes a PD sample singular.
+    """
+    B = np.asarray(B, dtype=np.float64)
+    sym = 0.5 * (B + np.swapaxes(B, -1, -2))
+    s = np.linalg.svd(B, compute_uv=False)
+    return (np.linalg.eigvalsh(sym)[:, 0] <= 0) | (s[:, -1] <= rcond * s[:, 0])
+
+
+def _check_prior(B_prior, shape, mask):
+    P = np.asarray(B_prior, dtype=np.float64)
+    if P.shape != shape:
+        raise ValueError(f"B_prior (the nominal inertia) must have the shape of B̂, {shape}; got {P.shape}")
+    if not np.all(np.isfinite(P[mask])):
+        raise ValueError("B_prior holds NaN or inf")
+    if mask.any() and np.linalg.eigvalsh(0.5 * (P[mask] + np.swapaxes(P[mask], -1, -2)))[:, 0].min() <= 0:
+        raise ValueError("B_prior must be positive definite where it is used (a nominal inertia matrix)")
+    return P
+
+
+def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str = "reflect", *,
+                   B_prior: npt.ArrayLike | None = None, rcond: float = 1e-12) -> np.ndarray:
+    """Make each ``B̂`` positive definite: the matrices the repairs of :func:`forward_dynamics` solve with.
 
     With ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2`` and ``λ_floor = min_eig · max|λ|``:
 
@@ -47,25 +95,95 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float = 1e-6, method: str = "refle
     * ``"clip"``: ``λ ← max(λ, λ_floor)``, the nearest symmetric matrix in Frobenius norm with
       eigenvalues of at least ``λ_floor``. A negative eigenvalue becomes the tiny floor, a nearly
       singular direction along which ``B̂⁻¹`` amplifies ``τ − n̂`` by up to ``1 / λ_floor``.
+    * ``"bounded"``: ``"reflect"`` with a floor 100 times higher (``min_eig`` 1e-4, about the
+      conditioning of a nominal UR10's inertia, 2·10⁴) on the samples of :func:`needs_repair`
+      only; every other ``B̂`` is returned as it is, antisymmetric part included.
+      :func:`repair_solve` adds the cap on ``‖q̈‖`` that makes the method safe.
+    * ``"nominal"``: the samples of :func:`needs_repair` become ``B_prior`` (a nominal inertia
+      ``B(q)``, e.g. a vendor model's CRBA); every other ``B̂`` is returned as it is.
 
-    Either way a PD matrix only loses its antisymmetric part. A physically consistent inertia
-    matrix is symmetric positive definite (chapter 3 measures what each method does to the errors).
+    For ``"reflect"`` and ``"clip"`` a PD matrix only loses its antisymmetric part. A physically
+    consistent inertia matrix is symmetric positive definite (chapter 3 measures what each method
+    does to the errors).
 
     Args:
-        B: shape ``(T, n, n)``. min_eig: relative eigenvalue floor, in (0, 1].
-        method: ``"reflect"`` or ``"clip"``.
+        B: shape ``(T, n, n)``. min_eig: relative eigenvalue floor, in (0, 1]; None: the method's
+            default (:data:`MIN_EIG`).
+        method: one of :data:`REPAIR_METHODS`.
+        B_prior: ``"nominal"`` only (required there): the nominal inertia, shape ``(T, n, n)``, PD.
+        rcond: singularity threshold of :func:`needs_repair` (``"bounded"``, ``"nominal"``).
     Returns:
         repaired matrices, shape ``(T, n, n)``.
     """
     if method not in REPAIR_METHODS:
         raise ValueError(f"method must be one of {REPAIR_METHODS}, got {method!r}")
-    if not 0.0 < float(min_eig) <= 1.0:
+    if min_eig is not None and method == "nominal":
+        raise ValueError("method='nominal' has no eigenvalue floor: leave min_eig None")
+    min_eig = MIN_EIG.get(method, 0.0) if min_eig is None else min_eig
+    if method != "nominal" and not 0.0 < float(min_eig) <= 1.0:
         raise ValueError(f"min_eig must be in (0, 1], got {min_eig!r}")
+    if (B_prior is None) == (method == "nominal"):
+        raise ValueError("B_prior (the nominal inertia) is required by method='nominal' and used by it only; "
+                         f"got method={method!r} with B_prior {'None' if B_prior is None else 'given'}")
     B = np.asarray(B, dtype=np.float64)
     if B.ndim != 3 or B.shape[1] != B.shape[2]:
         raise ValueError(f"B must have shape (T, n, n), got {B.shape}")
-    S = 0.5 * (B + np.swapaxes(B, -1, -2))
-    lam, V = np.linalg.eigh(S)
-    floor = min_eig * np.maximum(np.abs(lam).max(axis=-1, keepdims=True), np.finfo(float).tiny)
-    lam = np.maximum(np.abs(lam) if method == "reflect" else lam, floor)
-    return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
+    if method in ("reflect", "clip"):
+        S = 0.5 * (B + np.swapaxes(B, -1, -2))
+        lam, V = np.linalg.eigh(S)
+        floor = min_eig * np.maximum(np.abs(lam).max(axis=-1, keepdims=True), np.finfo(float).tiny)
+        lam = np.maximum(np.abs(lam) if method == "reflect" else lam, floor)
+        return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
+    fix = needs_repair(B, rcond)
+    out = B.copy()
+    if method == "nominal":
+        out[fix] = _check_prior(B_prior, B.shape, fix)[fix]
+    elif fix.any():
+        out[fix] = repair_inertia(B[fix], min_eig, "reflect")
+    return out
+
+
+def repair_solve(B: np.ndarray, rhs: np.ndarray, qdd: np.ndarray, method: str, *, min_eig: float | None = None,
+                 B_prior: npt.ArrayLike | None = None, rcond: float = 1e-12
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
+    """The repaired solve of ``q̈ = B̂⁻¹(τ − n̂)`` (eq. 3) for ``"bounded"`` and ``"nominal"``.
+
+    Only the samples of :func:`needs_repair` change; every other sample keeps the unrepaired
+    ``qdd`` bit for bit. On a repaired sample:
+
+    * ``"bounded"``: ``q̈ = B̃⁻¹(τ − n̂)`` with ``B̃`` the ``"bounded"`` matrix of
+      :func:`repair_inertia`, and if ``‖q̈‖ > ‖q̈_unrepaired‖`` it is shrunk along its direction to
+      ``‖q̈_unrepaired‖`` (counted as ``capped``). Why: where ``B̂`` is indefinite the data have not
+      determined the inertia along some direction; any PD repair must invent a curvature there,
+      and a small invented eigenvalue (``"clip"``'s floor, or a reflected one near zero) makes
+      ``B̃⁻¹`` amplify ``τ − n̂`` by orders of magnitude. An identification engineer would rather
+      shrink towards ``q̈ = 0`` (the baseline that never diverges) than extrapolate, so the repair
+      may reduce ``‖q̈‖`` but never raise it above what eq. 3 itself gives.
+    * ``"nominal"``: ``q̈ = B_prior⁻¹(τ − n̂)``: the nominal inertia replaces ``B̂`` entirely where
+      the learned one is not PD, while ``n̂`` stays the learned one (gravity and friction are
+      excited by any motion; the inertia needs acceleration). With ``n̂`` the nominal robot's
+      own, this is the nominal forward dynamics (ABA). No cap: the nominal model is trusted there.
+
+    Args:
+        B: the unrepaired ``B̂``, ``(T, n, n)``. rhs: ``τ − n̂``, ``(T, n)``. qdd: the unrepaired solve, ``(T, n)``.
+        method: ``"bounded"`` or ``"nominal"``. min_eig, B_prior, rcond: as in :func:`repair_inertia`.
+    Returns:
+        ``(qdd, B_solved, fix, counts)``: the accelerations, the matrices solved with, the mask of
+        repaired samples and ``{"capped": …, "nominal": …}``.
+    """
+    if method not in ("bounded", "nominal"):
+        raise ValueError(f"repair_solve takes method 'bounded' or 'nominal', got {method!r}")
+    fix = needs_repair(B, rcond)
+    Bs = repair_inertia(B, min_eig, method, B_prior=B_prior, rcond=rcond)
+    out = qdd.copy()
+    counts = {"capped": 0, "nominal": int(fix.sum()) if method == "nominal" else 0}
+    if fix.any():
+        new = np.linalg.solve(Bs[fix], rhs[fix][..., None])[..., 0]
+        if method == "bounded":
+            cap = np.linalg.norm(qdd[fix], axis=1)
+            norm = np.linalg.norm(new, axis=1)
+            big = norm > cap
+            new[big] *= (cap[big] / norm[big] * (1.0 - 4.0 * np.finfo(float).eps))[:, None]  # just under, to round-off
+            counts["capped"] = int(big.sum())
+        out[fix] = new
+    return out, Bs, fix, counts

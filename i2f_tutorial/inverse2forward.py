@@ -14,22 +14,27 @@ structure); it is used when present and must return the same numbers.
 
 Nothing makes a learned ``B̂`` symmetric, positive definite or even invertible. Singular
 samples are solved by least squares and counted; non-PD samples are counted; an optional
-repair symmetrizes ``B̂`` and makes it positive definite (:func:`repair_inertia`).
+repair makes ``B̂`` PD (:func:`repair_inertia`, :func:`repair_solve`): ``"bounded"`` never makes
+``q̈`` larger than the unrepaired solve, ``"nominal"`` falls back on a nominal robot's inertia.
 """
 from __future__ import annotations
 
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from ._checks import as_batch, as_batches, check_finite_output, check_number
-from ._inertia import REPAIR_METHODS, SolveReport, repair_inertia
+from ._inertia import REPAIR_METHODS, REPAIR_WARN_SHARE, SolveReport, needs_repair, repair_inertia, repair_solve
 from .protocols import (AffinePosteriorModel, FunctionalPosteriorModel, InverseModel, PosteriorModel,
                         StructuredInverseModel, check_posterior)
 
+if TYPE_CHECKING:
+    from .robots import Robot
+
 __all__ = ["components", "query_sets", "forward_dynamics", "acceleration_covariance", "sample_forward_dynamics",
-           "SolveReport", "repair_inertia", "REPAIR_METHODS"]
+           "SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS"]
 
 
 def _call(f, q, qd, qdd, n):
@@ -103,16 +108,23 @@ def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: n
 def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.ArrayLike, qd: npt.ArrayLike,
                      tau: npt.ArrayLike, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
                      precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True,
-                     return_cov: bool = False, include_noise: bool = True, cov_method: str = "auto"
-                     ) -> np.ndarray | tuple:
+                     return_cov: bool = False, include_noise: bool = True, cov_method: str = "auto",
+                     nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None) -> np.ndarray | tuple:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
     Args:
         f: inverse-dynamics callable or model (see :func:`components`).
         q, qd: positions and velocities, shape ``(T, n)``.
         tau: applied (measured) torques, shape ``(T, n)``.
-        repair: make ``B̂`` symmetric PD before solving: False (default, as in the paper), True
-            (``"reflect"``) or a method of :func:`repair_inertia` (``"reflect"``, ``"clip"``).
+        repair: make ``B̂`` PD before solving: False (the default: eq. 3 as in the paper, with
+            the failures counted in the report and warned about), True (``"reflect"``) or a method
+            of :data:`REPAIR_METHODS`: ``"reflect"``, ``"clip"`` (:func:`repair_inertia`; every sample
+            is symmetrized), ``"bounded"`` or ``"nominal"`` (:func:`repair_solve`; only samples whose
+            ``B̂`` is not PD or singular change, every other one is bit-identical to ``repair=False``).
+            ``"bounded"`` never makes a sample's ``‖q̈‖`` larger than the unrepaired solve; it is the
+            choice for a learned model of a real robot without a trusted nominal model, and
+            ``"nominal"`` (with ``nominal=``) the one with it. The default stays False: the paper's,
+            the chapters' and the rollouts' numbers stay, and a non-PD ``B̂`` is warned about, not patched.
         rcond: ``B̂`` with ``σ_min < rcond · σ_max`` counts as singular and is solved by least squares.
         return_report: also return a :class:`SolveReport`.
         precomputed: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
@@ -127,18 +139,28 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
             (``f.noise_std_``), which enters the covariance as well.
         cov_method: with ``return_cov``: ``"auto"``, ``"functional"``, ``"blocks"`` or ``"affine"``
             (see :func:`acceleration_covariance`).
+        nominal: ``repair="nominal"``: a :class:`~i2f_tutorial.robots.Robot` whose ``inertia(q)``
+            (CRBA) is the nominal ``B(q)`` used where the learned ``B̂`` is not PD or singular.
+        B_prior: ``repair="nominal"``, instead of ``nominal``: the nominal inertia, ``(T, n, n)``, PD.
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_cov``, ``(q̈, cov)`` with ``cov`` of shape
         ``(T, n, n)``; with ``return_report`` the :class:`SolveReport` comes last:
         ``(q̈, report)`` or ``(q̈, cov, report)``. A singular sample's covariance is NaN.
     Raises:
-        ValueError: bad shapes or values, ``rcond`` outside (0, 1), or a non-finite result.
+        ValueError: bad shapes or values, ``rcond`` outside (0, 1), a non-finite result, or
+            ``nominal``/``B_prior`` missing for ``repair="nominal"``, both given or given without it.
         TypeError: ``return_cov`` for a model without a posterior.
     """
     if return_cov:
         check_posterior(f)
     if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
         raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
+    if (nominal is not None) + (B_prior is not None) != (repair == "nominal"):
+        raise ValueError("repair='nominal' takes exactly one of nominal= (a Robot) and B_prior= (T, n, n), and they "
+                         f"apply to it only; got repair={repair!r}, nominal {'given' if nominal is not None else 'None'}, "
+                         f"B_prior {'given' if B_prior is not None else 'None'}")
+    if nominal is not None and not callable(getattr(nominal, "inertia", None)):
+        raise TypeError(f"nominal must be a Robot with inertia(q), got {type(nominal).__name__}")
     check_number("rcond", rcond, low=0.0)
     if rcond >= 1.0:
         raise ValueError(f"rcond must be in (0, 1): a relative singular-value threshold, got {rcond!r}")
@@ -155,12 +177,17 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
                              f"got B {B.shape}, n_hat {nh.shape}")
     rhs = tau - nh
     sym = 0.5 * (B + np.swapaxes(B, 1, 2))
-    not_pd = int(np.sum(np.linalg.eigvalsh(sym)[:, 0] <= 0))
+    lam_min = np.linalg.eigvalsh(sym)[:, 0]
+    not_pd = int(np.sum(lam_min <= 0))
     norms = np.maximum(np.linalg.norm(B, axis=(1, 2)), np.finfo(float).tiny)
     asym = float(np.max(np.linalg.norm(B - np.swapaxes(B, 1, 2), axis=(1, 2)) / norms))
-    if repair:
-        B = repair_inertia(B, method=repair if isinstance(repair, str) else "reflect")
+    method = repair if isinstance(repair, str) else ("reflect" if repair else "none")
     s = np.linalg.svd(B, compute_uv=False)
+    raw_singular = s[:, -1] <= rcond * s[:, 0]
+    fix = (lam_min <= 0) | raw_singular  # what needs_repair gives: not PD or singular before any repair
+    if method in ("reflect", "clip"):
+        B = repair_inertia(B, method=method)
+        s = np.linalg.svd(B, compute_uv=False)
     singular = s[:, -1] <= rcond * s[:, 0]
     qdd = np.empty_like(rhs)
     ok = ~singular
@@ -169,12 +196,26 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
     for t in np.flatnonzero(singular):
         qdd[t] = np.linalg.lstsq(B[t], rhs[t], rcond=rcond)[0]  # the same tolerance as the singularity test
     check_finite_output("forward_dynamics", qdd, "B̂ or n̂ hold huge values")
-    report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair))
+    counts = {"capped": 0, "nominal": 0}  # what repair_solve changed
+    if method in ("bounded", "nominal"):
+        prior = nominal.inertia(q) if nominal is not None else B_prior
+        qdd, B, _, counts = repair_solve(B, rhs, qdd, method, B_prior=prior, rcond=rcond)
+        singular = singular & ~fix
+        check_finite_output("forward_dynamics", qdd, "B̂, n̂ or the nominal inertia hold huge values")
+    report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair), method,
+                         int(fix.sum()) if repair else 0, int(raw_singular.sum()), counts["capped"], counts["nominal"])
     unrepaired = 0 if repair else not_pd
-    if warn and (report.singular or unrepaired):
-        warnings.warn(f"forward_dynamics: of {len(q)} samples, {report.singular} have a numerically singular B̂ "
-                      f"(sigma_min <= rcond sigma_max; q̈ is the least-squares guess) and {unrepaired} a B̂ that is not "
-                      "positive definite; see return_report=True, repair=True, or pass warn=False",
+    msg = []
+    if report.singular or unrepaired:
+        msg.append(f"{report.singular} have a numerically singular B̂ (sigma_min <= rcond sigma_max; q̈ is the "
+                   f"least-squares guess) and {unrepaired} a B̂ that is not positive definite; see "
+                   "return_report=True, repair='bounded' or repair='nominal'")
+    if repair and report.n_repaired >= REPAIR_WARN_SHARE * len(q):
+        msg.append(f"{report.n_repaired} were repaired ({method!r}: {not_pd} not PD, {report.raw_singular} singular, "
+                   f"{report.capped} capped, {report.nominal} on the nominal inertia): the data do not determine "
+                   "the learned inertia there")
+    if warn and msg:
+        warnings.warn(f"forward_dynamics: of {len(q)} samples, " + "; ".join(msg) + "; pass warn=False to silence",
                       RuntimeWarning, stacklevel=2)
     out: tuple = (qdd,)
     if return_cov:
@@ -274,11 +315,14 @@ def sample_forward_dynamics(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     Args:
         f: a model with a posterior (as :func:`acceleration_covariance`).
         q, qd, tau: (T, n). n_samples: draws per state. seed: of the draws.
-        include_noise: draw the torque noise as well. repair: as in :func:`forward_dynamics`.
+        include_noise: draw the torque noise as well. repair: as in :func:`forward_dynamics`, but
+            ``"bounded"`` without its cap on ‖q̈‖ (the matrices of :func:`repair_inertia`) and no ``"nominal"``.
     Returns:
         (n_samples, T, n) accelerations.
     """
     check_posterior(f)
+    if repair == "nominal" or not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
+        raise ValueError(f"repair must be False, True, 'reflect', 'clip' or 'bounded' here, got {repair!r}")
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
         raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
     q, _ = as_batch("q", q)
