@@ -97,8 +97,9 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
       singular direction along which ``B̂⁻¹`` amplifies ``τ − n̂`` by up to ``1 / λ_floor``.
     * ``"bounded"``: ``"reflect"`` with a floor 100 times higher (``min_eig`` 1e-4, about the
       conditioning of a nominal UR10's inertia, 2·10⁴) on the samples of :func:`needs_repair`
-      only; every other ``B̂`` is returned as it is, antisymmetric part included.
-      :func:`repair_solve` adds the cap on ``‖q̈‖`` that makes the method safe.
+      only; every other ``B̂`` is returned as it is, antisymmetric part included. With
+      ``B_prior``, those samples become ``B_prior`` instead. :func:`repair_solve` adds the cap on
+      ``‖q̈‖`` that makes the method safe.
     * ``"nominal"``: the samples of :func:`needs_repair` become ``B_prior`` (a nominal inertia
       ``B(q)``, e.g. a vendor model's CRBA); every other ``B̂`` is returned as it is.
 
@@ -110,7 +111,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
         B: shape ``(T, n, n)``. min_eig: relative eigenvalue floor, in (0, 1]; None: the method's
             default (:data:`MIN_EIG`).
         method: one of :data:`REPAIR_METHODS`.
-        B_prior: ``"nominal"`` only (required there): the nominal inertia, shape ``(T, n, n)``, PD.
+        B_prior: ``"nominal"`` (required) and ``"bounded"``: the nominal inertia, ``(T, n, n)``, PD.
         rcond: singularity threshold of :func:`needs_repair` (``"bounded"``, ``"nominal"``).
     Returns:
         repaired matrices, shape ``(T, n, n)``.
@@ -122,9 +123,9 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
     min_eig = MIN_EIG.get(method, 0.0) if min_eig is None else min_eig
     if method != "nominal" and not 0.0 < float(min_eig) <= 1.0:
         raise ValueError(f"min_eig must be in (0, 1], got {min_eig!r}")
-    if (B_prior is None) == (method == "nominal"):
-        raise ValueError("B_prior (the nominal inertia) is required by method='nominal' and used by it only; "
-                         f"got method={method!r} with B_prior {'None' if B_prior is None else 'given'}")
+    if (B_prior is None and method == "nominal") or (B_prior is not None and method not in ("bounded", "nominal")):
+        raise ValueError("B_prior (the nominal inertia) is required by method='nominal' and used by it and 'bounded' "
+                         f"only; got method={method!r} with B_prior {'None' if B_prior is None else 'given'}")
     B = np.asarray(B, dtype=np.float64)
     if B.ndim != 3 or B.shape[1] != B.shape[2]:
         raise ValueError(f"B must have shape (T, n, n), got {B.shape}")
@@ -136,7 +137,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
         return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
     fix = needs_repair(B, rcond)
     out = B.copy()
-    if method == "nominal":
+    if B_prior is not None:
         out[fix] = _check_prior(B_prior, B.shape, fix)[fix]
     elif fix.any():
         out[fix] = repair_inertia(B[fix], min_eig, "reflect")
@@ -154,7 +155,8 @@ def repair_solve(B: np.ndarray, rhs: np.ndarray, qdd: np.ndarray, method: str, *
     * ``"bounded"``: ``q̈ = B̃⁻¹(τ − n̂)`` with ``B̃`` the ``"bounded"`` matrix of
       :func:`repair_inertia`, and if ``‖q̈‖ > ‖q̈_unrepaired‖`` it is shrunk along its direction to
       ``‖q̈_unrepaired‖`` (counted as ``capped``). Why: where ``B̂`` is indefinite the data have not
-      determined the inertia along some direction; any PD repair must invent a curvature there,
+      determined the inertia along some direction; any PD repair must invent a curvature there
+      (the floored reflection, or with ``B_prior`` the nominal inertia),
       and a small invented eigenvalue (``"clip"``'s floor, or a reflected one near zero) makes
       ``B̃⁻¹`` amplify ``τ − n̂`` by orders of magnitude. An identification engineer would rather
       shrink towards ``q̈ = 0`` (the baseline that never diverges) than extrapolate, so the repair
@@ -176,7 +178,7 @@ def repair_solve(B: np.ndarray, rhs: np.ndarray, qdd: np.ndarray, method: str, *
     fix = needs_repair(B, rcond)
     Bs = repair_inertia(B, min_eig, method, B_prior=B_prior, rcond=rcond)
     out = qdd.copy()
-    counts = {"capped": 0, "nominal": int(fix.sum()) if method == "nominal" else 0}
+    counts = {"capped": 0, "nominal": int(fix.sum()) if B_prior is not None else 0}
     if fix.any():
         new = np.linalg.solve(Bs[fix], rhs[fix][..., None])[..., 0]
         if method == "bounded":

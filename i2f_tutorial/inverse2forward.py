@@ -139,26 +139,26 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
             (``f.noise_std_``), which enters the covariance as well.
         cov_method: with ``return_cov``: ``"auto"``, ``"functional"``, ``"blocks"`` or ``"affine"``
             (see :func:`acceleration_covariance`).
-        nominal: ``repair="nominal"``: a :class:`~i2f_tutorial.robots.Robot` whose ``inertia(q)``
-            (CRBA) is the nominal ``B(q)`` used where the learned ``B̂`` is not PD or singular.
-        B_prior: ``repair="nominal"``, instead of ``nominal``: the nominal inertia, ``(T, n, n)``, PD.
+        nominal: ``repair="nominal"`` or ``"bounded"``: a :class:`~i2f_tutorial.robots.Robot` whose
+            ``inertia(q)`` (CRBA) replaces ``B̂`` where it is not PD or singular (``"bounded"``: then capped).
+        B_prior: instead of ``nominal``: the nominal inertia, ``(T, n, n)``, PD.
     Returns:
         ``q̈`` of shape ``(T, n)``; with ``return_cov``, ``(q̈, cov)`` with ``cov`` of shape
         ``(T, n, n)``; with ``return_report`` the :class:`SolveReport` comes last:
         ``(q̈, report)`` or ``(q̈, cov, report)``. A singular sample's covariance is NaN.
     Raises:
-        ValueError: bad shapes or values, ``rcond`` outside (0, 1), a non-finite result, or
-            ``nominal``/``B_prior`` missing for ``repair="nominal"``, both given or given without it.
+        ValueError: bad shapes or values, ``rcond`` outside (0, 1), a non-finite result, a misused ``nominal``/``B_prior``.
         TypeError: ``return_cov`` for a model without a posterior.
     """
     if return_cov:
         check_posterior(f)
     if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
         raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
-    if (nominal is not None) + (B_prior is not None) != (repair == "nominal"):
-        raise ValueError("repair='nominal' takes exactly one of nominal= (a Robot) and B_prior= (T, n, n), and they "
-                         f"apply to it only; got repair={repair!r}, nominal {'given' if nominal is not None else 'None'}, "
-                         f"B_prior {'given' if B_prior is not None else 'None'}")
+    given = (nominal is not None) + (B_prior is not None)
+    if given > 1 or given < (repair == "nominal") or (given and repair not in ("bounded", "nominal")):
+        raise ValueError("repair='nominal' takes exactly one of nominal= (a Robot) and B_prior= (T, n, n), 'bounded' "
+                         f"at most one, and they apply to these only; got repair={repair!r}, nominal "
+                         f"{'given' if nominal is not None else 'None'}, B_prior {'given' if B_prior is not None else 'None'}")
     if nominal is not None and not callable(getattr(nominal, "inertia", None)):
         raise TypeError(f"nominal must be a Robot with inertia(q), got {type(nominal).__name__}")
     check_number("rcond", rcond, low=0.0)
@@ -198,7 +198,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
     check_finite_output("forward_dynamics", qdd, "B̂ or n̂ hold huge values")
     counts = {"capped": 0, "nominal": 0}  # what repair_solve changed
     if method in ("bounded", "nominal"):
-        prior = nominal.inertia(q) if nominal is not None else B_prior
+        prior = nominal.inertia(q) if nominal is not None else B_prior  # None: "bounded" without a prior
         qdd, B, _, counts = repair_solve(B, rhs, qdd, method, B_prior=prior, rcond=rcond)
         singular = singular & ~fix
         check_finite_output("forward_dynamics", qdd, "B̂, n̂ or the nominal inertia hold huge values")

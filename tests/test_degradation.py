@@ -89,9 +89,9 @@ def test_one_warning_with_the_counts():
 
 
 def _bad_model(robot, flip):
-    """Inverse dynamics whose B̂ is −M(q) on the states where flip(q) holds and M(q) elsewhere; n̂ exact."""
+    """Inverse dynamics whose B̂ is −2 M(q) on the states where flip(q) holds and M(q) elsewhere; n̂ exact."""
     def f(q, qd, qdd):
-        sign = np.where(flip(q), -1.0, 1.0)
+        sign = np.where(flip(q), -2.0, 1.0)
         Mqdd = np.einsum("tij,tj->ti", robot.inertia(q), qdd)
         return robot.nonlinear(q, qd) + sign[:, None] * Mqdd
     return f
@@ -113,9 +113,15 @@ def test_nominal_fallback_is_aba_where_b_hat_is_replaced(panda3):
     assert (rep.method, rep.not_pd, rep.nominal, rep.n_repaired, rep.capped) == ("nominal", 15, 15, 15, 0)
     qp = i2f.forward_dynamics(f, q, qd, tau, repair="nominal", B_prior=panda3.inertia(q), warn=False)
     assert np.array_equal(qp, qn)
-    # bounded on the same model: no larger than eq. 3 per sample
+    # bounded on the same model, without and with the nominal inertia: no larger than eq. 3 per sample
+    n0 = np.linalg.norm(q0, axis=1)
     qb = i2f.forward_dynamics(f, q, qd, tau, repair="bounded", warn=False)
-    assert np.all(np.linalg.norm(qb, axis=1) <= np.linalg.norm(q0, axis=1))
+    assert np.all(np.linalg.norm(qb, axis=1) <= n0)
+    qbn, rbn = i2f.forward_dynamics(f, q, qd, tau, repair="bounded", nominal=panda3, return_report=True, warn=False)
+    assert np.all(np.linalg.norm(qbn, axis=1) <= n0) and np.array_equal(qbn[~bad], q0[~bad])
+    # eq. 3 gives −ABA / 2 there: the nominal inertia's ABA is shrunk to half its length
+    assert (rbn.nominal, rbn.capped) == (15, 15)
+    np.testing.assert_allclose(qbn[bad], 0.5 * aba[bad], rtol=1e-9, atol=1e-9)
 
 
 def test_badly_fitted_gp(panda2):
@@ -151,7 +157,8 @@ def test_bad_arguments_raise(panda2):
     P = np.broadcast_to(np.eye(2), B.shape)
     cases = [
         (dict(repair="nominal"), "exactly one of nominal"),
-        (dict(repair="bounded", nominal=panda2), "apply to it only"),
+        (dict(repair="clip", nominal=panda2), "apply to these only"),
+        (dict(repair="bounded", nominal=panda2, B_prior=P), "at most one"),
         (dict(repair="nominal", nominal=panda2, B_prior=P), "exactly one of"),
         (dict(repair="nominal", B_prior=np.eye(2)), "shape of B̂"),
         (dict(repair="nominal", B_prior=-P), "positive definite"),
@@ -165,8 +172,8 @@ def test_bad_arguments_raise(panda2):
         i2f.forward_dynamics(None, z, z, rhs, precomputed=comps, repair="nominal", nominal="panda", warn=False)
     with pytest.raises(ValueError, match="required by method='nominal'"):
         i2f.repair_inertia(B, method="nominal")
-    with pytest.raises(ValueError, match="used by it only"):
-        i2f.repair_inertia(B, method="bounded", B_prior=P)
+    with pytest.raises(ValueError, match="used by it and 'bounded' only"):
+        i2f.repair_inertia(B, method="reflect", B_prior=P)
     with pytest.raises(ValueError, match="min_eig"):
         i2f.repair_inertia(B, min_eig=2.0, method="bounded")
     with pytest.raises(ValueError, match="no eigenvalue floor"):
