@@ -170,6 +170,11 @@ def test_bad_arguments_raise(panda2):
             i2f.forward_dynamics(None, z, z, rhs, precomputed=comps, warn=False, **kw)
     with pytest.raises(TypeError, match="nominal must be a Robot"):
         i2f.forward_dynamics(None, z, z, rhs, precomputed=comps, repair="nominal", nominal="panda", warn=False)
+    from i2f_tutorial import robots
+    with pytest.raises(ValueError, match="inertia"):  # a robot known by its joints only has no nominal inertia
+        i2f.forward_dynamics(None, z, z, rhs, precomputed=comps, repair="nominal", nominal=robots.black_box(2))
+    with pytest.raises(ValueError, match="3 DoF"):  # a nominal robot of another DoF
+        i2f.forward_dynamics(None, z, z, rhs, precomputed=comps, repair="bounded", nominal=robots.load("panda", dof=3))
     with pytest.raises(ValueError, match="required by method='nominal'"):
         i2f.repair_inertia(B, method="nominal")
     with pytest.raises(ValueError, match="used by it and 'bounded' only"):
