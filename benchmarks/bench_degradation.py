@@ -7,6 +7,21 @@ example-robot-data robot), against the measured (UR10) or estimated (Panda) q̈ 
 Baselines: q̈ = 0 and the nominal robot's ABA. nMSE per joint = mean((q̈̂ − q̈)²) / var(q̈).
 
     I2F_DATA_DIR=../shared/data I2F_OFFLINE=1 python benchmarks/bench_degradation.py
+
+Measured with the defaults (2 shared CPU cores, about 15 min; median q̈ nMSE over joints; q̈ = 0: 1.0):
+
+=============  ========  ========  =======  =======  =========  =======
+UR10 / Panda   False     reflect   clip     bounded  bounded+N  nominal
+=============  ========  ========  =======  =======  =========  =======
+GIP            5.9e9     2.3e6     1.8e12   2.3e6    9.0e3      6.5e4
+GIP + RB mean  5.5e6     1.6e5     1.7e12   3.1e3    1.0e3      4.4e4
+GIP            2.2e4     778       5.2e9    161      307        319
+GIP + RB mean  161       7.2e3     9.2e8    9.5      9.1        41
+=============  ========  ========  =======  =======  =========  =======
+
+B̂ was not PD on 2474/2474 UR10 and 1200/1200 (GIP) and 1164/1200 (GIP + RB mean) Panda test states;
+``bounded`` gave no sample a larger ‖q̈‖ than ``False``, reflect/clip/nominal did on many. Nothing
+beat q̈ = 0 on these logs.
 """
 from __future__ import annotations
 
