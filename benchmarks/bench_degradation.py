@@ -51,7 +51,7 @@ def run(name: str, n_subset: int, stride: int, seed: int) -> list[str]:
     train, test = real_logs.load_split(name)
     robot = real_logs.nominal_robot(name)
     sub = train.subset(slice(0, None, stride))
-    rows = [f"\n## {name}: train {len(sub)} of {len(train)} samples (every {stride}th), test {len(test)}, "
+    rows = [f"\n## {name}: train {len(sub)} of {len(train)} samples (stride {stride}), test {len(test)}, "
             f"n_subset {n_subset}"]
     rows.append(f"{'model':14s} {'repair':9s} {'median':>9s} | nMSE per joint{'':40s}| not_pd singular capped nominal")
     rows.append(f"{'zero q̈':14s} {'':9s} {np.median(nmse(np.zeros_like(test.qdd), test.qdd)):9.3g} | "
