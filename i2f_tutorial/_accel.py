@@ -64,8 +64,11 @@ def as_accel(model: DynamicsModel, *, singular: str = "raise", **i2f_kwargs: Any
                     None, q[rows], qd[rows], tau[rows], precomputed=tuple(c[rows] for c in comps), warn=False,
                     **i2f_kwargs), len(q), q.shape[1])
                 repair = i2f_kwargs.get("repair", False)
+                method = repair if isinstance(repair, str) else "reflect"
+                nominal = i2f_kwargs.get("nominal")
+                prior = nominal.inertia(q) if nominal is not None else i2f_kwargs.get("B_prior")
                 B = comps[1] if not repair else inverse2forward.repair_inertia(
-                    comps[1], method=repair if isinstance(repair, str) else "reflect")
+                    comps[1], method=method, B_prior=prior if method in ("bounded", "nominal") else None)
                 sv = np.linalg.svd(B, compute_uv=False)
                 qdd[sv[:, -1] <= rcond * sv[:, 0]] = np.nan  # the test forward_dynamics applies
                 return qdd

@@ -185,3 +185,26 @@ def test_bad_arguments_raise(panda2):
         i2f.repair_inertia(B, min_eig=1e-3, method="nominal", B_prior=P)
     with pytest.raises(ValueError, match="'bounded' or 'nominal'"):
         i2f.repair_solve(B, rhs, rhs, "clip")
+
+
+def test_as_accel_takes_the_nominal_fallback_in_nan_mode(panda2):
+    """``rollout.as_accel(model, singular="nan", repair="nominal", nominal=robot)`` (the rollouts' row-by-row mode)
+    equals the batched forward_dynamics with the same repair, and a B̂ replaced entirely gives ABA."""
+    from i2f_tutorial import rollout
+
+    rng = np.random.default_rng(3)
+    q, qd, tau = (rng.normal(size=(6, 2)) for _ in range(3))
+
+    class Indefinite:  # B̂ = -M everywhere, n̂ the robot's own: the nominal fallback must give ABA
+        def components(self, q, qd):
+            M = panda2.inertia(q)
+            return panda2.gravity(q), -M, panda2.inverse_dynamics(q, qd, np.zeros_like(q))
+
+    model = Indefinite()
+    for kwargs in ({"repair": "nominal", "nominal": panda2}, {"repair": "bounded", "nominal": panda2}):
+        nan_mode = rollout.as_accel(model, singular="nan", kind="inverse", **kwargs)(q, qd, tau)
+        batched = i2f.forward_dynamics(model, q, qd, tau, warn=False, **kwargs)
+        np.testing.assert_array_equal(nan_mode, batched)
+    np.testing.assert_allclose(rollout.as_accel(model, singular="nan", kind="inverse", repair="nominal",
+                                                nominal=panda2)(q, qd, tau), panda2.forward_dynamics(q, qd, tau),
+                               rtol=1e-9, atol=1e-9)
