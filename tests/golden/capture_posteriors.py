@@ -1,0 +1,129 @@
+"""Hash what the posterior representations predict: the golden net of the ``gp/`` redesign (issue 22).
+
+Run ``python tests/golden/capture_posteriors.py [OUT.json]`` to (re)write the record (default:
+``tests/golden/posteriors.json``); ``tests/test_golden_posteriors.py`` recomputes it and compares.
+Every model is fitted on small fixed-seed 2-DoF PANDA data with one torch thread, so the bits
+depend only on the code and on the environment fingerprint stored beside them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+FAST = dict(n_subset=120, iterations=15, lbfgs_iterations=0, progress=False)
+
+#: name -> (model class name, kernel, knobs); ``dof=3`` picks the 3-DoF PANDA (default 2)
+CASES = {
+    "gip_exact": ("InverseDynamicsGP", "gip", dict(keep_cholesky=True)),
+    "gip_exact_nochol": ("InverseDynamicsGP", "gip", dict(keep_cholesky=False)),
+    "gip_weight_space": ("InverseDynamicsGP", "gip", dict(method="weight_space")),
+    "gip_friction_weight_space": ("InverseDynamicsGP", "gip_friction", dict(method="weight_space")),
+    "se_exact": ("InverseDynamicsGP", "se", dict()),
+    "se_inducing": ("InverseDynamicsGP", "se", dict(method="inducing", n_inducing=40)),
+    "gip_inducing": ("InverseDynamicsGP", "gip", dict(method="inducing", n_inducing=40)),
+    "se_svgp": ("InverseDynamicsGP", "se", dict(method="svgp", n_inducing=30, svgp_epochs=1,
+                                                 svgp_batch_size=128)),
+    "se_svgp_adam_q": ("InverseDynamicsGP", "se", dict(method="svgp", n_inducing=30, svgp_epochs=1,
+                                                        svgp_batch_size=128, svgp_optimal_q=False)),
+    "gip_exact_kernel_space": ("InverseDynamicsGP", "gip", dict(weight_space=False)),
+    "sp_exact": ("InverseDynamicsGP", "sp", dict()),
+    "gip3_exact": ("InverseDynamicsGP", "gip", dict(dof=3)),
+    "gip3_weight_space": ("InverseDynamicsGP", "gip", dict(dof=3, method="weight_space")),
+    "fd_se_exact": ("ForwardDynamicsGP", "se", dict()),
+}
+
+
+def fingerprint() -> dict:
+    """What the bits depend on besides the code: library versions, the CPU and its vector extension."""
+    cpu = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        cpu = platform.processor()
+    return {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cpu": cpu}
+
+
+def digest(a) -> str:
+    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    return hashlib.sha256(a.tobytes() + str(a.shape).encode()).hexdigest()
+
+
+def capture() -> dict:
+    """Fit every case of :data:`CASES` and hash its predictions (a fresh dict)."""
+    torch.set_num_threads(1)
+    from i2f_tutorial import data, inverse2forward, models, robots
+
+    sets = {}
+    for dof in (2, 3):
+        robot = robots.load("panda", dof=dof)
+        train = data.simulate(robot, duration=4.0, noise_std=0.01, seed=0)
+        test = data.simulate(robot, duration=0.3, noise_std=0.01, seed=1)
+        sets[dof] = robot, train, test
+    out: dict = {}
+    for name, (cls_name, kernel, knobs) in CASES.items():
+        cls = getattr(models, cls_name)
+        knobs = dict(knobs)
+        robot, train, test = sets[knobs.pop("dof", 2)]
+        q, qd, qdd, tau = test.q[:12], test.qd[:12], test.qdd[:12], test.tau[:12]
+        toggle = knobs.pop("weight_space", None)  # GIPKernel.weight_space, set on each fitted joint's kernel
+        m = cls(robot, kernel, **FAST, **knobs).fit(train)
+        for gp in m.gps_ if toggle is not None else ():
+            gp.kernel.weight_space = toggle
+        third = qdd if cls_name == "InverseDynamicsGP" else tau
+        mean, var = m.predict(q, qd, third, return_var=True)
+        _, var_n = m.predict(q, qd, third, return_var=True, include_noise=True)
+        rec = {"mean": digest(mean), "variance": digest(var), "variance_noise": digest(var_n),
+               "alpha": [digest(gp.alpha.numpy()) for gp in m.gps_]}
+        if cls_name == "InverseDynamicsGP":
+            n = robot.dof
+            cov = m.query_covariance(q, qd)
+            a = np.linspace(-1.0, 1.0, q.shape[0] * (n + 2)).reshape(q.shape[0], n + 2)
+            rec["covariance_blocks"] = digest(cov)
+            rec["functional_variance"] = digest(m.query_functional_variance(q, qd, a))
+            rec["components"] = [digest(c) for c in m.components(q, qd)]
+            rec["components_generic"] = [digest(c) for c in m.components(q, qd, method="generic")]
+            acc, acov = inverse2forward.forward_dynamics(m, q, qd, tau, return_cov=True, warn=False)
+            rec["i2f_qdd"], rec["i2f_cov"] = digest(acc), digest(acov)
+            if kernel != "sp":
+                _, bcov = inverse2forward.forward_dynamics(m, q, qd, tau, return_cov=True, warn=False,
+                                                           cov_method="blocks")
+                rec["i2f_cov_blocks"] = digest(bcov)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "model.pt"
+            m.save(path)
+            back = cls.load(path, robot)
+        for gp in back.gps_ if toggle is not None else ():
+            gp.kernel.weight_space = toggle
+        bmean, bvar = back.predict(q, qd, third, return_var=True)
+        rec["loaded_mean"], rec["loaded_variance"] = digest(bmean), digest(bvar)
+        if cls_name == "InverseDynamicsGP":
+            rec["loaded_components"] = [digest(c) for c in back.components(q, qd)]
+            rec["loaded_covariance_blocks"] = digest(back.query_covariance(q, qd))
+        if knobs.get("keep_cholesky") is False:  # the public keep_cholesky() toggle
+            m.keep_cholesky()
+            rec["kept_variance"] = digest(m.predict(q, qd, third, return_var=True)[1])
+            m.keep_cholesky(False)
+        out[name] = rec
+    return out
+
+
+def main(argv: list[str]) -> None:
+    path = Path(argv[1]) if len(argv) > 1 else Path(__file__).with_name("posteriors.json")
+    record = {"fingerprint": fingerprint(), "cases": capture()}
+    path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {path} ({len(record['cases'])} models)")
+
+
+if __name__ == "__main__":
+    main(sys.argv)
