@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Sequence, TypeVar
@@ -21,10 +20,11 @@ import torch
 from ._checks import as_batches, check_finite_output, unbatch
 from ._persist import load_state, save_state
 from ._training_config import DTYPES, TrainingConfig, dtype_name
-from .gp import JointGP, random_subset
+from .gp import JointGP, posterior_class, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
 if TYPE_CHECKING:
+    from .data import Dataset
     from .robots import Robot
 
 _M = TypeVar("_M", bound="PerJointGP")
@@ -57,13 +57,6 @@ def torch_device(device: str | torch.device) -> torch.device:
     return dev
 
 
-def _memory_bytes() -> float | None:
-    try:
-        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
-        return None
-
-
 class PerJointGP:
     """Base of the models: one :class:`~i2f_tutorial.gp.JointGP` per joint; validation, training, save/load.
 
@@ -76,9 +69,9 @@ class PerJointGP:
     _target: ClassVar[str] = "tau"
     _priors: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, robot, kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
-                 nominal_robot=None, config: TrainingConfig | None = None, device: str = "cpu",
-                 progress: bool = True, **knobs: Any):
+    def __init__(self, robot: "Robot", kernel: str | gpytorch.kernels.Kernel = "se", *, prior_mean: str | None = None,
+                 nominal_robot: "Robot | None" = None, config: TrainingConfig | None = None, device: str = "cpu",
+                 progress: bool = True, **knobs: Any) -> None:
         if not hasattr(robot, "dof") or not hasattr(robot, "joint_types"):
             raise TypeError(f"robot must be an i2f_tutorial.robots.Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -123,23 +116,9 @@ class PerJointGP:
         return TrainingConfig()
 
     def _check_method(self, n_samples: int) -> None:
-        """Fail before any fit where the posterior method cannot serve ``n_samples`` rows."""
-        if self.method == "weight_space":
-            kern = self._template if self._template is not None else self._kernel_cls
-            if not hasattr(kern, "weight_space_posterior"):
-                raise ValueError(f"method='weight_space' needs a kernel with a finite feature space (GIP, "
-                                 f"'gip_friction'); {self.kernel_name!r} has none: use method='exact'")
-            return
-        if self.method in ("inducing", "svgp"):
-            return
-        need = 8.0 * n_samples**2  # the N x N kernel matrix (factorized in place)
-        total = _memory_bytes()
-        if total is not None and need > 0.8 * total:
-            hint = ("method='weight_space' (its memory does not grow with N) or method='inducing'"
-                    if hasattr(self._kernel_cls, "weight_space_posterior")
-                    else "method='inducing' (inducing points) or method='svgp' (mini-batches)")
-            raise ValueError(f"the exact posterior on N = {n_samples:,} samples needs an N x N matrix of "
-                             f"{need / 2**30:.1f} GiB, more than this machine's {total / 2**30:.1f} GiB allow: use {hint}")
+        """Fail before any fit where the posterior method cannot serve ``n_samples`` rows (the posterior class says)."""
+        kern = self._template if self._template is not None else self._kernel_cls
+        posterior_class(self.method).check(kern, n_samples, name=self.kernel_name)
 
     @property
     def method(self) -> str:
@@ -191,7 +170,7 @@ class PerJointGP:
         return arrays[:-1], arrays[-1]
 
     # -- training -------------------------------------------------------------------------------
-    def training_inputs(self, dataset) -> tuple[list[torch.Tensor], torch.Tensor]:
+    def training_inputs(self, dataset: "Dataset") -> tuple[list[torch.Tensor], torch.Tensor]:
         """Each joint's GP inputs and all targets of ``dataset``, as :meth:`fit` uses them.
 
         Returns:
@@ -211,15 +190,16 @@ class PerJointGP:
             i: joint index (0-based). x: (N, d_i) inputs. y: (N,) targets (prior mean removed).
             subset: row indices of the hyperparameter subset (default: :func:`~i2f_tutorial.gp.random_subset`
                 of ``config.n_subset`` rows with ``config.seed``).
-            keep_cholesky: keep the posterior's Cholesky factor (default: the config's rule).
+            keep_cholesky: keep the posterior's N x N factor (default: the ``keep_cholesky`` knob's rule,
+                :meth:`TrainingConfig.keeps_cholesky <i2f_tutorial.models.TrainingConfig.keeps_cholesky>`).
         Returns:
             ``(gp, loss_history, (hyperparameter seconds, posterior seconds))``.
         """
         cfg = self.config
         N = x.shape[0]
         subset = random_subset(N, cfg.n_subset, cfg.seed) if subset is None else subset
-        keep = cfg.keep_cholesky if keep_cholesky is None else keep_cholesky
-        keep = N <= 4000 if keep is None else bool(keep)
+        keep = cfg.keeps_cholesky(N) if keep_cholesky is None else bool(keep_cholesky)
+        posterior = posterior_class(self.method)
         desc = f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n}"
         y_mean, y_scale = 0.0, 1.0
         if cfg.standardize:
@@ -233,30 +213,16 @@ class PerJointGP:
         gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg.noise_floor / y_scale,
                      noise_std=cfg.noise_init * std).to(device=self.device, dtype=self.dtype)
         gp.y_mean, gp.y_scale = y_mean, y_scale
-        if self.method == "weight_space" and callable(getattr(gp.kernel, "check_weight_space_size", None)):
-            gp.kernel.check_weight_space_size()  # before the hyperparameters: fail fast
+        posterior.check_kernel(gp.kernel)  # before the hyperparameters: fail fast
         t0 = time.perf_counter()
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                       lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                       patience=cfg.patience, progress=self.progress, desc=desc)
         t1 = time.perf_counter()
-        if self.method == "weight_space":
-            gp.fit_posterior_weight_space(x, y, desc=desc, progress=self.progress)
-        elif self.method == "inducing":
-            m = cfg.n_subset if cfg.n_inducing is None else cfg.n_inducing
-            z = x[torch.as_tensor(random_subset(N, m, cfg.seed), device=x.device)]
-            gp.fit_posterior_inducing(x, y, z, desc=desc, progress=self.progress)
-        elif self.method == "svgp":  # GPyTorch's SVGP on mini-batches, from SGPR's optimum on the same random Z
-            m = cfg.n_subset if cfg.n_inducing is None else cfg.n_inducing
-            z = x[torch.as_tensor(random_subset(N, m, cfg.seed), device=x.device)]
-            gp.fit_posterior_svgp(x, y, z, batch_size=cfg.svgp_batch_size, epochs=cfg.svgp_epochs, lr=cfg.svgp_lr,
-                                  learn_inducing=cfg.learn_inducing, optimal_q=cfg.svgp_optimal_q, seed=cfg.seed,
-                                  desc=desc, progress=self.progress)
-        else:
-            gp.fit_posterior(x, y, keep_cholesky=keep, desc=desc)
+        gp.fit_method(self.method, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
 
-    def fit(self: _M, dataset) -> _M:
+    def fit(self: _M, dataset: "Dataset") -> _M:
         """Fit one exact GP per joint on ``dataset`` (eq. 4).
 
         For each joint (:meth:`fit_joint`): hyperparameters by maximizing the exact marginal
@@ -309,7 +275,8 @@ class PerJointGP:
         return unbatch(mean, was_1d)
 
     def keep_cholesky(self, keep: bool = True) -> "PerJointGP":
-        """Factorize (``keep=True``) or drop (``False``) each joint's posterior Cholesky factor.
+        """Factorize (``keep=True``) or drop (``False``) each joint's posterior factor now: the
+        :attr:`TrainingConfig.keep_cholesky <i2f_tutorial.models.TrainingConfig>` knob's choice made after the fit.
 
         Posterior variances and covariances (``predict(..., return_var=True)``,
         :meth:`InverseDynamicsGP.query_covariance <i2f_tutorial.models.InverseDynamicsGP.query_covariance>`)
@@ -325,16 +292,8 @@ class PerJointGP:
             self.
         """
         self._check_fitted()
-        for i, gp in enumerate(self.gps_):
-            if gp.inducing is not None:
-                continue  # a sparse posterior: its M x M factors are all its variances need
-            ws = getattr(gp.kernel, "weight_space_root", None)
-            if keep and callable(ws) and ws(gp.x_train[:1], gp.x_train, gp.noise_var + gp.jitter) is not None:
-                continue  # variances in weight space: its small factor is now built (and remembered), no N x N one
-            if keep and gp.chol is None:
-                gp.chol = gp.factor(desc=f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n}")
-            elif not keep:
-                gp.chol = None
+        for i, gp in enumerate(self.gps_):  # each posterior knows its factor (inducing points: none to build)
+            gp.keep_factor(keep, desc=f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n}")
         return self
 
     @property

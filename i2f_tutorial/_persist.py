@@ -3,7 +3,8 @@
 A model file (``torch.save``, loaded with ``weights_only=True``) holds the training config, the
 kernel (a registered name, or the user's kernel instance pickled as bytes), the robot's identity
 (name, joint names, parameter fingerprint) and, per joint, the GP's state, training inputs,
-weights alpha (and a weight-space posterior's mean weights w), jitter and target standardization, and the torch dtype the model computes in
+weights alpha (and a weight-space posterior's mean weights w, an inducing one's factors), jitter, the posterior's
+method name (absent in older files: inferred from the fields) and target standardization, and the torch dtype the model computes in
 (``"float64"`` when absent: files written before models had a ``dtype``).
 """
 from __future__ import annotations
@@ -16,7 +17,7 @@ import gpytorch
 import torch
 
 from ._training_config import TrainingConfig
-from .gp import JointGP
+from .gp import JointGP, posterior_from_state
 
 if TYPE_CHECKING:
     from .robots import Robot
@@ -31,6 +32,14 @@ def robot_signature(robot: "Robot") -> dict:
             "coulomb": torch.as_tensor(robot.coulomb, dtype=torch.float64)}
 
 
+def _posterior_state(gp: JointGP) -> dict[str, Any]:
+    """A joint's posterior fields for the file: tensors on the CPU, the inducing factors as a list."""
+    st = gp.posterior.state()
+    cpu = {k: (v.cpu() if isinstance(v, torch.Tensor) else [t.cpu() for t in v] if isinstance(v, tuple) else v)
+           for k, v in st.items()}
+    return {**cpu, "posterior": gp.posterior.method}
+
+
 def save_state(model: Any, path: str | Path) -> None:
     """Write a fitted model to ``path``."""
     nominal = model.nominal_robot
@@ -43,11 +52,8 @@ def save_state(model: Any, path: str | Path) -> None:
         "robot": {"name": model.robot.name, "dof": model.n, "joint_types": list(model.robot.joint_types),
                   "joint_names": list(model.robot.joint_names), "fingerprint": model.robot.fingerprint},
         "nominal": None if nominal is None else robot_signature(nominal),
-        "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, "x_train": gp.x_train.cpu(),
-                    "alpha": gp.alpha.cpu(), "jitter": gp.jitter, "y_mean": gp.y_mean, "y_scale": gp.y_scale,
-                    "inducing": None if gp.inducing is None else [t.cpu() for t in gp.inducing],
-                    "weights": None if gp.weights is None else gp.weights.cpu()}
-                   for gp in model.gps_],
+        "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, **_posterior_state(gp),
+                    "y_mean": gp.y_mean, "y_scale": gp.y_scale} for gp in model.gps_],
         "loss_history": model.loss_history, "timings": model.timings_,
         "subset": torch.as_tensor(model.subset_),
     }
@@ -94,11 +100,9 @@ def load_state(cls: type, path: str | Path, robot: "Robot", nominal_robot: "Robo
         gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
                      noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(**to)
         gp.load_state_dict(js["state"])
-        gp.x_train, gp.alpha, gp.jitter = x_train, js["alpha"].to(**to), js["jitter"]
-        if js.get("inducing") is not None:
-            gp.inducing = tuple(t.to(**to) for t in js["inducing"])
-        if js.get("weights") is not None:
-            gp.weights = js["weights"].to(**to)
+        fields = {k: (v.to(**to) if isinstance(v, torch.Tensor) else tuple(t.to(**to) for t in v)
+                      if isinstance(v, (list, tuple)) else v) for k, v in js.items() if k not in ("state", "x_train")}
+        gp.posterior = posterior_from_state(gp.kernel, {**fields, "x_train": x_train}, noise_var=gp.noise_var)
         gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
         gps.append(gp)
     model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]

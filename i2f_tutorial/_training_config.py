@@ -8,7 +8,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TrainingConfig", "METHODS", "DTYPES"]
+from .gp.posteriors import POSTERIORS
+
+__all__ = ["TrainingConfig", "POSTERIOR_METHODS", "METHODS", "DTYPES"]
 
 #: Floating-point types the models compute in (:attr:`TrainingConfig.dtype`): float64, the default, or float32.
 DTYPES = ("float64", "float32")
@@ -25,8 +27,11 @@ def dtype_name(dtype: Any) -> str:
         raise ValueError(f"unknown dtype {dtype!r}; valid dtypes: {DTYPES}")
     return name
 
-#: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`).
-METHODS = ("exact", "weight_space", "inducing", "svgp")
+#: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`): the built-in names of
+#: :data:`~i2f_tutorial.gp.POSTERIORS` (a registered posterior adds its own name there).
+POSTERIOR_METHODS = ("exact", "weight_space", "inducing", "svgp")
+#: The old name of :data:`POSTERIOR_METHODS`.
+METHODS = POSTERIOR_METHODS
 
 
 @dataclass(frozen=True)
@@ -53,7 +58,8 @@ class TrainingConfig:
             (over all N samples), and map predictions back. A constant offset or a change of units
             of the torques then leaves the errors unchanged (a zero-mean GP on raw targets does not:
             an offset of 1e6 N m multiplies GIP's error by about 1e5). ``noise_floor`` stays in target units.
-        method: how the posterior on all N samples is computed (:data:`METHODS`): ``"exact"`` (one
+        method: how the posterior on all N samples is computed (a name of :data:`~i2f_tutorial.gp.POSTERIORS`,
+            :data:`POSTERIOR_METHODS` the built-in ones): ``"exact"`` (one
             N x N Cholesky, eq. 4), ``"weight_space"`` (GIP kernels: the same posterior as Bayesian
             linear regression on the kernel's explicit features, sufficient statistics summed over row
             chunks, memory independent of N), ``"inducing"`` (SGPR's sparse posterior, Titsias 2009,
@@ -125,12 +131,17 @@ class TrainingConfig:
         if self.keep_cholesky not in (None, True, False):
             raise ValueError(f"keep_cholesky must be None, True or False, got {self.keep_cholesky!r}")
         object.__setattr__(self, "dtype", dtype_name(self.dtype))
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if not isinstance(self.method, str) or self.method not in POSTERIORS:
+            raise ValueError(f"method must be one of {tuple(POSTERIORS)}, got {self.method!r}")
         if self.n_inducing is not None:
             if isinstance(self.n_inducing, bool) or not isinstance(self.n_inducing, (int, np.integer)) or self.n_inducing < 1:
                 raise ValueError(f"n_inducing must be a positive integer or None, got {self.n_inducing!r}")
             object.__setattr__(self, "n_inducing", int(self.n_inducing))
+
+    def keeps_cholesky(self, n_samples: int) -> bool:
+        """Whether a fit on ``n_samples`` rows keeps its N x N factor: :attr:`keep_cholesky`, where None
+        ``n_samples <= 4000``."""
+        return n_samples <= 4000 if self.keep_cholesky is None else bool(self.keep_cholesky)
 
     @classmethod
     def knob_names(cls) -> tuple[str, ...]:

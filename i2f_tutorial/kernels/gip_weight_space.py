@@ -1,17 +1,17 @@
-"""GIP's weight-space form: the q-factor of eq. 6 as a finite inner product (private mixin).
+"""GIP's feature map: the q-factor of eq. 6 as a finite inner product (private mixin).
 
 In a revolute joint the 7 position features of ``k_pos,j`` span only the 5 functions
 ``u = [1, cos q, sin q, cos^2 q, cos q sin q]`` (``sin q cos q`` repeats and ``sin^2 = 1 - cos^2``);
 a prismatic joint's span ``[1, q, q^2]``. Hence ``P(q, q') = prod_j k_pos,j = U(q) (M_1 (x) ... (x)
 M_n) U(q')^T`` with ``D = prod_j d_j`` features. Summing the N training rows once into D x k
 weights W turns the posterior mean (eq. 4) into a linear model: a query then costs O(D), not
-O(N), which wins when D <= N (D = 3,125 for 5 revolute joints against N = 10,000).
+O(N), which wins when D <= N (D = 3,125 for 5 revolute joints against N = 10,000). The explicit
+features ``phi`` (:meth:`GIPWeightSpace.weight_space_features`) are all the weight-space posterior
+(:class:`~i2f_tutorial.gp.FeaturePosterior`, Bayesian linear regression) needs of the kernel.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
-
 import torch
 
 from ._tiling import memo
@@ -193,106 +193,9 @@ class GIPWeightSpace:
             return bool(self.weight_space)
         return self.weight_space_features_dim() <= n_train
 
-    @torch.no_grad()
-    def weight_space_root(self, xs: torch.Tensor, x_train: torch.Tensor, noise: float) -> torch.Tensor | None:
-        """``V = L^-1 phi(xs)^T`` with ``L L^T = Phi^T Phi + noise I`` (Phi the training rows' features),
-        so that the posterior covariance is ``noise V^T V`` (Woodbury on eq. 4); None where the
-        feature space is not smaller than the data (use the kernel-space Cholesky).
-
-        The D F x D F factor is built once per training set, hyperparameters and noise (memory
-        ``8 (D F)^2`` bytes: 12 MB for 3 revolute joints) by accumulating ``Phi^T Phi`` over row
-        chunks, so no N x N matrix is ever formed.
-        """
-        if not self.uses_weight_space_variance(x_train.shape[0]):
-            return None
-        L = memo(self, "gip_weight_space_cov", [x_train], self._factor_key(noise),
-                 lambda: self._weight_space_factor(x_train, None, noise)[0])
-        return torch.linalg.solve_triangular(L, self.weight_space_features(xs).T, upper=False)
-
-    def _factor_key(self, noise: float) -> tuple:
-        return (float(noise),) + tuple(torch.cat([p.detach().flatten() for p in self.parameters()]).tolist())
-
-    def _weight_space_factor(self, x: torch.Tensor, y: torch.Tensor | None, noise: float,
-                             progress: Callable[[int], Any] | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """``(L, Phi^T y)``: the lower factor of ``Phi^T Phi + noise I``, summed over row chunks (memory
-        ``8 (D F)^2`` bytes plus one chunk, whatever N), and ``Phi^T y`` in the same pass (None without y)."""
-        m = self.weight_space_features_dim()
-        A = torch.zeros(m, m, dtype=x.dtype, device=x.device)
-        b = torch.zeros(m, dtype=x.dtype, device=x.device) if y is not None else None
-        rows = max(1, self.chunk // m)
-        for r in range(0, x.shape[0], rows):
-            f = self.weight_space_features(x[r : r + rows])
-            A.addmm_(f.T, f)
-            if b is not None:
-                b.addmv_(f.T, y[r : r + rows])
-            if progress is not None:
-                progress(min(rows, x.shape[0] - r))
-        A.diagonal().add_(float(noise))
-        L, info = torch.linalg.cholesky_ex(A)
-        if int(info) != 0:
-            hint = "" if A.dtype == torch.float64 else (  # the normal equations square the condition number
-                f" in {str(A.dtype).removeprefix('torch.')}: Phi^T Phi squares the features' condition number beyond "
-                "its precision; use dtype='float64' for method='weight_space'")
-            raise RuntimeError(f"Phi^T Phi + noise I ({m} x {m}) is not positive definite (noise {noise:.3g}){hint}")
-        return L, b
-
-    @torch.no_grad()
-    def weight_space_posterior(self, x: torch.Tensor, y: torch.Tensor, noise: float, *,
-                               progress: Callable[[int], Any] | None = None) -> torch.Tensor:
-        """The exact GP posterior of eq. 4 computed in weight space, for any N: ``alpha`` (N,).
-
-        The weights ``alpha = (K + noise I)^-1 y`` of :meth:`weight_space_solve` (which also gives the
-        weight-space mean ``w``; prefer that one for predictions, see there).
-        """
-        return self.weight_space_solve(x, y, noise, progress=progress)[1]
-
-    @torch.no_grad()
-    def weight_space_solve(self, x: torch.Tensor, y: torch.Tensor, noise: float, *,
-                           progress: Callable[[int], Any] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """The exact GP posterior of eq. 4 in weight space, for any N: ``(w (D F,), alpha (N,))``.
-
-        Bayesian linear regression on the explicit features (``k = phi phi^T``): the sufficient
-        statistics ``Phi^T Phi`` and ``Phi^T y`` are accumulated over row chunks, so memory does not
-        grow with N beyond the data; ``w = (Phi^T Phi + noise I)^-1 Phi^T y`` is the posterior mean
-        of the feature weights and ``alpha = (y - Phi w) / noise`` (push-through identity) the same
-        weights an N x N Cholesky gives. The normal equations square the features' condition number
-        (about 1e13 for nearly noise-free torques at 10^6 rows), so ``w`` gets
-        :attr:`refinement_steps` steps of iterative refinement, ``w += (Phi^T Phi + noise I)^-1
-        (Phi^T (y - Phi w) - noise w)``, each one pass over the rows.
-
-        Predict from ``w`` (:meth:`weight_space_mean`, :meth:`weight_space_components`), not from
-        alpha: ``Phi^T alpha = w`` holds exactly, but summed over 10^6 rows with small noise the
-        terms ``alpha_i phi_i`` cancel to a few per cent of the result (measured: 108 N m torque RMSE
-        through alpha against 0.011 N m through w on a 3-DoF PANDA joint). The factor is remembered
-        for :meth:`weight_space_root` (variances).
-
-        Args:
-            x: (N, d) inputs. y: (N,) targets. noise: the noise variance.
-            progress: optional callback with the number of rows of each chunk done (first pass).
-        Raises:
-            ValueError: the feature space is too large (see :meth:`check_weight_space_size`).
-        """
-        self.check_weight_space_size()
-        L, b = self._weight_space_factor(x, y, noise, progress)
-        rows = max(1, self.chunk // self.weight_space_features_dim())
-        noise = float(noise)
-        N = x.shape[0]
-        w = torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
-        for _ in range(self.refinement_steps):
-            r = -noise * w
-            for s in range(0, N, rows):
-                f = self.weight_space_features(x[s : s + rows])
-                r.addmv_(f.T, y[s : s + rows] - f @ w)
-            w = w + torch.cholesky_solve(r.unsqueeze(-1), L).squeeze(-1)
-        alpha = torch.empty_like(y)
-        for s in range(0, N, rows):
-            alpha[s : s + rows] = (y[s : s + rows] - self.weight_space_features(x[s : s + rows]) @ w) / noise
-        memo(self, "gip_weight_space_cov", [x], self._factor_key(noise), lambda: L)
-        return w, alpha
-
     def mean_weights(self, w: torch.Tensor) -> torch.Tensor:
         """The q-factor weights ``W`` (D, n + 1 + n^2) of the weight-space mean ``w`` (D F,) of
-        :meth:`weight_space_solve`, so that ``U(q) @ W`` is :meth:`position_products` (eqs. 4 and 6)
+        :func:`~i2f_tutorial.gp.posteriors.weight_space.solve_weights`, so that ``U(q) @ W`` is :meth:`position_products` (eqs. 4 and 6)
         without the N-row sum ``sum_i alpha_i U(q_i)^T h(x_i)``.
 
         With ``phi = (U R) (x) g`` (``R`` the Kronecker root of the position weights, ``g`` the motion
@@ -318,28 +221,12 @@ class GIPWeightSpace:
 
     @torch.no_grad()
     def weight_space_mean(self, xs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        """The posterior mean (eq. 4) ``phi(xs)^T w`` from the weight-space mean w (:meth:`weight_space_solve`), (T,)."""
+        """The posterior mean (eq. 4) ``phi(xs)^T w`` from the weight-space mean w (:func:`~i2f_tutorial.gp.posteriors.weight_space.solve_weights`), (T,)."""
         R = self.weight_space_matmul(self.split(xs)[0], self.mean_weights(w))
         return self._mean_from_products(R, xs)
 
     @torch.no_grad()
     def weight_space_components(self, q: torch.Tensor, qd: torch.Tensor,
                                 w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One joint's ``(g_i, B_i, n_i)`` (eqs. 7-9) from the weight-space mean w (:meth:`weight_space_solve`)."""
+        """One joint's ``(g_i, B_i, n_i)`` (eqs. 7-9) from the weight-space mean w (:func:`~i2f_tutorial.gp.posteriors.weight_space.solve_weights`)."""
         return self._components_from_products(self.weight_space_matmul(q, self.mean_weights(w)), qd)
-
-    #: Steps of iterative refinement of ``w`` in :meth:`weight_space_solve`.
-    refinement_steps: int = 2
-
-    #: Largest feature space the weight-space method accepts: its Gram matrix is ``8 F^2`` bytes (0.8 GB here).
-    max_weight_space_features: int = 10_000
-
-    def check_weight_space_size(self) -> None:
-        """Raise ``ValueError`` where the explicit feature space is too large for the weight-space method."""
-        m = self.weight_space_features_dim()
-        if m > self.max_weight_space_features:
-            raise ValueError(f"method='weight_space' needs the {m:,}-dimensional feature space of this "
-                             f"{self.n_dof}-joint GIP kernel (D = {self.weight_space_dim:,} position features times "
-                             f"{m // self.weight_space_dim} motion features): its Gram matrix would take "
-                             f"{8 * m * m / 2**30:.1f} GiB, over the limit of {self.max_weight_space_features:,} "
-                             f"features; use method='inducing' (inducing points, any N) or method='exact' (up to a few 10,000 samples)")
