@@ -23,14 +23,15 @@ import torch
 from . import inverse2forward
 from ._checks import as_batch, as_batches, unbatch
 from ._per_joint import DTYPES, PerJointGP
-from ._training_config import TrainingConfig
+from ._training_config import POSTERIOR_METHODS, TrainingConfig
 from .gp import flush_denormals
 
 if TYPE_CHECKING:
     from .data import Dataset
     from .robots import Robot
 
-__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES"]
+__all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES",
+           "POSTERIOR_METHODS"]
 
 
 class InverseDynamicsGP(PerJointGP):

@@ -18,6 +18,7 @@ import torch
 from i2f_tutorial import data, inverse2forward as i2f, robots
 from i2f_tutorial._per_joint import DTYPES, torch_device, torch_dtype
 from i2f_tutorial.gp import cholesky_with_jitter
+from i2f_tutorial.gp.posteriors.weight_space import feature_factor
 from i2f_tutorial.kernels import GIPKernel
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
@@ -238,7 +239,7 @@ def test_weight_space_factor_failure_in_float32_names_float64():
     k = GIPKernel(("revolute", "revolute")).to(torch.float32)
     x = torch.zeros(5, 6, dtype=torch.float32)  # 5 rows of 150 features: Phi^T Phi is singular
     with pytest.raises(RuntimeError, match=r"not positive definite .*in float32.*use dtype='float64'"):
-        k._weight_space_factor(x, None, 0.0)
+        feature_factor(k, x, None, 0.0)
 
 
 def test_a_kernel_moved_to_float32_rebuilds_what_it_remembered():

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from i2f_tutorial import data, inverse2forward as i2f, robots
-from i2f_tutorial import _per_joint
+from i2f_tutorial.gp.posteriors import exact as exact_posterior
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
 FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False)
@@ -116,7 +116,7 @@ def test_a_feature_space_too_large_says_how_large():
 
 
 def test_an_exact_posterior_beyond_memory_is_refused_before_fitting(robot, train, monkeypatch):
-    monkeypatch.setattr(_per_joint, "_memory_bytes", lambda: 1e6)  # a 1 MB machine
+    monkeypatch.setattr(exact_posterior, "memory_bytes", lambda: 1e6)  # a 1 MB machine
     with pytest.raises(ValueError, match=r"N = 600 samples needs an N x N matrix .* method='weight_space'"):
         InverseDynamicsGP(robot, "gip", **FAST).fit(train)
     with pytest.raises(ValueError, match=r"method=.inducing. \(inducing points\)"):

@@ -177,16 +177,16 @@ def fit_svgp(host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Ten
 
 
 class SVGPPosterior(InducingPosterior):
-    """``method="svgp"``: :func:`fit_svgp` from SGPR's optimum on the random inducing inputs, kept as an
-    inducing posterior (a model file loads it as one)."""
+    """``method="svgp"``: :func:`fit_svgp` from SGPR's optimum on the random inducing inputs, kept in the
+    inducing representation (every variance and fast path is the inducing posterior's)."""
 
     method = "svgp"
 
     @classmethod
     def fit(cls, host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, knobs: FitKnobs, *, keep_factor: bool = False,
-            desc: str = "", progress: bool = False) -> InducingPosterior:
+            desc: str = "", progress: bool = False) -> "SVGPPosterior":
         """GPyTorch's SVGP with the config's ``svgp_*`` knobs and ``learn_inducing``."""
         post, _, _ = fit_svgp(host, x, y, inducing_inputs(x, knobs), batch_size=knobs.svgp_batch_size,
                               epochs=knobs.svgp_epochs, lr=knobs.svgp_lr, learn_inducing=knobs.learn_inducing,
                               optimal_q=knobs.svgp_optimal_q, seed=knobs.seed, desc=desc, progress=progress)
-        return post
+        return cls(post.kernel, post.x_train, post.alpha, noise_var=post.noise_var, inducing=post.inducing)
