@@ -285,7 +285,7 @@ class PerJointGP:
         per joint at N = 10,000 on 2 cores); after ``keep_cholesky()`` each call costs only its
         triangular solves. Memory: ``8 N^2`` bytes per joint (0.8 GB at N = 10,000). A kernel whose
         explicit features are fewer than N (GIP at up to 4 revolute joints at N = 10,000,
-        :meth:`GIPKernel.weight_space_root <i2f_tutorial.kernels.GIPKernel.weight_space_root>`) computes
+        :func:`~i2f_tutorial.gp.posteriors.weight_space.feature_root`) computes
         variances in weight space: its much smaller factor is built instead.
 
         Returns:

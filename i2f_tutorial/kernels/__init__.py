@@ -11,7 +11,9 @@ Each kernel owns its fast paths (:class:`FastPaths`: tiled dense matrix, ``K @ m
 the marginal likelihood's gradient contraction, structured Inverse2Forward components), one file per kernel:
 
 * :mod:`~i2f_tutorial.kernels.se`: :class:`SEKernel` (eq. 5);
-* :mod:`~i2f_tutorial.kernels.gip`: :class:`GIPKernel` (eq. 6), with its weight-space form in
+* :mod:`~i2f_tutorial.kernels.gip`: :class:`GIPKernel` (eq. 6), with its q-factor products (the mean
+  and the components) in :mod:`~i2f_tutorial.kernels.gip_products` and its feature map (the q-factor
+  as a finite inner product, the explicit features of the weight-space posterior) in
   :mod:`~i2f_tutorial.kernels.gip_weight_space`;
 * :mod:`~i2f_tutorial.kernels.semiparametric`: :class:`SemiparametricKernel`;
 * :mod:`~i2f_tutorial.kernels.gip_friction`: :class:`GIPFrictionKernel`, GIP with odd velocity

@@ -1,15 +1,14 @@
 """The Geometrically Inspired Polynomial kernel (paper eq. 6; Dalla Libera & Carli 2020)."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import math
-from typing import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Sequence
 
 import gpytorch
 import torch
 
 from ._tiling import DEFAULT_CHUNK, TILE, FastPaths, log_positive, memo, needs_graph, row_chunked, tile_shape, tiles
+from .gip_products import GIPProducts
 from .gip_weight_space import GIPWeightSpace
 
 if TYPE_CHECKING:
@@ -41,7 +40,7 @@ def _sigma_property(name: str) -> property:
     return property(get, set, doc=f"Positive hyperparameter ``sigma_{name}`` (raw parameter ``{raw}``, log space).")
 
 
-class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
+class GIPKernel(GIPProducts, GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
     r"""Geometrically Inspired Polynomial kernel (eq. 6, from Dalla Libera & Carli 2020).
 
     .. math:: k(x, x') = \big(k_{acc}(\ddot q, \ddot q') + k_{vel}(\dot q, \dot q')\big) \prod_j k_{pos,j}(q_j, q'_j)
@@ -66,8 +65,9 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
     features (:meth:`position_features`). A kernel matrix is then one matmul per factor and n
     elementwise products, built in cache-sized tiles without autograd (rows of at most ``chunk``
     entries with autograd), so ``N = 10,000`` needs about one N x N matrix of memory. Its fast paths:
-    the q-factor products for the n + 2 Inverse2Forward query sets (:meth:`components`) and the
-    weight-space posterior mean (:class:`~i2f_tutorial.kernels.gip_weight_space.GIPWeightSpace`).
+    the q-factor products for the n + 2 Inverse2Forward query sets (:meth:`components`,
+    :class:`~i2f_tutorial.kernels.gip_products.GIPProducts`) and the weight-space posterior mean
+    (:class:`~i2f_tutorial.kernels.gip_weight_space.GIPWeightSpace`).
 
     Args:
         joint_types: ``("revolute" | "prismatic", ...)``, one per DoF n; inputs have 3n columns
@@ -302,64 +302,6 @@ class GIPKernel(GIPWeightSpace, FastPaths, gpytorch.kernels.Kernel):
         out = torch.zeros(x1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
         for r, c, kb in self._blocks(self.split(x1)[0], x1, self.prepare(x2)):
             out[r].addmm_(kb, m[c])
-        return out
-
-    @torch.no_grad()
-    def posterior_mean(self, xs: torch.Tensor, x_train: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-        """Posterior mean (eq. 4), (T,): in weight space when D <= N, else the tiled N-sum."""
-        if not self.uses_weight_space(x_train.shape[0]):
-            return self.kernel_matmul(xs, x_train, alpha)[:, 0]
-        return self._mean_from_products(self.position_products(self.split(xs)[0], x_train, alpha), xs)
-
-    def _mean_from_products(self, R: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
-        """The posterior mean ``sum_f h_f(x*) w_h,f R_f`` from the q-factor products R (T, n + 1 + n^2)."""
-        return (R * self.motion_features(xs) * self.motion_weights()).sum(-1)
-
-    @torch.no_grad()
-    def components(self, q: torch.Tensor, qd: torch.Tensor, x_train: torch.Tensor,
-                   alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One joint's ``(g_i (T,), B_i (T, n), n_i (T,))`` (eqs. 7-9) from the q-factor products.
-
-        ``f(x*) = sum_f h_f(x*) w_f R_f`` with ``h = [qdd, 1, qd (x) qd]`` and ``R = P(q*, Q) @ (alpha * h(X))``
-        (:meth:`position_products`): ``g_i = w_n R_n``, ``B_ij = w_j R_j`` and
-        ``n_i = g_i + sum_kl qd_k qd_l w_kl R_kl``. One pass over P serves all n + 2 query sets.
-        """
-        return self._components_from_products(self.position_products(q, x_train, alpha), qd)
-
-    def _components_from_products(self, R: torch.Tensor, qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(g_i, B_i, n_i)`` (eqs. 7-9) read off the q-factor products R (T, n + 1 + n^2)."""
-        n = self.n_dof
-        w = self.motion_weights()
-        g = R[:, n] * w[n]
-        b = R[:, :n] * w[:n]
-        vv = (qd.unsqueeze(-1) * qd.unsqueeze(-2)).flatten(-2)
-        nh = g + (R[:, n + 1 :] * (vv * w[n + 1 :])).sum(-1)
-        return g, b, nh
-
-    @torch.no_grad()
-    def position_matmul(self, q1: torch.Tensor, q2: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-        """``P(q1, q2) @ m`` with the q-factor ``P = prod_j k_pos,j`` (eq. 6), never holding P.
-
-        Args:
-            q1: (T, n) joint positions of the queries. q2: (N, n) of the training rows.
-            m: (N, k) matrix.
-
-        Returns:
-            (T, k) tensor.
-        """
-        out = torch.zeros(q1.shape[-2], m.shape[-1], dtype=m.dtype, device=m.device)
-        f2 = memo(self, "gip_position_features", [q2], (), lambda: self.position_features(q2))
-        for r, c, tile in self._blocks(q1, None, {"f": f2}):
-            out[r].addmm_(tile, m[c])
-        return out
-
-    def position_factor(self, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-        """The q-factor ``P = prod_j k_pos,j(q1_j, q2_j)`` of eq. 6: (T, N) for q1 (T, n), q2 (N, n)."""
-        f1 = self.position_features(q1) * self.position_weights().unsqueeze(-2)
-        f2 = self.position_features(q2)
-        out = f1[0] @ f2[0].transpose(-1, -2)
-        for j in range(1, self.n_dof):
-            out = out * (f1[j] @ f2[j].transpose(-1, -2))
         return out
 
     @torch.no_grad()

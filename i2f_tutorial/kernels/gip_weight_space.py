@@ -12,6 +12,7 @@ features ``phi`` (:meth:`GIPWeightSpace.weight_space_features`) are all the weig
 from __future__ import annotations
 
 import math
+
 import torch
 
 from ._tiling import memo
@@ -116,26 +117,7 @@ class GIPWeightSpace:
             return bool(self.weight_space)
         return self.weight_space_dim <= n_train
 
-    @torch.no_grad()
-    def position_products(self, q: torch.Tensor, x_train: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-        """``P(q*, Q) @ (alpha * h(X))``, (T, n + 1 + n^2) (eqs. 4 and 6).
-
-        The posterior mean is ``sum_f h_f(x*) w_h,f R_f``, and Inverse2Forward's components are read
-        off R (eqs. 7-9). In weight space ``U(q*) @ W`` is used, with W built once per ``alpha`` and
-        cached on the kernel; otherwise the tiled N-sum :meth:`position_matmul`. Both are the same
-        sum, reordered.
-        """
-        X = x_train
-        # alpha * h(X) and W are the same for every query of a rollout: remembered while X, alpha
-        # (and, for W, the position weights) are unchanged
-        m = memo(self, "gip_alpha_h", [X, alpha], (), lambda: alpha * self.motion_features(X))
-        if not self.uses_weight_space(X.shape[0]):
-            return self.position_matmul(q, self.split(X)[0], m)
-        W = memo(self, "gip_weight_space", [X, alpha], tuple(self.position_weights().flatten().tolist()),
-                 lambda: self.weight_space_weights(self.split(X)[0], m))
-        return self.weight_space_matmul(q, W)
-
-    # -- the posterior covariance in weight space -------------------------------------------------
+    # -- the explicit features ------------------------------------------------------------------
     def _motion_unique(self, x: torch.Tensor) -> torch.Tensor:
         """Motion features with each product ``qd_k qd_l`` once (k <= l), scaled by the square roots
         of their weights (``w_kl + w_lk`` for k < l): ``k_acc + k_vel = g(x) g(x')^T``."""
