@@ -219,7 +219,7 @@ class PerJointGP:
                                       lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                       patience=cfg.patience, progress=self.progress, desc=desc)
         t1 = time.perf_counter()
-        gp.fit_method(self.method, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
+        gp.fit_method(posterior, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
 
     def fit(self: _M, dataset: "Dataset") -> _M:

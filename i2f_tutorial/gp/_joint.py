@@ -224,10 +224,12 @@ class JointGP(torch.nn.Module):
         return None if self.posterior is None else self.posterior.weights
 
     @flush_denormals()
-    def fit_method(self, method: str, x: torch.Tensor, y: torch.Tensor, knobs: FitKnobs, *, keep_factor: bool = False,
-            desc: str = "", progress: bool = False) -> Posterior:
-        """Fit the posterior ``method`` (a key of :data:`~i2f_tutorial.gp.POSTERIORS`) on all rows; returns it (also :attr:`posterior`)."""
-        self.posterior = POSTERIORS[method].fit(self, x, y, knobs, keep_factor=keep_factor, desc=desc, progress=progress)
+    def fit_method(self, method: str | type[Posterior], x: torch.Tensor, y: torch.Tensor, knobs: FitKnobs, *,
+                   keep_factor: bool = False, desc: str = "", progress: bool = False) -> Posterior:
+        """Fit the posterior ``method`` (a key of :data:`~i2f_tutorial.gp.POSTERIORS`, or its class) on all rows
+        (standardized targets y); returns it (also :attr:`posterior`)."""
+        cls = POSTERIORS[method] if isinstance(method, str) else method
+        self.posterior = cls.fit(self, x, y, knobs, keep_factor=keep_factor, desc=desc, progress=progress)
         return self.posterior
 
     @flush_denormals()

@@ -14,7 +14,7 @@ from .base import FitKnobs, Posterior, PosteriorHost, Terms, kernel_columns
 
 __all__ = ["InducingPosterior", "inducing_kzz", "inducing_inputs", "INDUCING_CHUNK"]
 
-#: Kernel entries held at once by the inducing fit's row chunks.
+#: Kernel entries held at once by the inducing fit's row chunks, by default (``TrainingConfig.chunk``'s default).
 INDUCING_CHUNK = 2**22
 
 
@@ -53,19 +53,19 @@ class InducingPosterior(Posterior):
     def fit(cls, host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, knobs: FitKnobs, *, keep_factor: bool = False,
             desc: str = "", progress: bool = False) -> "InducingPosterior":
         """SGPR on all rows with :func:`inducing_inputs` (``keep_factor`` unused: its M x M factors are kept)."""
-        return cls.fit_on(host, x, y, inducing_inputs(x, knobs), desc=desc, progress=progress)
+        return cls.fit_on(host, x, y, inducing_inputs(x, knobs), chunk=knobs.chunk, desc=desc, progress=progress)
 
     @classmethod
     @torch.no_grad()
-    def fit_on(cls, host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, *, desc: str = "",
-               progress: bool = False) -> "InducingPosterior":
+    def fit_on(cls, host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, *,
+               chunk: int = INDUCING_CHUNK, desc: str = "", progress: bool = False) -> "InducingPosterior":
         """The sparse posterior of Titsias (2009) (SGPR; DTC predictive) on all N rows with M inducing inputs z.
 
         For fixed inducing inputs and hyperparameters, SGPR's optimal posterior predicts
         ``mean(x*) = K(x*, Z) alpha_Z`` with ``alpha_Z = S^-1 K_ZX y``, ``S = sigma^2 K_ZZ + K_ZX K_XZ``, and
         ``var(x*) = k(x*, x*) - k_Z*^T K_ZZ^-1 k_Z* + sigma^2 k_Z*^T S^-1 k_Z*``. ``S`` and ``alpha_Z`` come
         from a QR of the stacked ``[sigma L_Z^T; K_XZ]`` updated over row chunks (the stable least-squares
-        form): O(N M^2) time, O(M^2 + chunk) memory, whatever N (see ``JointGP.fit_posterior_inducing``).
+        form): O(N M^2) time, O(M^2 + chunk) memory (``chunk`` kernel entries per row block), whatever N.
         """
         kernel, noise = host.kernel, host.noise_var
         sigma = math.sqrt(noise)
@@ -77,7 +77,7 @@ class InducingPosterior(Posterior):
         # nearly noise-free torques, a Cholesky of S itself fails).
         R = sigma * Lz.T.contiguous()
         qty = torch.zeros(M, dtype=x.dtype, device=x.device)
-        rows = kernel_rows(INDUCING_CHUNK, M)
+        rows = kernel_rows(chunk, M)
         bar = tqdm(total=x.shape[0], desc=f"{desc} inducing", unit="row", unit_scale=True, disable=not progress,
                    leave=False, mininterval=0.5)
         try:

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from .._linalg import chol_of_inverse, cholesky_with_jitter, ql_lower
 from .base import FitKnobs, PosteriorHost
-from .inducing import InducingPosterior, inducing_inputs, inducing_kzz
+from .inducing import INDUCING_CHUNK, InducingPosterior, inducing_inputs, inducing_kzz
 
 __all__ = ["SVGPModel", "SVGPPosterior", "fit_svgp", "set_whitened_q"]
 
@@ -52,7 +52,8 @@ def set_whitened_q(vd: gpytorch.variational.CholeskyVariationalDistribution, pos
 
 def fit_svgp(host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Tensor, *, batch_size: int = 1024,
              epochs: int = 2, lr: float = 0.01, learn_inducing: bool = True, optimal_q: bool = True,
-             seed: int = 0, desc: str = "", progress: bool = False) -> tuple[InducingPosterior, SVGPModel, list[float]]:
+             seed: int = 0, chunk: int = INDUCING_CHUNK, desc: str = "",
+             progress: bool = False) -> tuple[InducingPosterior, SVGPModel, list[float]]:
     """GPyTorch's stochastic variational GP (SVGP, Hensman et al. 2013) on all N rows, by mini-batches.
 
     The model is GPyTorch's own (:class:`SVGPModel`: ``ApproximateGP``, ``CholeskyVariationalDistribution``,
@@ -96,14 +97,15 @@ def fit_svgp(host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Ten
         batch_size: rows per mini-batch. epochs: passes over the N rows (0: SGPR's optimum, GPyTorch's form).
         lr: Adam's learning rate. learn_inducing: train Z (else a buffer: only q(v) moves).
         optimal_q: end with q(v)'s closed-form optimum for the learned Z (else Adam's q(v)).
-        seed: seeds the batches' shuffling. desc: label of warnings and the bar. progress: a tqdm bar over steps.
+        seed: seeds the batches' shuffling. chunk: kernel entries per row block of the SGPR fits.
+        desc: label of warnings and the bar. progress: a tqdm bar over steps.
     Returns:
         ``(posterior, model, losses)``: the inducing posterior, the trained GPyTorch model (eval mode; ``model.likelihood`` its likelihood)
         and the negative ELBO per sample of every step.
     """
     kernel = host.kernel
     N = x.shape[0]
-    post = InducingPosterior.fit_on(host, x, y, z, desc=desc, progress=progress)  # q(u)'s start: SGPR's optimum
+    post = InducingPosterior.fit_on(host, x, y, z, chunk=chunk, desc=desc, progress=progress)  # q(u)'s start: SGPR's optimum
     model = SVGPModel(kernel, z, learn_inducing=learn_inducing, jitter=inducing_kzz(kernel, z)[1]).to(device=z.device, dtype=z.dtype)
     strategy = model.variational_strategy
     vd = strategy._variational_distribution
@@ -158,7 +160,7 @@ def fit_svgp(host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Ten
         lik.eval()
     zf = strategy.inducing_points.detach().clone()
     if optimal_q and epochs > 0:  # q(v) <- its closed-form optimum for the learned Z (Titsias 2009)
-        post = InducingPosterior.fit_on(host, x, y, zf, desc=desc, progress=progress)
+        post = InducingPosterior.fit_on(host, x, y, zf, chunk=chunk, desc=desc, progress=progress)
         strategy.jitter_val = inducing_kzz(kernel, zf)[1]
         set_whitened_q(vd, post)
         strategy._clear_cache()
@@ -188,5 +190,6 @@ class SVGPPosterior(InducingPosterior):
         """GPyTorch's SVGP with the config's ``svgp_*`` knobs and ``learn_inducing``."""
         post, _, _ = fit_svgp(host, x, y, inducing_inputs(x, knobs), batch_size=knobs.svgp_batch_size,
                               epochs=knobs.svgp_epochs, lr=knobs.svgp_lr, learn_inducing=knobs.learn_inducing,
-                              optimal_q=knobs.svgp_optimal_q, seed=knobs.seed, desc=desc, progress=progress)
+                              optimal_q=knobs.svgp_optimal_q, seed=knobs.seed, chunk=knobs.chunk, desc=desc,
+                              progress=progress)
         return cls(post.kernel, post.x_train, post.alpha, noise_var=post.noise_var, inducing=post.inducing)
