@@ -55,13 +55,23 @@ class Terms:
         reduce: ``reduce(xr, a)`` -> ``[(c_i, V_i)]`` for the query rows ``xr`` (R m, d): the
             covariance among them is ``[K(xr, xr)] + sum_i c_i V_i^T V_i``. With ``a`` (R, m) the
             columns of each block of m are combined first, ``V_i`` then (., R) (a functional).
-        width: kernel entries (or features) per query row, for the chunking.
+        width: kernel entries per query row: ``chunk // width`` rows (``chunk // (width m)`` blocks) are
+            reduced at once; None: all queries at once (the weight-space paths, whose memory is the features').
         prior: whether ``k(x*, x*')`` enters (else the terms are the whole covariance; no clamping).
+        whole_variance: :meth:`Posterior.variance` reduces all queries at once even with a ``width`` (SGPR's
+            variance, kept in its original single block: another blocking changes the last bits of BLAS results).
     """
 
     reduce: Callable[[torch.Tensor, "torch.Tensor | None"], list[tuple[float, torch.Tensor]]]
-    width: int
+    width: int | None
     prior: bool = True
+    whole_variance: bool = False
+
+    def rows(self, chunk: int, total: int, m: int = 1, *, variance: bool = False) -> int:
+        """Query rows (or blocks of m) reduced at once out of ``total``: ``chunk // (width m)``, or all of them."""
+        if self.width is None or (variance and self.whole_variance):
+            return max(1, total)
+        return kernel_rows(chunk, self.width * m)
 
 
 def block_prior(kernel: gpytorch.kernels.Kernel, xr: torch.Tensor, m: int) -> torch.Tensor:
@@ -149,7 +159,7 @@ class Posterior(abc.ABC):
     def variance(self, xs: torch.Tensor, *, chunk: int, include_noise: bool = False) -> torch.Tensor:
         """Posterior variance at each query (T,), >= 0 (plus ``noise_var`` with ``include_noise``)."""
         t = self.terms("posterior variance")
-        rows = kernel_rows(chunk, t.width)
+        rows = t.rows(chunk, xs.shape[0], variance=True)
         out = torch.empty(xs.shape[0], dtype=xs.dtype, device=xs.device)
         for r in range(0, xs.shape[0], rows):
             xr = xs[r : r + rows]
@@ -164,7 +174,7 @@ class Posterior(abc.ABC):
         """Posterior covariance among the m queries of each of T blocks, xs (T, m, d) -> (T, m, m)."""
         T, m, d = xs.shape
         t = self.terms("posterior covariance")
-        rows = kernel_rows(chunk, t.width * m)
+        rows = t.rows(chunk, T, m)
         out = torch.empty(T, m, m, dtype=xs.dtype, device=xs.device)
         for r in range(0, T, rows):
             xr = xs[r : r + rows].reshape(-1, d)
@@ -190,7 +200,7 @@ class Posterior(abc.ABC):
         if a.shape != (T, m):
             raise ValueError(f"a must have shape {(T, m)} (one coefficient per query of each block), got {tuple(a.shape)}")
         t = self.terms("posterior variance")
-        rows = kernel_rows(chunk, t.width * m)
+        rows = t.rows(chunk, T, m)
         out = torch.empty(T, dtype=xs.dtype, device=xs.device)
         for r in range(0, T, rows):
             xr, ar = xs[r : r + rows].reshape(-1, d), a[r : r + rows]

@@ -92,7 +92,7 @@ class ExactPosterior(Posterior):
                     V = torch.einsum("ftm,tm->ft", V.reshape(V.shape[0], *a.shape), a)
                 return [(noise, V)]
 
-            return Terms(features, self.kernel.weight_space_features_dim(), prior=False)
+            return Terms(features, None, prior=False)  # all queries at once, as the feature root always did
         L = self.factor(desc=desc)
 
         def kernel_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:

@@ -106,7 +106,7 @@ class InducingPosterior(Posterior):
             return [(-1.0, torch.linalg.solve_triangular(Lz, kzx, upper=False)),
                     (1.0, torch.linalg.solve_triangular(LB, kzx, upper=False))]
 
-        return Terms(reduce, self.x_train.shape[0])
+        return Terms(reduce, self.x_train.shape[0], whole_variance=True)
 
     @classmethod
     def from_state(cls, kernel: gpytorch.kernels.Kernel, state: dict[str, Any], *, noise_var: float) -> "InducingPosterior":
