@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 GOLDEN = Path(__file__).parent / "golden"
 
@@ -30,7 +31,11 @@ def test_posteriors_are_bit_identical_to_the_record():
     here = cap.fingerprint()
     if here != record["fingerprint"]:
         pytest.skip(f"environment {here} differs from the recorded {record['fingerprint']}: bits are not comparable")
-    now = cap.capture()
+    threads = torch.get_num_threads()
+    try:
+        now = cap.capture()  # on one thread, as recorded
+    finally:
+        torch.set_num_threads(threads)  # the other tests' numbers depend on it (float32 Gram sums)
     assert sorted(now) == sorted(record["cases"])
     changed = {name: sorted(k for k in set(now[name]) | set(record["cases"][name])
                             if now[name].get(k) != record["cases"][name].get(k))
