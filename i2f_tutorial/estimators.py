@@ -45,6 +45,7 @@ __all__ = [
     "estimator_names",
     "labels",
     "colors",
+    "FrictionPrior",
 ]
 
 #: Colour of the true robot / the ground truth in every figure.
@@ -243,3 +244,58 @@ register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f",
                              factory=_prior_model))
 register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8c564b", dynamics="inverse",
                              factory=_ls_model))
+
+
+class FrictionPrior:
+    """The nominal rigid-body model plus a known friction model, learned from nothing (eq. 1 plus friction).
+
+    ``tau = RNEA(q, q̇, q̈) + friction(q̇)``: e.g. a vendor's model with the friction its makers
+    identified (the Panda's, :func:`i2f_tutorial.real_logs.panda_friction`). :meth:`fit` learns
+    nothing (it checks the data's DoF).
+
+    Args:
+        nominal_robot: the :class:`~i2f_tutorial.robots.Robot` whose RNEA is the rigid-body part.
+        friction: ``friction(qd) -> (T, n)`` torques, N·m.
+    """
+
+    dynamics = "inverse"
+
+    def __init__(self, nominal_robot: "Robot", friction: Callable[[Any], Any]) -> None:
+        from .models import RigidBodyPrior
+
+        if not callable(friction):
+            raise TypeError(f"friction must be a callable friction(qd) -> torques, got {type(friction).__name__}")
+        self.rigid_body = RigidBodyPrior(nominal_robot)
+        self.nominal_robot = nominal_robot
+        self.friction = friction
+
+    def fit(self, dataset: Any) -> "FrictionPrior":
+        """Nothing to learn; checks that ``dataset`` has the robot's DoF and finite values."""
+        self.rigid_body.fit(dataset)
+        return self
+
+    def predict(self, q: Any, qd: Any, qdd: Any) -> Any:
+        """``RNEA(q, q̇, q̈) + friction(q̇)``, shape ``(T, n)`` (or ``(n,)``)."""
+        import numpy as np
+
+        tau = self.rigid_body.predict(q, qd, qdd)
+        return tau + np.asarray(self.friction(np.asarray(qd, dtype=np.float64)), dtype=np.float64).reshape(tau.shape)
+
+    def __call__(self, q: Any, qd: Any, qdd: Any) -> Any:
+        """Same as :meth:`predict`."""
+        return self.predict(q, qd, qdd)
+
+
+def _panda_friction_prior(robot: "Robot", nominal_robot: "Robot | None" = None) -> FrictionPrior:
+    from .real_logs import panda_friction
+
+    nominal = nominal_robot if nominal_robot is not None else robot
+    if nominal.dof != 7:
+        raise ValueError(f"prior_friction is the Panda's nominal model with its identified friction (7 joints); "
+                         f"the robot {nominal.name!r} has {nominal.dof}")
+    return FrictionPrior(nominal, panda_friction)
+
+
+# real robots (chapter 8): the Panda's vendor model with the friction identified by Gaz et al. (2019)
+register_estimator(Estimator("prior_friction", label="rigid-body prior + identified friction", color="#aec7e8",
+                             dynamics="inverse", factory=_panda_friction_prior))

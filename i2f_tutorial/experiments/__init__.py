@@ -18,6 +18,8 @@ Registered experiments (:data:`EXPERIMENTS`, each an :class:`Experiment`):
 * ``large_data`` (module :mod:`~i2f_tutorial.experiments.large_data`): accuracy and fit time
   against the training-set size, 10^3 samples to 10^6, exact, weight-space and inducing-point
   posteriors.
+* ``real_robots`` (module :mod:`~i2f_tutorial.experiments.real_robots`): the estimators on the logs
+  of a real UR10 and a real Panda (data efficiency, measured torques and q̈, k-step rollouts).
 
 Both paper experiments also run over seeds (``seeds=range(5)``, CLI ``--seeds``;
 :mod:`~i2f_tutorial.experiments.seeds`), each seed on independent trajectories.
@@ -63,8 +65,10 @@ from .forward_use import DEFAULT_OPTIONS as FORWARD_USE_OPTIONS, ForwardUse
 from .uncertainty import DEFAULT_OPTIONS as UNCERTAINTY_OPTIONS, Uncertainty
 from .model_mismatch import MISMATCH_ESTIMATORS, ModelMismatch
 from .large_data import LARGE_DATA_ESTIMATORS, PAPER_N, LargeData
+from .real_robots import REAL_ESTIMATORS, RealRobots
 from .derived import DerivedExperiment
 # isort: on
+from .real_plots import plot_error_by_distance, plot_real_k_step, plot_real_robots, real_table
 from .plots import (plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,
                     plot_reliability, plot_seeds)
 from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_config, seed_table, seed_values
@@ -100,6 +104,12 @@ __all__ = [
     "LargeData",
     "LARGE_DATA_ESTIMATORS",
     "PAPER_N",
+    "RealRobots",
+    "REAL_ESTIMATORS",
+    "plot_real_robots",
+    "plot_real_k_step",
+    "plot_error_by_distance",
+    "real_table",
     "seed_config",
     "combine_seeds",
     "seed_values",

@@ -11,7 +11,9 @@ Every estimator predicts the test accelerations from the test positions, velocit
 the *measured* (noisy) test torques; the error module of sample t, joint i, is
 ``|q̈̂_ti − q̈_ti|`` against the noise-free reference acceleration. The torque RMSEs of the
 inverse models are against the noise-free test torques ``tau_true`` (and, for reference,
-against the measured ones).
+against the measured ones). A real robot's log has no noise-free torques (``tau_true`` None):
+its RMSEs are then against the measured torques only (``rmse`` and ``rmse_per_joint`` are None,
+``rmse_against`` says so) and the ``clean`` scores are not available (``clean`` None).
 """
 from __future__ import annotations
 
@@ -142,7 +144,7 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
         ``(numbers, errors)``: ``numbers[name]`` holds the :func:`error_stats` plus ``not_pd``,
         ``singular``, ``max_asymmetry`` (None for a forward estimator, which has no B̂),
         ``rmse``, ``rmse_per_joint``, ``rmse_measured`` (inverse estimators only, N·m),
-        ``clean`` (the :func:`error_stats` with noise-free torques), ``predict_s`` and
+        ``clean`` (the :func:`error_stats` with noise-free torques; None where ``test`` has none), ``predict_s`` and
         ``phases_s`` (its split: ``components``, ``solve`` and ``torques`` for an inverse
         estimator, the B̂/n̂ extraction, the solves of eq. 10 and the torque predictions;
         ``predict`` for a forward one);
@@ -151,6 +153,8 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
     from .. import inverse2forward
 
     numbers, errors = {}, {}
+    real = test.tau_true is None  # a real log: no noise-free torques, never substituted by the measured ones
+    clean_torques = clean_torques and not real
     for name, model in fitted.items():
         t0 = time.perf_counter()
         entry: dict = {"not_pd": None, "singular": None, "max_asymmetry": None}
@@ -177,16 +181,22 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
             tau_hat = (model.torques_from_components(comps, test.qdd) if getattr(model, "affine_in_acceleration", False)
                        else model.predict(test.q, test.qd, test.qdd))
             phases["torques"] = time.perf_counter() - t2
-            d = tau_hat - test.tau_true
-            entry.update(
-                rmse=float(np.sqrt(np.mean(d**2))),
-                rmse_per_joint=np.sqrt(np.mean(d**2, axis=0)).tolist(),
-                rmse_measured=float(np.sqrt(np.mean((tau_hat - test.tau) ** 2))),
-            )
+            if real:
+                entry.update(rmse=None, rmse_per_joint=None, rmse_against="measured torques (no noise-free torques)",
+                             rmse_measured=float(np.sqrt(np.mean((tau_hat - test.tau) ** 2))))
+            else:
+                d = tau_hat - test.tau_true
+                entry.update(
+                    rmse=float(np.sqrt(np.mean(d**2))),
+                    rmse_per_joint=np.sqrt(np.mean(d**2, axis=0)).tolist(),
+                    rmse_measured=float(np.sqrt(np.mean((tau_hat - test.tau) ** 2))),
+                )
         err = np.abs(np.asarray(qdd_hat) - test.qdd)
         entry.update(error_stats(err))
         if qdd_clean is not None:
             entry["clean"] = error_stats(np.abs(np.asarray(qdd_clean) - test.qdd))
+        elif real:
+            entry["clean"] = None  # not available: a real log has no noise-free torques
         entry["predict_s"] = time.perf_counter() - t0
         entry["phases_s"] = phases
         numbers[name], errors[name] = entry, err

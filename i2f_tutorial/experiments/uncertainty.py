@@ -26,7 +26,7 @@ states of the test trajectory:
 
     {
       "calibration": {"<setup>": {"states": T, "<model>": {
-          "measured": Calibration.as_dict(), "clean": Calibration.as_dict(),
+          "measured": Calibration.as_dict(), "clean": Calibration.as_dict() (None for a real log: no noise-free torques),
           "mc": {"points", "samples", "median_rel_sd_diff", "max_rel_sd_diff"} (inverse models),
           "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method"},
           "band" (band_estimators): {"starts", "seconds", "integrated", "coverage_68", "coverage_95", "median_abs_z",
@@ -135,7 +135,8 @@ class Uncertainty(DerivedExperiment):
         robot, _, test, models = self.source_models(context, setup, cfg.estimators)
         phases = {"load": time.perf_counter() - t0}
         idx = np.unique(np.linspace(0, len(test) - 1, min(o.test_points, len(test))).round().astype(int))
-        q, qd, qdd, tau, tau_true = (getattr(test, k)[idx] for k in ("q", "qd", "qdd", "tau", "tau_true"))
+        q, qd, qdd, tau = (getattr(test, k)[idx] for k in ("q", "qd", "qdd", "tau"))
+        tau_true = None if test.tau_true is None else test.tau_true[idx]  # None: a real log, no clean calibration
         mc = np.unique(np.linspace(0, len(idx) - 1, min(o.mc_points, len(idx))).round().astype(int))
         levels = tuple(float(x) for x in o.levels)
         block: dict = {"states": int(len(idx)), "levels": list(levels)}
@@ -158,8 +159,8 @@ class Uncertainty(DerivedExperiment):
                     mean, cov, rep = i2f.forward_dynamics(model, q, qd, tau, warn=False, return_cov=True,
                                                           return_report=True)
                     cov_s = time.perf_counter() - ts
-                    mean_c, cov_c = i2f.forward_dynamics(model, q, qd, tau_true, warn=False, return_cov=True,
-                                                         include_noise=False)
+                    mean_c, cov_c = (None, None) if tau_true is None else i2f.forward_dynamics(
+                        model, q, qd, tau_true, warn=False, return_cov=True, include_noise=False)
                     samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o.mc_samples, seed=0)
                 with np.errstate(invalid="ignore"), warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN where every draw's B̂ is singular
@@ -180,14 +181,16 @@ class Uncertainty(DerivedExperiment):
             else:
                 model.keep_cholesky()
                 mean, var = model.predict(q, qd, tau, return_var=True, include_noise=True)
-                mean_c, var_c = model.predict(q, qd, tau_true, return_var=True, include_noise=False)
+                mean_c, var_c = ((None, None) if tau_true is None else
+                                 model.predict(q, qd, tau_true, return_var=True, include_noise=False))
                 cov, cov_c = var, var_c
             if name in o.band_estimators:
                 report(f"{name}: rollout bands")
                 entry["band"] = _band_check(model, test, o.band_starts, o.band_seconds)
             model.keep_cholesky(False)
             entry["measured"] = _calibration(qdd, mean, cov, levels)
-            entry["clean"] = _calibration(qdd, mean_c, cov_c, levels)
+            entry["clean"] = (None if tau_true is None  # not available: no noise-free torques
+                              else _calibration(qdd, mean_c, cov_c, levels))
             sd = np.sqrt(np.einsum("tii->ti", cov) if np.ndim(cov) == 3 else cov)
             arrays[f"z_{name}"] = ((mean - qdd) / sd).astype(np.float32)
             phases[name] = time.perf_counter() - t0

@@ -1,0 +1,333 @@
+"""Real robots: the estimators on the logs of a real UR10 and a real Panda (chapter 8; beyond the paper).
+
+Data efficiency on hardware (the paper's experiment 2): every estimator is trained on the first
+``s`` seconds of a log's fixed training split and tested on its final segment
+(:func:`i2f_tutorial.real_logs.load_split`: UR10 train ``[0, 78)`` s, test ``[79, 98.8)`` s; Panda
+train ``[0, 14)`` s, test ``[15, 21)`` s). A *setting* is ``"<log>:<seconds>"``, ``"ur10:20"`` or
+``"panda:7"``. The robot of both is the example-robot-data model (:func:`~i2f_tutorial.real_logs.nominal_robot`:
+the vendor's kinematics and inertia, no payload, no friction); ``prior`` is that model alone and, for
+the Panda, ``prior_friction`` adds the friction its makers identified.
+
+Everything is scored against what was *measured* (a real log has no noise-free torques,
+:mod:`~i2f_tutorial.experiments.real_scoring`): torque RMSE and nMSE per joint on the test segment;
+the q̈ error of Inverse2Forward (``repair`` option, passed to
+:func:`~i2f_tutorial.inverse2forward.forward_dynamics`) and of SE_FD against the estimated q̈
+(``acc``: filtered q̇, central differences) and, for the UR10, its logged q̈ (``acc_logged``); the
+non-PD and singular B̂ counts; k-step open-loop prediction of the logged trajectory under the logged
+torques; the baselines (training-target mean, zero acceleration, the nominal RNEA/ABA); the distance of
+each test state to the nearest training state and each error per distance bin (quartiles of the
+distances). An estimator that fails is recorded with its message (``status: "failed"``).
+
+The log files come from ``$I2F_DATA_DIR``, else ``../shared/data`` beside the repository when it
+exists (:func:`data_dir`), else the download cache; their hashes are checked, so where they come
+from does not enter the cache key.
+
+``results.json`` (``<l>`` a log key, ``<s>`` seconds, ``<e>`` an estimator or baseline)::
+
+    {"settings": {"<l>:<s>": {per-setting record: "estimators", "baselines", "kstep", "distance", ...}},
+     "torque_nmse": {"<l>": {"<e>": {"<s>": [per joint]}}}, "acc_nmse": {same}, "acc_median": {"<l>": {"<e>": {"<s>": rad/s²}}},
+     "not_pd": {"<l>": {"<e>": {"<s>": count}}}, "failed": {"<l>": {"<e>": {"<s>": message}}}, "timing", ...bookkeeping}
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping
+
+import numpy as np
+
+from ..estimators import get_estimator
+from . import real_scoring as rs
+from .base import Experiment, register_experiment
+from .cache import save_model
+from .options import ExperimentOptions, check_positive_int
+from .profiles import ExperimentConfig
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..data import Dataset
+    from ..robots import Robot
+
+__all__ = ["RealRobots", "RealRobotsOptions", "REAL_ROBOTS", "REAL_ESTIMATORS", "REAL_LOGS", "DEFAULT_OPTIONS",
+           "data_dir", "parse_setting", "real_datasets"]
+
+#: The estimators compared (``prior_friction`` runs on the Panda only).
+REAL_ESTIMATORS = ("prior", "prior_friction", "ls", "se", "gip", "gip_friction", "sp", "sp_prior", "se_fd")
+#: Setting key -> the log's name (:data:`i2f_tutorial.real_logs.LOGS`).
+REAL_LOGS = {"ur10": "ur10_picknplace", "panda": "panda_exciting"}
+_PANDA_ONLY = ("prior_friction",)
+_SETTING = re.compile(r"^(ur10|panda):([0-9.]+)$")
+
+
+@dataclass(frozen=True)
+class RealRobotsOptions(ExperimentOptions):
+    """Options of :class:`RealRobots` (``ExperimentConfig.options`` overrides any of them).
+
+    Attributes:
+        repair: Inverse2Forward's ``repair`` (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`;
+            default False, as in the paper: B̂ is solved as learned, a non-PD one is counted).
+        horizons: k-step horizons in s (each rounded to whole samples, at least one: ``0.001`` is one step).
+        kstep_starts: start states of the k-step rollouts along the test segment (0: no rollouts).
+        train_stride: keep every ``train_stride``-th training sample (the logs are sampled far above
+            their bandwidth; 1: all).
+        distance_bins: bins of the error-by-distance curves (quantiles of the test distances).
+    Raises:
+        ValueError: a bad repair, non-positive horizons, a bad stride or bin count.
+    """
+
+    repair: Any = False
+    horizons: tuple = (0.001, 0.04, 0.1, 0.25, 0.5)
+    kstep_starts: int = 40
+    train_stride: int = 1
+    distance_bins: int = 4
+
+    def __post_init__(self) -> None:
+        from ..inverse2forward import REPAIR_METHODS
+
+        if not (isinstance(self.repair, bool) or self.repair in REPAIR_METHODS):
+            raise ValueError(f"options['repair'] must be False, True or one of {REPAIR_METHODS}, got {self.repair!r}")
+        if not self.horizons or any(isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h)
+                                    or h <= 0 for h in self.horizons):
+            raise ValueError(f"options['horizons'] must be positive seconds, got {self.horizons!r}")
+        if isinstance(self.kstep_starts, bool) or not isinstance(self.kstep_starts, int) or self.kstep_starts < 0:
+            raise ValueError(f"options['kstep_starts'] must be a non-negative integer, got {self.kstep_starts!r}")
+        check_positive_int("train_stride", self.train_stride)
+        check_positive_int("distance_bins", self.distance_bins)
+
+
+#: The options and their defaults, read-only (:class:`RealRobotsOptions`).
+DEFAULT_OPTIONS: Mapping[str, Any] = RealRobotsOptions.defaults()
+
+
+def data_dir() -> Path | None:
+    """Where the logs are read from: ``$I2F_DATA_DIR``, else ``../shared/data`` beside the repository
+    (when it holds the logs), else None (the download cache, :func:`i2f_tutorial.real_logs.fetch`)."""
+    env = os.environ.get("I2F_DATA_DIR")
+    if env:
+        return Path(env).expanduser()
+    cand = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+    return cand if (cand / "ur10-picknplace").is_dir() or (cand / "panda-exciting").is_dir() else None
+
+
+def parse_setting(setting: Any) -> tuple[str, float]:
+    """``"ur10:20"`` -> ``("ur10", 20.0)``.
+
+    Raises:
+        ValueError: not ``"<log>:<seconds>"`` with a log of :data:`REAL_LOGS` and positive seconds.
+    """
+    m = _SETTING.match(str(setting).strip().lower())
+    if not m:
+        raise ValueError(f"a real_robots setting is '<log>:<seconds>' with log one of {sorted(REAL_LOGS)}, "
+                         f"e.g. 'ur10:20', got {setting!r}")
+    seconds = float(m.group(2))
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise ValueError(f"seconds must be positive, got {setting!r}")
+    return m.group(1), seconds
+
+
+def real_datasets(setting: Any, *, train_stride: int = 1) -> tuple["Dataset", "Dataset", dict]:
+    """``(train, test, references)`` of a setting: the first seconds of the log's training split (every
+    ``train_stride``-th sample), its test segment, and the q̈ to score against (``acc``: estimated;
+    ``acc_logged``: the UR10's logged q̈).
+
+    Raises:
+        ValueError: a bad setting, or more seconds than the training split holds.
+    """
+    from .. import real_logs
+
+    key, seconds = parse_setting(setting)
+    train, test = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir())
+    if seconds > train.duration + 1e-9:
+        raise ValueError(f"setting {setting!r}: the {key} training split holds {train.duration:g} s")
+    train = train.first_seconds(seconds).subset(slice(None, None, int(train_stride)))
+    refs = {"acc": test.qdd}
+    if key == "ur10":
+        refs["acc_logged"] = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), qdd="logged")[1].qdd
+    return train, test, refs
+
+
+def _excitation(nominal: "Robot", train: "Dataset") -> dict:
+    """Per joint, the std over the training data of the nominal inertial torque ``B(q) q̈`` and of the
+    measured torque (N·m): how much of the torque the inertia explains, i.e. how well the data can
+    determine a learned B̂ (eqs. 7-9 read it off the model's response to q̈)."""
+    inertial = np.einsum("tij,tj->ti", nominal.inertia(train.q), train.qdd)
+    return {"inertial_std": inertial.std(0).tolist(), "torque_std": train.tau.std(0).tolist()}
+
+
+class RealRobots(Experiment):
+    """The estimators on the logs of a real UR10 and a real Panda, against the training seconds."""
+
+    name = "real_robots"
+    setting_name = "setup"
+    setting_flag = "--setups"
+    setting_type = str
+    help = "real robots: the estimators on logs of a real UR10 and a real Panda (data efficiency, k-step)"
+    description = ("Trains every estimator on the first seconds of a real robot's log and tests it on the log's "
+                   "final segment against the measured torques and q̈, with baselines, k-step rollouts and the "
+                   "distance of the test states to the training data.")
+    keep_floor_errors = False
+    Options = RealRobotsOptions
+
+    def normalize(self, setting: Any) -> str:
+        """``"UR10:20.0"`` -> ``"ur10:20"``."""
+        key, seconds = parse_setting(setting)
+        return f"{key}:{seconds:g}"
+
+    def label(self, setting: Any) -> str:
+        """``"ur10-20"``."""
+        return self.normalize(setting).replace(":", "-")
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """The base checks, the settings' form and the options.
+
+        Raises:
+            ValueError: a bad setting, an unknown estimator or option.
+        """
+        super().validate(cfg)
+        for s in cfg.settings:
+            parse_setting(s)
+
+    def estimators_for(self, cfg: ExperimentConfig, setting: Any) -> tuple[str, ...]:
+        """The configured estimators that apply to a setting's log (``prior_friction``: the Panda only)."""
+        key, _ = parse_setting(setting)
+        return tuple(e for e in cfg.estimators if key == "panda" or e not in _PANDA_ONLY)
+
+    def model_settings(self, cfg: ExperimentConfig) -> tuple:
+        """The longest setting of each log: its GP models are saved (the chapter's rollouts load them)."""
+        best: dict = {}
+        for s in cfg.settings:
+            key, sec = parse_setting(s)
+            if key not in best or sec > parse_setting(best[key])[1]:
+                best[key] = s
+        return tuple(best.values())
+
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """Joints times the training samples' cube, plus the rollouts' share."""
+        key, seconds = parse_setting(setting)
+        rate = 125.0 if key == "ur10" else 200.0
+        n = seconds * rate / self.options(cfg).train_stride
+        return (6 if key == "ur10" else 7) * (n ** 3 / 1e6 + 3e3)
+
+    def robot(self, cfg: ExperimentConfig, setting: Any = None) -> "Robot":
+        """The nominal model of the setting's robot (default: the UR10's)."""
+        from .. import real_logs
+
+        key = "ur10" if setting is None else parse_setting(setting)[0]
+        return real_logs.nominal_robot(REAL_LOGS[key])
+
+    def compute(self, cfg: ExperimentConfig, setting: Any, context: Any, *, device: str = "cpu",
+                progress: bool = False, status: Callable[[str], Any] | None = None,
+                model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+        """Fit every estimator on the setting's training seconds and score it on the test segment."""
+        report = status if status is not None else (lambda stage: None)
+        o = self.options(cfg)
+        setup = self.normalize(setting)
+        t0 = time.perf_counter()
+        nominal = self.robot(cfg, setup)
+        train, test, refs = real_datasets(setup, train_stride=o.train_stride)
+        scored = test.subset(slice(None, None, cfg.test_stride)) if cfg.test_stride > 1 else test
+        refs_scored = {k: v[::cfg.test_stride] for k, v in refs.items()}
+        dist = rs.state_distance(train, scored)
+        edges = np.unique(np.quantile(dist, np.linspace(0, 1, o.distance_bins + 1)))
+        edges = edges if len(edges) > 1 else np.array([edges[0], edges[0] + 1.0])
+        phases: dict = {"data": time.perf_counter() - t0}
+        base = rs.baselines(nominal, train, scored, refs_scored)
+        base["nominal"]["by_distance"] = {
+            "torque": rs.error_by_distance(nominal.inverse_dynamics(scored.q, scored.qd, scored.qdd), scored.tau,
+                                           dist, edges),
+            **{k: rs.error_by_distance(nominal.forward_dynamics(scored.q, scored.qd, scored.tau), v, dist, edges)
+               for k, v in refs_scored.items()}}
+        fitted, numbers = {}, {}
+        for name in self.estimators_for(cfg, setup):
+            report(f"fitting {name}")
+            model, entry = rs.fit_safely(name, nominal, train, cfg, nominal_robot=nominal, device=device,
+                                         progress=progress)
+            if model is not None:
+                report(f"scoring {name}")
+                entry.update(rs.score_model(name, model, scored, refs_scored, repair=o.repair, distance=dist,
+                                            edges=edges))
+                if entry["status"] == "ok":
+                    fitted[name] = model
+            numbers[name] = rs.finite_or_none(entry)
+        t1 = time.perf_counter()
+        phases["fit_and_score"] = t1 - t0 - phases["data"]
+        kstep: dict = {}
+        if o.kstep_starts:
+            report("k-step rollouts")
+            models = {"nominal": nominal, "zero_acc": rs.zero_acceleration, **fitted}
+            kstep = rs.k_step_block(models, test, o.horizons, o.kstep_starts, repair=o.repair)
+        t2 = time.perf_counter()
+        phases["kstep"] = t2 - t1
+        if model_dir is not None:
+            for name, m in fitted.items():
+                if get_estimator(name).is_gp:
+                    save_model(m, Path(model_dir) / f"{name}.pt")
+        phases["save"] = time.perf_counter() - t2
+        out = {self.setting_name: setup, "log": REAL_LOGS[parse_setting(setup)[0]], "robot": nominal.name,
+               "dof": nominal.dof, "seconds": parse_setting(setup)[1], "n_train": len(train), "n_test": len(scored),
+               "rate": float(train.rate), "train_rate": float(train.rate) / o.train_stride,
+               "estimators": numbers, "baselines": rs.finite_or_none(base), "kstep": kstep,
+               "distance": {"quantiles": {str(p): float(np.quantile(dist, p)) for p in (0.5, 0.9, 1.0)},
+                            "edges": edges.tolist(),
+                            "counts": np.histogram(dist, bins=edges)[0].tolist()},
+               "excitation": _excitation(nominal, train), "references": sorted(refs), "phases_s": phases}
+        return out, {}
+
+    def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
+        """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
+        res: dict = {k: {} for k in ("settings", "torque_nmse", "acc_nmse", "acc_median", "not_pd", "failed",
+                                     "timing")}
+        for s in cfg.settings:
+            key = self.normalize(s)
+            p = per[s]
+            log, sec = key.split(":")
+            res["settings"][key] = {k: v for k, v in p.items() if k not in ("wall_s",)}
+            rows = {**{f"baseline:{b}": v for b, v in p["baselines"].items()}, **p["estimators"]}
+            for name, e in rows.items():
+                if e.get("status") == "failed":
+                    res["failed"].setdefault(log, {}).setdefault(name, {})[sec] = e["error"]
+                    continue
+                if "torque" in e:
+                    res["torque_nmse"].setdefault(log, {}).setdefault(name, {})[sec] = e["torque"]["nmse_per_joint"]
+                if "acc" in e:
+                    res["acc_nmse"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc"]["nmse_per_joint"]
+                    res["acc_median"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc"]["median"]
+                if e.get("not_pd") is not None:
+                    res["not_pd"].setdefault(log, {}).setdefault(name, {})[sec] = [e["not_pd"], e["singular"],
+                                                                                    p["n_test"]]
+            res["timing"][key] = {"wall_s": p["wall_s"], "phases_s": p["phases_s"],
+                                  **{n: {"fit_s": e.get("fit_s"), "predict_s": e.get("predict_s")}
+                                     for n, e in p["estimators"].items()}}
+        return res
+
+    def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
+        """``real_robots``: torque and q̈ nMSE (median over joints) against the training seconds, per log."""
+        from matplotlib.figure import Figure
+
+        from .real_plots import plot_real_robots
+
+        fig = Figure(figsize=(11, 6.5), layout="constrained")
+        plot_real_robots(results, fig=fig)
+        return {"real_robots": fig}
+
+
+_KNOBS = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0, keep_cholesky=False)
+
+#: The registered instance (``experiments.EXPERIMENTS["real_robots"]``).
+REAL_ROBOTS = register_experiment(RealRobots(), configs={
+    "paper": ExperimentConfig(
+        robot="ur10", settings=("ur10:10", "ur10:20", "ur10:40", "ur10:78", "panda:3.5", "panda:7", "panda:14"),
+        train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(_KNOBS),
+        forward=dict(_KNOBS), options={"train_stride": 5}),
+    "smoke": ExperimentConfig(
+        robot="ur10", settings=("ur10:8", "panda:2"), train_duration=78.0, test_duration=19.8, rate=125.0,
+        test_stride=10, estimators=REAL_ESTIMATORS,
+        inverse=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
+        forward=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
+        options={"kstep_starts": 4, "horizons": (0.001, 0.1), "train_stride": 5}),
+})
