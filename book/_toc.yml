@@ -11,6 +11,7 @@ parts:
       - file: notebooks/05_data_efficiency
       - file: notebooks/06_forward_model_in_use
       - file: notebooks/07_beyond_the_paper
+      - file: notebooks/08_real_robots
   - caption: Reference
     chapters:
       - file: book/api
