@@ -73,10 +73,17 @@ def test_state_distance_and_bins(panda2):
     assert rs.error_by_distance(test.tau, test.tau, d, np.array([0.0, 1e-9, 1e-8, d.max()]))[1] is None  # empty bin
 
 
+def test_nearest_training_sample(panda2):
+    ds, _ = _log(panda2, 2.0)
+    train = ds.subset(slice(0, 100))
+    assert np.array_equal(rs.nearest_training_sample(train, ds.subset(slice(20, 60))), np.arange(20, 60))
+
+
 def test_baselines_and_score_model(panda2):
     ds, sim = _log(panda2, 3.0)
     train, test = ds.subset(slice(0, 200)), ds.subset(slice(200, 300))
     base = rs.baselines(panda2, train, test, {"acc": test.qdd})
+    assert set(base["nearest"]) == {"torque"}
     assert base["nominal"]["torque"]["rmse"] < 0.05  # the true model, measured torques with 0.01 N·m noise
     assert base["zero_acc"]["acc"]["median"] == pytest.approx(np.median(np.abs(test.qdd)))
     model, entry = rs.fit_safely("prior", panda2, train, experiments.get_profile("smoke").experiment("model_mismatch"),
@@ -185,7 +192,7 @@ def test_real_robots_smoke(tmp_path):
             assert e["status"] == "ok", (name, e.get("error"))
             assert "torque" in e or name == "se_fd"
             assert (e["not_pd"] is None) == (name == "se_fd")
-        assert set(p["baselines"]) == {"mean", "zero_acc", "nominal"}
+        assert set(p["baselines"]) == {"mean", "zero_acc", "nominal", "nearest"}
         assert p["baselines"]["mean"]["torque"]["against"] == "measured torques"
         assert {"nominal", "zero_acc", "gip", "se_fd"} <= set(p["kstep"]) and len(p["kstep"]["horizons_s"]) == 2
         assert p["kstep"]["steps"][0] == 1
@@ -200,7 +207,7 @@ def test_real_robots_smoke(tmp_path):
     assert ur["baselines"]["mean"]["torque"]["nmse_per_joint"] == pytest.approx(expect)
     assert (tmp_path / "figures" / "real_robots.png").is_file()
     header, rows = experiments.real_table(res, "panda:2", "acc")
-    assert header[-2:] == ["not PD", "singular"] and len(rows) == 3 + len(pa["estimators"])
+    assert header[-2:] == ["not PD", "singular"] and len(rows) == 3 + len(pa["estimators"])  # no "nearest" for q̈
     again = experiments.run("real_robots", "smoke", out=tmp_path, progress=False)
     assert again.from_cache and again.results["torque_nmse"] == res["torque_nmse"]
     gip = run.load_model("gip", "panda:2")

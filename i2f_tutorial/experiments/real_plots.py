@@ -19,8 +19,9 @@ __all__ = ["BASELINE_LABELS", "plot_real_robots", "plot_real_k_step", "plot_erro
 
 #: Baseline key -> label in the figures and tables.
 BASELINE_LABELS = {"baseline:mean": "training-target mean", "baseline:zero_acc": "zero acceleration",
-                   "baseline:nominal": "nominal model (RNEA / ABA)"}
-_BASE_STYLE = {"baseline:mean": ":", "baseline:zero_acc": "-.", "baseline:nominal": "--"}
+                   "baseline:nominal": "nominal model (RNEA / ABA)",
+                   "baseline:nearest": "nearest training sample"}
+_BASE_STYLE = {"baseline:mean": ":", "baseline:zero_acc": "-.", "baseline:nominal": "--", "baseline:nearest": (0, (1, 3))}
 
 
 def _check(results: dict) -> None:

@@ -7,8 +7,8 @@ estimated (filtered and differentiated, :func:`i2f_tutorial.logs.estimate_accele
 * :func:`torque_errors`, :func:`acc_errors`: RMSE and normalized MSE per joint (the mean squared
   error over the variance of the measured signal on the test segment: 1 is as good as predicting
   the test segment's own mean, a baseline no model knows);
-* :func:`baselines`: the training-target mean (torques and q̈), zero acceleration (q̈ = 0) and the
-  nominal rigid-body model (RNEA for torques, ABA for q̈);
+* :func:`baselines`: the training-target mean (torques and q̈), zero acceleration (q̈ = 0), the
+  nominal rigid-body model (RNEA for torques, ABA for q̈) and the nearest training sample's torque;
 * :func:`state_distance`, :func:`error_by_distance`: how far each test state lies from the nearest
   training state, in the (q, q̇) space standardized by the training data, and how an error grows with it;
 * :func:`fit_safely`, :func:`score_model`: one estimator fitted and scored, a failure recorded with
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from .profiles import ExperimentConfig
 
 __all__ = ["finite_or_none", "nmse_per_joint", "torque_errors", "acc_errors", "baselines", "state_distance",
-           "error_by_distance", "fit_safely", "score_model", "k_step_block", "zero_acceleration"]
+           "error_by_distance", "nearest_training_sample", "fit_safely", "score_model", "k_step_block", "zero_acceleration"]
 
 
 def finite_or_none(x: Any) -> Any:
@@ -85,19 +85,39 @@ def baselines(nominal: "Robot", train: "Dataset", test: "Dataset",
         nominal: the nominal rigid-body model (vendor kinematics and inertia).
         train, test: the data sets. references: name -> q̈ to score against (e.g. ``{"acc": test.qdd}``).
     Returns:
-        ``{"mean": {"torque", <ref>...}, "zero_acc": {<ref>...}, "nominal": {"torque", <ref>...}}``:
-        the training-target mean (torques and q̈), q̈ = 0, and the nominal RNEA and ABA.
+        ``{"mean": {"torque", <ref>...}, "zero_acc": {<ref>...}, "nominal": {"torque", <ref>...},
+        "nearest": {"torque"}}``: the training-target mean (torques and q̈), q̈ = 0, the nominal RNEA
+        and ABA, and the torque of the nearest training sample (:func:`nearest_training_sample`: where
+        even that errs, the torques at one state differ between training and test, and no function
+        of the state can predict them).
     """
     T = len(test)
     out: dict = {"mean": {"torque": torque_errors(np.tile(train.tau.mean(0), (T, 1)), test.tau)},
                  "zero_acc": {}, "nominal": {"torque": torque_errors(nominal.inverse_dynamics(test.q, test.qd, test.qdd),
                                                                     test.tau)}}
+    out["nearest"] = {"torque": torque_errors(train.tau[nearest_training_sample(train, test)], test.tau)}
     aba = nominal.forward_dynamics(test.q, test.qd, test.tau)
     for ref, qdd in references.items():
         out["mean"][ref] = acc_errors(np.tile(train.qdd.mean(0), (T, 1)), qdd)
         out["zero_acc"][ref] = acc_errors(np.zeros_like(qdd), qdd)
         out["nominal"][ref] = acc_errors(aba, qdd)
     return out
+
+
+def _standardized(train: np.ndarray, test: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    both = np.vstack([train, test])
+    mu, sd = both.mean(0), both.std(0)
+    sd = np.where(sd > 1e-12, sd, 1.0)
+    return (train - mu) / sd, (test - mu) / sd
+
+
+def nearest_training_sample(train: "Dataset", test: "Dataset") -> np.ndarray:
+    """Index of the nearest training sample of each test sample in ``(q, q̇, q̈)``, standardized as in
+    :func:`state_distance` (the 1-nearest-neighbour regressor: a model-free baseline), shape ``(T_test,)``."""
+    from scipy.spatial import cKDTree
+
+    x, y = _standardized(np.hstack([train.q, train.qd, train.qdd]), np.hstack([test.q, test.qd, test.qdd]))
+    return cKDTree(x).query(y)[1]
 
 
 def state_distance(train: "Dataset", test: "Dataset") -> np.ndarray:
@@ -109,11 +129,8 @@ def state_distance(train: "Dataset", test: "Dataset") -> np.ndarray:
     """
     from scipy.spatial import cKDTree
 
-    x, y = np.hstack([train.q, train.qd]), np.hstack([test.q, test.qd])
-    both = np.vstack([x, y])
-    mu, sd = both.mean(0), both.std(0)
-    sd = np.where(sd > 1e-12, sd, 1.0)
-    return cKDTree((x - mu) / sd).query((y - mu) / sd)[0]
+    x, y = _standardized(np.hstack([train.q, train.qd]), np.hstack([test.q, test.qd]))
+    return cKDTree(x).query(y)[0]
 
 
 def error_by_distance(pred: np.ndarray, target: np.ndarray, distance: np.ndarray, edges: Sequence[float]) -> list:
