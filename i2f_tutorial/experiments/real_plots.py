@@ -21,6 +21,7 @@ __all__ = ["BASELINE_LABELS", "plot_real_robots", "plot_real_k_step", "plot_erro
 BASELINE_LABELS = {"baseline:mean": "training-target mean", "baseline:zero_acc": "zero acceleration",
                    "baseline:nominal": "nominal model (RNEA / ABA)",
                    "baseline:nearest": "nearest training sample"}
+_ACC_TOP = 1e9
 _BASE_STYLE = {"baseline:mean": ":", "baseline:zero_acc": "-.", "baseline:nominal": "--", "baseline:nearest": (0, (1, 3))}
 
 
@@ -61,6 +62,9 @@ def plot_real_robots(results: dict, *, fig: "Figure | None" = None) -> "Figure":
                         **_style(name))
             ax.set_yscale("log")
             ax.grid(True, which="major", alpha=0.3)
+            if row == 1 and ax.get_ylim()[1] > _ACC_TOP:  # an exploding B̂⁻¹ would flatten every other curve
+                ax.set_ylim(top=_ACC_TOP)
+                ax.text(0.01, 0.99, f"axis cut at {_ACC_TOP:.0e}", transform=ax.transAxes, va="top", fontsize=7)
             if c == 0:
                 ax.set_ylabel(ylabel)
             if row == 1:
@@ -118,7 +122,7 @@ def plot_error_by_distance(results: dict, setting: str, what: str = "torque", *,
         raise ValueError(f"what must be 'torque' or 'acc', got {what!r}")
     p = results["settings"][setting]
     edges = p["distance"]["edges"]
-    mid = [0.5 * (a + b) for a, b in zip(edges[:-1], edges[1:])]
+    mid = list(range(len(edges) - 1))  # one tick per bin (quantile bins: their widths differ by orders)
     fig = figure_of(fig, figsize=(7, 4), layout="constrained")
     ax = fig.subplots()
     rows = {"baseline:nominal": p["baselines"]["nominal"], **p["estimators"]}
@@ -128,7 +132,8 @@ def plot_error_by_distance(results: dict, setting: str, what: str = "torque", *,
             continue
         ax.plot(mid, [np.nan if v is None else v for v in curve], ms=4, lw=1.3, **_style(name))
     ax.set_yscale("log")
-    ax.set_xlabel("distance to the nearest training state (standardized q, q̇)")
+    ax.set_xticks(mid, [f"{a:.2g}–{b:.2g}" for a, b in zip(edges[:-1], edges[1:])])
+    ax.set_xlabel("distance to the nearest training state (standardized q, q̇), quantile bins")
     ax.set_ylabel(f"{'torque' if what == 'torque' else 'q̈'} nMSE")
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=7)
