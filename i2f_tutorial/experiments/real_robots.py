@@ -69,8 +69,13 @@ class RealRobotsOptions(ExperimentOptions):
     """Options of :class:`RealRobots` (``ExperimentConfig.options`` overrides any of them).
 
     Attributes:
-        repair: Inverse2Forward's ``repair`` (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`;
-            default False, as in the paper: B̂ is solved as learned, a non-PD one is counted).
+        repair: Inverse2Forward's ``repair`` (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
+            Default ``"bounded"``: on a real log the learned B̂ is indefinite on most states, and this
+            repair changes only those states, never making ``‖q̈‖`` larger than the unrepaired solve
+            (fail soft); PD states are solved as learned, and the report counts what was repaired.
+            ``False`` is the paper's solve as learned.
+        nominal_fallback: with ``repair="bounded"`` or ``"nominal"``, use the log's nominal model's
+            inertia (example-robot-data's) where B̂ is not PD (default False: the learned model alone).
         horizons: k-step horizons in s (each rounded to whole samples, at least one: ``0.001`` is one step).
         kstep_starts: start states of the k-step rollouts along the test segment (0: no rollouts).
         train_stride: keep every ``train_stride``-th training sample (the logs are sampled far above
@@ -80,7 +85,8 @@ class RealRobotsOptions(ExperimentOptions):
         ValueError: a bad repair, non-positive horizons, a bad stride or bin count.
     """
 
-    repair: Any = False
+    repair: Any = "bounded"
+    nominal_fallback: bool = False
     horizons: tuple = (0.001, 0.04, 0.1, 0.25, 0.5)
     kstep_starts: int = 40
     train_stride: int = 1
@@ -91,6 +97,12 @@ class RealRobotsOptions(ExperimentOptions):
 
         if not (isinstance(self.repair, bool) or self.repair in REPAIR_METHODS):
             raise ValueError(f"options['repair'] must be False, True or one of {REPAIR_METHODS}, got {self.repair!r}")
+        if not isinstance(self.nominal_fallback, bool) or (self.nominal_fallback and
+                                                           self.repair not in ("bounded", "nominal")):
+            raise ValueError("options['nominal_fallback'] must be a bool, True only with repair 'bounded' or 'nominal', "
+                             f"got {self.nominal_fallback!r} with repair {self.repair!r}")
+        if self.repair == "nominal" and not self.nominal_fallback:
+            raise ValueError("options['repair'] = 'nominal' needs options['nominal_fallback'] = True (the nominal inertia)")
         if not self.horizons or any(isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h)
                                     or h <= 0 for h in self.horizons):
             raise ValueError(f"options['horizons'] must be positive seconds, got {self.horizons!r}")
@@ -243,13 +255,14 @@ class RealRobots(Experiment):
             **{k: rs.error_by_distance(nominal.forward_dynamics(scored.q, scored.qd, scored.tau), v, dist, edges)
                for k, v in refs_scored.items()}}
         fitted, numbers = {}, {}
+        fallback = nominal if o.nominal_fallback else None
         for name in self.estimators_for(cfg, setup):
             report(f"fitting {name}")
             model, entry = rs.fit_safely(name, nominal, train, cfg, nominal_robot=nominal, device=device,
                                          progress=progress)
             if model is not None:
                 report(f"scoring {name}")
-                entry.update(rs.score_model(name, model, scored, refs_scored, repair=o.repair, distance=dist,
+                entry.update(rs.score_model(name, model, scored, refs_scored, repair=o.repair, nominal=fallback, distance=dist,
                                             edges=edges))
                 if entry["status"] == "ok":
                     fitted[name] = model
@@ -260,7 +273,7 @@ class RealRobots(Experiment):
         if o.kstep_starts:
             report("k-step rollouts")
             models = {"nominal": nominal, "zero_acc": rs.zero_acceleration, **fitted}
-            kstep = rs.k_step_block(models, test, o.horizons, o.kstep_starts, repair=o.repair)
+            kstep = rs.k_step_block(models, test, o.horizons, o.kstep_starts, repair=o.repair, nominal=fallback)
         t2 = time.perf_counter()
         phases["kstep"] = t2 - t1
         if model_dir is not None:

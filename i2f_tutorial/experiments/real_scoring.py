@@ -169,14 +169,14 @@ def fit_safely(name: str, robot: "Robot", train: "Dataset", cfg: "ExperimentConf
 
 
 def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str, np.ndarray], *,
-                repair: bool | str = False, distance: np.ndarray | None = None,
+                repair: bool | str = False, nominal: "Robot | None" = None, distance: np.ndarray | None = None,
                 edges: Sequence[float] | None = None) -> dict:
     """Torque and q̈ errors of one fitted estimator on ``test`` (a failure is recorded, not raised).
 
     Args:
         name: the registered estimator. model: fitted. test: the test data set.
-        references: name -> the q̈ to score against. repair: Inverse2Forward's ``repair``
-            (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
+        references: name -> the q̈ to score against. repair, nominal: Inverse2Forward's ``repair`` and
+            its nominal-inertia fallback (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
         distance, edges: per-sample distances to the training data and bin edges (:func:`error_by_distance`).
     Returns:
         ``{"status": "ok", "torque" (inverse only), <ref>: acc_errors, "not_pd", "singular"
@@ -191,7 +191,7 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
         if get_estimator(name).is_inverse:
             comps = inverse2forward.components(model, test.q, test.qd)
             qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
-                                                             return_report=True, precomputed=comps, warn=False)
+                                                             nominal=nominal, return_report=True, precomputed=comps, warn=False)
             out.update(not_pd=rep.not_pd, singular=rep.singular)
             tau_hat = (model.torques_from_components(comps, test.qdd)
                        if getattr(model, "affine_in_acceleration", False) else model.predict(test.q, test.qd, test.qdd))
@@ -211,13 +211,13 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
 
 
 def k_step_block(models: Mapping[str, Any], test: "Dataset", horizons: Sequence[float], starts: int, *,
-                 repair: bool | str = False) -> dict:
+                 repair: bool | str = False, nominal: "Robot | None" = None) -> dict:
     """k-step open-loop prediction of the logged trajectory under the logged torques, per model.
 
     Every model (a label -> a fitted estimator, a :class:`~i2f_tutorial.robots.Robot` or a callable
     ``(q, q̇, τ) -> q̈``) is integrated from ``starts`` states along ``test`` for each horizon
     (:func:`~i2f_tutorial.rollout.k_step_errors`, RK4, torques interpolated); an inverse model goes
-    through Inverse2Forward with ``repair`` and its singular states stop their trajectory.
+    through Inverse2Forward with ``repair`` (and ``nominal``) and its singular states stop their trajectory.
 
     Returns:
         ``{"horizons_s", "steps", "starts", <label>: {"median", "p90", "stopped"} or a failure}``; the
@@ -229,7 +229,7 @@ def k_step_block(models: Mapping[str, Any], test: "Dataset", horizons: Sequence[
     out: dict = {}
     for label, m in models.items():
         try:
-            fn = as_accel(m, singular="nan", repair=repair) if model_kind(m) == "inverse" else m
+            fn = as_accel(m, singular="nan", repair=repair, **({"nominal": nominal} if nominal is not None else {})) if model_kind(m) == "inverse" else m
             with warnings.catch_warnings(), np.errstate(all="ignore"):
                 warnings.simplefilter("ignore", RuntimeWarning)
                 ks = k_step_errors({label: fn}, test, horizons, starts=starts)
