@@ -13,6 +13,8 @@ from typing import Any, NoReturn, Sequence
 
 import numpy as np
 
+from ._robot import identity_fingerprint
+
 __all__ = ["BlackBoxRobot", "JOINT_TYPES"]
 
 #: Joint types a black-box robot may have.
@@ -76,9 +78,7 @@ class BlackBoxRobot:
     @property
     def fingerprint(self) -> str:
         """Short hash of :meth:`identity` (recorded by data sets and saved models)."""
-        ident = self.identity()
-        text = "|".join([ident["name"], ",".join(ident["joint_names"]), ident["parameters_sha256"]])
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return identity_fingerprint(self.identity())
 
     # ------------------------------------------------------------ what is missing
     def _missing(self, what: str) -> NoReturn:

@@ -4,18 +4,23 @@ from __future__ import annotations
 import numpy as np
 
 
+def as_real_array(name: str, x, shape: str) -> np.ndarray:
+    """``x`` as a float64 array; a ``TypeError`` naming ``name`` and the expected ``shape`` for complex or non-numeric input."""
+    if np.iscomplexobj(x):
+        raise TypeError(f"{name} must be real, got complex values (shape {np.shape(x)}); pass the real part explicitly")
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"{name} must be a numeric array of shape {shape}, got {type(x).__name__}") from err
+
+
 def as_batch(name: str, x, n: int | None = None) -> tuple[np.ndarray, bool]:
     """Return ``x`` as a finite float64 array of shape ``(T, n)`` and whether it was 1-D.
 
     Raises ``TypeError`` for non-numeric input and ``ValueError`` for a wrong shape,
     a DoF mismatch, an empty batch, NaN or inf, always naming ``name`` and the expected shape.
     """
-    if np.iscomplexobj(x):
-        raise TypeError(f"{name} must be real, got complex values (shape {np.shape(x)}); pass the real part explicitly")
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise TypeError(f"{name} must be a numeric array of shape (T, {n or 'n'}), got {type(x).__name__}") from err
+    arr = as_real_array(name, x, f"(T, {n or 'n'})")
     was_1d = arr.ndim == 1
     if was_1d:
         arr = arr[None, :]

@@ -14,7 +14,13 @@ import pinocchio as pin
 
 from ._checks import as_batch, as_batches, check_finite_output, unbatch
 
-__all__ = ["Robot", "joint_type"]
+__all__ = ["Robot", "joint_type", "identity_fingerprint"]
+
+
+def identity_fingerprint(ident: dict) -> str:
+    """Short hash of a robot's identity (``name``, ``joint_names``, ``parameters_sha256``): its fingerprint."""
+    text = "|".join([ident["name"], ",".join(ident["joint_names"]), ident["parameters_sha256"]])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def joint_type(joint: "pin.JointModel") -> str:
@@ -111,9 +117,7 @@ class Robot:
     @property
     def fingerprint(self) -> str:
         """Short hash of :meth:`identity` (recorded by data sets and saved models)."""
-        ident = self.identity()
-        text = "|".join([ident["name"], ",".join(ident["joint_names"]), ident["parameters_sha256"]])
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return identity_fingerprint(self.identity())
 
     def __repr__(self) -> str:
         fr = ", friction" if self.has_friction else ""

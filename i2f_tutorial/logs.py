@@ -21,6 +21,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
+from ._checks import as_real_array
+
 __all__ = ["DEFAULT_CUTOFF", "DEFAULT_ORDER", "LogArrays", "FilterCheck", "default_cutoff", "check_log", "check_times",
            "min_samples", "lowpass", "estimate_acceleration", "resample", "prepare_log", "filter_check"]
 
@@ -88,12 +90,7 @@ def check_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, qdd: npt.
     given = {"q": q, "qd": qd, "tau": tau} if qdd is None else {"q": q, "qd": qd, "qdd": qdd, "tau": tau}
     out = {}
     for name, x in given.items():
-        if np.iscomplexobj(x):
-            raise TypeError(f"{name} must be real, got complex values")
-        try:
-            arr = np.asarray(x, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise TypeError(f"{name} must be a numeric array of shape (T, n), got {type(x).__name__}") from err
+        arr = as_real_array(name, x, "(T, n)")
         if arr.ndim == 1:
             arr = arr[:, None]  # a 1-DoF log given as (T,)
         if arr.ndim != 2 or arr.shape[0] == 0:

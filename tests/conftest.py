@@ -73,3 +73,24 @@ def test_set(panda2: Robot) -> Dataset:
     test_models and test_dtype override it with their own test sets (other durations and noise).
     """
     return data.simulate(panda2, duration=2.0, noise_std=0.01, seed=1)
+
+
+def _mirror() -> "Path | None":
+    """The local mirror of the real logs: $I2F_DATA_DIR, else ../shared/data beside the repository."""
+    import os
+    from pathlib import Path
+
+    from i2f_tutorial import real_logs
+
+    env = os.environ.get(real_logs.ENV_VAR)
+    root = Path(__file__).resolve().parents[1]
+    for cand in ([Path(env)] if env else []) + [root.parent / "shared" / "data"]:
+        if (cand / "ur10-picknplace").is_dir() and (cand / "panda-exciting").is_dir():
+            return cand
+    return None
+
+
+#: The real logs' local mirror (None: tests that need it are skipped, saying where to put the files).
+MIRROR = _mirror()
+needs_mirror = pytest.mark.skipif(MIRROR is None, reason="no local copy of the real logs: set I2F_DATA_DIR to a folder "
+                                  "holding ur10-picknplace/ and panda-exciting/ (the project's ../shared/data)")

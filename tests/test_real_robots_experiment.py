@@ -15,18 +15,7 @@ from i2f_tutorial.experiments import scoring
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _mirror() -> Path | None:
-    """The local mirror of the real logs: $I2F_DATA_DIR, else ../shared/data beside the repository."""
-    env = os.environ.get(real_logs.ENV_VAR)
-    for cand in ([Path(env)] if env else []) + [ROOT.parent / "shared" / "data"]:
-        if (cand / "ur10-picknplace").is_dir() and (cand / "panda-exciting").is_dir():
-            return cand
-    return None
-
-
-MIRROR = _mirror()
-needs_mirror = pytest.mark.skipif(MIRROR is None, reason="no local copy of the real logs: set I2F_DATA_DIR to a folder "
-                                  "holding ur10-picknplace/ and panda-exciting/ (the project's ../shared/data)")
+from conftest import MIRROR, needs_mirror  # noqa: E402  (the real logs' local mirror)
 
 
 @pytest.fixture(autouse=True)

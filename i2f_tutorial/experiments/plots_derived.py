@@ -14,6 +14,15 @@ if TYPE_CHECKING:
 __all__ = ["plot_k_step", "plot_reliability"]
 
 
+def _setups(blocks: dict, setups: Sequence[str] | None, what: str) -> list[str]:
+    """The setups to draw (all of ``blocks`` by default); a ValueError names an unknown one."""
+    names = list(blocks) if setups is None else list(setups)
+    for s in names:
+        if s not in blocks:
+            raise ValueError(f"no {what} results for setup {s!r}; there are {list(blocks)}")
+    return names
+
+
 def _setup_title(setup: str, source: dict | None) -> str:
     """``"PANDA, 3 DoF"`` / ``"UR10, 100 s of data"`` for a forward_use setup."""
     name, _, value = setup.partition(":")
@@ -46,10 +55,7 @@ def plot_k_step(results: dict, *, setups: Sequence[str] | None = None, fig: "Fig
     if "k_step" not in results:
         raise ValueError("plot_k_step needs the results of the forward_use experiment (no 'k_step' block)")
     blocks = results["k_step"]
-    names = list(blocks) if setups is None else list(setups)
-    for s in names:
-        if s not in blocks:
-            raise ValueError(f"no k-step results for setup {s!r}; there are {list(blocks)}")
+    names = _setups(blocks, setups, "k-step")
     fig = _figure(fig, figsize=(11, 6.5), layout="constrained")
     cols = min(3, len(names))
     rows = int(np.ceil(len(names) / cols))
@@ -103,10 +109,7 @@ def plot_reliability(results: dict, *, setups: Sequence[str] | None = None, whic
     if which not in ("measured", "clean"):
         raise ValueError(f"which must be 'measured' or 'clean', got {which!r}")
     blocks = results["calibration"]
-    names = list(blocks) if setups is None else list(setups)
-    for s in names:
-        if s not in blocks:
-            raise ValueError(f"no calibration results for setup {s!r}; there are {list(blocks)}")
+    names = _setups(blocks, setups, "calibration")
     fig = _figure(fig, figsize=(11, 3.4), layout="constrained")
     axes = fig.subplots(1, len(names), squeeze=False)[0]
     for ax, s in zip(axes, names):

@@ -236,10 +236,9 @@ class RealRobots(Experiment):
                 progress: bool = False, status: Callable[[str], Any] | None = None,
                 model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
         """Fit every estimator on the setting's training seconds and score it on the test segment."""
-        report = status if status is not None else (lambda stage: None)
-        o = self.options(cfg)
-        setup = self.normalize(setting)
         t0 = time.perf_counter()
+        o, setup = self.options(cfg), self.normalize(setting)
+        report = status or (lambda stage: None)
         nominal = self.robot(cfg, setup)
         train, test, refs = real_datasets(setup, train_stride=o.train_stride)
         scored = test.subset(slice(None, None, cfg.test_stride)) if cfg.test_stride > 1 else test
