@@ -34,7 +34,6 @@ class BlackBoxRobot:
         has_rigid_body: False (a :class:`~i2f_tutorial.robots.Robot` has True).
     """
 
-    #: Whether the rigid-body model (RNEA, ABA, CRBA, regressor, meshes) is available.
     has_rigid_body = False
     has_friction = False
 

@@ -55,10 +55,10 @@ class Robot:
         qd_limit: velocity limits, shape ``(n,)``.
         q_home: centre configuration of the reference trajectories, shape ``(n,)``.
         viscous, coulomb: friction coefficients ``F_v``, ``F_c``, shape ``(n,)``.
-        has_rigid_body: True (a :func:`~i2f_tutorial.robots.black_box` robot has False).
+        has_rigid_body: whether the rigid-body model (RNEA, ABA, CRBA, regressor, meshes) is available:
+            True (a :func:`~i2f_tutorial.robots.black_box` robot has False).
     """
 
-    #: Whether the rigid-body model (RNEA, ABA, CRBA, regressor, meshes) is available.
     has_rigid_body = True
 
     def __init__(self, name: str, model: pin.Model, visual_model: pin.GeometryModel, collision_model: pin.GeometryModel,

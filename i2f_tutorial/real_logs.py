@@ -314,7 +314,7 @@ def load_split(name: str, **kwargs: Any) -> tuple[Dataset, Dataset]:
     """The fixed ``(train, test)`` split of a log: its first part and its last, 1 s apart (module docstring).
 
     Args:
-        name: one of :data:`LOGS`. **kwargs: as :func:`load`.
+        name: one of :data:`LOGS`. ``**kwargs``: as :func:`load`.
     Returns:
         ``(train, test)`` data sets.
     """

@@ -61,7 +61,6 @@ class JointGP(torch.nn.Module):
             0.5 * math.log(init), dtype=torch.float64 if like is None else like.dtype, device=None if like is None else like.device))
         self.y_mean = 0.0
         self.y_scale = 1.0
-        #: The fitted posterior (one :class:`~i2f_tutorial.gp.Posterior` per representation), None before a fit.
         self.posterior: Posterior | None = None
 
     def noise(self) -> torch.Tensor:
