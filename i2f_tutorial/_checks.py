@@ -3,9 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .protocols import model_kind
+
 
 def as_real_array(name: str, x, shape: str) -> np.ndarray:
     """``x`` as a float64 array; a ``TypeError`` naming ``name`` and the expected ``shape`` for complex or non-numeric input."""
+    if isinstance(x, (str, bytes)):
+        raise TypeError(f"{name} must be a numeric array of shape {shape}, got a string {x!r}")
     if np.iscomplexobj(x):
         raise TypeError(f"{name} must be real, got complex values (shape {np.shape(x)}); pass the real part explicitly")
     try:
@@ -89,3 +93,86 @@ def check_number(name: str, value, *, low: float | None = None, strict: bool = T
     if low is not None and (v <= low if strict else v < low):
         raise ValueError(f"{name} must be {kind}{bound}, got {value!r}")
     return v
+
+
+def check_seed(name: str, seed) -> int:
+    """A seed: a non-negative integer (not a bool, a float or a string); TypeError/ValueError naming ``name``."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"{name} must be a non-negative integer (a seed), got {seed!r} ({type(seed).__name__})")
+    if seed < 0:
+        raise ValueError(f"{name} must be a non-negative integer (a seed), got {seed!r}")
+    return int(seed)
+
+
+def check_range(name: str, value, low: float, high: float, *, low_open: bool = True, high_open: bool = False) -> float:
+    """A finite real ``value`` in the interval from ``low`` to ``high`` (open or closed ends).
+
+    NaN never passes: the test is written as "inside" (``low < v and v <= high``), which NaN fails,
+    rather than "not outside", which NaN passes. Returns ``value`` as float.
+    """
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number in {interval}, got {value!r} ({type(value).__name__})")
+    v = float(value)
+    inside = (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not inside:  # NaN: both comparisons are False
+        raise ValueError(f"{name} must be a real number in {interval}, got {value!r}")
+    return v
+
+
+def check_bool(name: str, value) -> bool:
+    """``value`` as bool if it is one (Python or numpy); else a TypeError naming ``name`` (``"no"`` is not False)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+    return bool(value)
+
+
+#: the largest array a public function allocates without being asked twice (bytes)
+MAX_ALLOC_BYTES = 2 ** 34  # 16 GiB
+
+
+def check_alloc(name: str, n_elements: int, itemsize: int = 8, limit: int = MAX_ALLOC_BYTES) -> None:
+    """Refuse, before allocating, an array of ``n_elements`` items larger than ``limit`` bytes.
+
+    Raises:
+        ValueError: naming ``name``, the size asked for and the limit (instead of a MemoryError later).
+    """
+    size = int(n_elements) * int(itemsize)
+    if size > limit:
+        raise ValueError(f"{name} asks for an array of {size / 2 ** 30:.3g} GiB ({int(n_elements)} values), more "
+                         f"than the {limit / 2 ** 30:.3g} GiB allowed: use fewer samples or smaller batches")
+
+
+def check_dataset_robot(robot, dataset, who: str, *, fingerprint: bool = True) -> None:
+    """Refuse a data set recorded on another robot than ``robot``: first its DoF, then its fingerprint.
+
+    Args:
+        robot: the model's robot (``dof``, ``name``, ``fingerprint``). dataset: a Dataset (``dof``,
+            ``robot_id``, ``robot_name``; ``robot_id`` "" means unknown origin and is not checked).
+        who: the model's class name, for the message. fingerprint: also check the fingerprint (False:
+            the DoF only, for a nominal robot whose parameters differ from the recording one's by design).
+    Raises:
+        ValueError: the DoF differ, or the same DoF but another robot's fingerprint.
+    """
+    data_dof = getattr(dataset, "dof", 0) or (np.shape(getattr(dataset, "q", None)) + (0, 0))[1]
+    if data_dof and int(data_dof) != int(robot.dof):
+        raise ValueError(f"the dataset has {int(data_dof)} DoF (robot {getattr(dataset, 'robot_name', '?')!r}); "
+                         f"this {who}'s robot {getattr(robot, 'name', '?')!r} has {int(robot.dof)} DoF")
+    recorded = getattr(dataset, "robot_id", "") if fingerprint else ""
+    if recorded and recorded != getattr(robot, "fingerprint", recorded):
+        raise ValueError(f"the dataset was recorded on another robot (robot {getattr(dataset, 'robot_name', '?')!r}, "
+                         f"fingerprint {recorded}) than this {who}'s {robot.name!r} (fingerprint "
+                         f"{robot.fingerprint}): same DoF but other joints or parameters. Pass the robot that "
+                         "made the data (a nominal model goes to nominal_robot=), or clear dataset.robot_id for "
+                         "data whose origin you vouch for")
+
+
+def check_inverse_model(name: str, f, where: str) -> None:
+    """Refuse a forward model (``model_kind(f) == "forward"``, e.g. ForwardDynamicsGP) where an inverse one is needed.
+
+    A robot, an inverse model and a plain callable pass (a plain callable is taken as ``f(q, q̇, q̈) -> τ``).
+    """
+    if model_kind(f) == "forward":
+        raise TypeError(f"{where} needs an inverse-dynamics model f(q, qd, qdd) -> tau for {name}; "
+                        f"{type(f).__name__} is a forward model (q, qd, tau) -> qdd: use its predict (or "
+                        "rollout.as_accel) directly, or pass an inverse model such as InverseDynamicsGP")

@@ -17,7 +17,7 @@ import gpytorch
 import numpy as np
 import torch
 
-from ._checks import as_batches, check_finite_output, unbatch
+from ._checks import as_batches, check_dataset_robot, check_finite_output, unbatch
 from ._persist import load_state, save_state
 from ._training_config import DTYPES, TrainingConfig, dtype_name
 from .gp import JointGP, posterior_class, random_subset
@@ -156,13 +156,7 @@ class PerJointGP:
         missing = [k for k in names if not hasattr(dataset, k)]
         if missing:
             raise TypeError(f"dataset must have attributes {names} (an i2f_tutorial.data.Dataset); missing {missing}")
-        recorded = getattr(dataset, "robot_id", "")
-        if recorded and recorded != getattr(self.robot, "fingerprint", recorded):
-            raise ValueError(f"the dataset was recorded on another robot (robot {getattr(dataset, 'robot_name', '?')!r}, "
-                             f"fingerprint {recorded}) than this model's {self.robot.name!r} (fingerprint "
-                             f"{self.robot.fingerprint}): same DoF but other joints or parameters. Pass the robot that "
-                             "made the data (a nominal model goes to nominal_robot=), or clear dataset.robot_id for "
-                             "data whose origin you vouch for")
+        check_dataset_robot(self.robot, dataset, type(self).__name__)
         arrays, _ = self._validate({f"dataset.{k}": getattr(dataset, k) for k in names})
         if arrays[0].shape[0] < self.config.min_samples:
             raise ValueError(f"dataset has {arrays[0].shape[0]} samples; at least min_samples = "

@@ -231,7 +231,7 @@ register_estimator(Estimator("se_svgp", label="SE, SVGP mini-batches (I2F)", col
 def _prior_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBodyPrior":
     from .models import RigidBodyPrior
 
-    return RigidBodyPrior(nominal_robot if nominal_robot is not None else robot)
+    return RigidBodyPrior(nominal_robot if nominal_robot is not None else robot, robot=robot)
 
 
 def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBodyLS":

@@ -377,7 +377,10 @@ def test_rigid_body_ls_recovers_torques_and_friction_exactly(panda3):
     true = nominal.with_friction(viscous=[0.5, 0.2, 0.1], coulomb=[0.3, 0.2, 0.1]).with_payload(1.5, (0.0, 0.0, 0.05))
     train = data.simulate(true, 4.0, seed=1, noise_std=0.0)
     test = data.simulate(true, 2.0, seed=2, noise_std=0.0)
-    ls = models.RigidBodyLS(nominal).fit(train)  # only the nominal robot's kinematics are used
+    with pytest.raises(ValueError, match="recorded on another robot"):  # as the GP models, since issue 24
+        models.RigidBodyLS(nominal).fit(train)
+    train.robot_id = test.robot_id = ""  # the data's origin vouched for: only the nominal robot's kinematics are used
+    ls = models.RigidBodyLS(nominal).fit(train)
     np.testing.assert_allclose(ls.viscous_, true.viscous, atol=1e-8)
     np.testing.assert_allclose(ls.coulomb_, true.coulomb, atol=1e-8)
     np.testing.assert_allclose(ls.predict(test.q, test.qd, test.qdd), test.tau_true, atol=1e-8)
