@@ -5,6 +5,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ._inertia import check_repair
 from ._checks import NonFiniteOutput
 from .protocols import AccelerationFn, DynamicsModel, ForwardModel, StructuredInverseModel, is_inverse, model_kind
 
@@ -41,6 +42,8 @@ def as_accel(model: DynamicsModel, *, singular: str = "raise", **i2f_kwargs: Any
     from .robots import Robot
 
     kind = i2f_kwargs.pop("kind", None)
+    if "repair" in i2f_kwargs:
+        check_repair(i2f_kwargs["repair"], "forward_dynamics (given to as_accel)")
     if singular not in ("raise", "nan"):
         raise ValueError(f"singular must be 'raise' or 'nan', got {singular!r}")
     if kind not in (None, "inverse", "forward"):

@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "MIN_EIG",
-           "REPAIR_WARN_SHARE"]
+           "REPAIR_WARN_SHARE", "COND_WARN", "check_repair"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,24 @@ REPAIR_METHODS = ("reflect", "clip", "bounded", "nominal")
 MIN_EIG = {"reflect": 1e-6, "clip": 1e-6, "bounded": 1e-4}
 #: :func:`forward_dynamics` warns when at least this share of a batch's samples needed a repair
 REPAIR_WARN_SHARE = 0.1
+#: :func:`forward_dynamics` warns about samples whose solved ``B̂`` has a condition number above this (and is not
+#: singular): ``q̈ = B̂⁻¹(τ − n̂)`` then amplifies a relative error of ``τ − n̂`` by up to 1e8, so a torque model
+#: accurate to 1e-8 (far better than any learned one) already leaves ``q̈`` without a correct digit. A physical
+#: inertia is far better conditioned (a nominal UR10's about 2·10⁴, a PANDA's about 10³ away from singular poses).
+COND_WARN = 1e8
+
+
+def check_repair(repair: object, where: str = "forward_dynamics", allowed: tuple[str, ...] = REPAIR_METHODS) -> None:
+    """Refuse a ``repair`` argument that is not False, True or one of ``allowed``, in the words of ``where``.
+
+    Args:
+        repair: the value given. where: the function whose argument it is. allowed: its valid methods.
+    Raises:
+        ValueError: naming ``where``, its valid choices and what came.
+    """
+    ok = isinstance(repair, (bool, np.bool_)) or (isinstance(repair, str) and repair in allowed)
+    if not ok:
+        raise ValueError(f"{where}: repair must be False, True or one of {allowed}, got {repair!r}")
 
 
 def needs_repair(B: npt.ArrayLike, rcond: float = 1e-12) -> np.ndarray:

@@ -25,8 +25,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import as_batch, as_batches, check_finite_output, check_number
-from ._inertia import REPAIR_METHODS, REPAIR_WARN_SHARE, SolveReport, needs_repair, repair_inertia, repair_solve
+from ._checks import (as_batch, as_batches, check_alloc, check_finite_output, check_inverse_model, check_number,
+                      check_seed)
+from ._inertia import (COND_WARN, REPAIR_METHODS, REPAIR_WARN_SHARE, SolveReport, check_repair, needs_repair,
+                       repair_inertia, repair_solve)
+from ._queries import call_inverse, query_sets
 from .protocols import (AffinePosteriorModel, FunctionalPosteriorModel, InverseModel, PosteriorModel,
                         StructuredInverseModel, check_posterior)
 
@@ -34,39 +37,7 @@ if TYPE_CHECKING:
     from .robots import Robot
 
 __all__ = ["components", "query_sets", "forward_dynamics", "acceleration_covariance", "sample_forward_dynamics",
-           "SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS"]
-
-
-def _call(f, q, qd, qdd, n):
-    out = f(q, qd, qdd)
-    if isinstance(out, tuple):
-        out = out[0]
-    out = np.asarray(out, dtype=np.float64)
-    if out.shape != q.shape:
-        raise ValueError(
-            f"the inverse-dynamics callable must return torques of shape (T, n) = {q.shape} for inputs of that "
-            f"shape; it returned shape {out.shape}"
-        )
-    if not np.all(np.isfinite(out)):
-        raise ValueError("the inverse-dynamics callable returned NaN or inf torques")
-    return out
-
-
-def query_sets(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The n + 2 stacked query sets of eqs. 7-9 for a batch: ``(q,0,0), (q,0,1_1) ... (q,0,1_n), (q,qd,0)``.
-
-    Args:
-        q, qd: positions and velocities, shape ``(T, n)`` (not validated here).
-    Returns:
-        ``(Q, QD, QDD)``, each of shape ``((n + 2) T, n)``: block 0 gives ``ĝ``, block ``1 + j`` the
-        column ``j`` of ``B̂ + ĝ``, block ``n + 1`` gives ``n̂``.
-    """
-    T, n = q.shape
-    zeros = np.zeros_like(q)
-    Q = np.tile(q, (n + 2, 1))
-    QD = np.concatenate([np.tile(zeros, (n + 1, 1)), qd])
-    QDD = np.concatenate([zeros] + [np.broadcast_to(np.eye(n)[j], (T, n)) for j in range(n)] + [zeros])
-    return Q, QD, QDD
+           "SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "COND_WARN"]
 
 
 def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: npt.ArrayLike
@@ -83,6 +54,7 @@ def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: n
         ``(g, B, n_hat)``: ``ĝ(q)`` of shape ``(T, n)`` (eq. 7), ``B̂(q)`` of shape ``(T, n, n)``
         (eq. 8) and ``n̂(q, q̇)`` of shape ``(T, n)`` (eq. 9).
     """
+    check_inverse_model("f", f, "inverse2forward.components")
     structured = isinstance(f, StructuredInverseModel)
     if not callable(f) and not structured:
         raise TypeError(f"f must be a callable f(q, qd, qdd) -> tau, got {type(f).__name__}")
@@ -99,7 +71,7 @@ def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: n
             )
         return g, B, nh
     # one call with the n + 2 stacked query sets
-    tau = _call(f, *query_sets(q, qd), n).reshape(n + 2, T, n)
+    tau = call_inverse(f, *query_sets(q, qd), n).reshape(n + 2, T, n)
     g = tau[0]
     B = np.transpose(tau[1 : n + 1] - g, (1, 2, 0))  # B[t, i, j] = f_i(q_t, 0, 1_j) - g_i(q_t)
     return g, np.ascontiguousarray(B), tau[n + 1]
@@ -129,8 +101,9 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
         return_report: also return a :class:`SolveReport`.
         precomputed: ``(g, B, n_hat)`` already extracted by :func:`components` for these ``q, qd``
             (e.g. to solve for several torque sequences); ``f`` is then not evaluated and may be None.
-        warn: emit one ``RuntimeWarning`` per call when any sample's ``B̂`` is singular, or not
-            positive definite and not repaired (their ``q̈`` is not trustworthy); ``False`` silences it
+        warn: emit one ``RuntimeWarning`` per call when any sample's ``B̂`` is singular, ill-conditioned
+            (condition number above :data:`COND_WARN`, 1e8: see there why), or not positive definite
+            and not repaired (their ``q̈`` is not trustworthy); ``False`` silences it
             (the counts stay in the report).
         return_cov: also return the covariance of ``q̈`` propagated from the model's posterior to
             first order (:func:`acceleration_covariance`); ``f`` must have a posterior
@@ -148,12 +121,13 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
         ``(q̈, report)`` or ``(q̈, cov, report)``. A singular sample's covariance is NaN.
     Raises:
         ValueError: bad shapes or values, ``rcond`` outside (0, 1), a non-finite result, a misused ``nominal``/``B_prior``.
-        TypeError: ``return_cov`` for a model without a posterior.
+        TypeError: ``return_cov`` for a model without a posterior; a forward model as ``f`` (an inverse one is needed).
     """
+    if f is not None or precomputed is None:
+        check_inverse_model("f", f, "inverse2forward.forward_dynamics")
     if return_cov:
         check_posterior(f)
-    if not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
-        raise ValueError(f"repair must be False, True or one of {REPAIR_METHODS}, got {repair!r}")
+    check_repair(repair, "forward_dynamics")
     given = (nominal is not None) + (B_prior is not None)
     if given > 1 or given < (repair == "nominal") or (given and repair not in ("bounded", "nominal")):
         raise ValueError("repair='nominal' takes exactly one of nominal= (a Robot) and B_prior= (T, n, n), 'bounded' "
@@ -189,6 +163,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
         B = repair_inertia(B, method=method)
         s = np.linalg.svd(B, compute_uv=False)
     singular = s[:, -1] <= rcond * s[:, 0]
+    ill = ~singular & ~(s[:, 0] <= COND_WARN * s[:, -1])  # NaN-safe: a NaN condition counts as ill
     qdd = np.empty_like(rhs)
     ok = ~singular
     if ok.any():
@@ -200,7 +175,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
     if method in ("bounded", "nominal"):
         prior = nominal.inertia(q) if nominal is not None else B_prior  # None: "bounded" without a prior
         qdd, B, _, counts = repair_solve(B, rhs, qdd, method, B_prior=prior, rcond=rcond)
-        singular = singular & ~fix
+        singular, ill = singular & ~fix, ill & ~fix
         check_finite_output("forward_dynamics", qdd, "B̂, n̂ or the nominal inertia hold huge values")
     report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair), method,
                          int(fix.sum()) if repair else 0, int(raw_singular.sum()), counts["capped"], counts["nominal"])
@@ -210,6 +185,10 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
         msg.append(f"{report.singular} have a numerically singular B̂ (sigma_min <= rcond sigma_max; q̈ is the "
                    f"least-squares guess) and {unrepaired} a B̂ that is not positive definite; see "
                    "return_report=True, repair='bounded' or repair='nominal'")
+    if ill.any():
+        msg.append(f"{int(ill.sum())} have an ill-conditioned B̂ (condition number up to "
+                   f"{float(np.max(s[ill, 0] / s[ill, -1])):.3g}, warned above COND_WARN = {COND_WARN:g}: q̈ amplifies "
+                   "the errors of τ − n̂ by that factor)")
     if repair and report.n_repaired >= REPAIR_WARN_SHARE * len(q):
         msg.append(f"{report.n_repaired} were repaired ({method!r}: {not_pd} not PD, {report.raw_singular} singular, "
                    f"{report.capped} capped, {report.nominal} on the nominal inertia): the data do not determine "
@@ -264,6 +243,7 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     Returns:
         (T, n, n) covariances, (rad/s²)².
     """
+    check_inverse_model("f", f, "inverse2forward.acceleration_covariance")
     check_posterior(f)
     if method not in COV_METHODS:
         raise ValueError(f"cov_method must be one of {COV_METHODS}, got {method!r}")
@@ -319,16 +299,20 @@ def sample_forward_dynamics(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
             ``"bounded"`` without its cap on ‖q̈‖ (the matrices of :func:`repair_inertia`) and no ``"nominal"``.
     Returns:
         (n_samples, T, n) accelerations.
+    Raises:
+        ValueError: ``n_samples`` or ``seed`` not a positive/non-negative integer, draws that would need
+        more than 16 GiB (checked before allocating). TypeError: a forward model, or one without a posterior.
     """
+    check_inverse_model("f", f, "inverse2forward.sample_forward_dynamics")
     check_posterior(f)
-    if repair == "nominal" or not (isinstance(repair, (bool, np.bool_)) or repair in REPAIR_METHODS):
-        raise ValueError(f"repair must be False, True, 'reflect', 'clip' or 'bounded' here, got {repair!r}")
-    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
-        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    check_repair(repair, "sample_forward_dynamics", ("reflect", "clip", "bounded"))
+    check_number("n_samples", n_samples, low=1, strict=False, integer=True)
+    seed = check_seed("seed", seed)
     q, _ = as_batch("q", q)
     n = q.shape[1]
     (q, qd, tau), _ = as_batches(n, q=q, qd=qd, tau=tau)
     T = len(q)
+    check_alloc(f"sample_forward_dynamics(n_samples={n_samples}) for T={T}, n={n}", 3 * n_samples * T * n * (n + 2))
     g, B, nh = components(f, q, qd)
     mu = np.concatenate([g[:, :, None], g[:, :, None] + B, nh[:, :, None]], axis=2)  # (T, n, n + 2)
     S = np.asarray(f.query_covariance(q, qd), dtype=np.float64)  # (T, n, n + 2, n + 2)
