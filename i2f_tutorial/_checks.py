@@ -176,3 +176,25 @@ def check_inverse_model(name: str, f, where: str) -> None:
         raise TypeError(f"{where} needs an inverse-dynamics model f(q, qd, qdd) -> tau for {name}; "
                         f"{type(f).__name__} is a forward model (q, qd, tau) -> qdd: use its predict (or "
                         "rollout.as_accel) directly, or pass an inverse model such as InverseDynamicsGP")
+
+
+def check_rates(controller, rate: float) -> None:
+    """Refuse a controller built for another control rate (its ``rate``, Hz, e.g. an MPCTracker's) than ``rate``.
+
+    A model-predictive controller predicts over steps of ``1 / controller.rate``; run at another rate it
+    plans for steps of the wrong length and tracks far worse without any other sign.
+    """
+    own = getattr(controller, "rate", None)
+    if own is not None and not abs(float(own) - float(rate)) <= 1e-9 * max(abs(float(rate)), 1.0):
+        raise ValueError(f"the controller {type(controller).__name__} was built for a control rate of {float(own):g} Hz; "
+                         f"the reference (the closed loop) runs at {float(rate):g} Hz: build it with rate={float(rate):g}")
+
+
+def check_torques(controller, u, shape: tuple[int, int]) -> np.ndarray:
+    """A controller's torques as a float64 array of ``shape`` (S, n) (``(n,)`` accepted for S = 1); else a ValueError."""
+    arr = as_real_array(f"the torques of controller {getattr(controller, '__name__', type(controller).__name__)}",
+                        u, f"{shape}")
+    if arr.shape != shape and not (shape[0] == 1 and arr.shape == shape[1:]):
+        raise ValueError(f"controller {getattr(controller, '__name__', type(controller).__name__)} returned torques "
+                         f"of shape {arr.shape}; expected {shape} (one row of n = {shape[1]} torques per running segment)")
+    return arr.reshape(shape)

@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._accel import accel_batch, batch_accel_fn
-from ._checks import check_number
+from ._checks import check_number, check_rates
 from ._integrator import fd_jacobian, fd_points, finite_rows
 from ._reference import Reference, check_gains
 from .protocols import DynamicsModel, model_dof
@@ -218,12 +218,13 @@ class MPCTracker:
         """The torque ``(1, n)`` at step ``k`` of ``ref`` (one segment) for the state ``q, qd`` of shape ``(1, n)``.
 
         Raises:
-            ValueError: a reference of several segments or another DoF, a non-finite state, or
+            ValueError: a reference of several segments, another DoF or another rate, a non-finite state, or
                 steps out of order (call :meth:`reset` to start again).
         """
         if not isinstance(ref, Reference) or ref.shape[0] != 1 or ref.dof != self.dof:
             raise ValueError(f"MPCTracker tracks one segment of a {self.dof}-DoF Reference; got "
                              f"{getattr(ref, 'shape', type(ref).__name__)}")
+        check_rates(self, ref.rate)
         q = np.asarray(q, dtype=np.float64).reshape(1, self.dof)
         qd = np.asarray(qd, dtype=np.float64).reshape(1, self.dof)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Sequence, TypeVar
 
@@ -19,7 +20,7 @@ import torch
 
 from ._checks import as_batches, check_dataset_robot, check_finite_output, unbatch
 from ._persist import load_state, save_state
-from ._training_config import DTYPES, TrainingConfig, dtype_name
+from ._training_config import DTYPES, NOISE_FLOOR_WARN, TrainingConfig, dtype_name
 from .gp import JointGP, posterior_class, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
@@ -201,6 +202,12 @@ class PerJointGP:
             y_scale = float(y.std()) if N > 1 else 1.0
             y_scale = y_scale if y_scale > 0 and math.isfinite(y_scale) else 1.0
             y = (y - y_mean) / y_scale
+        raw_std = y_scale if cfg.standardize else (float(y.std()) if N > 1 else 0.0)
+        if cfg.noise_floor > NOISE_FLOOR_WARN * raw_std > 0:
+            warnings.warn(f"{desc}: noise_floor = {cfg.noise_floor:g} (in the target's units) is "
+                          f"{cfg.noise_floor / raw_std:.3g} times the target's std {raw_std:.3g} (warned above "
+                          f"{NOISE_FLOOR_WARN:g}): the learned noise cannot go below it and swamps the signal; "
+                          f"lower noise_floor (e.g. to {2e-4 * raw_std:.3g}) or use other torque units", RuntimeWarning, stacklevel=3)
         xs, ys = x[subset], y[subset]
         std = float(ys.std()) if ys.numel() > 1 else 1.0
         std = std if std > 0 else 1.0

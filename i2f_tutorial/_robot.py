@@ -12,7 +12,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ._checks import as_batch, as_batches, check_finite_output, unbatch
+from ._checks import as_batch, as_batches, as_real_array, check_finite_output, check_number, check_seed, unbatch
 
 __all__ = ["Robot", "joint_type", "identity_fingerprint"]
 
@@ -84,6 +84,8 @@ class Robot:
     # ------------------------------------------------------------------ helpers
     def _coeffs(self, name, value) -> np.ndarray:
         try:
+            if isinstance(value, (str, bytes)):
+                raise TypeError("a string")
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as err:
             raise TypeError(f"{name} friction coefficients must be a number or an array of shape ({self.dof},), "
@@ -156,8 +158,8 @@ class Robot:
                 physically consistent (mass <= 0, or a pseudo-inertia matrix that is not positive
                 definite: Wensing et al. 2017).
         """
-        w = np.asarray(w, dtype=np.float64)
         nb = self.model.njoints - 1
+        w = as_real_array("w", w, f"({10 * nb},)")
         if w.shape != (10 * nb,):
             raise ValueError(f"w must have shape ({10 * nb},): 10 inertial parameters per body of {self.name}, "
                              f"got shape {w.shape}")
@@ -184,9 +186,12 @@ class Robot:
         Returns:
             ``w``, shape ``(10 n,)``, for :meth:`with_parameters`.
         Raises:
-            ValueError: ``low`` or ``high`` not positive, or ``low > high``.
+            TypeError: ``seed`` not an integer, ``low``/``high`` not numbers. ValueError: a negative seed,
+            ``low`` or ``high`` not positive and finite, or ``low > high``.
         """
-        if not (np.isfinite(low) and np.isfinite(high) and 0 < low <= high):
+        seed = check_seed("seed", seed)
+        low, high = check_number("low", low, low=0.0), check_number("high", high, low=0.0)
+        if not low <= high:
             raise ValueError(f"the factors' range must satisfy 0 < low <= high, got low={low!r}, high={high!r}")
         nb = self.model.njoints - 1
         f = np.random.default_rng(seed).uniform(low, high, size=nb)
@@ -202,11 +207,12 @@ class Robot:
             A new :class:`Robot` (:meth:`with_parameters` of the parameters plus the payload's).
         Raises:
             ValueError: a non-positive or non-finite mass, or ``com`` not 3 finite numbers.
+            TypeError: a mass or ``com`` that is not numeric (a string).
         """
         if isinstance(mass, bool) or not isinstance(mass, (int, float, np.floating, np.integer)) or not np.isfinite(mass) \
                 or mass <= 0:
             raise ValueError(f"mass must be a positive number of kg, got {mass!r}")
-        c = np.asarray(com, dtype=np.float64)
+        c = as_real_array("com", com, "(3,)")
         if c.shape != (3,) or not np.all(np.isfinite(c)):
             raise ValueError(f"com must be 3 finite numbers (m, in the last body's frame), got {com!r}")
         point = pin.Inertia(float(mass), c, np.zeros((3, 3)))

@@ -10,7 +10,10 @@ import numpy as np
 
 from .gp.posteriors import POSTERIORS
 
-__all__ = ["TrainingConfig", "POSTERIOR_METHODS", "METHODS", "DTYPES"]
+__all__ = ["TrainingConfig", "POSTERIOR_METHODS", "METHODS", "DTYPES", "NOISE_FLOOR_WARN"]
+
+#: a fit warns when ``noise_floor`` exceeds this share of a joint's target std (the floor then swamps the signal)
+NOISE_FLOOR_WARN = 0.1
 
 #: Floating-point types the models compute in (:attr:`TrainingConfig.dtype`): float64, the default, or float32.
 DTYPES = ("float64", "float32")
@@ -47,7 +50,9 @@ class TrainingConfig:
             step changes the loss by less (0, the default: run every iteration).
         patience: the window of Adam steps of the criterion.
         noise_floor: smallest noise std in target units (2e-4, as the authors' jitter; keeps
-            GIP's Cholesky stable).
+            GIP's Cholesky stable). It is absolute: for targets of a tiny scale (torques in kN·m, or
+            ×1e-6) it swamps the signal, so a fit warns (``RuntimeWarning``) when it exceeds
+            :data:`NOISE_FLOOR_WARN` (0.1) times a joint's target std.
         noise_init: initial noise std as a fraction of the target's std.
         min_samples: fewest training samples accepted.
         keep_cholesky: keep each joint's N x N Cholesky factor for posterior variances (None: if

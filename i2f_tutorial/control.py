@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._accel import batch_accel_fn
-from ._checks import as_batch, check_number
+from ._checks import as_batch, check_number, check_rates, check_torques
 from ._integrator import INTEGRATORS, StopBook, batch_step, finite_rows
 from ._mpc import MPCStats, MPCTracker
 from ._reference import Reference, check_gains
@@ -166,7 +166,9 @@ def closed_loop(simulator: DynamicsModel, controller: Callable[[int, np.ndarray,
     Returns:
         A :class:`ClosedLoop`.
     Raises:
-        ValueError: a simulator or controller of another DoF than the reference, non-finite
+        ValueError: a simulator or controller of another DoF than the reference, a controller
+            built for another control rate (its ``rate``, e.g. an :class:`MPCTracker`'s) than the
+            reference's, a controller returning torques of another shape than ``(S, n)``, non-finite
             initial states, an unknown method.
     """
     if not isinstance(reference, Reference):
@@ -181,6 +183,7 @@ def closed_loop(simulator: DynamicsModel, controller: Callable[[int, np.ndarray,
             raise ValueError(f"the {what} has {dof} DoF, the reference {n}")
     if not callable(controller):
         raise TypeError(f"controller must be callable (k, q, qd, reference) -> tau, got {type(controller).__name__}")
+    check_rates(controller, reference.rate)
     q = np.full((S, T, n), np.nan)
     qd = np.full((S, T, n), np.nan)
     tau = np.full((S, T, n), np.nan)
@@ -209,7 +212,7 @@ def closed_loop(simulator: DynamicsModel, controller: Callable[[int, np.ndarray,
                 sub, sub_rows = Reference(reference.q[idx], reference.qd[idx], reference.qdd[idx], reference.rate,
                                           reference.start[idx]), idx
             t0 = time.perf_counter()
-            u = np.asarray(controller(k, x, v, sub), dtype=np.float64).reshape(len(idx), n)
+            u = check_torques(controller, controller(k, x, v, sub), (len(idx), n))
             ctrl_s[k] = time.perf_counter() - t0
             bad = ~finite_rows(u)
             if bad.any():

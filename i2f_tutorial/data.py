@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ._checks import as_batches, check_number
+from ._checks import as_batches, check_number, check_range, check_seed
 from .logs import DEFAULT_ORDER, prepare_log
 
 if TYPE_CHECKING:
@@ -53,6 +53,7 @@ def reference_trajectory(
         ``(q, qd, qdd)``, each of shape ``(T, n)`` with ``T = round(duration * rate)``.
     """
     n = robot.dof
+    seed = check_seed("seed", seed)
     for nm, v in (("duration", duration), ("rate", rate), ("cutoff", cutoff)):
         if not np.isfinite(v) or v <= 0:
             raise ValueError(f"{nm} must be a positive finite number, got {v!r}")
@@ -237,9 +238,8 @@ class Dataset:
 
     def split(self, test_fraction: float = 0.5, seed: int = 0) -> tuple["Dataset", "Dataset"]:
         """Random split into (train, test), reproducible from ``seed``."""
-        if not 0 < test_fraction < 1:
-            raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
-        perm = np.random.default_rng(seed).permutation(len(self))
+        check_range("test_fraction", test_fraction, 0.0, 1.0, high_open=True)
+        perm = np.random.default_rng(check_seed("seed", seed)).permutation(len(self))
         n_test = int(round(test_fraction * len(self)))
         if n_test == 0 or n_test == len(self):
             raise ValueError(f"test_fraction={test_fraction} leaves an empty split of {len(self)} samples")
@@ -314,7 +314,7 @@ def simulate(
     for nm, v in (("duration", duration), ("rate", rate), ("cutoff", cutoff)):
         check_number(nm, v, low=0.0)
     check_number("noise_std", noise_std, low=0.0, strict=False)
-    check_number("seed", seed, low=0, strict=False, integer=True)
+    check_seed("seed", seed)
     q, qd, qdd = reference_trajectory(robot, duration, rate, cutoff, amplitude, seed)
     tau_true = robot.inverse_dynamics(q, qd, qdd)
     noise_rng = np.random.default_rng([seed, 1])

@@ -100,6 +100,8 @@ class Estimator:
         elif not (isinstance(self.kernel, str) or callable(self.kernel)):
             raise TypeError(f"estimator {self.name!r}: kernel must be a kernel name or a callable kernel(n_dof), "
                             f"got {type(self.kernel).__name__}")
+        if not isinstance(self.knobs, dict) or not all(isinstance(k, str) for k in self.knobs):
+            raise TypeError(f"estimator {self.name!r}: knobs must be a dict of TrainingConfig field names, got {self.knobs!r}")
         if not self.math_label:
             object.__setattr__(self, "math_label", self.label)
 

@@ -19,6 +19,8 @@ from statistics import NormalDist
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import as_real_array
+
 __all__ = ["Calibration", "calibration", "DEFAULT_LEVELS", "WELL_CALIBRATED_95"]
 
 #: Nominal levels of the central intervals scored by default (those of a reliability diagram).
@@ -92,12 +94,12 @@ def calibration(truth: npt.ArrayLike, mean: npt.ArrayLike, cov: npt.ArrayLike, *
     Returns:
         a :class:`Calibration`.
     Raises:
-        ValueError: shapes that disagree, non-finite truth or means, levels outside (0, 1),
+        TypeError: non-numeric input (a string). ValueError: shapes that disagree, non-finite truth or
+            means, levels outside (0, 1) or NaN,
             or no state with a valid covariance.
     """
-    truth = np.asarray(truth, dtype=np.float64)
-    mean = np.asarray(mean, dtype=np.float64)
-    cov = np.asarray(cov, dtype=np.float64)
+    truth, mean = as_real_array("truth", truth, "(T, n)"), as_real_array("mean", mean, "(T, n)")
+    cov = as_real_array("cov", cov, "(T, n, n) or (T, n)")
     if truth.ndim != 2 or mean.shape != truth.shape:
         raise ValueError(f"truth and mean must have the same shape (T, n), got {truth.shape} and {mean.shape}")
     T, n = truth.shape
@@ -107,9 +109,9 @@ def calibration(truth: npt.ArrayLike, mean: npt.ArrayLike, cov: npt.ArrayLike, *
         raise ValueError(f"cov must have shape (T, n, n) = {(T, n, n)} or variances (T, n) = {(T, n)}, got {cov.shape}")
     if not (np.all(np.isfinite(truth)) and np.all(np.isfinite(mean))):
         raise ValueError("truth and mean must be finite")
-    lv = np.asarray(levels, dtype=np.float64)
-    if lv.ndim != 1 or lv.size == 0 or np.any((lv <= 0) | (lv >= 1)):
-        raise ValueError(f"levels must be numbers in (0, 1), got {levels!r}")
+    lv = as_real_array("levels", levels, "(L,)")
+    if lv.ndim != 1 or lv.size == 0 or not np.all((lv > 0) & (lv < 1)):  # NaN fails "inside", so is refused
+        raise ValueError(f"levels must be numbers in (0, 1) (not NaN), got {levels!r}")
     valid = np.all(np.isfinite(cov), axis=(1, 2))
     chol = np.full_like(cov, np.nan)
     if valid.any():
