@@ -47,7 +47,8 @@ def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: n
     Args:
         f: batched callable ``f(q, qd, qdd) -> tau`` with arrays of shape ``(T, n)``, or an
             object with a ``components(q, qd)`` method returning the same triple
-            (a :class:`~i2f_tutorial.protocols.StructuredInverseModel`).
+            (a :class:`~i2f_tutorial.protocols.StructuredInverseModel`), or a robot (its
+            ``inverse_dynamics``); not a forward model (a ``TypeError``).
         q: positions, shape ``(T, n)``.
         qd: velocities, shape ``(T, n)``.
     Returns:
@@ -55,6 +56,8 @@ def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: n
         (eq. 8) and ``n̂(q, q̇)`` of shape ``(T, n)`` (eq. 9).
     """
     check_inverse_model("f", f, "inverse2forward.components")
+    if not callable(f) and callable(getattr(f, "inverse_dynamics", None)):
+        f = f.inverse_dynamics  # a Robot: its RNEA
     structured = isinstance(f, StructuredInverseModel)
     if not callable(f) and not structured:
         raise TypeError(f"f must be a callable f(q, qd, qdd) -> tau, got {type(f).__name__}")
