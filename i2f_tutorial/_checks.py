@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .protocols import model_kind
-
 
 def as_real_array(name: str, x, shape: str) -> np.ndarray:
     """``x`` as a float64 array; a ``TypeError`` naming ``name`` and the expected ``shape`` for complex or non-numeric input."""
@@ -98,9 +96,9 @@ def check_number(name: str, value, *, low: float | None = None, strict: bool = T
 def check_seed(name: str, seed) -> int:
     """A seed: a non-negative integer (not a bool, a float or a string); TypeError/ValueError naming ``name``."""
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"{name} must be a non-negative integer (a seed), got {seed!r} ({type(seed).__name__})")
+        raise TypeError(f"{name} must be an integer >= 0 (a seed), got {seed!r} ({type(seed).__name__})")
     if seed < 0:
-        raise ValueError(f"{name} must be a non-negative integer (a seed), got {seed!r}")
+        raise ValueError(f"{name} must be an integer >= 0 (a seed), got {seed!r}")
     return int(seed)
 
 
@@ -165,17 +163,6 @@ def check_dataset_robot(robot, dataset, who: str, *, fingerprint: bool = True) -
                          f"{robot.fingerprint}): same DoF but other joints or parameters. Pass the robot that "
                          "made the data (a nominal model goes to nominal_robot=), or clear dataset.robot_id for "
                          "data whose origin you vouch for")
-
-
-def check_inverse_model(name: str, f, where: str) -> None:
-    """Refuse a forward model (``model_kind(f) == "forward"``, e.g. ForwardDynamicsGP) where an inverse one is needed.
-
-    A robot, an inverse model and a plain callable pass (a plain callable is taken as ``f(q, q̇, q̈) -> τ``).
-    """
-    if model_kind(f) == "forward":
-        raise TypeError(f"{where} needs an inverse-dynamics model f(q, qd, qdd) -> tau for {name}; "
-                        f"{type(f).__name__} is a forward model (q, qd, tau) -> qdd: use its predict (or "
-                        "rollout.as_accel) directly, or pass an inverse model such as InverseDynamicsGP")
 
 
 def check_rates(controller, rate: float) -> None:

@@ -25,13 +25,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import (as_batch, as_batches, check_alloc, check_finite_output, check_inverse_model, check_number,
-                      check_seed)
+from ._checks import as_batch, as_batches, check_alloc, check_finite_output, check_number, check_seed
 from ._inertia import (COND_WARN, REPAIR_METHODS, REPAIR_WARN_SHARE, SolveReport, check_repair, needs_repair,
                        repair_inertia, repair_solve)
 from ._queries import call_inverse, query_sets
 from .protocols import (AffinePosteriorModel, FunctionalPosteriorModel, InverseModel, PosteriorModel,
-                        StructuredInverseModel, check_posterior)
+                        StructuredInverseModel, check_inverse_model, check_posterior)
 
 if TYPE_CHECKING:
     from .robots import Robot

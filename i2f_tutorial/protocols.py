@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = ["InverseModel", "StructuredInverseModel", "PosteriorModel", "FunctionalPosteriorModel",
            "AffinePosteriorModel", "ForwardModel", "ForwardPosteriorModel", "AccelerationFn", "DynamicsModel",
-           "model_kind", "is_inverse", "model_dof", "check_posterior"]
+           "model_kind", "is_inverse", "model_dof", "check_posterior", "check_inverse_model"]
 
 #: A batched acceleration function ``(q, q̇, τ) -> q̈``, arrays of shape ``(T, n)``.
 AccelerationFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -151,3 +151,19 @@ def check_posterior(model: object) -> PosteriorModel:
                         f"InverseDynamicsGP has); {type(model).__name__} has none")
     return model
 
+
+
+def check_inverse_model(name: str, model: object, where: str) -> None:
+    """Refuse a forward model (:func:`model_kind` ``"forward"``, e.g. ForwardDynamicsGP) where an inverse one is needed.
+
+    A robot, an inverse model and a plain callable pass (a plain callable is taken as ``f(q, q̇, q̈) -> τ``).
+
+    Args:
+        name: the argument's name. model: what was given. where: the function asking, for the message.
+    Raises:
+        TypeError: a forward model.
+    """
+    if model_kind(model) == "forward":
+        raise TypeError(f"{where} needs an inverse-dynamics model f(q, qd, qdd) -> tau for {name}; "
+                        f"{type(model).__name__} is a forward model (q, qd, tau) -> qdd: use its predict (or "
+                        "rollout.as_accel) directly, or pass an inverse model such as InverseDynamicsGP")

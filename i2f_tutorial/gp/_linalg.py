@@ -14,6 +14,8 @@ from typing import Callable, Iterator
 import numpy as np
 import torch
 
+from .._checks import check_number, check_seed
+
 __all__ = ["flush_denormals", "cho_solve", "cholesky_with_jitter", "random_subset", "chol_of_inverse", "ql_lower",
            "MAX_JITTER_TRIES", "kernel_rows"]
 
@@ -69,7 +71,10 @@ def ql_lower(A: torch.Tensor) -> torch.Tensor:
 
 
 def random_subset(n_total: int, n_subset: int, seed: int) -> np.ndarray:
-    """Sorted indices of a random subset of ``min(n_subset, n_total)`` rows (fixed by ``seed``)."""
+    """Sorted indices of a random subset of ``min(n_subset, n_total)`` rows (fixed by ``seed``, a non-negative integer)."""
+    check_number("n_total", n_total, low=0, strict=False, integer=True)
+    check_number("n_subset", n_subset, low=1, strict=False, integer=True)
+    check_seed("seed", seed)
     if n_subset >= n_total:
         return np.arange(n_total)
     return np.sort(np.random.default_rng(seed).choice(n_total, size=n_subset, replace=False))

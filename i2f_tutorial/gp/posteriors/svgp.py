@@ -13,6 +13,7 @@ import gpytorch
 import torch
 from tqdm import tqdm
 
+from ..._checks import check_seed
 from .._linalg import chol_of_inverse, cholesky_with_jitter, ql_lower
 from .base import FitKnobs, PosteriorHost
 from .inducing import INDUCING_CHUNK, InducingPosterior, inducing_inputs, inducing_kzz
@@ -122,7 +123,7 @@ def fit_svgp(host: PosteriorHost, x: torch.Tensor, y: torch.Tensor, z: torch.Ten
         p.requires_grad_(False)
     mll = gpytorch.mlls.VariationalELBO(lik, model, num_data=N)
     opt = torch.optim.Adam(params, lr=lr)
-    gen = torch.Generator().manual_seed(int(seed))
+    gen = torch.Generator().manual_seed(check_seed("seed", seed))
     steps = math.ceil(N / batch_size)
     history: list[float] = []
     good = [p.detach().clone() for p in params]  # the last parameters with a finite ELBO
