@@ -172,7 +172,7 @@ def check_rates(controller, rate: float) -> None:
     plans for steps of the wrong length and tracks far worse without any other sign.
     """
     own = getattr(controller, "rate", None)
-    if own is not None and not abs(float(own) - float(rate)) <= 1e-9 * max(abs(float(rate)), 1.0):
+    if isinstance(own, (int, float, np.integer, np.floating)) and not isinstance(own, bool) and not abs(float(own) - float(rate)) <= 1e-9 * max(abs(float(rate)), 1.0):
         raise ValueError(f"the controller {type(controller).__name__} was built for a control rate of {float(own):g} Hz; "
                          f"the reference (the closed loop) runs at {float(rate):g} Hz: build it with rate={float(rate):g}")
 

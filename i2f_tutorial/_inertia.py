@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_range
+
 __all__ = ["SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "MIN_EIG",
            "REPAIR_WARN_SHARE", "COND_WARN", "check_repair"]
 
@@ -139,8 +141,8 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
     if min_eig is not None and method == "nominal":
         raise ValueError("method='nominal' has no eigenvalue floor: leave min_eig None")
     min_eig = MIN_EIG.get(method, 0.0) if min_eig is None else min_eig
-    if method != "nominal" and not 0.0 < float(min_eig) <= 1.0:
-        raise ValueError(f"min_eig must be in (0, 1], got {min_eig!r}")
+    if method != "nominal":
+        check_range("min_eig", min_eig, 0.0, 1.0)
     if (B_prior is None and method == "nominal") or (B_prior is not None and method not in ("bounded", "nominal")):
         raise ValueError("B_prior (the nominal inertia) is required by method='nominal' and used by it and 'bounded' "
                          f"only; got method={method!r} with B_prior {'None' if B_prior is None else 'given'}")

@@ -159,6 +159,12 @@ class PerJointGP:
             raise TypeError(f"dataset must have attributes {names} (an i2f_tutorial.data.Dataset); missing {missing}")
         check_dataset_robot(self.robot, dataset, type(self).__name__)
         arrays, _ = self._validate({f"dataset.{k}": getattr(dataset, k) for k in names})
+        std = arrays[-1].std(axis=0)  # the raw target's scale (before any prior mean), per joint
+        for i in np.flatnonzero((self.config.noise_floor > NOISE_FLOOR_WARN * std) & (std > 0)):
+            warnings.warn(f"{type(self).__name__}: noise_floor = {self.config.noise_floor:g} (in the target's units) is "
+                          f"{self.config.noise_floor / std[i]:.3g} times joint {i + 1}'s target std {std[i]:.3g} (warned "
+                          f"above {NOISE_FLOOR_WARN:g}): the learned noise cannot go below it and swamps the signal; lower "
+                          f"noise_floor (e.g. to {2e-4 * std[i]:.3g}) or use other units", RuntimeWarning, stacklevel=3)
         if arrays[0].shape[0] < self.config.min_samples:
             raise ValueError(f"dataset has {arrays[0].shape[0]} samples; at least min_samples = "
                              f"{self.config.min_samples} are needed")
@@ -202,12 +208,6 @@ class PerJointGP:
             y_scale = float(y.std()) if N > 1 else 1.0
             y_scale = y_scale if y_scale > 0 and math.isfinite(y_scale) else 1.0
             y = (y - y_mean) / y_scale
-        raw_std = y_scale if cfg.standardize else (float(y.std()) if N > 1 else 0.0)
-        if cfg.noise_floor > NOISE_FLOOR_WARN * raw_std > 0:
-            warnings.warn(f"{desc}: noise_floor = {cfg.noise_floor:g} (in the target's units) is "
-                          f"{cfg.noise_floor / raw_std:.3g} times the target's std {raw_std:.3g} (warned above "
-                          f"{NOISE_FLOOR_WARN:g}): the learned noise cannot go below it and swamps the signal; "
-                          f"lower noise_floor (e.g. to {2e-4 * raw_std:.3g}) or use other torque units", RuntimeWarning, stacklevel=3)
         xs, ys = x[subset], y[subset]
         std = float(ys.std()) if ys.numel() > 1 else 1.0
         std = std if std > 0 else 1.0

@@ -52,7 +52,8 @@ class TrainingConfig:
         noise_floor: smallest noise std in target units (2e-4, as the authors' jitter; keeps
             GIP's Cholesky stable). It is absolute: for targets of a tiny scale (torques in kN·m, or
             ×1e-6) it swamps the signal, so a fit warns (``RuntimeWarning``) when it exceeds
-            :data:`NOISE_FLOOR_WARN` (0.1) times a joint's target std.
+            :data:`NOISE_FLOOR_WARN` (0.1) times a joint's target std (τ, or q̈ for a forward model,
+            before any prior mean: a residual a good prior leaves near zero is not warned about).
         noise_init: initial noise std as a fraction of the target's std.
         min_samples: fewest training samples accepted.
         keep_cholesky: keep each joint's N x N Cholesky factor for posterior variances (None: if

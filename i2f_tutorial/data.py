@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ._checks import as_batches, check_number, check_range, check_seed
+from ._checks import as_batches, check_alloc, check_number, check_range, check_seed
 from .logs import DEFAULT_ORDER, prepare_log
 
 if TYPE_CHECKING:
@@ -55,13 +55,13 @@ def reference_trajectory(
     n = robot.dof
     seed = check_seed("seed", seed)
     for nm, v in (("duration", duration), ("rate", rate), ("cutoff", cutoff)):
-        if not np.isfinite(v) or v <= 0:
-            raise ValueError(f"{nm} must be a positive finite number, got {v!r}")
+        check_number(nm, v, low=0.0)
     if cutoff >= rate / 2:
         raise ValueError(f"cutoff ({cutoff} Hz) must be below the Nyquist frequency rate/2 = {rate / 2} Hz")
     T = int(round(duration * rate))
     if T < 3:
         raise ValueError(f"duration * rate must give at least 3 samples, got {T}")
+    check_alloc(f"reference_trajectory(duration={duration!r}, rate={rate!r})", 4 * (T + int(round(_BURN_IN * rate))) * n)
     amp = np.asarray(amplitude, dtype=float)
     if amp.shape not in ((), (n,)):
         raise ValueError(f"amplitude must be a scalar or shape ({n},), got shape {amp.shape}")
