@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import check_range
+from ._checks import as_real_array, check_range
 
 __all__ = ["SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "MIN_EIG",
            "REPAIR_WARN_SHARE", "COND_WARN", "check_repair"]
@@ -93,7 +93,7 @@ def needs_repair(B: npt.ArrayLike, rcond: float = 1e-12) -> np.ndarray:
 
 
 def _check_prior(B_prior, shape, mask):
-    P = np.asarray(B_prior, dtype=np.float64)
+    P = as_real_array("B_prior", B_prior, f"{shape}")
     if P.shape != shape:
         raise ValueError(f"B_prior (the nominal inertia) must have the shape of B̂, {shape}; got {P.shape}")
     if not np.all(np.isfinite(P[mask])):
@@ -146,7 +146,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
     if (B_prior is None and method == "nominal") or (B_prior is not None and method not in ("bounded", "nominal")):
         raise ValueError("B_prior (the nominal inertia) is required by method='nominal' and used by it and 'bounded' "
                          f"only; got method={method!r} with B_prior {'None' if B_prior is None else 'given'}")
-    B = np.asarray(B, dtype=np.float64)
+    B = as_real_array("B", B, "(T, n, n)")
     if B.ndim != 3 or B.shape[1] != B.shape[2]:
         raise ValueError(f"B must have shape (T, n, n), got {B.shape}")
     if method in ("reflect", "clip"):

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import check_number
+from ._checks import as_real_array, check_number
 
 if TYPE_CHECKING:
     from .data import Dataset
@@ -100,9 +100,10 @@ def check_gains(name: str, value: npt.ArrayLike, n: int) -> np.ndarray:
     """``value`` as ``n`` finite numbers >= 0 (a number is repeated), e.g. controller gains or torque limits.
 
     Raises:
-        ValueError: another length, a non-finite or a negative number.
+        TypeError: not numeric (a string). ValueError: another length, a non-finite or a negative number.
     """
-    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)) if np.ndim(value) == 0 else np.asarray(value, dtype=np.float64)
+    arr = as_real_array(name, value, f"() or ({n},)")
+    arr = np.broadcast_to(arr, (n,)) if arr.ndim == 0 else arr
     if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"{name} must be a number or {n} numbers, finite and >= 0; got {value!r}")
     return np.array(arr)

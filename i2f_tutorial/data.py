@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ._checks import as_batches, check_alloc, check_number, check_range, check_seed
+from ._checks import as_batches, as_real_array, check_alloc, check_number, check_range, check_seed
 from .logs import DEFAULT_ORDER, prepare_log
 
 if TYPE_CHECKING:
@@ -62,7 +62,7 @@ def reference_trajectory(
     if T < 3:
         raise ValueError(f"duration * rate must give at least 3 samples, got {T}")
     check_alloc(f"reference_trajectory(duration={duration!r}, rate={rate!r})", 4 * (T + int(round(_BURN_IN * rate))) * n)
-    amp = np.asarray(amplitude, dtype=float)
+    amp = as_real_array("amplitude", amplitude, f"() or ({n},)")
     if amp.shape not in ((), (n,)):
         raise ValueError(f"amplitude must be a scalar or shape ({n},), got shape {amp.shape}")
     amp = np.broadcast_to(amp, (n,))
@@ -216,6 +216,9 @@ class Dataset:
 
     def subset(self, idx: slice | npt.ArrayLike) -> "Dataset":
         """The samples at ``idx`` (indices, slice or boolean mask) as a new data set."""
+        if isinstance(idx, (str, bytes)) or not (isinstance(idx, slice) or np.asarray(idx).dtype.kind in "iub"
+                                                    or np.size(idx) == 0):
+            raise TypeError(f"idx must be indices, a slice or a boolean mask, got {idx!r}")
         kw = {f.name: getattr(self, f.name) for f in fields(self)}
         for k in self._present():
             kw[k] = getattr(self, k)[idx]

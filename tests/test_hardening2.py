@@ -109,6 +109,11 @@ def test_a_nan_level_is_not_scored_as_coverage_zero():
     ("q", lambda r: i2f.forward_dynamics(r, "0.1", np.zeros(2), np.zeros(2))),
     ("truth", lambda r: uncertainty.calibration("x", np.zeros((3, 2)), np.ones((3, 2)))),
     ("levels", lambda r: uncertainty.calibration(np.zeros((3, 2)), np.zeros((3, 2)), np.ones((3, 2)), levels="0.5")),
+    ("kp", lambda r: control.PDGravity(2, "1", 1.0)),
+    ("amplitude", lambda r: data.simulate(r, 1.0, amplitude="0.3")),
+    ("B", lambda r: i2f.repair_inertia("x")),
+    ("B_prior", lambda r: i2f.forward_dynamics(r, *_state(2), repair="nominal", B_prior="x")),
+    ("idx", lambda r: data.simulate(r, 0.5).subset("x")),
 ])
 def test_a_string_for_an_array_is_a_type_error_naming_it(panda2, name, call):
     with pytest.raises(TypeError, match=name):
@@ -120,6 +125,12 @@ def test_a_string_for_an_array_is_a_type_error_naming_it(panda2, name, call):
 def test_a_size_beyond_memory_is_a_value_error_with_the_size(panda2, n_samples):
     with pytest.raises(ValueError, match="GiB"):
         i2f.sample_forward_dynamics(FakePosterior(panda2), *_state(2), n_samples)
+
+
+@pytest.mark.parametrize("call", [lambda r: data.simulate(r, 1e12), lambda r: data.reference_trajectory(r, 1e6, rate=1e7)])
+def test_a_trajectory_beyond_memory_is_a_value_error_with_the_size(panda2, call):
+    with pytest.raises(ValueError, match="GiB"):
+        call(panda2)
 
 
 @pytest.mark.parametrize("n_samples", [0, -3, 2.5, True])
