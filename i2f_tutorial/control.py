@@ -34,7 +34,7 @@ from ._checks import as_batch, check_number, check_rates, check_torques
 from ._integrator import INTEGRATORS, StopBook, batch_step, finite_rows
 from ._mpc import MPCStats, MPCTracker
 from ._reference import Reference, check_gains
-from .protocols import DynamicsModel, InverseModel, model_dof
+from .protocols import DynamicsModel, InverseModel, check_inverse_model, model_dof
 
 if TYPE_CHECKING:
     from .robots import Robot
@@ -85,6 +85,7 @@ class ComputedTorque:
     """
 
     def __init__(self, model: "Robot | InverseModel", kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
+        check_inverse_model("model", model, "ComputedTorque")
         fn = getattr(model, "inverse_dynamics", model)
         if not callable(fn):
             raise TypeError(f"model must be a Robot or a callable (q, qd, qdd) -> tau, got {type(model).__name__}")

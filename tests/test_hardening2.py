@@ -159,6 +159,14 @@ def test_a_forward_model_is_refused_where_an_inverse_one_is_needed(panda2, which
         calls[fn]()
 
 
+@pytest.mark.parametrize("which", [0, 1], ids=["ForwardDynamicsGP", "declared-forward"])
+def test_computed_torque_refuses_a_forward_model(panda2, which):
+    f = _forward_models(panda2)[which]
+    f.dof = 2
+    with pytest.raises(TypeError, match="ComputedTorque needs an inverse-dynamics model"):
+        control.ComputedTorque(f, 100.0, 20.0)
+
+
 def test_the_robot_and_plain_callables_stay_accepted_as_inverse_models(panda2):
     q, qd, tau = _state(2)
     ref = panda2.forward_dynamics(q, qd, tau)
