@@ -45,7 +45,7 @@ def test_parametric_estimators_from_the_registry(panda2, panda3):
         get_estimator("ls").model_class()
     with pytest.raises(TypeError, match="Robot"):
         RigidBodyPrior("panda")
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match="3 DoF.*2 DoF"):
         prior.fit(data.simulate(panda3, duration=0.5, noise_std=0.0, seed=0))
 
 
