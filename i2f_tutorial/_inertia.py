@@ -13,8 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import as_real_array, check_range
+
 __all__ = ["SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "MIN_EIG",
-           "REPAIR_WARN_SHARE"]
+           "REPAIR_WARN_SHARE", "COND_WARN", "check_repair"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,24 @@ REPAIR_METHODS = ("reflect", "clip", "bounded", "nominal")
 MIN_EIG = {"reflect": 1e-6, "clip": 1e-6, "bounded": 1e-4}
 #: :func:`forward_dynamics` warns when at least this share of a batch's samples needed a repair
 REPAIR_WARN_SHARE = 0.1
+#: :func:`forward_dynamics` warns about samples whose solved ``B̂`` has a condition number above this (and is not
+#: singular): ``q̈ = B̂⁻¹(τ − n̂)`` then amplifies a relative error of ``τ − n̂`` by up to 1e8, so a torque model
+#: accurate to 1e-8 (far better than any learned one) already leaves ``q̈`` without a correct digit. A physical
+#: inertia is far better conditioned (a nominal UR10's about 2·10⁴, a PANDA's about 10³ away from singular poses).
+COND_WARN = 1e8
+
+
+def check_repair(repair: object, where: str = "forward_dynamics", allowed: tuple[str, ...] = REPAIR_METHODS) -> None:
+    """Refuse a ``repair`` argument that is not False, True or one of ``allowed``, in the words of ``where``.
+
+    Args:
+        repair: the value given. where: the function whose argument it is. allowed: its valid methods.
+    Raises:
+        ValueError: naming ``where``, its valid choices and what came.
+    """
+    ok = isinstance(repair, (bool, np.bool_)) or (isinstance(repair, str) and repair in allowed)
+    if not ok:
+        raise ValueError(f"{where}: repair must be False, True or one of {allowed}, got {repair!r}")
 
 
 def needs_repair(B: npt.ArrayLike, rcond: float = 1e-12) -> np.ndarray:
@@ -73,7 +93,7 @@ def needs_repair(B: npt.ArrayLike, rcond: float = 1e-12) -> np.ndarray:
 
 
 def _check_prior(B_prior, shape, mask):
-    P = np.asarray(B_prior, dtype=np.float64)
+    P = as_real_array("B_prior", B_prior, f"{shape}")
     if P.shape != shape:
         raise ValueError(f"B_prior (the nominal inertia) must have the shape of B̂, {shape}; got {P.shape}")
     if not np.all(np.isfinite(P[mask])):
@@ -121,12 +141,12 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
     if min_eig is not None and method == "nominal":
         raise ValueError("method='nominal' has no eigenvalue floor: leave min_eig None")
     min_eig = MIN_EIG.get(method, 0.0) if min_eig is None else min_eig
-    if method != "nominal" and not 0.0 < float(min_eig) <= 1.0:
-        raise ValueError(f"min_eig must be in (0, 1], got {min_eig!r}")
+    if method != "nominal":
+        check_range("min_eig", min_eig, 0.0, 1.0)
     if (B_prior is None and method == "nominal") or (B_prior is not None and method not in ("bounded", "nominal")):
         raise ValueError("B_prior (the nominal inertia) is required by method='nominal' and used by it and 'bounded' "
                          f"only; got method={method!r} with B_prior {'None' if B_prior is None else 'given'}")
-    B = np.asarray(B, dtype=np.float64)
+    B = as_real_array("B", B, "(T, n, n)")
     if B.ndim != 3 or B.shape[1] != B.shape[2]:
         raise ValueError(f"B must have shape (T, n, n), got {B.shape}")
     if method in ("reflect", "clip"):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Sequence, TypeVar
 
@@ -17,9 +18,9 @@ import gpytorch
 import numpy as np
 import torch
 
-from ._checks import as_batches, check_finite_output, unbatch
+from ._checks import as_batches, check_dataset_robot, check_finite_output, unbatch
 from ._persist import load_state, save_state
-from ._training_config import DTYPES, TrainingConfig, dtype_name
+from ._training_config import DTYPES, NOISE_FLOOR_WARN, TrainingConfig, dtype_name
 from .gp import JointGP, posterior_class, random_subset
 from .kernels import FastPaths, check_kernel_instance, kernel_class
 
@@ -156,14 +157,14 @@ class PerJointGP:
         missing = [k for k in names if not hasattr(dataset, k)]
         if missing:
             raise TypeError(f"dataset must have attributes {names} (an i2f_tutorial.data.Dataset); missing {missing}")
-        recorded = getattr(dataset, "robot_id", "")
-        if recorded and recorded != getattr(self.robot, "fingerprint", recorded):
-            raise ValueError(f"the dataset was recorded on another robot (robot {getattr(dataset, 'robot_name', '?')!r}, "
-                             f"fingerprint {recorded}) than this model's {self.robot.name!r} (fingerprint "
-                             f"{self.robot.fingerprint}): same DoF but other joints or parameters. Pass the robot that "
-                             "made the data (a nominal model goes to nominal_robot=), or clear dataset.robot_id for "
-                             "data whose origin you vouch for")
+        check_dataset_robot(self.robot, dataset, type(self).__name__)
         arrays, _ = self._validate({f"dataset.{k}": getattr(dataset, k) for k in names})
+        std = arrays[-1].std(axis=0)  # the raw target's scale (before any prior mean), per joint
+        for i in np.flatnonzero((self.config.noise_floor > NOISE_FLOOR_WARN * std) & (std > 0)):
+            warnings.warn(f"{type(self).__name__}: noise_floor = {self.config.noise_floor:g} (in the target's units) is "
+                          f"{self.config.noise_floor / std[i]:.3g} times joint {i + 1}'s target std {std[i]:.3g} (warned "
+                          f"above {NOISE_FLOOR_WARN:g}): the learned noise cannot go below it and swamps the signal; lower "
+                          f"noise_floor (e.g. to {2e-4 * std[i]:.3g}) or use other units", RuntimeWarning, stacklevel=3)
         if arrays[0].shape[0] < self.config.min_samples:
             raise ValueError(f"dataset has {arrays[0].shape[0]} samples; at least min_samples = "
                              f"{self.config.min_samples} are needed")
