@@ -6,15 +6,20 @@ One subcommand per registered experiment (:data:`~i2f_tutorial.experiments.EXPER
 knob of every model the experiment fits (:class:`~i2f_tutorial.models.TrainingConfig` fields; the
 value is read as a Python literal, else kept as text); ``--dtype T`` is ``--knob dtype=T``.
 
-Exit status 0 on success, 2 on an error: argparse's usage errors (usage line and message), and
-any bad argument, configuration, device or result folder found by the run (``ValueError``,
-``TypeError``, ``OSError``): one line ``error: ...`` on stderr, no traceback. ``--out`` and
-``--device`` are checked before anything is fitted.
+Exit status 0 on success, 2 on an error, and every error is one line ``error: ...`` on stderr,
+never a traceback: a usage error (an unknown flag, a malformed ``--knob`` or ``--workers``; the
+line ends with where ``--help`` is), a bad argument, configuration, device or result folder found
+by the run (``ValueError``, ``TypeError``, ``OSError``: the message says what was expected), a
+scheduler that cannot be reached (named, with how to start one), a computation that needs more
+memory than there is (``MemoryError``), and anything else a run raises (its type, then its message;
+``I2F_TRACEBACK=1`` re-raises it with the traceback, for a bug report). ``KeyboardInterrupt`` (Ctrl-C)
+is left to Python. ``--out`` and ``--device`` are checked before anything is fitted.
 """
 from __future__ import annotations
 
 import argparse
 import ast
+import os
 import sys
 from typing import Any, Sequence
 
@@ -80,8 +85,15 @@ def _workers(text: str) -> int | str:
     return n
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors as one ``error:`` line (status 2, as argparse's own)."""
+
+    def error(self, message: str) -> Any:  # noqa: D102 - argparse's hook
+        self.exit(2, f"error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="python -m i2f_tutorial.experiments",
         description="Run the experiments of Dalla Libera et al. (IFAC 2023) with caching. Results go to "
                     "DIR/results.json (+ errors.npz, figures/, settings/, models/); a second call with the same "
@@ -96,9 +108,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _one_line(err: BaseException) -> str:
-    text = " ".join(str(err).split()) or type(err).__name__
-    return text if not isinstance(err, OSError) or err.strerror is None or err.filename is None else (
-        f"{err.filename}: {err.strerror}")
+    text = " ".join(str(err).split())
+    if isinstance(err, OSError) and err.strerror is not None and err.filename is not None:
+        return f"{err.filename}: {err.strerror}"
+    if isinstance(err, MemoryError):
+        return f"out of memory: {text or 'an allocation failed'} (smaller sizes, fewer --workers, or another profile)"
+    if isinstance(err, (ValueError, TypeError, OSError)) and text:
+        return text
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -118,7 +135,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
                       figures=not args.no_figures, workers=args.workers, seeds=args.seeds,
                       scheduler=args.scheduler, knobs=knobs or None)
-    except (ValueError, TypeError, OSError) as err:
+    except Exception as err:  # noqa: BLE001 - every error is one line; KeyboardInterrupt and SystemExit pass
+        if os.environ.get("I2F_TRACEBACK") == "1":
+            raise
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2
     print(exp.summary(run))

@@ -34,6 +34,7 @@ import numpy as np
 from ..estimators import get_estimator
 from . import scoring
 from .cache import FORMAT, save_model
+from .checks import check_distinct
 from .profiles import PROFILES, ExperimentConfig, Profile
 from .options import ExperimentOptions
 from .records import ExperimentRun, RunRequest, setting_str
@@ -103,13 +104,11 @@ class Experiment:
         """
         if not cfg.settings:
             raise ValueError(f"settings (the {self.setting_name} values) must not be empty")
-        if len(set(cfg.settings)) != len(cfg.settings):
-            raise ValueError(f"settings must be distinct, got {cfg.settings}")
+        check_distinct(f"settings (the {self.setting_name} values)", cfg.settings, each=f"{self.setting_name} value")
         cfg.robot_spec.check()
         if not cfg.estimators:
             raise ValueError("estimators must name at least one registered estimator")
-        if len(set(cfg.estimators)) != len(cfg.estimators):
-            raise ValueError(f"estimators must be distinct, got {cfg.estimators}")
+        check_distinct("estimators", cfg.estimators, each="estimator")
         for name in cfg.estimators:
             get_estimator(name)
         cfg.validate_data()

@@ -1,15 +1,15 @@
 """Checks of a run's arguments, done before anything is computed or written.
 
-The list arguments (settings, estimators), the device and the result folder: each refused with
+The list arguments (settings, estimators, seeds: a list, each value once), the device and the result folder: each refused with
 a message that names it, so the command line can print it as one line.
 """
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
-__all__ = ["DEVICES", "as_list", "check_device", "check_folder"]
+__all__ = ["DEVICES", "as_list", "check_distinct", "check_device", "check_folder"]
 
 #: Devices accepted by the runner.
 DEVICES = ("cpu", "cuda")
@@ -27,6 +27,28 @@ def as_list(name: str, value: Any, example: str = "[2, 3]") -> list | None:
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
         raise TypeError(f"{name} must be a list, e.g. {name}={example}, got the {type(value).__name__} {value!r}")
     return list(value)
+
+
+def check_distinct(name: str, values: Sequence[Any], *, each: str = "value", given: Sequence[Any] | None = None) -> None:
+    """Refuse repeated values in a list argument, naming the value(s) given more than once.
+
+    Args:
+        name: the argument as the caller wrote it, e.g. ``"settings (the dof values)"`` or ``"seeds"``.
+        values: the values as compared (canonical, e.g. ``20.0`` read as ``20``).
+        each: what one value is, for the expectation (``"dof"``, ``"seed"``).
+        given: the values as passed, shown in the message (default: ``values``).
+    Raises:
+        ValueError: ``"repeated values in <name>: 2 is given 2 times in [2, 2]; expected each <each> once"``.
+    """
+    counts: dict[Any, int] = {}
+    for v in values:
+        counts[v] = counts.get(v, 0) + 1
+    repeated = [(v, k) for v, k in counts.items() if k > 1]
+    if repeated:
+        which = ", ".join(f"{v!r} is given {k} times" for v, k in repeated)
+        shown = list(values if given is None else given)
+        raise ValueError(f"repeated values in {name}: {which} in {shown}; expected each {each} once "
+                         f"(e.g. {list(counts)})")
 
 
 def check_device(device: str) -> None:

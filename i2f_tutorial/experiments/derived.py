@@ -18,6 +18,7 @@ from typing import Any, ClassVar, Mapping, Sequence
 
 from ..estimators import get_estimator
 from .base import EXPERIMENTS, Experiment, get_experiment
+from .checks import check_distinct
 from .options import ExperimentOptions
 from .profiles import ExperimentConfig, get_profile
 from .records import RunRequest
@@ -94,8 +95,7 @@ class DerivedExperiment(Experiment):
         if not cfg.settings:
             raise ValueError("settings (the setups '<experiment>:<setting>') must not be empty")
         norm = [self.normalize(s) for s in cfg.settings]
-        if len(set(norm)) != len(norm):
-            raise ValueError(f"settings must be distinct, got {cfg.settings}")
+        check_distinct("settings (the setups '<experiment>:<setting>')", norm, each="setup", given=cfg.settings)
         for name in cfg.estimators:
             get_estimator(name)
         self.options(cfg)

@@ -38,6 +38,7 @@ import re
 import uuid
 from typing import TYPE_CHECKING, Any, Callable, Iterator
 
+from .connect import connect_client
 from .jobs import WORKER_THREADS, collect, compute_one, init_worker, job_bytes
 
 if TYPE_CHECKING:
@@ -51,7 +52,8 @@ _WORKER_GIB = 2.5
 
 #: The accepted forms of ``scheduler`` (:func:`parse_scheduler`).
 SCHEDULER_FORMS = ("processes", "local:K", "dask://HOST:PORT", "tcp://HOST:PORT")
-#: Seconds to wait for a Dask scheduler to answer before the run fails.
+#: Seconds to wait for a Dask scheduler to accept the connection and send its handshake before the run
+#: fails (:func:`~i2f_tutorial.experiments.connect.probe_scheduler`), and as long again for a first worker.
 CONNECT_TIMEOUT_S = 10.0
 _ADDRESS = re.compile(r"^(?:dask|tcp)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
@@ -91,8 +93,10 @@ def dask_client(scheduler: str) -> Iterator[Any]:
     thread: ``OMP_NUM_THREADS=1``), no dashboard, and shuts it down afterwards.
 
     Raises:
-        ValueError: a malformed ``scheduler``, or a scheduler that does not answer within
-            :data:`CONNECT_TIMEOUT_S` (the message names the address).
+        ValueError: a malformed ``scheduler``, a scheduler that does not accept the connection and send
+            Dask's handshake within :data:`CONNECT_TIMEOUT_S` (a silent or non-Dask server included),
+            or one without a worker (:func:`~i2f_tutorial.experiments.connect.connect_client`; the
+            message names the address and how to start a scheduler).
     """
     kind, arg = parse_scheduler(scheduler)
     if kind == "processes":
@@ -113,12 +117,7 @@ def _client(kind: str, arg: Any, scheduler: str) -> Iterator[Any]:
                                silence_logs=logging.ERROR, env=env)
         client = Client(cluster)
     else:
-        try:
-            client = Client(arg, timeout=f"{CONNECT_TIMEOUT_S}s")
-        except (OSError, TimeoutError) as err:
-            raise ValueError(f"cannot reach the Dask scheduler at {scheduler} ({arg}) within {CONNECT_TIMEOUT_S:.0f} s: "
-                             f"{' '.join(str(err).split()) or type(err).__name__}; start one with `dask-scheduler` "
-                             f"and `dask-worker {arg}`, or use scheduler='local:K'") from None
+        client = connect_client(arg, CONNECT_TIMEOUT_S, scheduler)
     try:
         yield client
     finally:

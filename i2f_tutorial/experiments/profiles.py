@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from .. import runmode
 from ..estimators import PAPER_ESTIMATORS
+from .checks import check_distinct
 from .robot_spec import RobotSpec
 
 if TYPE_CHECKING:
@@ -47,8 +48,7 @@ def check_seeds(seeds: Any) -> tuple[int, ...]:
         if s < 0:
             raise ValueError(f"seeds must be non-negative integers, got {s!r}")
         out.append(int(s))
-    if len(set(out)) != len(out):
-        raise ValueError(f"seeds must be distinct, got {list(out)}")
+    check_distinct("seeds", out, each="seed")
     return tuple(out)
 
 

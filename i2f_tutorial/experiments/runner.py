@@ -41,10 +41,15 @@ __all__ = ["ExperimentRun", "RunRequest", "run_experiment", "setting_str", "DEVI
 
 
 def _save_figures(folder: Path, figs: dict) -> dict:
+    """Each figure saved as ``figures/<name>.png``, then closed: the runner's figures are files, so a
+    notebook shows only the figures its own cells draw (an open pyplot figure would be shown as well)."""
+    import matplotlib.pyplot as plt
+
     out = {}
     for name, fig in figs.items():
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=120)
+        plt.close(fig)
         out[name] = atomic_write_bytes(folder / "figures" / f"{name}.png", buf.getvalue())
     return out
 
