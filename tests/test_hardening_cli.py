@@ -240,7 +240,7 @@ def test_usage_errors_stay_status_2_as_one_line(capsys):
      r"'data_efficiency:10' is given 2 times"),
 ])
 def test_repeated_values_are_named(call, words, tmp_path):
-    with pytest.raises(ValueError, match=rf"repeated values in .*{words}.*expected each .* once") as e:
+    with pytest.raises(ValueError, match=rf"repeated values in .*{words}.*expected distinct values, each .* once") as e:
         call(tmp_path / "out")
     assert "must be distinct" not in str(e.value)
     assert not (tmp_path / "out").exists()

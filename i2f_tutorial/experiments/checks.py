@@ -38,7 +38,7 @@ def check_distinct(name: str, values: Sequence[Any], *, each: str = "value", giv
         each: what one value is, for the expectation (``"dof"``, ``"seed"``).
         given: the values as passed, shown in the message (default: ``values``).
     Raises:
-        ValueError: ``"repeated values in <name>: 2 is given 2 times in [2, 2]; expected each <each> once"``.
+        ValueError: ``"repeated values in <name>: 2 is given 2 times in [2, 2]; expected distinct values, each <each> once"``.
     """
     counts: dict[Any, int] = {}
     for v in values:
@@ -47,7 +47,7 @@ def check_distinct(name: str, values: Sequence[Any], *, each: str = "value", giv
     if repeated:
         which = ", ".join(f"{v!r} is given {k} times" for v, k in repeated)
         shown = list(values if given is None else given)
-        raise ValueError(f"repeated values in {name}: {which} in {shown}; expected each {each} once "
+        raise ValueError(f"repeated values in {name}: {which} in {shown}; expected distinct values, each {each} once "
                          f"(e.g. {list(counts)})")
 
 
