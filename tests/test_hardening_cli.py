@@ -163,6 +163,8 @@ def test_cli_bad_inputs_are_one_error_line_with_status_2(tmp_path):
         (["dof-sweep", "--estimators", "no_such_estimator", *out], ["no_such_estimator", "known estimators"]),
         (["dof-sweep", "--seeds", "3", "3", *out], ["repeated values in seeds", "3 is given 2 times"]),
         (["dof-sweep", "--seeds", "-1", *out], ["seeds", "non-negative"]),
+        (["dof-sweep", "--seeds", "99999999999999999999", *out], ["seeds", "up to 4294967295"]),
+        (["dof-sweep", "--scheduler", "local:100000", *out], ["local:K", "at most"]),
         (["dof-sweep", "--workers", "0", *out], ["positive integer or 'auto'"]),
         (["dof-sweep", "--scheduler", "ray://x:1", *out], ["dask://HOST:PORT"]),
         (["data-efficiency", "--seconds", "10", "10.0", *out], ["repeated values", "10 is given 2 times"]),
@@ -267,3 +269,15 @@ def test_the_runner_closes_the_figures_it_saves(tmp_path):
     for seed_run in run.seed_runs.values():
         assert seed_run.figures and all(Path(p).is_file() for p in seed_run.figures.values())
     assert plt.get_fignums() == [], "an open figure would be shown again in a notebook cell"
+
+
+def test_seeds_and_local_workers_beyond_what_the_generators_or_machine_take_are_named():
+    from i2f_tutorial.experiments import executors as ex
+
+    assert profiles.check_seeds([0, profiles.MAX_SEED]) == (0, profiles.MAX_SEED)
+    for bad in (-1, profiles.MAX_SEED + 1, 10**20):
+        with pytest.raises(ValueError, match=rf"seeds must be non-negative integers up to {profiles.MAX_SEED}.*{bad}"):
+            profiles.check_seeds([bad])
+    with pytest.raises(ValueError, match="K must be at most"):
+        ex.parse_scheduler("local:100000")
+    assert ex.parse_scheduler("local:4") == ("local", 4)

@@ -66,7 +66,8 @@ def parse_scheduler(scheduler: str | None) -> tuple[str, Any]:
             default), ``"local:K"`` (a Dask ``LocalCluster`` of K single-threaded workers here),
             ``"dask://HOST:PORT"`` or ``"tcp://HOST:PORT"`` (a running Dask scheduler).
     Raises:
-        ValueError: any other value, naming the accepted forms.
+        ValueError: any other value, naming the accepted forms; ``local:K`` with K above
+            ``max(64, 4 * os.cpu_count())`` (K processes on this machine).
     """
     if scheduler is None or scheduler == "processes":
         return "processes", None
@@ -77,6 +78,10 @@ def parse_scheduler(scheduler: str | None) -> tuple[str, Any]:
         k = int(m.group(1))
         if k < 1:
             raise ValueError(f"scheduler 'local:K' needs K >= 1 workers, got {scheduler!r}")
+        limit = max(64, 4 * (os.cpu_count() or 1))
+        if k > limit:  # each worker is a process importing torch: thousands would exhaust the machine
+            raise ValueError(f"scheduler 'local:K' starts K worker processes on this machine; K must be at most "
+                             f"{limit} (4 per CPU core, at least 64), got {scheduler!r}")
         return "local", k
     m = _ADDRESS.match(scheduler)
     if m and 0 < int(m.group(2)) < 65536:

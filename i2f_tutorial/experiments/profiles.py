@@ -33,11 +33,16 @@ if TYPE_CHECKING:
 __all__ = ["ExperimentConfig", "Profile", "PROFILES", "get_profile", "profile_names", "check_seeds", "PAPER_DOF_KNOBS"]
 
 
+#: The largest seed of a seed study: seed ``s`` adds ``100 s`` to the trajectory seeds and ``s`` to the
+#: subset seed, which must stay inside the 64-bit range of torch's and numpy's generators.
+MAX_SEED = 2**32 - 1
+
+
 def check_seeds(seeds: Any) -> tuple[int, ...]:
-    """``seeds`` as a tuple of distinct non-negative integers.
+    """``seeds`` as a tuple of distinct integers in ``0..MAX_SEED``.
 
     Raises:
-        TypeError: not a sequence of integers. ValueError: negative or repeated seeds.
+        TypeError: not a sequence of integers. ValueError: negative, too large or repeated seeds.
     """
     if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
         raise TypeError(f"seeds must be a sequence of non-negative integers such as range(5), got {seeds!r}")
@@ -45,8 +50,8 @@ def check_seeds(seeds: Any) -> tuple[int, ...]:
     for s in seeds:
         if isinstance(s, bool) or not isinstance(s, numbers.Integral):
             raise TypeError(f"seeds must be non-negative integers, got {s!r} in {seeds!r}")
-        if s < 0:
-            raise ValueError(f"seeds must be non-negative integers, got {s!r}")
+        if s < 0 or s > MAX_SEED:
+            raise ValueError(f"seeds must be non-negative integers up to {MAX_SEED} (2**32 - 1), got {s!r}")
         out.append(int(s))
     check_distinct("seeds", out, each="seed")
     return tuple(out)
