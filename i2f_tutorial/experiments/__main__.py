@@ -122,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (0 on success, 2 on an error, reported as one ``error:`` line).
 
     Raises:
-        SystemExit: ``--help`` (status 0) and argparse's usage errors (status 2).
+        SystemExit: ``--help`` (status 0) and argparse's usage errors (status 2, one ``error:`` line).
     """
     args = _parser().parse_args(argv)
     try:
@@ -135,12 +135,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                       progress=False if args.no_progress else (True if args.quiet_models else "all"),
                       figures=not args.no_figures, workers=args.workers, seeds=args.seeds,
                       scheduler=args.scheduler, knobs=knobs or None)
+        summary = exp.summary(run)
     except Exception as err:  # noqa: BLE001 - every error is one line; KeyboardInterrupt and SystemExit pass
         if os.environ.get("I2F_TRACEBACK") == "1":
             raise
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2
-    print(exp.summary(run))
+    print(summary)
     return 0
 
 
