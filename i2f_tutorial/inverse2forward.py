@@ -29,8 +29,8 @@ from ._checks import as_batch, as_batches, check_alloc, check_finite_output, che
 from ._inertia import (COND_WARN, REPAIR_METHODS, REPAIR_WARN_SHARE, SolveReport, check_repair, needs_repair,
                        repair_inertia, repair_solve)
 from ._queries import call_inverse, query_sets
-from .protocols import (AffinePosteriorModel, FunctionalPosteriorModel, InverseModel, PosteriorModel,
-                        StructuredInverseModel, check_inverse_model, check_posterior)
+from .protocols import (FunctionalPosteriorModel, InverseModel, PosteriorModel, StructuredInverseModel,
+                        check_inverse_model, check_posterior, is_affine_in_acceleration)
 
 if TYPE_CHECKING:
     from .robots import Robot
@@ -252,7 +252,7 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     q, qd, qdd = (np.asarray(a, dtype=np.float64) for a in (q, qd, qdd))
     B = np.asarray(B, dtype=np.float64)
     T, n = q.shape
-    affine = isinstance(f, AffinePosteriorModel) and bool(f.affine_in_acceleration)
+    affine = is_affine_in_acceleration(f)
     if method == "affine" and not affine:
         raise ValueError(f"cov_method='affine' needs a model affine in q̈ (affine_in_acceleration); "
                          f"{type(f).__name__} is not: use 'blocks'")

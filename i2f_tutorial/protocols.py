@@ -30,7 +30,8 @@ if TYPE_CHECKING:
 
 __all__ = ["InverseModel", "StructuredInverseModel", "PosteriorModel", "FunctionalPosteriorModel",
            "AffinePosteriorModel", "ForwardModel", "ForwardPosteriorModel", "AccelerationFn", "DynamicsModel",
-           "model_kind", "is_inverse", "model_dof", "check_posterior", "check_inverse_model"]
+           "model_kind", "is_inverse", "is_affine_in_acceleration", "model_dof", "check_posterior",
+           "check_inverse_model"]
 
 #: A batched acceleration function ``(q, q̇, τ) -> q̈``, arrays of shape ``(T, n)``.
 AccelerationFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -115,6 +116,12 @@ def model_kind(model: object) -> Literal["inverse", "forward"] | None:
     if declared in ("inverse", "forward"):
         return declared  # the models say what they learn (InverseDynamicsGP, ForwardDynamicsGP)
     return "inverse" if isinstance(model, StructuredInverseModel) else None
+
+
+def is_affine_in_acceleration(model: object) -> bool:
+    """Whether ``model`` is a posterior whose torques are affine in q̈ (:class:`AffinePosteriorModel` with
+    ``affine_in_acceleration`` true: GIP), so that ``τ̂ = ĝ + B̂ q̈ + (n̂ − ĝ)`` follows from its components."""
+    return isinstance(model, AffinePosteriorModel) and bool(model.affine_in_acceleration)
 
 
 def is_inverse(model: object) -> bool:

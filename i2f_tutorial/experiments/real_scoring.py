@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..estimators import get_estimator
+from ..protocols import is_affine_in_acceleration
 from .scoring import error_stats, fit_estimators
 
 if TYPE_CHECKING:
@@ -194,7 +195,7 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
                                                              nominal=nominal, return_report=True, precomputed=comps, warn=False)
             out.update(not_pd=rep.not_pd, singular=rep.singular)
             tau_hat = (model.torques_from_components(comps, test.qdd)
-                       if getattr(model, "affine_in_acceleration", False) else model.predict(test.q, test.qd, test.qdd))
+                       if is_affine_in_acceleration(model) else model.predict(test.q, test.qd, test.qdd))
             out["torque"] = torque_errors(tau_hat, test.tau)
             preds["torque"] = (tau_hat, test.tau)
         else:

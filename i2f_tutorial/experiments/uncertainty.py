@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 import numpy as np
 
 from ..estimators import get_estimator
+from ..protocols import is_affine_in_acceleration
 from ..uncertainty import DEFAULT_LEVELS, calibration
 from .base import register_experiment
 from .derived import DerivedExperiment, DerivedOptions
@@ -172,7 +173,7 @@ class Uncertainty(DerivedExperiment):
                 entry["mc"] = {"points": int(len(mc)), "samples": int(o.mc_samples),
                                "median_rel_sd_diff": _finite(float(np.median(rel))) if rel.size else None,
                                "max_rel_sd_diff": _finite(float(np.max(rel))) if rel.size else None}
-                method = "affine" if getattr(model, "affine_in_acceleration", False) else "functional"
+                method = "affine" if is_affine_in_acceleration(model) else "functional"
                 entry["speed"] = {"mean_s": mean_s, "cov_s": cov_s, "factor_s": factor_s, "ratio": cov_s / mean_s,
                                   "mean_states_per_s": len(idx) / mean_s, "cov_states_per_s": len(idx) / cov_s,
                                   "method": method}
