@@ -30,6 +30,20 @@ __all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES"]
 MAX_FEATURES = 10_000
 
 
+def _solve_identity_plus(H: torch.Tensor, b: torch.Tensor, refine: int = 2) -> torch.Tensor | None:
+    """``H⁻¹ b`` for ``H = I + AᵀA`` (eigenvalues >= 1): Cholesky of the Jacobi-scaled ``D H D`` (unit
+    diagonal; nearly noise-free data make ``AᵀA`` huge and badly scaled) with ``refine`` steps of
+    iterative refinement; None where the Cholesky fails (the caller then takes the QR path)."""
+    d = H.diagonal().rsqrt()
+    L, info = torch.linalg.cholesky_ex(d[:, None] * H * d)
+    if int(info) != 0:
+        return None
+    x = d * torch.cholesky_solve((d * b)[:, None], L)[:, 0]
+    for _ in range(refine):
+        x = x + d * torch.cholesky_solve((d * (b - H @ x))[:, None], L)[:, 0]
+    return x
+
+
 class LIPModel:
     """Inverse dynamics ``τ = Φ(q, q̇, q̈) w`` from a Lagrangian in GIP's position space (LIP, see the module).
 
@@ -141,7 +155,7 @@ class LIPModel:
         t1 = time.perf_counter()
         s = torch.exp(log_s)[self.features.block_of_feature()]
         noise = torch.sqrt(torch.exp(2 * log_sig) + self.noise_floor ** 2)
-        self.w_ = self._posterior(q, qd, qdd, tau, s, noise)
+        self.w_ = self._posterior(q, qd, qdd, tau, s, noise).numpy()
         self.prior_scale_ = torch.exp(log_s).numpy()
         self.noise_std_ = noise.numpy()
         self.timings_ = {"hyperparameters": t1 - t0, "posterior": time.perf_counter() - t1}
@@ -154,9 +168,8 @@ class LIPModel:
             A = (self.features.regressor(q, qd, qdd) / noise[:, None]).reshape(N * n, P) * root
             K = A @ A.T
             K.diagonal().add_(1.0)
-            L = torch.linalg.cholesky(K)  # I + whitened Gram: eigenvalues >= 1
-            u = torch.cholesky_solve((tau / noise).reshape(-1, 1), L)
-            return root * (A.T @ u)[:, 0]
+            u = _solve_identity_plus(K, (tau / noise).reshape(-1))
+            return self._posterior_qr(q, qd, qdd, tau, root, noise) if u is None else root * (A.T @ u)
         H = torch.eye(P, dtype=torch.float64)
         b = torch.zeros(P, dtype=torch.float64)
         step = max(1, self.features.chunk)
@@ -165,8 +178,22 @@ class LIPModel:
                  / noise[:, None]).reshape(-1, P) * root
             H.addmm_(A.T, A)
             b.addmv_(A.T, (tau[r : r + step] / noise).reshape(-1))
-        L = torch.linalg.cholesky(H)  # I + whitened Gram: eigenvalues >= 1
-        return root * torch.cholesky_solve(b[:, None], L)[:, 0]
+        x = _solve_identity_plus(H, b)
+        return self._posterior_qr(q, qd, qdd, tau, root, noise) if x is None else root * x
+
+    def _posterior_qr(self, q, qd, qdd, tau, root: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """The same weights by a streaming QR of ``[I; A]`` (never forming ``AᵀA``: its condition number is
+        the square root of the normal equations'), for nearly noise-free torques; about 5x slower."""
+        P = self.features.n_features
+        R = torch.cat([torch.eye(P, dtype=torch.float64), torch.zeros(P, 1, dtype=torch.float64)], 1)
+        step = max(1, -(-P // self.dof))  # about P rows per update
+        for r in range(0, q.shape[0], step):
+            A = (self.features.regressor(q[r : r + step], qd[r : r + step], qdd[r : r + step])
+                 / noise[:, None]).reshape(-1, P) * root
+            R = torch.linalg.qr(torch.cat([R, torch.cat([A, (tau[r : r + step] / noise).reshape(-1, 1)], 1)]),
+                                mode="r")[1][: P + 1]
+        x = torch.linalg.solve_triangular(R[:P, :P], R[:P, P:], upper=True)[:, 0]
+        return root * x
 
     # -- prediction --------------------------------------------------------------------------------
     def _check_fitted(self) -> None:
