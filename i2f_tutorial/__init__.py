@@ -13,6 +13,8 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
 - :mod:`i2f_tutorial.kernels`, :mod:`i2f_tutorial.gp`, :mod:`i2f_tutorial.models`: GP
   inverse-dynamics models (SE, GIP, semiparametric) and the forward-dynamics baseline SE_FD
   (section 2.2-2.3).
+- :mod:`i2f_tutorial.lagrangian`: LIP, inverse dynamics from a learned Lagrangian (energies in GIP's
+  position space; Giacomuzzo et al., T-RO 2024).
 - :mod:`i2f_tutorial.inverse2forward`: Algorithm 1 (eqs. 7-9) for any inverse model.
 - :mod:`i2f_tutorial.protocols`: what a model can do (inverse, structured, posterior, forward).
 - :mod:`i2f_tutorial.uncertainty`: calibration of predicted uncertainty on q̈ (coverage, NLPD).
@@ -48,6 +50,7 @@ __all__ = [
     "kernels",
     "gp",
     "models",
+    "lagrangian",
     "inverse2forward",
     "protocols",
     "uncertainty",
