@@ -129,6 +129,16 @@ class LagrangianFeatures:
         """``g(q) = ∂V/∂q``, ``(T, n)``."""
         return vmap(grad(self._potential, argnums=1), in_dims=(None, 0))(w, q)
 
+    @property
+    def basis_sizes(self) -> tuple[int, ...]:
+        """Size of each joint's position basis: 5 (revolute) or 3 (prismatic)."""
+        return tuple(5 if t == "revolute" else 3 for t in self.joint_types)
+
+    def basis_index(self) -> torch.Tensor:
+        """``(D, n)``: which basis function of each joint every position feature of ``U(q)`` multiplies."""
+        grids = torch.meshgrid(*[torch.arange(d) for d in self.basis_sizes], indexing="ij")
+        return torch.stack(grids, -1).reshape(self.n_position, self.n_dof)
+
     def block_of_feature(self) -> torch.Tensor:
         """``(P,)`` index of the prior block of each weight: ``0 .. n_pairs - 1`` for the entries of B, ``n_pairs`` for V."""
         return torch.arange(self.n_pairs + 1).repeat_interleave(self.n_position)

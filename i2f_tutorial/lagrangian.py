@@ -55,7 +55,7 @@ class LIPModel:
         max_features: the largest P accepted (see :data:`MAX_FEATURES`). chunk: samples per vectorized block.
 
     Fitted attributes: ``w_`` (P,) posterior mean weights, ``prior_scale_`` (n_pairs + 1,) prior variances per
-    block, ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s).
+    block, ``position_scale_`` (per joint, its basis functions' prior factors), ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s).
     """
 
     dynamics = "inverse"
@@ -92,43 +92,66 @@ class LIPModel:
         return [torch.as_tensor(a, dtype=torch.float64) for a in arrays]
 
     def _evidence(self, Phi: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Log prior scales and log noise stds maximizing the evidence of ``y = Φ w + e`` (dual form, subset)."""
+        """Prior variances ``(P,)`` and noise stds ``(n,)`` maximizing the evidence of ``y = Φ w + e`` on the subset.
+
+        The prior variance of a weight is GIP's structure on the energy: its block's scale (an entry of B,
+        or V) times one scale per joint and basis function of that weight's position feature (a
+        Kronecker product, as the per-joint factors of eq. 6). Dual form: ``K = Φ S Φᵀ + Σ`` (M n x M n).
+        """
+        f = self.features
         M, n, _ = Phi.shape
-        blocks = self.features.block_of_feature()
         A = Phi.reshape(M * n, -1)
-        G = torch.stack([A[:, blocks == b] @ A[:, blocks == b].T for b in range(int(blocks.max()) + 1)])
         yv = y.reshape(-1)
+        blocks, basis = f.block_of_feature(), f.basis_index()
         var_y = y.var(0).clamp_min(self.noise_floor ** 2)
-        mean_diag = G.diagonal(dim1=1, dim2=2).mean(1).sum().clamp_min(1e-300)
-        log_s = torch.full((G.shape[0],), math.log(float(var_y.mean() / mean_diag)), dtype=torch.float64, requires_grad=True)
+        mean_diag = (A * A).sum(1).mean().clamp_min(1e-300)
+        log_s = torch.full((f.n_pairs + 1,), math.log(float(var_y.mean() / mean_diag)), dtype=torch.float64,
+                           requires_grad=True)
+        log_pos = [torch.zeros(d, dtype=torch.float64, requires_grad=True) for d in f.basis_sizes]
         log_sig = (0.5 * torch.log(0.01 * var_y)).clone().requires_grad_(True)
+        params = [log_s, log_sig, *log_pos]
         floor2 = self.noise_floor ** 2
+
+        def variances() -> torch.Tensor:
+            lp = sum(lj[basis[:, j]] for j, lj in enumerate(log_pos))  # (D,)
+            return torch.exp(log_s[blocks] + lp.repeat(f.n_pairs + 1))
 
         def nll() -> torch.Tensor:
             noise = (torch.exp(2 * log_sig) + floor2).repeat(M)
-            K = torch.einsum("b,bij->ij", torch.exp(log_s), G) + torch.diag(noise)
-            L = torch.linalg.cholesky(K)
+            K = (A * variances()) @ A.T + torch.diag(noise)
+            L, info = torch.linalg.cholesky_ex(K)
+            jitter = 1e-12 * float(K.diagonal().mean().detach())
+            while int(info) != 0 and jitter < float(K.diagonal().mean().detach()):  # round-off at tiny noise
+                L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype))
+                jitter *= 100.0
             a = torch.cholesky_solve(yv[:, None], L)[:, 0]
             return 0.5 * (yv @ a) + torch.log(torch.diagonal(L)).sum() + 0.5 * yv.numel() * math.log(2 * math.pi)
 
-        opt = torch.optim.LBFGS([log_s, log_sig], lr=1.0, max_iter=max(self.lbfgs_iterations, 1),
-                                line_search_fn="strong_wolfe")
+        opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max(self.lbfgs_iterations, 1), line_search_fn="strong_wolfe")
         hist: list[float] = []
+        best = [math.inf, [p.detach().clone() for p in params]]
 
         def closure() -> torch.Tensor:
             opt.zero_grad()
             loss = nll()
             loss.backward()
             hist.append(float(loss.detach()))
+            if hist[-1] < best[0]:
+                best[0], best[1] = hist[-1], [p.detach().clone() for p in params]
             return loss
 
         if self.lbfgs_iterations:
             try:
                 opt.step(closure)
             except torch.linalg.LinAlgError:
-                pass  # keep the last hyperparameters whose Cholesky succeeded (L-BFGS restores none: checked below)
-        self.evidence_history_ = hist
-        return log_s.detach(), log_sig.detach()
+                pass  # a step into a non-PD K: the best hyperparameters evaluated are restored below
+        with torch.no_grad():
+            for p, v in zip(params, best[1]):
+                p.copy_(v)
+            self.evidence_history_ = hist
+            self.prior_scale_ = torch.exp(log_s).numpy().copy()
+            self.position_scale_ = [torch.exp(lj).numpy().copy() for lj in log_pos]
+            return variances(), torch.sqrt(torch.exp(2 * log_sig) + floor2)
 
     def fit(self, dataset: Any) -> "LIPModel":
         """Fit the weights on ``dataset`` (Bayesian linear regression on the stacked joints' rows).
@@ -151,12 +174,9 @@ class LIPModel:
         t0 = time.perf_counter()
         sub = torch.as_tensor(random_subset(N, self.n_subset, self.seed))
         Phi_s = self.features.regressor(q[sub], qd[sub], qdd[sub])
-        log_s, log_sig = self._evidence(Phi_s, tau[sub])
+        s, noise = self._evidence(Phi_s, tau[sub])
         t1 = time.perf_counter()
-        s = torch.exp(log_s)[self.features.block_of_feature()]
-        noise = torch.sqrt(torch.exp(2 * log_sig) + self.noise_floor ** 2)
         self.w_ = self._posterior(q, qd, qdd, tau, s, noise).numpy()
-        self.prior_scale_ = torch.exp(log_s).numpy()
         self.noise_std_ = noise.numpy()
         self.timings_ = {"hyperparameters": t1 - t0, "posterior": time.perf_counter() - t1}
         return self

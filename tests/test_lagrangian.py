@@ -62,19 +62,19 @@ def test_noise_free_fit_recovers_the_rigid_body_model(fitted):
     robot, model, test = fitted
     scale = float(np.abs(test.tau_true).max())
     tau = model(test.q, test.qd, test.qdd)
-    assert np.sqrt(np.mean((tau - test.tau_true) ** 2)) < 1e-3 * scale
+    assert np.sqrt(np.mean((tau - test.tau_true) ** 2)) < 1e-5 * scale  # measured: 1e-11 (2 DoF), 3e-7 (3 DoF)
     g, B, nh = model.components(test.q, test.qd)
     np.testing.assert_array_equal(B, np.swapaxes(B, 1, 2))  # symmetric by construction
     B_true = robot.inertia(test.q)
-    assert np.max(np.abs(B - B_true)) < 5e-3 * np.max(np.abs(B_true))
-    assert np.max(np.abs(g - robot.gravity(test.q))) < 2e-3 * scale
-    assert np.max(np.abs(nh - robot.nonlinear(test.q, test.qd))) < 2e-3 * scale
+    assert np.max(np.abs(B - B_true)) < 5e-5 * np.max(np.abs(B_true))  # measured: 1e-10, 2e-6
+    assert np.max(np.abs(g - robot.gravity(test.q))) < 2e-5 * scale
+    assert np.max(np.abs(nh - robot.nonlinear(test.q, test.qd))) < 2e-5 * scale
     # the energies, with no energy labels: T against Pinocchio's, V up to a constant
     T_pin = np.array([pin.computeKineticEnergy(robot.model, robot.data, a, b) for a, b in zip(test.q, test.qd)])
     V_pin = np.array([pin.computePotentialEnergy(robot.model, robot.data, a) for a in test.q])
     T, V = model.kinetic_energy(test.q, test.qd), model.potential_energy(test.q)
-    assert np.max(np.abs(T - T_pin)) < 2e-3 * np.max(T_pin)
-    assert np.max(np.abs((V - V.mean()) - (V_pin - V_pin.mean()))) < 2e-3 * np.ptp(V_pin)
+    assert np.max(np.abs(T - T_pin)) < 2e-5 * np.max(T_pin)  # measured: 5e-11, 5e-7
+    assert np.max(np.abs((V - V.mean()) - (V_pin - V_pin.mean()))) < 2e-5 * np.ptp(V_pin)
     # the model's own regressor gives the same torques
     np.testing.assert_allclose(model.regressor(test.q[:5], test.qd[:5], test.qdd[:5]) @ model.w_, tau[:5], atol=1e-9)
 
@@ -92,7 +92,7 @@ def test_forward_dynamics_with_the_model_is_close_to_aba(fitted):
     robot, model, test = fitted
     qdd = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, warn=False)
     aba = robot.forward_dynamics(test.q, test.qd, test.tau)
-    assert np.median(np.abs(qdd - aba)) < 1e-2 * np.max(np.abs(aba))
+    assert np.median(np.abs(qdd - aba)) < 1e-4 * np.max(np.abs(aba))
 
 
 def test_black_box_robot_and_prismatic_joints_fit():
