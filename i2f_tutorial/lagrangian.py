@@ -55,7 +55,8 @@ class LIPModel:
         max_features: the largest P accepted (see :data:`MAX_FEATURES`). chunk: samples per vectorized block.
 
     Fitted attributes: ``w_`` (P,) posterior mean weights, ``prior_scale_`` (n_pairs + 1,) prior variances per
-    block, ``position_scale_`` (per joint, its basis functions' prior factors), ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s).
+    block, ``position_scale_`` (per joint, its basis functions' prior factors), ``prior_variance_`` (P,) their
+    products (the prior's diagonal covariance), ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s).
     """
 
     dynamics = "inverse"
@@ -177,6 +178,7 @@ class LIPModel:
         s, noise = self._evidence(Phi_s, tau[sub])
         t1 = time.perf_counter()
         self.w_ = self._posterior(q, qd, qdd, tau, s, noise).numpy()
+        self.prior_variance_ = s.numpy()
         self.noise_std_ = noise.numpy()
         self.timings_ = {"hyperparameters": t1 - t0, "posterior": time.perf_counter() - t1}
         return self
@@ -229,8 +231,6 @@ class LIPModel:
         (q, qd, qdd), one = as_batches(self.dof, q=q, qd=qd, qdd=qdd)
         w = self._w()
         return unbatch(self.features.torques(w, *self._tensors(q, qd, qdd)).numpy(), one)
-
-    predict = __call__
 
     def regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Φ(q, q̇, q̈), ``(T, n, P)``, with ``τ̂ = Φ w_`` (the Euler-Lagrange operator on the energy features)."""

@@ -103,6 +103,18 @@ def test_black_box_robot_and_prismatic_joints_fit():
     assert np.sqrt(np.mean((tau - ds.tau_true) ** 2)) < 0.05
     assert 1e-5 <= model.noise_std_.min() and model.noise_std_.max() < 0.1
     assert LagrangianFeatures(("prismatic", "revolute")).n_features == 15 * 4
+    # the three solves of the posterior mean give the same torques: normal equations, dual form, streaming QR
+    args = [torch.as_tensor(a) for a in (ds.q, ds.qd, ds.qdd, ds.tau)]
+    s, noise = torch.as_tensor(model.prior_variance_), torch.as_tensor(model.noise_std_)
+
+    def torques(w, rows=args):
+        return model.features.torques(w, *rows[:3]).numpy()
+
+    tol = 2e-3 * ds.noise_std  # measured: 3e-11 (normal equations), 4e-6 (dual, 40 samples); far below the noise
+    np.testing.assert_allclose(torques(model._posterior_qr(*args, s.sqrt(), noise)), tau, atol=tol)
+    short = [a[:40] for a in args]  # N n = 80 < P = 100: the dual form
+    np.testing.assert_allclose(torques(model._posterior(*short, s, noise), short),
+                               torques(model._posterior_qr(*short, s.sqrt(), noise), short), atol=tol)
 
 
 def test_bad_input_is_refused():
