@@ -4,8 +4,9 @@ prismatic joints.
 The kinetic energy ``T = 1/2 q̇ᵀ B(q) q̇`` (each entry of B in GIP's position space of eq. 6) and the
 potential energy ``V(q)`` (the same space) make the torques of eq. 1 linear in one weight vector shared
 by all joints, ``τ = Φ(q, q̇, q̈) w`` (the Euler-Lagrange operator on the energy features,
-:class:`LagrangianFeatures`). The prior ``w ~ N(0, S)`` with one scale per block (each entry of B, and V)
-and a noise variance per joint make the posterior Bayesian linear regression on the stacked rows of
+:class:`LagrangianFeatures`). The prior ``w ~ N(0, S)``, S diagonal with GIP's structure (one scale per
+block, each entry of B and V, times per-joint scales of the position basis functions, a Kronecker product
+as eq. 6's per-joint factors), and a noise variance per joint make the posterior Bayesian linear regression on the stacked rows of
 all joints; the hyperparameters maximize that linear model's evidence on a random subset (L-BFGS, fixed
 seed). Inverse2Forward then reads the components off the energy: ``B̂ = ∂²T̂/∂q̇²`` (symmetric by
 construction), ``ĝ = ∂V̂/∂q``, ``n̂ = τ̂(q, q̇, 0)`` (eqs. 7-9 without the n + 2 query sets).
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -157,9 +158,11 @@ class LIPModel:
     def fit(self, dataset: Any) -> "LIPModel":
         """Fit the weights on ``dataset`` (Bayesian linear regression on the stacked joints' rows).
 
-        Hyperparameters (prior variance per block, noise std per joint) by the evidence on
+        Hyperparameters (the prior's block and per-joint basis scales, noise std per joint) by the evidence on
         ``n_subset`` random rows (seed ``seed``); then the posterior mean on all N rows,
-        ``w = S^½ (I + S^½ Φᵀ Σ⁻¹ Φ S^½)⁻¹ S^½ Φᵀ Σ⁻¹ τ`` (or its dual form when N n < P).
+        ``w = S^½ (I + S^½ Φᵀ Σ⁻¹ Φ S^½)⁻¹ S^½ Φᵀ Σ⁻¹ τ`` (or its dual form when N n < P; a
+        streaming QR where round-off defeats the Cholesky). Memory: the P x P precision (``8 P²`` bytes, whatever
+        N) and Φ in chunks of ``chunk`` samples (``8 chunk n P`` bytes); the dual form holds ``8 (N n)²``.
 
         Args:
             dataset: an :class:`~i2f_tutorial.data.Dataset` of this robot (``q, qd, qdd, tau``, (N, n)).
