@@ -242,10 +242,18 @@ def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBod
     return RigidBodyLS(robot, friction=True)
 
 
+def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "LIPModel":
+    from .lagrangian import LIPModel
+
+    return LIPModel(robot)
+
+
 register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f", dynamics="inverse",
                              factory=_prior_model))
 register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8c564b", dynamics="inverse",
                              factory=_ls_model))
+# LIP (Giacomuzzo et al. 2024): one Bayesian linear model of the energy for all joints (i2f_tutorial.lagrangian).
+register_estimator(Estimator("lip", label="LIP (I2F)", color="#17becf", dynamics="inverse", factory=_lip_model))
 
 
 class FrictionPrior:

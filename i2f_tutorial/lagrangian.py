@@ -57,7 +57,7 @@ class LIPModel:
 
     Fitted attributes: ``w_`` (P,) posterior mean weights, ``prior_scale_`` (n_pairs + 1,) prior variances per
     block, ``position_scale_`` (per joint, its basis functions' prior factors), ``prior_variance_`` (P,) their
-    products (the prior's diagonal covariance), ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s).
+    products (the prior's diagonal covariance), ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s, one entry each: all joints are fitted at once, as the per-joint GPs list theirs).
     """
 
     dynamics = "inverse"
@@ -183,7 +183,7 @@ class LIPModel:
         self.w_ = self._posterior(q, qd, qdd, tau, s, noise).numpy()
         self.prior_variance_ = s.numpy()
         self.noise_std_ = noise.numpy()
-        self.timings_ = {"hyperparameters": t1 - t0, "posterior": time.perf_counter() - t1}
+        self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}  # one entry: all joints
         return self
 
     def _posterior(self, q, qd, qdd, tau, s: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
@@ -234,6 +234,10 @@ class LIPModel:
         (q, qd, qdd), one = as_batches(self.dof, q=q, qd=qd, qdd=qdd)
         w = self._w()
         return unbatch(self.features.torques(w, *self._tensors(q, qd, qdd)).numpy(), one)
+
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
+        """The torques, as :meth:`__call__` (the name the experiments' scoring uses for every inverse model)."""
+        return self(q, qd, qdd)
 
     def regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Φ(q, q̇, q̈), ``(T, n, P)``, with ``τ̂ = Φ w_`` (the Euler-Lagrange operator on the energy features)."""

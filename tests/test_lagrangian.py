@@ -138,3 +138,18 @@ def test_bad_input_is_refused():
         model(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)))
     with pytest.raises(ValueError, match=r"shape \(T, 2\)"):
         model.components(np.zeros((4, 3)), np.zeros((4, 3)))
+
+
+def test_lip_is_a_registered_estimator_the_experiments_run(tmp_path):
+    """``"lip"`` in the estimator registry: the DoF sweep fits and scores it like any inverse model (smoke size)."""
+    from i2f_tutorial import estimators, experiments
+
+    est = estimators.get_estimator("lip")
+    assert est.is_inverse and not est.is_gp
+    run = experiments.run_dof_sweep("smoke", dofs=[2], estimators=("lip",), out=tmp_path / "lip", progress=False,
+                                    figures=False)
+    rmse = run.results["rmse"]["lip"]
+    values = np.asarray(list(rmse.values()), dtype=float).ravel()
+    assert values.size and np.all(np.isfinite(values)) and np.all(values > 0)
+    acc = run.results["acc_error"]["lip"]["2"]
+    assert np.isfinite(acc["median"]) and acc["not_pd"] is not None and acc["not_pd"] >= 0
