@@ -8,21 +8,18 @@ so the comparison runs only where the recorded environment fingerprint matches.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from golden.golden_env import load_capture
 import torch
 
 GOLDEN = Path(__file__).parent / "golden"
 
 
 def _capture_module():
-    spec = importlib.util.spec_from_file_location("capture_posteriors", GOLDEN / "capture_posteriors.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_capture("capture_posteriors")
 
 
 def test_posteriors_are_bit_identical_to_the_record():

@@ -10,20 +10,17 @@ where its B̂ is singular (at f6ca469 one such start stopped every start), so th
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from golden.golden_env import load_capture
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
 
 
 def _capture_module():
-    spec = importlib.util.spec_from_file_location("capture_rollouts", GOLDEN_DIR / "capture_rollouts.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_capture("capture_rollouts")
 
 
 def test_rollouts_are_bit_identical_to_the_golden_capture():

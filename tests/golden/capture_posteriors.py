@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from golden_env import cpu_model  # noqa: E402
+
 FAST = dict(n_subset=120, iterations=15, lbfgs_iterations=0, progress=False)
 
 #: name -> (model class name, kernel, knobs); ``dof=3`` picks the 3-DoF PANDA (default 2)
@@ -42,14 +45,7 @@ CASES = {
 
 def fingerprint() -> dict:
     """What the bits depend on besides the code: library versions, the CPU and its vector extension."""
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        cpu = platform.processor()
+    cpu = cpu_model()
     return {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
             "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cpu": cpu}
 

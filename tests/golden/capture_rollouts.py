@@ -20,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from golden_env import cpu_model  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 GOLDEN = HERE / "rollouts.json"
 
@@ -30,14 +33,7 @@ def fingerprint() -> dict:
     import pinocchio
     import torch
 
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     return {"torch": torch.__version__, "numpy": np.__version__, "pinocchio": pinocchio.__version__,
             "crocoddyl": crocoddyl.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "cpu": cpu, "machine": platform.machine()}
