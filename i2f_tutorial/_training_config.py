@@ -32,7 +32,7 @@ def dtype_name(dtype: Any) -> str:
 
 #: How a model computes its posterior on all N samples (:attr:`TrainingConfig.method`): the built-in names of
 #: :data:`~i2f_tutorial.gp.POSTERIORS` (a registered posterior adds its own name there).
-POSTERIOR_METHODS = ("exact", "weight_space", "inducing", "svgp")
+POSTERIOR_METHODS = tuple(POSTERIORS)  # the built-in ones: taken before anything else registers
 #: The old name of :data:`POSTERIOR_METHODS`.
 METHODS = POSTERIOR_METHODS
 

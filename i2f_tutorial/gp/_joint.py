@@ -17,7 +17,8 @@ from tqdm import tqdm
 
 from ..kernels import gram_with_grad
 from ._linalg import cho_solve, cholesky_with_jitter, flush_denormals
-from .posteriors import POSTERIORS, ExactPosterior, FeaturePosterior, InducingPosterior, Posterior, SVGPModel, fit_svgp
+from .posteriors import (ExactPosterior, FeaturePosterior, InducingPosterior, Posterior, SVGPModel, fit_svgp,
+                         posterior_class)
 from .posteriors.base import FitKnobs
 
 __all__ = ["JointGP"]
@@ -227,7 +228,7 @@ class JointGP(torch.nn.Module):
                    keep_factor: bool = False, desc: str = "", progress: bool = False) -> Posterior:
         """Fit the posterior ``method`` (a key of :data:`~i2f_tutorial.gp.POSTERIORS`, or its class) on all rows
         (standardized targets y); returns it (also :attr:`posterior`)."""
-        cls = POSTERIORS[method] if isinstance(method, str) else method
+        cls = posterior_class(method) if isinstance(method, str) else method
         self.posterior = cls.fit(self, x, y, knobs, keep_factor=keep_factor, desc=desc, progress=progress)
         return self.posterior
 
@@ -271,10 +272,6 @@ class JointGP(torch.nn.Module):
                                                   learn_inducing=learn_inducing, optimal_q=optimal_q, seed=seed,
                                                   desc=desc, progress=progress)
         return model, history
-
-    def kernel_chunk(self, m: int) -> int:
-        """Rows of a kernel block against m points held at once (about 2^22 entries)."""
-        return max(1, 2**22 // max(m, 1))
 
     @flush_denormals()
     @torch.no_grad()
