@@ -65,11 +65,6 @@ def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.nd
         a = i2f.forward_dynamics(None, q, qd, tau, precomputed=(g, B, nh), warn=False)
         sv = np.linalg.svd(B, compute_uv=False)
         singular = sv[:, -1] <= 1e-12 * sv[:, 0]
-        if not singular.any():
-            cm = i2f.acceleration_covariance(model, q, qd, a, B, include_noise=False)
-            Binv = np.linalg.inv(B)
-            cn = (Binv * (np.asarray(model.noise_std_) ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
-            return a, cm, cn
         cm = i2f.acceleration_covariance(model, q, qd, a, B, include_noise=False, singular=singular)
         cn = np.full_like(cm, np.nan)
         ok = ~singular
