@@ -247,12 +247,7 @@ class RealRobots(Experiment):
         edges = np.unique(np.quantile(dist, np.linspace(0, 1, o.distance_bins + 1)))
         edges = edges if len(edges) > 1 else np.array([edges[0], edges[0] + 1.0])
         phases: dict = {"data": time.perf_counter() - t0}
-        base = rs.baselines(nominal, train, scored, refs_scored)
-        base["nominal"]["by_distance"] = {
-            "torque": rs.error_by_distance(nominal.inverse_dynamics(scored.q, scored.qd, scored.qdd), scored.tau,
-                                           dist, edges),
-            **{k: rs.error_by_distance(nominal.forward_dynamics(scored.q, scored.qd, scored.tau), v, dist, edges)
-               for k, v in refs_scored.items()}}
+        base = rs.baselines(nominal, train, scored, refs_scored, distance=dist, edges=edges)
         fitted, numbers = {}, {}
         fallback = nominal if o.nominal_fallback else None
         for name in self.estimators_for(cfg, setup):

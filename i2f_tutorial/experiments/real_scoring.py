@@ -78,13 +78,15 @@ def zero_acceleration(q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndar
     return np.zeros_like(np.asarray(q, dtype=np.float64))
 
 
-def baselines(nominal: "Robot", train: "Dataset", test: "Dataset",
-              references: Mapping[str, np.ndarray]) -> dict:
+def baselines(nominal: "Robot", train: "Dataset", test: "Dataset", references: Mapping[str, np.ndarray], *,
+              distance: np.ndarray | None = None, edges: Sequence[float] | None = None) -> dict:
     """The baselines of every real-data table on ``test``.
 
     Args:
         nominal: the nominal rigid-body model (vendor kinematics and inertia).
         train, test: the data sets. references: name -> q̈ to score against (e.g. ``{"acc": test.qdd}``).
+        distance, edges: per-sample distances to the training data and bin edges: the nominal model's errors
+            by distance are added as ``out["nominal"]["by_distance"]`` (:func:`error_by_distance`).
     Returns:
         ``{"mean": {"torque", <ref>...}, "zero_acc": {<ref>...}, "nominal": {"torque", <ref>...},
         "nearest": {"torque"}}``: the training-target mean (torques and q̈), q̈ = 0, the nominal RNEA
@@ -94,14 +96,18 @@ def baselines(nominal: "Robot", train: "Dataset", test: "Dataset",
     """
     T = len(test)
     out: dict = {"mean": {"torque": torque_errors(np.tile(train.tau.mean(0), (T, 1)), test.tau)},
-                 "zero_acc": {}, "nominal": {"torque": torque_errors(nominal.inverse_dynamics(test.q, test.qd, test.qdd),
-                                                                    test.tau)}}
+                 "zero_acc": {}}
+    rnea = nominal.inverse_dynamics(test.q, test.qd, test.qdd)
+    out["nominal"] = {"torque": torque_errors(rnea, test.tau)}
     out["nearest"] = {"torque": torque_errors(train.tau[nearest_training_sample(train, test)], test.tau)}
     aba = nominal.forward_dynamics(test.q, test.qd, test.tau)
     for ref, qdd in references.items():
         out["mean"][ref] = acc_errors(np.tile(train.qdd.mean(0), (T, 1)), qdd)
         out["zero_acc"][ref] = acc_errors(np.zeros_like(qdd), qdd)
         out["nominal"][ref] = acc_errors(aba, qdd)
+    if distance is not None and edges is not None:
+        out["nominal"]["by_distance"] = {"torque": error_by_distance(rnea, test.tau, distance, edges),
+                                         **{k: error_by_distance(aba, v, distance, edges) for k, v in references.items()}}
     return out
 
 
