@@ -104,7 +104,8 @@ def _check_prior(B_prior, shape, mask):
 
 
 def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str = "reflect", *,
-                   B_prior: npt.ArrayLike | None = None, rcond: float = 1e-12) -> np.ndarray:
+                   B_prior: npt.ArrayLike | None = None, rcond: float = 1e-12,
+                   fix: np.ndarray | None = None) -> np.ndarray:
     """Make each ``B̂`` positive definite: the matrices the repairs of :func:`forward_dynamics` solve with.
 
     With ``V Λ Vᵀ`` the eigendecomposition of ``(B + Bᵀ)/2`` and ``λ_floor = min_eig · max|λ|``:
@@ -133,6 +134,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
         method: one of :data:`REPAIR_METHODS`.
         B_prior: ``"nominal"`` (required) and ``"bounded"``: the nominal inertia, ``(T, n, n)``, PD.
         rcond: singularity threshold of :func:`needs_repair` (``"bounded"``, ``"nominal"``).
+        fix: the mask of :func:`needs_repair` when the caller has it already (forward_dynamics does), else computed.
     Returns:
         repaired matrices, shape ``(T, n, n)``.
     """
@@ -155,7 +157,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
         floor = min_eig * np.maximum(np.abs(lam).max(axis=-1, keepdims=True), np.finfo(float).tiny)
         lam = np.maximum(np.abs(lam) if method == "reflect" else lam, floor)
         return (V * lam[..., None, :]) @ np.swapaxes(V, -1, -2)
-    fix = needs_repair(B, rcond)
+    fix = needs_repair(B, rcond) if fix is None else fix
     out = B.copy()
     if B_prior is not None:
         out[fix] = _check_prior(B_prior, B.shape, fix)[fix]
@@ -165,7 +167,7 @@ def repair_inertia(B: npt.ArrayLike, min_eig: float | None = None, method: str =
 
 
 def repair_solve(B: np.ndarray, rhs: np.ndarray, qdd: np.ndarray, method: str, *, min_eig: float | None = None,
-                 B_prior: npt.ArrayLike | None = None, rcond: float = 1e-12
+                 B_prior: npt.ArrayLike | None = None, rcond: float = 1e-12, fix: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
     """The repaired solve of ``q̈ = B̂⁻¹(τ − n̂)`` (eq. 3) for ``"bounded"`` and ``"nominal"``.
 
@@ -188,15 +190,15 @@ def repair_solve(B: np.ndarray, rhs: np.ndarray, qdd: np.ndarray, method: str, *
 
     Args:
         B: the unrepaired ``B̂``, ``(T, n, n)``. rhs: ``τ − n̂``, ``(T, n)``. qdd: the unrepaired solve, ``(T, n)``.
-        method: ``"bounded"`` or ``"nominal"``. min_eig, B_prior, rcond: as in :func:`repair_inertia`.
+        method: ``"bounded"`` or ``"nominal"``. min_eig, B_prior, rcond, fix: as in :func:`repair_inertia`.
     Returns:
         ``(qdd, B_solved, fix, counts)``: the accelerations, the matrices solved with, the mask of
         repaired samples and ``{"capped": …, "nominal": …}``.
     """
     if method not in ("bounded", "nominal"):
         raise ValueError(f"repair_solve takes method 'bounded' or 'nominal', got {method!r}")
-    fix = needs_repair(B, rcond)
-    Bs = repair_inertia(B, min_eig, method, B_prior=B_prior, rcond=rcond)
+    fix = needs_repair(B, rcond) if fix is None else fix
+    Bs = repair_inertia(B, min_eig, method, B_prior=B_prior, rcond=rcond, fix=fix)
     out = qdd.copy()
     counts = {"capped": 0, "nominal": int(fix.sum()) if B_prior is not None else 0}
     if fix.any():

@@ -176,7 +176,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
     counts = {"capped": 0, "nominal": 0}  # what repair_solve changed
     if method in ("bounded", "nominal"):
         prior = nominal.inertia(q) if nominal is not None else B_prior  # None: "bounded" without a prior
-        qdd, B, _, counts = repair_solve(B, rhs, qdd, method, B_prior=prior, rcond=rcond)
+        qdd, B, _, counts = repair_solve(B, rhs, qdd, method, B_prior=prior, rcond=rcond, fix=fix)
         singular, ill = singular & ~fix, ill & ~fix
         check_finite_output("forward_dynamics", qdd, "B̂, n̂ or the nominal inertia hold huge values")
     report = SolveReport(len(q), int(singular.sum()), not_pd, asym, bool(repair), method,
