@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Literal
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from .models import RigidBodyLS, RigidBodyPrior
     from .protocols import ForwardModel, InverseModel
     from .robots import Robot
@@ -74,9 +76,14 @@ class Estimator:
             models, ``"aba"`` for forward models).
         knobs: training knobs that override the experiment's (see
             :class:`~i2f_tutorial.models.TrainingConfig`).
-        factory: for a model that is not one of the library's GPs (a parametric baseline):
-            ``factory(robot, nominal_robot=None)`` returns an unfitted model with ``fit(dataset)``
-            and ``predict``; ``kernel`` is then unused and no GP training knob applies.
+        factory: for a model that is not one of the library's per-joint GPs (a parametric baseline, the
+            Lagrangian models): ``factory(robot, nominal_robot=None, **factory knobs)`` returns an unfitted
+            model with ``fit(dataset)`` and ``predict``; ``kernel`` is then unused.
+        factory_knobs: the training knobs a factory takes (e.g. ``("seed",)``: a seed study then moves the
+            model's own seed); they enter the cache key. Others do not reach a factory.
+        loader: ``loader(path, robot, device)`` reads a factory model back from the file its ``save(path)``
+            wrote; with it the experiments save the fitted models (as they do the GPs') and the derived
+            experiments (k-step, MPC) reuse them.
     """
 
     name: str
@@ -88,6 +95,8 @@ class Estimator:
     prior_mean: str | None = None
     knobs: dict = field(default_factory=dict)
     factory: "Callable[..., InverseModel | ForwardModel] | None" = None
+    factory_knobs: tuple[str, ...] = ()
+    loader: "Callable[..., InverseModel | ForwardModel] | None" = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or any(c.isspace() for c in self.name):
@@ -100,6 +109,13 @@ class Estimator:
         elif not (isinstance(self.kernel, str) or callable(self.kernel)):
             raise TypeError(f"estimator {self.name!r}: kernel must be a kernel name or a callable kernel(n_dof), "
                             f"got {type(self.kernel).__name__}")
+        object.__setattr__(self, "factory_knobs", tuple(self.factory_knobs))
+        if (self.factory_knobs or self.loader is not None) and self.factory is None:
+            raise ValueError(f"estimator {self.name!r}: factory_knobs and loader apply to a factory model only")
+        if not all(isinstance(k, str) for k in self.factory_knobs):
+            raise TypeError(f"estimator {self.name!r}: factory_knobs must be knob names, got {self.factory_knobs!r}")
+        if self.loader is not None and not callable(self.loader):
+            raise TypeError(f"estimator {self.name!r}: loader must be callable, got {type(self.loader).__name__}")
         if not isinstance(self.knobs, dict) or not all(isinstance(k, str) for k in self.knobs):
             raise TypeError(f"estimator {self.name!r}: knobs must be a dict of TrainingConfig field names, got {self.knobs!r}")
         if not self.math_label:
@@ -114,6 +130,24 @@ class Estimator:
     def is_gp(self) -> bool:
         """Whether the model is one of the library's GPs (no ``factory``): it takes training knobs and is saved."""
         return self.factory is None
+
+    @property
+    def saves_models(self) -> bool:
+        """Whether the experiments save its fitted models: every GP, and a factory model with a ``loader``."""
+        return self.is_gp or self.loader is not None
+
+    def load(self, path: "str | Path", robot: "Robot", *, device: str = "cpu") -> "InverseModel | ForwardModel":
+        """A fitted model read back from ``path`` (the GP classes' ``load``, or the factory's ``loader``).
+
+        Raises:
+            TypeError: a factory estimator without a ``loader`` (its models are not saved).
+        """
+        if self.is_gp:
+            return self.model_class().load(path, robot, device=device)
+        if self.loader is None:
+            raise TypeError(f"estimator {self.name!r} is a parametric baseline without a loader: its fitted models "
+                            "are not saved; refit it with estimators.get_estimator(name).make(robot).fit(train)")
+        return self.loader(path, robot, device=device)
 
     def model_class(self) -> type:
         """:class:`~i2f_tutorial.models.InverseDynamicsGP` or :class:`~i2f_tutorial.models.ForwardDynamicsGP`.
@@ -136,12 +170,14 @@ class Estimator:
             nominal_robot: the robot of the prior mean (default: ``robot``), e.g. one with wrong
                 inertial parameters (:meth:`~i2f_tutorial.robots.Robot.with_parameters`).
             device: torch device. progress: show the per-joint progress bars.
-            **knobs: training knobs (:class:`~i2f_tutorial.models.TrainingConfig` fields; ignored by a factory).
+            **knobs: training knobs (:class:`~i2f_tutorial.models.TrainingConfig` fields; a factory gets only
+                its :attr:`factory_knobs`).
         Returns:
             An unfitted model; call ``.fit(dataset)``.
         """
         if not self.is_gp:
-            return self.factory(robot, nominal_robot=nominal_robot)
+            own = {k: v for k, v in {**knobs, **self.knobs}.items() if k in self.factory_knobs}
+            return self.factory(robot, nominal_robot=nominal_robot, **own)
         kernel = self.kernel if isinstance(self.kernel, str) else self.kernel(robot.dof)
         return self.model_class()(robot, kernel, prior_mean=self.prior_mean, nominal_robot=nominal_robot, device=device,
                                   progress=progress, **{**knobs, **self.knobs})
@@ -154,6 +190,8 @@ class Estimator:
              "knobs": dict(self.knobs)}
         if not self.is_gp:
             d["factory"] = getattr(self.factory, "__qualname__", repr(self.factory))
+            if self.factory_knobs:  # absent otherwise: the keys of the older baselines stay as they were
+                d["factory_knobs"] = list(self.factory_knobs)
         return d
 
 
@@ -242,10 +280,16 @@ def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBod
     return RigidBodyLS(robot, friction=True)
 
 
-def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "LIPModel":
+def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None, seed: int = 0) -> "LIPModel":
     from .lagrangian import LIPModel
 
-    return LIPModel(robot)
+    return LIPModel(robot, seed=seed)
+
+
+def _lip_load(path: "str | Path", robot: "Robot", device: str = "cpu") -> "LIPModel":
+    from .lagrangian import LIPModel
+
+    return LIPModel.load(path, robot)
 
 
 register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f", dynamics="inverse",
@@ -253,7 +297,8 @@ register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f",
 register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8c564b", dynamics="inverse",
                              factory=_ls_model))
 # LIP (Giacomuzzo et al. 2024): one Bayesian linear model of the energy for all joints (i2f_tutorial.lagrangian).
-register_estimator(Estimator("lip", label="LIP (I2F)", color="#17becf", dynamics="inverse", factory=_lip_model))
+register_estimator(Estimator("lip", label="LIP (I2F)", color="#006d2c", dynamics="inverse", factory=_lip_model,
+                             factory_knobs=("seed",), loader=_lip_load))
 
 
 class FrictionPrior:

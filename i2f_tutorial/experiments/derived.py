@@ -103,9 +103,13 @@ class DerivedExperiment(Experiment):
             raise ValueError(f"{self.name} runs on the models of other experiments and has no seeds of its own; "
                              "run the source experiments over seeds instead")
 
-    def _source_config(self, cfg: ExperimentConfig, name: str, profile: str) -> ExperimentConfig:
+    def _source_configs(self, cfg: ExperimentConfig, name: str, profile: str) -> list[ExperimentConfig]:
+        """The source runs of experiment ``name``: the profile's own configuration and, if this experiment uses
+        estimators that configuration does not fit (e.g. ``lip``), a second run of the same data with just those
+        (so the profile's models are not fitted again under another key)."""
         src_cfg = get_profile(profile).experiment(name)
-        return src_cfg.replace(estimators=tuple(dict.fromkeys((*src_cfg.estimators, *cfg.estimators))))
+        extra = tuple(e for e in dict.fromkeys(cfg.estimators) if e not in src_cfg.estimators)
+        return [src_cfg, *([src_cfg.replace(estimators=extra)] if extra else [])]
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The base key, plus each source experiment's configuration (its models' identity)."""
@@ -114,10 +118,10 @@ class DerivedExperiment(Experiment):
         prof = self._profile(cfg)
         d["sources"] = {}
         for name in self._sources(cfg):
-            src_cfg = self._source_config(cfg, name, prof)
-            base = get_experiment(name).cache_config(src_cfg, device, threads=1)
-            base.pop("torch_threads")
-            d["sources"][name] = base
+            for i, src_cfg in enumerate(self._source_configs(cfg, name, prof)):
+                base = get_experiment(name).cache_config(src_cfg, device, threads=1)
+                base.pop("torch_threads")
+                d["sources"][name if i == 0 else f"{name}+" + "+".join(src_cfg.estimators)] = base
         return d
 
     def _profile(self, cfg: ExperimentConfig) -> str:
@@ -127,14 +131,16 @@ class DerivedExperiment(Experiment):
         return sorted({parse_setup(s)[0] for s in cfg.settings})
 
     def prepare(self, cfg: ExperimentConfig) -> dict:
-        """The source runs (loaded from their caches; computed there first if missing), once per process."""
+        """The source runs (loaded from their caches; computed there first if missing), once per process:
+        ``{name: the profile's run}`` and, under ``"<name>+"``, the runs of the extra estimators."""
         prof = self._profile(cfg)
-        runs = {}
+        runs: dict = {}
         for name in self._sources(cfg):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # a source computed in-process says so; fine here
-                runs[name] = get_experiment(name).run(prof, config=self._source_config(cfg, name, prof),
-                                                      progress=False, figures=False)
+                got = [get_experiment(name).run(prof, config=c, progress=False, figures=False)
+                       for c in self._source_configs(cfg, name, prof)]
+            runs[name], runs[f"{name}+"] = got[0], got[1:]
         return runs
 
     def before_run(self, cfg: ExperimentConfig, request: RunRequest) -> None:
@@ -142,9 +148,9 @@ class DerivedExperiment(Experiment):
         bars, on the request's device; cached)."""
         prof = self._profile(cfg)
         for name in self._sources(cfg):
-            get_experiment(name).run(prof, config=self._source_config(cfg, name, prof), progress=request.progress,
-                                     figures=request.figures, device=request.device, workers=request.workers,
-                                     scheduler=request.scheduler)
+            for c in self._source_configs(cfg, name, prof):
+                get_experiment(name).run(prof, config=c, progress=request.progress, figures=request.figures,
+                                         device=request.device, workers=request.workers, scheduler=request.scheduler)
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """Nothing is fitted, so no models are saved."""
@@ -156,7 +162,12 @@ class DerivedExperiment(Experiment):
         src = context[src_name]
         robot = src.robot(src_setting)
         train, test = src.definition.datasets(src.config, robot, src_setting, None)
-        return robot, train, test, {e: src.load_model(e, src_setting, robot) for e in estimators}
+        runs = [src, *context.get(f"{src_name}+", [])]
+
+        def owner(e: str) -> Any:
+            return next((r for r in runs if e in r.config.estimators), src)  # src: its load_model names the problem
+
+        return robot, train, test, {e: owner(e).load_model(e, src_setting, robot) for e in estimators}
 
     def assemble_blocks(self, cfg: ExperimentConfig, per: dict, blocks: Sequence[str]) -> dict:
         """``results.json`` from the per-setup numbers: ``{block: {setup: per[setup][block]}}`` for each of

@@ -272,7 +272,7 @@ class RealRobots(Experiment):
         phases["kstep"] = t2 - t1
         if model_dir is not None:
             for name, m in fitted.items():
-                if get_estimator(name).is_gp:
+                if get_estimator(name).saves_models:
                     save_model(m, Path(model_dir) / f"{name}.pt")
         phases["save"] = time.perf_counter() - t2
         out = {self.setting_name: setup, "log": REAL_LOGS[parse_setting(setup)[0]], "robot": nominal.name,

@@ -185,9 +185,9 @@ class ExperimentRun:
         Raises:
             ValueError: an estimator this run did not fit. FileNotFoundError: no models saved for ``setting``.
         """
-        if not get_estimator(estimator).is_gp:
-            raise ValueError(f"estimator {estimator!r} is a parametric baseline (no GP): its fitted models are not "
-                             "saved; refit it with estimators.get_estimator(name).make(robot).fit(train)")
+        if not get_estimator(estimator).saves_models:
+            raise ValueError(f"estimator {estimator!r} is a parametric baseline (no GP, no loader): its fitted models "
+                             "are not saved; refit it with estimators.get_estimator(name).make(robot).fit(train)")
         if estimator not in self.config.estimators:
             raise ValueError(f"this run has no estimator {estimator!r}; it ran {self.config.estimators}")
         s = self._setting(setting)
@@ -211,5 +211,4 @@ class ExperimentRun:
         if not path.is_file():
             raise FileNotFoundError(f"no saved {estimator} model for setting {setting!r} at {path}")
         robot = robot if robot is not None else self.robot(setting)
-        cls = get_estimator(estimator).model_class()
-        return cls.load(path, robot, device=self.results.get("config", {}).get("device", "cpu"))
+        return get_estimator(estimator).load(path, robot, device=self.results.get("config", {}).get("device", "cpu"))

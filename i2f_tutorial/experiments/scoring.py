@@ -59,8 +59,8 @@ def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
     out = {}
     for name in cfg.estimators:
         est = get_estimator(name)
-        if not est.is_gp:
-            out[name] = {}  # a parametric model (factory): no GP training knobs
+        if not est.is_gp:  # a factory model: only the knobs it takes ({} for the parametric baselines)
+            out[name] = {k: v for k, v in {**_knobs(cfg, name), **est.knobs}.items() if k in est.factory_knobs}
             continue
         try:
             out[name] = est.model_class().default_config().replace(**{**_knobs(cfg, name), **est.knobs}).as_dict()
@@ -97,7 +97,7 @@ def fit_estimators(robot: "Robot", train: "Dataset", cfg: "ExperimentConfig", *,
         if on_start is not None:
             on_start(name)
         t0 = time.perf_counter()
-        knobs = _knobs(cfg, name) if est.is_gp else {}
+        knobs = _knobs(cfg, name)  # a factory takes its factory_knobs only (Estimator.make)
         fitted[name] = est.make(robot, nominal_robot=nominal_robot, device=device, progress=progress, **knobs).fit(train)
         seconds[name] = time.perf_counter() - t0
     return fitted, seconds

@@ -1,0 +1,106 @@
+"""Saving and loading the Lagrangian models (private; public through :mod:`i2f_tutorial.lagrangian`).
+
+A model file (``torch.save``, read back with ``weights_only=True``: plain tensors, numbers, strings,
+lists and dicts only) holds the class name, a format number, the robot's identity (name, DoF, joint
+types, fingerprint where the robot has one), the constructor's keyword arguments and the fitted
+state: every public attribute whose name ends in ``_`` (NumPy arrays are stored as tensors and
+restored as arrays). An experiment saves the fitted models with it, so the k-step and MPC uses
+(:mod:`i2f_tutorial.experiments.forward_use`) reuse them as they reuse the GPs.
+"""
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import torch
+
+__all__ = ["EnergyModelIO", "ENERGY_FORMAT"]
+
+#: Version of the file layout; files of another version are refused with a clear error.
+ENERGY_FORMAT = 1
+
+
+def _pack(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return {"__ndarray__": torch.from_numpy(np.ascontiguousarray(v))}
+    if isinstance(v, torch.Tensor):
+        return v.detach().cpu()
+    if isinstance(v, dict):
+        return {"__dict__": [[k, _pack(x)] for k, x in v.items()]}
+    if isinstance(v, (list, tuple)):
+        return [_pack(x) for x in v]
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"cannot save a fitted attribute of type {type(v).__name__}")
+
+
+def _unpack(v: Any) -> Any:
+    if isinstance(v, dict) and "__ndarray__" in v:
+        return v["__ndarray__"].numpy()
+    if isinstance(v, dict) and "__dict__" in v:
+        return {k: _unpack(x) for k, x in v["__dict__"]}
+    if isinstance(v, list):
+        return [_unpack(x) for x in v]
+    return v
+
+
+def _identity(robot: Any) -> dict:
+    return {"name": str(getattr(robot, "name", "?")), "dof": int(robot.dof), "joint_types": list(robot.joint_types),
+            "fingerprint": getattr(robot, "fingerprint", None)}
+
+
+class EnergyModelIO:
+    """``save`` / ``load`` for a model built as ``cls(robot, **keywords)`` whose keywords it keeps as attributes
+    of the same names and whose fitted state is its public ``*_`` attributes."""
+
+    def _init_keywords(self) -> dict:
+        sig = inspect.signature(type(self).__init__)
+        names = [p.name for p in sig.parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+        return {k: getattr(self, k) for k in names if hasattr(self, k)}
+
+    def save(self, path: str | Path | IO[bytes]) -> None:
+        """Write the fitted model to ``path`` (a file name or a binary file object).
+
+        Raises:
+            ValueError: the model is not fitted.
+        """
+        fitted = {k: v for k, v in vars(self).items() if k.endswith("_") and not k.startswith("_")}
+        if not fitted:
+            raise ValueError(f"this {type(self).__name__} is not fitted yet: nothing to save (call fit(dataset) first)")
+        torch.save({"format": ENERGY_FORMAT, "class": type(self).__name__, "robot": _identity(self.robot),
+                    "init": _pack(self._init_keywords()), "fitted": _pack(fitted)}, path)
+
+    @classmethod
+    def load(cls, path: str | Path | IO[bytes], robot: Any, device: str = "cpu") -> Any:
+        """The fitted model read back from ``path`` for ``robot`` (``device``: accepted for the experiments'
+        loaders; the Lagrangian models compute on the CPU).
+
+        Raises:
+            ValueError: not such a model file, another class or format, or another robot (DoF, joint types or
+                fingerprint).
+        """
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except FileNotFoundError:
+            raise
+        except Exception as err:  # truncated, not a torch file, or objects beyond plain tensors
+            raise ValueError(f"{path} is not a valid i2f_tutorial model file (written by {cls.__name__}.save): {err}") from err
+        if not isinstance(state, dict) or state.get("class") != cls.__name__ or state.get("format") != ENERGY_FORMAT:
+            got = state if isinstance(state, dict) else {}
+            raise ValueError(f"{path} holds a {got.get('class')!r} (format {got.get('format')}), not a "
+                             f"{cls.__name__} of format {ENERGY_FORMAT}")
+        saved, now = state["robot"], _identity(robot)
+        if (now["dof"], now["joint_types"]) != (saved["dof"], saved["joint_types"]):
+            raise ValueError(f"robot has {now['dof']} DoF {tuple(now['joint_types'])}; the model was saved for "
+                             f"{saved['name']!r} with {saved['dof']} DoF {tuple(saved['joint_types'])}")
+        if saved["fingerprint"] is not None and now["fingerprint"] is not None and saved["fingerprint"] != now["fingerprint"]:
+            raise ValueError(f"{path} holds a model of robot {saved['name']!r} (fingerprint {saved['fingerprint']}); the "
+                             f"robot given is {now['name']!r} (fingerprint {now['fingerprint']})")
+        model = cls(robot, **_unpack(state["init"]))
+        for k, v in _unpack(state["fitted"]).items():
+            setattr(model, k, v)
+        return model
