@@ -74,6 +74,7 @@ from .plots import (plot_data_efficiency, plot_error_distributions, plot_k_step,
 from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_config, seed_table, seed_values
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
+from .combine import merge_results
 from .robot_spec import RobotSpec
 from .records import ExperimentRun, RunRequest
 from .executors import SCHEDULER_FORMS, Executor, parse_scheduler
@@ -84,6 +85,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "run",
+    "merge_results",
     "parse_scheduler",
     "SCHEDULER_FORMS",
     "run_dof_sweep",
