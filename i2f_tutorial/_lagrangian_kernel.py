@@ -72,6 +72,8 @@ class LagrangianKernel:
         self.n_pairs = len(self.pairs)
         self.n_blocks = self.n_pairs + 1
         self._a, self._c = iu[0], iu[1]
+        #: row and column of each entry block of B (``torch.triu_indices`` order)
+        self.pair_rows, self.pair_cols = iu[0].clone(), iu[1].clone()
         self._half = torch.where(iu[0] == iu[1], 0.5, 1.0).to(_F64)
         if self.chain:  # B_ac (a <= c) on joints a+1..n-1, V on all
             groups = [(tuple(range(a + 1, n)), [b for b, p in enumerate(self.pairs) if p[0] == a]) for a in range(n)]
