@@ -248,12 +248,20 @@ def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "LIPMode
     return LIPModel(robot)
 
 
+def _lse_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "LSEModel":
+    from .lse import LSEModel
+
+    return LSEModel(robot)
+
+
 register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f", dynamics="inverse",
                              factory=_prior_model))
 register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8c564b", dynamics="inverse",
                              factory=_ls_model))
 # LIP (Giacomuzzo et al. 2024): one Bayesian linear model of the energy for all joints (i2f_tutorial.lagrangian).
 register_estimator(Estimator("lip", label="LIP (I2F)", color="#17becf", dynamics="inverse", factory=_lip_model))
+# LSE (Giacomuzzo et al. 2024): SE kernels on the energy, the exact function-space posterior (i2f_tutorial.lse).
+register_estimator(Estimator("lse", label="LSE (I2F)", color="#843c39", dynamics="inverse", factory=_lse_model))
 
 
 class FrictionPrior:
