@@ -9,8 +9,9 @@ entry ``B_b`` (``b = (a, c)``) an independent GP ``s_b k_b(q, q')`` and ``V`` on
 are linear in the blocks: ``τ_i(x) = Σ_b Σ_d C[x, i, b, d] ∂_d f_b(q)`` with ``d`` in {value, ∂_1 .. ∂_n}
 (:meth:`LagrangianKernel.coefficients`). Hence ``cov(τ_i(x), τ_l(x')) = Σ_b s_b Σ_{d,d'} C[x,i,b,d]
 ∂_d ∂'_d' k_b(q, q') C[x',l,b,d']``. Blocks sharing a position kernel form a group: the derivatives of
-its kernel are computed once (``(m + 1)²`` of them, m its joints) and each ``(d, d')`` costs one matrix
-product over the group's blocks. Position kernels: ``"se"`` (one lengthscale per joint, shared by all blocks:
+its kernel are computed once (``(m + 1)²`` of them, m its joints), and the sparsity of C (a block (a, c)
+enters torque i through its value and gradient only for i in {a, c}, else through ``∂_i`` alone) keeps
+the work near ``g (m + 1)²`` per pair of samples for g blocks (:meth:`LagrangianKernel.cross`). Position kernels: ``"se"`` (one lengthscale per joint, shared by all blocks:
 LSE) and ``"gip"`` (a product over the joints of ``k_j = Σ_k p_jk u_k(q_j) u_k(q'_j)``, GIP's basis of
 eq. 6: LIP in function space, the kernel ``Φ S Φᵀ`` of the weight-space model). With ``chain=True``
 the entry ``B_ac`` (a <= c) depends on the joints after a only (a serial chain), V on all.
@@ -163,37 +164,79 @@ class LagrangianKernel:
 
     # -- covariances -------------------------------------------------------------------------------------
     def _rows(self, width: int, grad: bool) -> int:
-        n, m1 = self.n_dof, self.n_dof + 1
-        per_pair = 8 * (m1 * m1 * (1 + (n * n if grad else 0)) + 3 * n * n)
+        n, m1, g = self.n_dof, self.n_dof + 1, self.n_blocks
+        per_pair = 8 * (m1 * m1 + 4 * n * m1 + 6 * g * m1 + 3 * n * n) * (3 if grad else 1)
         return max(1, self.chunk_bytes // max(1, per_pair * width))
+
+    def _parts(self, qd: torch.Tensor, qdd: torch.Tensor, J: tuple[int, ...], bl: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The group's coefficients split as ``C[i, b, d] = δ_{d, i} u_b + Z[i, b, d]``: ``u`` (T, g), ``Z`` (T, n, g, m+1).
+
+        ``u_b = −c_ac q̇_a q̇_c`` (V: 1) multiplies ``∂_i f_b`` in torque i; Z holds the rest, non-zero in the
+        rows ``i = a`` and ``i = c`` only (:meth:`coefficients` with its last axis restricted to the group's joints).
+        """
+        T, n = qd.shape
+        isV = bl == self.n_pairs
+        b = bl.clamp_max(self.n_pairs - 1)
+        a, c, h = self._a[b], self._c[b], torch.where(isV, 0.0, self._half[b].to(qd))
+        u = torch.where(isV, 1.0, -h * qd[:, a] * qd[:, c])
+        Jt = list(J)
+
+        def side(k: torch.Tensor) -> torch.Tensor:  # h [q̈_k, q̇_k q̇_J] per block, (T, g, m+1)
+            return h[:, None] * torch.cat([qdd[:, k][..., None], qd[:, k][..., None] * qd[:, None, Jt]], -1)
+
+        Z = torch.zeros(T, n, len(bl), len(J) + 1, dtype=qd.dtype, device=qd.device)
+        cols = torch.arange(len(bl))
+        Z[:, c, cols] += side(a)  # row c: h [q̈_a, q̇_a q̇_k] (pairs (c, col) are distinct)
+        Z[:, a, cols] += side(c)  # row a: h [q̈_c, q̇_c q̇_k]
+        return u, Z
 
     def cross(self, scale: torch.Tensor, pos: list[torch.Tensor], x1: Sequence[torch.Tensor],
               x2: Sequence[torch.Tensor]) -> torch.Tensor:
-        """``cov(τ(x1), τ(x2))``, ``(T1 n, T2 n)`` (rows sample-major: ``t n + i``); differentiable in the hyperparameters."""
+        """``cov(τ(x1), τ(x2))``, ``(T1 n, T2 n)`` (rows sample-major: ``t n + i``); differentiable in the hyperparameters.
+
+        With ``C = δ u + Z`` (:meth:`_parts`), ``Σ_b s_b C P C'`` splits into ``u u'`` (one product over the
+        blocks, then the kernel's mixed derivatives), ``u Z'`` and ``Z u'`` (a product over the blocks, then
+        one over a derivative index) and ``Z Z'`` (per block, 4 scalars: Z is non-zero in two rows): about
+        ``g (m + 1)²`` operations per pair and group instead of ``n² g (m + 1)²``.
+        """
         (q1, qd1, qdd1), (q2, qd2, qdd2) = x1, x2
         n, T1, T2 = self.n_dof, q1.shape[0], q2.shape[0]
-        C1, C2 = self.coefficients(qd1, qdd1), self.coefficients(qd2, qdd2)
         grad = torch.is_grad_enabled() and (scale.requires_grad or any(p.requires_grad for p in pos))
         R = self._rows(T2, grad)
-        out = [] if grad else torch.zeros(T1 * n, T2 * n, dtype=q1.dtype, device=q1.device)
+        ar = torch.arange(n)
+        out = [] if grad else torch.empty(T1 * n, T2 * n, dtype=q1.dtype, device=q1.device)
+        parts2 = [self._parts(qd2, qdd2, J, bl) for J, bl, _ in self.groups]
         for r in range(0, T1, R):
-            blk = 0 if grad else out[r * n : (r + R) * n].view(-1, n, T2, n)
-            for J, bl, idx in self.groups:
-                P = self.position(J, q1[r : r + R, None], q2[None], pos)  # (R, T2, m+1, m+1)
-                A = C1[r : r + R][:, :, bl][..., idx] * scale[bl, None]
-                B = C2[:, :, bl][..., idx]
-                nb = len(bl)
-                for d in range(len(idx)):
-                    Ad = A[..., d].reshape(-1, nb)
-                    for e in range(len(idx)):
-                        G = (Ad @ B[..., e].reshape(-1, nb).T).view(-1, n, T2, n)
-                        Pde = P[..., d, e][:, None, :, None]
-                        if grad:
-                            blk = blk + G * Pde
-                        else:
-                            blk.addcmul_(G, Pde)
+            x = slice(r, r + R)
+            res = torch.zeros(q1[x].shape[0], T2, n * n, dtype=q1.dtype, device=q1.device)
+            for (J, bl, _), (u2, Z2) in zip(self.groups, parts2):
+                P = self.position(J, q1[x, None], q2[None], pos)  # (R, T2, m+1, m+1)
+                u1, Z1 = self._parts(qd1[x], qdd1[x], J, bl)
+                s = scale[bl]
+                Rr, g, m = u1.shape[0], len(bl), len(J)
+                a, c = self._a[bl.clamp_max(self.n_pairs - 1)], self._c[bl.clamp_max(self.n_pairs - 1)]
+                if m:
+                    Jt = torch.tensor(J)
+                    su1 = u1 * s
+                    U = su1 @ u2.T  # (R, T2)
+                    res.index_add_(2, (Jt[:, None] * n + Jt).reshape(-1), (U[..., None, None] * P[:, :, 1:, 1:]).reshape(Rr, T2, -1))
+                    Q2 = (su1 @ Z2.permute(2, 0, 1, 3).reshape(g, -1)).view(Rr, T2, n, m + 1)  # Σ_b s u Z'
+                    res.index_add_(2, (Jt[:, None] * n + ar).reshape(-1), (P[:, :, 1:, :] @ Q2.transpose(-1, -2)).reshape(Rr, T2, -1))
+                    Q3 = (Z1.permute(0, 1, 3, 2).reshape(-1, g) @ (u2 * s).T).view(Rr, n, m + 1, T2).permute(0, 3, 1, 2)
+                    res.index_add_(2, (ar[:, None] * n + Jt).reshape(-1), (Q3 @ P[:, :, :, 1:]).reshape(Rr, T2, -1))
+                off = (a != c).to(q1.dtype)[:, None]  # a diagonal entry's Z has the one row a
+                va1, vc1 = Z1[:, a, torch.arange(g)], Z1[:, c, torch.arange(g)] * off  # rows a and c, (R, g, m+1)
+                va2, vc2 = Z2[:, a, torch.arange(g)], Z2[:, c, torch.arange(g)] * off
+                for zl, l in ((va2, a), (vc2, c)):
+                    PZ = torch.einsum("xyde,ybe->xybd", P, zl) * s[:, None]  # (R, T2, g, m+1)
+                    for zi, i in ((va1, a), (vc1, c)):
+                        res.index_add_(2, i * n + l, torch.einsum("xbd,xybd->xyb", zi, PZ))
+            blk = res.view(-1, T2, n, n).permute(0, 2, 1, 3).reshape(-1, T2 * n)
             if grad:
-                out.append(blk.reshape(-1, T2 * n))
+                out.append(blk)
+            else:
+                out[r * n : r * n + blk.shape[0]] = blk
         return torch.cat(out) if grad else out
 
     def diag(self, scale: torch.Tensor, pos: list[torch.Tensor], x: Sequence[torch.Tensor]) -> torch.Tensor:
