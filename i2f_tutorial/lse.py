@@ -28,7 +28,13 @@ from ._checks import (as_batch, as_batches, check_alloc, check_bool, check_datas
 from ._lagrangian_kernel import JOINT_TYPES, KERNEL_NAMES, LagrangianKernel
 from .gp import cho_solve, cholesky_with_jitter, flush_denormals, random_subset
 
-__all__ = ["LagrangianGP", "LSEModel", "KERNEL_NAMES", "JOINT_TYPES"]
+__all__ = ["LagrangianGP", "LSEModel", "KERNEL_NAMES", "JOINT_TYPES", "JITTER"]
+
+#: Variance added to every torque row, relative to the mean prior variance of the rows (evidence and posterior
+#: alike). The kernel of ``"gip"`` has a finite rank (its weight count), so with tiny noise ``K + σ² I`` is
+#: singular to round-off; a jitter added only when the Cholesky fails would let the evidence drive σ to the
+#: floor while the jitter stands in for the noise.
+JITTER = 1e-9
 
 
 class LagrangianGP:
@@ -44,8 +50,10 @@ class LagrangianGP:
             are subsampled (``n_used_``, a warning). chunk_bytes: the most bytes of kernel temporaries at once.
 
     Fitted attributes: ``scale_`` (n_pairs + 1,) block variances (entries of B, then V), ``lengthscale_`` (n,)
-    (``"se"``) or ``position_scale_`` (per joint, its basis functions' scales; ``"gip"``), ``noise_std_`` (n,),
-    ``evidence_history_``, ``n_used_``, ``timings_`` (s, one entry each: all joints are fitted at once).
+    (``"se"``) or ``position_scale_`` (per joint, its basis functions' scales; ``"gip"``), ``noise_std_`` (n,)
+    (the learned std with the :data:`JITTER` variance),
+    ``evidence_history_``, ``n_used_``, ``jitter_`` (the variance :data:`JITTER` adds to every row, (N·m)²),
+    ``timings_`` (s, one entry each: all joints are fitted at once).
     """
 
     dynamics = "inverse"
@@ -100,7 +108,8 @@ class LagrangianGP:
 
         def nll() -> torch.Tensor:
             K = kern.cross(log_s.exp(), [p.exp() for p in log_pos], X, X)
-            K = 0.5 * (K + K.T) + torch.diag((torch.exp(2 * log_sig) + floor2).repeat(M))
+            rel = JITTER * K.diagonal().mean()  # part of the model: the optimizer cannot hide behind a jitter
+            K = 0.5 * (K + K.T) + torch.diag((torch.exp(2 * log_sig) + floor2 + rel).repeat(M))
             L, info = torch.linalg.cholesky_ex(K)
             scale = float(K.diagonal().mean().detach())
             jitter = 1e-12 * scale
@@ -171,11 +180,13 @@ class LagrangianGP:
             t1 = time.perf_counter()
             scale, pos = self._hyper()
             X = (q, qd, qdd)
-            noise2 = torch.as_tensor(self.noise_std_) ** 2
+            learned2 = torch.as_tensor(self.noise_std_) ** 2
 
             def build() -> torch.Tensor:
                 K = self.kernel_.cross(scale, pos, X, X)
-                K.diagonal().add_(noise2.repeat(N))
+                self.jitter_ = JITTER * float(K.diagonal().mean())
+                self.noise_std_ = (learned2 + self.jitter_).sqrt().numpy()  # the model's noise: JITTER included
+                K.diagonal().add_(torch.as_tensor(self.noise_std_).repeat(N) ** 2)
                 return K
 
             L, _ = cholesky_with_jitter(build(), desc=f"{type(self).__name__}.fit", rebuild=build)
@@ -186,10 +197,13 @@ class LagrangianGP:
         return self
 
     # -- prediction --------------------------------------------------------------------------------
-    def _means(self, q: torch.Tensor) -> torch.Tensor:
-        """Posterior means of every block's value and gradient at q, ``(T, n_blocks, n + 1)``."""
+    def _check_fitted(self) -> None:
         if not hasattr(self, "beta_"):
             raise ValueError(f"this {type(self).__name__} is not fitted yet: call fit(dataset) first")
+
+    def _means(self, q: torch.Tensor) -> torch.Tensor:
+        """Posterior means of every block's value and gradient at q, ``(T, n_blocks, n + 1)``."""
+        self._check_fitted()
         scale, pos = self._hyper()
         with flush_denormals():
             return self.kernel_.mean_derivatives(scale, pos, q, self.X_[0], self.beta_)
@@ -218,7 +232,7 @@ class LagrangianGP:
         ``k(x, x) − k(x, X) (K + Σ)⁻¹ k(X, x)`` (eq. 4's variance for the stacked joints), without the noise.
         """
         (q, qd, qdd), one = as_batches(self.dof, q=q, qd=qd, qdd=qdd)
-        self._means(torch.zeros(1, self.dof, dtype=torch.float64))  # the fitted check
+        self._check_fitted()
         x = self._tensors(q, qd, qdd)
         scale, pos = self._hyper()
         n, Nn = self.dof, self.L_.shape[0]
@@ -270,7 +284,7 @@ class LagrangianGP:
         Every posterior function is affine in q̈, ``τ = B q̈ + n``, so the perturbation ``B̂ δq̈ = ε − (δB q̈ + δn)``
         is the posterior error of the torques at the solved ``(q, q̇, q̈)``: ``C_τ`` is
         :meth:`torque_covariance` there (joints correlated), ``Σ = diag(noise_std_²)`` with ``include_noise``
-        (the measured τ is noisy).
+        (the measured τ is noisy). B̂ must be invertible (``numpy.linalg.LinAlgError`` otherwise).
         """
         (q, qd, tau), one = as_batches(self.dof, q=q, qd=qd, tau=tau)
         include_noise = check_bool("include_noise", include_noise)
