@@ -16,7 +16,7 @@ from typing import IO, Any
 import numpy as np
 import torch
 
-__all__ = ["EnergyModelIO", "ENERGY_FORMAT"]
+__all__ = ["EnergyModelIO", "ENERGY_FORMAT", "load_energy_model"]
 
 #: Version of the file layout; files of another version are refused with a clear error.
 ENERGY_FORMAT = 1
@@ -53,13 +53,44 @@ def _identity(robot: Any) -> dict:
             "fingerprint": getattr(robot, "fingerprint", None)}
 
 
+_CLASSES: dict[str, type] = {}
+
+
+def load_energy_model(path: str | Path | IO[bytes], robot: Any) -> Any:
+    """The fitted Lagrangian model in ``path``, of whichever class wrote it (:class:`EnergyModelIO` subclasses).
+
+    Raises:
+        ValueError: not such a model file, or a robot other than the model's.
+    """
+    try:
+        cls_name = torch.load(path, map_location="cpu", weights_only=True).get("class")
+    except FileNotFoundError:
+        raise
+    except Exception as err:
+        raise ValueError(f"{path} is not a valid i2f_tutorial Lagrangian model file: {err}") from err
+    finally:
+        if hasattr(path, "seek"):
+            path.seek(0)
+    if cls_name not in _CLASSES:
+        raise ValueError(f"{path} holds a {cls_name!r}, not one of the Lagrangian models {sorted(_CLASSES)}")
+    return _CLASSES[cls_name].load(path, robot)
+
+
 class EnergyModelIO:
-    """``save`` / ``load`` for a model built as ``cls(robot, **keywords)`` whose keywords it keeps as attributes
-    of the same names and whose fitted state is its public ``*_`` attributes."""
+    """``save`` / ``load`` for a model built as ``cls(robot, *args, **keywords)`` that keeps its constructor's
+    arguments as attributes of the same names and whose fitted state is its public ``*_`` attributes (a class
+    lists others in ``_not_saved``: what its constructor rebuilds)."""
+
+    _not_saved: tuple[str, ...] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        _CLASSES[cls.__name__] = cls
 
     def _init_keywords(self) -> dict:
         sig = inspect.signature(type(self).__init__)
-        names = [p.name for p in sig.parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+        names = [p.name for p in list(sig.parameters.values())[2:]  # past self and robot
+                 if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
         return {k: getattr(self, k) for k in names if hasattr(self, k)}
 
     def save(self, path: str | Path | IO[bytes]) -> None:
@@ -68,7 +99,8 @@ class EnergyModelIO:
         Raises:
             ValueError: the model is not fitted.
         """
-        fitted = {k: v for k, v in vars(self).items() if k.endswith("_") and not k.startswith("_")}
+        fitted = {k: v for k, v in vars(self).items()
+                  if k.endswith("_") and not k.startswith("_") and k not in self._not_saved}
         if not fitted:
             raise ValueError(f"this {type(self).__name__} is not fitted yet: nothing to save (call fit(dataset) first)")
         torch.save({"format": ENERGY_FORMAT, "class": type(self).__name__, "robot": _identity(self.robot),

@@ -280,16 +280,22 @@ def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBod
     return RigidBodyLS(robot, friction=True)
 
 
-def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None, seed: int = 0) -> "LIPModel":
-    from .lagrangian import LIPModel
+def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None, seed: int = 0) -> "LIPModel | LagrangianGP":
+    from .lagrangian import lip_model
 
-    return LIPModel(robot, seed=seed)
+    return lip_model(robot, seed=seed)
 
 
-def _lip_load(path: "str | Path", robot: "Robot", device: str = "cpu") -> "LIPModel":
-    from .lagrangian import LIPModel
+def _lse_model(robot: "Robot", nominal_robot: "Robot | None" = None, seed: int = 0) -> "LSEModel":
+    from .lse import LSEModel
 
-    return LIPModel.load(path, robot)
+    return LSEModel(robot, seed=seed)
+
+
+def _energy_load(path: "str | Path", robot: "Robot", device: str = "cpu") -> "LIPModel | LagrangianGP":
+    from .lagrangian import load_energy_model
+
+    return load_energy_model(path, robot)
 
 
 register_estimator(Estimator("prior", label="rigid-body prior", color="#7f7f7f", dynamics="inverse",
@@ -298,7 +304,10 @@ register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8
                              factory=_ls_model))
 # LIP (Giacomuzzo et al. 2024): one Bayesian linear model of the energy for all joints (i2f_tutorial.lagrangian).
 register_estimator(Estimator("lip", label="LIP (I2F)", color="#006d2c", dynamics="inverse", factory=_lip_model,
-                             factory_knobs=("seed",), loader=_lip_load))
+                             factory_knobs=("seed",), loader=_energy_load))
+# LSE (Giacomuzzo et al. 2024): SE kernels on the energy, the exact function-space posterior (i2f_tutorial.lse).
+register_estimator(Estimator("lse", label="LSE (I2F)", color="#843c39", dynamics="inverse", factory=_lse_model,
+                             factory_knobs=("seed",), loader=_energy_load))
 
 
 class FrictionPrior:
