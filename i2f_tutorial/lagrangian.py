@@ -1,19 +1,18 @@
 """LIP: inverse dynamics from a learned Lagrangian (Giacomuzzo et al., T-RO 2024), any chain of revolute and
 prismatic joints.
 
-The kinetic energy ``T = 1/2 q̇ᵀ B(q) q̇`` (each entry of B in GIP's position space of eq. 6) and the
-potential energy ``V(q)`` (the same space) make the torques of eq. 1 linear in one weight vector shared
-by all joints, ``τ = Φ(q, q̇, q̈) w`` (the Euler-Lagrange operator on the energy features,
-:class:`LagrangianFeatures`). The prior ``w ~ N(0, S)``, S diagonal with GIP's structure (one scale per
-block, each entry of B and V, times per-joint scales of the position basis functions, a Kronecker product
-as eq. 6's per-joint factors), and a noise variance per joint make the posterior Bayesian linear regression on the stacked rows of
-all joints; the hyperparameters maximize that linear model's evidence on a random subset (L-BFGS, fixed
-seed). Inverse2Forward then reads the components off the energy: ``B̂ = ∂²T̂/∂q̇²`` (symmetric by
-construction), ``ĝ = ∂V̂/∂q``, ``n̂ = τ̂(q, q̇, 0)`` (eqs. 7-9 without the n + 2 query sets).
+The kinetic energy ``T = 1/2 q̇ᵀ B(q) q̇`` (each entry of B in GIP's position space of eq. 6, over the joints
+after ``min(a, c)`` for a serial chain) and the potential energy ``V(q)`` (the same space, all joints) make the
+torques of eq. 1 linear in one weight vector shared by all joints, ``τ = Φ(q, q̇, q̈) w`` (the Euler-Lagrange
+operator on the energy features, :class:`LagrangianFeatures`). A diagonal Gaussian prior on w with GIP's
+structure and a noise variance per joint make the posterior Bayesian linear regression on the stacked rows of
+all joints; the hyperparameters maximize that linear model's evidence on a random subset (L-BFGS, fixed seed).
+Inverse2Forward then reads the components off the energy: ``B̂ = ∂²T̂/∂q̇²`` (symmetric by construction),
+``ĝ = ∂V̂/∂q``, ``n̂ = τ̂(q, q̇, 0)`` (eqs. 7-9 without the n + 2 query sets); the posterior covariance of the
+weights gives the torques' and, to first order, the accelerations' covariances.
 """
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -21,8 +20,10 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from ._checks import as_batch, as_batches, check_dataset_robot, check_number, check_seed, unbatch
+from ._checks import as_batch, as_batches, check_bool, check_dataset_robot, check_number, check_seed, unbatch
 from ._lagrangian_features import JOINT_TYPES, LagrangianFeatures
+from ._lagrangian_posterior import (WeightPosterior, accumulate_precision, dual_mean, evidence_hyperparameters,
+                                    factor_precision, qr_posterior)
 from .gp import random_subset
 
 __all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES"]
@@ -31,39 +32,41 @@ __all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES"]
 MAX_FEATURES = 10_000
 
 
-def _solve_identity_plus(H: torch.Tensor, b: torch.Tensor, refine: int = 2) -> torch.Tensor | None:
-    """``H⁻¹ b`` for ``H = I + AᵀA`` (eigenvalues >= 1): Cholesky of the Jacobi-scaled ``D H D`` (unit
-    diagonal; nearly noise-free data make ``AᵀA`` huge and badly scaled) with ``refine`` steps of
-    iterative refinement; None where the Cholesky fails (the caller then takes the QR path)."""
-    d = H.diagonal().rsqrt()
-    L, info = torch.linalg.cholesky_ex(d[:, None] * H * d)
-    if int(info) != 0:
-        return None
-    x = d * torch.cholesky_solve((d * b)[:, None], L)[:, 0]
-    for _ in range(refine):
-        x = x + d * torch.cholesky_solve((d * (b - H @ x))[:, None], L)[:, 0]
-    return x
-
-
 class LIPModel:
     """Inverse dynamics ``τ = Φ(q, q̇, q̈) w`` from a Lagrangian in GIP's position space (LIP, see the module).
+
+    Prior (the convention a function-space twin of this model shares): the weights are independent,
+    ``w ~ N(0, S)``; the weight of block b (an entry ``B_ac``, ``a <= c``, in ``triu`` order, then V; see
+    :meth:`LagrangianFeatures.block_joints`) with multi-index m over its joints ``J_b`` has the variance
+    ``S_bm = s_b prod_{j in J_b} p_j[m_j]``: one scale ``s_b`` per block (``prior_scale_``, n_pairs + 1 entries)
+    times per-joint scales ``p_j`` of the basis functions ``[1, cos, sin, cos², cos sin]`` (revolute) or
+    ``[1, q, q²]`` (prismatic), shared by all blocks (``position_scale_``). Noise: independent, std
+    ``noise_std_[i]`` on joint i. With ``chain=True``, ``J_ac = (a + 1, ..., n - 1)`` and ``J_V`` = all joints.
+
+    Memory of the exact posterior, whatever N: the factor of the P x P precision (``8 P²`` bytes, kept after
+    :meth:`fit` for the covariances; 0.37 GB at P = 6,836, the 5-DoF chain), the precision itself while fitting
+    (another ``8 P²``) and one chunk of Φ (``8 chunk n P``: 70 MB); its function-space form would hold the
+    ``N n x N n`` Gram matrix, ``8 (N n)²`` bytes (20 GB at N = 10,000 and 5 DoF). For ``N n < P`` the mean
+    comes from that dual form (``8 (N n)²``) and the factor is computed on the first covariance call.
 
     Args:
         robot: anything with ``dof`` and ``joint_types`` (a :class:`~i2f_tutorial.robots.Robot` or a
             :func:`~i2f_tutorial.robots.black_box` robot); every joint revolute or prismatic.
+        chain: True (a serial chain: B's entries on the joints after ``min(a, c)``) or False (all joints).
         n_subset: rows of the evidence subset (hyperparameters). lbfgs_iterations: L-BFGS iterations.
         noise_floor: smallest torque noise std, N·m. seed: the subset's seed.
         max_features: the largest P accepted (see :data:`MAX_FEATURES`). chunk: samples per vectorized block.
 
-    Fitted attributes: ``w_`` (P,) posterior mean weights, ``prior_scale_`` (n_pairs + 1,) prior variances per
-    block, ``position_scale_`` (per joint, its basis functions' prior factors), ``prior_variance_`` (P,) their
-    products (the prior's diagonal covariance), ``noise_std_`` (n,), ``evidence_history_`` (negative log evidence per L-BFGS step), ``timings_`` (s, one entry each: all joints are fitted at once, as the per-joint GPs list theirs).
+    Fitted attributes: ``w_`` (P,) posterior mean weights, ``prior_scale_``, ``position_scale_`` (above),
+    ``prior_variance_`` (P,) the diagonal of S, ``noise_std_`` (n,), ``posterior_`` (the weights' posterior:
+    ``mean``, ``root`` = S^½, ``factor``), ``evidence_history_`` (negative log evidence per L-BFGS step),
+    ``timings_`` (s, one entry each: all joints are fitted at once, as the per-joint GPs list theirs).
     """
 
     dynamics = "inverse"
 
-    def __init__(self, robot: Any, *, n_subset: int = 200, lbfgs_iterations: int = 50, noise_floor: float = 1e-4,
-                 seed: int = 0, max_features: int = MAX_FEATURES, chunk: int = 256) -> None:
+    def __init__(self, robot: Any, *, chain: bool = True, n_subset: int = 200, lbfgs_iterations: int = 50,
+                 noise_floor: float = 1e-4, seed: int = 0, max_features: int = MAX_FEATURES, chunk: int = 256) -> None:
         dof = getattr(robot, "dof", None)
         types = getattr(robot, "joint_types", None)
         if dof is None or types is None:
@@ -73,103 +76,44 @@ class LIPModel:
             raise ValueError(f"robot.joint_types has {len(tuple(types))} entries for {int(dof)} DoF")
         self.robot = robot
         self.dof = int(dof)
-        self.features = LagrangianFeatures(types, chunk=int(check_number("chunk", chunk, low=0, integer=True)))
+        self.chain = check_bool("chain", chain)
+        self.features = LagrangianFeatures(types, chain=self.chain,
+                                           chunk=int(check_number("chunk", chunk, low=0, integer=True)))
         self.n_subset = int(check_number("n_subset", n_subset, low=0, integer=True))
         self.lbfgs_iterations = int(check_number("lbfgs_iterations", lbfgs_iterations, low=0, strict=False, integer=True))
         self.noise_floor = check_number("noise_floor", noise_floor, low=0.0)
         self.seed = check_seed("seed", seed)
         self.max_features = int(check_number("max_features", max_features, low=0, integer=True))
-        P = self.features.n_features
+        f = self.features
+        P = f.n_features
         if P > self.max_features:
-            f = self.features
+            nT = P - f.block_sizes[-1]
             raise ValueError(
-                f"the LIP feature space of this robot ({self.dof} joints {tuple(types)}) has P = {P} weights "
-                f"(D = {f.n_position} position features x ({f.n_pairs} entries of B + V)); the weight-space posterior "
-                f"holds a P x P matrix ({8 * P * P / 2 ** 30:.3g} GiB) and accepts P <= max_features = {self.max_features}. "
-                "Way out: raise max_features= if the memory is there, model fewer joints, or use a kernel-space "
-                "(function-space) estimator such as InverseDynamicsGP(robot, 'gip')")
+                f"the LIP feature space of this robot ({self.dof} joints {tuple(types)}, chain={self.chain}) has "
+                f"P = {P} weights ({nT} for the {f.n_pairs} entries of B + {f.block_sizes[-1]} for V); the weight-space "
+                f"posterior holds a P x P matrix ({8 * P * P / 2 ** 30:.3g} GiB) and accepts P <= max_features = "
+                f"{self.max_features}. Way out: a function-space (kernel-space) estimator, whose cost grows with the "
+                "samples N instead of P, such as InverseDynamicsGP(robot, 'gip'); or raise max_features= if the memory "
+                "is there" + ("; or chain=True" if not self.chain else ""))
 
     # -- fitting -----------------------------------------------------------------------------------
     def _tensors(self, *arrays: np.ndarray) -> list[torch.Tensor]:
         return [torch.as_tensor(a, dtype=torch.float64) for a in arrays]
 
-    def _evidence(self, Phi: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Prior variances ``(P,)`` and noise stds ``(n,)`` maximizing the evidence of ``y = Φ w + e`` on the subset.
-
-        The prior variance of a weight is GIP's structure on the energy: its block's scale (an entry of B,
-        or V) times one scale per joint and basis function of that weight's position feature (a
-        Kronecker product, as the per-joint factors of eq. 6). Dual form: ``K = Φ S Φᵀ + Σ`` (M n x M n).
-        """
-        f = self.features
-        M, n, _ = Phi.shape
-        A = Phi.reshape(M * n, -1)
-        yv = y.reshape(-1)
-        blocks, basis = f.block_of_feature(), f.basis_index()
-        var_y = y.var(0).clamp_min(self.noise_floor ** 2)
-        mean_diag = (A * A).sum(1).mean().clamp_min(1e-300)
-        log_s = torch.full((f.n_pairs + 1,), math.log(float(var_y.mean() / mean_diag)), dtype=torch.float64,
-                           requires_grad=True)
-        log_pos = [torch.zeros(d, dtype=torch.float64, requires_grad=True) for d in f.basis_sizes]
-        log_sig = (0.5 * torch.log(0.01 * var_y)).clone().requires_grad_(True)
-        params = [log_s, log_sig, *log_pos]
-        floor2 = self.noise_floor ** 2
-
-        def variances() -> torch.Tensor:
-            lp = sum(lj[basis[:, j]] for j, lj in enumerate(log_pos))  # (D,)
-            return torch.exp(log_s[blocks] + lp.repeat(f.n_pairs + 1))
-
-        def nll() -> torch.Tensor:
-            noise = (torch.exp(2 * log_sig) + floor2).repeat(M)
-            K = (A * variances()) @ A.T + torch.diag(noise)
-            L, info = torch.linalg.cholesky_ex(K)
-            jitter = 1e-12 * float(K.diagonal().mean().detach())
-            while int(info) != 0 and jitter < float(K.diagonal().mean().detach()):  # round-off at tiny noise
-                L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype))
-                jitter *= 100.0
-            a = torch.cholesky_solve(yv[:, None], L)[:, 0]
-            return 0.5 * (yv @ a) + torch.log(torch.diagonal(L)).sum() + 0.5 * yv.numel() * math.log(2 * math.pi)
-
-        opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max(self.lbfgs_iterations, 1), line_search_fn="strong_wolfe")
-        hist: list[float] = []
-        best = [math.inf, [p.detach().clone() for p in params]]
-
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            loss = nll()
-            loss.backward()
-            hist.append(float(loss.detach()))
-            if hist[-1] < best[0]:
-                best[0], best[1] = hist[-1], [p.detach().clone() for p in params]
-            return loss
-
-        if self.lbfgs_iterations:
-            try:
-                opt.step(closure)
-            except torch.linalg.LinAlgError:
-                pass  # a step into a non-PD K: the best hyperparameters evaluated are restored below
-        with torch.no_grad():
-            for p, v in zip(params, best[1]):
-                p.copy_(v)
-            self.evidence_history_ = hist
-            self.prior_scale_ = torch.exp(log_s).numpy().copy()
-            self.position_scale_ = [torch.exp(lj).numpy().copy() for lj in log_pos]
-            return variances(), torch.sqrt(torch.exp(2 * log_sig) + floor2)
-
     def fit(self, dataset: Any) -> "LIPModel":
         """Fit the weights on ``dataset`` (Bayesian linear regression on the stacked joints' rows).
 
         Hyperparameters (the prior's block and per-joint basis scales, noise std per joint) by the evidence on
-        ``n_subset`` random rows (seed ``seed``); then the posterior mean on all N rows,
-        ``w = S^½ (I + S^½ Φᵀ Σ⁻¹ Φ S^½)⁻¹ S^½ Φᵀ Σ⁻¹ τ`` (or its dual form when N n < P; a
-        streaming QR where round-off defeats the Cholesky). Memory: the P x P precision (``8 P²`` bytes, whatever
-        N) and Φ in chunks of ``chunk`` samples (``8 chunk n P`` bytes); the dual form holds ``8 (N n)²``.
+        ``n_subset`` random rows (seed ``seed``); then the posterior on all N rows, mean
+        ``w = S^½ (I + S^½ Φᵀ Σ⁻¹ Φ S^½)⁻¹ S^½ Φᵀ Σ⁻¹ τ`` and the Cholesky factor of that precision (or the dual
+        form of the mean when N n < P; a streaming QR where round-off defeats the Cholesky). Memory: see the class.
 
         Args:
             dataset: an :class:`~i2f_tutorial.data.Dataset` of this robot (``q, qd, qdd, tau``, (N, n)).
         Returns:
             self.
         Raises:
-            ValueError: the data set's DoF or robot differ from the model's.
+            ValueError: the data set's DoF or robot differ from the model's, or it holds NaN or inf.
         """
         check_dataset_robot(self.robot, dataset, type(self).__name__)
         (q, qd, qdd, tau), _ = as_batches(self.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
@@ -177,48 +121,50 @@ class LIPModel:
         N = q.shape[0]
         t0 = time.perf_counter()
         sub = torch.as_tensor(random_subset(N, self.n_subset, self.seed))
-        Phi_s = self.features.regressor(q[sub], qd[sub], qdd[sub])
-        s, noise = self._evidence(Phi_s, tau[sub])
+        hyper = evidence_hyperparameters(self.features, self.features.regressor(q[sub], qd[sub], qdd[sub]), tau[sub],
+                                         self.noise_floor, self.lbfgs_iterations)
         t1 = time.perf_counter()
-        self.w_ = self._posterior(q, qd, qdd, tau, s, noise).numpy()
+        self.evidence_history_ = hyper["history"]
+        self.prior_scale_, self.position_scale_ = hyper["prior_scale"], hyper["position_scale"]
+        s, noise = hyper["variances"], hyper["noise"]
+        self._train = (q, qd, qdd, tau)
+        self.posterior_ = self._posterior(q, qd, qdd, tau, s, noise)
+        self.w_ = self.posterior_.mean.numpy()
         self.prior_variance_ = s.numpy()
         self.noise_std_ = noise.numpy()
         self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}  # one entry: all joints
         return self
 
-    def _posterior(self, q, qd, qdd, tau, s: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        P, n, N = self.features.n_features, self.dof, q.shape[0]
-        root = s.sqrt()
-        if N * n < P:  # dual: (N n) x (N n)
-            A = (self.features.regressor(q, qd, qdd) / noise[:, None]).reshape(N * n, P) * root
-            K = A @ A.T
-            K.diagonal().add_(1.0)
-            u = _solve_identity_plus(K, (tau / noise).reshape(-1))
-            return self._posterior_qr(q, qd, qdd, tau, root, noise) if u is None else root * (A.T @ u)
-        H = torch.eye(P, dtype=torch.float64)
-        b = torch.zeros(P, dtype=torch.float64)
-        step = max(1, self.features.chunk)
-        for r in range(0, N, step):
-            A = (self.features.regressor(q[r : r + step], qd[r : r + step], qdd[r : r + step])
-                 / noise[:, None]).reshape(-1, P) * root
-            H.addmm_(A.T, A)
-            b.addmv_(A.T, (tau[r : r + step] / noise).reshape(-1))
-        x = _solve_identity_plus(H, b)
-        return self._posterior_qr(q, qd, qdd, tau, root, noise) if x is None else root * x
+    def _posterior(self, q, qd, qdd, tau, s: torch.Tensor, noise: torch.Tensor) -> WeightPosterior:
+        f, root = self.features, s.sqrt()
+        if q.shape[0] * self.dof < f.n_features:  # dual: (N n) x (N n); the factor waits for a covariance call
+            x = dual_mean(f, q, qd, qdd, tau, root, noise)
+            if x is not None:
+                return WeightPosterior(root * x, root)
+        else:
+            H, b = accumulate_precision(f, q, qd, qdd, tau, root, noise)
+            out = factor_precision(H, b)
+            del H
+            if out is not None:
+                return WeightPosterior(root * out[0], root, out[1], out[2])
+        x, R = qr_posterior(f, q, qd, qdd, tau, root, noise)
+        return WeightPosterior(root * x, root, R.T)
 
-    def _posterior_qr(self, q, qd, qdd, tau, root: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """The same weights by a streaming QR of ``[I; A]`` (never forming ``AᵀA``: its condition number is
-        the square root of the normal equations'), for nearly noise-free torques; about 5x slower."""
-        P = self.features.n_features
-        R = torch.cat([torch.eye(P, dtype=torch.float64), torch.zeros(P, 1, dtype=torch.float64)], 1)
-        step = max(1, -(-P // self.dof))  # about P rows per update
-        for r in range(0, q.shape[0], step):
-            A = (self.features.regressor(q[r : r + step], qd[r : r + step], qdd[r : r + step])
-                 / noise[:, None]).reshape(-1, P) * root
-            R = torch.linalg.qr(torch.cat([R, torch.cat([A, (tau[r : r + step] / noise).reshape(-1, 1)], 1)]),
-                                mode="r")[1][: P + 1]
-        x = torch.linalg.solve_triangular(R[:P, :P], R[:P, P:], upper=True)[:, 0]
-        return root * x
+    def _factored(self) -> WeightPosterior:
+        """The posterior with its factor (computed now from the training rows if the dual form skipped it)."""
+        self._check_fitted()
+        post = self.posterior_
+        if post.factor is None:
+            noise = torch.as_tensor(self.noise_std_)
+            H, b = accumulate_precision(self.features, *self._train, post.root, noise)
+            out = factor_precision(H, b)
+            del H
+            if out is None:
+                post.factor = qr_posterior(self.features, *self._train, post.root, noise)[1].T
+                post.scale = torch.ones_like(post.root)
+            else:
+                post.factor, post.scale = out[1], out[2]
+        return post
 
     # -- prediction --------------------------------------------------------------------------------
     def _check_fitted(self) -> None:
@@ -235,9 +181,88 @@ class LIPModel:
         w = self._w()
         return unbatch(self.features.torques(w, *self._tensors(q, qd, qdd)).numpy(), one)
 
-    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
-        """The torques, as :meth:`__call__` (the name the experiments' scoring uses for every inverse model)."""
-        return self(q, qd, qdd)
+    def _torque_cov(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, include_noise: bool) -> torch.Tensor:
+        """``(T, n, n)``: ``Φ Σ_w Φᵀ`` per sample (plus ``diag(noise_std_²)``), in chunks of ``chunk`` samples."""
+        post, n, step = self._factored(), self.dof, max(1, self.features.chunk)
+        out = []
+        for r in range(0, q.shape[0], step):
+            Phi = self.features.regressor(q[r : r + step], qd[r : r + step], qdd[r : r + step])
+            X = post.whiten(Phi.reshape(-1, Phi.shape[-1])).reshape(-1, Phi.shape[0], n)  # (P, T, n)
+            out.append(torch.einsum("ptn,ptm->tnm", X, X))
+        cov = torch.cat(out)
+        if include_noise:
+            cov = cov + torch.diag(torch.as_tensor(self.noise_std_) ** 2)
+        return cov
+
+    def torque_covariance(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, *,
+                          include_noise: bool = False) -> np.ndarray:
+        """Posterior covariance of the joint torques, ``Φ(q, q̇, q̈) Σ_w Φᵀ``, ``(T, n, n)`` (N·m)².
+
+        The joints are correlated (one weight vector for all). Cost: one triangular solve with the P x P factor
+        per row, ``P² n`` flops per sample.
+
+        Args:
+            q, qd, qdd: ``(T, n)`` states and accelerations.
+            include_noise: add the learned noise variances ``diag(noise_std_²)`` (the covariance of a new
+                measurement instead of the noise-free function's).
+        """
+        (q, qd, qdd), one = as_batches(self.dof, q=q, qd=qd, qdd=qdd)
+        cov = self._torque_cov(*self._tensors(q, qd, qdd), check_bool("include_noise", include_noise))
+        return unbatch(cov.numpy(), one)
+
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, return_var: bool = False, *,
+                include_noise: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """The torques, as :meth:`__call__` (the name the experiments' scoring uses for every inverse model).
+
+        Args:
+            q, qd, qdd: ``(T, n)``.
+            return_var: also return the torques' posterior variances, ``(T, n)``, the diagonal of
+                :meth:`torque_covariance`: the noise-free function's, unless ``include_noise``.
+            include_noise: add the learned noise variances ``noise_std_²`` (with ``return_var``).
+        Returns:
+            ``τ̂`` ``(T, n)``, or ``(τ̂, var)``.
+        """
+        tau = self(q, qd, qdd)
+        if not check_bool("return_var", return_var):
+            return tau
+        cov = self.torque_covariance(q, qd, qdd, include_noise=include_noise)
+        return tau, np.diagonal(cov, axis1=-2, axis2=-1).copy()
+
+    def acceleration_covariance(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *,
+                                include_noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Forward dynamics ``q̈ = B̂⁻¹ (τ − n̂)`` (eq. 7 with the components of eqs. 8-9 from the energy) and its
+        first-order posterior covariance.
+
+        ``B(w) q̈ + n(w) = Φ(q, q̇, q̈) w`` is linear in w, so a weight perturbation ``δw`` moves ``q̈`` by
+        ``−B̂⁻¹ Φ δw``: ``cov(q̈) = B̂⁻¹ Φ(q, q̇, q̈) Σ_w Φᵀ B̂⁻ᵀ``, plus ``B̂⁻¹ Σ_noise B̂⁻ᵀ`` with ``include_noise``
+        (τ is a measurement carrying the learned noise, ``Σ_noise = diag(noise_std_²)``).
+
+        Args:
+            q, qd, tau: ``(T, n)`` states and torques.
+            include_noise: add the torque noise's share (default True).
+        Returns:
+            ``q̈`` ``(T, n)`` rad/s² and its covariance ``(T, n, n)``.
+        Raises:
+            ValueError: B̂ is singular at some state.
+        """
+        (q, qd, tau), one = as_batches(self.dof, q=q, qd=qd, tau=tau)
+        q, qd, tau = self._tensors(q, qd, tau)
+        w = self._w()
+        B = self.features.inertia(w, q)
+        nh = self.features.torques(w, q, qd, torch.zeros_like(q))
+        qdd = torch.linalg.solve_ex(B, (tau - nh).unsqueeze(-1))[0][..., 0]
+        if not bool(torch.isfinite(qdd).all()):
+            raise ValueError("the learned inertia B̂ is singular at some of these states: no acceleration")
+        S = self._torque_cov(q, qd, qdd, check_bool("include_noise", include_noise))
+        X = torch.linalg.solve(B, S)  # B̂⁻¹ Σ_τ
+        cov = torch.linalg.solve(B, X.transpose(1, 2))
+        return unbatch(qdd.numpy(), one), unbatch((0.5 * (cov + cov.transpose(1, 2))).numpy(), one)
+
+    def weight_samples(self, n_samples: int, seed: int = 0) -> np.ndarray:
+        """``(n_samples, P)`` draws from the weights' posterior ``N(w_, Σ_w)`` (a fixed seed)."""
+        k = int(check_number("n_samples", n_samples, low=0, integer=True))
+        gen = torch.Generator().manual_seed(check_seed("seed", seed))
+        return self._factored().sample(k, gen).numpy()
 
     def regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
         """Φ(q, q̇, q̈), ``(T, n, P)``, with ``τ̂ = Φ w_`` (the Euler-Lagrange operator on the energy features)."""
@@ -273,4 +298,5 @@ class LIPModel:
 
     def __repr__(self) -> str:
         f = self.features
-        return f"LIPModel({getattr(self.robot, 'name', '?')!r}, dof={self.dof}, P={f.n_features}, fitted={hasattr(self, 'w_')})"
+        return (f"LIPModel({getattr(self.robot, 'name', '?')!r}, dof={self.dof}, chain={self.chain}, P={f.n_features}, "
+                f"fitted={hasattr(self, 'w_')})")
