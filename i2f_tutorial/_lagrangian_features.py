@@ -144,6 +144,12 @@ class LagrangianFeatures:
         """The full position basis ``U(q)`` of GIP (eq. 6's q-factor, V's block), ``(T, D)`` for ``(T, n)``."""
         return self._set_bases(q, False)[self._joints[-1]][0]
 
+    def block_bases(self, q: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Each block's position basis ``U_b(q)``, ``(T, D_b)``, in the order of :meth:`block_joints`
+        (``B_ac(q) = U_ac(q) w_ac``, ``V(q) = U_V(q) w_V``); ``(T, 1)`` ones for a block on no joint."""
+        bases = self._set_bases(q, False)
+        return tuple(bases[J][0] for J in self._joints)
+
     def _entries(self, w: torch.Tensor, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B entries (T, n_pairs), V (T,))`` of weights w at ``(T, n)`` positions."""
         bases = self._set_bases(q, False)

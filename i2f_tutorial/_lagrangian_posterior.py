@@ -177,11 +177,17 @@ def qr_posterior(features: LagrangianFeatures, q: torch.Tensor, qd: torch.Tensor
 
 
 def dual_mean(features: LagrangianFeatures, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor,
-              root: torch.Tensor, noise: torch.Tensor, refine: int = 2) -> torch.Tensor | None:
-    """``x̄ = Aᵀ (I + A Aᵀ)⁻¹ Σ^-½ τ`` (the dual form, ``(N n)²`` memory, for ``N n < P``); None where the
-    Cholesky fails."""
+              root: torch.Tensor, noise: torch.Tensor, refine: int = 2) -> torch.Tensor:
+    """``x̄ = Aᵀ (I + A Aᵀ)⁻¹ Σ^-½ τ`` (the dual form, ``(N n)²`` memory, for ``N n < P``); where round-off
+    defeats the Cholesky of ``I + A Aᵀ``, by the QR of ``C = [Aᵀ; I]`` (``CᵀC = I + A Aᵀ``, ``2 (P + N n) (N n)²``
+    flops, the square root of the condition number)."""
     A, y = _whitened_rows(features, q, qd, qdd, tau, root, noise)
     K = A @ A.T
     K.diagonal().add_(1.0)
     out = factor_precision(K, y, refine)
-    return None if out is None else A.T @ out[0]
+    if out is not None:
+        return A.T @ out[0]
+    del K
+    R = torch.linalg.qr(torch.cat([A.T, torch.eye(A.shape[0], dtype=A.dtype)]), mode="r")[1]
+    u = torch.linalg.solve_triangular(R, torch.linalg.solve_triangular(R.T, y[:, None], upper=False), upper=True)
+    return A.T @ u[:, 0]

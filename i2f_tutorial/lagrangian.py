@@ -138,15 +138,12 @@ class LIPModel:
     def _posterior(self, q, qd, qdd, tau, s: torch.Tensor, noise: torch.Tensor) -> WeightPosterior:
         f, root = self.features, s.sqrt()
         if q.shape[0] * self.dof < f.n_features:  # dual: (N n) x (N n); the factor waits for a covariance call
-            x = dual_mean(f, q, qd, qdd, tau, root, noise)
-            if x is not None:
-                return WeightPosterior(root * x, root)
-        else:
-            H, b = accumulate_precision(f, q, qd, qdd, tau, root, noise)
-            out = factor_precision(H, b)
-            del H
-            if out is not None:
-                return WeightPosterior(root * out[0], root, out[1], out[2])
+            return WeightPosterior(root * dual_mean(f, q, qd, qdd, tau, root, noise), root)
+        H, b = accumulate_precision(f, q, qd, qdd, tau, root, noise)
+        out = factor_precision(H, b)
+        del H
+        if out is not None:
+            return WeightPosterior(root * out[0], root, out[1], out[2])
         x, R = qr_posterior(f, q, qd, qdd, tau, root, noise)
         return WeightPosterior(root * x, root, R.T)
 
