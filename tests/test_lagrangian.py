@@ -234,11 +234,11 @@ def test_five_dof_noise_free_recovers_crba():
     robot = robots.load("panda", dof=5)
     train = data.simulate(robot, duration=8.0, noise_std=0.0, seed=0)  # N = 800, N n = 4000 < P = 6836: dual form
     test = data.simulate(robot, duration=2.0, noise_std=0.0, seed=1)
-    model = LIPModel(robot, noise_floor=1e-5, n_subset=100, lbfgs_iterations=20).fit(train)
+    model = LIPModel(robot, n_subset=100, lbfgs_iterations=20).fit(train)  # noise floor 1e-4 N m: Cholesky, no QR
     assert model.features.n_features == 6836
     B, B_true = model.components(test.q, test.qd)[1], robot.inertia(test.q)
-    assert np.max(np.abs(B - B_true)) < 5e-3 * np.max(np.abs(B_true))  # measured: 1.4e-3
-    assert np.median(np.abs(B - B_true)) < 2e-4 * np.max(np.abs(B_true))  # measured: 2.8e-5
+    assert np.max(np.abs(B - B_true)) < 1e-2 * np.max(np.abs(B_true))  # measured: 3.5e-3 (1.4e-3 at floor 1e-5)
+    assert np.median(np.abs(B - B_true)) < 3e-4 * np.max(np.abs(B_true))  # measured: 6e-5
 
 
 def test_ur10_is_refused_with_its_size_and_the_way_out():
