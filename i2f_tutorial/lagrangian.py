@@ -45,7 +45,8 @@ class LIPModel:
 
     Memory of the exact posterior, whatever N: the factor of the P x P precision (``8 P²`` bytes, kept after
     :meth:`fit` for the covariances; 0.37 GB at P = 6,836, the 5-DoF chain), the precision itself while fitting
-    (another ``8 P²``) and one chunk of Φ (``8 chunk n P``: 70 MB); its function-space form would hold the
+    (another ``8 P²``), one chunk of Φ (``8 chunk n P``: 70 MB) and the training rows (``32 N n``, for a lazy
+    factor): ``16 P² + 8 chunk n P + 32 N n`` bytes at the peak, 0.8 GB at 5 DoF; its function-space form would hold the
     ``N n x N n`` Gram matrix, ``8 (N n)²`` bytes (20 GB at N = 10,000 and 5 DoF). For ``N n < P`` the mean
     comes from that dual form (``8 (N n)²``) and the factor is computed on the first covariance call.
 
