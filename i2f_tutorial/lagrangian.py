@@ -194,7 +194,7 @@ class LIPModel:
 
     def torque_covariance(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, *,
                           include_noise: bool = False) -> np.ndarray:
-        """Posterior covariance of the joint torques, ``Φ(q, q̇, q̈) Σ_w Φᵀ``, ``(T, n, n)`` (N·m)².
+        """Posterior covariance of the joint torques of eq. 1, ``Φ(q, q̇, q̈) Σ_w Φᵀ``, ``(T, n, n)`` (N·m)².
 
         The joints are correlated (one weight vector for all). Cost: one triangular solve with the P x P factor
         per row, ``P² n`` flops per sample.

@@ -189,7 +189,7 @@ def test_chain_layout_block_joints_and_basis_index():
         per = [GIPKernel((t,)).position_kron(q[:, j : j + 1]) for j, t in enumerate(types)]
         idx, blocks, sl = f.basis_index(), f.block_of_feature(), f.block_slices()
         assert idx.shape == (f.n_features, 3) and blocks.shape == (f.n_features,)
-        for b, (a, c) in enumerate(f._pairs):
+        for b, (a, c) in enumerate(zip(*np.triu_indices(f.n_dof))):  # the blocks of B in triu order
             assert torch.all(blocks[sl[b]] == b)
             assert all((idx[sl[b], j] >= 0).all() == (j in f.block_joints()[b]) for j in range(3))
             if a != c:
@@ -213,7 +213,7 @@ def test_the_chain_basis_contains_the_true_inertia_5_dof():
     q = np.random.default_rng(3).uniform(-np.pi, np.pi, (1000, 5))
     B = robot.inertia(q)
     bases = f.block_bases(torch.as_tensor(q))  # checked against the regressor and GIP's bases in the test above
-    for b, (a, c) in enumerate(f._pairs):
+    for b, (a, c) in enumerate(zip(*np.triu_indices(f.n_dof))):  # the blocks of B in triu order
         U = bases[b].numpy()
         coef = np.linalg.lstsq(U, B[:, a, c], rcond=None)[0]
         assert np.max(np.abs(U @ coef - B[:, a, c])) < 1e-9 * np.max(np.abs(B)), (a, c)
