@@ -31,20 +31,23 @@ def fitted(request):
 def test_noise_free_fit_recovers_the_rigid_body_model_and_the_energies(fitted):
     robot, model, test = fitted
     scale = float(np.abs(test.tau_true).max())
-    tol = {"se": 2e-5, "gip": 2e-6}[model.kernel]  # measured (relative): se 4e-6 (τ), 1.3e-5 (ĝ); gip 4e-7, 1.4e-6
+    # relative errors measured: se τ 1.2e-6, B 4.2e-6, ĝ 1.3e-5, n̂ 5.3e-6, T 3.6e-6, V 3.1e-6;
+    # gip 7.2e-9, 6.1e-8, 6.5e-10, 3.2e-8, 3.3e-8, 4.1e-10 (the rigid-body model lies in its span)
+    tol = {"se": dict(tau=1e-5, B=5e-5, g=1e-4, n=5e-5, T=5e-5, V=5e-5),
+           "gip": dict(tau=1e-7, B=1e-6, g=1e-8, n=5e-7, T=5e-7, V=1e-8)}[model.kernel]
     tau = model(test.q, test.qd, test.qdd)
-    assert np.sqrt(np.mean((tau - test.tau_true) ** 2)) < tol * scale
+    assert np.sqrt(np.mean((tau - test.tau_true) ** 2)) < tol["tau"] * scale
     g, B, nh = model.components(test.q, test.qd)
     np.testing.assert_array_equal(B, np.swapaxes(B, 1, 2))  # symmetric by construction
     B_true = robot.inertia(test.q)  # CRBA
-    assert np.max(np.abs(B - B_true)) < 50 * tol * np.max(np.abs(B_true))
-    assert np.max(np.abs(g - robot.gravity(test.q))) < 20 * tol * scale
-    assert np.max(np.abs(nh - robot.nonlinear(test.q, test.qd))) < 20 * tol * scale  # RNEA(q, q̇, 0)
+    assert np.max(np.abs(B - B_true)) < tol["B"] * np.max(np.abs(B_true))
+    assert np.max(np.abs(g - robot.gravity(test.q))) < tol["g"] * scale
+    assert np.max(np.abs(nh - robot.nonlinear(test.q, test.qd))) < tol["n"] * scale  # RNEA(q, q̇, 0)
     T_pin = np.array([pin.computeKineticEnergy(robot.model, robot.data, a, b) for a, b in zip(test.q, test.qd)])
     V_pin = np.array([pin.computePotentialEnergy(robot.model, robot.data, a) for a in test.q])
     T, V = model.kinetic_energy(test.q, test.qd), model.potential_energy(test.q)
-    assert np.max(np.abs(T - T_pin)) < 50 * tol * np.max(T_pin)
-    assert np.max(np.abs((V - V.mean()) - (V_pin - V_pin.mean()))) < 20 * tol * np.ptp(V_pin)
+    assert np.max(np.abs(T - T_pin)) < tol["T"] * np.max(T_pin)
+    assert np.max(np.abs((V - V.mean()) - (V_pin - V_pin.mean()))) < tol["V"] * np.ptp(V_pin)
     _, var = model.predict(test.q[:20], test.qd[:20], test.qdd[:20], return_var=True)
     assert var.shape == (20, 2) and np.all(var >= -1e-12) and np.all(var < (1e-3 * scale) ** 2)
 
