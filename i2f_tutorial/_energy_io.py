@@ -104,7 +104,15 @@ class EnergyModelIO:
         if not fitted:
             raise ValueError(f"this {type(self).__name__} is not fitted yet: nothing to save (call fit(dataset) first)")
         torch.save({"format": ENERGY_FORMAT, "class": type(self).__name__, "robot": _identity(self.robot),
-                    "init": _pack(self._init_keywords()), "fitted": _pack(fitted)}, path)
+                    "init": _pack(self._init_keywords()), "fitted": _pack(fitted),
+                    "extra": _pack(self._extra_state())}, path)
+
+    def _extra_state(self) -> dict:
+        """What the file holds beside the ``*_`` attributes (a subclass's own fields; none by default)."""
+        return {}
+
+    def _restore_extra(self, extra: dict) -> None:
+        """Set the fields :meth:`_extra_state` wrote (nothing by default)."""
 
     @classmethod
     def load(cls, path: str | Path | IO[bytes], robot: Any, device: str = "cpu") -> Any:
@@ -135,4 +143,5 @@ class EnergyModelIO:
         model = cls(robot, **_unpack(state["init"]))
         for k, v in _unpack(state["fitted"]).items():
             setattr(model, k, v)
+        model._restore_extra(_unpack(state.get("extra", {"__dict__": []})))
         return model

@@ -20,19 +20,37 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from ._energy_io import EnergyModelIO, load_energy_model
 from ._checks import as_batch, as_batches, check_bool, check_dataset_robot, check_number, check_seed, unbatch
 from ._lagrangian_features import JOINT_TYPES, LagrangianFeatures
 from ._lagrangian_posterior import (WeightPosterior, accumulate_precision, dual_mean, evidence_hyperparameters,
                                     factor_precision, qr_posterior)
 from .gp import random_subset
 
-__all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES"]
+__all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES", "lip_model", "load_energy_model"]
 
 #: Largest feature space P the weight-space posterior accepts: its P x P precision is ``8 P²`` bytes (0.8 GB).
 MAX_FEATURES = 10_000
 
 
-class LIPModel:
+def lip_model(robot: Any, *, seed: int = 0, chain: bool = True, max_features: int | None = None) -> Any:
+    """An unfitted LIP model of ``robot`` in the cheaper of its two exact forms, chosen once here.
+
+    The weight space (:class:`LIPModel`: a ``P x P`` precision, whatever N) where its P weights are at most
+    ``max_features`` (:data:`MAX_FEATURES`), else the function space (:class:`~i2f_tutorial.lse.LagrangianGP` with
+    GIP's kernel: the ``N n x N n`` Gram matrix, exact up to its ``max_samples``), as on the UR10 (P = 38,086).
+    The estimator ``"lip"`` of :mod:`i2f_tutorial.estimators` builds its models here.
+    """
+    from .lse import LagrangianGP
+
+    limit = MAX_FEATURES if max_features is None else max_features
+    P = LagrangianFeatures(getattr(robot, "joint_types", ()), chain=chain).n_features
+    if P <= limit:
+        return LIPModel(robot, seed=seed, chain=chain, max_features=limit)
+    return LagrangianGP(robot, "gip", chain=chain, seed=seed)
+
+
+class LIPModel(EnergyModelIO):
     """Inverse dynamics ``τ = Φ(q, q̇, q̈) w`` from a Lagrangian in GIP's position space (LIP, see the module).
 
     Prior (the convention a function-space twin of this model shares): the weights are independent,
@@ -65,6 +83,7 @@ class LIPModel:
     """
 
     dynamics = "inverse"
+    _not_saved = ("posterior_",)  # saved without its P x P factor (rebuilt from the training rows when needed)
 
     def __init__(self, robot: Any, *, chain: bool = True, n_subset: int = 200, lbfgs_iterations: int = 50,
                  noise_floor: float = 1e-4, seed: int = 0, max_features: int = MAX_FEATURES, chunk: int = 256) -> None:
@@ -147,6 +166,14 @@ class LIPModel:
             return WeightPosterior(root * out[0], root, out[1], out[2])
         x, R = qr_posterior(f, q, qd, qdd, tau, root, noise)
         return WeightPosterior(root * x, root, R.T)
+
+    def _extra_state(self) -> dict:
+        post = self.posterior_
+        return {"posterior": [post.mean, post.root, post.scale], "train": list(self._train)}
+
+    def _restore_extra(self, extra: dict) -> None:
+        mean, root, scale = extra["posterior"]
+        self.posterior_, self._train = WeightPosterior(mean, root, None, scale), tuple(extra["train"])
 
     def _factored(self) -> WeightPosterior:
         """The posterior with its factor (computed now from the training rows if the dual form skipped it)."""

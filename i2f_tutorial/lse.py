@@ -25,6 +25,7 @@ import torch
 
 from ._checks import (as_batch, as_batches, check_alloc, check_bool, check_dataset_robot, check_number, check_seed,
                       unbatch)
+from ._energy_io import EnergyModelIO
 from ._lagrangian_kernel import JOINT_TYPES, KERNEL_NAMES, LagrangianKernel
 from .gp import cho_solve, cholesky_with_jitter, flush_denormals, random_subset
 
@@ -37,7 +38,7 @@ __all__ = ["LagrangianGP", "LSEModel", "KERNEL_NAMES", "JOINT_TYPES", "JITTER"]
 JITTER = 1e-9
 
 
-class LagrangianGP:
+class LagrangianGP(EnergyModelIO):
     """Inverse dynamics from a GP on the Lagrangian (see the module), exact posterior on N n torque rows.
 
     Args:
@@ -57,6 +58,7 @@ class LagrangianGP:
     """
 
     dynamics = "inverse"
+    _not_saved = ("kernel_", "L_")  # the kernel is rebuilt by __init__, the (N n)² factor on the first covariance call
 
     def __init__(self, robot: Any, kernel: str = "se", *, chain: bool = True, n_subset: int = 200,
                  lbfgs_iterations: int = 50, noise_floor: float = 1e-4, seed: int = 0, max_samples: int = 3000,
@@ -196,6 +198,22 @@ class LagrangianGP:
         self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}
         return self
 
+    def _factor(self) -> torch.Tensor:
+        """The Cholesky factor of ``K + Σ`` on the training rows (rebuilt once after :meth:`load`, which does not
+        store its ``8 (N n)²`` bytes)."""
+        self._check_fitted()
+        if getattr(self, "L_", None) is None:
+            scale, pos = self._hyper()
+            with flush_denormals():
+                K = self.kernel_.cross(scale, pos, self.X_, self.X_)
+                K.diagonal().add_(torch.as_tensor(self.noise_std_).repeat(self.X_[0].shape[0]) ** 2)
+                self.L_ = cholesky_with_jitter(K, desc=f"{type(self).__name__} factor")[0]
+        return self.L_
+
+    def _restore_extra(self, extra: dict) -> None:
+        """After :meth:`load`: the training inputs as a tuple, the factor to be rebuilt."""
+        self.X_, self.L_ = tuple(self.X_), None
+
     # -- prediction --------------------------------------------------------------------------------
     def _check_fitted(self) -> None:
         if not hasattr(self, "beta_"):
@@ -235,13 +253,14 @@ class LagrangianGP:
         self._check_fitted()
         x = self._tensors(q, qd, qdd)
         scale, pos = self._hyper()
-        n, Nn = self.dof, self.L_.shape[0]
+        L = self._factor()
+        n, Nn = self.dof, L.shape[0]
         R = max(1, self.kernel_.chunk_bytes // (8 * 3 * Nn * n))
         with flush_denormals():
             cov = self.kernel_.diag(scale, pos, x)
             for r in range(0, len(q), R):
                 Ks = self.kernel_.cross(scale, pos, [a[r : r + R] for a in x], self.X_)  # (R n, N n)
-                V = torch.linalg.solve_triangular(self.L_, Ks.T, upper=False).view(Nn, -1, n)
+                V = torch.linalg.solve_triangular(L, Ks.T, upper=False).view(Nn, -1, n)
                 cov[r : r + R] -= torch.einsum("zri,zrl->ril", V, V)
         cov = 0.5 * (cov + cov.transpose(1, 2))
         return unbatch(cov.numpy(), one)
