@@ -11,11 +11,17 @@ import numpy.typing as npt
 
 from ._accel import accel_batch, batch_accel_fn
 from ._checks import check_number, check_rates
+from ._fast_forward import analytic_model, euler_linearization
 from ._integrator import fd_jacobian, fd_points, finite_rows
 from ._reference import Reference, check_gains
 from .protocols import DynamicsModel, model_dof
 
-__all__ = ["MPCStats", "MPCTracker"]
+__all__ = ["MPCStats", "MPCTracker", "DERIVATIVES", "MAX_HORIZON"]
+
+#: The ways :class:`MPCTracker` can linearize the model (its ``derivatives`` argument).
+DERIVATIVES = ("fd", "auto", "analytic")
+#: Longest horizon accepted, control steps (the shooting problem holds every node's matrices).
+MAX_HORIZON = 10_000
 
 
 @dataclass
@@ -61,6 +67,7 @@ def _node_class():
             self.owner = owner
             self.xref = np.zeros(2 * n)
             self.w = np.r_[np.full(n, owner.w_q), np.full(n, owner.w_qd)]
+            self.Lxx, self.Luu = np.diag(2 * self.w), 2 * owner.w_u * np.eye(n)  # constant: built once
 
         def calc(self, data, x, u=None):
             x = np.asarray(x)
@@ -71,18 +78,17 @@ def _node_class():
                 return
             u = np.asarray(u)
             data.cost += self.owner.w_u * float(u @ u)
-            data.xnext[:] = self.owner._linearize(x, u)[0]
+            data.xnext[:] = self.owner._next(x, u)
 
         def calcDiff(self, data, x, u=None):
-            n = self.owner.dof
             x = np.asarray(x)
             data.Lx[:] = 2 * self.w * (x - self.xref)
-            data.Lxx[:] = np.diag(2 * self.w)
+            data.Lxx[:] = self.Lxx
             if u is None:
                 return
             u = np.asarray(u)
             data.Lu[:] = 2 * self.owner.w_u * u
-            data.Luu[:] = 2 * self.owner.w_u * np.eye(n)
+            data.Luu[:] = self.Luu
             data.Lxu[:] = 0.0
             _, Fx, Fu = self.owner._linearize(x, u)
             data.Fx[:] = Fx
@@ -106,6 +112,16 @@ class MPCTracker:
     in one call of ``3n + 1`` states. The same controller with the true robot as ``model`` is MPC
     with the exact model, the reference the learned ones are compared with.
 
+    ``derivatives="auto"`` (or ``"analytic"``) replaces the forward differences by the model's own
+    derivatives where it has them: a fitted GIP or SE :class:`~i2f_tutorial.models.InverseDynamicsGP`
+    is compiled once (:func:`~i2f_tutorial.inverse2forward.compile_forward`; the Jacobians of
+    ``q̈ = B̂⁻¹(τ − n̂)`` from the structure of eqs. 7-9), a robot uses Pinocchio's ABA derivatives,
+    a :class:`~i2f_tutorial.inverse2forward.CompiledForward` itself. Then the warm start's
+    linearization is one call of ``H`` states with their Jacobians, and each point of the line search
+    one lean call of one state (no derivatives, which the solver does not read there). ``"auto"``
+    falls back on forward differences for any other model; ``"analytic"`` refuses it. The default
+    ``"fd"`` keeps the forward differences (and their numbers, to the last bit).
+
     The first step starts from zero torques and runs ``warmup`` iterations (no model is asked
     for a gravity guess: SE_FD has none). A step at which any prediction of the model is not
     finite (it left its domain, e.g. a singular ``B̂`` in Inverse2Forward), or whose solution is
@@ -124,13 +140,19 @@ class MPCTracker:
         u_max: torque limits ``|u_i| <= u_max_i`` (N·m, a number or one per joint; e.g. the
             robot's ``model.effortLimit``), enforced by Crocoddyl's box-constrained FDDP; None:
             unbounded.
+        derivatives: ``"fd"`` (default: forward differences), ``"auto"`` or ``"analytic"`` (see above).
+    Attributes:
+        derivatives_used: ``"fd"`` or ``"analytic"``, what the tracker runs. compiled: the model it
+            queries on the analytic path (None with ``"fd"``).
     Raises:
-        ValueError: a model without a known DoF, non-positive horizon, iterations, weights or limits.
+        ValueError: a model without a known DoF, a horizon outside 1 .. :data:`MAX_HORIZON`, non-positive
+            iterations, weights or limits, an unknown ``derivatives``, or ``"analytic"`` for a model
+            without analytic derivatives (the message says why).
     """
 
     def __init__(self, model: DynamicsModel, rate: float, *, horizon: int = 10, iterations: int = 1, warmup: int = 30,
                  w_q: float = 1e4, w_qd: float = 10.0, w_u: float = 1e-4, fd_step: float = 1e-6,
-                 u_max: npt.ArrayLike | None = None) -> None:
+                 u_max: npt.ArrayLike | None = None, derivatives: str = "fd") -> None:
         dof = model_dof(model)
         if dof is None:
             raise ValueError("MPCTracker needs a model with a known DoF (a Robot or a learned model)")
@@ -138,6 +160,8 @@ class MPCTracker:
         self.model = model
         self.rate = check_number("rate", rate, low=0.0)
         self.horizon = check_number("horizon", horizon, low=0, integer=True)
+        if self.horizon > MAX_HORIZON:
+            raise ValueError(f"horizon must be an integer in 1 .. {MAX_HORIZON} control steps, got {horizon!r}")
         self.iterations = check_number("iterations", iterations, low=0, integer=True)
         self.warmup = check_number("warmup", warmup, low=0, integer=True)
         self.w_q = check_number("w_q", w_q, low=0.0)
@@ -147,13 +171,18 @@ class MPCTracker:
         self.u_max = None if u_max is None else check_gains("u_max", u_max, dof)
         if self.u_max is not None and np.any(self.u_max <= 0):
             raise ValueError(f"u_max must be positive torque limits, got {u_max!r}")
-        self._accel = batch_accel_fn(model)
+        if derivatives not in DERIVATIVES:
+            raise ValueError(f"derivatives must be one of {DERIVATIVES}, got {derivatives!r}")
+        self.compiled = None if derivatives == "fd" else analytic_model(model, derivatives == "analytic")
+        self.derivatives_used = "fd" if self.compiled is None else "analytic"
+        self._accel = batch_accel_fn(model) if self.compiled is None else None
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan and the statistics (call before tracking a new reference)."""
         self._solver = None
         self._cache: dict = {}
+        self._values: dict = {}
         self._step_queries = self._step_nonfinite = 0
         self._ref: Reference | None = None
         self._k_last = -1
@@ -170,12 +199,35 @@ class MPCTracker:
         t0 = time.perf_counter()
         with np.errstate(all="ignore"):
             a = accel_batch(self._accel, q, qd, U)
-        self.stats.model_s += time.perf_counter() - t0
-        self.stats.queries += len(X)
-        self._step_queries += len(X)
-        self._step_nonfinite += int(np.sum(~finite_rows(a)))
+        self._count(len(X), t0, a)
         qd1 = qd + a / self.rate
         return np.concatenate([q + qd1 / self.rate, qd1], axis=1)
+
+    def _next(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``x'`` at one node (a line-search point): forward differences fill the derivatives as well;
+        the analytic path evaluates the state alone (the solver reads no derivatives there)."""
+        if self.compiled is None:
+            return self._linearize(x, u)[0]
+        key = (x.tobytes(), u.tobytes())
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit[0]
+        hit = self._values.get(key)
+        if hit is None:
+            n = self.dof
+            t0 = time.perf_counter()
+            with np.errstate(all="ignore"):
+                a = self.compiled.predict(x[None, :n], x[None, n:], u[None])[0]
+            self._count(1, t0, a[None])
+            qd1 = x[n:] + a / self.rate
+            hit = self._values[key] = np.concatenate((x[:n] + qd1 / self.rate, qd1))
+        return hit
+
+    def _count(self, states: int, t0: float, a: np.ndarray) -> None:  # the statistics of one model call
+        self.stats.model_s += time.perf_counter() - t0
+        self.stats.queries += states
+        self._step_queries += states
+        self._step_nonfinite += int(np.sum(~finite_rows(a)))
 
     def _linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x', ∂x'/∂x, ∂x'/∂u)`` at one node, from the cache :meth:`_prefill` filled or one model call."""
@@ -187,11 +239,22 @@ class MPCTracker:
         return hit
 
     def _prefill(self, xs: Sequence[np.ndarray], us: Sequence[np.ndarray]) -> None:
-        """Dynamics and forward-difference derivatives at the nodes ``(xs[j], us[j])``: one model call of ``m (3n + 1)`` states."""
+        """Dynamics and derivatives at the nodes ``(xs[j], us[j])``: one model call of ``m (3n + 1)`` states
+        (forward differences), or of ``m`` states with their Jacobians (the analytic path)."""
         n = self.dof
         xs = [np.asarray(x, dtype=np.float64) for x in xs]
         us = [np.asarray(u, dtype=np.float64) for u in us]
         m = len(xs)
+        if self.compiled is not None:
+            X, U = np.stack(xs), np.stack(us)
+            t0 = time.perf_counter()
+            with np.errstate(all="ignore"):
+                a, J = self.compiled.jacobian(X[:, :n], X[:, n:], U)
+            self._count(m, t0, a)
+            Y0, D = euler_linearization(X, a, J, self.rate)
+            for j in range(m):
+                self._cache[(xs[j].tobytes(), us[j].tobytes())] = (Y0[j], D[j, :, :2 * n].copy(), D[j, :, 2 * n:].copy())
+            return
         Z, steps = fd_points(np.stack([np.r_[x, u] for x, u in zip(xs, us)]), self.fd_step)  # (m, 3n + 1, 3n)
         Y = self._discrete_dynamics(Z[..., :2 * n].reshape(-1, 2 * n), Z[..., 2 * n:].reshape(-1, n))
         Y0, D = fd_jacobian(Y.reshape(m, 1 + 3 * n, 2 * n), steps)  # D: (m, 2n, 3n)
@@ -241,11 +304,11 @@ class MPCTracker:
         T = ref.q.shape[1]
         for j, node in enumerate(self._nodes):
             kk = min(k + j, T - 1)  # past the end of the reference: hold its last sample
-            node.xref = np.r_[ref.q[0, kk], ref.qd[0, kk]]
+            node.xref = np.concatenate((ref.q[0, kk], ref.qd[0, kk]))
         x = np.r_[q[0], qd[0]]
         self._problem.x0 = x
         self._xs[0] = x
-        self._cache = {}
+        self._cache, self._values = {}, {}
         self._step_queries = self._step_nonfinite = 0
         self._prefill(self._xs[:-1], self._us)  # the solver's first linearization, all nodes in one call
         with warnings.catch_warnings():
@@ -284,3 +347,4 @@ class MPCTracker:
 
 def _same_ref(a: Reference | None, b: Reference) -> bool:
     return a is not None and a.q.shape == b.q.shape and np.array_equal(a.q, b.q) and np.array_equal(a.qd, b.qd)
+

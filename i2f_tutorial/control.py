@@ -12,7 +12,8 @@ model-predictive controller need. This module uses it in both roles:
   the first one to the **true** robot. The optimizer is Crocoddyl's feasibility-driven
   differential dynamic programming (FDDP, Mastalli et al. 2020), the DDP solver of the
   Pinocchio ecosystem; this module supplies the dynamics (any forward model, its derivatives
-  by finite differences, each node's in one batched call), the tracking cost and the
+  by finite differences, each node's in one batched call, or, with ``derivatives="auto"``,
+  analytic ones of a compiled GP or of the exact robot), the tracking cost and the
   bookkeeping (compute per step, model queries per second, fallbacks).
 
 A tracking reference is a :class:`Reference` (positions, velocities, accelerations at the
@@ -32,14 +33,15 @@ import numpy.typing as npt
 from ._accel import batch_accel_fn
 from ._checks import as_batch, check_number, check_rates, check_torques
 from ._integrator import INTEGRATORS, StopBook, batch_step, finite_rows
-from ._mpc import MPCStats, MPCTracker
+from ._mpc import DERIVATIVES, MAX_HORIZON, MPCStats, MPCTracker
 from ._reference import Reference, check_gains
 from .protocols import DynamicsModel, InverseModel, check_inverse_model, model_dof
 
 if TYPE_CHECKING:
     from .robots import Robot
 
-__all__ = ["Reference", "PDGravity", "ComputedTorque", "ClosedLoop", "closed_loop", "MPCTracker", "MPCStats"]
+__all__ = ["Reference", "PDGravity", "ComputedTorque", "ClosedLoop", "closed_loop", "MPCTracker", "MPCStats",
+           "DERIVATIVES", "MAX_HORIZON"]
 
 
 class PDGravity:

@@ -16,6 +16,9 @@ Nothing makes a learned ``B̂`` symmetric, positive definite or even invertible.
 samples are solved by least squares and counted; non-PD samples are counted; an optional
 repair makes ``B̂`` PD (:func:`repair_inertia`, :func:`repair_solve`): ``"bounded"`` never makes
 ``q̈`` larger than the unrepaired solve, ``"nominal"`` falls back on a nominal robot's inertia.
+
+:func:`compile_forward` turns a fitted GIP or SE model into a :class:`CompiledForward`: the same
+``q̈`` to round-off by a few matrix products per batch (no per-call set-up), with analytic Jacobians.
 """
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._checks import as_batch, as_batches, check_alloc, check_finite_output, check_number, check_seed
+from ._fast_forward import CompiledForward, compile_forward
 from ._inertia import (COND_WARN, REPAIR_METHODS, REPAIR_WARN_SHARE, SolveReport, check_repair, needs_repair,
                        repair_inertia, repair_solve)
 from ._queries import call_inverse, query_sets
@@ -36,7 +40,8 @@ if TYPE_CHECKING:
     from .robots import Robot
 
 __all__ = ["components", "query_sets", "forward_dynamics", "acceleration_covariance", "sample_forward_dynamics",
-           "SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "COND_WARN"]
+           "SolveReport", "repair_inertia", "repair_solve", "needs_repair", "REPAIR_METHODS", "COND_WARN",
+           "compile_forward", "CompiledForward"]
 
 
 def components(f: InverseModel | StructuredInverseModel, q: npt.ArrayLike, qd: npt.ArrayLike

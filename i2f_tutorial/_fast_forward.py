@@ -1,0 +1,273 @@
+"""Compiled Inverse2Forward: a fitted model's forward dynamics as a few matrix products, with analytic derivatives (private).
+
+Public through :mod:`i2f_tutorial.inverse2forward` (:func:`compile_forward`, :class:`CompiledForward`).
+:func:`compile_forward` reads a fitted :class:`~i2f_tutorial.models.InverseDynamicsGP` once into numpy
+arrays (:mod:`~i2f_tutorial._fast_means`); a query then runs no per-call set-up that does not depend
+on it (no validation beyond shapes, no kernel memo look-ups, no torch dispatch), and the Jacobians of
+``q̈ = B̂⁻¹(τ − n̂)`` (eq. 3 with eqs. 7-9) come from the components' own derivatives:
+
+``∂q̈/∂τ = B̂⁻¹``, ``∂q̈/∂q̇ = −B̂⁻¹ ∂n̂/∂q̇``, ``∂q̈/∂q_d = −B̂⁻¹ (∂B̂/∂q_d q̈ + ∂n̂/∂q_d)``.
+
+:class:`ExactForward` gives a :class:`~i2f_tutorial.robots.Robot` the same interface (Pinocchio's ABA
+and its analytic derivatives, Carpentier & Mansard 2018), so MPC with the exact model runs on the
+same footing.
+"""
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import numpy.typing as npt
+
+from ._checks import check_range
+from ._fast_means import GIPMean, SEMean, compile_mean
+from .robots import Robot
+
+__all__ = ["CompiledForward", "ExactForward", "compile_forward", "compile_reason", "solve_rows", "analytic_model",
+           "euler_linearization"]
+
+
+def solve_rows(B: np.ndarray, rhs: np.ndarray, rcond: float) -> tuple[np.ndarray, np.ndarray]:
+    """``B⁻¹ rhs`` and ``B⁻¹`` per row, NaN where ``B`` is not finite, exactly singular or has a
+    1-norm condition number ``‖B‖₁ ‖B⁻¹‖₁ > 1 / rcond`` (a cheap stand-in, within a factor n, for
+    the test ``σ_min <= rcond σ_max`` of :func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
+
+    Args:
+        B: (T, n, n). rhs: (T, n). rcond: relative threshold (0: only exact singularity).
+    Returns:
+        ``(x (T, n), Binv (T, n, n))``.
+    """
+    T, n = rhs.shape
+    ok = np.isfinite(B).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=1)
+    Binv = np.full((T, n, n), np.nan)
+    rows: Any = slice(None) if ok.all() else np.flatnonzero(ok)
+    try:
+        Binv[rows] = np.linalg.inv(B[rows])
+    except np.linalg.LinAlgError:
+        for t in np.flatnonzero(ok):
+            try:
+                Binv[t] = np.linalg.inv(B[t])
+            except np.linalg.LinAlgError:
+                ok[t] = False
+    if rcond > 0:
+        with np.errstate(invalid="ignore"):
+            cond = np.abs(B).sum(axis=1).max(axis=1) * np.abs(Binv).sum(axis=1).max(axis=1)
+            ok &= cond * rcond < 1.0  # NaN fails
+    Binv[~ok] = np.nan
+    return np.einsum("tij,tj->ti", Binv, rhs), Binv
+
+
+class _Accel:
+    """What the compiled and the exact forward models share: a lean ``predict`` and the Jacobian."""
+
+    dynamics: ClassVar[str] = "forward"
+    dof: int
+
+    def _rows(self, *arrays: npt.ArrayLike) -> tuple[list[np.ndarray], bool]:
+        out = [np.asarray(a, dtype=np.float64) for a in arrays]
+        one = out[0].ndim == 1
+        out = [a.reshape(-1, self.dof) for a in out]
+        if len({len(a) for a in out}) > 1 or any(a.shape[1] != self.dof for a in out):
+            raise ValueError(f"q, qd, tau must have shape (T, {self.dof}) with one T; got {[np.shape(a) for a in arrays]}")
+        return out, one
+
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, return_var: bool = False) -> np.ndarray:
+        """Accelerations ``q̈ (T, n)`` (or ``(n,)`` for one state); NaN where the model cannot solve eq. 3.
+
+        Raises:
+            ValueError: shapes that are not ``(T, n)`` with one T, or ``return_var`` (no variances here).
+        """
+        if return_var:
+            raise ValueError(f"{type(self).__name__} predicts the mean only (return_var=True is not available)")
+        (q, qd, tau), one = self._rows(q, qd, tau)
+        a = self._accel(q, qd, tau)
+        return a[0] if one else a
+
+    def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
+        """``predict(q, qd, tau)``."""
+        return self.predict(q, qd, tau)
+
+    def jacobian(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """``(q̈ (T, n), J (T, n, 3n))`` with ``J = [∂q̈/∂q, ∂q̈/∂q̇, ∂q̈/∂τ]`` (NaN rows where eq. 3 has no solution).
+
+        Raises:
+            ValueError: shapes that are not ``(T, n)`` with one T.
+        """
+        (q, qd, tau), _ = self._rows(q, qd, tau)
+        return self._jac(q, qd, tau)
+
+
+class CompiledForward(_Accel):
+    """A fitted inverse-dynamics GP compiled for Inverse2Forward (Algorithm 1, eqs. 3 and 7-9); see :func:`compile_forward`.
+
+    A forward model (``dynamics = "forward"``): :func:`~i2f_tutorial.rollout.as_accel`, the rollouts,
+    the closed loops and :class:`~i2f_tutorial.control.MPCTracker` use its lean :meth:`predict`.
+
+    Attributes:
+        dof: the number of joints. robot: the source model's robot. kernel_name: its kernel.
+        rcond: rows whose ``B̂`` has ``σ_min <= rcond σ_max`` give NaN (0: only an exact singularity).
+    """
+
+    def __init__(self, mean: GIPMean | SEMean, robot: Any, kernel_name: str, rcond: float = 1e-12) -> None:
+        self._mean, self.robot, self.kernel_name = mean, robot, kernel_name
+        self.dof = int(mean.n)
+        self.rcond = check_range("rcond", rcond, 0.0, 1.0, low_open=False, high_open=True)
+
+    def components(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(ĝ (T, n), B̂ (T, n, n), n̂ (T, n))`` of eqs. 7-9, equal to the source model's to round-off."""
+        (q, qd), _ = self._rows(q, qd)
+        return self._mean.components(q, qd)
+
+    def _accel(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        _, B, nh = self._mean.components(q, qd)
+        return solve_rows(B, tau - nh, self.rcond)[0]
+
+    def _jac(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, B, nh, dB, dn, dnd = self._mean.derivatives(q, qd)
+        a, Binv = solve_rows(B, tau - nh, self.rcond)
+        Jq = -np.einsum("tij,tjd->tid", Binv, np.einsum("tijd,tj->tid", dB, a) + dn)
+        Jqd = -np.einsum("tij,tjd->tid", Binv, dnd)
+        return a, np.concatenate([Jq, Jqd, Binv], axis=2)
+
+
+class ExactForward(_Accel):
+    """A :class:`~i2f_tutorial.robots.Robot`'s forward dynamics (Pinocchio's ABA, friction included, eq. 3)
+    with its analytic derivatives (``pinocchio.computeABADerivatives``), in :class:`CompiledForward`'s interface.
+
+    Args:
+        robot: the robot.
+    """
+
+    def __init__(self, robot: Any) -> None:
+        self.robot, self.dof = robot, int(robot.dof)
+
+    def _accel(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        import pinocchio as pin
+
+        r = self.robot
+        m, d = r.model, r.data
+        te = tau - r.viscous * qd - r.coulomb * np.sign(qd)  # as Robot.forward_dynamics, without its checks
+        out = np.empty_like(q)
+        for t in range(len(q)):
+            out[t] = pin.aba(m, d, q[t], qd[t], te[t])
+        return out
+
+    def _jac(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        import pinocchio as pin
+
+        r, n = self.robot, self.dof
+        m, d = r.model, r.data
+        T = len(q)
+        te = tau - r.viscous * qd - r.coulomb * np.sign(qd)
+        a, J = np.empty((T, n)), np.empty((T, n, 3 * n))
+        for t in range(T):
+            pin.computeABADerivatives(m, d, q[t], qd[t], te[t])
+            Minv = np.triu(d.Minv) + np.triu(d.Minv, 1).T  # Pinocchio fills the upper triangle
+            a[t] = d.ddq
+            J[t, :, :n], J[t, :, n:2 * n], J[t, :, 2 * n:] = d.ddq_dq, d.ddq_dv - Minv * r.viscous, Minv
+        return a, J
+
+
+def compile_reason(model: Any) -> str | None:
+    """Why ``model`` cannot be compiled by :func:`compile_forward` (None: it can)."""
+    gps = getattr(model, "gps_", None)
+    if getattr(model, "dynamics", None) != "inverse" or gps is None:
+        return f"{type(model).__name__} is not a fitted inverse-dynamics GP (InverseDynamicsGP)"
+    if getattr(model, "prior_mean", None):
+        return f"a prior mean ({model.prior_mean!r}) has no compiled form"
+    if any(getattr(gp, "posterior", None) is None or gp.posterior.alpha.dtype.itemsize != 8 for gp in gps):
+        return "compiling needs a float64 model with a fitted posterior"
+    kernels = {type(gp.kernel).__name__ for gp in gps}
+    if kernels - {"GIPKernel", "SEKernel"} or len(kernels) != 1:
+        return f"kernel {sorted(kernels)} has no compiled form (GIP and SE have)"
+    return None
+
+
+def compile_forward(model: Any, *, rcond: float = 1e-12, tolerance: float = 1e-9, probes: int = 8) -> CompiledForward:
+    """Compile a fitted :class:`~i2f_tutorial.models.InverseDynamicsGP` (GIP or SE kernel) for fast Inverse2Forward.
+
+    The posterior mean (eq. 4) is read once into numpy arrays: for GIP (eq. 6) its exact weight-space
+    weights ``W`` (the same mean to round-off, also where the model's own path sums over the N
+    samples), for SE (eq. 5) the training inputs with ``α`` folded into the q-factor's weights. Then
+    :meth:`CompiledForward.predict` gives ``q̈ = B̂⁻¹(τ − n̂)`` (eq. 3, Algorithm 1) of a batch by a few
+    matrix products and one batched solve, and :meth:`CompiledForward.jacobian` its derivatives
+    from the components' structure. The compiled components are checked against the model's own
+    :meth:`~i2f_tutorial.models.InverseDynamicsGP.components` on ``probes`` training states.
+
+    Args:
+        model: a fitted InverseDynamicsGP, float64, GIP or SE kernel, no prior mean.
+        rcond: the singularity threshold of the solve, in [0, 1) (see :class:`CompiledForward`).
+        tolerance: largest relative difference (to the components' largest magnitude) accepted in the
+            check, in (0, 1).
+        probes: states checked (>= 1).
+    Returns:
+        A :class:`CompiledForward`.
+    Raises:
+        ValueError: a model that cannot be compiled (the message says why), ``rcond``/``tolerance``
+            out of range, or compiled components that disagree with the model's beyond ``tolerance``.
+    """
+    check_range("tolerance", tolerance, 0.0, 1.0, high_open=True)
+    if isinstance(probes, bool) or not isinstance(probes, (int, np.integer)) or probes < 1:
+        raise ValueError(f"probes must be a positive integer, got {probes!r}")
+    why = compile_reason(model)
+    if why is not None:
+        raise ValueError(f"compile_forward: {why}")
+    gps = model.gps_
+    mean = compile_mean(gps, type(gps[0].kernel), tuple(model.robot.joint_types))
+    if mean is None:
+        raise ValueError(f"compile_forward: kernel {model.kernel_name!r} in a form without a compiled path "
+                         "(a subclass, active_dims or other inputs than (q, qd, qdd))")
+    out = CompiledForward(mean, model.robot, model.kernel_name, rcond)
+    X = gps[0].posterior.x_train.detach().cpu().double().numpy()
+    n = out.dof
+    rows = np.linspace(0, len(X) - 1, min(int(probes), len(X))).astype(int)
+    q, qd = X[rows, :n], X[rows, n:2 * n]
+    for name, mine, ref in zip(("g", "B", "n"), out.components(q, qd), model.components(q, qd)):
+        scale = max(1.0, float(np.max(np.abs(ref))))
+        gap = float(np.max(np.abs(mine - ref)))
+        if not gap <= tolerance * scale:
+            raise ValueError(f"compile_forward: the compiled {name} differs from the model's by {gap:.3g} "
+                             f"(> tolerance {tolerance:g} x {scale:.3g}); the model cannot be compiled faithfully")
+    return out
+
+
+def analytic_model(model: Any, required: bool) -> CompiledForward | ExactForward | None:
+    """``model`` with analytic derivatives (what :class:`~i2f_tutorial.control.MPCTracker` queries), or None.
+
+    A :class:`CompiledForward` or :class:`ExactForward` as is, a robot as :class:`ExactForward`, a
+    compilable model through :func:`compile_forward`; anything else None, or with ``required`` a
+    ``ValueError`` saying why.
+    """
+    if isinstance(model, (CompiledForward, ExactForward)):
+        return model
+    if isinstance(model, Robot):
+        return ExactForward(model)
+    why = compile_reason(model)
+    if why is None:
+        try:
+            return compile_forward(model)
+        except ValueError as err:
+            why = str(err)
+    if required:
+        raise ValueError(f"derivatives='analytic' needs a model with analytic derivatives: {why}; use 'auto' or 'fd'")
+    return None
+
+
+def euler_linearization(X: np.ndarray, a: np.ndarray, J: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """The semi-implicit Euler step of :class:`~i2f_tutorial.control.MPCTracker` and its Jacobian.
+
+    ``q̇' = q̇ + q̈ / rate``, ``q' = q + q̇' / rate`` with ``q̈`` and ``J = ∂q̈/∂(q, q̇, u)`` given.
+
+    Args:
+        X: (m, 2n) states. a: (m, n) accelerations. J: (m, n, 3n) their Jacobians. rate: Hz.
+    Returns:
+        ``(x' (m, 2n), ∂x'/∂(x, u) (m, 2n, 3n))``.
+    """
+    n = a.shape[1]
+    qd1 = X[:, n:] + a / rate
+    Y0 = np.concatenate([X[:, :n] + qd1 / rate, qd1], axis=1)
+    Dv = J / rate
+    Dv[:, :, n:2 * n] += np.eye(n)
+    Dq = Dv / rate
+    Dq[:, :, :n] += np.eye(n)
+    return Y0, np.concatenate([Dq, Dv], axis=1)

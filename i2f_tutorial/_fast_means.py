@@ -1,0 +1,255 @@
+"""A fitted GP model's posterior mean, compiled once into numpy arrays for Inverse2Forward (private).
+
+Public through :func:`i2f_tutorial.inverse2forward.compile_forward`. Each compiled mean gives, for a
+batch of states, the components ``(ĝ, B̂, n̂)`` of eqs. 7-9 and, on request, their derivatives
+``∂B̂/∂q``, ``∂n̂/∂q`` and ``∂n̂/∂q̇``, read off the kernel's structure:
+
+* :class:`GIPMean` (eq. 6): every joint's mean is ``Σ_f h_f(x) c_f(q)`` with ``c = U(q) W``, ``U(q) =
+  u_1(q_1) ⊗ … ⊗ u_n(q_n)`` the reduced position basis (``[1, cos, sin, cos², cos sin]`` per
+  revolute joint) and W the weight-space weights (:meth:`GIPKernel.weight_space_weights
+  <i2f_tutorial.kernels.GIPKernel.weight_space_weights>`, or ``mean_weights`` of a weight-space
+  posterior). All joints' columns, with the products ``q̇_k q̇_l`` merged (k <= l) and the motion
+  weights and target scale folded in, form one ``(D, K)`` matrix: a batch costs one matmul, and
+  the q-derivatives replace one factor ``u_j`` by ``u_j'`` (the same matmul on n more rows).
+* :class:`SEMean` (eq. 5): ``k = λ E_q E_q̇ E_q̈`` factors, so ``ĝ, B̂`` are ``E_q(q, Q) M`` and ``n̂`` is
+  ``(E_q E_q̇)(x, X) m`` with M, m built once from α; ``∂E/∂q_d = E (Q_d − q_d) / ℓ_d²`` reuses the
+  same exponentials (a wider M).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .kernels import GIPKernel, SEKernel
+
+__all__ = ["GIPMean", "SEMean", "compile_mean", "MAX_WEIGHTS", "CHUNK_ENTRIES"]
+
+#: Largest GIP weight matrix (D x K entries) compiled: 2**25 float64 = 256 MiB.
+MAX_WEIGHTS = 2**25
+#: Entries of a (rows, D) or (rows, N) block built at once (cache-sized).
+CHUNK_ENTRIES = 2**18
+#: Entries of GIP's (rows, D) position basis built at once (large enough for an efficient matmul).
+GIP_CHUNK_ENTRIES = 2**20
+
+
+def _np(t: torch.Tensor) -> np.ndarray:
+    return t.detach().to(device="cpu", dtype=torch.float64).numpy().copy()
+
+
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n)
+
+
+class GIPMean:
+    """The GIP posterior mean of all joints as one linear map of the position basis (eqs. 4, 6, 7-9).
+
+    Args:
+        gps: the fitted joint GPs (:attr:`InverseDynamicsGP.gps_ <i2f_tutorial.models.InverseDynamicsGP>`),
+            each with a :class:`~i2f_tutorial.kernels.GIPKernel` on the full ``(q, q̇, q̈)`` input.
+        joint_types: the robot's joint types.
+    Raises:
+        ValueError: the weight matrix would exceed :data:`MAX_WEIGHTS` entries.
+    """
+
+    def __init__(self, gps: list, joint_types: tuple[str, ...]) -> None:
+        n = len(joint_types)
+        self.n, self.rev = n, np.array([t == "revolute" for t in joint_types])
+        self.dims = [5 if r else 3 for r in self.rev]
+        D, P = int(np.prod(self.dims)), n * (n + 1) // 2
+        if D * n * (n + 1 + P) > MAX_WEIGHTS:
+            raise ValueError(f"GIP's weight space at {n} DoF has {D:,} x {n * (n + 1 + P)} entries, over MAX_WEIGHTS")
+        iu = _pairs(n)
+        Bc, gc, Vc, mu = [], [], [], []
+        for gp in gps:
+            k, post = gp.kernel, gp.posterior
+            with torch.no_grad():
+                if post.weights is not None:
+                    W = k.mean_weights(post.weights)
+                else:  # the same weights as the models' weight-space path (GIPProducts.position_products)
+                    X = post.x_train
+                    W = k.weight_space_weights(k.split(X)[0], post.alpha * k.motion_features(X))
+                W = _np(W) * (_np(k.motion_weights()) * gp.y_scale)
+            V = W[:, n + 1:].reshape(D, n, n)
+            Vu = V[:, iu[0], iu[1]] + np.where(iu[0] != iu[1], V[:, iu[1], iu[0]], 0.0)
+            Bc.append(W[:, :n]), gc.append(W[:, n:n + 1]), Vc.append(Vu), mu.append(gp.y_mean)
+        self.W = np.ascontiguousarray(np.concatenate(Bc + gc + Vc, axis=1))  # (D, n² + n + n P)
+        self.mu = np.array(mu, dtype=np.float64)
+        self.D, self.P, self.iu = D, P, iu
+        self.rows = max(1, GIP_CHUNK_ENTRIES // D)
+
+    def _bases(self, q: np.ndarray, derivative: bool) -> tuple[list, list]:
+        c, s = np.cos(q), np.sin(q)
+        one, zero = np.ones_like(q), np.zeros_like(q)
+        us, dus = [], []
+        for j in range(self.n):
+            if self.rev[j]:
+                cj, sj = c[:, j], s[:, j]
+                us.append(np.stack([one[:, j], cj, sj, cj * cj, cj * sj], axis=1))
+                if derivative:
+                    dus.append(np.stack([zero[:, j], -sj, cj, -2.0 * cj * sj, cj * cj - sj * sj], axis=1))
+            else:
+                qj = q[:, j]
+                us.append(np.stack([one[:, j], qj, qj * qj], axis=1))
+                if derivative:
+                    dus.append(np.stack([zero[:, j], one[:, j], 2.0 * qj], axis=1))
+        return us, dus
+
+    @staticmethod
+    def _kron(us: list) -> np.ndarray:
+        """``u_1 ⊗ … ⊗ u_n`` per row (u_1 the slowest index, as ``position_kron``): the two halves' products
+        first, then one outer product of them (each pass over a long contiguous inner axis)."""
+        def chain(vs: list) -> np.ndarray:
+            U = vs[-1]
+            for u in vs[-2::-1]:
+                U = (u[:, :, None] * U[:, None, :]).reshape(len(U), -1)
+            return U
+
+        if len(us) < 3:
+            return chain(us)
+        h = len(us) // 2
+        L, R = chain(us[:h]), chain(us[h:])
+        return (L[:, :, None] * R[:, None, :]).reshape(len(L), -1)
+
+    def products(self, q: np.ndarray, derivative: bool = False) -> np.ndarray:
+        """``R = U(q) W``, (T, K); with ``derivative`` also ``∂R/∂q_d``: (1 + n, T, K)."""
+        T, n = q.shape
+        out = np.empty((1 + n if derivative else 1, T, self.W.shape[1]))
+        rows = max(1, self.rows // (1 + n) if derivative else self.rows)
+        for r in range(0, T, rows):
+            qr = q[r:r + rows]
+            us, dus = self._bases(qr, derivative)
+            blocks = [self._kron(us)]
+            for d in range(n if derivative else 0):
+                blocks.append(self._kron(us[:d] + [dus[d]] + us[d + 1:]))
+            m = len(qr)
+            out[:, r:r + m] = (np.concatenate(blocks) @ self.W).reshape(len(blocks), m, -1)
+        return out
+
+    def _split(self, R: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n, T = self.n, R.shape[0]
+        B = R[:, :n * n].reshape(T, n, n)
+        g = R[:, n * n:n * n + n]
+        V = R[:, n * n + n:].reshape(T, n, self.P)
+        vv = qd[:, self.iu[0]] * qd[:, self.iu[1]]
+        return g, B, g + np.einsum("tip,tp->ti", V, vv)
+
+    def components(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(ĝ (T, n), B̂ (T, n, n), n̂ (T, n))`` in N·m and kg·m² (eqs. 7-9)."""
+        g, B, nh = self._split(self.products(q)[0], qd)
+        return g + self.mu, B, nh + self.mu
+
+    def derivatives(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(ĝ, B̂, n̂, ∂B̂/∂q (T, n, n, n) [t, i, j, d], ∂n̂/∂q (T, n, n) [t, i, d], ∂n̂/∂q̇ (T, n, n))``."""
+        n, T = self.n, q.shape[0]
+        R = self.products(q, derivative=True)
+        g, B, nh = self._split(R[0], qd)
+        dB = np.empty((T, n, n, n))
+        dn = np.empty((T, n, n))
+        for d in range(n):
+            _, dB[..., d], dn[..., d] = self._split(R[1 + d], qd)
+        V = R[0][:, n * n + n:].reshape(T, n, self.P)
+        dvv = np.zeros((T, self.P, n))  # ∂(q̇_k q̇_l)/∂q̇_m
+        p = np.arange(self.P)
+        np.add.at(dvv, (slice(None), p, self.iu[0]), qd[:, self.iu[1]])
+        np.add.at(dvv, (slice(None), p, self.iu[1]), qd[:, self.iu[0]])
+        return g + self.mu, B, nh + self.mu, dB, dn, np.einsum("tip,tpm->tim", V, dvv)
+
+
+class SEMean:
+    """The SE posterior mean's components of all joints, with the exponentials shared by the derivatives (eqs. 4, 5, 7-9).
+
+    Args:
+        gps: the fitted joint GPs, each with an :class:`~i2f_tutorial.kernels.SEKernel` on ``(q, q̇, q̈)``.
+        n: the DoF.
+    """
+
+    def __init__(self, gps: list, n: int) -> None:
+        self.n, self.joints = n, []
+        for gp in gps:
+            k, post = gp.kernel, gp.posterior
+            X, a = _np(post.x_train), _np(post.alpha)[:, 0]
+            ls = _np(k.base_kernel.lengthscale)[0]
+            lam, s = float(k.outputscale.detach()), gp.y_scale
+            Q, QD, QDD = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
+            e_qd0 = np.exp(-0.5 * ((QD / ls[n:2 * n]) ** 2).sum(-1))
+            targets = np.concatenate([np.zeros((1, n)), np.eye(n)])
+            e_qdd = np.exp(-0.5 * (((targets[:, None, :] - QDD[None]) / ls[2 * n:]) ** 2).sum(-1)).T  # (N, n + 1)
+            M = (s * lam) * (a * e_qd0)[:, None] * e_qdd
+            M = np.concatenate([M[:, :1], M[:, 1:] - M[:, :1]], axis=1)  # [ĝ − μ, B̂_i1 .. B̂_in]
+            m = (s * lam) * a * e_qdd[:, 0]
+            sq, sqd = Q.mean(0), QD.mean(0)
+            Zq, Zd = (Q - sq) / ls[:n], (QD - sqd) / ls[n:2 * n]
+            # derivative columns: ∂E/∂q_d = E (Z_d − z_d) / ℓ_d, so E @ (Z_d / ℓ_d M) − z_d / ℓ_d (E @ M)
+            Md = np.concatenate([M] + [(Zq[:, d] / ls[d])[:, None] * M for d in range(n)], axis=1)
+            md = np.stack([m] + [Zq[:, d] / ls[d] * m for d in range(n)]
+                          + [Zd[:, d] / ls[n + d] * m for d in range(n)], axis=1)
+            self.joints.append(dict(ls=ls, mu=gp.y_mean, sq=sq, sqd=sqd, Zq=np.ascontiguousarray(Zq.T),
+                                    Zd=np.ascontiguousarray(Zd.T), hq=-0.5 * (Zq * Zq).sum(1), hd=-0.5 * (Zd * Zd).sum(1),
+                                    M=M, m=m[:, None], Md=Md, md=md))
+        self.rows = max(1, CHUNK_ENTRIES // len(self.joints[0]["m"]))
+
+    def _joint(self, jp: dict, q: np.ndarray, qd: np.ndarray, derivative: bool) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        T = q.shape[0]
+        zq, zd = (q - jp["sq"]) / jp["ls"][:n], (qd - jp["sqd"]) / jp["ls"][n:2 * n]
+        M, m = (jp["Md"], jp["md"]) if derivative else (jp["M"], jp["m"])
+        A, b = np.empty((T, M.shape[1])), np.empty((T, m.shape[1]))
+        for r in range(0, T, self.rows):
+            sl = slice(r, r + self.rows)
+            E = zq[sl] @ jp["Zq"]
+            E += jp["hq"]
+            E -= 0.5 * (zq[sl] * zq[sl]).sum(1, keepdims=True)
+            np.exp(E, out=E)
+            A[sl] = E @ M
+            F = zd[sl] @ jp["Zd"]
+            F += jp["hd"]
+            F -= 0.5 * (zd[sl] * zd[sl]).sum(1, keepdims=True)
+            np.exp(F, out=F)
+            F *= E
+            b[sl] = F @ m
+        return A, b
+
+    def components(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(ĝ (T, n), B̂ (T, n, n), n̂ (T, n))`` (eqs. 7-9)."""
+        T, n = q.shape
+        g, B, nh = np.empty((T, n)), np.empty((T, n, n)), np.empty((T, n))
+        for i, jp in enumerate(self.joints):
+            A, b = self._joint(jp, q, qd, False)
+            g[:, i], B[:, i], nh[:, i] = A[:, 0] + jp["mu"], A[:, 1:], b[:, 0] + jp["mu"]
+        return g, B, nh
+
+    def derivatives(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """As :meth:`GIPMean.derivatives`."""
+        T, n = q.shape
+        g, B, nh = np.empty((T, n)), np.empty((T, n, n)), np.empty((T, n))
+        dB, dn, dnd = np.empty((T, n, n, n)), np.empty((T, n, n)), np.empty((T, n, n))
+        k = n + 1
+        for i, jp in enumerate(self.joints):
+            A, b = self._joint(jp, q, qd, True)
+            ls = jp["ls"]
+            zq, zd = (q - jp["sq"]) / ls[:n], (qd - jp["sqd"]) / ls[n:2 * n]
+            g[:, i], B[:, i], nh[:, i] = A[:, 0] + jp["mu"], A[:, 1:k], b[:, 0] + jp["mu"]
+            base = A[:, :k]
+            for d in range(n):
+                col = A[:, k * (1 + d):k * (2 + d)] - (zq[:, d] / ls[d])[:, None] * base
+                dB[:, i, :, d] = col[:, 1:]
+                dn[:, i, d] = b[:, 1 + d] - zq[:, d] / ls[d] * b[:, 0]
+                dnd[:, i, d] = b[:, 1 + n + d] - zd[:, d] / ls[n + d] * b[:, 0]
+        return g, B, nh, dB, dn, dnd
+
+
+def compile_mean(gps: list, kernel_cls: type, joint_types: tuple[str, ...]) -> GIPMean | SEMean | None:
+    """The compiled mean of fitted joint GPs, or None where their kernels have no compiled form here.
+
+    GIP (exactly :class:`~i2f_tutorial.kernels.GIPKernel`, not a subclass) and SE (no ``active_dims``), each
+    joint on the full ``(q, q̇, q̈)`` input.
+    """
+    n = len(joint_types)
+    kernels = [gp.kernel for gp in gps]
+    if kernel_cls is GIPKernel and all(type(k) is GIPKernel for k in kernels):
+        return GIPMean(gps, joint_types)
+    if kernel_cls is SEKernel and all(type(k) is SEKernel and k.active_dims is None and
+                                      k.base_kernel.active_dims is None and k.base_kernel.lengthscale.shape[-1] == 3 * n
+                                      for k in kernels):
+        return SEMean(gps, n)
+    return None
