@@ -183,7 +183,7 @@ def compile_reason(model: Any) -> str | None:
     return None
 
 
-def compile_forward(model: Any, *, rcond: float = 1e-12, tolerance: float = 1e-9, probes: int = 8) -> CompiledForward:
+def compile_forward(model: Any, *, rcond: float = 1e-12, tolerance: float = 1e-6, probes: int = 8) -> CompiledForward:
     """Compile a fitted :class:`~i2f_tutorial.models.InverseDynamicsGP` (GIP or SE kernel) for fast Inverse2Forward.
 
     The posterior mean (eq. 4) is read once into numpy arrays: for GIP (eq. 6) its exact weight-space
@@ -198,7 +198,10 @@ def compile_forward(model: Any, *, rcond: float = 1e-12, tolerance: float = 1e-9
         model: a fitted InverseDynamicsGP, float64, GIP or SE kernel, no prior mean.
         rcond: the singularity threshold of the solve, in [0, 1) (see :class:`CompiledForward`).
         tolerance: largest relative difference (to the components' largest magnitude) accepted in the
-            check, in (0, 1).
+            check, in (0, 1). The default 1e-6 leaves room for the cancellation in the sum over the N
+            samples' ``α`` (nearly noise-free torques): summed in another order it changes by about
+            1e-8 relative at N = 10,000 on the UR10 (D = 15,625 position features); a wrong
+            compilation differs by O(1).
         probes: states checked (>= 1).
     Returns:
         A :class:`CompiledForward`.

@@ -78,15 +78,17 @@ class GIPMean:
         self.rows = max(1, GIP_CHUNK_ENTRIES // D)
 
     def _bases(self, q: np.ndarray, derivative: bool) -> tuple[list, list]:
+        """Per joint the basis ``u_j(q_j)`` (T, d_j) and, with ``derivative``, ``u_j'(q_j)``."""
         c, s = np.cos(q), np.sin(q)
         one, zero = np.ones_like(q), np.zeros_like(q)
+        u = np.stack([one, c, s, c * c, c * s], axis=2)  # revolute; a prismatic joint: [1, q, q²] below
+        du = np.stack([zero, -s, c, -2.0 * c * s, c * c - s * s], axis=2) if derivative else None
         us, dus = [], []
         for j in range(self.n):
             if self.rev[j]:
-                cj, sj = c[:, j], s[:, j]
-                us.append(np.stack([one[:, j], cj, sj, cj * cj, cj * sj], axis=1))
+                us.append(u[:, j])
                 if derivative:
-                    dus.append(np.stack([zero[:, j], -sj, cj, -2.0 * cj * sj, cj * cj - sj * sj], axis=1))
+                    dus.append(du[:, j])
             else:
                 qj = q[:, j]
                 us.append(np.stack([one[:, j], qj, qj * qj], axis=1))
@@ -122,7 +124,8 @@ class GIPMean:
             for d in range(n if derivative else 0):
                 blocks.append(self._kron(us[:d] + [dus[d]] + us[d + 1:]))
             m = len(qr)
-            out[:, r:r + m] = (np.concatenate(blocks) @ self.W).reshape(len(blocks), m, -1)
+            rows_in = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+            out[:, r:r + m] = (rows_in @ self.W).reshape(len(blocks), m, -1)
         return out
 
     def _split(self, R: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
