@@ -186,9 +186,12 @@ class SEMean:
             Md = np.concatenate([M] + [(Zq[:, d] / ls[d])[:, None] * M for d in range(n)], axis=1)
             md = np.stack([m] + [Zq[:, d] / ls[d] * m for d in range(n)]
                           + [Zd[:, d] / ls[n + d] * m for d in range(n)], axis=1)
-            self.joints.append(dict(ls=ls, mu=gp.y_mean, sq=sq, sqd=sqd, Zq=np.ascontiguousarray(Zq.T),
-                                    Zd=np.ascontiguousarray(Zd.T), hq=-0.5 * (Zq * Zq).sum(1), hd=-0.5 * (Zd * Zd).sum(1),
-                                    M=M, m=m[:, None], Md=Md, md=md))
+            hq, hd = -0.5 * (Zq * Zq).sum(1), -0.5 * (Zd * Zd).sum(1)
+            one = np.ones_like(hq)
+            # augmented rows: the exponents -|z - Z|^2 / 2 are one matmul each (q; q and q̇ together for n̂)
+            Bq = np.ascontiguousarray(np.concatenate([Zq, one[:, None], hq[:, None]], axis=1).T)
+            Bn = np.ascontiguousarray(np.concatenate([Zq, Zd, one[:, None], (hq + hd)[:, None]], axis=1).T)
+            self.joints.append(dict(ls=ls, mu=gp.y_mean, sq=sq, sqd=sqd, Bq=Bq, Bn=Bn, M=M, m=m[:, None], Md=Md, md=md))
         self.rows = max(1, CHUNK_ENTRIES // len(self.joints[0]["m"]))
 
     def _joint(self, jp: dict, q: np.ndarray, qd: np.ndarray, derivative: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -197,18 +200,14 @@ class SEMean:
         zq, zd = (q - jp["sq"]) / jp["ls"][:n], (qd - jp["sqd"]) / jp["ls"][n:2 * n]
         M, m = (jp["Md"], jp["md"]) if derivative else (jp["M"], jp["m"])
         A, b = np.empty((T, M.shape[1])), np.empty((T, m.shape[1]))
+        hz = -0.5 * (zq * zq).sum(1, keepdims=True)
+        aq = np.concatenate([zq, hz, np.ones_like(hz)], axis=1)
+        an = np.concatenate([zq, zd, hz - 0.5 * (zd * zd).sum(1, keepdims=True), np.ones_like(hz)], axis=1)
         for r in range(0, T, self.rows):
             sl = slice(r, r + self.rows)
-            E = zq[sl] @ jp["Zq"]
-            E += jp["hq"]
-            E -= 0.5 * (zq[sl] * zq[sl]).sum(1, keepdims=True)
-            np.exp(E, out=E)
+            E = np.exp(aq[sl] @ jp["Bq"])
             A[sl] = E @ M
-            F = zd[sl] @ jp["Zd"]
-            F += jp["hd"]
-            F -= 0.5 * (zd[sl] * zd[sl]).sum(1, keepdims=True)
-            np.exp(F, out=F)
-            F *= E
+            F = np.exp(an[sl] @ jp["Bn"])
             b[sl] = F @ m
         return A, b
 
