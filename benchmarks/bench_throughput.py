@@ -10,7 +10,7 @@ profile's seeds) and the GIP and SE inverse-dynamics models, this prints the sta
   same with the singular-value test off (``rcond=0``);
 * Pinocchio's ABA (``robot.forward_dynamics``) on the same states,
 
-each the best of ``--repeats`` runs on ``--states`` test states, with the largest difference between
+each the best of ``--repeats`` runs (interleaved) on ``--states`` test states, with the largest difference between
 the compiled and today's accelerations. Throughput does not depend on the hyperparameter values, so the
 models are fitted with small knobs and cached in ``--cache`` (``model.save``/``load``). One thread
 (``torch.set_num_threads(1)`` and one BLAS thread) unless ``--threads``; the load average is printed
@@ -63,14 +63,16 @@ def fitted(robot_name: str, kernel: str, seconds: float, cache: Path):
     return robot, model, train, test
 
 
-def best_of(fn, repeats: int) -> float:
-    """The shortest wall time of ``repeats`` calls of ``fn``, s."""
-    out = []
+def best_of(fns: list, repeats: int) -> list[float]:
+    """The shortest wall time of ``repeats`` calls of each of ``fns``, s, the calls interleaved (on a
+    shared machine every function then meets the same load)."""
+    out = [float("inf")] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return min(out)
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            out[i] = min(out[i], time.perf_counter() - t0)
+    return out
 
 
 def main(argv=None) -> None:
@@ -79,7 +81,7 @@ def main(argv=None) -> None:
     p.add_argument("--states", type=int, default=10_000, help="test states per run")
     p.add_argument("--kernels", nargs="+", default=["gip", "se"], choices=["gip", "se"])
     p.add_argument("--robot", default="panda5", help="panda<dof> or ur10")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
     p.add_argument("--cache", default="/tmp/i2f-bench-models")
     args = p.parse_args(argv)
@@ -106,10 +108,10 @@ def main(argv=None) -> None:
             mine = fast.predict(q, qd, tau)
             ok = np.isfinite(mine).all(axis=1)
             gap = float(np.max(np.abs(mine[ok] - ref[ok]) / np.maximum(1.0, np.abs(ref[ok]))))
-            s_today = best_of(lambda: inverse2forward.forward_dynamics(model, q, qd, tau, warn=False), args.repeats)
-            s_fast = best_of(lambda: fast.predict(q, qd, tau), args.repeats)
-            s_fast0 = best_of(lambda: fast0.predict(q, qd, tau), args.repeats)
-            s_aba = best_of(lambda: robot.forward_dynamics(q, qd, tau), args.repeats)
+            s_today, s_fast, s_fast0, s_aba = best_of([
+                lambda: inverse2forward.forward_dynamics(model, q, qd, tau, warn=False),
+                lambda: fast.predict(q, qd, tau), lambda: fast0.predict(q, qd, tau),
+                lambda: robot.forward_dynamics(q, qd, tau)], args.repeats)
             rows.append((kernel, len(train), len(q), len(q) / s_today, len(q) / s_fast, len(q) / s_fast0, len(q) / s_aba,
                          gap, int((~ok).sum()), compile_s))
     print(f"$ {cmd}")

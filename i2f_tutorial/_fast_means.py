@@ -120,12 +120,32 @@ class GIPMean:
         for r in range(0, T, rows):
             qr = q[r:r + rows]
             us, dus = self._bases(qr, derivative)
+            if derivative and n >= 3:
+                out[:, r:r + len(qr)] = self._split_derivatives(us, dus)
+                continue
             blocks = [self._kron(us)]
             for d in range(n if derivative else 0):
                 blocks.append(self._kron(us[:d] + [dus[d]] + us[d + 1:]))
             m = len(qr)
             rows_in = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
             out[:, r:r + m] = (rows_in @ self.W).reshape(len(blocks), m, -1)
+        return out
+
+    def _split_derivatives(self, us: list, dus: list) -> np.ndarray:
+        """``[R, ∂R/∂q_1 .. ∂R/∂q_n]`` (1 + n, T, K) with ``U = L ⊗ R`` split before the last two joints:
+        ``Z = [R; ∂R] W`` (one matmul of 3 T rows over the last two joints' basis), then each row of ``L``
+        or ``∂L`` against Z: about half the work of n + 1 full rows."""
+        n, T, K = self.n, len(us[0]), self.W.shape[1]
+        h = n - 2
+        if getattr(self, "_W2", None) is None:  # W as (D_R, D_L K): built on the first derivative call
+            DL = int(np.prod(self.dims[:h]))
+            self._W2 = np.ascontiguousarray(self.W.reshape(DL, -1, K).transpose(1, 0, 2).reshape(-1, DL * K))
+        right = [self._kron(us[h:])] + [self._kron(us[h:d] + [dus[d]] + us[d + 1:]) for d in range(h, n)]
+        Z = (np.concatenate(right) @ self._W2).reshape(3, T, -1, K)  # (3, T, D_L, K)
+        left = np.stack([self._kron(us[:h])] + [self._kron(us[:d] + [dus[d]] + us[d + 1:h]) for d in range(h)], axis=1)
+        out = np.empty((1 + n, T, K))
+        out[:h + 1] = np.matmul(left, Z[0]).transpose(1, 0, 2)  # value and the first h derivatives
+        out[h + 1:] = np.matmul(left[None, :, :1], Z[1:])[:, :, 0]  # the last two joints' derivatives
         return out
 
     def _split(self, R: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
