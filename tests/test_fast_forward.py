@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from i2f_tutorial import control, data, inverse2forward
+from i2f_tutorial import control, data, inverse2forward, rollout
 from i2f_tutorial._fast_forward import ExactForward, solve_rows
 from i2f_tutorial.models import InverseDynamicsGP
 
@@ -92,6 +92,14 @@ def test_jacobian_matches_central_differences(name, request, sets):
     Jfd = _central_jacobian(fast.predict, q, qd, tau)
     assert np.max(np.abs(J - Jfd)) <= 1e-5 * np.max(np.abs(J))
     assert np.allclose(J[:, :, 6:], np.linalg.inv(fast.components(q, qd)[1]), rtol=1e-10, atol=1e-12)
+
+
+def test_compiled_model_rolls_out_like_the_model(gip3, sets):
+    t = sets[1]
+    fast = inverse2forward.compile_forward(gip3)
+    mine = rollout.integrate(fast, t.q[0], t.qd[0], t.tau[:8], t.rate)  # open loop: a short horizon
+    ref = rollout.integrate(gip3, t.q[0], t.qd[0], t.tau[:8], t.rate)
+    assert np.isfinite(ref.q).all() and np.max(np.abs(mine.q - ref.q)) <= 1e-9 * max(1.0, np.max(np.abs(ref.q)))
 
 
 def test_weight_space_posterior_compiles(panda3, sets):
