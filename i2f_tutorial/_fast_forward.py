@@ -216,7 +216,7 @@ def compile_forward(model: Any, *, rcond: float = 1e-12, tolerance: float = 1e-6
     if why is not None:
         raise ValueError(f"compile_forward: {why}")
     gps = model.gps_
-    mean = compile_mean(gps, type(gps[0].kernel), tuple(model.robot.joint_types))
+    mean = compile_mean(gps, tuple(model.robot.joint_types))
     if mean is None:
         raise ValueError(f"compile_forward: kernel {model.kernel_name!r} in a form without a compiled path "
                          "(a subclass, active_dims or other inputs than (q, qd, qdd))")

@@ -17,10 +17,9 @@ batch of states, the components ``(ĝ, B̂, n̂)`` of eqs. 7-9 and, on request, 
 """
 from __future__ import annotations
 
-import numpy as np
-import torch
+from typing import Any
 
-from .kernels import GIPKernel, SEKernel
+import numpy as np
 
 __all__ = ["GIPMean", "SEMean", "compile_mean", "MAX_WEIGHTS", "CHUNK_ENTRIES"]
 
@@ -32,8 +31,9 @@ CHUNK_ENTRIES = 2**18
 GIP_CHUNK_ENTRIES = 2**20
 
 
-def _np(t: torch.Tensor) -> np.ndarray:
-    return t.detach().to(device="cpu", dtype=torch.float64).numpy().copy()
+def _np(t: Any) -> np.ndarray:
+    """A torch tensor as a float64 numpy copy (no torch import here: this module loads with inverse2forward)."""
+    return np.array(t.detach().cpu().numpy(), dtype=np.float64)
 
 
 def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -62,7 +62,7 @@ class GIPMean:
         Bc, gc, Vc, mu = [], [], [], []
         for gp in gps:
             k, post = gp.kernel, gp.posterior
-            with torch.no_grad():
+            with _no_grad():
                 if post.weights is not None:
                     W = k.mean_weights(post.weights)
                 else:  # the same weights as the models' weight-space path (GIPProducts.position_products)
@@ -260,7 +260,18 @@ class SEMean:
         return g, B, nh, dB, dn, dnd
 
 
-def compile_mean(gps: list, kernel_cls: type, joint_types: tuple[str, ...]) -> GIPMean | SEMean | None:
+def _no_grad() -> Any:
+    import torch
+
+    return torch.no_grad()
+
+
+def _named(kernel: Any, name: str) -> bool:
+    """Whether ``kernel`` is exactly the library's kernel class ``name`` (not a subclass)."""
+    return type(kernel).__name__ == name and type(kernel).__module__.startswith("i2f_tutorial.kernels")
+
+
+def compile_mean(gps: list, joint_types: tuple[str, ...]) -> GIPMean | SEMean | None:
     """The compiled mean of fitted joint GPs, or None where their kernels have no compiled form here.
 
     GIP (exactly :class:`~i2f_tutorial.kernels.GIPKernel`, not a subclass) and SE (no ``active_dims``), each
@@ -268,9 +279,9 @@ def compile_mean(gps: list, kernel_cls: type, joint_types: tuple[str, ...]) -> G
     """
     n = len(joint_types)
     kernels = [gp.kernel for gp in gps]
-    if kernel_cls is GIPKernel and all(type(k) is GIPKernel for k in kernels):
+    if all(_named(k, "GIPKernel") for k in kernels):
         return GIPMean(gps, joint_types)
-    if kernel_cls is SEKernel and all(type(k) is SEKernel and k.active_dims is None and
+    if all(_named(k, "SEKernel") and k.active_dims is None and
                                       k.base_kernel.active_dims is None and k.base_kernel.lengthscale.shape[-1] == 3 * n
                                       for k in kernels):
         return SEMean(gps, n)
