@@ -225,10 +225,10 @@ class SEMean:
         an = np.concatenate([zq, zd, hz - 0.5 * (zd * zd).sum(1, keepdims=True), np.ones_like(hz)], axis=1)
         for r in range(0, T, self.rows):
             sl = slice(r, r + self.rows)
-            E = np.exp(aq[sl] @ jp["Bq"])
-            A[sl] = E @ M
-            F = np.exp(an[sl] @ jp["Bn"])
-            b[sl] = F @ m
+            E = aq[sl] @ jp["Bq"]
+            A[sl] = np.exp(E, out=E) @ M
+            F = an[sl] @ jp["Bn"]
+            b[sl] = np.exp(F, out=F) @ m
         return A, b
 
     def components(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
