@@ -12,6 +12,7 @@ parts:
       - file: notebooks/06_forward_model_in_use
       - file: notebooks/07_beyond_the_paper
       - file: notebooks/08_real_robots
+      - file: notebooks/09_lagrangian_kernels
   - caption: Reference
     chapters:
       - file: book/api

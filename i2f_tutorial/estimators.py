@@ -79,8 +79,9 @@ class Estimator:
         factory: for a model that is not one of the library's per-joint GPs (a parametric baseline, the
             Lagrangian models): ``factory(robot, nominal_robot=None, **factory knobs)`` returns an unfitted
             model with ``fit(dataset)`` and ``predict``; ``kernel`` is then unused.
-        factory_knobs: the training knobs a factory takes (e.g. ``("seed",)``: a seed study then moves the
-            model's own seed); they enter the cache key. Others do not reach a factory.
+        factory_knobs: the keywords a factory takes: ``seed`` from the experiment's knobs (a seed study then
+            moves it), the others from the configuration's ``estimator_knobs`` entry of this estimator only (the
+            GPs' knobs of the same names mean other sizes); they enter the cache key.
         loader: ``loader(path, robot, device)`` reads a factory model back from the file its ``save(path)``
             wrote; with it the experiments save the fitted models (as they do the GPs') and the derived
             experiments (k-step, MPC) reuse them.
@@ -280,16 +281,20 @@ def _ls_model(robot: "Robot", nominal_robot: "Robot | None" = None) -> "RigidBod
     return RigidBodyLS(robot, friction=True)
 
 
-def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None, seed: int = 0) -> "LIPModel | LagrangianGP":
+#: What the Lagrangian models take from an experiment (their evidence subset and iterations: ``estimator_knobs``).
+_ENERGY_KNOBS = ("seed", "n_subset", "lbfgs_iterations")
+
+
+def _lip_model(robot: "Robot", nominal_robot: "Robot | None" = None, **knobs: Any) -> "LIPModel | LagrangianGP":
     from .lagrangian import lip_model
 
-    return lip_model(robot, seed=seed)
+    return lip_model(robot, **knobs)
 
 
-def _lse_model(robot: "Robot", nominal_robot: "Robot | None" = None, seed: int = 0) -> "LSEModel":
+def _lse_model(robot: "Robot", nominal_robot: "Robot | None" = None, **knobs: Any) -> "LSEModel":
     from .lse import LSEModel
 
-    return LSEModel(robot, seed=seed)
+    return LSEModel(robot, **knobs)
 
 
 def _energy_load(path: "str | Path", robot: "Robot", device: str = "cpu") -> "LIPModel | LagrangianGP":
@@ -304,10 +309,10 @@ register_estimator(Estimator("ls", label="LS (rigid body + friction)", color="#8
                              factory=_ls_model))
 # LIP (Giacomuzzo et al. 2024): one Bayesian linear model of the energy for all joints (i2f_tutorial.lagrangian).
 register_estimator(Estimator("lip", label="LIP (I2F)", color="#006d2c", dynamics="inverse", factory=_lip_model,
-                             factory_knobs=("seed",), loader=_energy_load))
+                             factory_knobs=_ENERGY_KNOBS, loader=_energy_load))
 # LSE (Giacomuzzo et al. 2024): SE kernels on the energy, the exact function-space posterior (i2f_tutorial.lse).
 register_estimator(Estimator("lse", label="LSE (I2F)", color="#843c39", dynamics="inverse", factory=_lse_model,
-                             factory_knobs=("seed",), loader=_energy_load))
+                             factory_knobs=_ENERGY_KNOBS, loader=_energy_load))
 
 
 class FrictionPrior:

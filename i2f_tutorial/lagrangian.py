@@ -33,21 +33,22 @@ __all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES", "lip
 MAX_FEATURES = 10_000
 
 
-def lip_model(robot: Any, *, seed: int = 0, chain: bool = True, max_features: int | None = None) -> Any:
+def lip_model(robot: Any, *, chain: bool = True, max_features: int | None = None, **kwargs: Any) -> Any:
     """An unfitted LIP model of ``robot`` in the cheaper of its two exact forms, chosen once here.
 
     The weight space (:class:`LIPModel`: a ``P x P`` precision, whatever N) where its P weights are at most
     ``max_features`` (:data:`MAX_FEATURES`), else the function space (:class:`~i2f_tutorial.lse.LagrangianGP` with
     GIP's kernel: the ``N n x N n`` Gram matrix, exact up to its ``max_samples``), as on the UR10 (P = 38,086).
-    The estimator ``"lip"`` of :mod:`i2f_tutorial.estimators` builds its models here.
+    The estimator ``"lip"`` of :mod:`i2f_tutorial.estimators` builds its models here; ``kwargs`` (``seed``,
+    ``n_subset``, ``lbfgs_iterations``, ...) go to the class chosen.
     """
     from .lse import LagrangianGP
 
     limit = MAX_FEATURES if max_features is None else max_features
     P = LagrangianFeatures(getattr(robot, "joint_types", ()), chain=chain).n_features
     if P <= limit:
-        return LIPModel(robot, seed=seed, chain=chain, max_features=limit)
-    return LagrangianGP(robot, "gip", chain=chain, seed=seed)
+        return LIPModel(robot, chain=chain, max_features=limit, **kwargs)
+    return LagrangianGP(robot, "gip", chain=chain, **kwargs)
 
 
 class LIPModel(EnergyModelIO):

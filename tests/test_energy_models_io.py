@@ -65,7 +65,18 @@ def test_lip_model_chooses_the_weight_space_where_it_is_smaller():
 def test_the_estimators_take_the_seed_and_save_their_models():
     for name in ("lip", "lse"):
         est = estimators.get_estimator(name)
-        assert est.saves_models and not est.is_gp and est.factory_knobs == ("seed",)
-        m = est.make(robots.load("panda", dof=2), seed=7, n_subset=123)  # a GP knob that is not the factory's: dropped
-        assert m.seed == 7 and m.n_subset != 123
+        assert est.saves_models and not est.is_gp and "seed" in est.factory_knobs
+        m = est.make(robots.load("panda", dof=2), seed=7, n_subset=123, iterations=5)  # iterations: a GP knob only
+        assert m.seed == 7 and m.n_subset == 123
     assert estimators.get_estimator("ls").describe().get("factory_knobs") is None  # older keys unchanged
+
+
+def test_an_experiment_gives_a_factory_the_seed_and_its_own_knobs_only():
+    from i2f_tutorial.experiments import get_profile
+    from i2f_tutorial.experiments.scoring import effective_knobs
+
+    cfg = get_profile("paper").experiment("dof_sweep")  # inverse knobs: n_subset=1000 for the GPs
+    knobs = effective_knobs(cfg.replace(estimators=("lip", "gip"), estimator_knobs={"lip": {"lbfgs_iterations": 7}}))
+    assert knobs["lip"] == {"seed": 0, "lbfgs_iterations": 7} and knobs["gip"]["n_subset"] == 1000
+    with pytest.raises(ValueError, match="takes the knobs"):
+        effective_knobs(cfg.replace(estimators=("lip",), estimator_knobs={"lip": {"iterations": 7}}))

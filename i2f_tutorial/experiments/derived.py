@@ -106,10 +106,14 @@ class DerivedExperiment(Experiment):
     def _source_configs(self, cfg: ExperimentConfig, name: str, profile: str) -> list[ExperimentConfig]:
         """The source runs of experiment ``name``: the profile's own configuration and, if this experiment uses
         estimators that configuration does not fit (e.g. ``lip``), a second run of the same data with just those
-        (so the profile's models are not fitted again under another key)."""
+        and this configuration's ``estimator_knobs`` of them (so the profile's models are not fitted again under
+        another key)."""
         src_cfg = get_profile(profile).experiment(name)
         extra = tuple(e for e in dict.fromkeys(cfg.estimators) if e not in src_cfg.estimators)
-        return [src_cfg, *([src_cfg.replace(estimators=extra)] if extra else [])]
+        if not extra:
+            return [src_cfg]
+        own = {e: dict(k) for e, k in cfg.estimator_knobs.items() if e in extra}  # this experiment's knobs of them
+        return [src_cfg, src_cfg.replace(estimators=extra, estimator_knobs={**src_cfg.estimator_knobs, **own})]
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The base key, plus each source experiment's configuration (its models' identity)."""

@@ -34,8 +34,15 @@ __all__ = ["effective_knobs", "fit_estimators", "score_estimators", "error_stats
 
 
 def _knobs(cfg: "ExperimentConfig", name: str) -> dict:
-    """The experiment's training knobs for estimator ``name``: ``inverse`` or ``forward``, then its ``estimator_knobs``."""
-    base = cfg.inverse if get_estimator(name).is_inverse else cfg.forward
+    """The experiment's training knobs for estimator ``name``: ``inverse`` or ``forward``, then its ``estimator_knobs``.
+
+    A factory model (not a per-joint GP) takes from the shared knobs only the seed (a seed study moves it; the
+    GPs' sizes such as ``n_subset`` mean other things to it) and its own from ``estimator_knobs``.
+    """
+    est = get_estimator(name)
+    base = cfg.inverse if est.is_inverse else cfg.forward
+    if not est.is_gp:
+        base = {k: v for k, v in base.items() if k == "seed"}
     return {**base, **cfg.estimator_knobs.get(name, {})}
 
 
@@ -60,7 +67,12 @@ def effective_knobs(cfg: "ExperimentConfig") -> dict[str, dict]:
     for name in cfg.estimators:
         est = get_estimator(name)
         if not est.is_gp:  # a factory model: only the knobs it takes ({} for the parametric baselines)
-            out[name] = {k: v for k, v in {**_knobs(cfg, name), **est.knobs}.items() if k in est.factory_knobs}
+            given = {**_knobs(cfg, name), **est.knobs}
+            unknown = sorted(set(cfg.estimator_knobs.get(name, {})) - set(est.factory_knobs))
+            if unknown:
+                raise ValueError(f"estimator {name!r} takes the knobs {list(est.factory_knobs)}; "
+                                 f"estimator_knobs gives {unknown}")
+            out[name] = {k: v for k, v in given.items() if k in est.factory_knobs}
             continue
         try:
             out[name] = est.model_class().default_config().replace(**{**_knobs(cfg, name), **est.knobs}).as_dict()
