@@ -45,7 +45,8 @@ class UncertainRollout:
 
 
 def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.ndarray, qd: np.ndarray,
-                         tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                         tau: np.ndarray, *, cov_method: str = "auto", cov_rank: int | None = None,
+                         cov_tol: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The mean acceleration and its two covariances at S states, as :func:`propagate_uncertainty` uses them.
 
     For an inverse model, Inverse2Forward's q̈ (Algorithm 1), the model part of its covariance
@@ -54,6 +55,9 @@ def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.nd
 
     Args:
         model: a posterior inverse model or a forward model with a variance. q, qd, tau: ``(S, n)``.
+        cov_method, cov_rank, cov_tol: the inverse model's covariance, as in
+            :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`; ``"root"`` also serves a forward GP
+            (its variances through the rank-k root, :func:`~i2f_tutorial.gp._love.root_variances`).
     Returns:
         ``(q̈, C_model, C_noise)`` of shapes ``(S, n)``, ``(S, n, n)``, ``(S, n, n)``; both covariances NaN
         at a state whose B̂ is singular (the test of forward_dynamics).
@@ -65,36 +69,63 @@ def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.nd
         a = i2f.forward_dynamics(None, q, qd, tau, precomputed=(g, B, nh), warn=False)
         sv = np.linalg.svd(B, compute_uv=False)
         singular = sv[:, -1] <= 1e-12 * sv[:, 0]
-        cm = i2f.acceleration_covariance(model, q, qd, a, B, include_noise=False, singular=singular)
+        cm = i2f.acceleration_covariance(model, q, qd, a, B, include_noise=False, singular=singular, method=cov_method,
+                                         rank=cov_rank, tol=cov_tol)
         cn = np.full_like(cm, np.nan)
         ok = ~singular
         if ok.any():
             Binv = np.linalg.inv(B[ok])
             cn[ok] = (Binv * (np.asarray(model.noise_std_) ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
         return a, cm, cn
-    a, var = model.predict(q, qd, tau, return_var=True)
+    if cov_method == "root":
+        from .gp._love import root_variances
+
+        with root_variances(model, rank=cov_rank, tol=cov_tol):
+            a, var = model.predict(q, qd, tau, return_var=True)
+    elif cov_method != "auto" or cov_rank is not None or cov_tol is not None:
+        raise ValueError(f"a forward model's variance takes cov_method 'auto' or 'root' (cov_rank / cov_tol with "
+                         f"'root' only), got cov_method={cov_method!r}, cov_rank={cov_rank!r}, cov_tol={cov_tol!r}")
+    else:
+        a, var = model.predict(q, qd, tau, return_var=True)
     S, n = q.shape
     return np.asarray(a), np.asarray(var)[:, :, None] * np.eye(n), np.broadcast_to(np.diag(np.asarray(model.noise_std_) ** 2), (S, n, n))
 
 
-def _accel_cov_rows(model: PosteriorModel | ForwardPosteriorModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _check_cov(model: PosteriorModel | ForwardPosteriorModel, method: str, rank: int | None, tol: float | None) -> None:
+    """Raise ``ValueError`` for a covariance method, rank or tolerance :func:`accel_and_covariance` refuses."""
+    from . import inverse2forward as i2f
+    from .gp._love import root_variances
+
+    if method not in (i2f.COV_METHODS if is_inverse(model) else ("auto", "root")):
+        raise ValueError(f"cov_method must be one of {i2f.COV_METHODS if is_inverse(model) else ('auto', 'root')}, "
+                         f"got {method!r}")
+    if method == "root":
+        with root_variances(model, rank=rank, tol=tol):  # checks the model's posteriors and the range (N)
+            pass
+    elif rank is not None or tol is not None:
+        raise ValueError(f"cov_rank / cov_tol apply to cov_method='root' only, got cov_method={method!r}")
+
+
+def _accel_cov_rows(model: PosteriorModel | ForwardPosteriorModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                    **cov: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`accel_and_covariance` of a batch; where the model raises (a non-finite output), row by row, NaN for the rows that do."""
     try:
-        return accel_and_covariance(model, q, qd, tau)
+        return accel_and_covariance(model, q, qd, tau, **cov)
     except ValueError:  # non-finite model output (LinAlgError is a ValueError): find the rows, stop only them
         S, n = q.shape
         a, cm, cn = np.full((S, n), np.nan), np.full((S, n, n), np.nan), np.full((S, n, n), np.nan)
         for s in range(S):
             try:
-                a[s], cm[s], cn[s] = (np.asarray(x)[0] for x in accel_and_covariance(model, q[s:s + 1], qd[s:s + 1], tau[s:s + 1]))
+                a[s], cm[s], cn[s] = (np.asarray(x)[0] for x in accel_and_covariance(model, q[s:s + 1], qd[s:s + 1],
+                                                                                     tau[s:s + 1], **cov))
             except ValueError:
                 pass
         return a, cm, cn
 
 
 def propagate_uncertainty(model: PosteriorModel | ForwardPosteriorModel, q0: npt.ArrayLike, qd0: npt.ArrayLike, tau: npt.ArrayLike, rate: float, *,
-                          hold: str = "linear", include_noise: bool = True, eps: float = 1e-6) -> UncertainRollout:
+                          hold: str = "linear", include_noise: bool = True, eps: float = 1e-6, cov_method: str = "auto",
+                          cov_rank: int | None = None, cov_tol: float | None = None) -> UncertainRollout:
     """Open-loop rollout of a model's mean with its first-order uncertainty band.
 
     The mean is integrated with RK4 (as :func:`integrate`; at 100 Hz semi-implicit Euler alone
@@ -124,6 +155,8 @@ def propagate_uncertainty(model: PosteriorModel | ForwardPosteriorModel, q0: npt
         rate: sampling rate in Hz. hold: ``"linear"`` (default: the torques are samples of a smooth
             signal, as in the data sets) or ``"zoh"``, as in :func:`integrate`.
         include_noise: add the torque-noise part. eps: relative step of the finite differences.
+        cov_method, cov_rank, cov_tol: how ``C_k`` is computed (:func:`accel_and_covariance`): ``"root"`` builds each
+            joint's rank-k root once (on the first step) and every step's variances cost O(N k) instead of O(N²).
     Returns:
         an :class:`UncertainRollout` of T samples (its arrays with a leading axis S for several starts);
         a start whose rollout or band becomes non-finite (a singular B̂, a diverging model) is NaN from there;
@@ -137,6 +170,7 @@ def propagate_uncertainty(model: PosteriorModel | ForwardPosteriorModel, q0: npt
         raise TypeError(f"propagate_uncertainty needs a model with a posterior (an InverseDynamicsGP or a "
                         f"ForwardDynamicsGP), got {type(model).__name__}")
     check_scheme("rk4", hold, rate, 1e3)
+    _check_cov(model, cov_method, cov_rank, cov_tol)  # before the loop: a bad value must not read as a failed row
     q0_, one = as_batch("q0", q0)
     n = q0_.shape[1]
     qd0_, one_v = as_batch("qd0", qd0, n)
@@ -166,7 +200,7 @@ def propagate_uncertainty(model: PosteriorModel | ForwardPosteriorModel, q0: npt
             break
         x, v, u = q[idx, k], qd[idx, k], tau[idx, k]
         m = len(idx)
-        a, cm, cn = _accel_cov_rows(model, x, v, u)
+        a, cm, cn = _accel_cov_rows(model, x, v, u, cov_method=cov_method, cov_rank=cov_rank, cov_tol=cov_tol)
         # Jacobian of the mean acceleration, one batched call: every state and its 2n perturbations
         Z, steps = fd_points(np.concatenate([x, v], axis=1), eps)
         A = accel_batch(accel, Z[..., :n].reshape(-1, n), Z[..., n:].reshape(-1, n),

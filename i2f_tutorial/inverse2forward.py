@@ -83,6 +83,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
                      tau: npt.ArrayLike, *, repair: bool | str = False, rcond: float = 1e-12, return_report: bool = False,
                      precomputed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, warn: bool = True,
                      return_cov: bool = False, include_noise: bool = True, cov_method: str = "auto",
+                     cov_rank: int | None = None, cov_tol: float | None = None,
                      nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None) -> np.ndarray | tuple:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
 
@@ -112,8 +113,8 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
             (``query_covariance``, e.g. :class:`~i2f_tutorial.models.InverseDynamicsGP`).
         include_noise: with ``return_cov``: ``tau`` is a measurement with the model's learned noise
             (``f.noise_std_``), which enters the covariance as well.
-        cov_method: with ``return_cov``: ``"auto"``, ``"functional"``, ``"blocks"`` or ``"affine"``
-            (see :func:`acceleration_covariance`).
+        cov_method: with ``return_cov``: ``"auto"``, ``"functional"``, ``"blocks"``, ``"affine"`` or ``"root"``
+            (the approximate one, with ``cov_rank`` or ``cov_tol``; see :func:`acceleration_covariance`).
         nominal: ``repair="nominal"`` or ``"bounded"``: a :class:`~i2f_tutorial.robots.Robot` whose
             ``inertia(q)`` (CRBA) replaces ``B̂`` where it is not PD or singular (``"bounded"``: then capped).
         B_prior: instead of ``nominal``: the nominal inertia, ``(T, n, n)``, PD.
@@ -201,18 +202,18 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
     out: tuple = (qdd,)
     if return_cov:
         out += (acceleration_covariance(f, q, qd, qdd, B, include_noise=include_noise, method=cov_method,
-                                        singular=singular),)
+                                        singular=singular, rank=cov_rank, tol=cov_tol),)
     if return_report:
         out += (report,)
     return out if len(out) > 1 else qdd
 
 
-COV_METHODS = ("auto", "functional", "blocks", "affine")
+COV_METHODS = ("auto", "functional", "blocks", "affine", "root")
 
 
 def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, B: npt.ArrayLike, *,
-                            include_noise: bool = True, method: str = "auto",
-                            singular: np.ndarray | None = None) -> np.ndarray:
+                            include_noise: bool = True, method: str = "auto", singular: np.ndarray | None = None,
+                            rank: int | None = None, tol: float | None = None) -> np.ndarray:
     """First-order (delta-method) covariance of ``q̈ = B̂⁻¹(τ − n̂)`` from the model's posterior.
 
     Perturbing eq. 3, ``B̂ δq̈ = ε − r`` with ``r_i = δn̂_i + Σ_j δB̂_ij q̈_j``. With
@@ -230,7 +231,10 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     the one linear functional ``Σ_k a_k f_i(x_k)``, computed from the combined vector
     ``K(X, x) a`` at one triangular solve per state and joint (``method="functional"``,
     :meth:`~i2f_tutorial.models.InverseDynamicsGP.query_functional_variance`). Both are an
-    (n + 2)-fold saving over forming every ``Σ_i`` (``"blocks"``) and equal it to round-off.
+    (n + 2)-fold saving over forming every ``Σ_i`` (``"blocks"``) and equal it to round-off. ``method="root"``
+    runs ``"auto"`` with each joint's variances through a cached rank-k root ``R R^T ≈ (K + σ² I)⁻¹`` (LOVE,
+    Pleiss et al. 2018; :meth:`ExactPosterior.covariance_root <i2f_tutorial.gp.ExactPosterior.covariance_root>`):
+    O(N k) per query instead of O(N²), never narrower than the exact covariance.
 
     Args:
         f: a model with ``query_covariance(q, qd)`` (and ``noise_std_``; for ``"functional"``,
@@ -240,8 +244,9 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
         include_noise: add the torque noise ``σ_i²``.
         method: ``"auto"`` (``"affine"`` where the model is affine in q̈, else ``"functional"``
             where the model has it, else ``"blocks"``), ``"functional"``, ``"blocks"`` (the n + 2
-            query covariances), ``"affine"``.
-        singular: (T,) mask of samples whose B̂ is singular (their covariance is NaN).
+            query covariances), ``"affine"``, ``"root"``. singular: (T,) mask of samples whose B̂ is singular (NaN).
+        rank, tol: ``"root"`` only: the root's rank in [1, N], or the estimated largest relative error of σ in
+            (0, 1) (neither: 0.01); a ValueError otherwise, or for a model without exact posteriors.
     Returns:
         (T, n, n) covariances, (rad/s²)².
     """
@@ -249,6 +254,12 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     check_posterior(f)
     if method not in COV_METHODS:
         raise ValueError(f"cov_method must be one of {COV_METHODS}, got {method!r}")
+    if method == "root":
+        from .gp._love import root_variances  # here only: the rest of this module knows nothing about GPs
+        with root_variances(f, rank=rank, tol=tol):
+            return acceleration_covariance(f, q, qd, qdd, B, include_noise=include_noise, singular=singular)
+    if rank is not None or tol is not None:
+        raise ValueError(f"cov_rank / cov_tol apply to cov_method='root' only, got cov_method={method!r}")
     q, qd, qdd = (np.asarray(a, dtype=np.float64) for a in (q, qd, qdd))
     B = np.asarray(B, dtype=np.float64)
     T, n = q.shape

@@ -2,7 +2,9 @@
 
 Its variances reduce the prior by ``|L^-1 K(X, x*)|^2``; a kernel with explicit features fewer than
 the data (GIP at few joints) gives the same numbers through its features instead (Woodbury,
-:mod:`~i2f_tutorial.gp.posteriors.weight_space`), without the N x N factor.
+:mod:`~i2f_tutorial.gp.posteriors.weight_space`), without the N x N factor. While :attr:`ExactPosterior.root_request`
+is set (:func:`~i2f_tutorial.gp._love.root_variances`), they reduce it by ``|R^T K(X, x*)|^2`` instead, ``R`` a cached
+rank-k root of ``(K + sigma^2 I)^-1`` (:meth:`ExactPosterior.covariance_root`, LOVE-style: O(N k) per query).
 """
 from __future__ import annotations
 
@@ -12,8 +14,9 @@ from typing import Any
 import gpytorch
 import torch
 
-from ...kernels import gram_upper
-from .._linalg import cho_solve, cholesky_with_jitter
+from ...kernels import dense_matrix, gram_upper
+from .._linalg import cho_solve, cholesky_with_jitter, kernel_rows
+from .._love import CovarianceRoot, build_root, check_root_args
 from .base import FitKnobs, Posterior, PosteriorHost, Terms, kernel_columns
 from .weight_space import feature_root, has_features, uses_feature_variance
 
@@ -40,11 +43,15 @@ class ExactPosterior(Posterior):
     """``alpha = (K(X, X) + sigma^2 I)^-1 y`` on all N training rows (eq. 4); ``chol`` the kept factor or None."""
 
     method = "exact"
+    #: ``(rank, tol)`` while the variances go through the rank-k root (:func:`~i2f_tutorial.gp._love.root_variances`
+    #: sets and restores it), else None: the exact variances.
+    root_request: tuple[int | None, float | None] | None = None
 
     def __init__(self, kernel: gpytorch.kernels.Kernel, x_train: torch.Tensor, alpha: torch.Tensor, *,
                  noise_var: float, jitter: float = 0.0, chol: torch.Tensor | None = None) -> None:
         super().__init__(kernel, x_train, alpha, noise_var=noise_var, jitter=jitter)
         self.chol = chol
+        self.root: CovarianceRoot | None = None  # the cached root (one: a new request replaces it)
 
     @classmethod
     @torch.no_grad()
@@ -80,8 +87,38 @@ class ExactPosterior(Posterior):
                                     rebuild=lambda: noisy_gram(self.kernel, self.x_train, self.noise_var, self.jitter))
         return L
 
+    @torch.no_grad()
+    def covariance_root(self, rank: int | None = None, tol: float | None = None, *, chunk: int = 2**22) -> CovarianceRoot:
+        """The rank-k root ``R`` of ``(K + (sigma^2 + jitter) I)^-1`` (:func:`~i2f_tutorial.gp._love.build_root`),
+        built on the first call and cached on this posterior (a refit or a load makes a new posterior, so a new root;
+        :meth:`keep_factor` ``(False)`` drops it). ``K V`` goes through the kept factor (``L L^T V - noise V``), else
+        through the kernel in row blocks of ``chunk`` entries (no N x N matrix, no factorization).
+
+        Args:
+            rank: keep exactly ``rank`` columns, in [1, N]. tol: instead, the estimated largest relative error of a
+                standard deviation, in (0, 1) (neither: 1 %). chunk: kernel entries held at once without a factor.
+        Raises:
+            ValueError: both, or either out of range.
+        """
+        N = self.x_train.shape[0]
+        rank, tol = check_root_args(rank, tol, N)
+        if self.root is not None and self.root.key() == (rank, tol):
+            return self.root
+        noise, L, X = self.noise_var + self.jitter, self.chol, self.x_train
+
+        def kxx(V: torch.Tensor) -> torch.Tensor:
+            if L is not None:
+                return L @ (L.mT @ V) - noise * V
+            rows = kernel_rows(chunk, N)
+            return torch.cat([dense_matrix(self.kernel, X[r : r + rows], X) @ V for r in range(0, N, rows)])
+
+        self.root = None  # free the old root before building the new one
+        self.root = build_root(kxx, N, noise, rank=rank, tol=tol, dtype=X.dtype, device=X.device)
+        return self.root
+
     def terms(self, desc: str) -> Terms:
-        """``[-1, L^-1 K(X, x*)]``; through the features where they are fewer than the data: no prior, ``[noise, V]``."""
+        """``[-1, L^-1 K(X, x*)]``; through the features where they are fewer than the data: no prior, ``[noise, V]``;
+        while :attr:`root_request` is set (and the variances do not go through the features): ``[-1, R^T K(X, x*)]``."""
         noise = self.noise_var + self.jitter
         if uses_feature_variance(self.kernel, self.x_train.shape[0]):
             L = feature_root(self.kernel, self.x_train, noise)
@@ -93,6 +130,13 @@ class ExactPosterior(Posterior):
                 return [(noise, V)]
 
             return Terms(features, None, prior=False)  # all queries at once, as the feature root always did
+        if self.root_request is not None:
+            R = self.covariance_root(*self.root_request).R
+
+            def root_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
+                return [(-1.0, R.mT @ kernel_columns(self.kernel, self.x_train, xr, a))]
+
+            return Terms(root_space, self.x_train.shape[0])
         L = self.factor(desc=desc)
 
         def kernel_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
@@ -101,13 +145,14 @@ class ExactPosterior(Posterior):
         return Terms(kernel_space, self.x_train.shape[0])
 
     def keep_factor(self, keep: bool, desc: str) -> None:
-        """Keep (or drop) the N x N factor; where variances go through the features, build their small factor instead."""
+        """Keep (or drop) the N x N factor; where variances go through the features, build their small factor instead.
+        Dropping also drops the cached covariance root."""
         if keep and uses_feature_variance(self.kernel, self.x_train.shape[0]):
             feature_root(self.kernel, self.x_train, self.noise_var + self.jitter)
         elif keep and self.chol is None:
             self.chol = self.factor(desc=desc)
         elif not keep:
-            self.chol = None
+            self.chol, self.root = None, None
 
     @classmethod
     def from_state(cls, kernel: gpytorch.kernels.Kernel, state: dict[str, Any], *, noise_var: float) -> "ExactPosterior":

@@ -1,0 +1,196 @@
+"""A rank-k root of ``(K + sigma^2 I)^-1`` for cheap posterior variances (LOVE-style, Pleiss et al. 2018).
+
+The exact posterior variance (eq. 4) reduces the prior by ``k*^T (K + sigma^2 I)^-1 k*``, one triangular solve of
+size N per query (O(N^2)). LOVE (Pleiss et al. 2018, GPyTorch's ``fast_pred_var``) caches a rank-k root
+``R`` (N, k) with ``R R^T ~ (K + sigma^2 I)^-1`` once per model, so that a query costs ``|R^T k*|^2``, O(N k).
+
+Here the root is the Rayleigh-Ritz (Galerkin) root of a subspace that holds the top eigenvectors of ``K = K(X, X)``:
+a randomized block range finder (Halko, Martinsson & Tropp 2011; blocks of Gaussian vectors through ``K``, at
+BLAS-3 speed: GPyTorch's Lanczos runs one matrix-vector product per step) and the exact ``V^T K V = diag(theta)``
+of the Ritz vectors ``V``: ``R = V diag(theta + sigma^2)^-1/2``. Two properties follow, for any subspace:
+
+* ``R R^T <= (K + sigma^2 I)^-1`` (Galerkin): every approximate variance, block covariance and covariance of q̈ is at
+  least the exact one, so stays positive semidefinite; the error is one-sided (too wide, never too narrow);
+* with the top-k eigenvectors, the relative error of every variance (of any linear functional, so of every diagonal
+  entry of q̈'s delta-method covariance) is at most ``lambda_{k+1} / sigma^2`` (``lambda_{k+1}`` the first eigenvalue
+  left out): the left-out term ``c_j^2 / (lambda_j + sigma^2)`` of eigenvector j is ``lambda_j / sigma^2`` times its
+  share ``c_j^2 sigma^2 / (lambda_j (lambda_j + sigma^2))`` of the exact variance. A tolerance ``tol`` on the relative
+  error of sigma therefore keeps every Ritz value above ``2 tol sigma^2`` (the Ritz values stand in for the
+  eigenvalues: the bound is an estimate, checked against the exact variances in the tests and the benchmark).
+
+Memory: ``8 N k`` bytes per joint (80 MB at N = 10,000, k = 1,000), against ``8 N^2`` for the Cholesky factor.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import numbers
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator
+
+import torch
+
+__all__ = ["CovarianceRoot", "build_root", "check_root_args", "root_variances", "DEFAULT_ROOT_TOL", "ROOT_BLOCK"]
+
+#: Default tolerance: the estimated largest relative error of a standard deviation (1 %).
+DEFAULT_ROOT_TOL = 0.01
+#: Columns added to the subspace at a time (the oversampling beyond the kept rank, too).
+ROOT_BLOCK = 256
+
+
+@dataclass(frozen=True)
+class CovarianceRoot:
+    """A rank-k root ``R`` of ``(K + sigma^2 I)^-1`` (module docstring), in the posterior's standardized units.
+
+    Attributes:
+        R: (N, k) the root: ``k*^T (K + sigma^2 I)^-1 k* ~ |R^T k*|^2`` (never more).
+        ritz: (k,) the Ritz values of ``K`` kept (estimates of its top-k eigenvalues), descending.
+        next_ritz: the first Ritz value left out (estimate of ``lambda_{k+1}``; 0 when the subspace is all of R^N).
+        noise: ``sigma^2 + jitter`` of the factor the root replaces.
+        rank, tol: what was asked (one of them None). subspace: columns of the subspace the Ritz values come from.
+        build_s: seconds to build it.
+    """
+
+    R: torch.Tensor
+    ritz: torch.Tensor
+    next_ritz: float
+    noise: float
+    rank: int | None
+    tol: float | None
+    subspace: int
+    build_s: float
+
+    @property
+    def k(self) -> int:
+        """The rank of the root (columns of :attr:`R`)."""
+        return int(self.R.shape[1])
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of :attr:`R` in bytes."""
+        return int(self.R.numel() * self.R.element_size())
+
+    @property
+    def sd_bound(self) -> float:
+        """Estimated largest relative error of a standard deviation, ``lambda_{k+1} / (2 sigma^2)`` (upward only)."""
+        return 0.5 * self.next_ritz / self.noise
+
+    def key(self) -> tuple[int | None, float | None]:
+        """``(rank, tol)``: what the root was built for."""
+        return (self.rank, self.tol)
+
+
+def check_root_args(rank: Any, tol: Any, n: int | None = None) -> tuple[int | None, float | None]:
+    """``(rank, tol)`` checked: at most one given (neither: ``tol`` = :data:`DEFAULT_ROOT_TOL`).
+
+    Raises:
+        ValueError: both given, a rank that is not an integer in [1, N], a tolerance not a number in (0, 1).
+    """
+    if rank is not None and tol is not None:
+        raise ValueError(f"give cov_rank or cov_tol, not both (got cov_rank={rank!r}, cov_tol={tol!r})")
+    if rank is not None:
+        if isinstance(rank, bool) or not isinstance(rank, numbers.Integral):
+            raise ValueError(f"cov_rank must be a positive integer (the root's columns), got {rank!r}")
+        rank = int(rank)
+        if rank < 1 or (n is not None and rank > n):
+            raise ValueError(f"cov_rank must be in [1, N]{'' if n is None else f' = [1, {n:,}]'} (N training rows), "
+                             f"got {rank}")
+        return rank, None
+    tol = DEFAULT_ROOT_TOL if tol is None else tol
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or not 0 < tol < 1:
+        raise ValueError(f"cov_tol must be a number in (0, 1) (the relative error of a standard deviation), got {tol!r}")
+    return None, float(tol)
+
+
+def _orthonormal(Y: torch.Tensor, Q: torch.Tensor) -> torch.Tensor:
+    """An orthonormal basis of ``Y`` orthogonal to the columns of ``Q`` (projected twice, for round-off)."""
+    for _ in range(2):
+        Y = Y - Q @ (Q.mT @ Y)
+    Y = torch.linalg.qr(Y).Q
+    return torch.linalg.qr(Y - Q @ (Q.mT @ Y)).Q
+
+
+@torch.no_grad()
+def build_root(kxx: Callable[[torch.Tensor], torch.Tensor], n: int, noise: float, *, rank: int | None = None,
+               tol: float | None = None, dtype: torch.dtype = torch.float64, device: torch.device | str = "cpu",
+               seed: int = 0, block: int = ROOT_BLOCK) -> CovarianceRoot:
+    """The Galerkin root of ``(K + noise I)^-1`` on a randomized top-eigenvector subspace of ``K`` (module docstring).
+
+    Args:
+        kxx: ``V -> K V`` for (n, b) blocks ``V`` (K = K(X, X), without the noise).
+        n: N. noise: ``sigma^2`` (plus the factor's jitter).
+        rank: keep exactly ``rank`` Ritz vectors (the subspace has ``rank + min(block, rank)`` columns, at most N).
+        tol: instead: grow the subspace by ``block`` columns until it holds ``block`` more than the Ritz values
+            above ``2 tol noise``, and keep those.
+        dtype, device: of the root. seed: of the Gaussian blocks. block: columns per step.
+    Returns:
+        a :class:`CovarianceRoot` (all of R^N, the exact inverse, where the subspace would reach N columns).
+    Raises:
+        ValueError: as :func:`check_root_args`.
+    """
+    rank, tol = check_root_args(rank, tol, n)
+    t0 = time.perf_counter()
+    g = torch.Generator(device=device).manual_seed(int(seed))
+    want = min(n, block) if rank is None else min(n, rank + min(block, rank))
+    thr = 0.0 if tol is None else 2.0 * tol * noise
+    Q = torch.zeros(n, 0, dtype=dtype, device=device)
+    B = torch.zeros(n, 0, dtype=dtype, device=device)  # K Q
+    while True:
+        if want >= n:  # the whole space: the exact eigendecomposition of K
+            Q = torch.eye(n, dtype=dtype, device=device)
+            B = kxx(Q)
+        else:
+            b = min(block if tol is not None else want - Q.shape[1], n - Q.shape[1])
+            Qb = _orthonormal(kxx(torch.randn(n, b, generator=g, dtype=dtype, device=device)), Q)
+            Q, B = torch.cat([Q, Qb], 1), torch.cat([B, kxx(Qb)], 1)
+        T = Q.mT @ B
+        theta, W = torch.linalg.eigh(0.5 * (T + T.mT))
+        theta, W = theta.flip(0).clamp_min(0.0), W.flip(1)
+        dim = Q.shape[1]
+        if rank is not None:
+            k = min(rank, dim)
+            if dim >= want:
+                break
+        else:
+            k = max(1, int((theta > thr).sum()))
+            if dim >= n or k + block <= dim:
+                break
+            want = dim + block
+    V = Q @ W[:, :k]
+    R = V / (theta[:k] + noise).sqrt()
+    nxt = float(theta[k]) if k < dim else 0.0
+    return CovarianceRoot(R.contiguous(), theta[:k].clone(), nxt, float(noise), rank, tol, dim, time.perf_counter() - t0)
+
+
+@contextlib.contextmanager
+def root_variances(model: Any, *, rank: int | None = None, tol: float | None = None) -> Iterator[list[Any]]:
+    """Within the block, every posterior variance of ``model``'s joints goes through its cached rank-k root.
+
+    Args:
+        model: a fitted model with one exact posterior per joint (``model.gps_[i].posterior`` has
+            ``covariance_root``: :class:`~i2f_tutorial.gp.ExactPosterior`, weight space included).
+        rank, tol: as :func:`build_root` (neither: ``tol`` = :data:`DEFAULT_ROOT_TOL`).
+    Yields:
+        the joints' posteriors (their roots are built on the first variance call, then cached on them).
+    Raises:
+        ValueError: bad ``rank``/``tol``, or a posterior without a root (inducing points, SVGP: already cheap).
+        TypeError: a model without per-joint GPs.
+    """
+    gps = getattr(model, "gps_", None)
+    if not isinstance(gps, (list, tuple)):
+        raise TypeError(f"cov_method='root' needs a fitted GP model with per-joint posteriors (gps_), got {type(model).__name__}")
+    posts = [gp.posterior for gp in gps]
+    bad = [type(p).__name__ for p in posts if not callable(getattr(p, "covariance_root", None))]
+    if bad:
+        raise ValueError(f"cov_method='root' needs exact posteriors (an N x N kernel matrix to approximate); this "
+                         f"model's are {sorted(set(bad))}: use cov_method='auto'")
+    request = check_root_args(rank, tol, min(int(p.x_train.shape[0]) for p in posts))
+    old = [p.root_request for p in posts]
+    try:
+        for p in posts:
+            p.root_request = request
+        yield posts
+    finally:
+        for p, o in zip(posts, old):
+            p.root_request = o
