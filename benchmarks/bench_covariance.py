@@ -1,0 +1,195 @@
+"""Benchmark the approximate covariance of q̈ (a rank-k root of (K + σ²I)⁻¹, LOVE-style) against the exact one.
+
+For the GIP and SE inverse-dynamics models of a 5-DoF PANDA on N = 10,000 rows (cheap hyperparameter knobs:
+``n_subset=300, iterations=10, lbfgs_iterations=0``; the fitted models are cached under ``--model-dir`` with the
+model's save/load), on ``--states`` test states:
+
+* the mean-only :func:`~i2f_tutorial.inverse2forward.forward_dynamics` time (after a warm-up call);
+* the exact covariance (``return_cov=True``, the default path) with each joint's Cholesky factor kept (its one-time
+  cost reported apart), and its ratio to the mean-only time;
+* per tolerance ``cov_tol``: the root's build time (all joints, once per model), the covariance time with the cached
+  root (``cov_method="root"``) and its ratio to the mean-only time, the rank per joint, the root's memory, and the
+  max / median relative error of σ of q̈ against the exact one, with the torque noise (``include_noise=True``) and
+  of the model part alone (the noise part ``B̂⁻¹ diag(σ²) B̂⁻ᵀ`` taken off both);
+* with ``--calibration``: chapter 7's calibration (:mod:`i2f_tutorial.experiments.uncertainty`, smoke profile,
+  caches under ``--cache-dir``) computed twice, exact and with ``cov_method="root"`` injected into its
+  ``forward_dynamics`` calls (the experiment itself is not changed), and the coverage / NLPD differences.
+
+Timings are wall-clock on one thread (``torch.set_num_threads(1)``); the load average is printed beside them because
+the machine may be shared.
+
+Usage::
+
+    python benchmarks/bench_covariance.py                                   # N = 10,000, 1,000 states (~20 min)
+    python benchmarks/bench_covariance.py --n-train 2000 --states 300 --kernels se --tols 0.05
+    python benchmarks/bench_covariance.py --calibration                     # also chapter 7's smoke calibration
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+
+def _load(kernel: str, n_train: int, dof: int, model_dir: Path):
+    from i2f_tutorial import data, robots
+    from i2f_tutorial.models import InverseDynamicsGP
+
+    robot = robots.load("panda", dof=dof)
+    path = model_dir / f"panda{dof}_{kernel}_{n_train}.pt"
+    if path.exists():
+        return robot, InverseDynamicsGP.load(path, robot), 0.0
+    train = data.simulate(robot, duration=n_train / 100.0, rate=100.0, noise_std=0.01, seed=0)
+    t = time.perf_counter()
+    model = InverseDynamicsGP(robot, kernel, progress=False, n_subset=300, iterations=10, lbfgs_iterations=0,
+                              keep_cholesky=False).fit(train)
+    fit_s = time.perf_counter() - t
+    model_dir.mkdir(parents=True, exist_ok=True)
+    model.save(path)
+    return robot, model, fit_s
+
+
+def _sd(cov: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.maximum(np.einsum("tii->ti", cov), 0.0))
+
+
+def _errors(c: np.ndarray, c0: np.ndarray) -> tuple[float, float]:
+    rel = np.abs(_sd(c) / _sd(c0) - 1.0)
+    rel = rel[np.isfinite(rel)]
+    return float(rel.max()), float(np.median(rel))
+
+
+def bench_kernel(kernel: str, args) -> list[dict]:
+    """The rows of one kernel's table."""
+    from i2f_tutorial import data, inverse2forward as i2f
+
+    robot, model, fit_s = _load(kernel, args.n_train, args.dof, Path(args.model_dir))
+    test = data.simulate(robot, duration=args.states / 100.0 + 0.01, rate=100.0, noise_std=0.01, seed=1)
+    q, qd, tau = test.q[: args.states], test.qd[: args.states], test.tau[: args.states]
+    _, B, _ = i2f.components(model, q, qd)
+    Binv = np.linalg.inv(B)
+    noise_part = (Binv * (model.noise_std_ ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
+    fd = functools.partial(i2f.forward_dynamics, model, q, qd, tau, warn=False)
+    i2f.forward_dynamics(model, q[:2], qd[:2], tau[:2], warn=False)  # warm-up (GIP builds its weight-space weights)
+    t = time.perf_counter()
+    fd()
+    mean_s = time.perf_counter() - t
+    t = time.perf_counter()
+    model.keep_cholesky()
+    factor_s = time.perf_counter() - t
+    t = time.perf_counter()
+    _, c0 = fd(return_cov=True)
+    exact_s = time.perf_counter() - t
+    N = model.gps_[0].x_train.shape[0]
+    rows = [{"kernel": kernel, "N": N, "method": "exact", "build_s": factor_s, "cov_s": exact_s, "mean_s": mean_s,
+             "ranks": "-", "mem_MB": 8 * N * N * len(model.gps_) / 2**20, "err_max": 0.0, "err_med": 0.0,
+             "err_model_max": 0.0, "err_model_med": 0.0, "fit_s": fit_s, "load": os.getloadavg()[0]}]
+    for tol in args.tols:
+        t = time.perf_counter()
+        roots = [gp.posterior.covariance_root(tol=tol) for gp in model.gps_]
+        build_s = time.perf_counter() - t
+        t = time.perf_counter()
+        _, c = fd(return_cov=True, cov_method="root", cov_tol=tol)
+        cov_s = time.perf_counter() - t
+        e_max, e_med = _errors(c, c0)
+        m_max, m_med = _errors(c - noise_part, c0 - noise_part)
+        rows.append({"kernel": kernel, "N": N, "method": f"root tol={tol:g}", "build_s": build_s, "cov_s": cov_s,
+                     "mean_s": mean_s, "ranks": "/".join(str(r.k) for r in roots),
+                     "mem_MB": sum(r.nbytes for r in roots) / 2**20, "err_max": e_max, "err_med": e_med,
+                     "err_model_max": m_max, "err_model_med": m_med, "fit_s": fit_s, "load": os.getloadavg()[0],
+                     "bound": max(r.sd_bound for r in roots)})
+    model.keep_cholesky(False)
+    return rows
+
+
+def calibration_diff(tol: float, cache_dir: str) -> list[str]:
+    """Chapter 7's smoke calibration, exact and with the root injected; the coverage / NLPD differences."""
+    os.environ.setdefault("I2F_CACHE_DIR", cache_dir)
+    from i2f_tutorial import inverse2forward as i2f
+    from i2f_tutorial.experiments.profiles import PROFILES
+    from i2f_tutorial.experiments.uncertainty import UNCERTAINTY
+
+    cfg = PROFILES["smoke"].experiments["uncertainty"]
+    context = UNCERTAINTY.prepare(cfg)
+    plain = i2f.forward_dynamics
+
+    def rooted(*a, **kw):
+        if kw.get("return_cov"):
+            kw.setdefault("cov_method", "root")
+            kw.setdefault("cov_tol", tol)
+        return plain(*a, **kw)
+
+    out = [f"chapter-7 calibration, smoke profile, cov_method='root' cov_tol={tol:g} minus exact "
+           "(95 % coverage per joint, mean NLPD; measured torques | noise-free torques):"]
+    for setting in cfg.settings:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            exact, _ = UNCERTAINTY.compute(cfg, setting, context)
+            i2f.forward_dynamics = rooted
+            try:
+                approx, _ = UNCERTAINTY.compute(cfg, setting, context)
+            finally:
+                i2f.forward_dynamics = plain
+        for name, e in exact["calibration"].items():
+            if not isinstance(e, dict) or "measured" not in e or "speed" not in e:
+                continue  # SE_FD: its own variance, not Inverse2Forward's
+            a = approx["calibration"][name]
+            lv = list(np.isclose(exact["calibration"]["levels"], 0.95)).index(True)
+            parts = []
+            for kind in ("measured", "clean"):
+                if e[kind] is None or a[kind] is None:
+                    parts.append(f"{kind}: none (no valid covariance)")
+                    continue
+                dc = np.asarray(a[kind]["coverage"][lv]) - np.asarray(e[kind]["coverage"][lv])
+                parts.append(f"{kind}: cov95 {np.round(100 * np.asarray(e[kind]['coverage'][lv]), 1).tolist()} % "
+                             f"diff {np.round(100 * dc, 2).tolist()} pp, NLPD {e[kind]['nlpd']:.4f} diff "
+                             f"{a[kind]['nlpd'] - e[kind]['nlpd']:+.2e}")
+            out.append(f"  {setting:>20s} {name:>4s}  " + " | ".join(parts))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n-train", type=int, default=10_000)
+    ap.add_argument("--dof", type=int, default=5)
+    ap.add_argument("--states", type=int, default=1000)
+    ap.add_argument("--kernels", nargs="+", default=["gip", "se"])
+    ap.add_argument("--tols", nargs="+", type=float, default=[0.01, 0.1])
+    ap.add_argument("--model-dir", default="/tmp/i2f_bench_covariance")
+    ap.add_argument("--calibration", action="store_true", help="also chapter 7's smoke calibration, exact vs root")
+    ap.add_argument("--cache-dir", default="/tmp/i2f_bench_covariance/cache")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    print("command: python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]))
+    print(f"torch threads 1, load average at start {os.getloadavg()}")
+    rows = [r for k in args.kernels for r in bench_kernel(k, args)]
+    head = (f"{'kernel':>6s} {'N':>6s} {'method':>14s} {'build s':>8s} {'cov s':>7s} {'mean s':>7s} {'cov/mean':>8s} "
+            f"{'(b+c)/mean':>10s} {'ranks':>19s} {'mem MB':>7s} {'σ err max':>9s} {'med':>8s} {'model max':>9s} "
+            f"{'med':>8s} {'load':>5s}")
+    print(f"\n{args.dof}-DoF PANDA, {args.states} test states (build: the factors for exact, the roots for root)")
+    print(head)
+    for r in rows:
+        print(f"{r['kernel']:>6s} {r['N']:>6d} {r['method']:>14s} {r['build_s']:8.1f} {r['cov_s']:7.2f} "
+              f"{r['mean_s']:7.3f} {r['cov_s'] / r['mean_s']:8.1f} {(r['build_s'] + r['cov_s']) / r['mean_s']:10.1f} "
+              f"{r['ranks']:>19s} {r['mem_MB']:7.0f} {r['err_max']:9.2e} {r['err_med']:8.1e} "
+              f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}")
+    print("σ err: relative error of σ of q̈ against the exact covariance (measured torques, noise included); model: the "
+          "model part alone. The root's error is one-sided (never narrower).")
+    if args.calibration:
+        print()
+        for line in calibration_diff(min(args.tols), args.cache_dir):
+            print(line)
+    print(f"load average at end {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
