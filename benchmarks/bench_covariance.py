@@ -170,17 +170,16 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     print("command: python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]))
     print(f"torch threads 1, load average at start {os.getloadavg()}")
-    rows = [r for k in args.kernels for r in bench_kernel(k, args)]
     head = (f"{'kernel':>6s} {'N':>6s} {'method':>14s} {'build s':>8s} {'cov s':>7s} {'mean s':>7s} {'cov/mean':>8s} "
             f"{'(b+c)/mean':>10s} {'ranks':>19s} {'mem MB':>7s} {'σ err max':>9s} {'med':>8s} {'model max':>9s} "
             f"{'med':>8s} {'load':>5s}")
     print(f"\n{args.dof}-DoF PANDA, {args.states} test states (build: the factors for exact, the roots for root)")
-    print(head)
-    for r in rows:
+    print(head, flush=True)
+    for r in (r for k in args.kernels for r in bench_kernel(k, args)):  # each row as soon as it is measured
         print(f"{r['kernel']:>6s} {r['N']:>6d} {r['method']:>14s} {r['build_s']:8.1f} {r['cov_s']:7.2f} "
               f"{r['mean_s']:7.3f} {r['cov_s'] / r['mean_s']:8.1f} {(r['build_s'] + r['cov_s']) / r['mean_s']:10.1f} "
               f"{r['ranks']:>19s} {r['mem_MB']:7.0f} {r['err_max']:9.2e} {r['err_med']:8.1e} "
-              f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}")
+              f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}", flush=True)
     print("σ err: relative error of σ of q̈ against the exact covariance (measured torques, noise included); model: the "
           "model part alone. The root's error is one-sided (never narrower).")
     if args.calibration:
