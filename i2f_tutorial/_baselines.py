@@ -5,7 +5,7 @@ Public as :class:`i2f_tutorial.models.RigidBodyLS` and :class:`i2f_tutorial.mode
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from .data import Dataset
     from .robots import Robot
 
-__all__ = ["RigidBodyLS", "RigidBodyPrior", "LS_CONDITION_WARN"]
+__all__ = ["RigidBodyLS", "RigidBodyPrior", "FrictionPrior", "LS_CONDITION_WARN"]
 
 #: :meth:`RigidBodyLS.fit` warns when the identifiable part of the stacked regressor is worse conditioned
 LS_CONDITION_WARN = 1e8
@@ -183,5 +183,41 @@ class RigidBodyPrior:
         return unbatch(self.nominal_robot.inverse_dynamics(q, qd, qdd), one)
 
     def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
+        """Same as :meth:`predict`."""
+        return self.predict(q, qd, qdd)
+
+
+class FrictionPrior:
+    """The nominal rigid-body model plus a known friction model, learned from nothing (eq. 1 plus friction).
+
+    ``tau = RNEA(q, q̇, q̈) + friction(q̇)``: e.g. a vendor's model with the friction its makers
+    identified (the Panda's, :func:`i2f_tutorial.real_logs.panda_friction`). :meth:`fit` learns
+    nothing (it checks the data's DoF).
+
+    Args:
+        nominal_robot: the :class:`~i2f_tutorial.robots.Robot` whose RNEA is the rigid-body part.
+        friction: ``friction(qd) -> (T, n)`` torques, N·m.
+    """
+
+    dynamics = "inverse"
+
+    def __init__(self, nominal_robot: "Robot", friction: Callable[[Any], Any]) -> None:
+        if not callable(friction):
+            raise TypeError(f"friction must be a callable friction(qd) -> torques, got {type(friction).__name__}")
+        self.rigid_body = RigidBodyPrior(nominal_robot)
+        self.nominal_robot = nominal_robot
+        self.friction = friction
+
+    def fit(self, dataset: Any) -> "FrictionPrior":
+        """Nothing to learn; checks that ``dataset`` has the robot's DoF and finite values."""
+        self.rigid_body.fit(dataset)
+        return self
+
+    def predict(self, q: Any, qd: Any, qdd: Any) -> Any:
+        """``RNEA(q, q̇, q̈) + friction(q̇)``, shape ``(T, n)`` (or ``(n,)``)."""
+        tau = self.rigid_body.predict(q, qd, qdd)
+        return tau + np.asarray(self.friction(np.asarray(qd, dtype=np.float64)), dtype=np.float64).reshape(tau.shape)
+
+    def __call__(self, q: Any, qd: Any, qdd: Any) -> Any:
         """Same as :meth:`predict`."""
         return self.predict(q, qd, qdd)

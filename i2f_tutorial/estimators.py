@@ -29,6 +29,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Literal
 
+from ._baselines import FrictionPrior
+
 if TYPE_CHECKING:
     from pathlib import Path
 
@@ -313,46 +315,6 @@ register_estimator(Estimator("lip", label="LIP (I2F)", color="#006d2c", dynamics
 # LSE (Giacomuzzo et al. 2024): SE kernels on the energy, the exact function-space posterior (i2f_tutorial.lse).
 register_estimator(Estimator("lse", label="LSE (I2F)", color="#843c39", dynamics="inverse", factory=_lse_model,
                              factory_knobs=_ENERGY_KNOBS, loader=_energy_load))
-
-
-class FrictionPrior:
-    """The nominal rigid-body model plus a known friction model, learned from nothing (eq. 1 plus friction).
-
-    ``tau = RNEA(q, q̇, q̈) + friction(q̇)``: e.g. a vendor's model with the friction its makers
-    identified (the Panda's, :func:`i2f_tutorial.real_logs.panda_friction`). :meth:`fit` learns
-    nothing (it checks the data's DoF).
-
-    Args:
-        nominal_robot: the :class:`~i2f_tutorial.robots.Robot` whose RNEA is the rigid-body part.
-        friction: ``friction(qd) -> (T, n)`` torques, N·m.
-    """
-
-    dynamics = "inverse"
-
-    def __init__(self, nominal_robot: "Robot", friction: Callable[[Any], Any]) -> None:
-        from .models import RigidBodyPrior
-
-        if not callable(friction):
-            raise TypeError(f"friction must be a callable friction(qd) -> torques, got {type(friction).__name__}")
-        self.rigid_body = RigidBodyPrior(nominal_robot)
-        self.nominal_robot = nominal_robot
-        self.friction = friction
-
-    def fit(self, dataset: Any) -> "FrictionPrior":
-        """Nothing to learn; checks that ``dataset`` has the robot's DoF and finite values."""
-        self.rigid_body.fit(dataset)
-        return self
-
-    def predict(self, q: Any, qd: Any, qdd: Any) -> Any:
-        """``RNEA(q, q̇, q̈) + friction(q̇)``, shape ``(T, n)`` (or ``(n,)``)."""
-        import numpy as np
-
-        tau = self.rigid_body.predict(q, qd, qdd)
-        return tau + np.asarray(self.friction(np.asarray(qd, dtype=np.float64)), dtype=np.float64).reshape(tau.shape)
-
-    def __call__(self, q: Any, qd: Any, qdd: Any) -> Any:
-        """Same as :meth:`predict`."""
-        return self.predict(q, qd, qdd)
 
 
 def _panda_friction_prior(robot: "Robot", nominal_robot: "Robot | None" = None) -> FrictionPrior:

@@ -7,18 +7,16 @@ exact RNEA, a neural network), Assumption 1 lets us read the dynamics components
 * eq. 8: ``B̂_ij(q) = f_i(q, 0, 1_j) − ĝ_i(q)``
 * eq. 9: ``n̂(q, q̇) = f(q, q̇, 0)``
 
-and the forward dynamics is ``q̈ = B̂⁻¹(q) (τ − n̂(q, q̇))`` (eq. 3). This module knows
-nothing about GPs: all ``n + 2`` query sets of a batch go through ``f`` in one call. A model
-may offer a faster ``f.components(q, qd) -> (g, B, n)`` (e.g. exploiting its kernel's
-structure); it is used when present and must return the same numbers.
+and the forward dynamics is ``q̈ = B̂⁻¹(q) (τ − n̂(q, q̇))`` (eq. 3). All ``n + 2`` query sets of a
+batch go through ``f`` in one call; a model's faster ``f.components(q, qd) -> (g, B, n)`` (e.g. from its
+kernel's structure or energy) is used when present and must return the same numbers.
 
-Nothing makes a learned ``B̂`` symmetric, positive definite or even invertible. Singular
-samples are solved by least squares and counted; non-PD samples are counted; an optional
-repair makes ``B̂`` PD (:func:`repair_inertia`, :func:`repair_solve`): ``"bounded"`` never makes
+Nothing makes a learned ``B̂`` symmetric, PD or even invertible. Singular samples are solved by least
+squares and counted; non-PD samples are counted; an optional repair makes ``B̂`` PD (:func:`repair_inertia`, :func:`repair_solve`): ``"bounded"`` never makes
 ``q̈`` larger than the unrepaired solve, ``"nominal"`` falls back on a nominal robot's inertia.
 
-:func:`compile_forward` turns a fitted GIP or SE model into a :class:`CompiledForward`: the same
-``q̈`` to round-off by a few matrix products per batch (no per-call set-up), with analytic Jacobians.
+:func:`compile_forward`: a fitted GIP or SE model as a :class:`CompiledForward` (the same ``q̈`` to round-off by a
+few matrix products per batch, no per-call set-up, analytic Jacobians).
 """
 from __future__ import annotations
 

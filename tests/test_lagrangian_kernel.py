@@ -115,20 +115,23 @@ def test_closed_form_equals_the_operator_on_the_energy_kernel_by_autograd(name, 
 
 @pytest.mark.parametrize("types", TYPES)
 def test_gip_without_chain_is_the_gram_matrix_of_lip_features(types):
-    kern = LagrangianKernel(types, "gip", chain=False)
-    f = LagrangianFeatures(types)
-    n = kern.n_dof
-    x1 = tuple(_rand((4, n), s) for s in (11, 12, 13))
-    x2 = tuple(_rand((3, n), s) for s in (14, 15, 16))
-    scale, pos = _hyper(kern, 17)
-    m = f.basis_index()  # (D, n): basis function of each joint
-    prior = scale[f.block_of_feature()] * torch.stack([pos[j][m[:, j]] for j in range(n)]).prod(0).repeat(
-        f.n_pairs + 1)
-    A1 = f.regressor(*x1).reshape(4 * n, -1)
-    A2 = f.regressor(*x2).reshape(3 * n, -1)
-    gram = (A1 * prior) @ A2.T
-    K = kern.cross(scale, pos, x1, x2)
-    np.testing.assert_allclose(K.numpy(), gram.numpy(), rtol=1e-10, atol=1e-11 * float(gram.abs().max()))
+    """The gip kernel is A S Aᵀ of LIP's weight space (LagrangianFeatures.regressor), chain off and on."""
+    for chain in (False, True):
+        kern = LagrangianKernel(types, "gip", chain=chain)
+        f = LagrangianFeatures(types, chain=chain)
+        n = kern.n_dof
+        x1 = tuple(_rand((4, n), s) for s in (11, 12, 13))
+        x2 = tuple(_rand((3, n), s) for s in (14, 15, 16))
+        scale, pos = _hyper(kern, 17)
+        m = f.basis_index()  # (P, n): basis function of each joint, -1 where a block does not use the joint
+        factors = [torch.where(m[:, j] >= 0, pos[j][m[:, j].clamp(min=0)], torch.ones((), dtype=pos[j].dtype))
+                   for j in range(n)]
+        prior = scale[f.block_of_feature()] * torch.stack(factors).prod(0)
+        A1 = f.regressor(*x1).reshape(4 * n, -1)
+        A2 = f.regressor(*x2).reshape(3 * n, -1)
+        gram = (A1 * prior) @ A2.T
+        K = kern.cross(scale, pos, x1, x2)
+        np.testing.assert_allclose(K.numpy(), gram.numpy(), rtol=1e-10, atol=1e-11 * float(gram.abs().max()))
 
 
 def test_posterior_mean_derivatives_are_the_cross_covariances_applied():
