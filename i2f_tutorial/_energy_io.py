@@ -16,7 +16,7 @@ from typing import IO, Any
 import numpy as np
 import torch
 
-__all__ = ["EnergyModelIO", "ENERGY_FORMAT", "load_energy_model"]
+__all__ = ["EnergyModelIO", "ENERGY_FORMAT", "load_energy_model", "robot_joints"]
 
 #: Version of the file layout; files of another version are refused with a clear error.
 ENERGY_FORMAT = 1
@@ -46,6 +46,21 @@ def _unpack(v: Any) -> Any:
     if isinstance(v, list):
         return [_unpack(x) for x in v]
     return v
+
+
+def robot_joints(robot: Any) -> tuple[int, tuple[str, ...]]:
+    """``(dof, joint_types)`` of what a Lagrangian model is built for (a robot or a black box).
+
+    Raises:
+        TypeError: no ``dof`` or ``joint_types``. ValueError: as many joint types as DoF they are not.
+    """
+    dof, types = getattr(robot, "dof", None), getattr(robot, "joint_types", None)
+    if dof is None or types is None:
+        raise TypeError(f"robot must have dof and joint_types (robots.load, robots.from_urdf or robots.black_box), "
+                        f"got {type(robot).__name__}")
+    if len(tuple(types)) != int(dof):
+        raise ValueError(f"robot.joint_types has {len(tuple(types))} entries for {int(dof)} DoF")
+    return int(dof), tuple(types)
 
 
 def _identity(robot: Any) -> dict:

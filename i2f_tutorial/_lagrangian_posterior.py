@@ -11,12 +11,13 @@ and factored as ``D H D = L Lᵀ`` with the Jacobi scaling ``D = diag(H)^-½`` (
 from __future__ import annotations
 
 import math
+from typing import Any, Callable
 
 import torch
 
 from ._lagrangian_features import LagrangianFeatures
 
-__all__ = ["WeightPosterior", "evidence_hyperparameters", "accumulate_precision", "factor_precision", "qr_posterior",
+__all__ = ["WeightPosterior", "gaussian_nll", "minimize_with_best", "evidence_hyperparameters", "accumulate_precision", "factor_precision", "qr_posterior",
            "dual_mean"]
 
 
@@ -42,6 +43,49 @@ class WeightPosterior:
         z = torch.randn(self.mean.shape[0], n_samples, dtype=self.mean.dtype, generator=generator)
         x = torch.linalg.solve_triangular(self.factor.T, z, upper=True)
         return self.mean + ((self.root * self.scale)[:, None] * x).T
+
+
+def gaussian_nll(K: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """``½ yᵀK⁻¹y + ½ log|K| + (m/2) log 2π``, the negative log evidence of ``y ~ N(0, K)`` (eq. 5's objective).
+
+    A Cholesky that fails to round-off (nearly noise-free data) is retried with a jitter growing from 1e-12 of
+    the mean diagonal; past the mean diagonal itself it raises ``torch.linalg.LinAlgError``.
+    """
+    L, info = torch.linalg.cholesky_ex(K)
+    scale = float(K.diagonal().mean().detach())
+    jitter = 1e-12 * scale
+    while int(info) != 0 and jitter < scale:  # round-off at tiny noise
+        L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype))
+        jitter *= 100.0
+    if int(info) != 0:
+        raise torch.linalg.LinAlgError("the evidence subset's kernel is not positive definite")
+    a = torch.cholesky_solve(y[:, None], L)[:, 0]
+    return 0.5 * (y @ a) + torch.log(torch.diagonal(L)).sum() + 0.5 * y.numel() * math.log(2 * math.pi)
+
+
+def minimize_with_best(params: list[torch.Tensor], loss: Callable[[], torch.Tensor], iterations: int
+                       ) -> tuple[list[float], list[torch.Tensor]]:
+    """L-BFGS (strong Wolfe) on ``loss`` over ``params``; ``(history, best)``: every evaluated loss and the
+    parameters of the lowest (a step into a non-PD kernel ends the search, the best point so far stands)."""
+    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max(iterations, 1), line_search_fn="strong_wolfe")
+    hist: list[float] = []
+    best: list[Any] = [math.inf, [p.detach().clone() for p in params]]
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        value = loss()
+        value.backward()
+        hist.append(float(value.detach()))
+        if hist[-1] < best[0]:
+            best[0], best[1] = hist[-1], [p.detach().clone() for p in params]
+        return value
+
+    if iterations:
+        try:
+            opt.step(closure)
+        except torch.linalg.LinAlgError:
+            pass  # the best hyperparameters evaluated are returned
+    return hist, best[1]
 
 
 def evidence_hyperparameters(features: LagrangianFeatures, Phi: torch.Tensor, y: torch.Tensor, noise_floor: float,
@@ -80,34 +124,11 @@ def evidence_hyperparameters(features: LagrangianFeatures, Phi: torch.Tensor, y:
     def nll() -> torch.Tensor:
         noise = (torch.exp(2 * log_sig) + floor2).repeat(M)
         K = (A * variances()) @ A.T + torch.diag(noise)
-        L, info = torch.linalg.cholesky_ex(K)
-        jitter = 1e-12 * float(K.diagonal().mean().detach())
-        while int(info) != 0 and jitter < float(K.diagonal().mean().detach()):  # round-off at tiny noise
-            L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype))
-            jitter *= 100.0
-        a = torch.cholesky_solve(yv[:, None], L)[:, 0]
-        return 0.5 * (yv @ a) + torch.log(torch.diagonal(L)).sum() + 0.5 * yv.numel() * math.log(2 * math.pi)
+        return gaussian_nll(K, yv)
 
-    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max(lbfgs_iterations, 1), line_search_fn="strong_wolfe")
-    hist: list[float] = []
-    best = [math.inf, [p.detach().clone() for p in params]]
-
-    def closure() -> torch.Tensor:
-        opt.zero_grad()
-        loss = nll()
-        loss.backward()
-        hist.append(float(loss.detach()))
-        if hist[-1] < best[0]:
-            best[0], best[1] = hist[-1], [p.detach().clone() for p in params]
-        return loss
-
-    if lbfgs_iterations:
-        try:
-            opt.step(closure)
-        except torch.linalg.LinAlgError:
-            pass  # a step into a non-PD K: the best hyperparameters evaluated are restored below
+    hist, best = minimize_with_best(params, nll, lbfgs_iterations)
     with torch.no_grad():
-        for p, v in zip(params, best[1]):
+        for p, v in zip(params, best):
             p.copy_(v)
         return {"variances": variances(), "noise": torch.sqrt(torch.exp(2 * log_sig) + floor2), "history": hist,
                 "prior_scale": torch.exp(log_s).numpy().copy(),

@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from ._energy_io import EnergyModelIO, load_energy_model
+from ._energy_io import EnergyModelIO, load_energy_model, robot_joints
 from ._checks import as_batch, as_batches, check_bool, check_dataset_robot, check_number, check_seed, unbatch
 from ._lagrangian_features import JOINT_TYPES, LagrangianFeatures
 from ._lagrangian_posterior import (WeightPosterior, accumulate_precision, dual_mean, evidence_hyperparameters,
@@ -88,13 +88,7 @@ class LIPModel(EnergyModelIO):
 
     def __init__(self, robot: Any, *, chain: bool = True, n_subset: int = 200, lbfgs_iterations: int = 50,
                  noise_floor: float = 1e-4, seed: int = 0, max_features: int = MAX_FEATURES, chunk: int = 256) -> None:
-        dof = getattr(robot, "dof", None)
-        types = getattr(robot, "joint_types", None)
-        if dof is None or types is None:
-            raise TypeError(f"robot must have dof and joint_types (robots.load, robots.from_urdf or robots.black_box), "
-                            f"got {type(robot).__name__}")
-        if len(tuple(types)) != int(dof):
-            raise ValueError(f"robot.joint_types has {len(tuple(types))} entries for {int(dof)} DoF")
+        dof, types = robot_joints(robot)
         self.robot = robot
         self.dof = int(dof)
         self.chain = check_bool("chain", chain)

@@ -25,8 +25,9 @@ import torch
 
 from ._checks import (as_batch, as_batches, check_alloc, check_bool, check_dataset_robot, check_number, check_seed,
                       unbatch)
-from ._energy_io import EnergyModelIO
+from ._energy_io import EnergyModelIO, robot_joints
 from ._lagrangian_kernel import JOINT_TYPES, KERNEL_NAMES, LagrangianKernel
+from ._lagrangian_posterior import gaussian_nll, minimize_with_best
 from .gp import cho_solve, cholesky_with_jitter, flush_denormals, random_subset
 
 __all__ = ["LagrangianGP", "LSEModel", "KERNEL_NAMES", "JOINT_TYPES", "JITTER"]
@@ -63,13 +64,7 @@ class LagrangianGP(EnergyModelIO):
     def __init__(self, robot: Any, kernel: str = "se", *, chain: bool = True, n_subset: int = 200,
                  lbfgs_iterations: int = 50, noise_floor: float = 1e-4, seed: int = 0, max_samples: int = 3000,
                  chunk_bytes: int = 2 ** 29) -> None:
-        dof = getattr(robot, "dof", None)
-        types = getattr(robot, "joint_types", None)
-        if dof is None or types is None:
-            raise TypeError(f"robot must have dof and joint_types (robots.load, robots.from_urdf or robots.black_box), "
-                            f"got {type(robot).__name__}")
-        if len(tuple(types)) != int(dof):
-            raise ValueError(f"robot.joint_types has {len(tuple(types))} entries for {int(dof)} DoF")
+        dof, types = robot_joints(robot)
         if not isinstance(kernel, str) or kernel not in KERNEL_NAMES:
             raise ValueError(f"unknown Lagrangian kernel {kernel!r}; known kernels: {KERNEL_NAMES}")
         self.robot, self.dof, self.kernel = robot, int(dof), kernel
@@ -112,37 +107,11 @@ class LagrangianGP(EnergyModelIO):
             K = kern.cross(log_s.exp(), [p.exp() for p in log_pos], X, X)
             rel = JITTER * K.diagonal().mean()  # part of the model: the optimizer cannot hide behind a jitter
             K = 0.5 * (K + K.T) + torch.diag((torch.exp(2 * log_sig) + floor2 + rel).repeat(M))
-            L, info = torch.linalg.cholesky_ex(K)
-            scale = float(K.diagonal().mean().detach())
-            jitter = 1e-12 * scale
-            while int(info) != 0 and jitter < scale:  # round-off at tiny noise
-                L, info = torch.linalg.cholesky_ex(K + jitter * torch.eye(K.shape[0], dtype=K.dtype))
-                jitter *= 100.0
-            if int(info) != 0:
-                raise torch.linalg.LinAlgError("the evidence subset's kernel is not positive definite")
-            a = torch.cholesky_solve(yv[:, None], L)[:, 0]
-            return 0.5 * (yv @ a) + torch.log(torch.diagonal(L)).sum() + 0.5 * yv.numel() * math.log(2 * math.pi)
+            return gaussian_nll(K, yv)
 
-        opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max(self.lbfgs_iterations, 1), line_search_fn="strong_wolfe")
-        hist: list[float] = []
-        best: list[Any] = [math.inf, [p.detach().clone() for p in params]]
-
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            loss = nll()
-            loss.backward()
-            hist.append(float(loss.detach()))
-            if hist[-1] < best[0]:
-                best[0], best[1] = hist[-1], [p.detach().clone() for p in params]
-            return loss
-
-        if self.lbfgs_iterations:
-            try:
-                opt.step(closure)
-            except torch.linalg.LinAlgError:
-                pass  # a step into a non-PD K: the best hyperparameters evaluated are restored below
+        hist, best = minimize_with_best(params, nll, self.lbfgs_iterations)
         with torch.no_grad():
-            s, sig, *pos = best[1]
+            s, sig, *pos = best
             self.evidence_history_ = hist
             self.scale_ = s.exp().numpy().copy()
             if self.kernel == "se":
