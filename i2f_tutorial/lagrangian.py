@@ -13,6 +13,7 @@ weights gives the torques' and, to first order, the accelerations' covariances.
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -27,10 +28,26 @@ from ._lagrangian_posterior import (WeightPosterior, accumulate_precision, dual_
                                     factor_precision, qr_posterior)
 from .gp import random_subset
 
-__all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES", "lip_model", "load_energy_model"]
+__all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES", "lip_model", "load_energy_model",
+           "evidence_subset_size", "EVIDENCE_BUDGET"]
 
 #: Largest feature space P the weight-space posterior accepts: its P x P precision is ``8 P²`` bytes (0.8 GB).
 MAX_FEATURES = 10_000
+
+
+#: The dual evidence's budget, ``(M n)² P``: 200 samples of the 5-DoF chain (P = 6,836).
+EVIDENCE_BUDGET = (200 * 5) ** 2 * 6836
+
+
+def evidence_subset_size(n_features: int, dof: int, *, low: int = 200, high: int = 1000) -> int:
+    """Samples M of LIP's evidence subset: the most in ``[low, high]`` with ``(M n)² P <=`` :data:`EVIDENCE_BUDGET`.
+
+    On the 2-DoF PANDA (P = 36) the 200 samples that suit 5 DoF set prior scales of needed weights near zero
+    (a torque RMSE of 0.0027 N·m whatever N); 1,000 samples give 0.00034. The price is the dual evidence's cost
+    at 2-4 DoF (``LIPModel(n_subset="auto")``; the default stays 200).
+    """
+    m = int(math.sqrt(EVIDENCE_BUDGET / max(int(n_features), 1)) / max(int(dof), 1))
+    return max(low, min(high, m))
 
 
 def lip_model(robot: Any, *, chain: bool = True, max_features: int | None = None, **kwargs: Any) -> Any:
@@ -73,7 +90,9 @@ class LIPModel(EnergyModelIO):
         robot: anything with ``dof`` and ``joint_types`` (a :class:`~i2f_tutorial.robots.Robot` or a
             :func:`~i2f_tutorial.robots.black_box` robot); every joint revolute or prismatic.
         chain: True (a serial chain: B's entries on the joints after ``min(a, c)``) or False (all joints).
-        n_subset: rows of the evidence subset (hyperparameters). lbfgs_iterations: L-BFGS iterations.
+        n_subset: samples of the evidence subset (hyperparameters); ``"auto"``: :func:`evidence_subset_size` (the
+            most, up to 1,000, whose dual Gram costs no more than 200 samples of the 5-DoF chain; 200 samples
+            over-prune a small feature space, see there). lbfgs_iterations: L-BFGS iterations.
         noise_floor: smallest torque noise std, N·m. seed: the subset's seed.
         max_features: the largest P accepted (see :data:`MAX_FEATURES`). chunk: samples per vectorized block.
 
@@ -86,7 +105,7 @@ class LIPModel(EnergyModelIO):
     dynamics = "inverse"
     _not_saved = ("posterior_",)  # saved without its P x P factor (rebuilt from the training rows when needed)
 
-    def __init__(self, robot: Any, *, chain: bool = True, n_subset: int = 200, lbfgs_iterations: int = 50,
+    def __init__(self, robot: Any, *, chain: bool = True, n_subset: int | str = 200, lbfgs_iterations: int = 50,
                  noise_floor: float = 1e-4, seed: int = 0, max_features: int = MAX_FEATURES, chunk: int = 256) -> None:
         dof, types = robot_joints(robot)
         self.robot = robot
@@ -94,7 +113,8 @@ class LIPModel(EnergyModelIO):
         self.chain = check_bool("chain", chain)
         self.features = LagrangianFeatures(types, chain=self.chain,
                                            chunk=int(check_number("chunk", chunk, low=0, integer=True)))
-        self.n_subset = int(check_number("n_subset", n_subset, low=0, integer=True))
+        self.n_subset = (evidence_subset_size(self.features.n_features, self.dof) if n_subset == "auto"
+                         else int(check_number("n_subset", n_subset, low=0, integer=True)))
         self.lbfgs_iterations = int(check_number("lbfgs_iterations", lbfgs_iterations, low=0, strict=False, integer=True))
         self.noise_floor = check_number("noise_floor", noise_floor, low=0.0)
         self.seed = check_seed("seed", seed)
@@ -109,7 +129,8 @@ class LIPModel(EnergyModelIO):
                 f"posterior holds a P x P matrix ({8 * P * P / 2 ** 30:.3g} GiB) and accepts P <= max_features = "
                 f"{self.max_features}. Way out: a function-space (kernel-space) estimator, whose cost grows with the "
                 "samples N instead of P, such as InverseDynamicsGP(robot, 'gip'); or raise max_features= if the memory "
-                "is there" + ("; or chain=True" if not self.chain else ""))
+                "is there" + ("; or chain=True" if not self.chain else "") + ". lagrangian.lip_model(robot) picks the "
+                "function-space LIP (lse.LagrangianGP(robot, 'gip')) for such robots")
 
     # -- fitting -----------------------------------------------------------------------------------
     def _tensors(self, *arrays: np.ndarray) -> list[torch.Tensor]:

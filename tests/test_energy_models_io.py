@@ -80,3 +80,17 @@ def test_an_experiment_gives_a_factory_the_seed_and_its_own_knobs_only():
     assert knobs["lip"] == {"seed": 0, "lbfgs_iterations": 7} and knobs["gip"]["n_subset"] == 1000
     with pytest.raises(ValueError, match="takes the knobs"):
         effective_knobs(cfg.replace(estimators=("lip",), estimator_knobs={"lip": {"iterations": 7}}))
+
+
+def test_the_auto_evidence_subset_is_sized_to_the_feature_space():
+    from i2f_tutorial.lagrangian import EVIDENCE_BUDGET, LagrangianFeatures, evidence_subset_size
+
+    sizes = {}
+    for n in (2, 3, 4, 5):
+        P = LagrangianFeatures(["revolute"] * n).n_features
+        sizes[n] = evidence_subset_size(P, n)
+        assert 200 <= sizes[n] <= 1000 and (sizes[n] == 200 or (sizes[n] * n) ** 2 * P <= EVIDENCE_BUDGET)
+    assert sizes == {2: 1000, 3: 1000, 4: 593, 5: 200}
+    assert LIPModel(robots.load("panda", dof=2), n_subset="auto").n_subset == 1000
+    with pytest.raises((TypeError, ValueError)):
+        LIPModel(robots.load("panda", dof=2), n_subset="many")
