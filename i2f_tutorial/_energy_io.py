@@ -71,24 +71,27 @@ def _identity(robot: Any) -> dict:
 _CLASSES: dict[str, type] = {}
 
 
+def _read(path: str | Path | IO[bytes], what: str) -> dict:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # truncated, not a torch file, or objects beyond plain tensors
+        raise ValueError(f"{path} is not a valid i2f_tutorial model file (written by {what}.save): {err}") from err
+    return state if isinstance(state, dict) else {}
+
+
 def load_energy_model(path: str | Path | IO[bytes], robot: Any) -> Any:
     """The fitted Lagrangian model in ``path``, of whichever class wrote it (:class:`EnergyModelIO` subclasses).
 
     Raises:
         ValueError: not such a model file, or a robot other than the model's.
     """
-    try:
-        cls_name = torch.load(path, map_location="cpu", weights_only=True).get("class")
-    except FileNotFoundError:
-        raise
-    except Exception as err:
-        raise ValueError(f"{path} is not a valid i2f_tutorial Lagrangian model file: {err}") from err
-    finally:
-        if hasattr(path, "seek"):
-            path.seek(0)
+    state = _read(path, "a Lagrangian model")
+    cls_name = state.get("class")
     if cls_name not in _CLASSES:
         raise ValueError(f"{path} holds a {cls_name!r}, not one of the Lagrangian models {sorted(_CLASSES)}")
-    return _CLASSES[cls_name].load(path, robot)
+    return _CLASSES[cls_name]._from_state(state, path, robot)
 
 
 class EnergyModelIO:
@@ -138,12 +141,10 @@ class EnergyModelIO:
             ValueError: not such a model file, another class or format, or another robot (DoF, joint types or
                 fingerprint).
         """
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise
-        except Exception as err:  # truncated, not a torch file, or objects beyond plain tensors
-            raise ValueError(f"{path} is not a valid i2f_tutorial model file (written by {cls.__name__}.save): {err}") from err
+        return cls._from_state(_read(path, cls.__name__), path, robot)
+
+    @classmethod
+    def _from_state(cls, state: dict, path: Any, robot: Any) -> Any:
         if not isinstance(state, dict) or state.get("class") != cls.__name__ or state.get("format") != ENERGY_FORMAT:
             got = state if isinstance(state, dict) else {}
             raise ValueError(f"{path} holds a {got.get('class')!r} (format {got.get('format')}), not a "
