@@ -31,7 +31,8 @@ UR10 trained on 100 s). The configuration's ``options`` hold the sizes (see
       "closed_loop": {"<setup>": {"segments": S, "segment_s": s, "controller": "...",
                       "<model>": {"rms_tracking": rad (inf if a segment stopped), "stopped": segments,
                                   "rms_distance_to_true": rad, "final_distance_median": rad}}},
-      "mpc": {"<setup>": {"seconds": s, "horizon": H, "torque_limits": [N·m per joint] or None,
+      "mpc": {"<setup>": {"seconds": s, "horizon": H, "derivatives": "fd" | "auto" | "analytic" (runs since
+              issue 26), "torque_limits": [N·m per joint] or None,
               "<model>": {"rms_tracking": rad, "max_tracking": rad, "stopped_at_s": s or None,
                           "median_step_s": s, "queries_per_s": ..., "queries_per_step": ...,
                           "fallbacks": count}}},
@@ -89,7 +90,11 @@ class ForwardUseOptions(DerivedOptions):
     mpc_start_s: float = 1.0        # MPC: where in the test trajectory the segment starts, s
     mpc_horizon: int = 5            # MPC: horizon, control steps
     mpc_warmup: int = 10            # MPC: DDP iterations at the first step (from zero torques)
+    mpc_derivatives: str = "fd"     # MPC: the models' derivatives (control.DERIVATIVES: "fd", "auto", "analytic")
+    mpc_w_qd: float = 10.0          # MPC: weight of the velocity-tracking cost (MPCTracker's w_qd)
     torque_limits: bool = True      # MPC: bound the torques by the robot's effort limits (model.effortLimit)
+
+    key_if_changed = ("mpc_derivatives", "mpc_w_qd")  # added later: at their defaults the cached runs' keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -102,6 +107,13 @@ class ForwardUseOptions(DerivedOptions):
             check_positive_number(key, getattr(self, key))
         if self.method not in ("rk4", "euler"):
             raise ValueError(f"options['method'] must be 'rk4' or 'euler', got {self.method!r}")
+        from ..control import DERIVATIVES
+
+        if self.mpc_derivatives not in DERIVATIVES:
+            raise ValueError(f"options['mpc_derivatives'] must be one of {DERIVATIVES}, got {self.mpc_derivatives!r}")
+        if isinstance(self.mpc_w_qd, bool) or not isinstance(self.mpc_w_qd, (int, float)) or not (
+                np.isfinite(self.mpc_w_qd) and self.mpc_w_qd >= 0):
+            raise ValueError(f"options['mpc_w_qd'] must be a finite number >= 0, got {self.mpc_w_qd!r}")
 
 
 #: The options and their defaults, read-only (:class:`ForwardUseOptions`).
@@ -195,10 +207,11 @@ class ForwardUse(DerivedExperiment):
             report("MPC")
             t0 = time.perf_counter()
             ref = control.Reference.from_dataset(test, o.mpc_seconds, start=o.mpc_start_s)
-            block = {"seconds": float(o.mpc_seconds), "horizon": int(o.mpc_horizon),
+            block = {"seconds": float(o.mpc_seconds), "horizon": int(o.mpc_horizon), "derivatives": o.mpc_derivatives,
                      "torque_limits": robot.model.effortLimit.tolist() if o.torque_limits else None}
             for label in ("true", *o.mpc_estimators):
                 mpc = control.MPCTracker(models[label], ref.rate, horizon=o.mpc_horizon, warmup=o.mpc_warmup,
+                                         w_qd=o.mpc_w_qd, derivatives=o.mpc_derivatives,
                                          u_max=robot.model.effortLimit if o.torque_limits else None)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # the fallbacks are counted below

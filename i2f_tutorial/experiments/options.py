@@ -4,7 +4,9 @@ An experiment with options sets ``Options`` (a subclass of :class:`ExperimentOpt
 ``ExperimentConfig.options`` (a plain dict in the profiles) overrides any of the defaults, and
 :meth:`Experiment.options <i2f_tutorial.experiments.Experiment.options>` builds the instance:
 an unknown name or a bad value raises ``ValueError`` before anything is computed. Every option, with
-its default, enters the cache key (:meth:`ExperimentOptions.key`, tuples as lists). The values are
+its default, enters the cache key (:meth:`ExperimentOptions.key`, tuples as lists), except the options
+an experiment added later (:attr:`ExperimentOptions.key_if_changed`), which enter it only when they
+differ from their defaults: the cached runs made before them keep their keys. The values are
 kept as given (an ``int`` stays an ``int``), so equal configurations keep equal keys.
 """
 from __future__ import annotations
@@ -13,14 +15,21 @@ import dataclasses
 import math
 import numbers
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 __all__ = ["ExperimentOptions", "check_positive_int", "check_positive_number", "check_nonnegative_number"]
 
 
 @dataclasses.dataclass(frozen=True)
 class ExperimentOptions:
-    """Base of the experiments' options (subclasses add fields with defaults and check them in ``__post_init__``)."""
+    """Base of the experiments' options (subclasses add fields with defaults and check them in ``__post_init__``).
+
+    Attributes:
+        key_if_changed: names of options that enter the cache key only when set to something other
+            than their defaults (options added after runs were cached under keys without them).
+    """
+
+    key_if_changed: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def of(cls, experiment: str, options: Mapping[str, Any]) -> "ExperimentOptions":
@@ -46,8 +55,13 @@ class ExperimentOptions:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     def key(self) -> dict:
-        """The options as the cache key holds them: every option with its default, tuples as lists."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.as_dict().items()}
+        """The options as the cache key holds them: every option with its default (those of
+        :attr:`key_if_changed` only when changed), tuples as lists."""
+        d = self.as_dict()
+        for name in self.key_if_changed:
+            if d[name] == getattr(type(self)(), name):
+                del d[name]
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
 
 def check_positive_int(name: str, value: Any) -> None:
