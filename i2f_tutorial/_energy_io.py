@@ -14,7 +14,10 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
+
+from ._affine import affine_torques
 
 __all__ = ["EnergyModelIO", "ENERGY_FORMAT", "load_energy_model", "robot_joints"]
 
@@ -100,6 +103,21 @@ class EnergyModelIO:
     lists others in ``_not_saved``: what its constructor rebuilds)."""
 
     _not_saved: tuple[str, ...] = ()
+    #: The posterior-mean torques of an energy model are exactly ``B̂(q) q̈ + n̂(q, q̇)`` (the Euler-Lagrange
+    #: equations of one mean Lagrangian, eq. 1): :meth:`torques_from_components` gives them.
+    affine_in_acceleration: bool = True
+
+    def torques_from_components(self, components: tuple[np.ndarray, np.ndarray, np.ndarray],
+                                qdd: npt.ArrayLike) -> np.ndarray:
+        """The model's torques ``B̂ q̈ + n̂`` from its ``components(q, qd)`` at the same states, ``(T, n)``.
+
+        Equal to ``predict(q, qd, qdd)`` to round-off (eq. 1 holds for the mean energy), without a second
+        pass over the training data.
+
+        Raises:
+            ValueError: the shapes of the components and ``qdd`` disagree (or with the model's DoF).
+        """
+        return affine_torques(components, qdd, self.dof)
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

@@ -21,6 +21,7 @@ import numpy.typing as npt
 import torch
 
 from . import inverse2forward
+from ._affine import affine_torques
 from ._baselines import LS_CONDITION_WARN, RigidBodyLS, RigidBodyPrior
 from ._checks import as_batch, as_batches, unbatch
 from ._per_joint import DTYPES, PerJointGP
@@ -233,12 +234,7 @@ class InverseDynamicsGP(PerJointGP):
         if not self.affine_in_acceleration:
             raise ValueError(f"torques_from_components needs a model affine in qdd (kernel {self.kernel_name!r} "
                              "is not): use predict(q, qd, qdd)")
-        _, B, nh = (np.asarray(c, dtype=np.float64) for c in components)
-        qdd = np.asarray(qdd, dtype=np.float64)
-        if B.ndim != 3 or nh.shape != B.shape[:2] or qdd.shape != nh.shape or B.shape[1:] != (self.n, self.n):
-            raise ValueError(f"expected components (g (T, {self.n}), B (T, {self.n}, {self.n}), n (T, {self.n})) and "
-                             f"qdd (T, {self.n}); got B {B.shape}, n {nh.shape}, qdd {qdd.shape}")
-        return np.einsum("tij,tj->ti", B, qdd) + nh
+        return affine_torques(components, qdd, self.n)
 
     @flush_denormals()
     @torch.no_grad()

@@ -7,6 +7,8 @@ with ``isinstance``):
   :class:`~i2f_tutorial.models.InverseDynamicsGP`, the robot's RNEA, a neural network;
 * :class:`StructuredInverseModel`: also ``components(q, q̇) -> (ĝ, B̂, n̂)`` (eqs. 7-9) from the
   model's own structure, which Inverse2Forward then uses instead of the ``n + 2`` query sets;
+  :class:`AffineInverseModel`: also ``torques_from_components`` where its torques are exactly
+  ``B̂ q̈ + n̂`` (``affine_in_acceleration``: GIP, LIP, LSE; :func:`torques_follow_from_components`);
 * :class:`PosteriorModel`: a posterior over the inverse dynamics, ``query_covariance(q, q̇)`` (the
   covariance of the ``n + 2`` queries of eqs. 7-9, :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`),
   with the refinements :class:`FunctionalPosteriorModel` (``query_functional_variance``) and
@@ -29,8 +31,8 @@ if TYPE_CHECKING:
     from .robots import Robot
 
 __all__ = ["InverseModel", "StructuredInverseModel", "PosteriorModel", "FunctionalPosteriorModel",
-           "AffinePosteriorModel", "ForwardModel", "ForwardPosteriorModel", "AccelerationFn", "DynamicsModel",
-           "model_kind", "is_inverse", "is_affine_in_acceleration", "model_dof", "check_posterior",
+           "AffinePosteriorModel", "AffineInverseModel", "ForwardModel", "ForwardPosteriorModel", "AccelerationFn", "DynamicsModel",
+           "model_kind", "is_inverse", "is_affine_in_acceleration", "torques_follow_from_components", "model_dof", "check_posterior",
            "check_inverse_model"]
 
 #: A batched acceleration function ``(q, q̇, τ) -> q̈``, arrays of shape ``(T, n)``.
@@ -84,6 +86,17 @@ class AffinePosteriorModel(PosteriorModel, Protocol):
 
 
 @runtime_checkable
+class AffineInverseModel(StructuredInverseModel, Protocol):
+    """A structured inverse model whose torques may be affine in q̈ (GIP, LIP, LSE): ``τ̂ = B̂ q̈ + n̂`` from its components."""
+
+    affine_in_acceleration: bool
+
+    def torques_from_components(self, components: tuple[np.ndarray, np.ndarray, np.ndarray],
+                                qdd: np.ndarray) -> np.ndarray:
+        """``B̂ q̈ + n̂`` ``(T, n)`` from :meth:`components` at the same ``(q, q̇)``."""
+
+
+@runtime_checkable
 class ForwardModel(Protocol):
     """A learned forward model ``q̈ = f_FD(q, q̇, τ)`` (eq. 3), e.g. SE_FD."""
 
@@ -122,6 +135,12 @@ def is_affine_in_acceleration(model: object) -> bool:
     """Whether ``model`` is a posterior whose torques are affine in q̈ (:class:`AffinePosteriorModel` with
     ``affine_in_acceleration`` true: GIP), so that ``τ̂ = ĝ + B̂ q̈ + (n̂ − ĝ)`` follows from its components."""
     return isinstance(model, AffinePosteriorModel) and bool(model.affine_in_acceleration)
+
+
+def torques_follow_from_components(model: object) -> bool:
+    """Whether ``model``'s torques follow from its components (:class:`AffineInverseModel` with
+    ``affine_in_acceleration`` true: GIP, LIP, LSE): ``τ̂ = B̂ q̈ + n̂``, no second prediction pass."""
+    return isinstance(model, AffineInverseModel) and bool(model.affine_in_acceleration)
 
 
 def is_inverse(model: object) -> bool:

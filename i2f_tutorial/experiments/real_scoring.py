@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..estimators import get_estimator
-from ..protocols import is_affine_in_acceleration
+from ..protocols import torques_follow_from_components
 from .scoring import error_stats, fit_estimators
 
 if TYPE_CHECKING:
@@ -201,7 +201,7 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
                                                              nominal=nominal, return_report=True, precomputed=comps, warn=False)
             out.update(not_pd=rep.not_pd, singular=rep.singular)
             tau_hat = (model.torques_from_components(comps, test.qdd)
-                       if is_affine_in_acceleration(model) else model.predict(test.q, test.qd, test.qdd))
+                       if torques_follow_from_components(model) else model.predict(test.q, test.qd, test.qdd))
             out["torque"] = torque_errors(tau_hat, test.tau)
             preds["torque"] = (tau_hat, test.tau)
         else:

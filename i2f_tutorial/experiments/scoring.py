@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from ..estimators import get_estimator
-from ..protocols import is_affine_in_acceleration
+from ..protocols import torques_follow_from_components
 
 if TYPE_CHECKING:
     from ..data import Dataset
@@ -191,7 +191,7 @@ def score_estimators(fitted: dict[str, Any], test: "Dataset", *, repair: bool | 
             phases.update(components=t1 - t0, solve=t2 - t1)
             entry.update(not_pd=rep.not_pd, singular=rep.singular, max_asymmetry=rep.max_asymmetry)
             # GIP: B_hat qdd + n_hat is its posterior mean exactly, no second pass over the training data
-            tau_hat = (model.torques_from_components(comps, test.qdd) if is_affine_in_acceleration(model)
+            tau_hat = (model.torques_from_components(comps, test.qdd) if torques_follow_from_components(model)
                        else model.predict(test.q, test.qd, test.qdd))
             phases["torques"] = time.perf_counter() - t2
             if real:
