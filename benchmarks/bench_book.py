@@ -23,6 +23,7 @@ Cholesky's order): a lower bound on their part of a cold build, before the other
 Usage::
 
     python benchmarks/bench_book.py --cold /tmp/cold-book          # about two hours on 2 cores (issue 26)
+    python benchmarks/bench_book.py --cold /tmp/cold-smoke --smoke --profile smoke   # the tool at smoke sizes
     python benchmarks/bench_book.py --report /tmp/cold-book        # the tables of that build
     python benchmarks/bench_book.py --floor                        # a few minutes: the two experiments' floor
     python benchmarks/bench_book.py --report _build --cache ~/.cache/i2f-tutorial --profile paper   # make book's own
@@ -141,7 +142,8 @@ def report(build: Path, cache: Path, profile: str | None, cores: int) -> dict:
         main = {k: v for k, v in sorted(ph.items(), key=lambda kv: -kv[1]) if v >= 1.0}
         print(f"  {e['experiment']:<16} {e['folder']:<22} settings {e['settings']}, estimators {e['estimators']}: "
               f"wall {e['settings_wall_s']:.0f} s")
-        print("      " + ", ".join(f"{k} {v:.0f}" for k, v in main.items()))
+        if main:
+            print("      " + ", ".join(f"{k} {v:.0f}" for k, v in main.items()))
         for k, v in ph.items():
             grand[k] = grand.get(k, 0.0) + v
     fits = sum(v for k, v in grand.items() if k in ("hyperparameters", "posterior"))
@@ -153,13 +155,16 @@ def report(build: Path, cache: Path, profile: str | None, cores: int) -> dict:
     return {"chapters": dict(chapters), "chapters_total_s": total, "experiments": exps, "phases_total_s": grand}
 
 
-def cold(out: Path, timeout_s: float) -> dict:
-    """Run the cold build into ``out`` (empty caches); return wall time, exit status and peak memory."""
+def cold(out: Path, timeout_s: float, smoke: bool = False) -> dict:
+    """Run the cold build into ``out`` (empty caches; ``smoke``: at the smoke sizes, to try the tool out);
+    return wall time, exit status and peak memory."""
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--cold needs an empty or new folder (a cold build), {out} has files")
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "I2F_CACHE_DIR": str(out / "i2f-cache"), "OMP_WAIT_POLICY": "PASSIVE"}
     env.pop("I2F_SMOKE", None)
+    if smoke:
+        env["I2F_SMOKE"] = "1"
     exe = Path(sys.executable).parent / "jupyter-book"
     cmd = [str(exe), "build", str(ROOT), "--config", str(ROOT / "book/_config.yml"), "--toc", str(ROOT / "book/_toc.yml"),
            "--builder", "html", "--keep-going", "--path-output", str(out)]
@@ -244,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", help="experiment cache of that build (default: BUILD/i2f-cache)")
     ap.add_argument("--profile", default="paper", help="only experiment folders of this profile (default: paper)")
     ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="cores of the floor estimate")
+    ap.add_argument("--smoke", action="store_true", help="--cold at the smoke sizes (minutes; to try the tool)")
     ap.add_argument("--timeout", type=float, default=6 * 3600, help="kill a cold build after this many seconds")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
@@ -257,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     build = Path(args.cold or args.report).expanduser()
     if args.cold:
-        result["cold"] = cold(build, args.timeout)
+        result["cold"] = cold(build, args.timeout, smoke=args.smoke)
     cache = Path(args.cache).expanduser() if args.cache else build / "i2f-cache"
     result.update(report(build, cache, args.profile, args.cores))
     if args.json:
