@@ -76,6 +76,14 @@ class GIPMean:
         self.mu = np.array(mu, dtype=np.float64)
         self.D, self.P, self.iu = D, P, iu
         self.rows = max(1, GIP_CHUNK_ENTRIES // D)
+        # the derivatives' split U = U_L ⊗ U_R: the h that needs the fewest multiply-adds besides the two
+        # full contractions, (1 + h) D_L + (n - h) D_R per column
+        sizes = [(int(np.prod(self.dims[:h])), int(np.prod(self.dims[h:]))) for h in range(1, n)]
+        costs = [(1 + h) * dl + (n - h) * dr for h, (dl, dr) in enumerate(sizes, start=1)]
+        self.h = 1 + int(np.argmin(costs)) if n >= 2 else 0
+        self.DL, self.DR = sizes[self.h - 1] if n >= 2 else (1, D)
+        self.deriv_rows = max(1, GIP_CHUNK_ENTRIES // ((self.DL + self.DR) * self.W.shape[1]) * 4)
+        self._W2: np.ndarray | None = None
 
     def _bases(self, q: np.ndarray, derivative: bool) -> tuple[list, list]:
         """Per joint the basis ``u_j(q_j)`` (T, d_j) and, with ``derivative``, ``u_j'(q_j)``."""
@@ -116,12 +124,13 @@ class GIPMean:
         """``R = U(q) W``, (T, K); with ``derivative`` also ``∂R/∂q_d``: (1 + n, T, K)."""
         T, n = q.shape
         out = np.empty((1 + n if derivative else 1, T, self.W.shape[1]))
-        rows = max(1, self.rows // (1 + n) if derivative else self.rows)
+        halves = derivative and n >= 2
+        rows = self.deriv_rows if halves else max(1, self.rows // (1 + n) if derivative else self.rows)
         for r in range(0, T, rows):
             qr = q[r:r + rows]
             us, dus = self._bases(qr, derivative)
-            if derivative and n >= 3:
-                out[:, r:r + len(qr)] = self._split_derivatives(us, dus)
+            if halves:
+                out[:, r:r + len(qr)] = self._halves(us, dus)
                 continue
             blocks = [self._kron(us)]
             for d in range(n if derivative else 0):
@@ -131,21 +140,24 @@ class GIPMean:
             out[:, r:r + m] = (rows_in @ self.W).reshape(len(blocks), m, -1)
         return out
 
-    def _split_derivatives(self, us: list, dus: list) -> np.ndarray:
-        """``[R, ∂R/∂q_1 .. ∂R/∂q_n]`` (1 + n, T, K) with ``U = L ⊗ R`` split before the last two joints:
-        ``Z = [R; ∂R] W`` (one matmul of 3 T rows over the last two joints' basis), then each row of ``L``
-        or ``∂L`` against Z: about half the work of n + 1 full rows."""
-        n, T, K = self.n, len(us[0]), self.W.shape[1]
-        h = n - 2
-        if getattr(self, "_W2", None) is None:  # W as (D_R, D_L K): built on the first derivative call
-            DL = int(np.prod(self.dims[:h]))
-            self._W2 = np.ascontiguousarray(self.W.reshape(DL, -1, K).transpose(1, 0, 2).reshape(-1, DL * K))
-        right = [self._kron(us[h:])] + [self._kron(us[h:d] + [dus[d]] + us[d + 1:]) for d in range(h, n)]
-        Z = (np.concatenate(right) @ self._W2).reshape(3, T, -1, K)  # (3, T, D_L, K)
+    def _halves(self, us: list, dus: list) -> np.ndarray:
+        """``[R, ∂R/∂q_1 .. ∂R/∂q_n]`` (1 + n, T, K) from the Kronecker structure ``U = U_L ⊗ U_R`` (the first
+        h joints, the rest): ``A = U_R`` contracted with W (T, D_L, K) and ``C = U_L`` contracted with W
+        (T, D_R, K), one matmul each; then the value and the left joints' derivatives are ``[U_L; ∂U_L] A``
+        and the right joints' ``∂U_R C``: 2 D K + small multiply-adds per state, where n separate
+        derivative rows cost (n + 1) D K."""
+        n, h, T, K = self.n, self.h, len(us[0]), self.W.shape[1]
+        DL, DR = self.DL, self.DR
+        if self._W2 is None:  # W as (D_R, D_L K): built on the first derivative call
+            self._W2 = np.ascontiguousarray(self.W.reshape(DL, DR, K).transpose(1, 0, 2).reshape(DR, DL * K))
         left = np.stack([self._kron(us[:h])] + [self._kron(us[:d] + [dus[d]] + us[d + 1:h]) for d in range(h)], axis=1)
+        right = np.stack([self._kron(us[h:])] + [self._kron(us[h:d] + [dus[d]] + us[d + 1:]) for d in range(h, n)],
+                         axis=1)
+        A = (right[:, 0] @ self._W2).reshape(T, DL, K)
+        C = (left[:, 0] @ self.W.reshape(DL, DR * K)).reshape(T, DR, K)
         out = np.empty((1 + n, T, K))
-        out[:h + 1] = np.matmul(left, Z[0]).transpose(1, 0, 2)  # value and the first h derivatives
-        out[h + 1:] = np.matmul(left[None, :, :1], Z[1:])[:, :, 0]  # the last two joints' derivatives
+        out[:h + 1] = np.matmul(left, A).transpose(1, 0, 2)
+        out[h + 1:] = np.matmul(right[:, 1:], C).transpose(1, 0, 2)
         return out
 
     def _split(self, R: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

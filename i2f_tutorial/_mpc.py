@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -13,88 +12,16 @@ from ._accel import accel_batch, batch_accel_fn
 from ._checks import check_number, check_rates
 from ._fast_forward import analytic_model, euler_linearization
 from ._integrator import fd_jacobian, fd_points, finite_rows
+from ._mpc_node import FORWARD_PASSES, MPC_PRESETS, MPCStats, node_class
 from ._reference import Reference, check_gains
 from .protocols import DynamicsModel, model_dof
 
-__all__ = ["MPCStats", "MPCTracker", "DERIVATIVES", "MAX_HORIZON"]
+__all__ = ["MPCStats", "MPCTracker", "DERIVATIVES", "MAX_HORIZON", "FORWARD_PASSES", "MPC_PRESETS"]
 
 #: The ways :class:`MPCTracker` can linearize the model (its ``derivatives`` argument).
 DERIVATIVES = ("fd", "auto", "analytic")
 #: Longest horizon accepted, control steps (the shooting problem holds every node's matrices).
 MAX_HORIZON = 10_000
-
-
-@dataclass
-class MPCStats:
-    """Bookkeeping of an :class:`MPCTracker` since its last :meth:`~MPCTracker.reset`.
-
-    Attributes:
-        steps: control steps computed. queries: states the model evaluated.
-        compute_s: wall time of each control step, s. model_s: of it, time in the model.
-        fallbacks: ``(step, reason)`` of the steps whose optimization met non-finite
-            predictions (the previous plan's torque was applied instead).
-    """
-
-    steps: int = 0
-    queries: int = 0
-    compute_s: list = field(default_factory=list)
-    model_s: float = 0.0
-    fallbacks: list = field(default_factory=list)
-
-    @property
-    def queries_per_s(self) -> float:
-        """Model queries per second of model time."""
-        return self.queries / self.model_s if self.model_s > 0 else float("nan")
-
-    @property
-    def median_step_s(self) -> float:
-        """Median wall time of one control step, s."""
-        return float(np.median(self.compute_s)) if self.compute_s else float("nan")
-
-
-def _node_class():
-    """The Crocoddyl action model of one horizon step (defined on first use: crocoddyl loads lazily)."""
-    import crocoddyl
-
-    class _TrackingNode(crocoddyl.ActionModelAbstract):
-        """``x' = (q + h q̇', q̇')``, ``q̇' = q̇ + h f(q, q̇, u)`` (semi-implicit Euler on the model), cost
-        ``w_q ‖q − q_ref‖² + w_qd ‖q̇ − q̇_ref‖² + w_u ‖u‖²``; the dynamics and their forward-difference
-        derivatives come from :meth:`MPCTracker._linearize` (one model call for many nodes)."""
-
-        def __init__(self, owner: "MPCTracker") -> None:
-            n = owner.dof
-            crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(2 * n), n, 0)
-            self.owner = owner
-            self.xref = np.zeros(2 * n)
-            self.w = np.r_[np.full(n, owner.w_q), np.full(n, owner.w_qd)]
-            self.Lxx, self.Luu = np.diag(2 * self.w), 2 * owner.w_u * np.eye(n)  # constant: built once
-
-        def calc(self, data, x, u=None):
-            x = np.asarray(x)
-            e = x - self.xref
-            data.cost = float(self.w @ (e * e))
-            if u is None:  # the terminal node
-                data.xnext[:] = x
-                return
-            u = np.asarray(u)
-            data.cost += self.owner.w_u * float(u @ u)
-            data.xnext[:] = self.owner._next(x, u)
-
-        def calcDiff(self, data, x, u=None):
-            x = np.asarray(x)
-            data.Lx[:] = 2 * self.w * (x - self.xref)
-            data.Lxx[:] = self.Lxx
-            if u is None:
-                return
-            u = np.asarray(u)
-            data.Lu[:] = 2 * self.owner.w_u * u
-            data.Luu[:] = self.Luu
-            data.Lxu[:] = 0.0
-            _, Fx, Fu = self.owner._linearize(x, u)
-            data.Fx[:] = Fx
-            data.Fu[:] = Fu
-
-    return _TrackingNode
 
 
 class MPCTracker:
@@ -122,6 +49,14 @@ class MPCTracker:
     falls back on forward differences for any other model; ``"analytic"`` refuses it. The default
     ``"fd"`` keeps the forward differences (and their numbers, to the last bit).
 
+    ``forward_pass="linear"`` makes every step after the first a real-time iteration (Diehl, Bock &
+    Schlöder 2005): the model is linearized at the shifted plan (one batched call of ``H`` states, as
+    above) and the solver's forward pass rolls out that linearization instead of querying the model
+    point by point, so a step costs one batched model call. The torque applied, ``u_0 = ū_0 + k_0``,
+    is the same as with ``"model"`` wherever the full step is accepted; the plan kept for the next
+    step is the linear model's, re-linearized there. The first step (``warmup`` iterations from zero
+    torques) always uses the model. :data:`MPC_PRESETS` holds named settings (:meth:`from_preset`).
+
     The first step starts from zero torques and runs ``warmup`` iterations (no model is asked
     for a gravity guess: SE_FD has none). A step at which any prediction of the model is not
     finite (it left its domain, e.g. a singular ``B̂`` in Inverse2Forward), or whose solution is
@@ -141,18 +76,22 @@ class MPCTracker:
             robot's ``model.effortLimit``), enforced by Crocoddyl's box-constrained FDDP; None:
             unbounded.
         derivatives: ``"fd"`` (default: forward differences), ``"auto"`` or ``"analytic"`` (see above).
+        forward_pass: ``"model"`` (default: the model at every point the solver tries) or ``"linear"``
+            (the real-time iteration, see above; needs ``iterations=1``).
     Attributes:
         derivatives_used: ``"fd"`` or ``"analytic"``, what the tracker runs. compiled: the model it
             queries on the analytic path (None with ``"fd"``).
     Raises:
         ValueError: a model without a known DoF, a horizon outside 1 .. :data:`MAX_HORIZON`, non-positive
-            iterations, weights or limits, an unknown ``derivatives``, or ``"analytic"`` for a model
-            without analytic derivatives (the message says why).
+            iterations, weights or limits, an unknown ``derivatives`` or ``forward_pass``, ``"linear"`` with
+            more than one iteration, or ``"analytic"`` for a model without analytic derivatives (the message
+            says why).
+        TypeError: a non-numeric horizon, iteration count, weight or rate.
     """
 
     def __init__(self, model: DynamicsModel, rate: float, *, horizon: int = 10, iterations: int = 1, warmup: int = 30,
                  w_q: float = 1e4, w_qd: float = 10.0, w_u: float = 1e-4, fd_step: float = 1e-6,
-                 u_max: npt.ArrayLike | None = None, derivatives: str = "fd") -> None:
+                 u_max: npt.ArrayLike | None = None, derivatives: str = "fd", forward_pass: str = "model") -> None:
         dof = model_dof(model)
         if dof is None:
             raise ValueError("MPCTracker needs a model with a known DoF (a Robot or a learned model)")
@@ -173,10 +112,27 @@ class MPCTracker:
             raise ValueError(f"u_max must be positive torque limits, got {u_max!r}")
         if derivatives not in DERIVATIVES:
             raise ValueError(f"derivatives must be one of {DERIVATIVES}, got {derivatives!r}")
+        if forward_pass not in FORWARD_PASSES:
+            raise ValueError(f"forward_pass must be one of {FORWARD_PASSES}, got {forward_pass!r}")
+        if forward_pass == "linear" and self.iterations != 1:
+            raise ValueError(f"forward_pass='linear' is the real-time iteration: iterations must be 1, got {iterations!r}")
+        self.forward_pass = forward_pass
+        self._linear = False  # set during a step that uses the linear forward pass
         self.compiled = None if derivatives == "fd" else analytic_model(model, derivatives == "analytic")
         self.derivatives_used = "fd" if self.compiled is None else "analytic"
         self._accel = batch_accel_fn(model) if self.compiled is None else None
         self.reset()
+
+    @classmethod
+    def from_preset(cls, preset: str, model: DynamicsModel, rate: float, **overrides: Any) -> "MPCTracker":
+        """A tracker with the named settings of :data:`MPC_PRESETS` (``"chapter6"``, ``"long"``), ``overrides`` on top.
+
+        Raises:
+            ValueError: an unknown preset (and whatever the constructor raises).
+        """
+        if preset not in MPC_PRESETS:
+            raise ValueError(f"preset must be one of {sorted(MPC_PRESETS)}, got {preset!r}")
+        return cls(model, rate, **{**MPC_PRESETS[preset], **overrides})
 
     def reset(self) -> None:
         """Forget the plan and the statistics (call before tracking a new reference)."""
@@ -264,7 +220,7 @@ class MPCTracker:
     def _build(self, ref: Reference) -> None:
         import crocoddyl
 
-        Node = _node_class()
+        Node = node_class()
         self._nodes = [Node(self) for _ in range(self.horizon + 1)]
         n = self.dof
         if self.u_max is not None:
@@ -311,6 +267,9 @@ class MPCTracker:
         self._cache, self._values = {}, {}
         self._step_queries = self._step_nonfinite = 0
         self._prefill(self._xs[:-1], self._us)  # the solver's first linearization, all nodes in one call
+        self._linear = self.forward_pass == "linear" and k > 0
+        for node in self._nodes:
+            node.lin = None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             try:
