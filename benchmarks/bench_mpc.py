@@ -5,14 +5,22 @@ from t = 1 s at 100 Hz with :class:`~i2f_tutorial.control.MPCTracker` (Crocoddyl
 FDDP, the robot's effort limits, one DDP iteration per step, 10 at the first), the true robot
 simulated by RK4. For the 5-DoF PANDA (``dof_sweep:5``) and the UR10 (``data_efficiency:100``), GIP
 on N = 10,000 (the paper profile's data; small hyperparameter knobs, cached, see
-``bench_throughput.KNOBS``) and the exact model (Pinocchio's ABA), at each horizon, with
-``derivatives="fd"`` (today's forward differences) and ``"auto"`` (GIP compiled by
-:func:`~i2f_tutorial.inverse2forward.compile_forward`; the exact model with Pinocchio's ABA
-derivatives), all in one run: median wall time of one control step (ms), model queries per step,
-RMS tracking error of the true robot (rad) and the steps that fell back on the previous plan.
-Extra rows (``--w-qd``, default 0) repeat the analytic runs without the velocity-tracking cost: with
-the default ``w_qd = 10`` a longer horizon tracks the positions worse, with the exact model as well
-(the cost trades position against velocity error over more steps), and without it better.
+``bench_throughput.KNOBS``) and the exact model (Pinocchio's ABA), at each horizon, all in one run:
+
+* ``derivatives="fd"`` (today's forward differences, chapter 6's default) and ``"auto"`` (GIP compiled
+  by :func:`~i2f_tutorial.inverse2forward.compile_forward`; the exact model with Pinocchio's ABA
+  derivatives);
+* ``forward_pass="model"`` (the solver's line search queries the model point by point) and ``"linear"``
+  (the real-time iteration: one batched model call with derivatives per step), analytic derivatives;
+* the velocity weight ``w_qd`` = 10 (the default) and the values of ``--w-qd`` (default 0): with
+  ``w_qd = 10`` a longer horizon tracks the positions worse, with the exact model as well (the cost
+  trades position against velocity error over more steps), without it better.
+
+The table gives the median wall time of one control step (ms), model queries per step, RMS tracking
+error of the true robot (rad) and the steps that fell back on the previous plan; the rows marked
+``preset=long`` are :meth:`MPCTracker.from_preset("long") <i2f_tutorial.control.MPCTracker.from_preset>`
+at that horizon. The last lines check issue 26's target: GIP's step at a horizon >= 20 with the
+``long`` settings <= 10 ms, tracking no worse than chapter 6's settings at horizon 5.
 
 One thread (torch and BLAS) unless ``--threads``; the load average is printed because the machine may
 be shared (the step times are medians over the 100 steps; the first step's warm-up is excluded by
@@ -22,6 +30,7 @@ Usage::
 
     python benchmarks/bench_mpc.py                          # both robots, horizons 5 and 20
     python benchmarks/bench_mpc.py --robots panda5 --horizons 5 20 40
+    python benchmarks/bench_mpc.py --robots ur10 --horizons 20 --derivatives auto --forward-passes linear
 """
 from __future__ import annotations
 
@@ -37,13 +46,28 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_throughput import fitted  # noqa: E402
 
 
+def _runs(args) -> list:
+    """``(H, derivatives, forward_pass, w_qd, preset)`` of each run: chapter 6's settings at horizon 5 first."""
+    runs = [(5, "fd", "model", 10.0, "chapter6")]
+    for H in args.horizons:
+        for d in args.derivatives:
+            for fp in args.forward_passes:
+                for w in [10.0] + [w for w in args.w_qd if w != 10.0]:
+                    if d == "fd" and (fp != "model" or w != 10.0):
+                        continue  # forward differences: today's controller only
+                    preset = "long" if (d, fp, w) == ("auto", "linear", 0.0) else ""
+                    if (H, d, fp, w) != (5, "fd", "model", 10.0):
+                        runs.append((H, d, fp, w, preset))
+    return runs
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--robots", nargs="+", default=["panda5", "ur10"])
     p.add_argument("--horizons", type=int, nargs="+", default=[5, 20])
     p.add_argument("--derivatives", nargs="+", default=["fd", "auto"], choices=["fd", "auto"])
+    p.add_argument("--forward-passes", nargs="+", default=["model", "linear"], choices=["model", "linear"])
     p.add_argument("--seconds", type=float, default=1.0, help="length of the tracked segment, s")
-    p.add_argument("--iterations", type=int, default=1, help="DDP iterations per control step")
     p.add_argument("--w-qd", type=float, nargs="*", default=[0.0],
                    help="extra runs (analytic derivatives only) with this velocity weight instead of the default 10")
     p.add_argument("--threads", type=int, default=1)
@@ -64,30 +88,41 @@ def main(argv=None) -> None:
             robot, gip, train, test = fitted(name, "gip", 100.0, Path(args.cache))
             ref = control.Reference.from_dataset(test, args.seconds, start=1.0)
             for label, model in (("exact", robot), ("GIP", gip)):
-                runs = [(H, d, 10.0) for H in args.horizons for d in args.derivatives]
-                runs += [(H, "auto", w) for H in args.horizons for w in args.w_qd]
-                for H, d, w_qd in runs:
-                    mpc = control.MPCTracker(model, ref.rate, horizon=H, warmup=10, iterations=args.iterations,
-                                             w_qd=w_qd, u_max=robot.model.effortLimit, derivatives=d)
+                for H, d, fp, w_qd, preset in _runs(args):
+                    kw = dict(horizon=H, w_qd=w_qd, derivatives=d, forward_pass=fp)
+                    common = dict(warmup=10, u_max=robot.model.effortLimit)
+                    if preset:
+                        mpc = control.MPCTracker.from_preset(preset, model, ref.rate, horizon=H, **common)
+                        assert all(getattr(mpc, k) == v for k, v in kw.items() if k != "derivatives")
+                    else:
+                        mpc = control.MPCTracker(model, ref.rate, **kw, **common)
                     t0 = time.perf_counter()
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore", RuntimeWarning)  # the fallbacks are counted
                         cl = control.closed_loop(robot, mpc, ref, method="rk4")
                     st = mpc.stats
-                    rows.append((name, len(train), label, H, mpc.derivatives_used, w_qd, 1e3 * st.median_step_s,
+                    rows.append((name, len(train), label, H, mpc.derivatives_used, fp, w_qd, preset, 1e3 * st.median_step_s,
                                  st.queries / max(st.steps, 1), cl.rms_tracking_error(), len(st.fallbacks),
                                  time.perf_counter() - t0))
                     r = rows[-1]
-                    print(f"# {r[0]} {r[2]} H={r[3]} {r[4]} w_qd={r[5]:g}: {r[6]:.2f} ms/step, RMS {r[8]:.3g} rad "
-                          f"({r[10]:.0f} s)", flush=True)
+                    print(f"# {r[0]} {r[2]} H={r[3]} {r[4]} {r[5]} w_qd={r[6]:g} {r[7]}: {r[8]:.2f} ms/step, "
+                          f"RMS {r[10]:.3g} rad ({r[12]:.0f} s; load {os.getloadavg()[0]:.2f})", flush=True)
     print(f"$ {cmd}")
-    print(f"{args.seconds:g} s of chapter 6's test trajectory at 100 Hz, FDDP with torque limits, {args.iterations} "
-          f"iteration(s) per step; float64, {args.threads} thread(s); load average at start {load0}, at end "
-          f"{os.getloadavg()} (a shared 2-core machine)")
-    print(f"{'robot':>6} {'N':>6} {'model':>5} {'H':>3} {'derivatives':>11} {'w_qd':>5} {'median ms/step':>14} "
-          f"{'queries/step':>12} {'RMS tracking rad':>16} {'fallbacks':>9}")
-    for name, N, label, H, d, w_qd, ms, qps, rms, fb, _ in rows:
-        print(f"{name:>6} {N:>6} {label:>5} {H:>3} {d:>11} {w_qd:>5g} {ms:>14.2f} {qps:>12.0f} {rms:>16.4g} {fb:>9}")
+    print(f"{args.seconds:g} s of chapter 6's test trajectory at 100 Hz, FDDP with torque limits, 1 iteration per "
+          f"step; float64, {args.threads} thread(s); load average at start {load0}, at end {os.getloadavg()} "
+          "(a shared 2-core machine)")
+    print(f"{'robot':>6} {'N':>6} {'model':>5} {'H':>3} {'derivatives':>11} {'fwd pass':>8} {'w_qd':>5} {'preset':>8} "
+          f"{'median ms/step':>14} {'queries/step':>12} {'RMS tracking rad':>16} {'fallbacks':>9}")
+    for name, N, label, H, d, fp, w_qd, preset, ms, qps, rms, fb, _ in rows:
+        print(f"{name:>6} {N:>6} {label:>5} {H:>3} {d:>11} {fp:>8} {w_qd:>5g} {preset:>8} {ms:>14.2f} {qps:>12.0f} "
+              f"{rms:>16.4g} {fb:>9}")
+    for name in args.robots:
+        for label in ("exact", "GIP"):
+            base = [r for r in rows if r[0] == name and r[2] == label and r[7] == "chapter6"]
+            for r in (r for r in rows if r[0] == name and r[2] == label and r[7] == "long" and r[3] >= 20):
+                ok = r[8] <= 10.0 and r[10] <= base[0][10]
+                print(f"target {name} {label}: preset long H={r[3]} {r[8]:.2f} ms/step (<= 10), RMS {r[10]:.4g} rad vs "
+                      f"{base[0][10]:.4g} at chapter 6's H=5: {'met' if ok else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,10 @@ batch of states, the components ``(ĝ, B̂, n̂)`` of eqs. 7-9 and, on request, 
   revolute joint) and W the weight-space weights (:meth:`GIPKernel.weight_space_weights
   <i2f_tutorial.kernels.GIPKernel.weight_space_weights>`, or ``mean_weights`` of a weight-space
   posterior). All joints' columns, with the products ``q̇_k q̇_l`` merged (k <= l) and the motion
-  weights and target scale folded in, form one ``(D, K)`` matrix: a batch costs one matmul, and
-  the q-derivatives replace one factor ``u_j`` by ``u_j'`` (the same matmul on n more rows).
+  weights and target scale folded in, form one ``(D, K)`` matrix: a batch costs one matmul. The
+  q-derivatives replace one factor ``u_j`` by ``u_j'``; split as ``U = U_L ⊗ U_R`` (the first h joints
+  and the rest), W contracted once with ``U_R`` and once with ``U_L`` serves the value and all n
+  derivatives (2 D K multiply-adds per state, not (n + 1) D K).
 * :class:`SEMean` (eq. 5): ``k = λ E_q E_q̇ E_q̈`` factors, so ``ĝ, B̂`` are ``E_q(q, Q) M`` and ``n̂`` is
   ``(E_q E_q̇)(x, X) m`` with M, m built once from α; ``∂E/∂q_d = E (Q_d − q_d) / ℓ_d²`` reuses the
   same exponentials (a wider M).
@@ -53,9 +55,8 @@ class GIPMean:
 
     def __init__(self, gps: list, joint_types: tuple[str, ...]) -> None:
         n = len(joint_types)
-        self.n, self.rev = n, np.array([t == "revolute" for t in joint_types])
-        self.dims = [5 if r else 3 for r in self.rev]
-        D, P = int(np.prod(self.dims)), n * (n + 1) // 2
+        dims = [5 if t == "revolute" else 3 for t in joint_types]
+        D, P = int(np.prod(dims)), n * (n + 1) // 2
         if D * n * (n + 1 + P) > MAX_WEIGHTS:
             raise ValueError(f"GIP's weight space at {n} DoF has {D:,} x {n * (n + 1 + P)} entries, over MAX_WEIGHTS")
         iu = _pairs(n)
@@ -72,9 +73,25 @@ class GIPMean:
             V = W[:, n + 1:].reshape(D, n, n)
             Vu = V[:, iu[0], iu[1]] + np.where(iu[0] != iu[1], V[:, iu[1], iu[0]], 0.0)
             Bc.append(W[:, :n]), gc.append(W[:, n:n + 1]), Vc.append(Vu), mu.append(gp.y_mean)
-        self.W = np.ascontiguousarray(np.concatenate(Bc + gc + Vc, axis=1))  # (D, n² + n + n P)
-        self.mu = np.array(mu, dtype=np.float64)
-        self.D, self.P, self.iu = D, P, iu
+        self._setup(tuple(joint_types), np.concatenate(Bc + gc + Vc, axis=1), np.array(mu, dtype=np.float64))
+
+    @classmethod
+    def from_weights(cls, joint_types: tuple[str, ...], W: np.ndarray, mu: np.ndarray) -> "GIPMean":
+        """The mean of given merged weights: ``W`` (D, n² + n + n P) in the column order above, ``mu`` (n,) the
+        joints' target means (a test's or a tool's way in; :class:`GIPMean` reads them off fitted GPs)."""
+        out = cls.__new__(cls)
+        out._setup(tuple(joint_types), np.asarray(W, dtype=np.float64), np.asarray(mu, dtype=np.float64))
+        return out
+
+    def _setup(self, joint_types: tuple[str, ...], W: np.ndarray, mu: np.ndarray) -> None:
+        n = len(joint_types)
+        self.n, self.rev = n, np.array([t == "revolute" for t in joint_types])
+        self.dims = [5 if r else 3 for r in self.rev]
+        D, P = int(np.prod(self.dims)), n * (n + 1) // 2
+        if W.shape != (D, n * (n + 1 + P)) or mu.shape != (n,):
+            raise ValueError(f"W must have shape {(D, n * (n + 1 + P))} and mu ({n},), got {W.shape} and {mu.shape}")
+        self.W, self.mu = np.ascontiguousarray(W), mu  # W: (D, n² + n + n P)
+        self.D, self.P, self.iu = D, P, _pairs(n)
         self.rows = max(1, GIP_CHUNK_ENTRIES // D)
         # the derivatives' split U = U_L ⊗ U_R: the h that needs the fewest multiply-adds besides the two
         # full contractions, (1 + h) D_L + (n - h) D_R per column
@@ -82,8 +99,7 @@ class GIPMean:
         costs = [(1 + h) * dl + (n - h) * dr for h, (dl, dr) in enumerate(sizes, start=1)]
         self.h = 1 + int(np.argmin(costs)) if n >= 2 else 0
         self.DL, self.DR = sizes[self.h - 1] if n >= 2 else (1, D)
-        self.deriv_rows = max(1, GIP_CHUNK_ENTRIES // ((self.DL + self.DR) * self.W.shape[1]) * 4)
-        self._W2: np.ndarray | None = None
+        self.deriv_rows = max(1, 4 * GIP_CHUNK_ENTRIES // ((self.DL + self.DR) * self.W.shape[1]))
 
     def _bases(self, q: np.ndarray, derivative: bool) -> tuple[list, list]:
         """Per joint the basis ``u_j(q_j)`` (T, d_j) and, with ``derivative``, ``u_j'(q_j)``."""
@@ -143,17 +159,15 @@ class GIPMean:
     def _halves(self, us: list, dus: list) -> np.ndarray:
         """``[R, ∂R/∂q_1 .. ∂R/∂q_n]`` (1 + n, T, K) from the Kronecker structure ``U = U_L ⊗ U_R`` (the first
         h joints, the rest): ``A = U_R`` contracted with W (T, D_L, K) and ``C = U_L`` contracted with W
-        (T, D_R, K), one matmul each; then the value and the left joints' derivatives are ``[U_L; ∂U_L] A``
-        and the right joints' ``∂U_R C``: 2 D K + small multiply-adds per state, where n separate
+        (T, D_R, K), one pass over W each (no copy of it); then the value and the left joints' derivatives
+        are ``[U_L; ∂U_L] A`` and the right joints' ``∂U_R C``: 2 D K + small multiply-adds per state, where n separate
         derivative rows cost (n + 1) D K."""
         n, h, T, K = self.n, self.h, len(us[0]), self.W.shape[1]
         DL, DR = self.DL, self.DR
-        if self._W2 is None:  # W as (D_R, D_L K): built on the first derivative call
-            self._W2 = np.ascontiguousarray(self.W.reshape(DL, DR, K).transpose(1, 0, 2).reshape(DR, DL * K))
         left = np.stack([self._kron(us[:h])] + [self._kron(us[:d] + [dus[d]] + us[d + 1:h]) for d in range(h)], axis=1)
         right = np.stack([self._kron(us[h:])] + [self._kron(us[h:d] + [dus[d]] + us[d + 1:]) for d in range(h, n)],
                          axis=1)
-        A = (right[:, 0] @ self._W2).reshape(T, DL, K)
+        A = np.ascontiguousarray(np.matmul(right[None, :, 0], self.W.reshape(DL, DR, K)).transpose(1, 0, 2))
         C = (left[:, 0] @ self.W.reshape(DL, DR * K)).reshape(T, DR, K)
         out = np.empty((1 + n, T, K))
         out[:h + 1] = np.matmul(left, A).transpose(1, 0, 2)

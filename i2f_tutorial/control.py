@@ -14,7 +14,9 @@ model-predictive controller need. This module uses it in both roles:
   Pinocchio ecosystem; this module supplies the dynamics (any forward model, its derivatives
   by finite differences, each node's in one batched call, or, with ``derivatives="auto"``,
   analytic ones of a compiled GP or of the exact robot), the tracking cost and the
-  bookkeeping (compute per step, model queries per second, fallbacks).
+  bookkeeping (compute per step, model queries per second, fallbacks). ``forward_pass="linear"``
+  makes each step a real-time iteration (one batched model call per step); :data:`MPC_PRESETS`
+  names settings (``"chapter6"``: horizon 5 as chapter 6; ``"long"``: a 0.2 s horizon).
 
 A tracking reference is a :class:`Reference` (positions, velocities, accelerations at the
 control rate), usually cut from a test data set by :meth:`Reference.from_dataset`; several
@@ -33,7 +35,7 @@ import numpy.typing as npt
 from ._accel import batch_accel_fn
 from ._checks import as_batch, check_number, check_rates, check_torques
 from ._integrator import INTEGRATORS, StopBook, batch_step, finite_rows
-from ._mpc import DERIVATIVES, MAX_HORIZON, MPCStats, MPCTracker
+from ._mpc import DERIVATIVES, FORWARD_PASSES, MAX_HORIZON, MPC_PRESETS, MPCStats, MPCTracker
 from ._reference import Reference, check_gains
 from .protocols import DynamicsModel, InverseModel, check_inverse_model, model_dof
 
@@ -41,7 +43,7 @@ if TYPE_CHECKING:
     from .robots import Robot
 
 __all__ = ["Reference", "PDGravity", "ComputedTorque", "ClosedLoop", "closed_loop", "MPCTracker", "MPCStats",
-           "DERIVATIVES", "MAX_HORIZON"]
+           "DERIVATIVES", "FORWARD_PASSES", "MAX_HORIZON", "MPC_PRESETS"]
 
 
 class PDGravity:

@@ -1,0 +1,171 @@
+"""Issue 26's MPC speed work: GIP's derivatives from the Kronecker halves, the small-batch paths, and
+MPCTracker's real-time iteration (``forward_pass="linear"``) and presets.
+
+Oracles: the position basis ``U(q) = u_1 ⊗ … ⊗ u_n`` and its q-derivatives built here with ``np.kron``
+(explicit rows, one per state and derivative) times the weights; the batched path of the same
+compiled model; the backward pass of DDP (the first torque of a step depends only on the
+linearization at the warm start, so both forward passes give the same one from the same plan).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from i2f_tutorial import control, data, inverse2forward
+from i2f_tutorial._fast_means import GIPMean
+from i2f_tutorial.models import InverseDynamicsGP
+
+KNOBS = dict(n_subset=150, iterations=15, lbfgs_iterations=0, progress=False)
+
+
+def _basis(t: str, x: float) -> tuple[np.ndarray, np.ndarray]:
+    """A joint's position basis and its derivative (revolute: [1, c, s, c², c s]; prismatic: [1, q, q²])."""
+    if t == "revolute":
+        c, s = np.cos(x), np.sin(x)
+        return np.array([1.0, c, s, c * c, c * s]), np.array([0.0, -s, c, -2 * c * s, c * c - s * s])
+    return np.array([1.0, x, x * x]), np.array([0.0, 1.0, 2 * x])
+
+
+def _kron_rows(types: tuple, q: np.ndarray) -> np.ndarray:
+    """``[U(q); ∂U/∂q_1; …; ∂U/∂q_n]`` (1 + n, T, D), each row an explicit Kronecker product."""
+    n = len(types)
+    out = []
+    for d in range(-1, n):
+        rows = []
+        for qt in q:
+            row = np.ones(1)
+            for j, t in enumerate(types):
+                u, du = _basis(t, qt[j])
+                row = np.kron(row, du if j == d else u)
+            rows.append(row)
+        out.append(rows)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("types", [("revolute",), ("revolute", "prismatic"), ("revolute",) * 3,
+                                   ("prismatic", "revolute", "revolute", "prismatic"), ("revolute",) * 5])
+def test_halves_derivatives_match_explicit_kronecker_rows(types):
+    rng = np.random.default_rng(len(types))
+    n = len(types)
+    D, K = int(np.prod([5 if t == "revolute" else 3 for t in types])), n * (n + 1 + n * (n + 1) // 2)
+    mean = GIPMean.from_weights(types, rng.normal(size=(D, K)), rng.normal(size=n))
+    q = rng.uniform(-2, 2, size=(7, n))
+    ref = np.einsum("btd,dk->btk", _kron_rows(types, q), mean.W)
+    got = mean.products(q, derivative=True)
+    assert got.shape == (1 + n, 7, K)
+    assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
+    assert np.max(np.abs(mean.products(q)[0] - ref[0])) <= 1e-12 * np.max(np.abs(ref[0]))
+    if n >= 2:
+        assert 1 <= mean.h < n and mean.DL * mean.DR == D
+
+
+def test_from_weights_checks_shapes():
+    with pytest.raises(ValueError, match="shape"):
+        GIPMean.from_weights(("revolute", "revolute"), np.zeros((25, 9)), np.zeros(2))
+    with pytest.raises(ValueError, match="shape"):
+        GIPMean.from_weights(("revolute",), np.zeros((5, 3)), np.zeros(2))
+
+
+@pytest.fixture(scope="module")
+def sets(panda3):
+    return (data.simulate(panda3, duration=3.0, noise_std=0.01, seed=0),
+            data.simulate(panda3, duration=1.0, noise_std=0.01, seed=1))
+
+
+@pytest.fixture(scope="module")
+def models(panda3, sets):
+    return {k: InverseDynamicsGP(panda3, k, **KNOBS).fit(sets[0]) for k in ("gip", "se")}
+
+
+@pytest.mark.parametrize("kernel", ["gip", "se"])
+def test_small_batch_jacobians_agree_with_the_batched_path(kernel, models, sets):
+    fast = inverse2forward.compile_forward(models[kernel])
+    t = sets[1]
+    q, qd, tau = t.q[:40], t.qd[:40], t.tau[:40]
+    a, J = fast.jacobian(q, qd, tau)
+    cond = np.linalg.cond(fast.components(q, qd)[1])
+    for rows in ([0], [17], [3, 4, 5], list(range(30, 40))):
+        a1, J1 = fast.jacobian(q[rows], qd[rows], tau[rows])
+        tol = 1e-12 * np.max(cond[rows])
+        assert np.max(np.abs(a1 - a[rows])) <= tol * max(1.0, np.max(np.abs(a[rows])))
+        assert np.max(np.abs(J1 - J[rows])) <= tol * max(1.0, np.max(np.abs(J[rows])))
+    comps = fast._mean.derivatives(q, qd)
+    one = fast._mean.derivatives(q[5:6], qd[5:6])
+    for x, y in zip(one, comps):
+        assert np.max(np.abs(x[0] - y[5])) <= 1e-12 * max(1.0, np.max(np.abs(y[5])))
+
+
+def _first_torques(model, ref, steps: int, **kw) -> tuple[np.ndarray, control.MPCTracker]:
+    mpc = control.MPCTracker(model, ref.rate, warmup=5, **kw)
+    q, qd = ref.q[:, 0], ref.qd[:, 0]
+    out = [mpc(k, q, qd, ref)[0] for k in range(steps)]  # the same state each step: the plans alone differ
+    return np.array(out), mpc
+
+
+@pytest.mark.parametrize("kernel", ["exact", "gip"])
+def test_linear_forward_pass_applies_the_same_first_torque(kernel, panda3, models, sets):
+    model = panda3 if kernel == "exact" else models["gip"]
+    ref = control.Reference.from_dataset(sets[1], 0.3, start=0.2)
+    kw = dict(horizon=8, derivatives="auto", u_max=panda3.model.effortLimit)
+    u_model, m1 = _first_torques(model, ref, 2, **kw)
+    u_lin, m2 = _first_torques(model, ref, 2, forward_pass="linear", **kw)
+    # step 0: both warm up on the model; step 1: the same warm start, so the same backward pass and u_0
+    assert np.allclose(u_lin, u_model, rtol=1e-9, atol=1e-9 * np.max(np.abs(u_model)))
+    assert m2.forward_pass == "linear" and m2.stats.queries < m1.stats.queries
+
+
+def test_linear_forward_pass_tracks_like_the_model(panda3, sets):
+    ref = control.Reference.from_dataset(sets[1], 0.3, start=0.3)
+    rms, queries = {}, {}
+    for fp in ("model", "linear"):
+        mpc = control.MPCTracker(panda3, ref.rate, horizon=10, warmup=5, u_max=panda3.model.effortLimit,
+                                 derivatives="auto", forward_pass=fp)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            rms[fp] = control.closed_loop(panda3, mpc, ref).rms_tracking_error()
+        queries[fp] = mpc.stats.queries
+        assert not mpc.stats.fallbacks
+    assert np.isfinite(rms["model"]) and abs(rms["linear"] - rms["model"]) <= 0.05 * rms["model"]
+    steps = ref.shape[1] - 1
+    assert queries["linear"] <= queries["model"] and queries["linear"] <= 10 * steps + 200  # H per step + warm-up
+
+
+def test_presets(panda3):
+    ch6 = control.MPCTracker.from_preset("chapter6", panda3, 100.0)
+    default = control.MPCTracker(panda3, 100.0, horizon=5)
+    for k in ("horizon", "w_q", "w_qd", "w_u", "derivatives_used", "forward_pass", "iterations"):
+        assert getattr(ch6, k) == getattr(default, k)
+    long = control.MPCTracker.from_preset("long", panda3, 100.0, warmup=3)
+    assert (long.horizon, long.w_qd, long.forward_pass, long.derivatives_used, long.warmup) == (20, 0.0, "linear",
+                                                                                                "analytic", 3)
+    assert control.MPCTracker.from_preset("long", panda3, 100.0, horizon=40).horizon == 40
+    assert set(control.MPC_PRESETS) >= {"chapter6", "long"}
+
+
+def test_bad_input(panda3, models):
+    with pytest.raises(ValueError, match="preset"):
+        control.MPCTracker.from_preset("fast", panda3, 100.0)
+    with pytest.raises(ValueError, match="forward_pass"):
+        control.MPCTracker(panda3, 100.0, forward_pass="nonlinear")
+    with pytest.raises(ValueError, match="iterations must be 1"):
+        control.MPCTracker(panda3, 100.0, forward_pass="linear", iterations=2)
+    for bad in (0, -3, control.MAX_HORIZON + 1):
+        with pytest.raises(ValueError, match="horizon"):
+            control.MPCTracker(panda3, 100.0, horizon=bad)
+    for bad in (2.5, "20", True, None):
+        with pytest.raises(TypeError, match="horizon"):
+            control.MPCTracker(panda3, 100.0, horizon=bad)
+    with pytest.raises(ValueError, match="w_qd"):
+        control.MPCTracker(panda3, 100.0, w_qd=-1.0)
+    gip = models["gip"]
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="rcond"):
+            inverse2forward.compile_forward(gip, rcond=bad)
+    for bad in (0.0, 2.0, float("inf")):
+        with pytest.raises(ValueError, match="tolerance"):
+            inverse2forward.compile_forward(gip, tolerance=bad)
+    fast = inverse2forward.compile_forward(gip)
+    with pytest.raises(ValueError, match="shape"):
+        fast.jacobian(np.zeros((2, 3)), np.zeros((2, 2)), np.zeros((2, 3)))
