@@ -11,7 +11,10 @@ profile's seeds) and the GIP and SE inverse-dynamics models, this prints the sta
 * Pinocchio's ABA (``robot.forward_dynamics``) on the same states,
 
 each the best of ``--repeats`` runs (interleaved) on ``--states`` test states, with the largest difference between
-the compiled and today's accelerations. Throughput does not depend on the hyperparameter values, so the
+the compiled and today's accelerations. With ``--baseline DIR`` the same benchmark of another checkout
+(``DIR/benchmarks/bench_throughput.py`` on ``DIR``'s library, e.g. the main branch) runs first, in the
+same run, and the last lines compare the compiled paths with it (issue 26's targets: GIP >= 50,000
+states/s at N = 10,000 and 5 DoF, SE twice the baseline). Throughput does not depend on the hyperparameter values, so the
 models are fitted with small knobs and cached in ``--cache`` (``model.save``/``load``). One thread
 (``torch.set_num_threads(1)`` and one BLAS thread) unless ``--threads``; the load average is printed
 because the machine may be shared.
@@ -20,11 +23,13 @@ Usage::
 
     python benchmarks/bench_throughput.py                 # N = 10,000, 10,000 states
     python benchmarks/bench_throughput.py --seconds 20 --states 2000
+    python benchmarks/bench_throughput.py --baseline /work/main   # today's (main's) figures first
 """
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -84,7 +89,9 @@ def main(argv=None) -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
     p.add_argument("--cache", default="/tmp/i2f-bench-models")
+    p.add_argument("--baseline", default=None, help="another checkout whose bench_throughput.py runs first")
     args = p.parse_args(argv)
+    base = _baseline(args, sys.argv[1:] if argv is None else list(argv)) if args.baseline else {}
     import numpy as np
     import torch
     from threadpoolctl import threadpool_limits
@@ -122,6 +129,30 @@ def main(argv=None) -> None:
           f"{'speed-up':>8} {'max rel gap':>11} {'NaN rows':>8} {'compile s':>9}")
     for k, N, T, a, b, c, d, gap, nan, cs in rows:
         print(f"{k:>6} {a:>21,.0f} {b:>13,.0f} {c:>16,.0f} {d:>9,.0f} {b / a:>7.1f}x {gap:>11.1e} {nan:>8} {cs:>9.2f}")
+    for k, _, _, _, b, _, d, *_ in rows:
+        if k in base:
+            goal = f">= 50,000: {'met' if b >= 50_000 else 'NOT met'}" if k == "gip" else \
+                f"x2: {'met' if b >= 2 * base[k] else 'NOT met'}"
+            print(f"target {k}: compiled {b:,.0f} states/s against the baseline's {base[k]:,.0f} ({b / base[k]:.2f}x; "
+                  f"{goal}); Pinocchio's ABA {d:,.0f} states/s")
+
+
+def _baseline(args, argv: list) -> dict:
+    """Run ``args.baseline``'s bench_throughput.py with the same arguments; print its output; its compiled states/s."""
+    root = Path(args.baseline).resolve()
+    rest = [a for i, a in enumerate(argv) if a != "--baseline" and (i == 0 or argv[i - 1] != "--baseline")
+            and not a.startswith("--baseline=")]
+    cmd = [sys.executable, str(root / "benchmarks" / "bench_throughput.py"), *rest]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    print(f"# baseline: PYTHONPATH={root} {' '.join(cmd[1:])}", flush=True)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+    print("\n".join("  | " + line for line in out.splitlines()), flush=True)
+    found = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) > 3 and parts[0] in ("gip", "se"):
+            found[parts[0]] = float(parts[2].replace(",", ""))
+    return found
 
 
 if __name__ == "__main__":
