@@ -68,6 +68,8 @@ def main(argv=None) -> None:
     p.add_argument("--derivatives", nargs="+", default=["fd", "auto"], choices=["fd", "auto"])
     p.add_argument("--forward-passes", nargs="+", default=["model", "linear"], choices=["model", "linear"])
     p.add_argument("--seconds", type=float, default=1.0, help="length of the tracked segment, s")
+    p.add_argument("--starts", type=float, nargs="+", default=[1.0], help="where the segments start, s")
+    p.add_argument("--models", nargs="+", default=["exact", "GIP"], choices=["exact", "GIP"])
     p.add_argument("--w-qd", type=float, nargs="*", default=[0.0],
                    help="extra runs (analytic derivatives only) with this velocity weight instead of the default 10")
     p.add_argument("--threads", type=int, default=1)
@@ -86,8 +88,10 @@ def main(argv=None) -> None:
     with threadpool_limits(args.threads):
         for name in args.robots:
             robot, gip, train, test = fitted(name, "gip", 100.0, Path(args.cache))
-            ref = control.Reference.from_dataset(test, args.seconds, start=1.0)
-            for label, model in (("exact", robot), ("GIP", gip)):
+            todo = [(label, model, start) for label, model in (("exact", robot), ("GIP", gip)) if label in args.models
+                    for start in args.starts]
+            for label, model, start in todo:
+                ref = control.Reference.from_dataset(test, args.seconds, start=start)
                 for H, d, fp, w_qd, preset in _runs(args):
                     kw = dict(horizon=H, w_qd=w_qd, derivatives=d, forward_pass=fp)
                     common = dict(warmup=10, u_max=robot.model.effortLimit)
@@ -103,26 +107,25 @@ def main(argv=None) -> None:
                     st = mpc.stats
                     rows.append((name, len(train), label, H, mpc.derivatives_used, fp, w_qd, preset, 1e3 * st.median_step_s,
                                  st.queries / max(st.steps, 1), cl.rms_tracking_error(), len(st.fallbacks),
-                                 time.perf_counter() - t0))
+                                 time.perf_counter() - t0, start))
                     r = rows[-1]
-                    print(f"# {r[0]} {r[2]} H={r[3]} {r[4]} {r[5]} w_qd={r[6]:g} {r[7]}: {r[8]:.2f} ms/step, "
+                    print(f"# {r[0]} {r[2]} t0={start:g} H={r[3]} {r[4]} {r[5]} w_qd={r[6]:g} {r[7]}: {r[8]:.2f} ms/step, "
                           f"RMS {r[10]:.3g} rad ({r[12]:.0f} s; load {os.getloadavg()[0]:.2f})", flush=True)
     print(f"$ {cmd}")
-    print(f"{args.seconds:g} s of chapter 6's test trajectory at 100 Hz, FDDP with torque limits, 1 iteration per "
+    print(f"{args.seconds:g} s of chapter 6's test trajectory at 100 Hz from t0, FDDP with torque limits, 1 iteration per "
           f"step; float64, {args.threads} thread(s); load average at start {load0}, at end {os.getloadavg()} "
           "(a shared 2-core machine)")
-    print(f"{'robot':>6} {'N':>6} {'model':>5} {'H':>3} {'derivatives':>11} {'fwd pass':>8} {'w_qd':>5} {'preset':>8} "
+    print(f"{'robot':>6} {'N':>6} {'model':>5} {'t0 s':>4} {'H':>3} {'derivatives':>11} {'fwd pass':>8} {'w_qd':>5} {'preset':>8} "
           f"{'median ms/step':>14} {'queries/step':>12} {'RMS tracking rad':>16} {'fallbacks':>9}")
-    for name, N, label, H, d, fp, w_qd, preset, ms, qps, rms, fb, _ in rows:
-        print(f"{name:>6} {N:>6} {label:>5} {H:>3} {d:>11} {fp:>8} {w_qd:>5g} {preset:>8} {ms:>14.2f} {qps:>12.0f} "
+    for name, N, label, H, d, fp, w_qd, preset, ms, qps, rms, fb, _, start in rows:
+        print(f"{name:>6} {N:>6} {label:>5} {start:>4g} {H:>3} {d:>11} {fp:>8} {w_qd:>5g} {preset:>8} {ms:>14.2f} {qps:>12.0f} "
               f"{rms:>16.4g} {fb:>9}")
-    for name in args.robots:
-        for label in ("exact", "GIP"):
-            base = [r for r in rows if r[0] == name and r[2] == label and r[7] == "chapter6"]
-            for r in (r for r in rows if r[0] == name and r[2] == label and r[7] == "long" and r[3] >= 20):
-                ok = r[8] <= 10.0 and r[10] <= base[0][10]
-                print(f"target {name} {label}: preset long H={r[3]} {r[8]:.2f} ms/step (<= 10), RMS {r[10]:.4g} rad vs "
-                      f"{base[0][10]:.4g} at chapter 6's H=5: {'met' if ok else 'NOT met'}")
+    for name, label, start in sorted({(r[0], r[2], r[13]) for r in rows}):
+        base = [r for r in rows if (r[0], r[2], r[13], r[7]) == (name, label, start, "chapter6")]
+        for r in (r for r in rows if (r[0], r[2], r[13], r[7]) == (name, label, start, "long") and r[3] >= 20):
+            ok = r[8] <= 10.0 and r[10] <= base[0][10]
+            print(f"target {name} {label} t0={start:g}: preset long H={r[3]} {r[8]:.2f} ms/step (<= 10), RMS {r[10]:.4g} "
+                  f"rad vs {base[0][10]:.4g} at chapter 6's H=5: {'met' if ok else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,9 @@ def test_halves_derivatives_match_explicit_kronecker_rows(types):
     assert np.max(np.abs(mean.products(q)[0] - ref[0])) <= 1e-12 * np.max(np.abs(ref[0]))
     if n >= 2:
         assert 1 <= mean.h < n and mean.DL * mean.DR == D
+    mean.rows, mean.deriv_rows = 2, 3  # chunks of 2 and 3 states: the same numbers across chunk boundaries
+    assert np.max(np.abs(mean.products(q, derivative=True) - got)) <= 1e-14 * np.max(np.abs(ref))
+    assert np.max(np.abs(mean.products(q)[0] - ref[0])) <= 1e-12 * np.max(np.abs(ref[0]))
 
 
 def test_from_weights_checks_shapes():
