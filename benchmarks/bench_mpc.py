@@ -31,6 +31,7 @@ Usage::
     python benchmarks/bench_mpc.py                          # both robots, horizons 5 and 20
     python benchmarks/bench_mpc.py --robots panda5 --horizons 5 20 40
     python benchmarks/bench_mpc.py --robots ur10 --horizons 20 --derivatives auto --forward-passes linear
+    python benchmarks/bench_mpc.py --models exact --starts 1 3 6 --horizons 20 40 --derivatives auto  # other segments
 """
 from __future__ import annotations
 
