@@ -143,7 +143,7 @@ def _baseline(args, argv: list) -> dict:
     rest = [a for i, a in enumerate(argv) if a != "--baseline" and (i == 0 or argv[i - 1] != "--baseline")
             and not a.startswith("--baseline=")]
     cmd = [sys.executable, str(root / "benchmarks" / "bench_throughput.py"), *rest]
-    env = dict(os.environ, PYTHONPATH=str(root))
+    env = dict(os.environ, PYTHONPATH=str(root), PYTHONDONTWRITEBYTECODE="1")  # leave the other checkout as it is
     print(f"# baseline: PYTHONPATH={root} {' '.join(cmd[1:])}", flush=True)
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
     print("\n".join("  | " + line for line in out.splitlines()), flush=True)

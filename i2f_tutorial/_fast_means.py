@@ -160,8 +160,8 @@ class GIPMean:
         """``[R, ∂R/∂q_1 .. ∂R/∂q_n]`` (1 + n, T, K) from the Kronecker structure ``U = U_L ⊗ U_R`` (the first
         h joints, the rest): ``A = U_R`` contracted with W (T, D_L, K) and ``C = U_L`` contracted with W
         (T, D_R, K), one pass over W each (no copy of it); then the value and the left joints' derivatives
-        are ``[U_L; ∂U_L] A`` and the right joints' ``∂U_R C``: 2 D K + small multiply-adds per state, where n separate
-        derivative rows cost (n + 1) D K."""
+        are ``[U_L; ∂U_L] A`` and the right joints' ``∂U_R C``: 2 D K + small multiply-adds per state, where
+        n separate derivative rows cost (n + 1) D K."""
         n, h, T, K = self.n, self.h, len(us[0]), self.W.shape[1]
         DL, DR = self.DL, self.DR
         left = np.stack([self._kron(us[:h])] + [self._kron(us[:d] + [dus[d]] + us[d + 1:h]) for d in range(h)], axis=1)
