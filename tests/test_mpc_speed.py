@@ -135,6 +135,23 @@ def test_linear_forward_pass_tracks_like_the_model(panda3, sets):
     assert queries["linear"] <= queries["model"] and queries["linear"] <= 10 * steps + 200  # H per step + warm-up
 
 
+def test_linear_forward_pass_with_forward_differences(panda3, sets):
+    """A model without analytic derivatives (a plain callable): ``"auto"`` falls back on forward differences, and
+    the real-time iteration works on their linearization."""
+    plain = lambda q, qd, tau: panda3.forward_dynamics(q, qd, tau)  # noqa: E731
+    plain.dof = 3
+    ref = control.Reference.from_dataset(sets[1], 0.2, start=0.3)
+    rms = {}
+    for fp in ("model", "linear"):
+        mpc = control.MPCTracker(plain, ref.rate, horizon=6, warmup=5, u_max=panda3.model.effortLimit,
+                                 derivatives="auto", forward_pass=fp)
+        assert mpc.derivatives_used == "fd"
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            rms[fp] = control.closed_loop(panda3, mpc, ref).rms_tracking_error()
+    assert np.isfinite(rms["model"]) and abs(rms["linear"] - rms["model"]) <= 0.05 * rms["model"]
+
+
 def test_presets(panda3):
     ch6 = control.MPCTracker.from_preset("chapter6", panda3, 100.0)
     default = control.MPCTracker(panda3, 100.0, horizon=5)
