@@ -49,7 +49,7 @@ from bench_throughput import fitted  # noqa: E402
 
 def _runs(args) -> list:
     """``(H, derivatives, forward_pass, w_qd, preset)`` of each run: chapter 6's settings at horizon 5 first."""
-    runs = [(5, "fd", "model", 10.0, "chapter6")]
+    runs = [(5, "fd", "model", 10.0, "short")]
     for H in args.horizons:
         for d in args.derivatives:
             for fp in args.forward_passes:
@@ -122,7 +122,7 @@ def main(argv=None) -> None:
         print(f"{name:>6} {N:>6} {label:>5} {start:>4g} {H:>3} {d:>11} {fp:>8} {w_qd:>5g} {preset:>8} {ms:>14.2f} {qps:>12.0f} "
               f"{rms:>16.4g} {fb:>9}")
     for name, label, start in sorted({(r[0], r[2], r[13]) for r in rows}):
-        base = [r for r in rows if (r[0], r[2], r[13], r[7]) == (name, label, start, "chapter6")]
+        base = [r for r in rows if (r[0], r[2], r[13], r[7]) == (name, label, start, "short")]
         for r in (r for r in rows if (r[0], r[2], r[13], r[7]) == (name, label, start, "long") and r[3] >= 20):
             ok = r[8] <= 10.0 and r[10] <= base[0][10]
             print(f"target {name} {label} t0={start:g}: preset long H={r[3]} {r[8]:.2f} ms/step (<= 10), RMS {r[10]:.4g} "

@@ -125,7 +125,7 @@ class MPCTracker:
 
     @classmethod
     def from_preset(cls, preset: str, model: DynamicsModel, rate: float, **overrides: Any) -> "MPCTracker":
-        """A tracker with the named settings of :data:`MPC_PRESETS` (``"chapter6"``, ``"long"``), ``overrides`` on top.
+        """A tracker with the named settings of :data:`MPC_PRESETS` (``"short"``, ``"long"``), ``overrides`` on top.
 
         Raises:
             ValueError: an unknown preset (and whatever the constructor raises).

@@ -14,15 +14,15 @@ __all__ = ["MPCStats", "node_class", "FORWARD_PASSES", "MPC_PRESETS"]
 FORWARD_PASSES = ("model", "linear")
 
 #: Named settings of :class:`~i2f_tutorial.control.MPCTracker` (:meth:`MPCTracker.from_preset
-#: <i2f_tutorial.control.MPCTracker.from_preset>`): ``"chapter6"`` is the default controller at the
-#: horizon chapter 6 uses (5 steps, forward differences); ``"long"`` a 0.2 s horizon (20 steps at 100 Hz)
+#: <i2f_tutorial.control.MPCTracker.from_preset>`): ``"short"`` is the default controller at the
+#: horizon chapter 6 used before issue 26 (5 steps, forward differences); ``"long"`` a 0.2 s horizon (20 steps at 100 Hz)
 #: with analytic derivatives and the real-time iteration (``forward_pass="linear"``), whose cost has no
 #: velocity term (``w_qd = 0``). The velocity term stands in for the anticipation a 5-step horizon
 #: lacks; over 21 nodes the predicted positions carry it, and ``w_qd = 10`` then trades position error
 #: for velocity error: at 20 steps it tracks 2-3x worse than at 5, with ``w_qd = 0`` better than at 5
 #: (``benchmarks/bench_mpc.py``; exact model and GIP, PANDA 5 DoF and UR10).
 MPC_PRESETS: dict = {
-    "chapter6": dict(horizon=5, w_q=1e4, w_qd=10.0, w_u=1e-4, derivatives="fd", forward_pass="model"),
+    "short": dict(horizon=5, w_q=1e4, w_qd=10.0, w_u=1e-4, derivatives="fd", forward_pass="model"),
     "long": dict(horizon=20, w_q=1e4, w_qd=0.0, w_u=1e-4, derivatives="auto", forward_pass="linear"),
 }
 

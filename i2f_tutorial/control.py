@@ -16,7 +16,7 @@ model-predictive controller need. This module uses it in both roles:
   analytic ones of a compiled GP or of the exact robot), the tracking cost and the
   bookkeeping (compute per step, model queries per second, fallbacks). ``forward_pass="linear"``
   makes each step a real-time iteration (one batched model call per step); :data:`MPC_PRESETS`
-  names settings (``"chapter6"``: horizon 5 as chapter 6; ``"long"``: a 0.2 s horizon).
+  names settings (``"short"``: horizon 5, the defaults; ``"long"``: a 0.2 s horizon).
 
 A tracking reference is a :class:`Reference` (positions, velocities, accelerations at the
 control rate), usually cut from a test data set by :meth:`Reference.from_dataset`; several

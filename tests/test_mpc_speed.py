@@ -153,7 +153,7 @@ def test_linear_forward_pass_with_forward_differences(panda3, sets):
 
 
 def test_presets(panda3):
-    ch6 = control.MPCTracker.from_preset("chapter6", panda3, 100.0)
+    ch6 = control.MPCTracker.from_preset("short", panda3, 100.0)
     default = control.MPCTracker(panda3, 100.0, horizon=5)
     for k in ("horizon", "w_q", "w_qd", "w_u", "derivatives_used", "forward_pass", "iterations"):
         assert getattr(ch6, k) == getattr(default, k)
@@ -161,7 +161,7 @@ def test_presets(panda3):
     assert (long.horizon, long.w_qd, long.forward_pass, long.derivatives_used, long.warmup) == (20, 0.0, "linear",
                                                                                                 "analytic", 3)
     assert control.MPCTracker.from_preset("long", panda3, 100.0, horizon=40).horizon == 40
-    assert set(control.MPC_PRESETS) >= {"chapter6", "long"}
+    assert set(control.MPC_PRESETS) >= {"short", "long"}
 
 
 def test_bad_input(panda3, models):

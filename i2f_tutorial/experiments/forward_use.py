@@ -31,11 +31,11 @@ UR10 trained on 100 s). The configuration's ``options`` hold the sizes (see
       "closed_loop": {"<setup>": {"segments": S, "segment_s": s, "controller": "...",
                       "<model>": {"rms_tracking": rad (inf if a segment stopped), "stopped": segments,
                                   "rms_distance_to_true": rad, "final_distance_median": rad}}},
-      "mpc": {"<setup>": {"seconds": s, "horizon": H, "derivatives": "fd" | "auto" | "analytic" (runs since
-              issue 26), "torque_limits": [N·m per joint] or None,
+      "mpc": {"<setup>": {"seconds": s, "horizon": H, "preset": a control.MPC_PRESETS name (runs since issue 26),
+              "torque_limits": [N·m per joint] or None,
               "<model>": {"rms_tracking": rad, "max_tracking": rad, "stopped_at_s": s or None,
                           "median_step_s": s, "queries_per_s": ..., "queries_per_step": ...,
-                          "fallbacks": count}}},
+                          "fallbacks": count, "derivatives": "fd" | "analytic" (runs since issue 26)}}},
       "sources": {"<setup>": {"experiment", "setting", "robot", "dof"}},
       "timing": {"<setup>": {"wall_s", "phases_s": {"k_step", "closed_loop", "mpc", "load"}}},
       "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total", "integrity"
@@ -90,11 +90,10 @@ class ForwardUseOptions(DerivedOptions):
     mpc_start_s: float = 1.0        # MPC: where in the test trajectory the segment starts, s
     mpc_horizon: int = 5            # MPC: horizon, control steps
     mpc_warmup: int = 10            # MPC: DDP iterations at the first step (from zero torques)
-    mpc_derivatives: str = "fd"     # MPC: the models' derivatives (control.DERIVATIVES: "fd", "auto", "analytic")
-    mpc_w_qd: float = 10.0          # MPC: weight of the velocity-tracking cost (MPCTracker's w_qd)
+    mpc_preset: str = "short"       # MPC: control.MPC_PRESETS entry (cost weights, derivatives, forward pass); mpc_horizon wins
     torque_limits: bool = True      # MPC: bound the torques by the robot's effort limits (model.effortLimit)
 
-    key_if_changed = ("mpc_derivatives", "mpc_w_qd")  # added later: at their defaults the cached runs' keys stay
+    key_if_changed = ("mpc_preset",)  # added later (issue 26): at its default the cached runs' keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -107,13 +106,10 @@ class ForwardUseOptions(DerivedOptions):
             check_positive_number(key, getattr(self, key))
         if self.method not in ("rk4", "euler"):
             raise ValueError(f"options['method'] must be 'rk4' or 'euler', got {self.method!r}")
-        from ..control import DERIVATIVES
+        from ..control import MPC_PRESETS
 
-        if self.mpc_derivatives not in DERIVATIVES:
-            raise ValueError(f"options['mpc_derivatives'] must be one of {DERIVATIVES}, got {self.mpc_derivatives!r}")
-        if isinstance(self.mpc_w_qd, bool) or not isinstance(self.mpc_w_qd, (int, float)) or not (
-                np.isfinite(self.mpc_w_qd) and self.mpc_w_qd >= 0):
-            raise ValueError(f"options['mpc_w_qd'] must be a finite number >= 0, got {self.mpc_w_qd!r}")
+        if not isinstance(self.mpc_preset, str) or self.mpc_preset not in MPC_PRESETS:
+            raise ValueError(f"options['mpc_preset'] must be one of {sorted(MPC_PRESETS)}, got {self.mpc_preset!r}")
 
 
 #: The options and their defaults, read-only (:class:`ForwardUseOptions`).
@@ -207,12 +203,12 @@ class ForwardUse(DerivedExperiment):
             report("MPC")
             t0 = time.perf_counter()
             ref = control.Reference.from_dataset(test, o.mpc_seconds, start=o.mpc_start_s)
-            block = {"seconds": float(o.mpc_seconds), "horizon": int(o.mpc_horizon), "derivatives": o.mpc_derivatives,
+            block = {"seconds": float(o.mpc_seconds), "horizon": int(o.mpc_horizon), "preset": o.mpc_preset,
                      "torque_limits": robot.model.effortLimit.tolist() if o.torque_limits else None}
             for label in ("true", *o.mpc_estimators):
-                mpc = control.MPCTracker(models[label], ref.rate, horizon=o.mpc_horizon, warmup=o.mpc_warmup,
-                                         w_qd=o.mpc_w_qd, derivatives=o.mpc_derivatives,
-                                         u_max=robot.model.effortLimit if o.torque_limits else None)
+                mpc = control.MPCTracker.from_preset(o.mpc_preset, models[label], ref.rate, horizon=o.mpc_horizon,
+                                                     warmup=o.mpc_warmup,
+                                                     u_max=robot.model.effortLimit if o.torque_limits else None)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # the fallbacks are counted below
                     cl = control.closed_loop(robot, mpc, ref, method=o.method)
@@ -223,7 +219,8 @@ class ForwardUse(DerivedExperiment):
                                 "max_tracking": _finite(float(np.nanmax(e))),
                                 "stopped_at_s": None if stop < 0 else float(cl.t[stop]),
                                 "median_step_s": st.median_step_s, "queries_per_s": _finite(st.queries_per_s),
-                                "queries_per_step": st.queries / max(st.steps, 1), "fallbacks": len(st.fallbacks)}
+                                "queries_per_step": st.queries / max(st.steps, 1), "fallbacks": len(st.fallbacks),
+                                "derivatives": mpc.derivatives_used}
                 arrays[f"mpc_q_{label}"] = cl.q[0].astype(np.float32)
             arrays["mpc_ref"] = ref.q[0].astype(np.float32)
             numbers["mpc"] = block
@@ -270,10 +267,11 @@ FORWARD_USE = register_experiment(ForwardUse(), configs={
     "paper": ExperimentConfig(
         robot="panda", settings=("dof_sweep:2", "dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:10",
                                  "data_efficiency:100"),
-        train_duration=100.0, test_duration=100.0, options={"profile": "paper"}),
+        # MPC over 0.2 s (20 steps) with the real-time iteration and GIP's analytic derivatives (issue 26)
+        train_duration=100.0, test_duration=100.0, options={"profile": "paper", "mpc_preset": "long", "mpc_horizon": 20}),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
         options={"profile": "smoke", "horizons": (0.01, 0.05, 0.2), "starts": 10, "closed_loop": ("dof_sweep:3",),
                  "segment_s": 0.5, "segments": 2, "mpc": ("dof_sweep:3",), "mpc_seconds": 0.2, "mpc_start_s": 0.5,
-                 "mpc_horizon": 3}),
+                 "mpc_preset": "long", "mpc_horizon": 3}),
 })
