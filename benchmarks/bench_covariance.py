@@ -1,26 +1,33 @@
-"""Benchmark the approximate covariance of q̈ (a rank-k root of (K + σ²I)⁻¹, LOVE-style) against the exact one.
+"""Benchmark the approximate covariances of q̈ (``cov_method="root"``: a rank-k root of (K + σ²I)⁻¹, LOVE-style;
+``cov_method="nystrom"``: a DTC root on m pivoted training rows) against the exact one.
 
-For the GIP and SE inverse-dynamics models of a 5-DoF PANDA on N = 10,000 rows (cheap hyperparameter knobs:
-``n_subset=300, iterations=10, lbfgs_iterations=0``; the fitted models are cached under ``--model-dir`` with the
-model's save/load), on ``--states`` test states:
+For the GIP and SE inverse-dynamics models of a 5-DoF PANDA on N = 10,000 rows, either fitted here (``--models fit``,
+cheap hyperparameter knobs ``n_subset=300, iterations=10, lbfgs_iterations=0``, cached under ``--model-dir``) on
+``--states`` test states, or (``--models chapter7``) the paper-profile models of the DoF sweep that chapter 7's
+uncertainty experiment scores, read from a cache folder (``--cache-dir``, as ``I2F_CACHE_DIR``:
+``dof_sweep/paper-*/models/dof<n>-*/<kernel>.pt``), on its calibration states (``test_points`` = 300 evenly spaced
+states of the sweep's test trajectory, :mod:`i2f_tutorial.experiments.uncertainty`):
 
 * the mean-only :func:`~i2f_tutorial.inverse2forward.forward_dynamics` time (after a warm-up call);
 * the exact covariance (``return_cov=True``, the default path) with each joint's Cholesky factor kept (its one-time
   cost reported apart), and its ratio to the mean-only time;
-* per tolerance ``cov_tol``: the root's build time (all joints, once per model), the covariance time with the cached
-  root (``cov_method="root"``) and its ratio to the mean-only time, the rank per joint, the root's memory, and the
-  max / median relative error of σ of q̈ against the exact one, with the torque noise (``include_noise=True``) and
-  of the model part alone (the noise part ``B̂⁻¹ diag(σ²) B̂⁻ᵀ`` taken off both);
+* per method and rank / tolerance (``--root-ranks``, ``--tols``, ``--nystrom-tols``, ``--nystrom-ranks``): the root's
+  build time (all joints, once per model), the covariance time with the cached root and its ratio to the mean-only
+  time, the rank per joint, the root's memory, and the max / median relative error of σ of q̈ against the exact one,
+  with the torque noise (``include_noise=True``, the measured-torque calibration) and of the model part alone (the
+  noise part ``B̂⁻¹ diag(σ²) B̂⁻ᵀ`` taken off both: the noise-free calibration);
 * with ``--calibration``: chapter 7's calibration (:mod:`i2f_tutorial.experiments.uncertainty`, smoke profile,
   caches under ``--cache-dir``) computed twice, exact and with ``cov_method="root"`` injected into its
   ``forward_dynamics`` calls (the experiment itself is not changed), and the coverage / NLPD differences.
 
-Timings are wall-clock on one thread (``torch.set_num_threads(1)``); the load average is printed beside them because
-the machine may be shared.
+Timings are wall-clock on one thread (``torch.set_num_threads(1)``), the best of ``--repeats`` calls (the mean-only
+one after a warm-up call); the load average is printed beside them because the machine may be shared.
 
 Usage::
 
     python benchmarks/bench_covariance.py                                   # N = 10,000, 1,000 states (~20 min)
+    python benchmarks/bench_covariance.py --models chapter7 --cache-dir ~/.cache/i2f-tutorial \
+        --root-ranks 250 500 1000 --tols --nystrom-tols 0.01 0.1 --nystrom-ranks 500 1000   # chapter 7's models
     python benchmarks/bench_covariance.py --n-train 2000 --states 300 --kernels se --tols 0.05
     python benchmarks/bench_covariance.py --calibration                     # also chapter 7's smoke calibration
 """
@@ -55,6 +62,35 @@ def _load(kernel: str, n_train: int, dof: int, model_dir: Path):
     return robot, model, fit_s
 
 
+def _chapter7(kernel: str, dof: int, cache_dir: Path):
+    """Chapter 7's model of the paper DoF sweep and its calibration states (what the uncertainty experiment scores)."""
+    from i2f_tutorial.experiments.base import get_experiment
+    from i2f_tutorial.experiments.profiles import PROFILES
+    from i2f_tutorial.experiments.uncertainty import DEFAULT_OPTIONS
+    from i2f_tutorial.models import InverseDynamicsGP
+
+    found = sorted(cache_dir.glob(f"dof_sweep/paper-*/models/dof{dof}-*/{kernel}.pt"))
+    if len(found) != 1:
+        raise SystemExit(f"--models chapter7 needs one paper DoF-sweep model dof_sweep/paper-*/models/dof{dof}-*/"
+                         f"{kernel}.pt under --cache-dir {cache_dir}; found {[str(f) for f in found]}")
+    sweep = get_experiment("dof_sweep")
+    cfg = PROFILES["paper"].experiments["dof_sweep"]
+    robot = sweep.robot(cfg, dof)
+    _, test = sweep.datasets(cfg, robot, dof, None)
+    idx = np.unique(np.linspace(0, len(test) - 1, min(DEFAULT_OPTIONS["test_points"], len(test))).round().astype(int))
+    return robot, InverseDynamicsGP.load(found[0], robot), test.q[idx], test.qd[idx], test.tau[idx], str(found[0])
+
+
+def _best(fn, repeats: int):
+    """The result of ``fn()`` and its best wall time over ``repeats`` calls."""
+    best, out = float("inf"), None
+    for _ in range(max(1, repeats)):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
 def _sd(cov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("tii->ti", cov), 0.0))
 
@@ -69,41 +105,47 @@ def bench_kernel(kernel: str, args) -> list[dict]:
     """The rows of one kernel's table."""
     from i2f_tutorial import data, inverse2forward as i2f
 
-    robot, model, fit_s = _load(kernel, args.n_train, args.dof, Path(args.model_dir))
-    test = data.simulate(robot, duration=args.states / 100.0 + 0.01, rate=100.0, noise_std=0.01, seed=1)
-    q, qd, tau = test.q[: args.states], test.qd[: args.states], test.tau[: args.states]
+    if args.models == "chapter7":
+        robot, model, q, qd, tau, src = _chapter7(kernel, args.dof, Path(args.cache_dir).expanduser())
+        fit_s = 0.0
+        print(f"  {kernel}: {src}, {len(q)} calibration states", flush=True)
+    else:
+        robot, model, fit_s = _load(kernel, args.n_train, args.dof, Path(args.model_dir))
+        test = data.simulate(robot, duration=args.states / 100.0 + 0.01, rate=100.0, noise_std=0.01, seed=1)
+        q, qd, tau = test.q[: args.states], test.qd[: args.states], test.tau[: args.states]
     _, B, _ = i2f.components(model, q, qd)
     Binv = np.linalg.inv(B)
     noise_part = (Binv * (model.noise_std_ ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
     fd = functools.partial(i2f.forward_dynamics, model, q, qd, tau, warn=False)
     i2f.forward_dynamics(model, q[:2], qd[:2], tau[:2], warn=False)  # warm-up (GIP builds its weight-space weights)
-    t = time.perf_counter()
-    fd()
-    mean_s = time.perf_counter() - t
+    _, mean_s = _best(fd, args.repeats + 1)
     t = time.perf_counter()
     model.keep_cholesky()
     factor_s = time.perf_counter() - t
-    t = time.perf_counter()
-    _, c0 = fd(return_cov=True)
-    exact_s = time.perf_counter() - t
+    (_, c0), exact_s = _best(lambda: fd(return_cov=True), args.repeats)
     N = model.gps_[0].x_train.shape[0]
-    rows = [{"kernel": kernel, "N": N, "method": "exact", "build_s": factor_s, "cov_s": exact_s, "mean_s": mean_s,
-             "ranks": "-", "mem_MB": 8 * N * N * len(model.gps_) / 2**20, "err_max": 0.0, "err_med": 0.0,
-             "err_model_max": 0.0, "err_model_med": 0.0, "fit_s": fit_s, "load": os.getloadavg()[0]}]
-    for tol in args.tols:
+    base = {"kernel": kernel, "N": N, "mean_s": mean_s, "fit_s": fit_s}
+    rows = [{**base, "method": "exact", "build_s": factor_s, "cov_s": exact_s, "ranks": "-",
+             "mem_MB": 8 * N * N * len(model.gps_) / 2**20, "err_max": 0.0, "err_med": 0.0, "err_model_max": 0.0,
+             "err_model_med": 0.0, "load": os.getloadavg()[0]}]
+    plan = ([("root", "cov_rank", r) for r in args.root_ranks] + [("root", "cov_tol", t) for t in args.tols]
+            + [("nystrom", "cov_tol", t) for t in args.nystrom_tols]
+            + [("nystrom", "cov_rank", r) for r in args.nystrom_ranks])
+    for method, knob, value in plan:
+        kw = {knob: value}
+        build = "covariance_root" if method == "root" else "nystrom_root"
         t = time.perf_counter()
-        roots = [gp.posterior.covariance_root(tol=tol) for gp in model.gps_]
+        roots = [getattr(gp.posterior, build)(**{knob[4:]: value}) for gp in model.gps_]
         build_s = time.perf_counter() - t
-        t = time.perf_counter()
-        _, c = fd(return_cov=True, cov_method="root", cov_tol=tol)
-        cov_s = time.perf_counter() - t
+        (_, c), cov_s = _best(lambda: fd(return_cov=True, cov_method=method, **kw), args.repeats)
         e_max, e_med = _errors(c, c0)
         m_max, m_med = _errors(c - noise_part, c0 - noise_part)
-        rows.append({"kernel": kernel, "N": N, "method": f"root tol={tol:g}", "build_s": build_s, "cov_s": cov_s,
-                     "mean_s": mean_s, "ranks": "/".join(str(r.k) for r in roots),
-                     "mem_MB": sum(r.nbytes for r in roots) / 2**20, "err_max": e_max, "err_med": e_med,
-                     "err_model_max": m_max, "err_model_med": m_med, "fit_s": fit_s, "load": os.getloadavg()[0],
-                     "bound": max(r.sd_bound for r in roots)})
+        rows.append({**base, "method": f"{method} {knob[4:]}={value:g}", "build_s": build_s, "cov_s": cov_s,
+                     "ranks": "/".join(str(r.k) for r in roots), "mem_MB": sum(r.nbytes for r in roots) / 2**20,
+                     "err_max": e_max, "err_med": e_med, "err_model_max": m_max, "err_model_med": m_med,
+                     "load": os.getloadavg()[0]})
+        for gp in model.gps_:  # free each root before the next (the N x k roots of a high rank are large)
+            gp.posterior.root, gp.posterior.nystrom = None, None
     model.keep_cholesky(False)
     return rows
 
@@ -160,31 +202,39 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dof", type=int, default=5)
     ap.add_argument("--states", type=int, default=1000)
     ap.add_argument("--kernels", nargs="+", default=["gip", "se"])
-    ap.add_argument("--tols", nargs="+", type=float, default=[0.01, 0.1])
+    ap.add_argument("--models", choices=("fit", "chapter7"), default="fit",
+                    help="fit cheap models here, or read chapter 7's paper DoF-sweep models from --cache-dir")
+    ap.add_argument("--tols", nargs="*", type=float, default=[0.01, 0.1], help="cov_method='root' with cov_tol")
+    ap.add_argument("--root-ranks", nargs="*", type=int, default=[], help="cov_method='root' with cov_rank")
+    ap.add_argument("--nystrom-tols", nargs="*", type=float, default=[0.01], help="cov_method='nystrom' with cov_tol")
+    ap.add_argument("--nystrom-ranks", nargs="*", type=int, default=[], help="cov_method='nystrom' with cov_rank")
+    ap.add_argument("--repeats", type=int, default=2, help="timed calls per figure (the best is printed)")
     ap.add_argument("--model-dir", default="/tmp/i2f_bench_covariance")
     ap.add_argument("--calibration", action="store_true", help="also chapter 7's smoke calibration, exact vs root")
-    ap.add_argument("--cache-dir", default="/tmp/i2f_bench_covariance/cache")
+    ap.add_argument("--cache-dir", default="/tmp/i2f_bench_covariance/cache",
+                    help="chapter 7's caches (--models chapter7, as I2F_CACHE_DIR) or the smoke calibration's")
     args = ap.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
     print("command: python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]))
     print(f"torch threads 1, load average at start {os.getloadavg()}")
-    head = (f"{'kernel':>6s} {'N':>6s} {'method':>14s} {'build s':>8s} {'cov s':>7s} {'mean s':>7s} {'cov/mean':>8s} "
+    head = (f"{'kernel':>6s} {'N':>6s} {'method':>20s} {'build s':>8s} {'cov s':>7s} {'mean s':>7s} {'cov/mean':>8s} "
             f"{'(b+c)/mean':>10s} {'ranks':>19s} {'mem MB':>7s} {'σ err max':>9s} {'med':>8s} {'model max':>9s} "
             f"{'med':>8s} {'load':>5s}")
-    print(f"\n{args.dof}-DoF PANDA, {args.states} test states (build: the factors for exact, the roots for root)")
+    states = "chapter 7's calibration states" if args.models == "chapter7" else f"{args.states} test states"
+    print(f"\n{args.dof}-DoF PANDA, {states} (build: the factors for exact, the roots for root / nystrom)")
     print(head, flush=True)
     for r in (r for k in args.kernels for r in bench_kernel(k, args)):  # each row as soon as it is measured
-        print(f"{r['kernel']:>6s} {r['N']:>6d} {r['method']:>14s} {r['build_s']:8.1f} {r['cov_s']:7.2f} "
-              f"{r['mean_s']:7.3f} {r['cov_s'] / r['mean_s']:8.1f} {(r['build_s'] + r['cov_s']) / r['mean_s']:10.1f} "
+        print(f"{r['kernel']:>6s} {r['N']:>6d} {r['method']:>20s} {r['build_s']:8.1f} {r['cov_s']:7.3f} "
+              f"{r['mean_s']:7.4f} {r['cov_s'] / r['mean_s']:8.1f} {(r['build_s'] + r['cov_s']) / r['mean_s']:10.1f} "
               f"{r['ranks']:>19s} {r['mem_MB']:7.0f} {r['err_max']:9.2e} {r['err_med']:8.1e} "
               f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}", flush=True)
     print("σ err: relative error of σ of q̈ against the exact covariance (measured torques, noise included); model: the "
-          "model part alone. The root's error is one-sided (never narrower).")
+          "model part alone. The root's error is one-sided (never narrower), the Nystrom root's two-sided.")
     if args.calibration:
         print()
-        for line in calibration_diff(min(args.tols), args.cache_dir):
+        for line in calibration_diff(min(args.tols or [0.01]), args.cache_dir):
             print(line)
     print(f"load average at end {os.getloadavg()}")
     return 0

@@ -56,8 +56,8 @@ def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.nd
     Args:
         model: a posterior inverse model or a forward model with a variance. q, qd, tau: ``(S, n)``.
         cov_method, cov_rank, cov_tol: the inverse model's covariance, as in
-            :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`; ``"root"`` also serves a forward GP
-            (its variances through the rank-k root, :func:`~i2f_tutorial.gp._love.root_variances`).
+            :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`; ``"root"`` and ``"nystrom"`` also serve a
+            forward GP (its variances through the approximate root, :func:`~i2f_tutorial.gp._love.root_variances`).
     Returns:
         ``(q̈, C_model, C_noise)`` of shapes ``(S, n)``, ``(S, n, n)``, ``(S, n, n)``; both covariances NaN
         at a state whose B̂ is singular (the test of forward_dynamics).
@@ -77,14 +77,14 @@ def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.nd
             Binv = np.linalg.inv(B[ok])
             cn[ok] = (Binv * (np.asarray(model.noise_std_) ** 2)[None, None, :]) @ np.swapaxes(Binv, 1, 2)
         return a, cm, cn
-    if cov_method == "root":
+    if cov_method in ("root", "nystrom"):
         from .gp._love import root_variances
 
-        with root_variances(model, rank=cov_rank, tol=cov_tol):
+        with root_variances(model, rank=cov_rank, tol=cov_tol, method=cov_method):
             a, var = model.predict(q, qd, tau, return_var=True)
     elif cov_method != "auto" or cov_rank is not None or cov_tol is not None:
-        raise ValueError(f"a forward model's variance takes cov_method 'auto' or 'root' (cov_rank / cov_tol with "
-                         f"'root' only), got cov_method={cov_method!r}, cov_rank={cov_rank!r}, cov_tol={cov_tol!r}")
+        raise ValueError(f"a forward model's variance takes cov_method 'auto', 'root' or 'nystrom' (cov_rank / cov_tol "
+                         f"with those only), got cov_method={cov_method!r}, cov_rank={cov_rank!r}, cov_tol={cov_tol!r}")
     else:
         a, var = model.predict(q, qd, tau, return_var=True)
     S, n = q.shape
@@ -94,16 +94,16 @@ def accel_and_covariance(model: PosteriorModel | ForwardPosteriorModel, q: np.nd
 def _check_cov(model: PosteriorModel | ForwardPosteriorModel, method: str, rank: int | None, tol: float | None) -> None:
     """Raise ``ValueError`` for a covariance method, rank or tolerance :func:`accel_and_covariance` refuses."""
     from . import inverse2forward as i2f
-    from .gp._love import root_variances
+    from .gp._love import ROOT_METHODS, root_variances
 
-    if method not in (i2f.COV_METHODS if is_inverse(model) else ("auto", "root")):
-        raise ValueError(f"cov_method must be one of {i2f.COV_METHODS if is_inverse(model) else ('auto', 'root')}, "
-                         f"got {method!r}")
-    if method == "root":
-        with root_variances(model, rank=rank, tol=tol):  # checks the model's posteriors and the range (N)
+    allowed = i2f.COV_METHODS if is_inverse(model) else ("auto", *ROOT_METHODS)
+    if method not in allowed:
+        raise ValueError(f"cov_method must be one of {allowed}, got {method!r}")
+    if method in ROOT_METHODS:
+        with root_variances(model, rank=rank, tol=tol, method=method):  # checks the posteriors and the range (N)
             pass
     elif rank is not None or tol is not None:
-        raise ValueError(f"cov_rank / cov_tol apply to cov_method='root' only, got cov_method={method!r}")
+        raise ValueError(f"cov_rank / cov_tol apply to cov_method='root' or 'nystrom' only, got cov_method={method!r}")
 
 
 def _accel_cov_rows(model: PosteriorModel | ForwardPosteriorModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
@@ -156,7 +156,8 @@ def propagate_uncertainty(model: PosteriorModel | ForwardPosteriorModel, q0: npt
             signal, as in the data sets) or ``"zoh"``, as in :func:`integrate`.
         include_noise: add the torque-noise part. eps: relative step of the finite differences.
         cov_method, cov_rank, cov_tol: how ``C_k`` is computed (:func:`accel_and_covariance`): ``"root"`` builds each
-            joint's rank-k root once (on the first step) and every step's variances cost O(N k) instead of O(N²).
+            joint's rank-k root once (on the first step) and every step's variances cost O(N k) instead of O(N²);
+            ``"nystrom"`` its DTC root on m pivoted rows, O(m²) per step and state.
     Returns:
         an :class:`UncertainRollout` of T samples (its arrays with a leading axis S for several starts);
         a start whose rollout or band becomes non-finite (a singular B̂, a diverging model) is NaN from there;

@@ -116,8 +116,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
             (``query_covariance``, e.g. :class:`~i2f_tutorial.models.InverseDynamicsGP`).
         include_noise: with ``return_cov``: ``tau`` is a measurement with the model's learned noise
             (``f.noise_std_``), which enters the covariance as well.
-        cov_method: with ``return_cov``: ``"auto"``, ``"functional"``, ``"blocks"``, ``"affine"`` or ``"root"``
-            (the approximate one, with ``cov_rank`` or ``cov_tol``; see :func:`acceleration_covariance`).
+        cov_method, cov_rank, cov_tol: with ``return_cov``: one of :data:`COV_METHODS`, see :func:`acceleration_covariance`.
         nominal: ``repair="nominal"`` or ``"bounded"``: a :class:`~i2f_tutorial.robots.Robot` whose
             ``inertia(q)`` (CRBA) replaces ``B̂`` where it is not PD or singular (``"bounded"``: then capped).
         B_prior: instead of ``nominal``: the nominal inertia, ``(T, n, n)``, PD.
@@ -211,7 +210,7 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
     return out if len(out) > 1 else qdd
 
 
-COV_METHODS = ("auto", "functional", "blocks", "affine", "root")
+COV_METHODS = ("auto", "functional", "blocks", "affine", "root", "nystrom")
 
 
 def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, B: npt.ArrayLike, *,
@@ -237,7 +236,8 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     (n + 2)-fold saving over forming every ``Σ_i`` (``"blocks"``) and equal it to round-off. ``method="root"``
     runs ``"auto"`` with each joint's variances through a cached rank-k root ``R R^T ≈ (K + σ² I)⁻¹`` (LOVE,
     Pleiss et al. 2018; :meth:`ExactPosterior.covariance_root <i2f_tutorial.gp.ExactPosterior.covariance_root>`):
-    O(N k) per query instead of O(N²), never narrower than the exact covariance.
+    O(N k) per query instead of O(N²), never narrower than the exact covariance; ``"nystrom"`` through a DTC root on m
+    pivoted training rows (:meth:`ExactPosterior.nystrom_root <i2f_tutorial.gp.ExactPosterior.nystrom_root>`), O(m²).
 
     Args:
         f: a model with ``query_covariance(q, qd)`` (and ``noise_std_``; for ``"functional"``,
@@ -247,8 +247,8 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
         include_noise: add the torque noise ``σ_i²``.
         method: ``"auto"`` (``"affine"`` where the model is affine in q̈, else ``"functional"``
             where the model has it, else ``"blocks"``), ``"functional"``, ``"blocks"`` (the n + 2
-            query covariances), ``"affine"``, ``"root"``. singular: (T,) mask of samples whose B̂ is singular (NaN).
-        rank, tol: ``"root"`` only: the root's rank in [1, N], or the estimated largest relative error of σ in
+            query covariances), ``"affine"``, ``"root"``, ``"nystrom"``. singular: (T,) mask of singular B̂ (NaN).
+        rank, tol: ``"root"``/``"nystrom"`` only: the rank (pivots) in [1, N], or the estimated relative error of σ in
             (0, 1) (neither: 0.01); a ValueError otherwise, or for a model without exact posteriors.
     Returns:
         (T, n, n) covariances, (rad/s²)².
@@ -257,12 +257,12 @@ def acceleration_covariance(f: PosteriorModel, q: npt.ArrayLike, qd: npt.ArrayLi
     check_posterior(f)
     if method not in COV_METHODS:
         raise ValueError(f"cov_method must be one of {COV_METHODS}, got {method!r}")
-    if method == "root":
+    if method in ("root", "nystrom"):
         from .gp._love import root_variances  # here only: the rest of this module knows nothing about GPs
-        with root_variances(f, rank=rank, tol=tol):
+        with root_variances(f, rank=rank, tol=tol, method=method):
             return acceleration_covariance(f, q, qd, qdd, B, include_noise=include_noise, singular=singular)
     if rank is not None or tol is not None:
-        raise ValueError(f"cov_rank / cov_tol apply to cov_method='root' only, got cov_method={method!r}")
+        raise ValueError(f"cov_rank / cov_tol apply to cov_method='root' or 'nystrom' only, got {method!r}")
     q, qd, qdd = (np.asarray(a, dtype=np.float64) for a in (q, qd, qdd))
     B = np.asarray(B, dtype=np.float64)
     T, n = q.shape

@@ -19,6 +19,20 @@ of the Ritz vectors ``V``: ``R = V diag(theta + sigma^2)^-1/2``. Two properties 
   eigenvalues: the bound is an estimate, checked against the exact variances in the tests and the benchmark).
 
 Memory: ``8 N k`` bytes per joint (80 MB at N = 10,000, k = 1,000), against ``8 N^2`` for the Cholesky factor.
+
+A query through that root still costs O(N k), as much as the mean of an N-row kernel sum and far more than GIP's
+weight-space mean. :class:`NystromRoot` (``cov_method="nystrom"``) removes N from the query: m training rows ``Z``
+picked by a pivoted Cholesky of ``K`` (greedy largest residual; Harbrecht, Peters & Schneider 2012) give the
+Nystrom approximation ``Q = K_XZ K_ZZ^-1 K_ZX`` and the DTC / projected-process variance (Seeger et al. 2003;
+Quinonero-Candela & Rasmussen 2005, eq. 20 there; Titsias 2009's predictive variance)
+``k(x, x) - k_Zx^T (K_ZZ^-1 - (K_ZZ + sigma^-2 K_ZX K_XZ)^-1) k_Zx = k(x, x) - |R^T k_Zx|^2``, ``R`` (m, m) cached:
+O(m^2) per query, whatever N. With ``L`` (N, m) the pivoted factor (``Q = L L^T``, ``L_Z = L[Z]`` lower triangular)
+and ``L^T L / sigma^2 = U diag(mu) U^T``: ``R = L_Z^-T U diag(mu / (1 + mu))^1/2``. It is the exact posterior
+variance where ``Q = K`` (m = N, or m = the numerical rank of K: a GIP kernel's 65,625 features at 5 DoF leave K of
+rank ~1,000 on 10,000 trajectory rows); its error is two-sided and set by the residual ``K - Q``: ``tol`` stops the
+pivoting once every training row's residual ``K_jj - Q_jj`` is below :data:`NYSTROM_RESIDUAL` ``* tol * sigma^2``
+(an estimate, measured: relative σ errors 1.5-5x the largest residual over sigma^2 on chapter 7's 5-DoF models;
+checked against the exact variances in the tests and in ``benchmarks/bench_covariance.py``).
 """
 from __future__ import annotations
 
@@ -31,12 +45,17 @@ from typing import Any, Callable, Iterator
 
 import torch
 
-__all__ = ["CovarianceRoot", "build_root", "check_root_args", "root_variances", "DEFAULT_ROOT_TOL", "ROOT_BLOCK"]
+__all__ = ["CovarianceRoot", "build_root", "check_root_args", "root_variances", "DEFAULT_ROOT_TOL", "ROOT_BLOCK",
+           "NystromRoot", "build_nystrom", "NYSTROM_RESIDUAL", "ROOT_METHODS"]
 
 #: Default tolerance: the estimated largest relative error of a standard deviation (1 %).
 DEFAULT_ROOT_TOL = 0.01
 #: Columns added to the subspace at a time (the oversampling beyond the kept rank, too).
 ROOT_BLOCK = 256
+#: ``cov_tol`` of the Nystrom root stops its pivoting at a largest training residual of this ``* tol * sigma^2``.
+NYSTROM_RESIDUAL = 0.1
+#: The approximate covariance methods :func:`root_variances` serves.
+ROOT_METHODS = ("root", "nystrom")
 
 
 @dataclass(frozen=True)
@@ -163,29 +182,115 @@ def build_root(kxx: Callable[[torch.Tensor], torch.Tensor], n: int, noise: float
     return CovarianceRoot(R.contiguous(), theta[:k].clone(), nxt, float(noise), rank, tol, dim, time.perf_counter() - t0)
 
 
+@dataclass(frozen=True)
+class NystromRoot:
+    """The DTC variance root on m pivoted training rows (module docstring), in the posterior's standardized units.
+
+    Attributes:
+        Z: (m, d) the pivot rows. R: (m, m): ``k*^T (K + sigma^2 I)^-1 k* ~ |R^T K(Z, x*)|^2``.
+        residual: the largest training residual ``K_jj - Q_jj`` left, over ``noise``. noise: as :class:`CovarianceRoot`.
+        rank, tol: what was asked (one of them None). build_s: seconds to build it.
+    """
+
+    Z: torch.Tensor
+    R: torch.Tensor
+    residual: float
+    noise: float
+    rank: int | None
+    tol: float | None
+    build_s: float
+
+    @property
+    def k(self) -> int:
+        """The pivot rows kept (m)."""
+        return int(self.Z.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of :attr:`Z` and :attr:`R` in bytes."""
+        return int(self.Z.numel() * self.Z.element_size() + self.R.numel() * self.R.element_size())
+
+    def key(self) -> tuple[int | None, float | None]:
+        """``(rank, tol)``: what the root was built for."""
+        return (self.rank, self.tol)
+
+
+@torch.no_grad()
+def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.Tensor], torch.Tensor], noise: float, *,
+                  rank: int | None = None, tol: float | None = None, floor: float = 1e-12) -> NystromRoot:
+    """The DTC root of a pivoted Cholesky of ``K`` (module docstring): one kernel column per pivot, O(N m^2) in all.
+
+    Args:
+        x: (N, d) the training rows. diag: (N,) ``K_jj``. columns: ``Z -> K(X, Z)`` (N, b) for (b, d) rows ``Z``.
+        noise: ``sigma^2`` (plus the factor's jitter).
+        rank: exactly ``rank`` pivots (fewer where K's numerical rank is exhausted first).
+        tol: instead: pivot until every residual is below ``NYSTROM_RESIDUAL * tol * noise``.
+        floor: the pivoting also stops at a residual below ``floor * max(diag)`` (K's numerical rank).
+    Returns:
+        a :class:`NystromRoot`.
+    Raises:
+        ValueError: as :func:`check_root_args`; ``diag`` not of shape (N,).
+    """
+    N = x.shape[0]
+    rank, tol = check_root_args(rank, tol, N)
+    if diag.shape != (N,):
+        raise ValueError(f"diag must have shape ({N},) (one K_jj per training row), got {tuple(diag.shape)}")
+    t0 = time.perf_counter()
+    d = diag.clone()
+    stop = max(float(floor) * float(d.max()), 0.0 if tol is None else NYSTROM_RESIDUAL * tol * noise)
+    cap = rank if rank is not None else min(N, 512)
+    L = torch.zeros(N, cap, dtype=x.dtype, device=x.device)
+    piv: list[int] = []
+    while len(piv) < (N if rank is None else rank):
+        p = int(torch.argmax(d))
+        if float(d[p]) <= stop:
+            break
+        j = len(piv)
+        if j == cap:  # grow the factor (tol): doubling, at most N columns
+            cap = min(N, 2 * cap)
+            L = torch.cat([L, torch.zeros(N, cap - j, dtype=L.dtype, device=L.device)], 1)
+        col = columns(x[p : p + 1])[:, 0] - L[:, :j] @ L[p, :j]
+        L[:, j] = col / d[p].sqrt()
+        d.sub_(L[:, j] ** 2)
+        d[p] = 0.0
+        piv.append(p)
+    L = L[:, : len(piv)]
+    S = L.mT @ L / noise
+    mu, U = torch.linalg.eigh(0.5 * (S + S.mT))
+    mu = mu.clamp_min(0.0)
+    R = torch.linalg.solve_triangular(L[piv].mT, U * (mu / (1.0 + mu)).sqrt(), upper=True)
+    return NystromRoot(x[piv].clone(), R.contiguous(), float(d.clamp_min(0.0).max()) / noise, float(noise), rank, tol,
+                       time.perf_counter() - t0)
+
+
 @contextlib.contextmanager
-def root_variances(model: Any, *, rank: int | None = None, tol: float | None = None) -> Iterator[list[Any]]:
-    """Within the block, every posterior variance of ``model``'s joints goes through its cached rank-k root.
+def root_variances(model: Any, *, rank: int | None = None, tol: float | None = None,
+                   method: str = "root") -> Iterator[list[Any]]:
+    """Within the block, every posterior variance of ``model``'s joints goes through its cached approximate root.
 
     Args:
         model: a fitted model with one exact posterior per joint (``model.gps_[i].posterior`` has
             ``covariance_root``: :class:`~i2f_tutorial.gp.ExactPosterior`, weight space included).
-        rank, tol: as :func:`build_root` (neither: ``tol`` = :data:`DEFAULT_ROOT_TOL`).
+        rank, tol: as :func:`build_root` / :func:`build_nystrom` (neither: ``tol`` = :data:`DEFAULT_ROOT_TOL`).
+        method: ``"root"`` (the LOVE-style root, :class:`CovarianceRoot`) or ``"nystrom"`` (:class:`NystromRoot`).
     Yields:
         the joints' posteriors (their roots are built on the first variance call, then cached on them).
     Raises:
-        ValueError: bad ``rank``/``tol``, or a posterior without a root (inducing points, SVGP: already cheap).
+        ValueError: bad ``rank``/``tol``/``method``, or a posterior without a root (inducing points, SVGP: already cheap).
         TypeError: a model without per-joint GPs.
     """
+    if method not in ROOT_METHODS:
+        raise ValueError(f"the approximate covariance method must be one of {ROOT_METHODS}, got {method!r}")
     gps = getattr(model, "gps_", None)
     if not isinstance(gps, (list, tuple)):
-        raise TypeError(f"cov_method='root' needs a fitted GP model with per-joint posteriors (gps_), got {type(model).__name__}")
+        raise TypeError(f"cov_method={method!r} needs a fitted GP model with per-joint posteriors (gps_), got "
+                        f"{type(model).__name__}")
     posts = [gp.posterior for gp in gps]
     bad = [type(p).__name__ for p in posts if not callable(getattr(p, "covariance_root", None))]
     if bad:
-        raise ValueError(f"cov_method='root' needs exact posteriors (an N x N kernel matrix to approximate); this "
+        raise ValueError(f"cov_method={method!r} needs exact posteriors (an N x N kernel matrix to approximate); this "
                          f"model's are {sorted(set(bad))}: use cov_method='auto'")
-    request = check_root_args(rank, tol, min(int(p.x_train.shape[0]) for p in posts))
+    request = (method, *check_root_args(rank, tol, min(int(p.x_train.shape[0]) for p in posts)))
     old = [p.root_request for p in posts]
     try:
         for p in posts:

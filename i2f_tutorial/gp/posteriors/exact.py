@@ -4,7 +4,8 @@ Its variances reduce the prior by ``|L^-1 K(X, x*)|^2``; a kernel with explicit 
 the data (GIP at few joints) gives the same numbers through its features instead (Woodbury,
 :mod:`~i2f_tutorial.gp.posteriors.weight_space`), without the N x N factor. While :attr:`ExactPosterior.root_request`
 is set (:func:`~i2f_tutorial.gp._love.root_variances`), they reduce it by ``|R^T K(X, x*)|^2`` instead, ``R`` a cached
-rank-k root of ``(K + sigma^2 I)^-1`` (:meth:`ExactPosterior.covariance_root`, LOVE-style: O(N k) per query).
+rank-k root of ``(K + sigma^2 I)^-1`` (:meth:`ExactPosterior.covariance_root`, LOVE-style: O(N k) per query), or by
+``|R^T K(Z, x*)|^2`` on m pivoted rows ``Z`` (:meth:`ExactPosterior.nystrom_root`, DTC: O(m^2) per query).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import torch
 
 from ...kernels import dense_matrix, gram_upper
 from .._linalg import cho_solve, cholesky_with_jitter, kernel_rows
-from .._love import CovarianceRoot, build_root, check_root_args
+from .._love import CovarianceRoot, NystromRoot, build_nystrom, build_root, check_root_args
 from .base import FitKnobs, Posterior, PosteriorHost, Terms, kernel_columns
 from .weight_space import feature_root, has_features, uses_feature_variance
 
@@ -43,15 +44,17 @@ class ExactPosterior(Posterior):
     """``alpha = (K(X, X) + sigma^2 I)^-1 y`` on all N training rows (eq. 4); ``chol`` the kept factor or None."""
 
     method = "exact"
-    #: ``(rank, tol)`` while the variances go through the rank-k root (:func:`~i2f_tutorial.gp._love.root_variances`
-    #: sets and restores it), else None: the exact variances.
-    root_request: tuple[int | None, float | None] | None = None
+    #: ``(method, rank, tol)`` while the variances go through an approximate root, ``method`` ``"root"``
+    #: (:meth:`covariance_root`) or ``"nystrom"`` (:meth:`nystrom_root`); :func:`~i2f_tutorial.gp._love.root_variances`
+    #: sets and restores it. None: the exact variances.
+    root_request: tuple[str, int | None, float | None] | None = None
 
     def __init__(self, kernel: gpytorch.kernels.Kernel, x_train: torch.Tensor, alpha: torch.Tensor, *,
                  noise_var: float, jitter: float = 0.0, chol: torch.Tensor | None = None) -> None:
         super().__init__(kernel, x_train, alpha, noise_var=noise_var, jitter=jitter)
         self.chol = chol
         self.root: CovarianceRoot | None = None  # the cached root (one: a new request replaces it)
+        self.nystrom: NystromRoot | None = None  # the cached Nystrom root (likewise)
 
     @classmethod
     @torch.no_grad()
@@ -116,9 +119,32 @@ class ExactPosterior(Posterior):
         self.root = build_root(kxx, N, noise, rank=rank, tol=tol, dtype=X.dtype, device=X.device)
         return self.root
 
+    @torch.no_grad()
+    def nystrom_root(self, rank: int | None = None, tol: float | None = None) -> NystromRoot:
+        """The DTC root on m pivoted training rows (:func:`~i2f_tutorial.gp._love.build_nystrom`), built from
+        ``diag K`` and one kernel column per pivot (no N x N matrix, no factor) on the first call and cached on this
+        posterior (a refit or a load makes a new posterior; a new request replaces it).
+
+        Args:
+            rank: exactly ``rank`` pivot rows, in [1, N]. tol: instead, the target relative error of a standard
+                deviation, in (0, 1) (neither: 1 %): pivots until every training residual is below
+                ``NYSTROM_RESIDUAL * tol * sigma^2``.
+        Raises:
+            ValueError: both, or either out of range.
+        """
+        X = self.x_train
+        rank, tol = check_root_args(rank, tol, X.shape[0])
+        if self.nystrom is not None and self.nystrom.key() == (rank, tol):
+            return self.nystrom
+        self.nystrom = None
+        self.nystrom = build_nystrom(X, self.kernel.forward(X, X, diag=True), lambda z: dense_matrix(self.kernel, X, z),
+                                     self.noise_var + self.jitter, rank=rank, tol=tol)
+        return self.nystrom
+
     def terms(self, desc: str) -> Terms:
         """``[-1, L^-1 K(X, x*)]``; through the features where they are fewer than the data: no prior, ``[noise, V]``;
-        while :attr:`root_request` is set (and the variances do not go through the features): ``[-1, R^T K(X, x*)]``."""
+        while :attr:`root_request` is set (and the variances do not go through the features): ``[-1, R^T K(X, x*)]``,
+        or ``[-1, R^T K(Z, x*)]`` for ``"nystrom"``."""
         noise = self.noise_var + self.jitter
         if uses_feature_variance(self.kernel, self.x_train.shape[0]):
             L = feature_root(self.kernel, self.x_train, noise)
@@ -130,8 +156,16 @@ class ExactPosterior(Posterior):
                 return [(noise, V)]
 
             return Terms(features, None, prior=False)  # all queries at once, as the feature root always did
+        if self.root_request is not None and self.root_request[0] == "nystrom":
+            nys = self.nystrom_root(*self.root_request[1:])
+
+            def pivot_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
+                return [(-1.0, nys.R.mT @ kernel_columns(self.kernel, nys.Z, xr, a))]
+
+            # width N, as the exact terms: the same query chunks (their block priors grow with the chunk squared)
+            return Terms(pivot_space, self.x_train.shape[0])
         if self.root_request is not None:
-            R = self.covariance_root(*self.root_request).R
+            R = self.covariance_root(*self.root_request[1:]).R
 
             def root_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
                 return [(-1.0, R.mT @ kernel_columns(self.kernel, self.x_train, xr, a))]
