@@ -141,7 +141,7 @@ def bench_kernel(kernel: str, args) -> list[dict]:
         e_max, e_med = _errors(c, c0)
         m_max, m_med = _errors(c - noise_part, c0 - noise_part)
         rows.append({**base, "method": f"{method} {knob[4:]}={value:g}", "build_s": build_s, "cov_s": cov_s,
-                     "ranks": "/".join(str(r.k) for r in roots), "mem_MB": sum(r.nbytes for r in roots) / 2**20,
+                     "ranks": "/".join(str(r.k) if method == "root" else f"{r.k}:{r.columns}" for r in roots), "mem_MB": sum(r.nbytes for r in roots) / 2**20,
                      "err_max": e_max, "err_med": e_med, "err_model_max": m_max, "err_model_med": m_med,
                      "load": os.getloadavg()[0]})
         for gp in model.gps_:  # free each root before the next (the N x k roots of a high rank are large)
@@ -231,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['ranks']:>19s} {r['mem_MB']:7.0f} {r['err_max']:9.2e} {r['err_med']:8.1e} "
               f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}", flush=True)
     print("σ err: relative error of σ of q̈ against the exact covariance (measured torques, noise included); model: the "
-          "model part alone. The root's error is one-sided (never narrower), the Nystrom root's two-sided.")
+          "model part alone. ranks: per joint, k (root) or m:r (nystrom: pivots:columns). The root's error is one-sided (never narrower), the Nystrom root's two-sided.")
     if args.calibration:
         print()
         for line in calibration_diff(min(args.tols or [0.01]), args.cache_dir):

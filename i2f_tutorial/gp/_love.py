@@ -32,7 +32,10 @@ variance where ``Q = K`` (m = N, or m = the numerical rank of K: a GIP kernel's 
 rank ~1,000 on 10,000 trajectory rows); its error is two-sided and set by the residual ``K - Q``: ``tol`` stops the
 pivoting once every training row's residual ``K_jj - Q_jj`` is below :data:`NYSTROM_RESIDUAL` ``* tol * sigma^2``
 (an estimate, measured: relative σ errors 1.5-5x the largest residual over sigma^2 on chapter 7's 5-DoF models;
-checked against the exact variances in the tests and in ``benchmarks/bench_covariance.py``).
+checked against the exact variances in the tests and in ``benchmarks/bench_covariance.py``). With ``tol`` the columns of
+``R`` whose ``mu <= tol`` are dropped as well (``m x r`` per query): a dropped column's share of the reduction is
+``mu / (1 + mu)`` of a term whose share of the DTC variance is ``1 / (1 + mu)``, so the variance grows by at most a
+factor ``1 + tol`` (σ by ``tol / 2``; one-sided: wider).
 """
 from __future__ import annotations
 
@@ -187,7 +190,7 @@ class NystromRoot:
     """The DTC variance root on m pivoted training rows (module docstring), in the posterior's standardized units.
 
     Attributes:
-        Z: (m, d) the pivot rows. R: (m, m): ``k*^T (K + sigma^2 I)^-1 k* ~ |R^T K(Z, x*)|^2``.
+        Z: (m, d) the pivot rows. R: (m, r), r <= m: ``k*^T (K + sigma^2 I)^-1 k* ~ |R^T K(Z, x*)|^2``.
         residual: the largest training residual ``K_jj - Q_jj`` left, over ``noise``. noise: as :class:`CovarianceRoot`.
         rank, tol: what was asked (one of them None). build_s: seconds to build it.
     """
@@ -206,6 +209,11 @@ class NystromRoot:
         return int(self.Z.shape[0])
 
     @property
+    def columns(self) -> int:
+        """The columns of :attr:`R` kept (r)."""
+        return int(self.R.shape[1])
+
+    @property
     def nbytes(self) -> int:
         """Memory of :attr:`Z` and :attr:`R` in bytes."""
         return int(self.Z.numel() * self.Z.element_size() + self.R.numel() * self.R.element_size())
@@ -217,14 +225,15 @@ class NystromRoot:
 
 @torch.no_grad()
 def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.Tensor], torch.Tensor], noise: float, *,
-                  rank: int | None = None, tol: float | None = None, floor: float = 1e-12) -> NystromRoot:
+                  rank: int | None = None, tol: float | None = None, floor: float = 1e-14) -> NystromRoot:
     """The DTC root of a pivoted Cholesky of ``K`` (module docstring): one kernel column per pivot, O(N m^2) in all.
 
     Args:
         x: (N, d) the training rows. diag: (N,) ``K_jj``. columns: ``Z -> K(X, Z)`` (N, b) for (b, d) rows ``Z``.
         noise: ``sigma^2`` (plus the factor's jitter).
         rank: exactly ``rank`` pivots (fewer where K's numerical rank is exhausted first).
-        tol: instead: pivot until every residual is below ``NYSTROM_RESIDUAL * tol * noise``.
+        tol: instead: pivot until every residual is below ``NYSTROM_RESIDUAL * tol * noise``, and drop the columns of
+            ``R`` with ``mu <= tol`` (module docstring).
         floor: the pivoting also stops at a residual below ``floor * max(diag)`` (K's numerical rank).
     Returns:
         a :class:`NystromRoot`.
@@ -258,7 +267,9 @@ def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.
     S = L.mT @ L / noise
     mu, U = torch.linalg.eigh(0.5 * (S + S.mT))
     mu = mu.clamp_min(0.0)
-    R = torch.linalg.solve_triangular(L[piv].mT, U * (mu / (1.0 + mu)).sqrt(), upper=True)
+    keep = (mu > tol) if tol is not None else torch.ones_like(mu, dtype=torch.bool)
+    keep[-1] = True  # at least one column (eigh sorts ascending)
+    R = torch.linalg.solve_triangular(L[piv].mT, U[:, keep] * (mu[keep] / (1.0 + mu[keep])).sqrt(), upper=True)
     return NystromRoot(x[piv].clone(), R.contiguous(), float(d.clamp_min(0.0).max()) / noise, float(noise), rank, tol,
                        time.perf_counter() - t0)
 
