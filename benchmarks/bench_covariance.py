@@ -78,7 +78,8 @@ def _chapter7(kernel: str, dof: int, cache_dir: Path):
     robot = sweep.robot(cfg, dof)
     _, test = sweep.datasets(cfg, robot, dof, None)
     idx = np.unique(np.linspace(0, len(test) - 1, min(DEFAULT_OPTIONS["test_points"], len(test))).round().astype(int))
-    return robot, InverseDynamicsGP.load(found[0], robot), test.q[idx], test.qd[idx], test.tau[idx], str(found[0])
+    return (robot, InverseDynamicsGP.load(found[0], robot), test.q[idx], test.qd[idx], test.tau[idx], str(found[0]),
+            test.qdd[idx], test.tau_true[idx])
 
 
 def _best(fn, repeats: int):
@@ -101,12 +102,15 @@ def _errors(c: np.ndarray, c0: np.ndarray) -> tuple[float, float]:
     return float(rel.max()), float(np.median(rel))
 
 
-def bench_kernel(kernel: str, args) -> list[dict]:
-    """The rows of one kernel's table."""
+def bench_kernel(kernel: str, args):
+    """The rows of one kernel's table, each yielded as soon as it is measured."""
     from i2f_tutorial import data, inverse2forward as i2f
 
+    from i2f_tutorial.uncertainty import calibration
+
+    qdd = tau_true = None
     if args.models == "chapter7":
-        robot, model, q, qd, tau, src = _chapter7(kernel, args.dof, Path(args.cache_dir).expanduser())
+        robot, model, q, qd, tau, src, qdd, tau_true = _chapter7(kernel, args.dof, Path(args.cache_dir).expanduser())
         fit_s = 0.0
         print(f"  {kernel}: {src}, {len(q)} calibration states", flush=True)
     else:
@@ -122,12 +126,25 @@ def bench_kernel(kernel: str, args) -> list[dict]:
     t = time.perf_counter()
     model.keep_cholesky()
     factor_s = time.perf_counter() - t
-    (_, c0), exact_s = _best(lambda: fd(return_cov=True), args.repeats)
+    (a0, c0), exact_s = _best(lambda: fd(return_cov=True), args.repeats)
     N = model.gps_[0].x_train.shape[0]
+
+    def scores(a, c, **kw) -> tuple:
+        """Chapter 7's calibration of these states: (measured, noise-free) :class:`Calibration` (None without truth)."""
+        if qdd is None:
+            return None, None
+        ac, cc = i2f.forward_dynamics(model, q, qd, tau_true, warn=False, return_cov=True, include_noise=False, **kw)
+        return calibration(qdd, a, c), calibration(qdd, ac, cc)
+
+    ref = scores(a0, c0)
+    if ref[0] is not None:
+        for name, cal in zip(("measured", "noise-free"), ref):
+            print(f"  {kernel} exact calibration, {name} torques: 95 % coverage {np.round(100 * cal.at(0.95), 1).tolist()} % "
+                  f"(Monte Carlo error ±{100 * np.sqrt(0.95 * 0.05 / cal.n_samples):.1f} pp), NLPD {cal.nlpd:.4f}", flush=True)
     base = {"kernel": kernel, "N": N, "mean_s": mean_s, "fit_s": fit_s}
-    rows = [{**base, "method": "exact", "build_s": factor_s, "cov_s": exact_s, "ranks": "-",
-             "mem_MB": 8 * N * N * len(model.gps_) / 2**20, "err_max": 0.0, "err_med": 0.0, "err_model_max": 0.0,
-             "err_model_med": 0.0, "load": os.getloadavg()[0]}]
+    yield {**base, "method": "exact", "build_s": factor_s, "cov_s": exact_s, "ranks": "-",
+           "mem_MB": 8 * N * N * len(model.gps_) / 2**20, "err_max": 0.0, "err_med": 0.0, "err_model_max": 0.0,
+           "err_model_med": 0.0, "load": os.getloadavg()[0], "cal": "-"}
     plan = ([("root", "cov_rank", r) for r in args.root_ranks] + [("root", "cov_tol", t) for t in args.tols]
             + [("nystrom", "cov_tol", t) for t in args.nystrom_tols]
             + [("nystrom", "cov_rank", r) for r in args.nystrom_ranks])
@@ -137,17 +154,19 @@ def bench_kernel(kernel: str, args) -> list[dict]:
         t = time.perf_counter()
         roots = [getattr(gp.posterior, build)(**{knob[4:]: value}) for gp in model.gps_]
         build_s = time.perf_counter() - t
-        (_, c), cov_s = _best(lambda: fd(return_cov=True, cov_method=method, **kw), args.repeats)
+        (a, c), cov_s = _best(lambda: fd(return_cov=True, cov_method=method, **kw), args.repeats)
+        got = scores(a, c, cov_method=method, **kw)
+        cal = "-" if got[0] is None else " ".join(
+            f"{100 * np.abs(g.at(0.95) - r.at(0.95)).max():.2f}/{g.nlpd - r.nlpd:+.1e}" for g, r in zip(got, ref))
         e_max, e_med = _errors(c, c0)
         m_max, m_med = _errors(c - noise_part, c0 - noise_part)
-        rows.append({**base, "method": f"{method} {knob[4:]}={value:g}", "build_s": build_s, "cov_s": cov_s,
-                     "ranks": "/".join(str(r.k) if method == "root" else f"{r.k}:{r.columns}" for r in roots), "mem_MB": sum(r.nbytes for r in roots) / 2**20,
-                     "err_max": e_max, "err_med": e_med, "err_model_max": m_max, "err_model_med": m_med,
-                     "load": os.getloadavg()[0]})
+        ranks = "/".join(str(r.k) if method == "root" else f"{r.k}:{r.columns}" for r in roots)
+        yield {**base, "method": f"{method} {knob[4:]}={value:g}", "build_s": build_s, "cov_s": cov_s, "ranks": ranks,
+               "mem_MB": sum(r.nbytes for r in roots) / 2**20, "err_max": e_max, "err_med": e_med,
+               "err_model_max": m_max, "err_model_med": m_med, "load": os.getloadavg()[0], "cal": cal}
         for gp in model.gps_:  # free each root before the next (the N x k roots of a high rank are large)
             gp.posterior.root, gp.posterior.nystrom = None, None
     model.keep_cholesky(False)
-    return rows
 
 
 def calibration_diff(tol: float, cache_dir: str) -> list[str]:
@@ -221,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"torch threads 1, load average at start {os.getloadavg()}")
     head = (f"{'kernel':>6s} {'N':>6s} {'method':>20s} {'build s':>8s} {'cov s':>7s} {'mean s':>7s} {'cov/mean':>8s} "
             f"{'(b+c)/mean':>10s} {'ranks':>19s} {'mem MB':>7s} {'σ err max':>9s} {'med':>8s} {'model max':>9s} "
-            f"{'med':>8s} {'load':>5s}")
+            f"{'med':>8s} {'load':>5s}  Δcal meas | clean")
     states = "chapter 7's calibration states" if args.models == "chapter7" else f"{args.states} test states"
     print(f"\n{args.dof}-DoF PANDA, {states} (build: the factors for exact, the roots for root / nystrom)")
     print(head, flush=True)
@@ -229,9 +248,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['kernel']:>6s} {r['N']:>6d} {r['method']:>20s} {r['build_s']:8.1f} {r['cov_s']:7.3f} "
               f"{r['mean_s']:7.4f} {r['cov_s'] / r['mean_s']:8.1f} {(r['build_s'] + r['cov_s']) / r['mean_s']:10.1f} "
               f"{r['ranks']:>19s} {r['mem_MB']:7.0f} {r['err_max']:9.2e} {r['err_med']:8.1e} "
-              f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}", flush=True)
+              f"{r['err_model_max']:9.2e} {r['err_model_med']:8.1e} {r['load']:5.2f}  {r['cal']}", flush=True)
     print("σ err: relative error of σ of q̈ against the exact covariance (measured torques, noise included); model: the "
-          "model part alone. ranks: per joint, k (root) or m:r (nystrom: pivots:columns). The root's error is one-sided (never narrower), the Nystrom root's two-sided.")
+          "model part alone. Δcal (chapter7): largest change of a joint's 95 % coverage (pp) / of the NLPD, measured and "
+          "noise-free torques. ranks: per joint, k (root) or m:r (nystrom: pivots:columns). The root's error is one-sided (never narrower), the Nystrom root's two-sided.")
     if args.calibration:
         print()
         for line in calibration_diff(min(args.tols or [0.01]), args.cache_dir):

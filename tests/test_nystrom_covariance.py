@@ -106,7 +106,7 @@ def test_error_falls_with_rank_and_tol_meets_target(fitted, states, kernel):
         _, n = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=True, warn=False,
                                     cov_method="nystrom", cov_tol=tol)
         roots = [gp.posterior.nystrom for gp in m.gps_]
-        assert all(r.tol == tol and r.rank is None and r.residual <= 0.1 * tol for r in roots)
+        assert all(r.tol == tol and r.rank is None and r.residual <= 0.01 * tol for r in roots)
         assert np.max(np.abs(_sd(c) / _sd(c0) - 1)) <= tol, [r.k for r in roots]
         assert np.max(np.abs(_sd(n) / _sd(n0) - 1)) <= tol
 

@@ -31,11 +31,12 @@ and ``L^T L / sigma^2 = U diag(mu) U^T``: ``R = L_Z^-T U diag(mu / (1 + mu))^1/2
 variance where ``Q = K`` (m = N, or m = the numerical rank of K: a GIP kernel's 65,625 features at 5 DoF leave K of
 rank ~1,000 on 10,000 trajectory rows); its error is two-sided and set by the residual ``K - Q``: ``tol`` stops the
 pivoting once every training row's residual ``K_jj - Q_jj`` is below :data:`NYSTROM_RESIDUAL` ``* tol * sigma^2``
-(an estimate, measured: relative σ errors 1.5-5x the largest residual over sigma^2 on chapter 7's 5-DoF models;
-checked against the exact variances in the tests and in ``benchmarks/bench_covariance.py``). With ``tol`` the columns of
-``R`` whose ``mu <= tol`` are dropped as well (``m x r`` per query): a dropped column's share of the reduction is
-``mu / (1 + mu)`` of a term whose share of the DTC variance is ``1 / (1 + mu)``, so the variance grows by at most a
-factor ``1 + tol`` (σ by ``tol / 2``; one-sided: wider).
+(an estimate: on chapter 7's 5-DoF models at N = 10,000 the largest relative σ error of the model part was 1.5x (SE)
+to 25x (GIP) the largest residual over sigma^2, so about ``tol / 4`` at most; checked against the exact variances in
+the tests and in ``benchmarks/bench_covariance.py``). With ``tol`` the columns of ``R`` whose ``mu <= tol / 2`` are
+dropped as well (``m x r`` per query): a dropped column's share of the reduction is ``mu / (1 + mu)`` of a term whose
+share of the DTC variance is ``1 / (1 + mu)``, so the variance grows by at most a factor ``1 + tol / 2`` (σ by
+``tol / 4``; one-sided: wider).
 """
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ DEFAULT_ROOT_TOL = 0.01
 #: Columns added to the subspace at a time (the oversampling beyond the kept rank, too).
 ROOT_BLOCK = 256
 #: ``cov_tol`` of the Nystrom root stops its pivoting at a largest training residual of this ``* tol * sigma^2``.
-NYSTROM_RESIDUAL = 0.1
+NYSTROM_RESIDUAL = 0.01
 #: The approximate covariance methods :func:`root_variances` serves.
 ROOT_METHODS = ("root", "nystrom")
 
@@ -233,7 +234,7 @@ def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.
         noise: ``sigma^2`` (plus the factor's jitter).
         rank: exactly ``rank`` pivots (fewer where K's numerical rank is exhausted first).
         tol: instead: pivot until every residual is below ``NYSTROM_RESIDUAL * tol * noise``, and drop the columns of
-            ``R`` with ``mu <= tol`` (module docstring).
+            ``R`` with ``mu <= tol / 2`` (module docstring).
         floor: the pivoting also stops at a residual below ``floor * max(diag)`` (K's numerical rank).
     Returns:
         a :class:`NystromRoot`.
@@ -267,7 +268,7 @@ def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.
     S = L.mT @ L / noise
     mu, U = torch.linalg.eigh(0.5 * (S + S.mT))
     mu = mu.clamp_min(0.0)
-    keep = (mu > tol) if tol is not None else torch.ones_like(mu, dtype=torch.bool)
+    keep = (mu > 0.5 * tol) if tol is not None else torch.ones_like(mu, dtype=torch.bool)
     keep[-1] = True  # at least one column (eigh sorts ascending)
     R = torch.linalg.solve_triangular(L[piv].mT, U[:, keep] * (mu[keep] / (1.0 + mu[keep])).sqrt(), upper=True)
     return NystromRoot(x[piv].clone(), R.contiguous(), float(d.clamp_min(0.0).max()) / noise, float(noise), rank, tol,
