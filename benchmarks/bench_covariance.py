@@ -20,8 +20,9 @@ states of the sweep's test trajectory, :mod:`i2f_tutorial.experiments.uncertaint
   caches under ``--cache-dir``) computed twice, exact and with ``cov_method="root"`` injected into its
   ``forward_dynamics`` calls (the experiment itself is not changed), and the coverage / NLPD differences.
 
-Timings are wall-clock on one thread (``torch.set_num_threads(1)``), the best of ``--repeats`` calls (the mean-only
-one after a warm-up call); the load average is printed beside them because the machine may be shared.
+Timings are wall-clock on one thread (``torch.set_num_threads(1)``), the best of ``--repeats`` calls, each covariance call
+right after a mean-only one (after a warm-up call), whose best time is the row's ``mean s``: the ratio of one row is
+taken under one load. The load average is printed beside them because the machine may be shared.
 
 Usage::
 
@@ -82,14 +83,19 @@ def _chapter7(kernel: str, dof: int, cache_dir: Path):
             test.qdd[idx], test.tau_true[idx])
 
 
-def _best(fn, repeats: int):
-    """The result of ``fn()`` and its best wall time over ``repeats`` calls."""
-    best, out = float("inf"), None
+def _best(fn, repeats: int, mean=None):
+    """The result of ``fn()`` and its best wall time over ``repeats`` calls; with ``mean`` (the mean-only call), each
+    call of ``fn`` follows one of ``mean`` and the best mean-only time comes too (a ratio robust to a changing load)."""
+    best, best_mean, out = float("inf"), float("inf"), None
     for _ in range(max(1, repeats)):
+        if mean is not None:
+            t = time.perf_counter()
+            mean()
+            best_mean = min(best_mean, time.perf_counter() - t)
         t = time.perf_counter()
         out = fn()
         best = min(best, time.perf_counter() - t)
-    return out, best
+    return (out, best) if mean is None else (out, best, best_mean)
 
 
 def _sd(cov: np.ndarray) -> np.ndarray:
@@ -126,7 +132,7 @@ def bench_kernel(kernel: str, args):
     t = time.perf_counter()
     model.keep_cholesky()
     factor_s = time.perf_counter() - t
-    (a0, c0), exact_s = _best(lambda: fd(return_cov=True), args.repeats)
+    (a0, c0), exact_s, mean_x = _best(lambda: fd(return_cov=True), args.repeats, fd)
     N = model.gps_[0].x_train.shape[0]
 
     def scores(a, c, **kw) -> tuple:
@@ -142,7 +148,7 @@ def bench_kernel(kernel: str, args):
             print(f"  {kernel} exact calibration, {name} torques: 95 % coverage {np.round(100 * cal.at(0.95), 1).tolist()} % "
                   f"(Monte Carlo error ±{100 * np.sqrt(0.95 * 0.05 / cal.n_samples):.1f} pp), NLPD {cal.nlpd:.4f}", flush=True)
     base = {"kernel": kernel, "N": N, "mean_s": mean_s, "fit_s": fit_s}
-    yield {**base, "method": "exact", "build_s": factor_s, "cov_s": exact_s, "ranks": "-",
+    yield {**base, "mean_s": min(mean_s, mean_x), "method": "exact", "build_s": factor_s, "cov_s": exact_s, "ranks": "-",
            "mem_MB": 8 * N * N * len(model.gps_) / 2**20, "err_max": 0.0, "err_med": 0.0, "err_model_max": 0.0,
            "err_model_med": 0.0, "load": os.getloadavg()[0], "cal": "-"}
     plan = ([("root", "cov_rank", r) for r in args.root_ranks] + [("root", "cov_tol", t) for t in args.tols]
@@ -154,14 +160,14 @@ def bench_kernel(kernel: str, args):
         t = time.perf_counter()
         roots = [getattr(gp.posterior, build)(**{knob[4:]: value}) for gp in model.gps_]
         build_s = time.perf_counter() - t
-        (a, c), cov_s = _best(lambda: fd(return_cov=True, cov_method=method, **kw), args.repeats)
+        (a, c), cov_s, mean_r = _best(lambda: fd(return_cov=True, cov_method=method, **kw), args.repeats, fd)
         got = scores(a, c, cov_method=method, **kw)
         cal = "-" if got[0] is None else " ".join(
             f"{100 * np.abs(g.at(0.95) - r.at(0.95)).max():.2f}/{g.nlpd - r.nlpd:+.1e}" for g, r in zip(got, ref))
         e_max, e_med = _errors(c, c0)
         m_max, m_med = _errors(c - noise_part, c0 - noise_part)
         ranks = "/".join(str(r.k) if method == "root" else f"{r.k}:{r.columns}" for r in roots)
-        yield {**base, "method": f"{method} {knob[4:]}={value:g}", "build_s": build_s, "cov_s": cov_s, "ranks": ranks,
+        yield {**base, "mean_s": mean_r, "method": f"{method} {knob[4:]}={value:g}", "build_s": build_s, "cov_s": cov_s, "ranks": ranks,
                "mem_MB": sum(r.nbytes for r in roots) / 2**20, "err_max": e_max, "err_med": e_med,
                "err_model_max": m_max, "err_model_med": m_med, "load": os.getloadavg()[0], "cal": cal}
         for gp in model.gps_:  # free each root before the next (the N x k roots of a high rank are large)
@@ -227,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--root-ranks", nargs="*", type=int, default=[], help="cov_method='root' with cov_rank")
     ap.add_argument("--nystrom-tols", nargs="*", type=float, default=[0.01], help="cov_method='nystrom' with cov_tol")
     ap.add_argument("--nystrom-ranks", nargs="*", type=int, default=[], help="cov_method='nystrom' with cov_rank")
-    ap.add_argument("--repeats", type=int, default=2, help="timed calls per figure (the best is printed)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed calls per figure (the best is printed)")
     ap.add_argument("--model-dir", default="/tmp/i2f_bench_covariance")
     ap.add_argument("--calibration", action="store_true", help="also chapter 7's smoke calibration, exact vs root")
     ap.add_argument("--cache-dir", default="/tmp/i2f_bench_covariance/cache",

@@ -180,7 +180,8 @@ class ExactPosterior(Posterior):
 
     def keep_factor(self, keep: bool, desc: str) -> None:
         """Keep (or drop) the N x N factor; where variances go through the features, build their small factor instead.
-        Dropping also drops the cached covariance root."""
+        Dropping also drops the cached covariance root (N x k), not the Nystrom root (m x (m + d), and built without
+        the factor)."""
         if keep and uses_feature_variance(self.kernel, self.x_train.shape[0]):
             feature_root(self.kernel, self.x_train, self.noise_var + self.jitter)
         elif keep and self.chol is None:
