@@ -162,8 +162,9 @@ class ExactPosterior(Posterior):
             def pivot_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
                 return [(-1.0, nys.R.mT @ kernel_columns(self.kernel, nys.Z, xr, a))]
 
-            # width N, as the exact terms: the same query chunks (their block priors grow with the chunk squared)
-            return Terms(pivot_space, self.x_train.shape[0])
+            # width 4 m: chunks of ~140 states at m = 1,000 (wider GEMMs than the exact terms' ~60; measured 1.5x
+            # faster on chapter 7's SE, while the block priors, which grow with the chunk squared, stay small)
+            return Terms(pivot_space, 4 * nys.k)
         if self.root_request is not None:
             R = self.covariance_root(*self.root_request[1:]).R
 
