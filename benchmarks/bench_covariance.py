@@ -175,7 +175,7 @@ def bench_kernel(kernel: str, args):
     model.keep_cholesky(False)
 
 
-def calibration_diff(tol: float, cache_dir: str) -> list[str]:
+def calibration_diff(tol: float, cache_dir: str, method: str = "root") -> list[str]:
     """Chapter 7's smoke calibration, exact and with the root injected; the coverage / NLPD differences."""
     os.environ.setdefault("I2F_CACHE_DIR", cache_dir)
     from i2f_tutorial import inverse2forward as i2f
@@ -188,11 +188,11 @@ def calibration_diff(tol: float, cache_dir: str) -> list[str]:
 
     def rooted(*a, **kw):
         if kw.get("return_cov"):
-            kw.setdefault("cov_method", "root")
+            kw.setdefault("cov_method", method)
             kw.setdefault("cov_tol", tol)
         return plain(*a, **kw)
 
-    out = [f"chapter-7 calibration, smoke profile, cov_method='root' cov_tol={tol:g} minus exact "
+    out = [f"chapter-7 calibration, smoke profile, cov_method={method!r} cov_tol={tol:g} minus exact "
            "(95 % coverage per joint, mean NLPD; measured torques | noise-free torques):"]
     for setting in cfg.settings:
         with warnings.catch_warnings():
@@ -236,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="timed calls per figure (the best is printed)")
     ap.add_argument("--model-dir", default="/tmp/i2f_bench_covariance")
     ap.add_argument("--calibration", action="store_true", help="also chapter 7's smoke calibration, exact vs root")
+    ap.add_argument("--calibration-method", choices=("root", "nystrom"), default="root",
+                    help="--calibration's method (its cov_tol: the smallest of --tols, or of --nystrom-tols)")
     ap.add_argument("--cache-dir", default="/tmp/i2f_bench_covariance/cache",
                     help="chapter 7's caches (--models chapter7, as I2F_CACHE_DIR) or the smoke calibration's")
     args = ap.parse_args(argv)
@@ -260,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
           "noise-free torques. ranks: per joint, k (root) or m:r (nystrom: pivots:columns). The root's error is one-sided (never narrower), the Nystrom root's two-sided.")
     if args.calibration:
         print()
-        for line in calibration_diff(min(args.tols or [0.01]), args.cache_dir):
+        tols = args.tols if args.calibration_method == "root" else args.nystrom_tols
+        for line in calibration_diff(min(tols or [0.01]), args.cache_dir, args.calibration_method):
             print(line)
     print(f"load average at end {os.getloadavg()}")
     return 0

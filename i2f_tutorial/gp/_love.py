@@ -23,16 +23,16 @@ Memory: ``8 N k`` bytes per joint (80 MB at N = 10,000, k = 1,000), against ``8 
 A query through that root still costs O(N k), as much as the mean of an N-row kernel sum and far more than GIP's
 weight-space mean. :class:`NystromRoot` (``cov_method="nystrom"``) removes N from the query: m training rows ``Z``
 picked by a pivoted Cholesky of ``K`` (greedy largest residual; Harbrecht, Peters & Schneider 2012) give the
-Nystrom approximation ``Q = K_XZ K_ZZ^-1 K_ZX`` and the DTC / projected-process variance (Seeger et al. 2003;
-Quinonero-Candela & Rasmussen 2005, eq. 20 there; Titsias 2009's predictive variance)
+Nystrom approximation ``Q = K_XZ K_ZZ^-1 K_ZX`` and the DTC / projected-process predictive variance (Seeger et al.
+2003; Quinonero-Candela & Rasmussen 2005, section 5; Rasmussen & Williams 2006, section 8.3.3; Titsias 2009's)
 ``k(x, x) - k_Zx^T (K_ZZ^-1 - (K_ZZ + sigma^-2 K_ZX K_XZ)^-1) k_Zx = k(x, x) - |R^T k_Zx|^2``, ``R`` (m, m) cached:
 O(m^2) per query, whatever N. With ``L`` (N, m) the pivoted factor (``Q = L L^T``, ``L_Z = L[Z]`` lower triangular)
 and ``L^T L / sigma^2 = U diag(mu) U^T``: ``R = L_Z^-T U diag(mu / (1 + mu))^1/2``. It is the exact posterior
 variance where ``Q = K`` (m = N, or m = the numerical rank of K: a GIP kernel's 65,625 features at 5 DoF leave K of
 rank ~1,000 on 10,000 trajectory rows); its error is two-sided and set by the residual ``K - Q``: ``tol`` stops the
 pivoting once every training row's residual ``K_jj - Q_jj`` is below :data:`NYSTROM_RESIDUAL` ``* tol * sigma^2``
-(an estimate: on chapter 7's 5-DoF models at N = 10,000 the largest relative σ error of the model part was 1.5x (SE)
-to 25x (GIP) the largest residual over sigma^2, so about ``tol / 4`` at most; checked against the exact variances in
+(an estimate: on chapter 7's 5-DoF models at N = 10,000 the largest relative σ error of the model part was 2-6x (SE)
+to 17-25x (GIP) the largest residual over sigma^2, so about ``tol / 4`` at most; checked against the exact variances in
 the tests and in ``benchmarks/bench_covariance.py``). With ``tol`` the columns of ``R`` whose ``mu <= tol / 2`` are
 dropped as well (``m x r`` per query): a dropped column's share of the reduction is ``mu / (1 + mu)`` of a term whose
 share of the DTC variance is ``1 / (1 + mu)``, so the variance grows by at most a factor ``1 + tol / 2`` (σ by

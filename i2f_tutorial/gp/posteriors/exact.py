@@ -128,7 +128,7 @@ class ExactPosterior(Posterior):
         Args:
             rank: exactly ``rank`` pivot rows, in [1, N]. tol: instead, the target relative error of a standard
                 deviation, in (0, 1) (neither: 1 %): pivots until every training residual is below
-                ``NYSTROM_RESIDUAL * tol * sigma^2``.
+                ``NYSTROM_RESIDUAL * tol * sigma^2`` and drops the root's columns with ``mu <= tol / 2``.
         Raises:
             ValueError: both, or either out of range.
         """
