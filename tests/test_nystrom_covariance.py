@@ -172,3 +172,18 @@ def test_bad_input(fitted, states):
         build_nystrom(post.x_train, torch.ones(3, dtype=post.x_train.dtype), lambda z: z, 1e-3, rank=2)
     with pytest.raises(ValueError, match="cov_rank"):
         post.nystrom_root(rank=-1)
+
+
+def test_replaces_the_feature_variances_too(panda2):
+    """Where GIP's exact variances go through its features (F <= N), the Nystrom root serves them as well (O(m^2)
+    against O(F^2) per query), within its tolerance of the exact (weight-space) ones."""
+    train = data.simulate(panda2, duration=3.0, noise_std=0.01, seed=0)
+    m = InverseDynamicsGP(panda2, "gip", **FAST).fit(train)
+    test = data.simulate(panda2, duration=0.3, noise_std=0.01, seed=1)
+    for include_noise in (True, False):
+        _, c0 = i2f.forward_dynamics(m, test.q, test.qd, test.tau, return_cov=True, warn=False,
+                                     include_noise=include_noise)
+        _, c1 = i2f.forward_dynamics(m, test.q, test.qd, test.tau, return_cov=True, warn=False,
+                                     include_noise=include_noise, cov_method="nystrom", cov_tol=0.01)
+        assert np.max(np.abs(_sd(c1) / _sd(c0) - 1)) <= 0.01
+    assert all(gp.posterior.nystrom is not None and gp.posterior.nystrom.k < 300 for gp in m.gps_)

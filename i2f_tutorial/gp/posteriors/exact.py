@@ -143,9 +143,19 @@ class ExactPosterior(Posterior):
 
     def terms(self, desc: str) -> Terms:
         """``[-1, L^-1 K(X, x*)]``; through the features where they are fewer than the data: no prior, ``[noise, V]``;
-        while :attr:`root_request` is set (and the variances do not go through the features): ``[-1, R^T K(X, x*)]``,
-        or ``[-1, R^T K(Z, x*)]`` for ``"nystrom"``."""
+        while :attr:`root_request` is set (and the variances do not go through the features): ``[-1, R^T K(X, x*)]``;
+        for ``"nystrom"`` ``[-1, R^T K(Z, x*)]``, features or not (O(m^2) per query against the features' O(F^2): GIP at
+        3 DoF has F = 1,250 and m ~ 150 on chapter 7's 10,000 rows)."""
         noise = self.noise_var + self.jitter
+        if self.root_request is not None and self.root_request[0] == "nystrom":
+            nys = self.nystrom_root(*self.root_request[1:])
+
+            def pivot_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
+                return [(-1.0, nys.R.mT @ kernel_columns(self.kernel, nys.Z, xr, a))]
+
+            # width 4 m: chunks of ~140 states at m = 1,000 (wider GEMMs than the exact terms' ~60; measured 1.5x
+            # faster on chapter 7's SE, while the block priors, which grow with the chunk squared, stay small)
+            return Terms(pivot_space, 4 * nys.k)
         if uses_feature_variance(self.kernel, self.x_train.shape[0]):
             L = feature_root(self.kernel, self.x_train, noise)
 
@@ -156,15 +166,6 @@ class ExactPosterior(Posterior):
                 return [(noise, V)]
 
             return Terms(features, None, prior=False)  # all queries at once, as the feature root always did
-        if self.root_request is not None and self.root_request[0] == "nystrom":
-            nys = self.nystrom_root(*self.root_request[1:])
-
-            def pivot_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
-                return [(-1.0, nys.R.mT @ kernel_columns(self.kernel, nys.Z, xr, a))]
-
-            # width 4 m: chunks of ~140 states at m = 1,000 (wider GEMMs than the exact terms' ~60; measured 1.5x
-            # faster on chapter 7's SE, while the block priors, which grow with the chunk squared, stay small)
-            return Terms(pivot_space, 4 * nys.k)
         if self.root_request is not None:
             R = self.covariance_root(*self.root_request[1:]).R
 
