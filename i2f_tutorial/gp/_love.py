@@ -31,9 +31,9 @@ and ``L^T L / sigma^2 = U diag(mu) U^T``: ``R = L_Z^-T U diag(mu / (1 + mu))^1/2
 variance where ``Q = K`` (m = N, or m = the numerical rank of K: a GIP kernel's 65,625 features at 5 DoF leave K of
 rank ~1,000 on 10,000 trajectory rows); its error is two-sided and set by the residual ``K - Q``: ``tol`` stops the
 pivoting once every training row's residual ``K_jj - Q_jj`` is below :data:`NYSTROM_RESIDUAL` ``* tol * sigma^2``
-(an estimate: on chapter 7's 5-DoF models at N = 10,000 the largest relative σ error of the model part was 2-6x (SE)
-to 17-25x (GIP) the largest residual over sigma^2, so about ``tol / 4`` at most; checked against the exact variances in
-the tests and in ``benchmarks/bench_covariance.py``). With ``tol`` the columns of ``R`` whose ``mu <= tol / 2`` are
+(an estimate, not a bound: on chapter 7's models at N = 10,000 the largest relative σ error of the model part was
+2-6x (SE) to 17-25x (GIP, 5 DoF) and 65x (GIP, 3 DoF) the largest residual over sigma^2, so 0.05-0.65 ``tol``; checked
+against the exact variances in the tests and in ``benchmarks/bench_covariance.py``). With ``tol`` the columns of ``R`` whose ``mu <= tol / 2`` are
 dropped as well (``m x r`` per query): a dropped column's share of the reduction is ``mu / (1 + mu)`` of a term whose
 share of the DTC variance is ``1 / (1 + mu)``, so the variance grows by at most a factor ``1 + tol / 2`` (σ by
 ``tol / 4``; one-sided: wider).
