@@ -22,13 +22,22 @@ states of the test trajectory:
   with its first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`); how often the
   recorded positions after ``band_seconds`` lie within the band's 68 % and 95 % intervals.
 
+With the option ``cov_method="nystrom"`` (the paper and smoke profiles, issue 26) the calibration uses
+Inverse2Forward's covariance through a Nyström root of each joint's kernel matrix (``cov_tol``; per query
+O(m²), independent of N, built once per model), beside the exact one: ``"approximation"`` holds the σ
+errors against it and the exact calibration of the measured torques. The Monte Carlo check and the
+bands stay exact.
+
 ``results.json`` schema (``<setup>`` a setting, ``<model>`` an estimator name)::
 
     {
       "calibration": {"<setup>": {"states": T, "<model>": {
           "measured": Calibration.as_dict(), "clean": Calibration.as_dict() (None for a real log: no noise-free torques),
           "mc": {"points", "samples", "median_rel_sd_diff", "max_rel_sd_diff"} (inverse models),
-          "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method"},
+          "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method",
+                    "root_s" (nystrom)},
+          "approximation" (inverse models, nystrom): {"method", "tol", "build_s", "exact_cov_s", "max_rel_sd_err",
+                    "median_rel_sd_err", "max_rel_sd_err_clean", "measured_exact": Calibration.as_dict()},
           "band" (band_estimators): {"starts", "seconds", "integrated", "coverage_68", "coverage_95", "median_abs_z",
                    "median_sd_end"}}}},
       "sources": {...}, "timing": {"<setup>": {"wall_s", "phases_s"}}, ...bookkeeping
@@ -78,10 +87,19 @@ class UncertaintyOptions(DerivedOptions):
     band_starts: int = 12        # open-loop rollouts whose uncertainty band is checked (start states along the test set)
     band_seconds: float = 0.5    # their horizon, s
     band_estimators: tuple = ("gip", "se_fd")  # models whose bands are checked (SE's n + 2 covariances per step cost 5x GIP's)
+    cov_method: str = "exact"    # Inverse2Forward's covariance in the calibration: "exact" or "nystrom" (issue 26)
+    cov_tol: float = 0.01        # "nystrom": the root's tolerance (inverse2forward.acceleration_covariance's cov_tol)
+
+    key_if_changed = ("cov_method", "cov_tol")  # added later: at their defaults the cached runs' keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_positive_number("band_seconds", self.band_seconds)
+        if self.cov_method not in ("exact", "nystrom"):
+            raise ValueError(f"options['cov_method'] must be 'exact' or 'nystrom', got {self.cov_method!r}")
+        check_positive_number("cov_tol", self.cov_tol)
+        if self.cov_tol >= 1:
+            raise ValueError(f"options['cov_tol'] must be in (0, 1), got {self.cov_tol!r}")
         for key in ("test_points", "mc_points", "mc_samples", "band_starts"):
             check_positive_int(key, getattr(self, key))
         lv = np.asarray(self.levels, dtype=float)
@@ -163,11 +181,15 @@ class Uncertainty(DerivedExperiment):
                     mean_c, cov_c = (None, None) if tau_true is None else i2f.forward_dynamics(
                         model, q, qd, tau_true, warn=False, return_cov=True, include_noise=False)
                     samples = i2f.sample_forward_dynamics(model, q[mc], qd[mc], tau[mc], o.mc_samples, seed=0)
+                    cov_exact = cov  # the delta method's, exact: the Monte Carlo check's reference
+                    if o.cov_method == "nystrom":
+                        approx = _nystrom(i2f, model, (q, qd, tau, tau_true, qdd), o.cov_tol, mean, cov, cov_c, levels, cov_s)
+                        entry["approximation"], cov, cov_c, cov_s, build_s = approx
                 with np.errstate(invalid="ignore"), warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN where every draw's B̂ is singular
                     d = samples - np.nanmean(samples, axis=0)
                     sd_mc = np.sqrt(np.nanmean(d * d, axis=0))
-                    sd_delta = np.sqrt(np.einsum("tii->ti", cov[mc]))
+                    sd_delta = np.sqrt(np.einsum("tii->ti", cov_exact[mc]))
                     rel = np.abs(sd_mc / sd_delta - 1.0)
                     rel = rel[np.isfinite(rel)]
                 entry["mc"] = {"points": int(len(mc)), "samples": int(o.mc_samples),
@@ -177,6 +199,8 @@ class Uncertainty(DerivedExperiment):
                 entry["speed"] = {"mean_s": mean_s, "cov_s": cov_s, "factor_s": factor_s, "ratio": cov_s / mean_s,
                                   "mean_states_per_s": len(idx) / mean_s, "cov_states_per_s": len(idx) / cov_s,
                                   "method": method}
+                if o.cov_method == "nystrom":  # the root's one-time build, and the method the calibration used
+                    entry["speed"].update(method=f"nystrom (tol {o.cov_tol:g})", root_s=build_s)
                 entry["singular"] = int(rep.singular)
                 entry["not_pd"] = int(rep.not_pd)
             else:
@@ -229,6 +253,37 @@ class Uncertainty(DerivedExperiment):
         return "\n".join(lines)
 
 
+def _nystrom(i2f: Any, model: Any, states: tuple, tol: float, mean: np.ndarray, cov_exact: np.ndarray,
+             cov_clean_exact: np.ndarray | None, levels: tuple[float, ...],
+             exact_cov_s: float) -> tuple[dict, np.ndarray, np.ndarray | None, float, float]:
+    """The calibration's covariances by the Nyström root (``cov_method="nystrom"``), beside the exact ones.
+
+    Returns ``(report, cov, cov_clean, cov_s, build_s)``: the root's σ errors against the exact covariance
+    (relative, per state and joint), the exact calibration of the measured torques for comparison, the
+    time of one covariance call over the states (after the one-time build of the roots, ``build_s``).
+    """
+    q, qd, tau, tau_true, qdd = states
+    kw = dict(warn=False, return_cov=True, cov_method="nystrom", cov_tol=tol)
+    ts = time.perf_counter()
+    i2f.forward_dynamics(model, q[:2], qd[:2], tau[:2], **kw)  # builds every joint's root once (cached)
+    build_s = time.perf_counter() - ts
+    ts = time.perf_counter()
+    _, cov = i2f.forward_dynamics(model, q, qd, tau, **kw)
+    cov_s = time.perf_counter() - ts
+    cov_c = None if tau_true is None else i2f.forward_dynamics(model, q, qd, tau_true, include_noise=False, **kw)[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.abs(np.sqrt(np.einsum("tii->ti", cov) / np.einsum("tii->ti", cov_exact)) - 1.0)
+        rel_c = (None if cov_c is None else
+                 np.abs(np.sqrt(np.einsum("tii->ti", cov_c) / np.einsum("tii->ti", cov_clean_exact)) - 1.0))
+    ok, ok_c = rel[np.isfinite(rel)], None if rel_c is None else rel_c[np.isfinite(rel_c)]
+    report = {"method": "nystrom", "tol": float(tol), "build_s": build_s, "exact_cov_s": exact_cov_s,
+              "max_rel_sd_err": _finite(float(ok.max())) if ok.size else None,
+              "median_rel_sd_err": _finite(float(np.median(ok))) if ok.size else None,
+              "max_rel_sd_err_clean": _finite(float(ok_c.max())) if ok_c is not None and ok_c.size else None,
+              "measured_exact": _calibration(qdd, mean, cov_exact, levels)}
+    return report, cov, cov_c, cov_s, build_s
+
+
 def _band_check(model, test, starts: int, seconds: float) -> dict:
     """Open-loop rollouts with their first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`)
     from ``starts`` states of the test trajectory (side by side), against the recorded positions after ``seconds``."""
@@ -269,9 +324,9 @@ def _finite(x: float) -> float | None:
 UNCERTAINTY = register_experiment(Uncertainty(), configs={
     "paper": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "dof_sweep:5", "data_efficiency:10", "data_efficiency:100"),
-        train_duration=100.0, test_duration=100.0, options={"profile": "paper"}),
+        train_duration=100.0, test_duration=100.0, options={"profile": "paper", "cov_method": "nystrom"}),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
         options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500, "band_starts": 4,
-                 "band_seconds": 0.1}),
+                 "band_seconds": 0.1, "cov_method": "nystrom"}),
 })
