@@ -35,7 +35,9 @@ import logging
 import multiprocessing
 import os
 import re
+import sys
 import uuid
+import warnings
 from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 from .connect import connect_client
@@ -248,8 +250,17 @@ class ProcessExecutor(Executor):
         self.workers = int(workers)
 
     def worth(self, n_jobs: int) -> bool:
-        """More than one job."""
-        return n_jobs > 1
+        """More than one job, and a main module a spawned worker can re-import (else a ``RuntimeWarning``
+        says why, and the jobs are computed in this process)."""
+        if n_jobs <= 1:
+            return False
+        main = getattr(sys.modules.get("__main__"), "__file__", None)
+        if main is not None and not os.path.isfile(main):
+            warnings.warn(f"experiments: computing in this process, not in {self.workers} worker processes: a spawned "
+                          f"worker re-imports the main module, and {main!r} is not a file (a script read from standard "
+                          "input?); save the script to a file to run it in parallel", RuntimeWarning, stacklevel=3)
+            return False
+        return True
 
     def where(self, n_jobs: int) -> str:
         """``"in K processes"``."""
