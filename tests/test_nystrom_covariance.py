@@ -187,3 +187,33 @@ def test_replaces_the_feature_variances_too(panda2):
                                      include_noise=include_noise, cov_method="nystrom", cov_tol=0.01)
         assert np.max(np.abs(_sd(c1) / _sd(c0) - 1)) <= 0.01
     assert all(gp.posterior.nystrom is not None and gp.posterior.nystrom.k < 300 for gp in m.gps_)
+
+
+def test_too_many_pivots_stays_exact(fitted, states, monkeypatch):
+    """A tolerance the root could meet only with more than NYSTROM_MAX_FRACTION of the rows (and more than
+    NYSTROM_MIN_PIVOTS) gives the exact variances (the root would cost more than the factor) and caches that answer."""
+    import i2f_tutorial.gp._love as love
+
+    q, qd, tau = states
+    model = fitted["se"]
+    post = model.gps_[0].posterior
+    X = post.x_train
+    cols = lambda z: post.kernel.forward(X, z)  # noqa: E731
+    diag = post.kernel.forward(X, X, diag=True)
+    with torch.no_grad():
+        assert build_nystrom(X, diag, cols, post.noise_var, tol=0.01) is not None  # N = 400 < NYSTROM_MIN_PIVOTS
+        monkeypatch.setattr(love, "NYSTROM_MIN_PIVOTS", 1)
+        assert build_nystrom(X, diag, cols, post.noise_var, tol=0.01, max_fraction=0.01) is None
+        assert build_nystrom(X, diag, cols, post.noise_var, rank=30, max_fraction=0.01).k == 30  # a rank is honoured
+    exact = i2f.forward_dynamics(model, q, qd, tau, warn=False, return_cov=True)[1]
+    monkeypatch.setattr(love, "NYSTROM_MAX_FRACTION", 0.01)
+    for gp in model.gps_:
+        gp.posterior.nystrom, gp.posterior._nystrom_key = None, None
+    try:
+        approx = i2f.forward_dynamics(model, q, qd, tau, warn=False, return_cov=True, cov_method="nystrom",
+                                      cov_tol=0.01)[1]
+        assert all(gp.posterior.nystrom is None and gp.posterior._nystrom_key == (None, 0.01) for gp in model.gps_)
+    finally:
+        for gp in model.gps_:
+            gp.posterior.nystrom, gp.posterior._nystrom_key = None, None
+    np.testing.assert_allclose(approx, exact, rtol=1e-10, atol=1e-14)

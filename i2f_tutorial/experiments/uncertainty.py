@@ -36,7 +36,8 @@ bands stay exact.
           "mc": {"points", "samples", "median_rel_sd_diff", "max_rel_sd_diff"} (inverse models),
           "speed": {"mean_s", "cov_s", "factor_s", "ratio", "mean_states_per_s", "cov_states_per_s", "method",
                     "root_s" (nystrom)},
-          "approximation" (inverse models, nystrom): {"method", "tol", "build_s", "exact_cov_s", "max_rel_sd_err",
+          "approximation" (inverse models, nystrom): {"method", "tol", "build_s", "exact_cov_s", "joints_with_root",
+                    "pivots" (per joint; None: exact there, the root would not pay), "max_rel_sd_err",
                     "median_rel_sd_err", "max_rel_sd_err_clean", "measured_exact": Calibration.as_dict()},
           "band" (band_estimators): {"starts", "seconds", "integrated", "coverage_68", "coverage_95", "median_abs_z",
                    "median_sd_end"}}}},
@@ -135,7 +136,7 @@ class Uncertainty(DerivedExperiment):
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The derived key plus the version of the covariance code (its paths change the last digits)."""
-        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 5}
+        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 6}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
@@ -276,7 +277,9 @@ def _nystrom(i2f: Any, model: Any, states: tuple, tol: float, mean: np.ndarray, 
         rel_c = (None if cov_c is None else
                  np.abs(np.sqrt(np.einsum("tii->ti", cov_c) / np.einsum("tii->ti", cov_clean_exact)) - 1.0))
     ok, ok_c = rel[np.isfinite(rel)], None if rel_c is None else rel_c[np.isfinite(rel_c)]
+    roots = [getattr(gp.posterior, "nystrom", None) for gp in model.gps_]  # None: that joint stayed exact (cheaper)
     report = {"method": "nystrom", "tol": float(tol), "build_s": build_s, "exact_cov_s": exact_cov_s,
+              "joints_with_root": sum(r is not None for r in roots), "pivots": [None if r is None else r.k for r in roots],
               "max_rel_sd_err": _finite(float(ok.max())) if ok.size else None,
               "median_rel_sd_err": _finite(float(np.median(ok))) if ok.size else None,
               "max_rel_sd_err_clean": _finite(float(ok_c.max())) if ok_c is not None and ok_c.size else None,

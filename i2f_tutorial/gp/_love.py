@@ -58,6 +58,13 @@ DEFAULT_ROOT_TOL = 0.01
 ROOT_BLOCK = 256
 #: ``cov_tol`` of the Nystrom root stops its pivoting at a largest training residual of this ``* tol * sigma^2``.
 NYSTROM_RESIDUAL = 0.01
+#: A tolerance-driven Nyström root that needs more pivots than this fraction of the N training rows is not built
+#: (:func:`build_nystrom` returns None and the variances stay exact): its O(m²) per query would near the exact
+#: O(N²), and its O(N m²) build the Cholesky's (measured: the UR10's SE joints at N = 10,000, near full rank, took
+#: 571 s to pivot and cost more per query than the exact covariance).
+NYSTROM_MAX_FRACTION = 0.2
+#: ... unless that is fewer than this many pivots (small N: the exact variances are cheap anyway, the root still pays).
+NYSTROM_MIN_PIVOTS = 1000
 #: The approximate covariance methods :func:`root_variances` serves.
 ROOT_METHODS = ("root", "nystrom")
 
@@ -226,7 +233,8 @@ class NystromRoot:
 
 @torch.no_grad()
 def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.Tensor], torch.Tensor], noise: float, *,
-                  rank: int | None = None, tol: float | None = None, floor: float = 1e-14) -> NystromRoot:
+                  rank: int | None = None, tol: float | None = None, floor: float = 1e-14,
+                  max_fraction: float | None = None) -> NystromRoot | None:
     """The DTC root of a pivoted Cholesky of ``K`` (module docstring): one kernel column per pivot, O(N m^2) in all.
 
     Args:
@@ -236,8 +244,11 @@ def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.
         tol: instead: pivot until every residual is below ``NYSTROM_RESIDUAL * tol * noise``, and drop the columns of
             ``R`` with ``mu <= tol / 2`` (module docstring).
         floor: the pivoting also stops at a residual below ``floor * max(diag)`` (K's numerical rank).
+        max_fraction: with ``tol``, give up past ``max(max_fraction * N, NYSTROM_MIN_PIVOTS)`` pivots (None:
+            :data:`NYSTROM_MAX_FRACTION`).
     Returns:
-        a :class:`NystromRoot`.
+        a :class:`NystromRoot`; None where ``tol`` would need more pivots than that (the exact variances are the
+        cheaper ones there).
     Raises:
         ValueError: as :func:`check_root_args`; ``diag`` not of shape (N,).
     """
@@ -251,11 +262,15 @@ def build_nystrom(x: torch.Tensor, diag: torch.Tensor, columns: Callable[[torch.
     cap = rank if rank is not None else min(N, 512)
     L = torch.zeros(N, cap, dtype=x.dtype, device=x.device)
     piv: list[int] = []
+    frac = NYSTROM_MAX_FRACTION if max_fraction is None else float(max_fraction)
+    most = N if rank is not None else max(int(frac * N), NYSTROM_MIN_PIVOTS)
     while len(piv) < (N if rank is None else rank):
         p = int(torch.argmax(d))
         if float(d[p]) <= stop:
             break
         j = len(piv)
+        if j >= most:  # tol: too many pivots for the root to be the cheaper way
+            return None
         if j == cap:  # grow the factor (tol): doubling, at most N columns
             cap = min(N, 2 * cap)
             L = torch.cat([L, torch.zeros(N, cap - j, dtype=L.dtype, device=L.device)], 1)

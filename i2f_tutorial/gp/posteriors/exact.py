@@ -54,7 +54,8 @@ class ExactPosterior(Posterior):
         super().__init__(kernel, x_train, alpha, noise_var=noise_var, jitter=jitter)
         self.chol = chol
         self.root: CovarianceRoot | None = None  # the cached root (one: a new request replaces it)
-        self.nystrom: NystromRoot | None = None  # the cached Nystrom root (likewise)
+        self.nystrom: NystromRoot | None = None  # the cached Nystrom root (likewise; None also where it would not pay)
+        self._nystrom_key: tuple | None = None  # (rank, tol) of the cached answer
 
     @classmethod
     @torch.no_grad()
@@ -120,7 +121,7 @@ class ExactPosterior(Posterior):
         return self.root
 
     @torch.no_grad()
-    def nystrom_root(self, rank: int | None = None, tol: float | None = None) -> NystromRoot:
+    def nystrom_root(self, rank: int | None = None, tol: float | None = None) -> NystromRoot | None:
         """The DTC root on m pivoted training rows (:func:`~i2f_tutorial.gp._love.build_nystrom`), built from
         ``diag K`` and one kernel column per pivot (no N x N matrix, no factor) on the first call and cached on this
         posterior (a refit or a load makes a new posterior; a new request replaces it).
@@ -129,16 +130,20 @@ class ExactPosterior(Posterior):
             rank: exactly ``rank`` pivot rows, in [1, N]. tol: instead, the target relative error of a standard
                 deviation, in (0, 1) (neither: 1 %): pivots until every training residual is below
                 ``NYSTROM_RESIDUAL * tol * sigma^2`` and drops the root's columns with ``mu <= tol / 2``.
+        Returns:
+            the root, or None where ``tol`` needs more pivots than :data:`~i2f_tutorial.gp._love.NYSTROM_MAX_FRACTION`
+            of the rows (the variances are then exact: cheaper there); the answer is cached either way.
         Raises:
             ValueError: both, or either out of range.
         """
         X = self.x_train
         rank, tol = check_root_args(rank, tol, X.shape[0])
-        if self.nystrom is not None and self.nystrom.key() == (rank, tol):
+        if self._nystrom_key == (rank, tol):
             return self.nystrom
-        self.nystrom = None
+        self.nystrom, self._nystrom_key = None, None
         self.nystrom = build_nystrom(X, self.kernel.forward(X, X, diag=True), lambda z: dense_matrix(self.kernel, X, z),
                                      self.noise_var + self.jitter, rank=rank, tol=tol)
+        self._nystrom_key = (rank, tol)
         return self.nystrom
 
     def terms(self, desc: str) -> Terms:
@@ -147,8 +152,9 @@ class ExactPosterior(Posterior):
         for ``"nystrom"`` ``[-1, R^T K(Z, x*)]``, features or not (O(m^2) per query against the features' O(F^2): GIP at
         3 DoF has F = 1,250 and m ~ 150 on chapter 7's 10,000 rows)."""
         noise = self.noise_var + self.jitter
-        if self.root_request is not None and self.root_request[0] == "nystrom":
-            nys = self.nystrom_root(*self.root_request[1:])
+        nys = (self.nystrom_root(*self.root_request[1:])
+               if self.root_request is not None and self.root_request[0] == "nystrom" else None)
+        if nys is not None:
 
             def pivot_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
                 return [(-1.0, nys.R.mT @ kernel_columns(self.kernel, nys.Z, xr, a))]
@@ -166,7 +172,7 @@ class ExactPosterior(Posterior):
                 return [(noise, V)]
 
             return Terms(features, None, prior=False)  # all queries at once, as the feature root always did
-        if self.root_request is not None:
+        if self.root_request is not None and self.root_request[0] != "nystrom":
             R = self.covariance_root(*self.root_request[1:]).R
 
             def root_space(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
