@@ -82,22 +82,29 @@ def chapter_times(build: Path) -> list[tuple[str, float]]:
     return sorted(out)
 
 
-def _walk(tree: object, sums: dict[str, float], prefix: str = "") -> None:
-    """Add every ``*_s`` number (or list of numbers) of a timing tree to ``sums`` by leaf name."""
-    if isinstance(tree, dict):
-        for k, v in tree.items():
-            if k in ("wall_s",):
-                continue
-            if k.endswith("_s") and isinstance(v, (int, float)):
-                sums[k[:-2]] = sums.get(k[:-2], 0.0) + float(v)
-            elif k.endswith("_s") and isinstance(v, list) and all(isinstance(x, (int, float)) for x in v):
-                sums[k[:-2]] = sums.get(k[:-2], 0.0) + float(sum(v))
-            elif k in ("phases_s", "predict_phases_s") and isinstance(v, dict):
-                for name, x in v.items():
-                    if isinstance(x, (int, float)):
-                        sums[f"{k[:-9] or 'phase'}:{name}"] = sums.get(f"{k[:-9] or 'phase'}:{name}", 0.0) + float(x)
-            else:
-                _walk(v, sums, prefix + k + "/")
+#: Timing dicts of named sub-phases and the prefix their entries are summed under.
+_PHASE_DICTS = {"phases_s": "phase", "predict_phases_s": "predict"}
+
+
+def _walk(tree: object, sums: dict[str, float]) -> None:
+    """Add every ``*_s`` number (or list of numbers) of a timing tree to ``sums`` by leaf name (wall times aside),
+    and the entries of its phase dicts as ``phase:<name>`` / ``predict:<name>``."""
+    if not isinstance(tree, dict):
+        return
+    for k, v in tree.items():
+        if k == "wall_s":
+            continue
+        if k in _PHASE_DICTS and isinstance(v, dict):
+            for name, x in v.items():
+                if isinstance(x, (int, float)):
+                    key = f"{_PHASE_DICTS[k]}:{name}"
+                    sums[key] = sums.get(key, 0.0) + float(x)
+        elif k.endswith("_s") and isinstance(v, (int, float)):
+            sums[k[:-2]] = sums.get(k[:-2], 0.0) + float(v)
+        elif k.endswith("_s") and isinstance(v, list) and all(isinstance(x, (int, float)) for x in v):
+            sums[k[:-2]] = sums.get(k[:-2], 0.0) + float(sum(v))
+        else:
+            _walk(v, sums)
 
 
 def experiment_times(cache: Path, profile: str | None) -> list[dict]:
@@ -113,13 +120,7 @@ def experiment_times(cache: Path, profile: str | None) -> list[dict]:
         timing = r.get("timing", {})
         walls = [t.get("wall_s", 0.0) for t in timing.values() if isinstance(t, dict)]
         sums: dict[str, float] = {}
-        _walk({k: {kk: vv for kk, vv in v.items() if kk != "phases_s"} if isinstance(v, dict) else v
-               for k, v in timing.items()}, sums)
-        for t in timing.values():  # the per-setting bookkeeping phases (data, floor, save, ...)
-            if isinstance(t, dict):
-                for name, x in (t.get("phases_s") or {}).items():
-                    if isinstance(x, (int, float)):
-                        sums[f"phase:{name}"] = sums.get(f"phase:{name}", 0.0) + float(x)
+        _walk(timing, sums)
         out.append({"experiment": r.get("experiment", folder.parent.name), "folder": folder.name,
                     "estimators": r.get("config", {}).get("estimators"), "settings": list(timing),
                     "settings_wall_s": float(sum(walls)), "wall_s_total": r.get("wall_s_total"), "phases": sums})

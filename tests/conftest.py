@@ -75,6 +75,26 @@ def test_set(panda2: Robot) -> Dataset:
     return data.simulate(panda2, duration=2.0, noise_std=0.01, seed=1)
 
 
+@pytest.fixture(scope="session")
+def cov_train(panda3: Robot) -> Dataset:
+    """4 s of the 3-DoF PANDA (0.01 N m noise, seed 0): the training set of the covariance tests."""
+    return data.simulate(panda3, duration=4.0, noise_std=0.01, seed=0)
+
+
+@pytest.fixture(scope="session")
+def cov_states(panda3: Robot) -> tuple:
+    """``(q, qd, tau)``: every other state of 1 s of the 3-DoF PANDA (seed 3), the covariance tests' queries."""
+    test = data.simulate(panda3, duration=1.0, noise_std=0.01, seed=3)
+    return test.q[::2], test.qd[::2], test.tau[::2]
+
+
+@pytest.fixture(scope="session")
+def panda3_sets(panda3: Robot) -> tuple[Dataset, Dataset]:
+    """``(train, test)``: 3 s (seed 0) and 1 s (seed 1) of the 3-DoF PANDA, the compiled-forward and MPC tests' data."""
+    return (data.simulate(panda3, duration=3.0, noise_std=0.01, seed=0),
+            data.simulate(panda3, duration=1.0, noise_std=0.01, seed=1))
+
+
 def _mirror() -> "Path | None":
     """The local mirror of the real logs: $I2F_DATA_DIR, else ../shared/data beside the repository."""
     import os

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from i2f_tutorial import control, data, inverse2forward, rollout
+from i2f_tutorial import control, inverse2forward, rollout
 from i2f_tutorial._fast_forward import ExactForward, solve_rows
 from i2f_tutorial.models import InverseDynamicsGP
 
@@ -19,9 +19,8 @@ KNOBS = dict(n_subset=150, iterations=15, lbfgs_iterations=0, progress=False)
 
 
 @pytest.fixture(scope="module")
-def sets(panda3):
-    return (data.simulate(panda3, duration=3.0, noise_std=0.01, seed=0),
-            data.simulate(panda3, duration=1.0, noise_std=0.01, seed=1))
+def sets(panda3_sets):
+    return panda3_sets
 
 
 @pytest.fixture(scope="module")

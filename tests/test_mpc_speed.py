@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 import pytest
 
-from i2f_tutorial import control, data, inverse2forward
+from i2f_tutorial import control, inverse2forward
 from i2f_tutorial._fast_means import GIPMean
 from i2f_tutorial.models import InverseDynamicsGP
 
@@ -72,9 +72,8 @@ def test_from_weights_checks_shapes():
 
 
 @pytest.fixture(scope="module")
-def sets(panda3):
-    return (data.simulate(panda3, duration=3.0, noise_std=0.01, seed=0),
-            data.simulate(panda3, duration=1.0, noise_std=0.01, seed=1))
+def sets(panda3_sets):
+    return panda3_sets
 
 
 @pytest.fixture(scope="module")

@@ -20,14 +20,13 @@ FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False, kee
 
 
 @pytest.fixture(scope="module")
-def train(panda3):
-    return data.simulate(panda3, duration=4.0, noise_std=0.01, seed=0)
+def train(cov_train):
+    return cov_train
 
 
 @pytest.fixture(scope="module")
-def states(panda3):
-    test = data.simulate(panda3, duration=1.0, noise_std=0.01, seed=3)
-    return test.q[::2], test.qd[::2], test.tau[::2]
+def states(cov_states):
+    return cov_states
 
 
 @pytest.fixture(scope="module")
