@@ -88,6 +88,18 @@ def cov_states(panda3: Robot) -> tuple:
     return test.q[::2], test.qd[::2], test.tau[::2]
 
 
+#: Training knobs of the covariance tests' models (tests/test_cheap_covariance.py, test_nystrom_covariance.py).
+COV_KNOBS = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False, keep_cholesky=True)
+
+
+@pytest.fixture(scope="module")
+def cov_fitted(panda3: Robot, cov_train: Dataset) -> dict:
+    """GIP and SE on ``cov_train`` (``COV_KNOBS``), one pair per test module: the tests keep factors and cache roots."""
+    from i2f_tutorial.models import InverseDynamicsGP
+
+    return {k: InverseDynamicsGP(panda3, k, **COV_KNOBS).fit(cov_train) for k in ("gip", "se")}
+
+
 @pytest.fixture(scope="session")
 def panda3_sets(panda3: Robot) -> tuple[Dataset, Dataset]:
     """``(train, test)``: 3 s (seed 0) and 1 s (seed 1) of the 3-DoF PANDA, the compiled-forward and MPC tests' data."""

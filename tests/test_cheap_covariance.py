@@ -16,22 +16,7 @@ from i2f_tutorial import data, inverse2forward as i2f, rollout
 from i2f_tutorial.gp import ExactPosterior
 from i2f_tutorial.models import InverseDynamicsGP
 
-FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False, keep_cholesky=True)
-
-
-@pytest.fixture(scope="module")
-def train(cov_train):
-    return cov_train
-
-
-@pytest.fixture(scope="module")
-def states(cov_states):
-    return cov_states
-
-
-@pytest.fixture(scope="module")
-def fitted(panda3, train):
-    return {k: InverseDynamicsGP(panda3, k, **FAST).fit(train) for k in ("gip", "se")}
+from conftest import COV_KNOBS as FAST  # the knobs of the shared cov_fitted models
 
 
 def _sd(cov):
@@ -39,28 +24,28 @@ def _sd(cov):
 
 
 @pytest.mark.parametrize("kernel", ["gip", "se"])
-def test_full_rank_equals_exact(fitted, states, kernel):
-    m = fitted[kernel]
+def test_full_rank_equals_exact(cov_fitted, cov_states, kernel):
+    m = cov_fitted[kernel]
     assert isinstance(m.gps_[0].posterior, ExactPosterior) and m.gps_[0].posterior.chol is not None
     N = m.gps_[0].x_train.shape[0]
     for include_noise in (True, False):
-        _, c0 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=include_noise, warn=False)
-        _, c1 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=include_noise, warn=False,
+        _, c0 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=include_noise, warn=False)
+        _, c1 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=include_noise, warn=False,
                                      cov_method="root", cov_rank=N)
         np.testing.assert_allclose(c1, c0, rtol=1e-10, atol=1e-10 * np.abs(c0).max())
     # the query covariances (all n + 2 blocks) too, through the root's terms
     from i2f_tutorial.gp._love import root_variances
 
-    S0 = m.query_covariance(states[0][:5], states[1][:5])
+    S0 = m.query_covariance(cov_states[0][:5], cov_states[1][:5])
     with root_variances(m, rank=N):
-        S1 = m.query_covariance(states[0][:5], states[1][:5])
+        S1 = m.query_covariance(cov_states[0][:5], cov_states[1][:5])
     np.testing.assert_allclose(S1, S0, rtol=1e-8, atol=1e-10 * np.abs(S0).max())  # the n̂ query cancels most
 
 
 @pytest.mark.parametrize("kernel", ["gip", "se"])
-def test_converges_from_above_and_psd(fitted, states, kernel):
-    m = fitted[kernel]
-    q, qd, tau = states
+def test_converges_from_above_and_psd(cov_fitted, cov_states, kernel):
+    m = cov_fitted[kernel]
+    q, qd, tau = cov_states
     _, c0 = i2f.forward_dynamics(m, q, qd, tau, return_cov=True, include_noise=False, warn=False)
     sd0 = _sd(c0)
     errs = []
@@ -84,10 +69,10 @@ def test_converges_from_above_and_psd(fitted, states, kernel):
 
 @pytest.mark.parametrize("kernel", ["gip", "se"])
 @pytest.mark.parametrize("tol", [0.1, 0.01])
-def test_tolerance_bounds_sd_error(fitted, states, kernel, tol):
-    m = fitted[kernel]
-    _, c0 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=False, warn=False)
-    _, c = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=False, warn=False,
+def test_tolerance_bounds_sd_error(cov_fitted, cov_states, kernel, tol):
+    m = cov_fitted[kernel]
+    _, c0 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=False, warn=False)
+    _, c = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=False, warn=False,
                                 cov_method="root", cov_tol=tol)
     rel = _sd(c) / _sd(c0) - 1
     roots = [gp.posterior.root for gp in m.gps_]
@@ -96,43 +81,43 @@ def test_tolerance_bounds_sd_error(fitted, states, kernel, tol):
     assert all(r.k < 400 for r in roots) or tol < 0.1  # a real saving at the loose tolerance
 
 
-def test_default_is_exact_and_cache(fitted, states):
-    m = fitted["se"]
+def test_default_is_exact_and_cache(cov_fitted, cov_states):
+    m = cov_fitted["se"]
     p = m.gps_[0].posterior
     p.root = None
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False)
     assert p.root is None and p.root_request is None  # the default path builds nothing
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="root", cov_rank=50)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="root", cov_rank=50)
     r = p.root
     assert r is not None and r.k == 50 and r.nbytes == 50 * 400 * 8 and p.root_request is None
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="root", cov_rank=50)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="root", cov_rank=50)
     assert p.root is r  # cached
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="root", cov_rank=60)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="root", cov_rank=60)
     assert p.root is not r and p.root.k == 60  # a new request replaces it
     m.keep_cholesky(False)
     assert p.root is None and p.chol is None  # dropped with the factor
     # without the factor, the root is built from the kernel in row blocks: the same numbers
-    _, c_kernel = i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="root", cov_rank=400)
+    _, c_kernel = i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="root", cov_rank=400)
     assert p.chol is None
     m.keep_cholesky()
-    _, c_exact = i2f.forward_dynamics(m, *states, return_cov=True, warn=False)
+    _, c_exact = i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False)
     np.testing.assert_allclose(c_kernel, c_exact, rtol=1e-9)
 
 
-def test_refit_and_load_invalidate(panda3, train, fitted, states, tmp_path):
-    m = fitted["gip"]
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="root", cov_rank=30)
+def test_refit_and_load_invalidate(panda3, cov_train, cov_fitted, cov_states, tmp_path):
+    m = cov_fitted["gip"]
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="root", cov_rank=30)
     assert m.gps_[0].posterior.root is not None
     path = tmp_path / "gip.pt"
     m.save(path)
     loaded = InverseDynamicsGP.load(path, panda3)
     assert all(gp.posterior.root is None and gp.posterior.chol is None for gp in loaded.gps_)
-    refit = InverseDynamicsGP(panda3, "gip", **FAST).fit(train)
+    refit = InverseDynamicsGP(panda3, "gip", **FAST).fit(cov_train)
     assert all(gp.posterior.root is None for gp in refit.gps_)
 
 
-def test_rollout_band_with_root(fitted, panda3):
-    m = fitted["gip"]
+def test_rollout_band_with_root(cov_fitted, panda3):
+    m = cov_fitted["gip"]
     test = data.simulate(panda3, duration=0.2, noise_std=0.01, seed=5)
     a = rollout.propagate_uncertainty(m, test.q[0], test.qd[0], test.tau, test.rate)
     b = rollout.propagate_uncertainty(m, test.q[0], test.qd[0], test.tau, test.rate, cov_method="root",
@@ -141,8 +126,8 @@ def test_rollout_band_with_root(fitted, panda3):
     np.testing.assert_array_equal(b.q, a.q)
 
 
-def test_bad_input(fitted, states):
-    m = fitted["se"]
+def test_bad_input(cov_fitted, cov_states):
+    m = cov_fitted["se"]
     N = m.gps_[0].x_train.shape[0]
     bad = [dict(cov_method="root", cov_rank=0), dict(cov_method="root", cov_rank=N + 1),
            dict(cov_method="root", cov_rank=2.5), dict(cov_method="root", cov_rank=True),
@@ -152,14 +137,14 @@ def test_bad_input(fitted, states):
            dict(cov_method="functional", cov_tol=0.01), dict(cov_method="lanczos")]
     for kw in bad:
         with pytest.raises(ValueError):
-            i2f.forward_dynamics(m, *states, return_cov=True, warn=False, **kw)
+            i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, **kw)
     with pytest.raises(ValueError, match="cov_rank"):
-        rollout.propagate_uncertainty(m, states[0][0], states[1][0], states[2][:3], 100.0, cov_method="root",
+        rollout.propagate_uncertainty(m, cov_states[0][0], cov_states[1][0], cov_states[2][:3], 100.0, cov_method="root",
                                       cov_rank=0)
     with pytest.raises(ValueError, match="inducing|exact"):
         inducing = InverseDynamicsGP(m.robot, "se", method="inducing", n_inducing=20, n_subset=60, iterations=2,
                                      lbfgs_iterations=0, progress=False).fit(data.simulate(m.robot, duration=1.0, seed=0))
-        i2f.forward_dynamics(inducing, *states, return_cov=True, warn=False, cov_method="root")
+        i2f.forward_dynamics(inducing, *cov_states, return_cov=True, warn=False, cov_method="root")
     with pytest.raises(ValueError):
         m.gps_[0].posterior.covariance_root(rank=-1)
     with pytest.raises(TypeError):
@@ -171,8 +156,8 @@ def test_bad_input(fitted, states):
 
 def test_weight_space_variances_stay_exact(panda2):
     """Where GIP's variances go through its features (F <= N), the root is not needed: the numbers are the exact ones."""
-    train = data.simulate(panda2, duration=3.0, noise_std=0.01, seed=0)
-    m = InverseDynamicsGP(panda2, "gip", **FAST).fit(train)
+    cov_train = data.simulate(panda2, duration=3.0, noise_std=0.01, seed=0)
+    m = InverseDynamicsGP(panda2, "gip", **FAST).fit(cov_train)
     test = data.simulate(panda2, duration=0.3, noise_std=0.01, seed=1)
     _, c0 = i2f.forward_dynamics(m, test.q, test.qd, test.tau, return_cov=True, warn=False)
     _, c1 = i2f.forward_dynamics(m, test.q, test.qd, test.tau, return_cov=True, warn=False, cov_method="root",

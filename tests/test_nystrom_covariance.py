@@ -16,22 +16,7 @@ from i2f_tutorial import data, inverse2forward as i2f, rollout
 from i2f_tutorial.gp._love import NystromRoot, build_nystrom, root_variances
 from i2f_tutorial.models import ForwardDynamicsGP, InverseDynamicsGP
 
-FAST = dict(n_subset=200, iterations=30, lbfgs_iterations=0, progress=False, keep_cholesky=True)
-
-
-@pytest.fixture(scope="module")
-def train(cov_train):
-    return cov_train
-
-
-@pytest.fixture(scope="module")
-def states(cov_states):
-    return cov_states
-
-
-@pytest.fixture(scope="module")
-def fitted(panda3, train):
-    return {k: InverseDynamicsGP(panda3, k, **FAST).fit(train) for k in ("gip", "se")}
+from conftest import COV_KNOBS as FAST  # the knobs of the shared cov_fitted models
 
 
 def _sd(cov):
@@ -45,11 +30,11 @@ def _gram(kernel, a, b):
 
 @pytest.mark.parametrize("kernel", ["gip", "se"])
 @pytest.mark.parametrize("m", [15, 60])
-def test_equals_dtc_on_explicit_gram(fitted, states, kernel, m):
-    post = fitted[kernel].gps_[0].posterior
+def test_equals_dtc_on_explicit_gram(cov_fitted, cov_states, kernel, m):
+    post = cov_fitted[kernel].gps_[0].posterior
     X = post.x_train
-    xs = torch.as_tensor(np.concatenate([states[0][:8], states[1][:8], states[2][:8]], 1), dtype=X.dtype)
-    with root_variances(fitted[kernel], rank=m, method="nystrom"), torch.no_grad():
+    xs = torch.as_tensor(np.concatenate([cov_states[0][:8], cov_states[1][:8], cov_states[2][:8]], 1), dtype=X.dtype)
+    with root_variances(cov_fitted[kernel], rank=m, method="nystrom"), torch.no_grad():
         v = post.variance(xs, chunk=2**22).numpy()
     nys = post.nystrom
     assert isinstance(nys, NystromRoot) and nys.k == m and nys.R.shape == (m, m) and nys.rank == m
@@ -74,12 +59,12 @@ def test_equals_dtc_on_explicit_gram(fitted, states, kernel, m):
 
 
 @pytest.mark.parametrize("kernel", ["gip", "se"])
-def test_full_rank_equals_exact(fitted, states, kernel):
-    m = fitted[kernel]
+def test_full_rank_equals_exact(cov_fitted, cov_states, kernel):
+    m = cov_fitted[kernel]
     N = m.gps_[0].x_train.shape[0]
     for include_noise in (True, False):
-        _, c0 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=include_noise, warn=False)
-        _, c1 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=include_noise, warn=False,
+        _, c0 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=include_noise, warn=False)
+        _, c1 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=include_noise, warn=False,
                                      cov_method="nystrom", cov_rank=N)
         # the pivoting stops at K's numerical rank (residual 1e-14 of the largest K_jj): equal to round-off
         assert all(gp.posterior.nystrom.k < N for gp in m.gps_)
@@ -88,21 +73,21 @@ def test_full_rank_equals_exact(fitted, states, kernel):
 
 
 @pytest.mark.parametrize("kernel", ["gip", "se"])
-def test_error_falls_with_rank_and_tol_meets_target(fitted, states, kernel):
-    m = fitted[kernel]
-    _, c0 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=False, warn=False)
-    _, n0 = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=True, warn=False)
+def test_error_falls_with_rank_and_tol_meets_target(cov_fitted, cov_states, kernel):
+    m = cov_fitted[kernel]
+    _, c0 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=False, warn=False)
+    _, n0 = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=True, warn=False)
     errs = []
     for k in (20, 80, 200):
-        _, c = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=False, warn=False,
+        _, c = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=False, warn=False,
                                     cov_method="nystrom", cov_rank=k)
         assert np.all(np.linalg.eigvalsh(c) >= -1e-12 * np.abs(c).max())  # PSD
         errs.append(float(np.max(np.abs(_sd(c) / _sd(c0) - 1))))
     assert errs == sorted(errs, reverse=True) and errs[0] > 1e-2, errs
     for tol in (0.1, 0.01):
-        _, c = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=False, warn=False,
+        _, c = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=False, warn=False,
                                     cov_method="nystrom", cov_tol=tol)
-        _, n = i2f.forward_dynamics(m, *states, return_cov=True, include_noise=True, warn=False,
+        _, n = i2f.forward_dynamics(m, *cov_states, return_cov=True, include_noise=True, warn=False,
                                     cov_method="nystrom", cov_tol=tol)
         roots = [gp.posterior.nystrom for gp in m.gps_]
         assert all(r.tol == tol and r.rank is None and r.residual <= 0.01 * tol for r in roots)
@@ -110,26 +95,26 @@ def test_error_falls_with_rank_and_tol_meets_target(fitted, states, kernel):
         assert np.max(np.abs(_sd(n) / _sd(n0) - 1)) <= tol
 
 
-def test_default_is_exact_and_cache(panda3, train, fitted, states, tmp_path):
-    m = fitted["se"]
+def test_default_is_exact_and_cache(panda3, cov_train, cov_fitted, cov_states, tmp_path):
+    m = cov_fitted["se"]
     p = m.gps_[0].posterior
     p.nystrom = None
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False)
     assert p.nystrom is None and p.root_request is None  # the default path builds nothing
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="nystrom", cov_rank=50)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="nystrom", cov_rank=50)
     r = p.nystrom
     assert r is not None and r.k == 50 and r.key() == (50, None) and p.root_request is None and p.root is None
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="nystrom", cov_rank=50)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="nystrom", cov_rank=50)
     assert p.nystrom is r  # cached
-    i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="nystrom", cov_tol=0.05)
+    i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="nystrom", cov_tol=0.05)
     assert p.nystrom is not r and p.nystrom.key() == (None, 0.05)  # a new request replaces it
     path = tmp_path / "se.pt"
     m.save(path)
     assert all(gp.posterior.nystrom is None for gp in InverseDynamicsGP.load(path, panda3).gps_)
 
 
-def test_rollout_and_forward_model(fitted, panda3, train):
-    m = fitted["gip"]
+def test_rollout_and_forward_model(cov_fitted, panda3, cov_train):
+    m = cov_fitted["gip"]
     N = m.gps_[0].x_train.shape[0]
     test = data.simulate(panda3, duration=0.2, noise_std=0.01, seed=5)
     a = rollout.propagate_uncertainty(m, test.q[0], test.qd[0], test.tau, test.rate)
@@ -143,18 +128,18 @@ def test_rollout_and_forward_model(fitted, panda3, train):
     np.testing.assert_allclose(d.cov, c.cov, rtol=1e-5, atol=1e-14)
 
 
-def test_bad_input(fitted, states):
-    m = fitted["se"]
+def test_bad_input(cov_fitted, cov_states):
+    m = cov_fitted["se"]
     N = m.gps_[0].x_train.shape[0]
     bad = [dict(cov_rank=0), dict(cov_rank=N + 1), dict(cov_rank=2.5), dict(cov_rank=True), dict(cov_tol=0.0),
            dict(cov_tol=1.0), dict(cov_tol=float("nan")), dict(cov_tol="1%"), dict(cov_rank=10, cov_tol=0.01)]
     for kw in bad:
         with pytest.raises(ValueError, match="cov_rank|cov_tol"):
-            i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="nystrom", **kw)
+            i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="nystrom", **kw)
     with pytest.raises(ValueError, match="nystrom"):
-        i2f.forward_dynamics(m, *states, return_cov=True, warn=False, cov_method="auto", cov_rank=10)
+        i2f.forward_dynamics(m, *cov_states, return_cov=True, warn=False, cov_method="auto", cov_rank=10)
     with pytest.raises(ValueError, match="cov_rank"):
-        rollout.propagate_uncertainty(m, states[0][0], states[1][0], states[2][:3], 100.0, cov_method="nystrom",
+        rollout.propagate_uncertainty(m, cov_states[0][0], cov_states[1][0], cov_states[2][:3], 100.0, cov_method="nystrom",
                                       cov_rank=0)
     with pytest.raises(ValueError, match="one of"):
         with root_variances(m, rank=1, method="lanczos"):
@@ -162,7 +147,7 @@ def test_bad_input(fitted, states):
     with pytest.raises(ValueError, match="inducing|exact"):
         inducing = InverseDynamicsGP(m.robot, "se", method="inducing", n_inducing=20, n_subset=60, iterations=2,
                                      lbfgs_iterations=0, progress=False).fit(data.simulate(m.robot, duration=1.0, seed=0))
-        i2f.forward_dynamics(inducing, *states, return_cov=True, warn=False, cov_method="nystrom")
+        i2f.forward_dynamics(inducing, *cov_states, return_cov=True, warn=False, cov_method="nystrom")
     with pytest.raises(TypeError):
         with root_variances(object(), rank=1, method="nystrom"):
             pass
@@ -176,8 +161,8 @@ def test_bad_input(fitted, states):
 def test_replaces_the_feature_variances_too(panda2):
     """Where GIP's exact variances go through its features (F <= N), the Nystrom root serves them as well (O(m^2)
     against O(F^2) per query), within its tolerance of the exact (weight-space) ones."""
-    train = data.simulate(panda2, duration=3.0, noise_std=0.01, seed=0)
-    m = InverseDynamicsGP(panda2, "gip", **FAST).fit(train)
+    cov_train = data.simulate(panda2, duration=3.0, noise_std=0.01, seed=0)
+    m = InverseDynamicsGP(panda2, "gip", **FAST).fit(cov_train)
     test = data.simulate(panda2, duration=0.3, noise_std=0.01, seed=1)
     for include_noise in (True, False):
         _, c0 = i2f.forward_dynamics(m, test.q, test.qd, test.tau, return_cov=True, warn=False,
@@ -188,13 +173,13 @@ def test_replaces_the_feature_variances_too(panda2):
     assert all(gp.posterior.nystrom is not None and gp.posterior.nystrom.k < 300 for gp in m.gps_)
 
 
-def test_too_many_pivots_stays_exact(fitted, states, monkeypatch):
+def test_too_many_pivots_stays_exact(cov_fitted, cov_states, monkeypatch):
     """A tolerance the root could meet only with more than NYSTROM_MAX_FRACTION of the rows (and more than
     NYSTROM_MIN_PIVOTS) gives the exact variances (the root would cost more than the factor) and caches that answer."""
     import i2f_tutorial.gp._love as love
 
-    q, qd, tau = states
-    model = fitted["se"]
+    q, qd, tau = cov_states
+    model = cov_fitted["se"]
     post = model.gps_[0].posterior
     X = post.x_train
     cols = lambda z: post.kernel.forward(X, z)  # noqa: E731
