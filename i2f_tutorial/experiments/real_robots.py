@@ -56,11 +56,15 @@ if TYPE_CHECKING:
 __all__ = ["RealRobots", "RealRobotsOptions", "REAL_ROBOTS", "REAL_ESTIMATORS", "REAL_LOGS", "DEFAULT_OPTIONS",
            "data_dir", "parse_setting", "real_datasets"]
 
-#: The estimators compared (``prior_friction`` runs on the Panda only).
-REAL_ESTIMATORS = ("prior", "prior_friction", "ls", "se", "gip", "gip_friction", "sp", "sp_prior", "se_fd")
+#: The estimators compared (``prior_friction`` and ``panda_identified`` run on the Panda only): the paper's
+#: (SE, GIP and SE_FD), the rigid-body ones, and the baselines every real-log table carries: k nearest
+#: neighbours of either map (``knn``, ``knn_fd``), physically consistent least squares (``pc_ls``), the Panda
+#: identified by its makers (``panda_identified``), and DeLaN (``delan``, B positive definite by construction).
+REAL_ESTIMATORS = ("prior", "prior_friction", "panda_identified", "ls", "pc_ls", "se", "gip", "gip_friction", "sp",
+                   "sp_prior", "delan", "knn", "se_fd", "knn_fd")
 #: Setting key -> the log's name (:data:`i2f_tutorial.real_logs.LOGS`).
 REAL_LOGS = {"ur10": "ur10_picknplace", "panda": "panda_exciting"}
-_PANDA_ONLY = ("prior_friction",)
+_PANDA_ONLY = ("prior_friction", "panda_identified")
 _SETTING = re.compile(r"^(ur10|panda):([0-9.]+)$")
 
 
@@ -336,5 +340,6 @@ REAL_ROBOTS = register_experiment(RealRobots(), configs={
         test_stride=10, estimators=REAL_ESTIMATORS,
         inverse=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
         forward=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
+        estimator_knobs={"delan": {"iterations": 40, "hidden": (16, 16), "batch_size": 128}},
         options={"kstep_starts": 4, "horizons": (0.001, 0.1), "train_stride": 5}),
 })
