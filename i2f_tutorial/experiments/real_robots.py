@@ -26,7 +26,9 @@ from does not enter the cache key.
 
     {"settings": {"<l>:<s>": {per-setting record: "estimators", "baselines", "kstep", "distance", ...}},
      "torque_nmse": {"<l>": {"<e>": {"<s>": [per joint]}}}, "acc_nmse": {same}, "acc_median": {"<l>": {"<e>": {"<s>": rad/s²}}},
-     "not_pd": {"<l>": {"<e>": {"<s>": count}}}, "failed": {"<l>": {"<e>": {"<s>": message}}}, "timing", ...bookkeeping}
+     "not_pd": {"<l>": {"<e>": {"<s>": count}}}, "failed": {"<l>": {"<e>": {"<s>": message}}},
+     "inertia_floor": {"<l>": {"<e>": {"<s>": [per joint]}}} (:func:`inertia_floor` of each inverse model's torques),
+     "timing", ...bookkeeping}
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ if TYPE_CHECKING:
     from ..robots import Robot
 
 __all__ = ["RealRobots", "RealRobotsOptions", "REAL_ROBOTS", "REAL_ESTIMATORS", "REAL_LOGS", "DEFAULT_OPTIONS",
-           "data_dir", "parse_setting", "real_datasets"]
+           "data_dir", "parse_setting", "real_datasets", "inertia_floor"]
 
 #: The estimators compared (``prior_friction`` and ``panda_identified`` run on the Panda only): the paper's
 #: (SE, GIP and SE_FD), the rigid-body ones, and the baselines every real-log table carries: k nearest
@@ -175,6 +177,16 @@ def _excitation(nominal: "Robot", train: "Dataset") -> dict:
     return {"inertial_std": inertial.std(0).tolist(), "torque_std": train.tau.std(0).tolist()}
 
 
+def inertia_floor(nominal: "Robot", test: "Dataset", tau_hat: np.ndarray, qdd_ref: np.ndarray) -> list:
+    """Per joint, the q̈ nMSE that a torque model's residual alone costs through the nominal inertia:
+    ``nMSE(B(q)⁻¹ (τ − τ̂), q̈_ref)``. Inverse2Forward with the *exact* inertia and the model's n̂ would err by
+    exactly this much, so a value above 1 says that no Inverse2Forward on torques this good beats q̈ = 0 on that
+    joint: the floor is set by the torques the data let a model reach, not by how B̂ was learned."""
+    B = nominal.inertia(test.q)
+    err = np.linalg.solve(B, (np.asarray(test.tau) - np.asarray(tau_hat))[..., None])[..., 0]
+    return rs.nmse_per_joint(err + qdd_ref, qdd_ref)
+
+
 class RealRobots(Experiment):
     """The estimators on the logs of a real UR10 and a real Panda, against the training seconds."""
 
@@ -264,6 +276,12 @@ class RealRobots(Experiment):
                                             edges=edges))
                 if entry["status"] == "ok":
                     fitted[name] = model
+            if entry.get("status") == "ok" and get_estimator(name).is_inverse:
+                try:
+                    tau_hat = np.asarray(model.predict(scored.q, scored.qd, scored.qdd))
+                    entry["inertia_floor"] = inertia_floor(nominal, scored, tau_hat, refs_scored["acc"])
+                except Exception as err:  # a model that cannot predict was recorded as failed above
+                    entry["inertia_floor_error"] = f"{type(err).__name__}: {err}"
             numbers[name] = rs.finite_or_none(entry)
         t1 = time.perf_counter()
         phases["fit_and_score"] = t1 - t0 - phases["data"]
@@ -292,7 +310,7 @@ class RealRobots(Experiment):
     def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
         res: dict = {k: {} for k in ("settings", "torque_nmse", "acc_nmse", "acc_median", "not_pd", "failed",
-                                     "timing")}
+                                     "inertia_floor", "timing")}
         for s in cfg.settings:
             key = self.normalize(s)
             p = per[s]
@@ -308,6 +326,8 @@ class RealRobots(Experiment):
                 if "acc" in e:
                     res["acc_nmse"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc"]["nmse_per_joint"]
                     res["acc_median"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc"]["median"]
+                if e.get("inertia_floor") is not None:
+                    res["inertia_floor"].setdefault(log, {}).setdefault(name, {})[sec] = e["inertia_floor"]
                 if e.get("not_pd") is not None:
                     res["not_pd"].setdefault(log, {}).setdefault(name, {})[sec] = [e["not_pd"], e["singular"],
                                                                                     p["n_test"]]
