@@ -24,7 +24,7 @@ from .logs import DEFAULT_ORDER, prepare_log
 if TYPE_CHECKING:
     from .robots import BlackBoxRobot, Robot
 
-__all__ = ["Dataset", "reference_trajectory", "simulate"]
+__all__ = ["Dataset", "novel_split", "reference_trajectory", "simulate"]
 
 #: Seconds of filtered noise discarded at the start so the causal filter has settled.
 _BURN_IN = 5.0
@@ -154,13 +154,17 @@ class Dataset:
     def from_arrays(cls, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate: float | None = None,
                     t: npt.ArrayLike | None = None, qdd: npt.ArrayLike | None = None,
                     robot: "Robot | BlackBoxRobot | None" = None, name: str = "", cutoff: float | None = None,
-                    order: int = DEFAULT_ORDER, smooth: bool = False) -> "Dataset":
+                    order: int = DEFAULT_ORDER, smooth: bool | None = None, warn: bool = True) -> "Dataset":
         """A data set from a robot's log (no noise-free torques: ``tau_true`` is None).
 
         Uneven time stamps ``t`` are resampled to ``rate`` (linear interpolation, anti-aliased when
         downsampling: :func:`i2f_tutorial.logs.resample`); a missing q̈ is estimated from q̇ by a
         zero-phase Butterworth low-pass and central differences (:func:`i2f_tutorial.logs.estimate_acceleration`;
-        check it with :func:`i2f_tutorial.logs.filter_check`).
+        check it with :func:`i2f_tutorial.logs.filter_check`), and then q, q̇ and τ pass through the same
+        zero-phase filter (``smooth``), so that a forward model's input τ and its q̈ reference see the same
+        signal processing (``smooth=False``: the raw q, q̇, τ). The cut-off is chosen from q̇'s spectrum
+        (:func:`i2f_tutorial.logs.auto_cutoff`: 2-10 Hz) unless given; a joint whose q̈ estimate is mostly
+        noise is warned about (:class:`i2f_tutorial.logs.NoisyAccelerationWarning`).
 
         Args:
             q, qd, tau: positions (rad; m for prismatic joints), velocities, measured torques (N·m),
@@ -173,18 +177,24 @@ class Dataset:
                 :func:`~i2f_tutorial.robots.from_urdf`): its DoF is checked and its fingerprint recorded.
                 None: the data set belongs to no robot (any model of its DoF takes it).
             name: the log's name (``meta["name"]``; also ``robot_name`` when ``robot`` is None).
-            cutoff: the q̈ filter's cut-off, Hz (default 10 Hz, or ``rate / 5`` below 50 Hz:
-                :func:`i2f_tutorial.logs.default_cutoff`). order: its Butterworth order (default 4,
-                applied forward and backward). smooth: low-pass q, q̇ and τ with the same filter too.
+            cutoff: the filter's cut-off, Hz, or None (default): :func:`i2f_tutorial.logs.auto_cutoff`
+                (ten times q̇'s motion band, clipped to 2-10 Hz; 10 Hz, or ``rate / 5`` below 50 Hz, for a
+                log under 16 s). order: its Butterworth order (default 4, applied forward and backward).
+            smooth: low-pass q, q̇, τ (and a given q̈) with the q̈ filter. None (default): True when q̈ is
+                estimated, False when given. False: the raw signals.
+            warn: warn about joints whose estimated q̈ has an in-band SNR below 1 (``meta["qdd_snr"]``).
         Returns:
             A :class:`Dataset` with ``tau_true=None``, ``noise_std`` NaN (unknown), ``meta`` saying how
-            q̈ was obtained.
+            q̈ was obtained (``"qdd"``, ``"smooth"``, ``"cutoff_hz"``, ``"cutoff_rule"``, ``"qdd_snr"``).
+        Warns:
+            NoisyAccelerationWarning: an estimated q̈ with in-band SNR below 1 on some joint (named).
         Raises:
             ValueError: NaN or inf, arrays of different lengths or DoF, a robot of another DoF, time
                 stamps that go backwards or repeat, a log too short for the filter, no rate and no ``t``.
         """
         dof = None if robot is None else int(robot.dof)
-        log = prepare_log(q, qd, tau, rate=rate, t=t, qdd=qdd, dof=dof, cutoff=cutoff, order=order, smooth=smooth)
+        log = prepare_log(q, qd, tau, rate=rate, t=t, qdd=qdd, dof=dof, cutoff=cutoff, order=order, smooth=smooth,
+                          warn=warn)
         meta = dict(log.meta, name=str(name), source="log")
         return cls(log.q, log.qd, log.qdd, log.tau, None, robot_name=robot.name if robot is not None else str(name),
                    dof=log.q.shape[1], rate=log.rate, noise_std=float("nan"), meta=meta,
@@ -324,3 +334,79 @@ def simulate(
     tau = tau_true + noise_std * noise_rng.standard_normal(tau_true.shape)
     return Dataset(q, qd, qdd, tau, tau_true, robot_name=robot.name, dof=robot.dof, seed=seed, rate=rate, noise_std=noise_std,
                    robot_id=getattr(robot, "fingerprint", ""))
+
+
+def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5, guard: float = 1.0,
+                min_train_fraction: float = 0.4, candidates: int = 16) -> tuple[Dataset, Dataset]:
+    """A ``(train, test)`` split of any log whose test states the training set does not replay.
+
+    The rule (every number an argument):
+
+    1. States are ``(q, q̇)``, each column standardized by its mean and standard deviation over the
+       whole log (a column that does not move: scale 1).
+    2. The test set is a contiguous block of ``round(test_fraction · T)`` samples; ``candidates`` blocks
+       are tried, their starts evenly spaced from the log's start to its end.
+    3. For a block, the training pool is every sample more than ``guard`` seconds away from it (so that
+       the zero-phase filter, a few tenths of a second long, carries no test sample into training); of
+       the pool, every sample within ``radius`` (standardized units) of some test state is removed. If that
+       leaves fewer than ``min_train_fraction · T`` samples, the radius shrinks until it leaves exactly
+       that many (the block is skipped if even the whole pool is too small).
+    4. The block kept is the one whose test states lie farthest from their nearest training state
+       (the largest median nearest-training distance).
+
+    A periodic or retraced log thus loses the repetitions of the test block from its training set: on the
+    Panda's log (period 13.33 s) and the UR10's (two cycles) the median distance grows from 0.021 and 0.0045
+    (the replay split, :func:`i2f_tutorial.real_logs.load_split`) to above ``radius``.
+
+    Args:
+        ds: a data set (a log in time order). test_fraction: the block's share of the log, in (0, 0.5].
+        radius: the exclusion radius, standardized units (0.5: half a standard deviation in one coordinate).
+        guard: seconds between the block and any training sample. min_train_fraction: the least share of
+            the log the training set keeps, in (0, 1). candidates: blocks tried (at least 1).
+    Returns:
+        ``(train, test)``; ``train`` is not contiguous (samples in time order). Both carry
+        ``meta["split"] = "novel"`` and ``meta["novel_split"]``: ``test_start``, ``test_stop`` (sample
+        indices), ``radius`` (the one used), ``guard_s``, ``train_fraction``, ``median_distance``.
+    Raises:
+        ValueError: bad arguments, or no block leaves ``min_train_fraction`` of the log for training.
+    """
+    from scipy.spatial import cKDTree
+
+    check_range("test_fraction", test_fraction, 0.0, 0.5, low_open=True)
+    check_range("min_train_fraction", min_train_fraction, 0.0, 1.0, low_open=True, high_open=True)
+    check_number("radius", radius, low=0.0)
+    check_number("guard", guard, low=0.0)
+    if isinstance(candidates, bool) or not isinstance(candidates, (int, np.integer)) or candidates < 1:
+        raise ValueError(f"candidates must be a positive integer, got {candidates!r}")
+    T = len(ds)
+    L = int(round(test_fraction * T))
+    need = int(np.ceil(min_train_fraction * T))
+    g = int(round(guard * ds.rate))
+    if L < 1:
+        raise ValueError(f"test_fraction={test_fraction} gives an empty test block of a log of {T} samples")
+    x = np.hstack([ds.q, ds.qd])
+    sd = x.std(0)
+    x = (x - x.mean(0)) / np.where(sd > 1e-12, sd, 1.0)
+    best = None
+    for s in np.unique(np.linspace(0, T - L, int(candidates)).round().astype(int)):
+        pool = np.r_[0:max(s - g, 0), min(s + L + g, T):T]
+        if len(pool) < need:
+            continue
+        d_pool = cKDTree(x[s:s + L]).query(x[pool])[0]
+        r = float(radius)
+        if np.sum(d_pool >= r) < need:
+            r = float(np.sort(d_pool)[::-1][need - 1])
+        keep = pool[d_pool >= r]
+        med = float(np.median(cKDTree(x[keep]).query(x[s:s + L])[0]))
+        if best is None or med > best[0]:
+            best = (med, int(s), keep, r)
+    if best is None:
+        raise ValueError(f"no test block of {L} samples leaves {need} training samples ({min_train_fraction:g} of the "
+                         f"log) {guard:g} s away from it: lower test_fraction, guard or min_train_fraction")
+    med, s, keep, r = best
+    info = {"test_start": s, "test_stop": s + L, "radius": r, "guard_s": float(guard),
+            "train_fraction": len(keep) / T, "median_distance": med}
+    train, test = ds.subset(keep), ds.subset(slice(s, s + L))
+    for part in (train, test):
+        part.meta.update(split="novel", novel_split=dict(info))
+    return train, test

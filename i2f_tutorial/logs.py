@@ -9,12 +9,31 @@ order as documented arguments, and lets the filter be checked (:func:`filter_che
 
 The filter: ``scipy.signal.butter(order, cutoff, fs=rate)`` applied forward and backward
 (``sosfiltfilt``): no phase lag, a gain of ``1 / (1 + (f / cutoff)^(2 order))`` (the square of
-the Butterworth magnitude), so -6 dB at the cut-off. The default cut-off, :data:`DEFAULT_CUTOFF`
-= 10 Hz (or ``rate / 5`` for logs slower than 50 Hz), keeps the band where a manipulator's
-rigid-body motion lives (a few Hz) and removes the differentiated sensor noise above it.
+the Butterworth magnitude), so -6 dB at the cut-off.
+
+One band for every signal (the default). When q̈ is estimated, q, q̇ and τ pass through the same
+zero-phase filter as the q̈ estimate (``smooth=None`` -> True): a forward model then gets the τ
+that the reference q̈ can contain. Raw τ against a filtered q̈ puts a floor under any forward
+model's q̈ error (τ's content above the cut-off mapped through B⁻¹: on the Panda's log an nMSE of
+0.24-2.0 per joint at 10 Hz, on the UR10's 540-3.9e8, whatever the model). ``smooth=False`` keeps
+the raw signals (the old behaviour); a *given* q̈ is left alone unless ``smooth=True`` (then it is
+filtered with the others: all four signals in one band).
+
+The cut-off. ``cutoff=None`` (the default) is :func:`auto_cutoff`: from the log's own spectrum,
+:data:`AUTO_MARGIN` (10) times the frequency below which 99.9 % of q̇'s power above its noise floor
+lies (the median over joints), clipped to ``[AUTO_MIN_CUTOFF, default_cutoff(rate)]`` = 2-10 Hz (a
+slow log: ``rate / 5``); a log too short for the spectrum gets :func:`default_cutoff`, 10 Hz. A
+number is used as given. The chosen cut-off and its rule are in ``meta["cutoff_hz"]``,
+``meta["cutoff_rule"]``.
+
+Noisy q̈. When q̈ is estimated, :func:`acceleration_snr` estimates each joint's in-band SNR (the
+estimate's power over the power of q̇'s noise passed through the same filter and differentiator);
+a joint below 1 raises a :class:`NoisyAccelerationWarning` naming it, and ``meta["qdd_snr"]`` holds
+the values.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,13 +42,22 @@ from scipy import signal
 
 from ._checks import as_real_array
 
-__all__ = ["DEFAULT_CUTOFF", "DEFAULT_ORDER", "LogArrays", "FilterCheck", "default_cutoff", "check_log", "check_times",
+__all__ = ["DEFAULT_CUTOFF", "DEFAULT_ORDER", "AUTO_MARGIN", "AUTO_MIN_CUTOFF", "LogArrays", "FilterCheck",
+           "NoisyAccelerationWarning", "default_cutoff", "auto_cutoff", "acceleration_snr", "check_log", "check_times",
            "min_samples", "lowpass", "estimate_acceleration", "resample", "prepare_log", "filter_check"]
 
 #: Default low-pass cut-off of the q̈ estimate, Hz (capped at ``rate / 5``: :func:`default_cutoff`).
 DEFAULT_CUTOFF = 10.0
 #: Default Butterworth order (applied twice, forward and backward: an effective order of 8).
 DEFAULT_ORDER = 4
+#: :func:`auto_cutoff`: the cut-off is this many times the frequency that holds q̇'s motion.
+AUTO_MARGIN = 10.0
+#: :func:`auto_cutoff`'s lowest cut-off, Hz.
+AUTO_MIN_CUTOFF = 2.0
+
+
+class NoisyAccelerationWarning(UserWarning):
+    """An estimated q̈ dominated by noise on some joint (in-band SNR below 1: :func:`acceleration_snr`)."""
 
 
 @dataclass
@@ -39,7 +67,8 @@ class LogArrays:
     Attributes:
         q, qd, qdd, tau: shape ``(T, n)``. rate: samples per second (Hz).
         meta: how the arrays were made (``"qdd"``: ``"given"`` or ``"estimated"``, ``"cutoff_hz"``,
-            ``"filter_order"``, ``"resampled_from_hz"``, ``"t0"``, ``"smooth"``).
+            ``"filter_order"``, ``"cutoff_rule"`` (``"auto"``, ``"default"`` or ``"given"``),
+            ``"resampled_from_hz"``, ``"t0"``, ``"smooth"``, ``"qdd_snr"`` (per joint, q̈ estimated)).
     """
 
     q: np.ndarray
@@ -193,6 +222,88 @@ def estimate_acceleration(qd: npt.ArrayLike, rate: float, cutoff: float | None =
     return np.gradient(lowpass(qd, rate, cutoff, order), 1.0 / rate, axis=0, edge_order=2)
 
 
+def _welch(x: np.ndarray, rate: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    nper = int(min(x.shape[0], 2 ** int(np.ceil(np.log2(seconds * rate)))))
+    return signal.welch(x, fs=rate, nperseg=nper, axis=0)
+
+
+def auto_cutoff(qd: npt.ArrayLike, rate: float, *, margin: float = AUTO_MARGIN) -> tuple[float, str]:
+    """A cut-off for the log's q̈ filter from q̇'s own spectrum: ``(cutoff_hz, rule)``.
+
+    Welch PSD of each joint's q̇ (segments of about 8 s, at least 4 of them); the noise floor is the
+    median PSD over ``[rate/4, 0.45 rate]``; the joint's motion band edge is the frequency below which
+    99.9 % of its power above three times that floor lies (a joint with none: skipped). The cut-off is
+    ``margin`` times the median band edge over joints (the median: one joint's resonance or noise tone
+    does not move it), clipped to ``[AUTO_MIN_CUTOFF, default_cutoff(rate)]`` and to what the log's
+    length allows (:func:`min_samples`). Rule ``"auto"``; ``"default"`` (:func:`default_cutoff`) for a
+    log shorter than 16 s (too coarse a spectrum) or without any joint moving
+    above its noise floor. The two public logs: the Panda's (motion below 0.5 Hz) gives 4.9 Hz, the UR10's
+    10 Hz (the clip; its joints' edges are 1.5-3.4 Hz, but the wrist's 52 Hz tone is skipped by the median).
+
+    Args:
+        qd: velocities ``(T, n)`` at ``rate`` Hz. margin: the factor over the band edge (default 10:
+            the filter's gain error at the edge is then ``1e-8``).
+    """
+    rate = _check_rate(rate)
+    v = np.asarray(qd, dtype=np.float64)
+    v = v[:, None] if v.ndim == 1 else v
+    top = default_cutoff(rate)
+    if v.shape[0] < 16.0 * rate:
+        return top, "default"
+    f, P = _welch(v - v.mean(0), rate, min(8.0, v.shape[0] / rate / 4.0))
+    hi = (f >= rate / 4) & (f <= 0.45 * rate)
+    edges = []
+    for j in range(v.shape[1]):
+        excess = np.maximum(P[:, j] - 3.0 * np.median(P[hi, j]), 0.0)
+        if excess.sum() <= 0:
+            continue
+        edges.append(f[min(int(np.searchsorted(np.cumsum(excess) / excess.sum(), 0.999)), len(f) - 1)])
+    if not edges:
+        return top, "default"
+    low = max(min(AUTO_MIN_CUTOFF, top), 3.0 * rate / max(v.shape[0] - 1, 1))
+    return float(np.clip(margin * float(np.median(edges)), low, top)), "auto"
+
+
+def acceleration_snr(qd: npt.ArrayLike, rate: float, cutoff: float | None = None, order: int = DEFAULT_ORDER, *,
+                     qdd: npt.ArrayLike | None = None) -> np.ndarray:
+    """The in-band signal-to-noise ratio of each joint's q̈ estimate, shape ``(n,)``.
+
+    The noise: q̇'s PSD measured just above the filter's stop band (the median over ``[2 cutoff,
+    4 cutoff]``, capped at ``0.45 rate``; Welch, segments of about 4 s), taken as white, and carried into
+    the pass band through the estimate's own shape: ``N(f) = N0 |H(f)|⁴ (rate · sin(2πf / rate))²``
+    (|H|⁴: the zero-phase filter's power gain, |H| the Butterworth magnitude; times the central difference's). The SNR is
+    ``(P_est - P_noise) / P_noise``, clipped at 0: ``P_est`` the estimated q̈'s variance, ``P_noise``
+    the integral of ``N(f)``. Motion above ``2 cutoff`` counts as noise (the estimate erases it anyway),
+    so the value errs low. A joint with SNR below 1 has a q̈ estimate that is mostly noise.
+
+    Args:
+        qd: velocities ``(T, n)`` at ``rate`` Hz. cutoff, order: the filter (default :func:`default_cutoff`).
+        qdd: the q̈ estimate, if already computed (default: :func:`estimate_acceleration`).
+    Returns:
+        SNR per joint (``inf`` where the noise floor is 0).
+    """
+    rate = _check_rate(rate)
+    cutoff, order = _check_filter(rate, cutoff, order)
+    v = np.asarray(qd, dtype=np.float64)
+    v = v[:, None] if v.ndim == 1 else v
+    est = estimate_acceleration(v, rate, cutoff, order) if qdd is None else np.asarray(qdd, dtype=np.float64)
+    f, P = _welch(v - v.mean(0), rate, min(4.0, v.shape[0] / rate))
+    lo, hi = 2.0 * cutoff, min(4.0 * cutoff, 0.45 * rate)
+    band = (f >= min(lo, 0.9 * hi)) & (f <= hi)
+    if not band.any():
+        band = f >= 0.4 * rate
+    n0 = np.median(P[band], axis=0)
+    sos = signal.butter(order, cutoff, btype="low", fs=rate, output="sos")
+    fine = np.linspace(0.0, rate / 2, 4097)
+    _, h = signal.sosfreqz(sos, worN=fine, fs=rate)
+    shape = np.abs(h) ** 4 * (rate * np.sin(2 * np.pi * fine / rate)) ** 2  # |H|^2 of filtfilt, twice: |h|^4
+    p_noise = n0 * float(np.trapezoid(shape, fine)) if hasattr(np, "trapezoid") else n0 * float(np.trapz(shape, fine))
+    p_est = est.var(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = np.where(p_noise > 0, np.maximum(p_est - p_noise, 0.0) / np.where(p_noise > 0, p_noise, 1.0), np.inf)
+    return snr
+
+
 def resample(t: npt.ArrayLike, arrays: dict[str, np.ndarray], rate: float | None = None, *,
              order: int = DEFAULT_ORDER) -> tuple[np.ndarray, dict[str, np.ndarray], float]:
     """Arrays at uneven time stamps onto the uniform grid ``t[0] + k / rate`` (linear interpolation).
@@ -238,15 +349,21 @@ def resample(t: npt.ArrayLike, arrays: dict[str, np.ndarray], rate: float | None
 
 def prepare_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate: float | None = None,
                 t: npt.ArrayLike | None = None, qdd: npt.ArrayLike | None = None, dof: int | None = None,
-                cutoff: float | None = None, order: int = DEFAULT_ORDER, smooth: bool = False) -> LogArrays:
+                cutoff: float | None = None, order: int = DEFAULT_ORDER, smooth: bool | None = None,
+                warn: bool = True) -> LogArrays:
     """Validate, resample and complete a log (the work of :meth:`~i2f_tutorial.data.Dataset.from_arrays`).
 
     Args:
         q, qd, tau: ``(T, n)`` arrays. rate: Hz of the (uniform) log, or the rate to resample
             time-stamped samples to. t: time stamps, s, ``(T,)``, or None (uniform at ``rate``).
         qdd: measured accelerations, or None: estimated by :func:`estimate_acceleration`.
-        dof: the robot's DoF, if known. cutoff, order: the q̈ filter (and of ``smooth``).
-        smooth: also low-pass q, q̇ and τ with the same zero-phase filter (all signals in one band).
+        dof: the robot's DoF, if known. cutoff: the filter's cut-off, Hz, or None (default):
+            :func:`auto_cutoff` when q̈ is estimated or ``smooth``. order: its Butterworth order.
+        smooth: low-pass q, q̇ and τ (and a given q̈) with the same zero-phase filter as the q̈ estimate,
+            so that every signal is in one band. None (default): True when q̈ is estimated, False when
+            it is given. False: the raw signals (a given q̈ as given, an estimated one still filtered).
+        warn: warn (:class:`NoisyAccelerationWarning`) naming each joint whose estimated q̈ has an
+            in-band SNR below 1 (:func:`acceleration_snr`; the values are in ``meta["qdd_snr"]`` either way).
     Returns:
         A :class:`LogArrays`.
     Raises:
@@ -255,7 +372,10 @@ def prepare_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate
     """
     arrays = check_log(q, qd, tau, qdd, dof=dof)
     T = arrays["q"].shape[0]
-    meta: dict = {"qdd": "given" if qdd is not None else "estimated", "smooth": bool(smooth), "t0": 0.0}
+    if smooth is not None and not isinstance(smooth, (bool, np.bool_)):
+        raise ValueError(f"smooth must be True, False or None (True when q̈ is estimated), got {smooth!r}")
+    smooth = (qdd is None) if smooth is None else bool(smooth)
+    meta: dict = {"qdd": "given" if qdd is not None else "estimated", "smooth": smooth, "t0": 0.0}
     if t is None:
         if rate is None:
             raise ValueError("give the log's sampling rate (rate=, Hz) or its time stamps (t=, s)")
@@ -268,12 +388,29 @@ def prepare_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate
     if T < 3 or arrays["q"].shape[0] < 3:
         raise ValueError(f"the log has {arrays['q'].shape[0]} samples; at least 3 are needed")
     if qdd is None or smooth:
+        if cutoff is None:
+            cutoff, rule = auto_cutoff(arrays["qd"], rate)
+        else:
+            rule = "given"
         cutoff, order = _check_filter(rate, cutoff, order)
-        meta.update(cutoff_hz=cutoff, filter_order=order)
+        meta.update(cutoff_hz=cutoff, filter_order=order, cutoff_rule=rule)
+    raw_qd = arrays["qd"]
+    if qdd is None:
+        qdd_arr = estimate_acceleration(raw_qd, rate, cutoff, order)
+        snr = acceleration_snr(raw_qd, rate, cutoff, order, qdd=qdd_arr)
+        meta["qdd_snr"] = [float(x) for x in snr]
+        noisy = [j for j in range(len(snr)) if snr[j] < 1.0]
+        if noisy and warn:
+            warnings.warn("the estimated q̈ is dominated by noise (in-band SNR below 1) on "
+                          + ", ".join(f"joint {j + 1} (SNR {snr[j]:.2g})" for j in noisy)
+                          + f" (cut-off {cutoff:g} Hz): a model scored against it there measures the noise; "
+                            "check the joint's q̇ (logs.filter_check) or lower the cut-off",
+                          NoisyAccelerationWarning, stacklevel=3)
     if smooth:
         for k in ("q", "qd", "tau") + (("qdd",) if qdd is not None else ()):
             arrays[k] = lowpass(arrays[k], rate, cutoff, order)
-    qdd_arr = arrays["qdd"] if qdd is not None else estimate_acceleration(arrays["qd"], rate, cutoff, order)
+    if qdd is not None:
+        qdd_arr = arrays["qdd"]
     return LogArrays(arrays["q"], arrays["qd"], qdd_arr, arrays["tau"], float(rate), meta)
 
 

@@ -65,7 +65,7 @@ from .logs import DEFAULT_ORDER
 if TYPE_CHECKING:
     from .robots import Robot
 
-__all__ = ["LOGS", "ENV_VAR", "OFFLINE_VAR", "LogInfo", "info", "cache_dir", "fetch", "load", "load_split", "read_ur10",
+__all__ = ["LOGS", "SPLITS", "ENV_VAR", "OFFLINE_VAR", "LogInfo", "info", "cache_dir", "fetch", "load", "load_split", "read_ur10",
            "read_panda",
            "nominal_robot", "panda_friction", "PANDA_FRICTION", "PANDA_DH", "PANDA_INERTIA", "panda_identified",
            "check_panda"]
@@ -85,8 +85,10 @@ class LogInfo:
         folder: its sub-folder in a data folder and in the cache. files: file name -> SHA-256.
         repository, commit: the origin (GitHub), pinned. base_url: the raw download prefix of ``files``.
         licence, citation: of the data. rate: the data set's rate (Hz).
-        train, test: the fixed split, ``(start, end)`` in seconds (``end`` None: the log's end).
+        train, test: the fixed ("replay") split, ``(start, end)`` in seconds (``end`` None: the log's end).
         notes: what is known of the log (columns, conventions, numbers observed).
+        cutoff: the cut-off (Hz) of the zero-phase filter every signal of the log passes through (q̈
+            estimated from it, and q, q̇, τ filtered alike); None: :func:`~i2f_tutorial.logs.auto_cutoff`.
     """
 
     name: str
@@ -102,6 +104,7 @@ class LogInfo:
     train: tuple
     test: tuple
     notes: str = ""
+    cutoff: float | None = None
 
 
 _UR10_COMMIT = "3e6d5f77a015ebdf0bafc4998b7d24f4413afabd"
@@ -119,7 +122,11 @@ _INFO = {
                   "inverse dynamics\", IEEE/RSJ IROS 2015 (data mirrored by W. van Dijk, Inverse_dynamics_learning)"),
         rate=125.0, train=(0.0, 78.0), test=(79.0, None),
         notes=("urPicknPlace (12,349 x 24): q, qd, qdd, tau of joints 1-6 (rad, rad/s, rad/s^2, N m); "
-               "urPicknPlaceHyper repeats its rows (unused). 125 Hz: differences of q match qd at 8 ms."),
+               "urPicknPlaceHyper repeats its rows (unused). 125 Hz: differences of q match qd at 8 ms. "
+               "The logged qdd is an unfiltered backward difference of qd (its PSD over the central difference's "
+               "rises as 1/cos^2(pi f / rate)); auto_cutoff gives 10 Hz (the clip: joint band edges 1.5-3.4 Hz, "
+               "the wrist's qd holds a 52 Hz tone)."),
+        cutoff=10.0,
     ),
     "panda_exciting": LogInfo(
         name="panda_exciting", robot="panda", folder="panda-exciting",
@@ -136,7 +143,9 @@ _INFO = {
                   "IEEE Robotics and Automation Letters 4(4), 2019"),
         rate=200.0, train=(0.0, 14.0), test=(15.0, None),
         notes=("One number per line, 7 per sample for q, qd, tau (rad, rad/s, N m), one time stamp (s) per sample: "
-               "20,544 samples over 0-21.0 s, steps of 0.7-8.8 ms, no qdd."),
+               "20,544 samples over 0-21.0 s, steps of 0.7-8.8 ms, no qdd. Periodic: 13.33 s. Motion below "
+               "0.5 Hz; auto_cutoff gives 4.9 Hz."),
+        cutoff=5.0,
     ),
 }
 
@@ -274,15 +283,17 @@ def fetch(name: str, *, data_dir: str | Path | None = None) -> dict[str, Path]:
 
 
 def read_ur10(path: str | Path, *, cutoff: float | None = None, order: int = DEFAULT_ORDER,
-              qdd: str = "estimated", name: str = "ur10_picknplace") -> Dataset:
+              qdd: str = "estimated", name: str = "ur10_picknplace", smooth: bool | None = None) -> Dataset:
     """A log in the format of ``URpickNplace.mat`` as a data set (no hash check: :func:`load` checks).
 
     Args:
         path: a MATLAB file with a variable ``urPicknPlace`` of shape ``(T, 24)``: columns 0-5 q (rad),
             6-11 q̇ (rad/s), 12-17 q̈ (rad/s²), 18-23 τ (N·m), uniform at 125 Hz.
-        cutoff, order: the q̈ filter (:meth:`Dataset.from_arrays`). qdd: ``"estimated"`` (default:
-            filtered q̇, central differences) or ``"logged"`` (the file's q̈ columns, much noisier).
-        name: the data set's name.
+        cutoff, order: the filter (:meth:`Dataset.from_arrays`; None: auto). qdd: ``"estimated"`` (default:
+            filtered q̇, central differences) or ``"logged"`` (the file's q̈ columns, an unfiltered backward
+            difference: then passed through the same filter as q, q̇ and τ, so that the two variants differ
+            only in the differentiator). name: the data set's name.
+        smooth: filter q, q̇, τ (and the logged q̈) too; None (default): True. False: raw signals.
     Raises:
         ValueError: no such variable, another number of columns, or the bad inputs of ``from_arrays``.
     """
@@ -297,17 +308,19 @@ def read_ur10(path: str | Path, *, cutoff: float | None = None, order: int = DEF
     if x.ndim != 2 or x.shape[1] != 24:
         raise ValueError(f"{path}: urPicknPlace must have 24 columns (q, qd, qdd, tau of 6 joints), got shape {x.shape}")
     return Dataset.from_arrays(x[:, 0:6], x[:, 6:12], x[:, 18:24], rate=_INFO["ur10_picknplace"].rate,
-                               qdd=x[:, 12:18] if qdd == "logged" else None, name=name, cutoff=cutoff, order=order)
+                               qdd=x[:, 12:18] if qdd == "logged" else None, name=name, cutoff=cutoff, order=order,
+                               smooth=True if smooth is None else smooth)
 
 
 def read_panda(folder: str | Path, *, rate: float | None = None, cutoff: float | None = None,
-               order: int = DEFAULT_ORDER, name: str = "panda_exciting") -> Dataset:
+               order: int = DEFAULT_ORDER, name: str = "panda_exciting", smooth: bool | None = None) -> Dataset:
     """Logs in the format of the Panda's ``exciting_traj_*.txt`` as a data set (no hash check).
 
     Args:
         folder: holds ``exciting_traj_{positions,velocity,torques}.txt`` (one number per line, 7 per
             sample: rad, rad/s, N·m) and ``exciting_traj_time.txt`` (one time stamp per sample, s).
-        rate: the rate to resample to (default 200 Hz). cutoff, order: the q̈ filter. name: the data set's name.
+        rate: the rate to resample to (default 200 Hz). cutoff, order: the filter (None: auto). name: the
+        data set's name. smooth: as :meth:`Dataset.from_arrays` (default: q, q̇, τ filtered with q̈'s filter).
     Raises:
         ValueError: a missing file, a count of numbers that is not 7 per sample, or the bad inputs of
             :meth:`Dataset.from_arrays` (uneven lengths, time stamps going backwards, ...).
@@ -324,11 +337,11 @@ def read_panda(folder: str | Path, *, rate: float | None = None, cutoff: float |
         cols[key] = v if key == "time" else v.reshape(-1, 7)
     return Dataset.from_arrays(cols["positions"], cols["velocity"], cols["torques"], t=cols["time"],
                                rate=_INFO["panda_exciting"].rate if rate is None else rate, name=name, cutoff=cutoff,
-                               order=order)
+                               order=order, smooth=smooth)
 
 
 def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = None, cutoff: float | None = None,
-         order: int = DEFAULT_ORDER, qdd: str = "estimated") -> Dataset:
+         order: int = DEFAULT_ORDER, qdd: str = "estimated", smooth: bool = True) -> Dataset:
     """A public log as a :class:`~i2f_tutorial.data.Dataset` (measured torques only: ``tau_true`` None).
 
     The data set's ``robot_id`` is empty (the real robot is not the nominal model, so any model of its
@@ -338,9 +351,13 @@ def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = 
     Args:
         name: one of :data:`LOGS`. data_dir: see :func:`fetch`.
         rate: Panda only: the rate to resample to (default 200 Hz); the UR10 log is uniform at 125 Hz.
-        cutoff, order: the q̈ filter (default 10 Hz, order 4: :meth:`Dataset.from_arrays`).
+        cutoff, order: the zero-phase filter of every signal (default: the log's :attr:`LogInfo.cutoff`,
+            UR10 10 Hz, Panda 5 Hz; order 4: :meth:`Dataset.from_arrays`).
         qdd: ``"estimated"`` (default, both logs: filtered q̇, central differences) or, UR10 only,
-            ``"logged"`` (the log's own q̈ column, much noisier than the estimate).
+            ``"logged"`` (the log's own q̈ column, an unfiltered backward difference, passed through the
+            same filter as the other signals).
+        smooth: True (default): q, q̇, τ (and a logged q̈) pass through the filter the q̈ estimate uses, so
+            forward models' input τ and their q̈ reference see the same processing. False: raw signals.
     Raises:
         ValueError: an unknown name, ``qdd`` or ``rate``; see :func:`fetch`.
     """
@@ -351,28 +368,53 @@ def load(name: str, *, data_dir: str | Path | None = None, rate: float | None = 
     if name == "ur10_picknplace" and rate not in (None, meta.rate):
         raise ValueError(f"the UR10 log is uniform at {meta.rate:g} Hz; rate must be None or {meta.rate:g}, got {rate!r}")
     paths = fetch(name, data_dir=data_dir)
+    cutoff = meta.cutoff if cutoff is None else cutoff
     if name == "ur10_picknplace":
-        ds = read_ur10(paths["URpickNplace.mat"], cutoff=cutoff, order=order, qdd=qdd, name=name)
+        ds = read_ur10(paths["URpickNplace.mat"], cutoff=cutoff, order=order, qdd=qdd, name=name, smooth=smooth)
     else:
-        ds = read_panda(paths["exciting_traj_time.txt"].parent, rate=rate, cutoff=cutoff, order=order, name=name)
+        ds = read_panda(paths["exciting_traj_time.txt"].parent, rate=rate, cutoff=cutoff, order=order, name=name,
+                        smooth=smooth)
     ds.robot_name = f"{meta.robot} (real)"
     ds.meta.update(log=name, licence=meta.licence, citation=meta.citation,
                    origin=f"https://github.com/{meta.repository}/tree/{meta.commit}")
     return ds
 
 
-def load_split(name: str, **kwargs: Any) -> tuple[Dataset, Dataset]:
-    """The fixed ``(train, test)`` split of a log: its first part and its last, 1 s apart (module docstring).
+#: The splits :func:`load_split` makes.
+SPLITS = ("replay", "novel")
+
+
+def load_split(name: str, split: str = "replay", **kwargs: Any) -> tuple[Dataset, Dataset]:
+    """A ``(train, test)`` split of a log.
+
+    * ``"replay"`` (default): the fixed split, the log's first part and its last, 1 s apart (module
+      docstring). Its test states replay training states (the Panda's trajectory is periodic, the UR10's
+      second cycle retraces its first): a score on it measures interpolation along a repeated path.
+    * ``"novel"``: :func:`i2f_tutorial.data.novel_split` with its defaults: a contiguous test block
+      (a fifth of the log) and a training set without any state near a test state.
+
+    Both data sets' ``meta["split"]`` names the split (``"novel"`` adds ``meta["novel_split"]``: the rule's numbers).
 
     Args:
-        name: one of :data:`LOGS`. ``**kwargs``: as :func:`load`.
+        name: one of :data:`LOGS`. split: one of :data:`SPLITS`. ``**kwargs``: as :func:`load`.
     Returns:
         ``(train, test)`` data sets.
+    Raises:
+        ValueError: an unknown split; see :func:`load`.
     """
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     meta, ds = info(name), load(name, **kwargs)
+    if split == "novel":
+        from .data import novel_split
+
+        return novel_split(ds)
     (a, b), (c, d) = meta.train, meta.test
     cut = [len(ds) if x is None else int(round(x * ds.rate)) for x in (a, b, c, d)]
-    return ds.subset(slice(cut[0], cut[1])), ds.subset(slice(cut[2], cut[3]))
+    train, test = ds.subset(slice(cut[0], cut[1])), ds.subset(slice(cut[2], cut[3]))
+    for part in (train, test):
+        part.meta["split"] = "replay"
+    return train, test
 
 
 def nominal_robot(name: str) -> "Robot":
