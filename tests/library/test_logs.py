@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import warnings
 import os
 from pathlib import Path
 
@@ -77,7 +78,12 @@ def test_from_arrays_uniform_log_estimates_qdd_and_has_no_true_torques():
     assert ds.tau_true is None and not ds.has_true_torques and np.isnan(ds.noise_std)
     assert ds.robot_id == bot.fingerprint and ds.robot_name == "arm"
     assert ds.meta["qdd"] == "estimated" and ds.meta["cutoff_hz"] == 10.0 and ds.meta["filter_order"] == 4
-    assert np.array_equal(ds.q, q) and np.array_equal(ds.tau, tau)
+    assert ds.meta["cutoff_rule"] == "default" and ds.meta["smooth"] is True  # 10 s: too short for auto_cutoff
+    # one band: q, q̇ and τ went through the q̈ estimate's filter; smooth=False keeps the raw signals
+    for k, x in (("q", q), ("qd", qd), ("tau", tau)):
+        assert np.allclose(getattr(ds, k), logs.lowpass(x, 200.0, 10.0)) and not np.array_equal(getattr(ds, k), x)
+    raw = data.Dataset.from_arrays(q, qd, tau, rate=200.0, robot=bot, smooth=False)
+    assert np.array_equal(raw.q, q) and np.array_equal(raw.tau, tau) and np.array_equal(raw.qdd, ds.qdd)
     assert np.abs(ds.qdd - qdd)[200:-200].max() < 1e-3 * np.abs(qdd).max()
     with pytest.raises(ValueError, match="not available"):
         ds.true_torques()
@@ -102,7 +108,8 @@ def test_from_arrays_resamples_uneven_time_stamps():
     t = np.cumsum(rng.uniform(0.0007, 0.0088, size=6000))  # the Panda's spread of steps
     w = 2 * np.pi * 0.7
     q = np.sin(w * t)[:, None]
-    ds = data.Dataset.from_arrays(q, w * np.cos(w * t)[:, None], q, t=t, rate=100.0)
+    ds = data.Dataset.from_arrays(q, w * np.cos(w * t)[:, None], q, t=t, rate=100.0, smooth=False)  # q as resampled
+    assert ds.meta["cutoff_rule"] == "auto" and 2.0 <= ds.meta["cutoff_hz"] < 10.0  # 28 s of a 0.7 Hz motion
     grid = t[0] + np.arange(len(ds)) / 100.0
     assert grid[-1] <= t[-1] and ds.meta["t0"] == t[0] and ds.meta["resampled_from_hz"] > 100
     assert np.abs(ds.q[:, 0] - np.sin(w * grid)).max() < 1e-3
@@ -199,12 +206,18 @@ def _write_panda(folder: Path, T=3000, seed=0) -> tuple[np.ndarray, np.ndarray]:
 
 def test_read_ur10_file_written_here(tmp_path):
     x = _write_ur10(tmp_path / "u.mat")
-    ds = real_logs.read_ur10(tmp_path / "u.mat")
+    ds = real_logs.read_ur10(tmp_path / "u.mat", smooth=False)
     assert len(ds) == 400 and ds.dof == 6 and ds.rate == 125.0 and ds.tau_true is None
     assert np.array_equal(ds.q, x[:, :6]) and np.array_equal(ds.qd, x[:, 6:12]) and np.array_equal(ds.tau, x[:, 18:])
     assert np.abs(ds.qdd - x[:, 12:18] + 0.01)[60:-60].max() < 0.01  # estimated, not the logged column
-    logged = real_logs.read_ur10(tmp_path / "u.mat", qdd="logged")
+    logged = real_logs.read_ur10(tmp_path / "u.mat", qdd="logged", smooth=False)
     assert np.array_equal(logged.qdd, x[:, 12:18])
+    # the default: every signal through the q̈ filter, a logged q̈ too (both variants see one band)
+    fc = real_logs.read_ur10(tmp_path / "u.mat").meta["cutoff_hz"]
+    for variant in (real_logs.read_ur10(tmp_path / "u.mat"), real_logs.read_ur10(tmp_path / "u.mat", qdd="logged")):
+        assert variant.meta["smooth"] is True and variant.meta["cutoff_hz"] == fc
+        assert np.allclose(variant.tau, logs.lowpass(x[:, 18:], 125.0, fc))
+    assert np.allclose(real_logs.read_ur10(tmp_path / "u.mat", qdd="logged").qdd, logs.lowpass(x[:, 12:18], 125.0, fc))
     savemat(tmp_path / "bad.mat", {"urPicknPlace": x[:, :20]})
     with pytest.raises(ValueError, match="24 columns"):
         real_logs.read_ur10(tmp_path / "bad.mat")
@@ -357,3 +370,116 @@ def test_plots_of_a_log_use_the_measured_torques():
     assert "measured" in [h.get_text() for h in fig.legends[0].get_texts()]
     with pytest.raises(ValueError, match="tau_true is not available"):
         plots.plot_spectrum(ds, signal="tau_true")
+
+
+# ------------------------------------------------------------------ round 2: one band, the cut-off, noisy q̈, splits
+def _motion_log(T=6000, rate=200.0, noise=1e-4, seed=0, freqs=(0.3, 0.4, 0.5)):
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / rate
+    w = 2 * np.pi * np.asarray(freqs)
+    q = np.sin(w * t[:, None]) / w
+    qd = np.cos(w * t[:, None]) + noise * rng.standard_normal((T, len(freqs)))
+    return q, qd, 3.0 * q + 0.5 * qd
+
+
+def test_a_joint_whose_qdd_is_noise_is_warned_about_by_name():
+    assert issubclass(logs.NoisyAccelerationWarning, UserWarning) and "NoisyAccelerationWarning" in logs.__all__
+    q, qd, tau = _motion_log()
+    qd[:, 1] = 1e-3 * np.random.default_rng(1).standard_normal(len(qd))  # joint 2: no motion, only sensor noise
+    with pytest.warns(logs.NoisyAccelerationWarning, match=r"joint 2 \(SNR") as rec:
+        ds = data.Dataset.from_arrays(q, qd, tau, rate=200.0)
+    assert len(rec) == 1 and "joint 1" not in str(rec[0].message) and "joint 3" not in str(rec[0].message)
+    snr = ds.meta["qdd_snr"]
+    assert len(snr) == 3 and snr[1] < 1.0 and snr[0] > 100 and snr[2] > 100
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", logs.NoisyAccelerationWarning)
+        quiet = data.Dataset.from_arrays(q, qd, tau, rate=200.0, warn=False)  # recorded, not warned
+    assert quiet.meta["qdd_snr"] == snr
+
+
+def test_a_clean_log_is_not_warned_about_and_its_snr_is_high():
+    q, qd, tau = _motion_log(noise=1e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", logs.NoisyAccelerationWarning)
+        ds = data.Dataset.from_arrays(q, qd, tau, rate=200.0)
+    assert min(ds.meta["qdd_snr"]) > 10
+    # the estimate's noise power is what the SNR says: white q̇ noise alone gives an SNR near 0
+    noise = 1e-2 * np.random.default_rng(2).standard_normal((6000, 2))
+    assert np.all(logs.acceleration_snr(noise, 200.0, 5.0) < 0.3)
+
+
+def test_auto_cutoff_follows_the_motion_band_and_ignores_one_joints_tone():
+    q, qd, tau = _motion_log()  # motion up to 0.5 Hz, 30 s
+    fc, rule = logs.auto_cutoff(qd, 200.0)
+    assert rule == "auto" and 3.0 <= fc <= 7.0  # ten times the band edge (Welch bins of 0.125 Hz)
+    t = np.arange(len(qd)) / 200.0
+    toned = qd.copy()
+    toned[:, 2] += 0.05 * np.sin(2 * np.pi * 52.0 * t)  # one joint's resonance (the UR10's wrist)
+    assert logs.auto_cutoff(toned, 200.0) == (fc, "auto")
+    fast = np.cos(2 * np.pi * 3.0 * t)[:, None] * np.ones((1, 3))
+    assert logs.auto_cutoff(fast, 200.0) == (10.0, "auto")  # clipped at default_cutoff
+    assert logs.auto_cutoff(qd[:2000], 200.0) == (10.0, "default")  # 10 s: too short a spectrum
+    ds = data.Dataset.from_arrays(q, qd, tau, rate=200.0)
+    assert ds.meta["cutoff_hz"] == fc and ds.meta["cutoff_rule"] == "auto"
+    assert data.Dataset.from_arrays(q, qd, tau, rate=200.0, cutoff=4.0).meta["cutoff_rule"] == "given"
+
+
+def test_a_given_qdd_is_filtered_only_when_asked():
+    q, qd, tau = _motion_log()
+    qdd = np.gradient(qd, 1 / 200.0, axis=0)
+    given = data.Dataset.from_arrays(q, qd, tau, rate=200.0, qdd=qdd)
+    assert given.meta["smooth"] is False and np.array_equal(given.tau, tau) and "qdd_snr" not in given.meta
+    both = data.Dataset.from_arrays(q, qd, tau, rate=200.0, qdd=qdd, smooth=True, cutoff=5.0)
+    assert np.allclose(both.qdd, logs.lowpass(qdd, 200.0, 5.0)) and np.allclose(both.tau, logs.lowpass(tau, 200.0, 5.0))
+    with pytest.raises(ValueError, match="smooth must be"):
+        data.Dataset.from_arrays(q, qd, tau, rate=200.0, smooth="yes")
+
+
+def _periodic(T=2700, rate=100.0, period=13.0):
+    t = np.arange(T) / rate
+    w = 2 * np.pi / period * np.array([1.0, 2.0, 3.0])
+    q = np.sin(w * t[:, None]); qd = w * np.cos(w * t[:, None]); qdd = -w ** 2 * q
+    return data.Dataset(q, qd, qdd, np.tile(np.arange(T, dtype=float)[:, None], (1, 3)), rate=rate)  # τ: sample index
+
+
+def test_novel_split_does_not_replay_a_periodic_log():
+    from i2f_tutorial.experiments.real_scoring import state_distance
+
+    ds = _periodic()  # 27 s: two periods of 13 s (the Panda's log: 21 s, 13.33 s)
+    replay_train, replay_test = ds.subset(slice(0, 2000)), ds.subset(slice(2100, None))
+    assert np.median(state_distance(replay_train, replay_test)) < 0.01  # a later period retraces an earlier one
+    train, test = data.novel_split(ds)
+    ns = train.meta["novel_split"]
+    assert train.meta["split"] == test.meta["split"] == "novel" and test.meta["novel_split"] == ns
+    assert len(test) == 540 and ns["test_stop"] - ns["test_start"] == 540 and ns["radius"] == 0.5
+    assert np.array_equal(test.q, ds.q[ns["test_start"]:ns["test_stop"]])  # contiguous
+    assert len(train) >= 0.4 * len(ds) and ns["train_fraction"] == len(train) / len(ds)
+    d = state_distance(train, test)
+    assert np.median(d) > 0.3 and ns["median_distance"] >= ns["radius"]
+    # no training sample within the guard (1 s) of the block
+    idx = train.tau[:, 0].astype(int)
+    assert not np.any((idx > ns["test_start"] - 100) & (idx < ns["test_stop"] + 100))
+    with pytest.raises(ValueError, match="leaves"):
+        data.novel_split(ds, test_fraction=0.5, guard=15.0)
+
+
+@needs_mirror
+def test_real_logs_score_consistently_and_split_without_replay():
+    from i2f_tutorial.experiments.real_scoring import state_distance
+
+    with pytest.raises(ValueError, match="split must be one of"):
+        real_logs.load_split("panda_exciting", split="random", data_dir=MIRROR)
+    for name, fc in (("panda_exciting", 5.0), ("ur10_picknplace", 10.0)):
+        assert real_logs.info(name).cutoff == fc
+        raw = real_logs.load(name, data_dir=MIRROR, smooth=False)
+        ds = real_logs.load(name, data_dir=MIRROR)
+        assert ds.meta["cutoff_hz"] == raw.meta["cutoff_hz"] == fc and ds.meta["smooth"] is True
+        assert np.allclose(ds.tau, logs.lowpass(raw.tau, ds.rate, fc)) and np.array_equal(ds.qdd, raw.qdd)
+        assert min(ds.meta["qdd_snr"]) > 5  # no joint of either log is noise-dominated (UR10 wrist 3: 7.4)
+        rtr, rte = real_logs.load_split(name, data_dir=MIRROR)
+        ntr, nte = real_logs.load_split(name, split="novel", data_dir=MIRROR)
+        assert rtr.meta["split"] == "replay" and ntr.meta["split"] == "novel"
+        assert np.median(state_distance(rtr, rte)) < 0.05 < 0.5 < np.median(state_distance(ntr, nte))
+        assert len(ntr) >= 0.4 * len(ds) and len(nte) == round(0.2 * len(ds))
+    logged = real_logs.load("ur10_picknplace", data_dir=MIRROR, qdd="logged")
+    assert logged.meta["smooth"] is True and logged.meta["cutoff_hz"] == 10.0
