@@ -41,11 +41,25 @@ same test segment, with :func:`panda_friction`, with a torque nMSE per joint of 
 but adds the Franka Hand and its fingers (0.76 kg) to link 7; the log is fitted far better without them
 (so the logged arm presumably carried no hand: an inference from the fit, not documented at the origin).
 
-Splits (:func:`load_split`) are fixed: train on the first part of a log, test on its last part,
+Signal processing (:func:`load`): every signal of a log passes through one zero-phase filter, the
+one the q̈ estimate uses (:attr:`LogInfo.cutoff`: UR10 10 Hz, Panda 5 Hz, its motion lying below
+0.5 Hz; the UR10's logged q̈, an unfiltered backward difference, is filtered alike), so a forward
+model's input τ and its q̈ reference see the same processing (``smooth=False``: the raw signals).
+Raw τ against the 10 Hz q̈ put a floor under any forward model's q̈ nMSE, per joint, of 0.37, 0.24,
+0.40, 0.49, 1.8, 2.0, 1.3 (Panda) and 930, 540, 1.9e3, 1.4e4, 3.8e5, 3.9e8 (UR10), now 0
+(``benchmarks/bench_real_scoring.py``). The torque and q̈ numbers quoted above were measured before
+this change (raw signals, 10 Hz).
+
+Splits (:func:`load_split`, ``split="replay"``, the default) are fixed: train on the first part of a log, test on its last part,
 one second apart (so that the zero-phase filter, a few tenths of a second long, does not carry
 test samples into the training set): UR10 train ``[0, 78) s`` (9,750 samples), test
 ``[79, 98.8) s`` (2,474 samples); Panda train ``[0, 14) s`` (2,800 at 200 Hz), test ``[15, 21) s``
-(1,200).
+(1,200). Its test states replay training states (the Panda's trajectory is periodic, 13.33 s; the
+UR10's second cycle retraces its first): median nearest-training distance 0.011 (Panda) and 0.0023
+(UR10; 0.021 and 0.0045 on the raw signals). ``split="novel"`` (:func:`i2f_tutorial.data.novel_split`)
+does not replay: a contiguous fifth of the log as test, no training state within 0.5 (standardized)
+of a test state nor within 1 s of the block: Panda test [9.0, 13.2) s, 2,960 training samples (70 %
+of the log), median distance 4.4; UR10 test [36.9, 56.6) s, 6,468 (52 %), median 4.5.
 """
 from __future__ import annotations
 
