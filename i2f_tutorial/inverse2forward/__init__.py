@@ -34,7 +34,9 @@ import numpy.typing as npt
 from .._checks import as_batch, as_batches, check_alloc, check_finite_output, check_number, check_seed
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
-from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, check_rcond
+from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
+from ._identify import (MEASURE_ROWS, TRUST_THRESHOLD, Identifiability, check_threshold, identifiability,
+                        training_states, warn_undetermined)
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)
@@ -50,7 +52,8 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "GenericForward", "LearnedForward", "RobotForward", "ExactForward", "singular_rows", "solve_components",
            "acceleration_covariance", "sample_forward_dynamics", "SolveReport", "repair_inertia", "repair_solve",
            "needs_repair", "REPAIR_METHODS", "COND_WARN", "compile_forward", "CompiledForward", "COMPILED_TOLERANCE",
-           "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET"]
+           "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
+           "identifiability", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS"]
 
 #: How closely a compiled mean must reproduce a model's own components (relative to their largest magnitude,
 #: at least 1) for :func:`forward_model` and :func:`forward_dynamics` to use it by default: the fast path is the
@@ -100,9 +103,10 @@ def _check_solve_options(repair: object, rcond: float, nominal: object, B_prior:
     return check_rcond(rcond)
 
 
-def forward_model(model: object, *, repair: bool | str = False, rcond: float = DEFAULT_RCOND,
+def forward_model(model: object, *, repair: bool | str | None = None, rcond: float = DEFAULT_RCOND,
                   nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None,
-                  compiled: bool | str = "auto", dof: int | None = None) -> ForwardModel:
+                  compiled: bool | str = "auto", dof: int | None = None, trust: object = "auto",
+                  data: object = None, threshold: float = TRUST_THRESHOLD, fallback: object = None) -> ForwardModel:
     """Compose ``model`` once into a :class:`ForwardModel` ``q̈ = f(q, q̇, τ)``, then call it.
 
     * an inverse-dynamics model (an :class:`~i2f_tutorial.models.InverseDynamicsGP`, LIP, a callable
@@ -111,9 +115,34 @@ def forward_model(model: object, *, repair: bool | str = False, rcond: float = D
     * a learned forward model (``predict(q, qd, tau)``, e.g. SE_FD): a :class:`LearnedForward`;
     * a :class:`ForwardModel`: itself.
 
+    Identifiability (inverse models): Inverse2Forward divides by the learned ``B̂`` (eq. 3), and the data may not
+    determine it on every joint (a real robot's wrist: its inertial torque is far below the torque noise). With
+    ``trust="auto"`` (the default) the composition measures it (:func:`identifiability`: ``r_j`` = the learned
+    inertial torque's spread over the torque noise) on the model's training states (a GP keeps them; another
+    model: give ``data=``) and
+
+    * every joint determined (``r_j >= threshold``; the simulated robots of the paper): exactly the plain
+      Algorithm 1 of before, the same object and the same numbers, with the measure in ``fm.identifiability``;
+    * some joints not determined: a :class:`PartialForward`: their ``q̈`` is the ``fallback``'s and the other
+      joints solve their rows of eq. 3 given it (``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U``), one ``RuntimeWarning``
+      names the joints and their ratio, and each :class:`ForwardResult` says which fell back.
+
+    A model that keeps no training states, without ``data``, is composed as before (``fm.identifiability`` None).
+
     Args:
         model: what to compose.
         repair, rcond, nominal, B_prior: the solve of eq. 3, as in :func:`forward_dynamics` (inverse models only).
+            ``repair=None`` (default): False (the paper's solve) where every joint is trusted, ``"bounded"`` in the
+            per-joint fallback mode (a real robot's learned ``B̂`` is often not PD where the data are thin).
+        trust: ``"auto"`` (default: decided from the data, above), ``"all"`` (the plain solve on every joint; with
+            ``data`` the measure is still reported) or the joints to trust: an ``(n,)`` bool mask or 0-based indices.
+        data: the states to measure on, a Dataset or ``(q, qd, qdd[, tau])`` (default: the model's training
+            states); ``tau`` is needed for a model without ``noise_std_`` (its residual is the noise).
+        threshold: the ratio a joint needs to be determined (:data:`TRUST_THRESHOLD`, 1: the break-even of the
+            solve against ``q̈ = 0``; see :func:`identifiability`).
+        fallback: the undetermined joints' ``q̈``: None (0), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a
+            nominal model), or any forward model (a learned one such as SE_FD, a :class:`ForwardModel`) or
+            inverse model (composed with ``trust="all"``).
         compiled: ``"auto"`` (default): where the model's kernel offers a compiled mean
             (:meth:`~i2f_tutorial.kernels.FastPaths.compiled_mean`: GIP, SE) that reproduces the model's own
             components to :data:`COMPILED_TOLERANCE` on its training states and costs at most
@@ -129,14 +158,20 @@ def forward_model(model: object, *, repair: bool | str = False, rcond: float = D
     Raises:
         ValueError: options that apply to inverse models given for another kind, a misused ``nominal``/``B_prior``,
             ``rcond`` outside (0, 1), a ``dof`` that disagrees with the model's, ``compiled=True`` for a model that
-            cannot be compiled.
-        TypeError: a model that is none of these, a bad ``nominal`` or ``compiled``.
+            cannot be compiled, a ``threshold`` that is not positive and finite, ``data`` of another DoF or with
+            NaN, a ``trust`` mask of another length or joints out of range.
+        TypeError: a model that is none of these, a bad ``nominal``, ``compiled``, ``trust``, ``threshold`` or
+            ``fallback``.
     """
     from ..robots import Robot
 
     if not (isinstance(compiled, bool) or compiled == "auto"):
         raise TypeError(f"compiled must be 'auto', True or False, got {compiled!r}")
-    options = repair is not False or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
+    if repair is not None:
+        check_repair(repair, "forward_model")
+    threshold = check_threshold(threshold)
+    options = (repair not in (None, False) or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
+               or data is not None or fallback is not None or not (isinstance(trust, str) and trust in ("auto", "all")))
     own = model_dof(model)
     if dof is not None:
         dof = int(check_number("dof", dof, low=0, integer=True))
@@ -144,19 +179,19 @@ def forward_model(model: object, *, repair: bool | str = False, rcond: float = D
             raise ValueError(f"dof={dof} disagrees with the model's {own} joints")
     if isinstance(model, ForwardModel):
         if options:
-            raise ValueError("the model is a composed ForwardModel already: give repair/rcond/nominal/B_prior to the "
-                             "forward_model call that built it")
+            raise ValueError("the model is a composed ForwardModel already: give repair/rcond/nominal/B_prior/trust/"
+                             "data/fallback to the forward_model call that built it")
         return model
     if isinstance(model, Robot):
         if options:
-            raise ValueError("repair, rcond, nominal and B_prior apply to inverse-dynamics models; a Robot's forward "
-                             "dynamics is its ABA")
+            raise ValueError("repair, rcond, nominal, B_prior, trust, data and fallback apply to inverse-dynamics "
+                             "models; a Robot's forward dynamics is its ABA")
         return RobotForward(model)
     kind = model_kind(model)
     if kind == "forward":
         if options:
-            raise ValueError(f"repair, rcond, nominal and B_prior apply to inverse-dynamics models; "
-                             f"{type(model).__name__} learns q̈ directly")
+            raise ValueError(f"repair, rcond, nominal, B_prior, trust, data and fallback apply to inverse-dynamics "
+                             f"models; {type(model).__name__} learns q̈ directly")
         fn = getattr(model, "predict", None)
         if not callable(fn):
             raise TypeError(f"forward model {type(model).__name__} must have predict(q, qd, tau)")
@@ -169,11 +204,92 @@ def forward_model(model: object, *, repair: bool | str = False, rcond: float = D
     n = own if own is not None else dof
     if n is None:
         raise ValueError(f"{type(model).__name__} does not say its DoF: pass dof=n")
-    rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
+    check_rcond(rcond)
+    fb = _fallback_model(fallback, n)
     mean = _exact_mean(model, compiled)
+    measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean)
+    if trusted is not None and not trusted.all():
+        repair = "bounded" if repair is None else repair
+        rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
+        if measure is not None and (trust == "auto"):
+            _warn_once(model, measure, data is None)
+        return PartialForward(model, n, trusted, fallback=fb, repair=repair, rcond=rcond, nominal=nominal,
+                              B_prior=B_prior, mean=mean, identifiability=measure)
+    # every joint trusted: exactly the plain Algorithm 1 (the paper's numbers), the measure attached
+    repair = False if repair is None else repair
+    rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
     if mean is not None and repair is False:
-        return CompiledForward(mean, model.robot, getattr(model, "kernel_name", ""), rcond)  # analytic Jacobians
-    return GenericForward(model, n, repair=repair, rcond=rcond, nominal=nominal, B_prior=B_prior, mean=mean)
+        fm: ForwardModel = CompiledForward(mean, model.robot, getattr(model, "kernel_name", ""), rcond)  # analytic Jacobians
+    else:
+        fm = GenericForward(model, n, repair=repair, rcond=rcond, nominal=nominal, B_prior=B_prior, mean=mean)
+    fm.identifiability = measure
+    return fm
+
+
+_MEASURED = CompileCache()  # the measure on a GP's training states, per fitted model: [Identifiability, warned thresholds]
+
+
+def _fallback_model(fallback: object, n: int) -> ForwardModel | None:
+    """``fallback`` as a :class:`ForwardModel` of ``n`` joints (None: q̈ = 0)."""
+    if fallback is None:
+        return None
+    if isinstance(fallback, str) and fallback in ("zero", "zeros"):
+        return None
+    if isinstance(fallback, str):
+        raise TypeError(f"fallback must be None ('zero'), a Robot, a forward model or an inverse model; got {fallback!r}")
+    try:
+        fm = forward_model(fallback, trust="all") if model_kind(fallback) == "inverse" else forward_model(fallback)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"fallback must be None (q̈ = 0), a Robot, a forward model or an inverse model; "
+                        f"{type(fallback).__name__} is not usable: {e}") from e
+    if fm.dof != n:
+        raise ValueError(f"the fallback has {fm.dof} joints, the model {n}")
+    return fm
+
+
+def _trusted_joints(model: object, n: int, trust: object, data: object, threshold: float, mean: object
+                    ) -> tuple[Identifiability | None, np.ndarray | None]:
+    """The measure (None where none can be taken or none is asked) and the trusted mask (None: every joint)."""
+    inertia = None if mean is None else (lambda q: mean.components(q, np.zeros_like(q))[1])
+    if isinstance(trust, str):
+        if trust not in ("auto", "all"):
+            raise ValueError(f"trust must be 'auto', 'all' or the joints to trust (a bool mask or indices), got {trust!r}")
+        if data is not None:
+            measure = identifiability(model, data, threshold=threshold, dof=n, inertia=inertia)
+        elif trust == "auto" and training_states(model) is not None:
+            measure = _MEASURED.get(model, lambda: [identifiability(model, threshold=TRUST_THRESHOLD, inertia=inertia),
+                                                    set()])[0].with_threshold(threshold)
+        else:
+            return None, None
+        return measure, (measure.determined if trust == "auto" else None)
+    mask = np.asarray(trust)
+    if mask.dtype == bool:
+        if mask.shape != (n,):
+            raise ValueError(f"trust as a mask must have shape ({n},) (one per joint), got {mask.shape}")
+    elif mask.ndim == 1 and (mask.size == 0 or np.issubdtype(mask.dtype, np.integer)):
+        if mask.size and (mask.min() < 0 or mask.max() >= n):
+            raise ValueError(f"trust's joint indices must be in 0..{n - 1}, got {mask.tolist()}")
+        idx, mask = mask, np.zeros(n, dtype=bool)
+        mask[idx] = True
+    else:
+        raise TypeError(f"trust must be 'auto', 'all', an ({n},) bool mask or 0-based joint indices, got {trust!r}")
+    measure = identifiability(model, data, threshold=threshold, dof=n, inertia=inertia) if data is not None else None
+    return measure, mask
+
+
+def _warn_once(model: object, measure: Identifiability, cached: bool) -> None:
+    """Warn about the fallback joints once per fitted model and threshold (every call for ``data=``)."""
+    if cached:
+        try:
+            entry = _MEASURED._store.get(model)
+        except TypeError:
+            entry = None
+        if entry is not None:
+            warned = entry[1][1]
+            if measure.threshold in warned:
+                return
+            warned.add(measure.threshold)
+    warn_undetermined(measure, "forward_model")
 
 
 def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.ArrayLike, qd: npt.ArrayLike,
@@ -184,6 +300,10 @@ def forward_dynamics(f: InverseModel | StructuredInverseModel | None, q: npt.Arr
                      nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None,
                      compiled: bool | str = "auto") -> np.ndarray | tuple:
     """Joint accelerations ``q̈ = B̂⁻¹(τ − n̂)`` from an inverse-dynamics model (Algorithm 1).
+
+    This is the raw solve of eq. 3 on every joint (``forward_model(..., trust="all")``): it does not ask whether the
+    data determine ``B̂`` (:func:`identifiability`). For a model of a real robot use :func:`forward_model`, whose
+    default (``trust="auto"``) falls back per joint where they do not.
 
     Args:
         f: inverse-dynamics callable or model (see :func:`components`).

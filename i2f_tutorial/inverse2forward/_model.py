@@ -27,9 +27,10 @@ from .._checks import as_batch, as_batches, check_number
 from ..protocols import check_posterior
 from ._covariance import acceleration_covariance
 from ._queries import components
+from ._repair import SolveReport
 from ._solve import DEFAULT_RCOND, ForwardResult, solve_components
 
-__all__ = ["ForwardModel", "GenericForward", "LearnedForward", "FD_STEP"]
+__all__ = ["ForwardModel", "GenericForward", "PartialForward", "LearnedForward", "FD_STEP"]
 
 #: Relative step of :meth:`ForwardModel.jacobian`'s forward differences (as :class:`~i2f_tutorial.control.MPCTracker`'s).
 FD_STEP = 1e-6
@@ -45,7 +46,10 @@ class ForwardModel:
     Attributes:
         dof: the number of joints. robot: the robot it models (None for a plain function).
         analytic: whether :meth:`jacobian` is analytic (False: forward differences of :meth:`accel`).
-        path: what computes it, for reports: ``"generic"``, ``"compiled"``, ``"robot"`` or ``"learned"``.
+        path: what computes it, for reports: ``"generic"``, ``"compiled"``, ``"robot"``, ``"learned"`` or
+            ``"partial"`` (:class:`PartialForward`).
+        identifiability: how well the data determine ``B̂`` per joint
+            (:class:`~i2f_tutorial.inverse2forward.Identifiability`), where ``forward_model`` measured it; else None.
     """
 
     dynamics: ClassVar[str] = "forward"
@@ -53,6 +57,7 @@ class ForwardModel:
     path: ClassVar[str] = ""
     dof: int
     robot: Any = None
+    identifiability: Any = None
 
     # -- what an implementation provides ------------------------------------------------------------------------
     def _accel(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> ForwardResult:  # pragma: no cover - abstract
@@ -217,6 +222,96 @@ class GenericForward(ForwardModel):
                                       method=options.get("cov_method", "auto"), singular=result.singular,
                                       rank=options.get("cov_rank"), tol=options.get("cov_tol"))
         return result.qdd, cov
+
+
+class PartialForward(GenericForward):
+    """Inverse2Forward where the data determine ``B̂`` only on some joints: eq. 3 on those, a fallback on the rest.
+
+    With ``D`` the trusted (determined) joints and ``U`` the others, ``q̈_U`` is the fallback's (0, or a nominal
+    robot's ABA, or a forward model's prediction) and ``q̈_D`` solves the rows ``D`` of eq. 3 given it,
+
+        ``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U``,
+
+    through the same repaired, singular-aware solve as every other path
+    (:func:`~i2f_tutorial.inverse2forward.solve_components`; ``B̂_DD`` is a principal block, PD where ``B̂`` is).
+    :func:`~i2f_tutorial.inverse2forward.forward_model` builds it when its measure
+    (:func:`~i2f_tutorial.inverse2forward.identifiability`) finds undetermined joints. Each
+    :class:`~i2f_tutorial.inverse2forward.ForwardResult` says which joints fell back (``fallback``); its
+    ``condition`` and ``B`` are those of the block solved (``B`` full-size, the block as solved with). The
+    covariance of this mode is not implemented (a TypeError).
+
+    Args:
+        model, dof, repair, rcond, nominal, B_prior, mean: as :class:`GenericForward` (``nominal``/``B_prior``
+            enter the solve by their ``DD`` block). trusted: ``(n,)`` bool, the joints solved by eq. 3.
+        fallback: None (``q̈_U = 0``) or a :class:`ForwardModel` whose ``q̈_U`` is used.
+        identifiability: the measure that chose ``trusted`` (or None where the caller chose).
+    """
+
+    path = "partial"
+
+    def __init__(self, model: Any, dof: int, trusted: np.ndarray, *, fallback: "ForwardModel | None" = None,
+                 repair: bool | str = False, rcond: float = DEFAULT_RCOND, nominal: Any = None,
+                 B_prior: npt.ArrayLike | None = None, mean: Any = None, identifiability: Any = None) -> None:
+        super().__init__(model, dof, repair=repair, rcond=rcond, nominal=nominal, B_prior=B_prior, mean=mean)
+        self.path = "partial"
+        self.trusted = np.asarray(trusted, dtype=bool).copy()
+        self.trusted.setflags(write=False)
+        self.fallback, self.identifiability = fallback, identifiability
+
+    def _accel(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> ForwardResult:
+        return self.solve(q, self._components(q, qd), tau, qd=qd)
+
+    def fallback_accel(self, q: np.ndarray, qd: np.ndarray | None, tau: np.ndarray) -> np.ndarray:
+        """``(T, n)`` the fallback's accelerations (zeros without a fallback model)."""
+        if self.fallback is None:
+            return np.zeros_like(tau)
+        if qd is None:
+            raise ValueError("PartialForward.solve needs qd= for its fallback model")
+        return np.asarray(self.fallback.predict_rows(q, qd, tau), dtype=np.float64)
+
+    def solve(self, q: np.ndarray, comps: tuple[np.ndarray, np.ndarray, np.ndarray], tau: np.ndarray,
+              qd: np.ndarray | None = None) -> ForwardResult:
+        """``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U`` with components already extracted at ``q`` (``qd``: for a
+        fallback model)."""
+        _, B, nh = (np.asarray(c, dtype=np.float64) for c in comps)
+        T, n = nh.shape
+        D, U = np.flatnonzero(self.trusted), np.flatnonzero(~self.trusted)
+        qdd = np.empty((T, n))
+        qdd[:, U] = self.fallback_accel(q, qd, tau)[:, U]
+        bad_u = ~np.isfinite(qdd[:, U]).all(axis=1)
+        B_out = B.copy()
+        if len(D) == 0:
+            singular = bad_u
+            return ForwardResult(qdd, singular, np.zeros(T, dtype=bool), np.ones(T),
+                                 SolveReport(T, 0, 0, 0.0, bool(self.repair), "none"), B_out, ~self.trusted.copy())
+        B_dd = B[:, D][:, :, D]
+        with np.errstate(invalid="ignore", over="ignore"):
+            coupling = np.einsum("tij,tj->ti", B[:, D][:, :, U], np.where(np.isfinite(qdd[:, U]), qdd[:, U], 0.0))
+        prior = None
+        if self.nominal is not None:
+            prior = np.asarray(self.nominal.inertia(q), dtype=np.float64)
+        elif self.B_prior is not None:
+            prior = np.asarray(self.B_prior, dtype=np.float64)
+        if prior is not None:
+            if prior.shape != (T, n, n):
+                raise ValueError(f"B_prior must have shape (T, n, n) = {(T, n, n)}, got {prior.shape}")
+            prior = prior[:, D][:, :, D]
+        sub = solve_components(q, B_dd, nh[:, D] + coupling, tau[:, D], repair=self.repair, rcond=self.rcond,
+                               B_prior=prior)
+        qdd[:, D] = sub.qdd
+        B_out[np.ix_(np.arange(T), D, D)] = sub.B
+        singular = sub.singular | bad_u
+        return ForwardResult(qdd, singular, sub.repaired, sub.condition, sub.report, B_out, ~self.trusted.copy())
+
+    def covariance(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, **options: Any
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Not implemented for the per-joint fallback mode: a TypeError (``forward_model(..., trust="all")`` has it)."""
+        raise TypeError("PartialForward (the per-joint fallback of forward_model) has no covariance; compose with "
+                        "trust='all' for the posterior covariance of the plain solve of eq. 3")
+
+    def __repr__(self) -> str:
+        fb = [int(j) + 1 for j in np.flatnonzero(~self.trusted)]
+        return f"PartialForward(dof={self.dof}, fallback joints={fb}, fallback={type(self.fallback).__name__})"
 
 
 class LearnedForward(ForwardModel):

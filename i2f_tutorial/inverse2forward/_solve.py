@@ -39,6 +39,9 @@ class ForwardResult:
         report: the batch's :class:`~i2f_tutorial.inverse2forward.SolveReport` (counts), or None for a model that
             solves no ``B̂`` (a robot's ABA, a learned forward model).
         B: ``(T, n, n)`` the inertia solved with (``B̂``, or its repair), or None where no ``B̂`` is solved.
+        fallback: ``(n,)`` the joints whose ``q̈`` came from the fallback instead of ``B̂⁻¹`` (the per-joint
+            mode of :func:`~i2f_tutorial.inverse2forward.forward_model` where the data do not determine ``B̂``:
+            :class:`~i2f_tutorial.inverse2forward.PartialForward`); None where every joint was solved by eq. 3.
     """
 
     qdd: np.ndarray
@@ -47,6 +50,7 @@ class ForwardResult:
     condition: np.ndarray
     report: SolveReport | None = None
     B: np.ndarray | None = None
+    fallback: np.ndarray | None = None
 
     def masked(self) -> np.ndarray:
         """``qdd`` with NaN rows at the singular states (what the rollouts and the MPC integrate)."""

@@ -1,0 +1,216 @@
+"""How well the data determine the learned inertia ``B̂`` of eq. 8, per joint (private).
+
+Public through :mod:`i2f_tutorial.inverse2forward`. Inverse2Forward divides by ``B̂`` (eq. 3): joint ``j``'s
+``q̈`` is read off the part of ``τ_j`` that the inertia explains, ``(B̂ q̈)_j``. Where that inertial torque is far
+below the torque noise (the UR10's wrist joints: 0.008 / 0.0008 / 0.0001 N·m against 0.19-2.1 N·m of noise; the
+PANDA's joints 5-7) the data cannot determine row ``j`` of ``B̂``, and no model can predict ``q̈_j`` through
+``B̂⁻¹``: the solve amplifies the noise by ``1 / B̂_jj``.
+
+:func:`identifiability` measures it from the model's training states (or ``data``): per joint,
+
+    ``r_j = s_j / σ_j``,  ``s_j = std_t[(B̂(q_t) q̈_t)_j]``  (the learned inertial torque's spread),
+
+with ``σ_j`` the torque noise: a GP's learned noise (``model.noise_std_``, torque units), else the residual
+std of ``model(q, q̇, q̈) − τ`` on ``data``. Joint ``j`` is *determined* when ``r_j >= threshold``
+(:data:`TRUST_THRESHOLD`, 1). Why 1: to first order the solve's error on joint ``j`` is the noise over the inertia,
+``δq̈_j ≈ σ_j / B̂_jj``, while ``q̈_j`` spreads by about ``s_j / B̂_jj``; its one-step nMSE is then ``≈ 1 / r_j²``,
+and the fallback ``q̈_j = 0`` has nMSE 1. ``r_j = 1`` is the break-even point; the joints met in practice lie
+far on either side of it (the simulated PANDA: r ≥ 30; the UR10's wrist and the PANDA's joints 5-7: r ≪ 1).
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from .._checks import as_batches, check_number
+
+__all__ = ["Identifiability", "identifiability", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS",
+           "check_threshold"]
+
+#: Default ``r_j`` a joint needs to count as determined by the data (see the module's docstring: the break-even
+#: point of the solve of eq. 3 against ``q̈_j = 0``).
+TRUST_THRESHOLD = 1.0
+#: At most this many states (a fixed-seed random subset) enter :func:`identifiability`: cheap and deterministic.
+MEASURE_ROWS = 2000
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Per joint, how well the data determine ``B̂`` (eq. 8): the inertial torque's spread over the noise.
+
+    Attributes:
+        ratio: ``(n,)`` ``r_j = inertial_std_j / noise_std_j`` (inf where the noise is 0).
+        inertial_std: ``(n,)`` ``s_j = std_t[(B̂(q_t) q̈_t)_j]`` over the measured states, N·m.
+        noise_std: ``(n,)`` the torque noise ``σ_j``, N·m.
+        determined: ``(n,)`` ``ratio >= threshold``: the joints whose ``q̈`` the solve of eq. 3 may give.
+        threshold: the threshold applied.
+        n_rows: how many states were measured.
+        source: where the states came from (``"training states"`` or ``"data"``) and where ``σ`` came from
+            (``"noise_std_"`` or ``"residual"``), e.g. ``"training states, noise_std_"``.
+    """
+
+    ratio: np.ndarray
+    inertial_std: np.ndarray
+    noise_std: np.ndarray
+    determined: np.ndarray
+    threshold: float
+    n_rows: int
+    source: str
+
+    @property
+    def undetermined(self) -> list[int]:
+        """The 0-based joints the data do not determine."""
+        return [int(j) for j in np.flatnonzero(~self.determined)]
+
+    @property
+    def all_determined(self) -> bool:
+        """Whether every joint is determined (then Inverse2Forward is exactly the paper's)."""
+        return bool(self.determined.all())
+
+    def summary(self) -> str:
+        """One line per joint: ratio, ``s_j``, ``σ_j`` and the verdict."""
+        rows = [f"joint {j + 1}: r = {r:.3g} (inertial std {s:.3g} N·m / noise {e:.3g} N·m) "
+                f"{'determined' if d else 'NOT determined'}"
+                for j, (r, s, e, d) in enumerate(zip(self.ratio, self.inertial_std, self.noise_std, self.determined))]
+        return f"identifiability of B̂ (threshold {self.threshold:g}, {self.n_rows} {self.source}):\n  " + "\n  ".join(rows)
+
+    def with_threshold(self, threshold: float) -> "Identifiability":
+        """The same measure judged at another ``threshold``."""
+        t = check_threshold(threshold)
+        return Identifiability(self.ratio, self.inertial_std, self.noise_std, self.ratio >= t, t, self.n_rows,
+                               self.source)
+
+
+def check_threshold(threshold: Any) -> float:
+    """``threshold`` as a positive finite float, else a TypeError (not a number) or ValueError."""
+    if isinstance(threshold, (bool, np.bool_)) or not isinstance(threshold, (int, float, np.integer, np.floating)):
+        raise TypeError(f"threshold must be a positive number (the ratio r_j a joint needs), got "
+                        f"{type(threshold).__name__} {threshold!r}")
+    t = float(threshold)
+    if not np.isfinite(t) or t <= 0:
+        raise ValueError(f"threshold must be a positive finite number (the ratio r_j = inertial torque std / noise "
+                         f"std a joint needs to count as determined), got {threshold!r}")
+    return t
+
+
+def training_states(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(q, q̇, q̈)`` of the states a fitted GP inverse model keeps (its posterior's training inputs: the first
+    ``3n`` columns of every kernel's rows; an inducing posterior keeps its inducing inputs), else None."""
+    gps = getattr(model, "gps_", None)
+    n = getattr(getattr(model, "robot", None), "dof", None)
+    if not gps or n is None or getattr(model, "_inputs", None) != ("q", "qd", "qdd"):
+        return None
+    x = getattr(getattr(gps[0], "posterior", None), "x_train", None)
+    if x is None or x.ndim != 2 or x.shape[1] < 3 * n:
+        return None
+    x = x[:, : 3 * n].detach().cpu().numpy().astype(np.float64)
+    return x[:, :n], x[:, n:2 * n], x[:, 2 * n:3 * n]
+
+
+def _data_arrays(data: Any, n: int) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """``[q, q̇, q̈]`` and ``τ`` (None if absent) of ``data``: a Dataset-like object or a tuple ``(q, q̇, q̈[, τ])``."""
+    if isinstance(data, (tuple, list)):
+        if len(data) not in (3, 4):
+            raise TypeError(f"data as a tuple must be (q, qd, qdd) or (q, qd, qdd, tau), got {len(data)} arrays")
+        fields = dict(zip(("q", "qd", "qdd", "tau"), data))
+    else:
+        missing = [k for k in ("q", "qd", "qdd") if not hasattr(data, k)]
+        if missing:
+            raise TypeError(f"data must be a Dataset (q, qd, qdd, tau) or a tuple (q, qd, qdd[, tau]); "
+                            f"{type(data).__name__} lacks {missing}")
+        fields = {k: getattr(data, k) for k in ("q", "qd", "qdd", "tau") if getattr(data, k, None) is not None}
+    for k, v in fields.items():
+        if np.ndim(v) != 2 or np.shape(v)[1] != n:
+            raise ValueError(f"data.{k} must have shape (T, {n}) (the model's {n} joints), got {np.shape(v)}")
+    arrays, _ = as_batches(n, **{f"data.{k}": v for k, v in fields.items()})
+    return arrays[:3], (arrays[3] if len(arrays) == 4 else None)
+
+
+def identifiability(model: Any, data: Any = None, *, threshold: float = TRUST_THRESHOLD,
+                    max_rows: int = MEASURE_ROWS, seed: int = 0, dof: int | None = None,
+                    inertia: Callable[[np.ndarray], np.ndarray] | None = None) -> Identifiability:
+    """Per joint, how well the data determine the learned inertia ``B̂`` of eq. 8 (Inverse2Forward's eq. 3 divides by it).
+
+    ``r_j = std_t[(B̂(q_t) q̈_t)_j] / σ_j`` over the states of ``data`` (default: the model's training states,
+    :func:`training_states`), at most ``max_rows`` of them (a random subset with ``seed``), ``B̂`` from eqs. 7-8;
+    ``σ_j`` the model's learned noise (``noise_std_``) where it has one, else the residual std of
+    ``model(q, q̇, q̈) − τ`` on ``data``. See the module's docstring for the threshold's reason.
+
+    Args:
+        model: a fitted inverse-dynamics model (a GP: its training states and noise are used; another model:
+            give ``data``).
+        data: ``None`` (the model's training states), a Dataset (``q, qd, qdd, tau``) or a tuple
+            ``(q, qd, qdd[, tau])`` of ``(T, n)`` arrays; ``tau`` is needed where the model has no ``noise_std_``.
+            For a model that interpolates its training data (KNN, an unregularized fit) give held-out data: its
+            training residual is 0 and every joint would look determined.
+        threshold: the ``r_j`` a joint needs to be determined (:data:`TRUST_THRESHOLD`).
+        max_rows: at most this many states are measured. seed: of their subset.
+        dof: the DoF of a plain callable. inertia: ``q -> B̂(q)`` (T, n, n) (default: :func:`components` at
+            ``q̇ = 0``); :func:`forward_model` passes its compiled mean's.
+    Returns:
+        An :class:`Identifiability`.
+    Raises:
+        ValueError: a threshold that is not positive and finite, ``data`` of another DoF or with NaN/inf, no
+            ``data`` for a model that keeps no training states, no ``tau`` where it is needed, fewer than 2 states.
+        TypeError: a threshold that is not a number, ``data`` of the wrong kind.
+    """
+    from ..protocols import model_dof
+    from ._queries import components
+
+    threshold = check_threshold(threshold)
+    max_rows = int(check_number("max_rows", max_rows, low=2, strict=False, integer=True))
+    n = model_dof(model)
+    n = n if n is not None else dof
+    if n is None:
+        raise ValueError(f"{type(model).__name__} does not say its DoF: pass dof=n")
+    tau = None
+    if data is None:
+        states = training_states(model)
+        if states is None:
+            raise ValueError(f"{type(model).__name__} keeps no training states: pass data= (q, qd, qdd, tau) to "
+                             "measure how well they determine B̂")
+        q, qd, qdd = states
+        where = "training states"
+    else:
+        (q, qd, qdd), tau = _data_arrays(data, n)
+        where = "data"
+    T = len(q)
+    if T < 2:
+        raise ValueError(f"identifiability needs at least 2 states, got {T}")
+    if T > max_rows:
+        idx = np.sort(np.random.default_rng(seed).choice(T, max_rows, replace=False))
+        q, qd, qdd = q[idx], qd[idx], qdd[idx]
+        tau = None if tau is None else tau[idx]
+    noise = getattr(model, "noise_std_", None)
+    if noise is not None:
+        sigma = np.asarray(noise, dtype=np.float64).reshape(-1)
+        if sigma.shape != (n,) or not np.isfinite(sigma).all():
+            raise ValueError(f"{type(model).__name__}.noise_std_ must be {n} finite numbers, got {sigma!r}")
+        noise_source = "noise_std_"
+    else:
+        if tau is None:
+            raise ValueError(f"{type(model).__name__} has no noise_std_: pass data= with tau (the residual of "
+                             "model(q, qd, qdd) - tau is the noise)")
+        res = np.asarray(model(q, qd, qdd), dtype=np.float64).reshape(q.shape) - tau
+        sigma = res.std(axis=0)
+        noise_source = "residual"
+    B = (inertia(q) if inertia is not None else components(model, q, np.zeros_like(q))[1])
+    B = np.asarray(B, dtype=np.float64)
+    if not np.isfinite(B).all():
+        raise ValueError("the model's B̂ is not finite at the measured states")
+    s = np.einsum("tij,tj->ti", B, qdd).std(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(sigma > 0, s / np.where(sigma > 0, sigma, 1.0), np.inf)
+    return Identifiability(ratio, s, sigma, ratio >= threshold, threshold, len(q), f"{where}, {noise_source}")
+
+
+def warn_undetermined(measure: Identifiability, where: str = "forward_model") -> None:
+    """The one warning of the per-joint fallback: which joints, their ratio and the threshold."""
+    joints = ", ".join(f"{j + 1} (r = {measure.ratio[j]:.3g})" for j in measure.undetermined)
+    warnings.warn(f"{where}: the data do not determine B̂ on joint(s) {joints} (r = inertial torque std / noise std "
+                  f"< {measure.threshold:g}, from {measure.n_rows} {measure.source}): their q̈ comes from the fallback "
+                  "and the other joints are solved given it; see fm.identifiability, trust='all' for the plain solve",
+                  RuntimeWarning, stacklevel=3)
