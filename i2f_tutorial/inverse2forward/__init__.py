@@ -135,7 +135,9 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
             ``repair=None`` (default): False (the paper's solve) where every joint is trusted, ``"bounded"`` in the
             per-joint fallback mode (a real robot's learned ``B̂`` is often not PD where the data are thin).
         trust: ``"auto"`` (default: decided from the data, above), ``"all"`` (the plain solve on every joint; with
-            ``data`` the measure is still reported) or the joints to trust: an ``(n,)`` bool mask or 0-based indices.
+            ``data`` the measure is still reported), ``"posterior"`` (a GP: decided by the one-step nMSE its
+            posterior predicts, :func:`identifiability` ``posterior=True``; stricter, see there) or the joints to
+            trust: an ``(n,)`` bool mask or 0-based indices.
         data: the states to measure on, a Dataset or ``(q, qd, qdd[, tau])`` (default: the model's training
             states); ``tau`` is needed for a model without ``noise_std_`` (its residual is the noise).
         threshold: the ratio a joint needs to be determined (:data:`TRUST_THRESHOLD`, 1: the break-even of the
@@ -171,7 +173,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
         check_repair(repair, "forward_model")
     threshold = check_threshold(threshold)
     options = (repair not in (None, False) or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
-               or data is not None or fallback is not None or not (isinstance(trust, str) and trust in ("auto", "all")))
+               or data is not None or fallback is not None or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
     own = model_dof(model)
     if dof is not None:
         dof = int(check_number("dof", dof, low=0, integer=True))
@@ -211,8 +213,8 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     if trusted is not None and not trusted.all():
         repair = "bounded" if repair is None else repair
         rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
-        if measure is not None and (trust == "auto"):
-            _warn_once(model, measure, data is None)
+        if measure is not None and isinstance(trust, str):
+            _warn_once(model, measure, data is None and trust == "auto")
         return PartialForward(model, n, trusted, fallback=fb, repair=repair, rcond=rcond, nominal=nominal,
                               B_prior=B_prior, mean=mean, identifiability=measure)
     # every joint trusted: exactly the plain Algorithm 1 (the paper's numbers), the measure attached
@@ -252,8 +254,12 @@ def _trusted_joints(model: object, n: int, trust: object, data: object, threshol
     """The measure (None where none can be taken or none is asked) and the trusted mask (None: every joint)."""
     inertia = None if mean is None else (lambda q: mean.components(q, np.zeros_like(q))[1])
     if isinstance(trust, str):
-        if trust not in ("auto", "all"):
-            raise ValueError(f"trust must be 'auto', 'all' or the joints to trust (a bool mask or indices), got {trust!r}")
+        if trust not in ("auto", "all", "posterior"):
+            raise ValueError(f"trust must be 'auto', 'all', 'posterior' or the joints to trust (a bool mask or "
+                             f"indices), got {trust!r}")
+        if trust == "posterior":
+            measure = identifiability(model, data, threshold=threshold, dof=n, inertia=inertia, posterior=True)
+            return measure, measure.determined
         if data is not None:
             measure = identifiability(model, data, threshold=threshold, dof=n, inertia=inertia)
         elif trust == "auto" and training_states(model) is not None:

@@ -35,6 +35,9 @@ __all__ = ["Identifiability", "identifiability", "training_states", "TRUST_THRES
 TRUST_THRESHOLD = 1.0
 #: At most this many states (a fixed-seed random subset) enter :func:`identifiability`: cheap and deterministic.
 MEASURE_ROWS = 2000
+#: Of those, at most this many enter the posterior's predicted nMSE (its covariance costs a triangular solve of
+#: size N per state and joint).
+COV_ROWS = 200
 
 
 @dataclass(frozen=True)
@@ -42,14 +45,17 @@ class Identifiability:
     """Per joint, how well the data determine ``B̂`` (eq. 8): the inertial torque's spread over the noise.
 
     Attributes:
-        ratio: ``(n,)`` ``r_j = inertial_std_j / noise_std_j`` (inf where the noise is 0).
+        ratio: ``(n,)`` the measure judged: for a model with a posterior ``1 / sqrt(predicted_nmse_j)``, else
+            ``inertial_std_j / noise_std_j`` (inf where the noise is 0).
         inertial_std: ``(n,)`` ``s_j = std_t[(B̂(q_t) q̈_t)_j]`` over the measured states, N·m.
         noise_std: ``(n,)`` the torque noise ``σ_j``, N·m.
         determined: ``(n,)`` ``ratio >= threshold``: the joints whose ``q̈`` the solve of eq. 3 may give.
         threshold: the threshold applied.
         n_rows: how many states were measured.
         source: where the states came from (``"training states"`` or ``"data"``) and where ``σ`` came from
-            (``"noise_std_"`` or ``"residual"``), e.g. ``"training states, noise_std_"``.
+            (``"posterior"``, ``"noise_std_"`` or ``"residual"``), e.g. ``"training states, posterior"``.
+        predicted_nmse: ``(n,)`` for a model with a posterior: the one-step nMSE of eq. 3 its posterior predicts
+            on these states (``mean_t Var(q̈_tj) / var_t(q̈_tj)``, first order); else None.
     """
 
     ratio: np.ndarray
@@ -59,6 +65,7 @@ class Identifiability:
     threshold: float
     n_rows: int
     source: str
+    predicted_nmse: np.ndarray | None = None
 
     @property
     def undetermined(self) -> list[int]:
@@ -72,7 +79,7 @@ class Identifiability:
 
     def summary(self) -> str:
         """One line per joint: ratio, ``s_j``, ``σ_j`` and the verdict."""
-        rows = [f"joint {j + 1}: r = {r:.3g} (inertial std {s:.3g} N·m / noise {e:.3g} N·m) "
+        rows = [f"joint {j + 1}: r = {r:.3g} (inertial torque std {s:.3g} N·m, noise {e:.3g} N·m) "
                 f"{'determined' if d else 'NOT determined'}"
                 for j, (r, s, e, d) in enumerate(zip(self.ratio, self.inertial_std, self.noise_std, self.determined))]
         return f"identifiability of B̂ (threshold {self.threshold:g}, {self.n_rows} {self.source}):\n  " + "\n  ".join(rows)
@@ -81,7 +88,7 @@ class Identifiability:
         """The same measure judged at another ``threshold``."""
         t = check_threshold(threshold)
         return Identifiability(self.ratio, self.inertial_std, self.noise_std, self.ratio >= t, t, self.n_rows,
-                               self.source)
+                               self.source, self.predicted_nmse)
 
 
 def check_threshold(threshold: Any) -> float:
@@ -131,7 +138,8 @@ def _data_arrays(data: Any, n: int) -> tuple[list[np.ndarray], np.ndarray | None
 
 def identifiability(model: Any, data: Any = None, *, threshold: float = TRUST_THRESHOLD,
                     max_rows: int = MEASURE_ROWS, seed: int = 0, dof: int | None = None,
-                    inertia: Callable[[np.ndarray], np.ndarray] | None = None) -> Identifiability:
+                    inertia: Callable[[np.ndarray], np.ndarray] | None = None,
+                    posterior: bool = False) -> Identifiability:
     """Per joint, how well the data determine the learned inertia ``B̂`` of eq. 8 (Inverse2Forward's eq. 3 divides by it).
 
     ``r_j = std_t[(B̂(q_t) q̈_t)_j] / σ_j`` over the states of ``data`` (default: the model's training states,
@@ -150,6 +158,12 @@ def identifiability(model: Any, data: Any = None, *, threshold: float = TRUST_TH
         max_rows: at most this many states are measured. seed: of their subset.
         dof: the DoF of a plain callable. inertia: ``q -> B̂(q)`` (T, n, n) (default: :func:`components` at
             ``q̇ = 0``); :func:`forward_model` passes its compiled mean's.
+        posterior: for a GP model, judge by the one-step nMSE of eq. 3 its posterior predicts instead
+            (``ratio = 1 / sqrt(predicted_nmse)``, same threshold: nMSE 1 is the break-even against ``q̈ = 0``).
+            Off by default: it sees through a learned ``B̂`` whose inertial torque is large only because it cancels
+            against ``n̂`` (a real log: the UR10's GIP, every joint predicted nMSE > 1), but an unstructured kernel's
+            posterior (SE) is wide at the ``q̇ = 0`` queries even where its mean is good (the simulated 3-DoF
+            PANDA: joints 1-2 flagged), so it would move the simulated numbers.
     Returns:
         An :class:`Identifiability`.
     Raises:
@@ -204,13 +218,44 @@ def identifiability(model: Any, data: Any = None, *, threshold: float = TRUST_TH
     s = np.einsum("tij,tj->ti", B, qdd).std(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(sigma > 0, s / np.where(sigma > 0, sigma, 1.0), np.inf)
-    return Identifiability(ratio, s, sigma, ratio >= threshold, threshold, len(q), f"{where}, {noise_source}")
+    predicted = None
+    if posterior and callable(getattr(model, "query_functional_variance", None)):
+        predicted = _posterior_nmse(model, n, q, qd, qdd, tau, seed)
+        with np.errstate(divide="ignore"):
+            ratio = 1.0 / np.sqrt(predicted)
+        noise_source = "posterior"
+    return Identifiability(ratio, s, sigma, ratio >= threshold, threshold, len(q), f"{where}, {noise_source}",
+                           predicted)
+
+
+def _posterior_nmse(model: Any, n: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray | None,
+                    seed: int) -> np.ndarray:
+    """``(n,)`` the one-step nMSE of eq. 3 that the model's posterior predicts at these states:
+    ``mean_t Var(q̈_tj) / var_t(q̈_tj)`` with ``Var(q̈)`` the first-order covariance of
+    :func:`~i2f_tutorial.inverse2forward.acceleration_covariance` (posterior of ``ĝ, B̂, n̂`` and the torque noise),
+    on at most :data:`COV_ROWS` of the states; a state whose ``B̂`` is singular counts as an infinite variance."""
+    from ._model import GenericForward
+
+    if len(q) > COV_ROWS:
+        idx = np.sort(np.random.default_rng(seed).choice(len(q), COV_ROWS, replace=False))
+        q, qd, qdd = q[idx], qd[idx], qdd[idx]
+        tau = None if tau is None else tau[idx]
+    if tau is None:
+        tau = np.asarray(model(q, qd, qdd), dtype=np.float64).reshape(q.shape)  # the model's torque there
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, cov = GenericForward(model, n).covariance(q, qd, tau)
+    var = np.diagonal(cov, axis1=1, axis2=2)
+    var = np.where(np.isfinite(var), var, np.inf)
+    spread = qdd.var(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(spread > 0, var.mean(axis=0) / np.where(spread > 0, spread, 1.0), np.inf)
 
 
 def warn_undetermined(measure: Identifiability, where: str = "forward_model") -> None:
     """The one warning of the per-joint fallback: which joints, their ratio and the threshold."""
     joints = ", ".join(f"{j + 1} (r = {measure.ratio[j]:.3g})" for j in measure.undetermined)
-    warnings.warn(f"{where}: the data do not determine B̂ on joint(s) {joints} (r = inertial torque std / noise std "
+    warnings.warn(f"{where}: the data do not determine B̂ on joint(s) {joints} (r "
                   f"< {measure.threshold:g}, from {measure.n_rows} {measure.source}): their q̈ comes from the fallback "
                   "and the other joints are solved given it; see fm.identifiability, trust='all' for the plain solve",
                   RuntimeWarning, stacklevel=3)
