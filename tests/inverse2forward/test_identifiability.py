@@ -1,0 +1,141 @@
+"""Identifiability-aware Inverse2Forward: the measure of how well the data determine B̂, and the per-joint fallback."""
+import warnings
+
+import numpy as np
+import pytest
+
+import i2f_tutorial.inverse2forward as i2f
+
+B0 = np.diag([2.0, 1e-3])  # joint 2's inertia is far below the torque noise
+SIGMA = 0.1
+
+
+class Linear:
+    """tau = B0 qdd + c: a model whose B̂ is known (no gravity, no velocity terms, c = 0.5 on joint 1)."""
+
+    dof = 2
+
+    def __call__(self, q, qd, qdd):
+        return np.asarray(qdd) @ B0.T + np.array([0.5, 0.0])
+
+
+def _data(T=400, seed=0):
+    rng = np.random.default_rng(seed)
+    q, qd, qdd = rng.standard_normal((3, T, 2))
+    tau = Linear()(q, qd, qdd) + SIGMA * rng.standard_normal((T, 2))
+    return q, qd, qdd, tau
+
+
+def test_measure_known_answer():
+    q, qd, qdd, tau = _data()
+    m = i2f.identifiability(Linear(), (q, qd, qdd, tau))
+    # s_j = std(B0 qdd)_j = B0_jj std(qdd_j); sigma_j = residual std = SIGMA (to sampling error)
+    np.testing.assert_allclose(m.inertial_std, np.diag(B0) * qdd.std(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(m.noise_std, SIGMA, rtol=0.1)
+    np.testing.assert_allclose(m.ratio, m.inertial_std / m.noise_std, rtol=1e-12)
+    assert m.ratio[0] > 15 and m.ratio[1] < 0.02
+    assert m.determined.tolist() == [True, False] and m.undetermined == [1]
+    assert m.threshold == i2f.TRUST_THRESHOLD and m.n_rows == 400 and "residual" in m.source
+    assert m.with_threshold(1e-3).determined.tolist() == [True, True]
+
+
+def test_measure_subset_is_bounded_and_deterministic():
+    q, qd, qdd, tau = _data(T=3000)
+    a = i2f.identifiability(Linear(), (q, qd, qdd, tau), max_rows=500)
+    b = i2f.identifiability(Linear(), (q, qd, qdd, tau), max_rows=500)
+    assert a.n_rows == 500 and np.array_equal(a.ratio, b.ratio)
+
+
+def test_fallback_joint_and_solved_joint():
+    q, qd, qdd, tau = _data()
+    with pytest.warns(RuntimeWarning, match=r"joint\(s\) 2 \(r = 0\.0"):
+        fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+    assert isinstance(fm, i2f.PartialForward) and fm.identifiability.undetermined == [1]
+    res = fm.accel(q, qd, tau)
+    assert res.fallback.tolist() == [False, True]
+    assert np.all(res.qdd[:, 1] == 0.0)  # the default fallback: q̈ = 0
+    np.testing.assert_allclose(res.qdd[:, 0], (tau[:, 0] - 0.5) / B0[0, 0], rtol=1e-12)
+    nmse = ((res.qdd - qdd) ** 2).mean(axis=0) / qdd.var(axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        raw = i2f.forward_model(Linear(), dof=2, trust="all").predict(q, qd, tau)
+    raw_nmse = ((raw - qdd) ** 2).mean(axis=0) / qdd.var(axis=0)
+    assert nmse[0] < 0.01 and nmse[1] == pytest.approx(1.0, rel=0.2)  # q̈ = 0: the variance itself
+    assert raw_nmse[1] > 1e3  # B̂⁻¹ amplifies the noise by 1 / B0_22 = 1000
+    assert fm.repair == "bounded"  # the mode's default repair
+
+
+def test_fallback_to_a_given_forward_model():
+    q, qd, qdd, tau = _data()
+
+    class Truth:
+        dynamics = "forward"
+        dof = 2
+
+        def predict(self, q, qd, tau):
+            return np.linalg.solve(B0, (np.asarray(tau) - [0.5, 0.0]).T).T
+
+    with pytest.warns(RuntimeWarning):
+        fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback=Truth())
+    res = fm.accel(q, qd, tau)
+    np.testing.assert_array_equal(res.qdd[:, 1], Truth().predict(q, qd, tau)[:, 1])
+
+
+def test_well_determined_simulated_model_is_bit_identical(gip3, se3, sets):
+    _, test = sets
+    for model in (gip3, se3):
+        fm = i2f.forward_model(model)
+        plain = i2f.forward_model(model, trust="all")
+        assert type(fm) is type(plain) and fm.identifiability.all_determined
+        assert "training states" in fm.identifiability.source and plain.identifiability is None
+        assert np.all(fm.identifiability.ratio > 10)
+        a, b = fm.accel(test.q, test.qd, test.tau), plain.accel(test.q, test.qd, test.tau)
+        assert np.array_equal(a.qdd, b.qdd) and a.fallback is None
+        assert np.array_equal(a.qdd, i2f.forward_dynamics(model, test.q, test.qd, test.tau, warn=False))
+
+
+def test_explicit_trust_mask_with_nominal_fallback(gip3, sets, panda3):
+    _, test = sets
+    fm = i2f.forward_model(gip3, trust=[0, 1], fallback=panda3, repair=False)  # the plain block solve
+    assert isinstance(fm, i2f.PartialForward)
+    res = fm.accel(test.q, test.qd, test.tau)
+    assert res.fallback.tolist() == [False, False, True]
+    np.testing.assert_array_equal(res.qdd[:, 2], panda3.forward_dynamics(test.q, test.qd, test.tau)[:, 2])
+    g, B, nh = i2f.components(gip3, test.q, test.qd)
+    rhs = test.tau[:, :2] - nh[:, :2] - B[:, :2, 2] * res.qdd[:, 2:3]
+    np.testing.assert_allclose(res.qdd[:, :2], np.linalg.solve(B[:, :2, :2], rhs[..., None])[..., 0], rtol=1e-8,
+                               atol=1e-8)
+    with pytest.raises(TypeError, match="no covariance"):
+        fm.covariance(test.q, test.qd, test.tau)
+
+
+def test_bad_inputs():
+    q, qd, qdd, tau = _data()
+    with pytest.raises(ValueError, match="threshold must be a positive"):
+        i2f.identifiability(Linear(), (q, qd, qdd, tau), threshold=0)
+    with pytest.raises(ValueError, match="threshold must be a positive"):
+        i2f.forward_model(Linear(), dof=2, threshold=float("nan"))
+    with pytest.raises(TypeError, match="threshold must be a positive number"):
+        i2f.identifiability(Linear(), (q, qd, qdd, tau), threshold="2")
+    with pytest.raises(ValueError, match=r"shape \(T, 2\)"):
+        i2f.identifiability(Linear(), (q[:, :1], qd, qdd, tau))
+    bad = tau.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, bad))
+    with pytest.raises(ValueError, match="keeps no training states"):
+        i2f.identifiability(Linear())
+    with pytest.raises(ValueError, match="tau"):
+        i2f.identifiability(Linear(), (q, qd, qdd))
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        i2f.forward_model(Linear(), dof=2, trust=np.array([True, False, True]))
+    with pytest.raises(ValueError, match="trust must be"):
+        i2f.forward_model(Linear(), dof=2, trust="some")
+    with pytest.raises(TypeError, match="fallback"):
+        i2f.forward_model(Linear(), dof=2, trust=[0], fallback="nominal")
+
+
+def test_plain_callable_without_data_is_unchanged():
+    q, qd, _, tau = _data()
+    fm = i2f.forward_model(Linear(), dof=2)
+    assert type(fm) is i2f.GenericForward and fm.identifiability is None
