@@ -40,7 +40,7 @@ if TYPE_CHECKING:
 
     from .robots import Robot
 
-__all__ = ["InverseModel", "StructuredInverseModel", "PosteriorModel", "FunctionalPosteriorModel",
+__all__ = ["keep_fit_sample", "FIT_SAMPLE_ROWS", "InverseModel", "StructuredInverseModel", "PosteriorModel", "FunctionalPosteriorModel",
            "AffinePosteriorModel", "AffineInverseModel", "ForwardDynamicsModel", "ForwardPosteriorModel", "AccelerationFn", "DynamicsModel",
            "model_kind", "is_inverse", "is_affine_in_acceleration", "torques_follow_from_components", "model_dof", "check_posterior",
            "check_inverse_model", "affine_torques", "robot_identity", "check_saved_robot", "SavableModel", "PersistentModel", "load_model", "read_model_file",
@@ -335,6 +335,28 @@ def check_saved_robot(saved: dict, robot: object, path: object) -> None:
                          f"robot given is {now['name']!r} (fingerprint {now['fingerprint']})")
 
 
+#: At most this many training rows a fitted inverse model keeps (:func:`keep_fit_sample`), evenly spaced in time.
+FIT_SAMPLE_ROWS = 2000
+
+
+def keep_fit_sample(model: object, dataset: object, rows: int = FIT_SAMPLE_ROWS) -> None:
+    """Keep on ``model`` (``model.fit_sample_``) at most ``rows`` of the training rows it was fitted on, evenly
+    spaced over the data set: ``{"q", "qd", "qdd", "tau"}``, float64 ``(m, n)`` arrays (q̈ and τ as measured).
+
+    :func:`~i2f_tutorial.inverse2forward.forward_model` checks Inverse2Forward on them (its default
+    ``trust="auto"``: which joints the data determine, :func:`~i2f_tutorial.inverse2forward.identifiability`), so
+    that decision is made from the data the model saw, with no data passed again; :meth:`PersistentModel.save`
+    writes them with the model. A data set without ``q̈`` or ``τ`` keeps nothing (``fit_sample_`` None).
+    """
+    fields = {k: getattr(dataset, k, None) for k in ("q", "qd", "qdd", "tau")}
+    if any(v is None for v in fields.values()):
+        model.fit_sample_ = None  # type: ignore[attr-defined]
+        return
+    N = len(fields["q"])
+    idx = np.unique(np.linspace(0, N - 1, min(int(rows), N)).round().astype(int)) if N else np.zeros(0, dtype=int)
+    model.fit_sample_ = {k: np.array(np.asarray(v, dtype=np.float64)[idx]) for k, v in fields.items()}  # type: ignore[attr-defined]
+
+
 class PersistentModel:
     """The base of every model the library saves: per-joint GPs and Lagrangian models alike.
 
@@ -382,6 +404,9 @@ class PersistentModel:
         import torch
 
         body = self._file_state()
+        sample = getattr(self, "fit_sample_", None)
+        if sample is not None:  # the rows forward_model checks Inverse2Forward on (keep_fit_sample)
+            body = {**body, "fit_sample": {k: torch.as_tensor(v) for k, v in sample.items()}}
         if isinstance(path, (str, os.PathLike)):
             from pathlib import Path as _Path
 
@@ -416,7 +441,11 @@ class PersistentModel:
         if state.get("format") != found.file_format:
             raise ValueError(f"{path} holds a {found.__name__} of format {state.get('format')}, not a {found.__name__} "
                              f"of format {found.file_format} (the layout this version of the library reads)")
-        return found._from_file(state, path, robot, **options)
+        model = found._from_file(state, path, robot, **options)
+        sample = state.get("fit_sample")
+        if sample is not None:
+            model.fit_sample_ = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in sample.items()}
+        return model
 
 
 def load_model(path: "str | Path | IO[bytes]", robot: object, **options: object) -> object:

@@ -60,6 +60,8 @@ from .base import register_experiment
 from .derived import DerivedExperiment, DerivedOptions, parse_setup
 from .options import check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
+from ..inverse2forward import forward_model
+from ..protocols import model_kind
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -164,13 +166,16 @@ class ForwardUse(DerivedExperiment):
         t0 = time.perf_counter()
         robot, _, test, learned = self.source_models(context, setup, cfg.estimators)
         models = {"true": robot, **learned}
+        # the paper's Inverse2Forward on every joint (trust="all"): these are simulated robots, and the experiment
+        # shows the method itself, not the per-joint fallback forward_model's default would choose from the data
+        fms = {k: (forward_model(m, trust="all") if model_kind(m) == "inverse" else m) for k, m in models.items()}
         phases = {"load": time.perf_counter() - t0}
         numbers: dict = {self.setting_name: setup, "robot": robot.name, "dof": robot.dof}
         arrays: dict[str, np.ndarray] = {}
 
         report("k-step prediction")
         t0 = time.perf_counter()
-        ks = rollout.k_step_errors(models, test, o.horizons, starts=o.starts, method=o.method)
+        ks = rollout.k_step_errors(fms, test, o.horizons, starts=o.starts, method=o.method)
         numbers["k_step"] = {"horizons_s": ks.horizons.tolist(), "starts": int(len(ks.starts))}
         for label in models:
             qs = ks.quantiles(label, (0.25, 0.5, 0.75))
@@ -185,7 +190,7 @@ class ForwardUse(DerivedExperiment):
             ref = control.Reference.from_dataset(test, o.segment_s, segments=o.segments)
             w = float(o.ct_bandwidth)
             ctrl = control.ComputedTorque(robot, w * w, 2.0 * w)
-            loops = {label: control.closed_loop(m, ctrl, ref, method=o.method) for label, m in models.items()}
+            loops = {label: control.closed_loop(m, ctrl, ref, method=o.method) for label, m in fms.items()}
             true = loops["true"]
             block: dict = {"segments": int(ref.shape[0]), "segment_s": float(o.segment_s),
                            "controller": f"computed torque with the true parameters, {w:g} rad/s, critically damped"}

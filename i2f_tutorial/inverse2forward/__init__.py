@@ -35,8 +35,8 @@ from .._checks import as_batch, as_batches, check_alloc, check_finite_output, ch
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
-from ._identify import (MEASURE_ROWS, TRUST_THRESHOLD, Identifiability, check_threshold, identifiability,
-                        training_states, warn_undetermined)
+from ._identify import (MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD, Identifiability, check_threshold,
+                        identifiability, training_states, validated_identifiability, warn_undetermined)
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)
@@ -53,7 +53,13 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "acceleration_covariance", "sample_forward_dynamics", "SolveReport", "repair_inertia", "repair_solve",
            "needs_repair", "REPAIR_METHODS", "COND_WARN", "compile_forward", "CompiledForward", "COMPILED_TOLERANCE",
            "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
-           "identifiability", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS"]
+           "identifiability", "validated_identifiability", "training_states", "TRUST_THRESHOLD", "VALIDATED_THRESHOLD",
+           "MEASURE_ROWS", "TRUST_MODES"]
+
+#: The values of :func:`forward_model`'s ``trust`` besides an explicit mask: ``"auto"`` (decided from the data, the
+#: default: :func:`validated_identifiability`), ``"all"`` (the plain solve of eq. 3 on every joint), ``"ratio"`` and
+#: ``"posterior"`` (decided by :func:`identifiability`'s two measures).
+TRUST_MODES = ("auto", "all", "ratio", "posterior")
 
 #: How closely a compiled mean must reproduce a model's own components (relative to their largest magnitude,
 #: at least 1) for :func:`forward_model` and :func:`forward_dynamics` to use it by default: the fast path is the
@@ -106,7 +112,7 @@ def _check_solve_options(repair: object, rcond: float, nominal: object, B_prior:
 def forward_model(model: object, *, repair: bool | str | None = None, rcond: float = DEFAULT_RCOND,
                   nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None,
                   compiled: bool | str = "auto", dof: int | None = None, trust: object = "auto",
-                  data: object = None, threshold: float = TRUST_THRESHOLD, fallback: object = None) -> ForwardModel:
+                  data: object = None, threshold: float | None = None, fallback: object = None) -> ForwardModel:
     """Compose ``model`` once into a :class:`ForwardModel` ``q̈ = f(q, q̇, τ)``, then call it.
 
     * an inverse-dynamics model (an :class:`~i2f_tutorial.models.InverseDynamicsGP`, LIP, a callable
@@ -117,17 +123,19 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
 
     Identifiability (inverse models): Inverse2Forward divides by the learned ``B̂`` (eq. 3), and the data may not
     determine it on every joint (a real robot's wrist: its inertial torque is far below the torque noise). With
-    ``trust="auto"`` (the default) the composition measures it (:func:`identifiability`: ``r_j`` = the learned
-    inertial torque's spread over the torque noise) on the model's training states (a GP keeps them; another
-    model: give ``data=``) and
+    ``trust="auto"`` (the default) the composition checks eq. 3 on rows the model was fitted on
+    (:func:`validated_identifiability`: every inverse model of the library keeps up to 2,000 of its training rows,
+    ``fit_sample_``; or ``data=``): the ``q̈`` it solves from the measured torques against the measured ``q̈``, per
+    joint, and
 
-    * every joint determined (``r_j >= threshold``; the simulated robots of the paper): exactly the plain
-      Algorithm 1 of before, the same object and the same numbers, with the measure in ``fm.identifiability``;
-    * some joints not determined: a :class:`PartialForward`: their ``q̈`` is the ``fallback``'s and the other
-      joints solve their rows of eq. 3 given it (``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U``), one ``RuntimeWarning``
-      names the joints and their ratio, and each :class:`ForwardResult` says which fell back.
+    * every joint predicted (``r_j = 1 / sqrt(nMSE_j) >= threshold``; the simulated robots of the paper): exactly
+      the plain Algorithm 1 of before, the same object and the same numbers, with the measure in
+      ``fm.identifiability``;
+    * some joints not: a :class:`PartialForward`: their ``q̈`` is the ``fallback``'s and the other joints solve
+      their rows of eq. 3 given it (``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U``, ``repair="bounded"``), one
+      ``RuntimeWarning`` names the joints and their ratio, and each :class:`ForwardResult` says which fell back.
 
-    A model that keeps no training states, without ``data``, is composed as before (``fm.identifiability`` None).
+    A model that keeps no fit sample, without ``data``, is composed as before (``fm.identifiability`` None).
 
     Args:
         model: what to compose.
@@ -135,13 +143,13 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
             ``repair=None`` (default): False (the paper's solve) where every joint is trusted, ``"bounded"`` in the
             per-joint fallback mode (a real robot's learned ``B̂`` is often not PD where the data are thin).
         trust: ``"auto"`` (default: decided from the data, above), ``"all"`` (the plain solve on every joint; with
-            ``data`` the measure is still reported), ``"posterior"`` (a GP: decided by the one-step nMSE its
-            posterior predicts, :func:`identifiability` ``posterior=True``; stricter, see there) or the joints to
-            trust: an ``(n,)`` bool mask or 0-based indices.
-        data: the states to measure on, a Dataset or ``(q, qd, qdd[, tau])`` (default: the model's training
-            states); ``tau`` is needed for a model without ``noise_std_`` (its residual is the noise).
-        threshold: the ratio a joint needs to be determined (:data:`TRUST_THRESHOLD`, 1: the break-even of the
-            solve against ``q̈ = 0``; see :func:`identifiability`).
+            ``data`` the measure is still reported), ``"ratio"`` or ``"posterior"`` (decided by
+            :func:`identifiability`: the learned inertial torque over the noise, or the one-step nMSE a GP's
+            posterior predicts) or the joints to trust: an ``(n,)`` bool mask or 0-based indices.
+        data: the rows to check on, a Dataset or ``(q, qd, qdd, tau)`` (default: the model's ``fit_sample_``);
+            held-out rows make the check stricter.
+        threshold: the ``r_j`` a joint needs: None (default) is the mode's own, :data:`VALIDATED_THRESHOLD` (2,
+            an in-sample nMSE of at most 0.25) for ``"auto"``, :data:`TRUST_THRESHOLD` (1) for the others.
         fallback: the undetermined joints' ``q̈``: None (0), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a
             nominal model), or any forward model (a learned one such as SE_FD, a :class:`ForwardModel`) or
             inverse model (composed with ``trust="all"``).
@@ -171,7 +179,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
         raise TypeError(f"compiled must be 'auto', True or False, got {compiled!r}")
     if repair is not None:
         check_repair(repair, "forward_model")
-    threshold = check_threshold(threshold)
+    threshold = None if threshold is None else check_threshold(threshold)
     options = (repair not in (None, False) or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
                or data is not None or fallback is not None or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
     own = model_dof(model)
@@ -209,7 +217,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     check_rcond(rcond)
     fb = _fallback_model(fallback, n)
     mean = _exact_mean(model, compiled)
-    measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean)
+    measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond)
     if trusted is not None and not trusted.all():
         repair = "bounded" if repair is None else repair
         rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
@@ -249,22 +257,30 @@ def _fallback_model(fallback: object, n: int) -> ForwardModel | None:
     return fm
 
 
-def _trusted_joints(model: object, n: int, trust: object, data: object, threshold: float, mean: object
+def _trusted_joints(model: object, n: int, trust: object, data: object, threshold: float | None, mean: object,
+                    fallback: object = None, rcond: float = DEFAULT_RCOND
                     ) -> tuple[Identifiability | None, np.ndarray | None]:
     """The measure (None where none can be taken or none is asked) and the trusted mask (None: every joint)."""
     inertia = None if mean is None else (lambda q: mean.components(q, np.zeros_like(q))[1])
     if isinstance(trust, str):
-        if trust not in ("auto", "all", "posterior"):
-            raise ValueError(f"trust must be 'auto', 'all', 'posterior' or the joints to trust (a bool mask or "
+        if trust not in TRUST_MODES:
+            raise ValueError(f"trust must be one of {TRUST_MODES} or the joints to trust (a bool mask or "
                              f"indices), got {trust!r}")
-        if trust == "posterior":
-            measure = identifiability(model, data, threshold=threshold, dof=n, inertia=inertia, posterior=True)
+        if trust in ("posterior", "ratio"):
+            measure = identifiability(model, data, threshold=TRUST_THRESHOLD if threshold is None else threshold,
+                                      dof=n, inertia=inertia, posterior=trust == "posterior")
             return measure, measure.determined
+        t = VALIDATED_THRESHOLD if threshold is None else threshold
         if data is not None:
-            measure = identifiability(model, data, threshold=threshold, dof=n, inertia=inertia)
-        elif trust == "auto" and training_states(model) is not None:
-            measure = _MEASURED.get(model, lambda: [identifiability(model, threshold=TRUST_THRESHOLD, inertia=inertia),
-                                                    set()])[0].with_threshold(threshold)
+            measure = validated_identifiability(model, data, threshold=t, dof=n, mean=mean, rcond=rcond,
+                                                fallback=fallback)
+        elif getattr(model, "fit_sample_", None) is not None and trust == "auto":
+            key = (t, id(fallback), rcond)
+            entry = _MEASURED.get(model, lambda: [{}, set()])
+            if key not in entry[0]:
+                entry[0][key] = validated_identifiability(model, threshold=t, dof=n, mean=mean, rcond=rcond,
+                                                          fallback=fallback)
+            measure = entry[0][key]
         else:
             return None, None
         return measure, (measure.determined if trust == "auto" else None)

@@ -27,7 +27,7 @@ import numpy as np
 
 from .._checks import as_batches, check_number
 
-__all__ = ["Identifiability", "identifiability", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS",
+__all__ = ["Identifiability", "identifiability", "validated_identifiability", "VALIDATED_THRESHOLD", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS",
            "check_threshold"]
 
 #: Default ``r_j`` a joint needs to count as determined by the data (see the module's docstring: the break-even
@@ -259,3 +259,101 @@ def warn_undetermined(measure: Identifiability, where: str = "forward_model") ->
                   f"< {measure.threshold:g}, from {measure.n_rows} {measure.source}): their q̈ comes from the fallback "
                   "and the other joints are solved given it; see fm.identifiability, trust='all' for the plain solve",
                   RuntimeWarning, stacklevel=3)
+
+
+#: Default ``r_j`` of the validated measure (:func:`validated_identifiability`): the check runs on rows the
+#: model was fitted on, where its torque residual is smaller than on new states, so it asks for a margin over the
+#: break-even 1: an in-sample one-step nMSE of at most ``1 / 2² = 0.25``.
+VALIDATED_THRESHOLD = 2.0
+
+
+def _nmse(pred: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``(n,)`` mean squared error over the reference's variance per joint (inf where a prediction is not finite)."""
+    var = ref.var(axis=0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        mse = np.mean((pred - ref) ** 2, axis=0)
+    mse = np.where(np.isfinite(mse), mse, np.inf)
+    return np.where(var > 0, mse / np.where(var > 0, var, 1.0), np.where(mse > 0, np.inf, 0.0))
+
+
+def validated_identifiability(model: Any, sample: Any = None, *, threshold: float = VALIDATED_THRESHOLD,
+                              dof: int | None = None, mean: Any = None, rcond: float | None = None,
+                              fallback: Any = None) -> Identifiability:
+    """Which joints Inverse2Forward (eq. 3) predicts on the model's own data: the default of :func:`forward_model`.
+
+    The check the other measures stand in for, made directly: on rows the model was fitted on (``sample``: default
+    ``model.fit_sample_``, at most 2,000 training rows evenly spaced in time that every inverse model of the library
+    keeps, :func:`~i2f_tutorial.protocols.keep_fit_sample`), solve eq. 3 for ``q̈`` from the *measured* torques and
+    compare with the measured ``q̈``: per joint the one-step ``nMSE_j`` (mean squared error over the variance of
+    ``q̈_j``; ``q̈_j = 0`` scores about 1) and ``r_j = 1 / sqrt(nMSE_j)``.
+
+    1. The plain solve (the paper's, no repair) on every joint: if every ``r_j >= threshold``, every joint is
+       determined and :func:`forward_model` is exactly Algorithm 1 (the simulated robots of the paper: their
+       in-sample ``r_j`` are in the tens to thousands).
+    2. Otherwise the per-joint fallback (:class:`PartialForward`, ``repair="bounded"``): starting from every joint,
+       the joint with the largest ``nMSE_j`` is handed to the fallback (``q̈_j = 0``, or ``fallback``'s) and the
+       others are solved again given it, until every joint left has ``r_j >= threshold`` (or none is left).
+       ``ratio`` holds each joint's ``r_j`` in the last solve that had it.
+
+    It asks nothing of how ``B̂`` was learned: a ``B̂`` whose inertial torque is large only because ``n̂``
+    cancels it (a GP on a real log whose torques hardly see the inertia) fails here as it fails on new data.
+
+    Args:
+        model: a fitted inverse model. sample: ``None`` (``model.fit_sample_``), a Dataset or ``(q, qd, qdd, tau)``.
+        threshold: the ``r_j`` a joint needs (:data:`VALIDATED_THRESHOLD`). dof: of a plain callable.
+        mean: a compiled mean (its components are used, as :func:`forward_model` would). rcond: of the solve.
+        fallback: a :class:`ForwardModel` for the joints handed over (None: ``q̈ = 0``).
+    Returns:
+        An :class:`Identifiability` (``source`` ``"fit sample, validated"`` or ``"data, validated"``;
+        ``predicted_nmse`` the in-sample nMSE of eq. 3 per joint; ``inertial_std`` the learned inertial torque's
+        spread ``std_t[(B̂ q̈)_j]``; ``noise_std`` the in-sample torque residual's std).
+    Raises:
+        ValueError: no sample (the model keeps none and none is given), a sample without ``tau``, of another DoF,
+            with NaN or inf, or of fewer than 2 rows; a threshold that is not positive and finite.
+        TypeError: a threshold that is not a number, a sample of the wrong kind.
+    """
+    from ..protocols import model_dof
+    from ._model import PartialForward
+    from ._queries import components
+    from ._solve import DEFAULT_RCOND, solve_components
+
+    threshold = check_threshold(threshold)
+    n = model_dof(model)
+    n = n if n is not None else dof
+    if n is None:
+        raise ValueError(f"{type(model).__name__} does not say its DoF: pass dof=n")
+    where = "data"
+    if sample is None:
+        sample = getattr(model, "fit_sample_", None)
+        where = "fit sample"
+        if sample is None:
+            raise ValueError(f"{type(model).__name__} keeps no fit sample (fit_sample_): pass data= (q, qd, qdd, tau)")
+        sample = tuple(sample[k] for k in ("q", "qd", "qdd", "tau"))
+    (q, qd, qdd), tau = _data_arrays(sample, n)
+    if tau is None:
+        raise ValueError("the validated measure needs the measured torques: data must carry tau")
+    if len(q) < 2:
+        raise ValueError(f"identifiability needs at least 2 states, got {len(q)}")
+    rcond = DEFAULT_RCOND if rcond is None else rcond
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        g, B, nh = (np.asarray(c, dtype=np.float64) for c in (mean.components(q, qd) if mean is not None
+                                                               else components(model, q, qd)))
+        inertial = np.einsum("tij,tj->ti", B, qdd)
+        resid = (tau - (nh + inertial)).std(axis=0)
+        inertial_std = inertial.std(axis=0)
+        nmse = _nmse(solve_components(q, B, nh, tau, repair=False, rcond=rcond).qdd, qdd)
+        ratio = np.where(nmse > 0, 1.0 / np.sqrt(np.where(nmse > 0, nmse, 1.0)), np.inf)
+        trusted = np.ones(n, dtype=bool)
+        if not (ratio >= threshold).all():
+            while trusted.any():
+                pf = PartialForward(model, n, trusted, fallback=fallback, repair="bounded", rcond=rcond)
+                err = _nmse(pf.solve(q, (g, B, nh), tau, qd=qd).qdd, qdd)
+                r = np.where(err > 0, 1.0 / np.sqrt(np.where(err > 0, err, 1.0)), np.inf)
+                ratio[trusted] = r[trusted]
+                nmse[trusted] = err[trusted]
+                worst = int(np.argmax(np.where(trusted, err, -np.inf)))
+                if ratio[worst] >= threshold:
+                    break
+                trusted[worst] = False
+    return Identifiability(ratio, inertial_std, resid, trusted, threshold, len(q), f"{where}, validated", nmse)

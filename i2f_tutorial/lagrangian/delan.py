@@ -32,6 +32,7 @@ from tqdm import tqdm
 from .._checks import as_batch, as_batches, check_bool, check_dataset_robot, check_number, check_seed, unbatch
 from ._base import EnergyModel, robot_joints
 from ._features import JOINT_TYPES
+from ..protocols import keep_fit_sample
 
 __all__ = ["DeLaNModel", "ACTIVATIONS", "DIAGONAL_OFFSET", "SIGN_SPEED"]
 
@@ -336,6 +337,7 @@ class DeLaNModel(EnergyModel):
         self.loss_history_ = history
         # the experiments' timing split (as the GPs and LIP): the Adam steps are the one, gradient-based phase
         self.timings_ = {"hyperparameters": [time.perf_counter() - t0], "posterior": [0.0]}
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     # -- prediction ------------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from ._base import EnergyModel, robot_joints
 from ._kernel import JOINT_TYPES, KERNEL_NAMES, LagrangianKernel
 from ._posterior import gaussian_nll, minimize_with_best
 from ..gp import cho_solve, cholesky_with_jitter, flush_denormals, random_subset
+from ..protocols import keep_fit_sample
 
 __all__ = ["LagrangianGP", "LSEModel", "KERNEL_NAMES", "JOINT_TYPES", "JITTER"]
 
@@ -165,6 +166,7 @@ class LagrangianGP(EnergyModel):
         self.X_, self.L_ = X, L
         self.beta_ = torch.einsum("ylbe,yl->ybe", self.kernel_.coefficients(qd, qdd), alpha.view(N, self.dof))
         self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     def _factor(self) -> torch.Tensor:

@@ -27,6 +27,7 @@ from ._features import JOINT_TYPES, LagrangianFeatures
 from ._posterior import (WeightPosterior, accumulate_precision, dual_mean, evidence_hyperparameters,
                                     factor_precision, qr_posterior)
 from ..gp import random_subset
+from ..protocols import keep_fit_sample
 
 __all__ = ["LIPModel", "LagrangianFeatures", "JOINT_TYPES", "MAX_FEATURES", "lip_model", "load_energy_model",
            "evidence_subset_size", "EVIDENCE_BUDGET"]
@@ -169,6 +170,7 @@ class LIPModel(EnergyModel):
         self.prior_variance_ = s.numpy()
         self.noise_std_ = noise.numpy()
         self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}  # one entry: all joints
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     def _posterior(self, q, qd, qdd, tau, s: torch.Tensor, noise: torch.Tensor) -> WeightPosterior:

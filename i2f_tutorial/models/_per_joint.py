@@ -24,6 +24,7 @@ from ._config import DTYPES, NOISE_FLOOR_WARN, TrainingConfig, dtype_name
 from ..gp import JointGP, posterior_class, random_subset
 from ..kernels import FastPaths, check_kernel_instance, kernel_class
 from ..protocols import PersistentModel
+from ..protocols import keep_fit_sample
 
 if TYPE_CHECKING:
     from ..data import Dataset
@@ -259,6 +260,8 @@ class PerJointGP(PersistentModel):
             tim["posterior"].append(tp)
         self.gps_, self.loss_history, self.timings_ = gps, hist, tim
         self.jitter_ = [gp.jitter for gp in gps]
+        if getattr(self, "dynamics", "") == "inverse":
+            keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     # -- prediction -----------------------------------------------------------------------------

@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .._checks import as_batches, check_bool, check_dataset_robot, unbatch
+from ..protocols import keep_fit_sample
 
 if TYPE_CHECKING:
     from ..data import Dataset
@@ -106,6 +107,7 @@ class RigidBodyLS:
         self.viscous_ = theta[p:p + n] if self.friction else np.zeros(n)
         self.coulomb_ = theta[p + n:] if self.friction else np.zeros(n)
         self.rank_ = int(rank)
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     def _base_rank(self, columns: int) -> int:
@@ -175,6 +177,7 @@ class RigidBodyPrior:
         else:
             check_dataset_robot(self.nominal_robot, dataset, "RigidBodyPrior", fingerprint=False)
         as_batches(self.nominal_robot.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike) -> np.ndarray:
@@ -211,6 +214,7 @@ class FrictionPrior:
     def fit(self, dataset: Any) -> "FrictionPrior":
         """Nothing to learn; checks that ``dataset`` has the robot's DoF and finite values."""
         self.rigid_body.fit(dataset)
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     def predict(self, q: Any, qd: Any, qdd: Any) -> Any:

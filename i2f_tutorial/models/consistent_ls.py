@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .._checks import as_batches, check_dataset_robot, check_number, unbatch
-from ..protocols import PersistentModel, affine_torques, check_saved_robot, robot_identity
+from ..protocols import PersistentModel, affine_torques, check_saved_robot, robot_identity, keep_fit_sample
 from .baselines import RigidBodyLS
 
 if TYPE_CHECKING:
@@ -256,6 +256,7 @@ class PhysicallyConsistentLS(RigidBodyLS, PersistentModel):
         self._finish()
         pred = A @ np.concatenate([self.parameters_, self.viscous_, self.coulomb_] if self.friction else [self.parameters_])
         self.residual_rmse_ = float(np.sqrt(np.mean((pred - y) ** 2)))
+        keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
 
     def _finish(self) -> None:

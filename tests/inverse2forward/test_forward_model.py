@@ -96,7 +96,7 @@ def test_an_exact_compiled_gip_is_the_default_and_matches_the_generic_path(gip3,
 
 
 def test_a_kernel_without_a_compiled_mean_keeps_the_generic_path(sp3, sets):
-    fm = i2f.forward_model(sp3)
+    fm = i2f.forward_model(sp3, trust="all")  # the plain solve: this small fit's joint 1 fails the data check
     assert isinstance(fm, i2f.GenericForward) and fm.path == "generic"
     ds = sets[1]
     np.testing.assert_array_equal(fm.accel(ds.q, ds.qd, ds.tau).qdd,
@@ -119,7 +119,7 @@ def test_the_kernel_decides_its_compiled_mean(gip3, panda3, sets):
     for gp in se.gps_:
         gp.kernel.__class__ = Offers
     assert i2f.compile_reason(se) is None
-    assert isinstance(i2f.forward_model(se, compiled=True), i2f.CompiledForward)
+    assert isinstance(i2f.forward_model(se, compiled=True, trust="all"), i2f.CompiledForward)
     for gp in se.gps_:
         gp.kernel.__class__ = MySE
     i2f.forward_model(se)  # not cached across the class change: the posteriors are the same objects, so clear

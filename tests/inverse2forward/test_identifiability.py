@@ -1,10 +1,12 @@
 """Identifiability-aware Inverse2Forward: the measure of how well the data determine B̂, and the per-joint fallback."""
+import dataclasses
 import warnings
 
 import numpy as np
 import pytest
 
 import i2f_tutorial.inverse2forward as i2f
+from conftest import SMALL
 
 B0 = np.diag([2.0, 1e-3])  # joint 2's inertia is far below the torque noise
 SIGMA = 0.1
@@ -81,14 +83,14 @@ def test_fallback_to_a_given_forward_model():
     np.testing.assert_array_equal(res.qdd[:, 1], Truth().predict(q, qd, tau)[:, 1])
 
 
-def test_well_determined_simulated_model_is_bit_identical(gip3, se3, sets):
+def test_well_determined_simulated_model_is_bit_identical(gip3, sets):
     _, test = sets
-    for model in (gip3, se3):
+    for model in (gip3,):  # (the small SE fit's in-sample q̈ is worse than q̈ = 0 on joint 1: it falls back)
         fm = i2f.forward_model(model)
         plain = i2f.forward_model(model, trust="all")
         assert type(fm) is type(plain) and fm.identifiability.all_determined
-        assert "training states" in fm.identifiability.source and plain.identifiability is None
-        assert np.all(fm.identifiability.ratio > 10)
+        assert fm.identifiability.source == "fit sample, validated" and plain.identifiability is None
+        assert np.all(fm.identifiability.ratio > 10)  # in-sample q̈ nMSE below 1 %: far above the threshold 2
         a, b = fm.accel(test.q, test.qd, test.tau), plain.accel(test.q, test.qd, test.tau)
         assert np.array_equal(a.qdd, b.qdd) and a.fallback is None
         assert np.array_equal(a.qdd, i2f.forward_dynamics(model, test.q, test.qd, test.tau, warn=False))
@@ -139,3 +141,42 @@ def test_plain_callable_without_data_is_unchanged():
     q, qd, _, tau = _data()
     fm = i2f.forward_model(Linear(), dof=2)
     assert type(fm) is i2f.GenericForward and fm.identifiability is None
+
+
+def test_the_default_check_hands_over_the_joints_eq3_cannot_predict(panda3, sets):
+    """The validated measure (the default of forward_model): on data whose torques carry noise far above the
+    inertial torque on one joint, that joint's in-sample q̈ from eq. 3 is worse than q̈ = 0 and it falls back; the
+    others are still solved, and the fit sample travels with a saved model."""
+    import io
+
+    from i2f_tutorial import models
+
+    train, test = sets
+    rng = np.random.default_rng(0)
+    tau = train.tau.copy()
+    tau[:, 2] += rng.normal(0.0, 50.0 * np.std(train.tau[:, 2]), len(train))
+    noisy = dataclasses.replace(train, tau=tau)
+    m = models.InverseDynamicsGP(panda3, "gip", **SMALL).fit(noisy)
+    assert m.fit_sample_["tau"].shape == (min(len(noisy), 2000), 3)
+    with pytest.warns(RuntimeWarning, match="joint"):
+        fm = i2f.forward_model(m)
+    idn = fm.identifiability
+    # joint 3 falls back; joint 1, coupled to it through B̂_13 (its q̈_3 = 0 is wrong), goes too; joint 2 stays
+    assert idn.source == "fit sample, validated" and not idn.determined[2] and idn.determined[1]
+    assert idn.ratio[2] < i2f.VALIDATED_THRESHOLD <= idn.ratio[1]
+    res = fm.accel(test.q, test.qd, test.tau)
+    assert res.fallback.tolist() == (~idn.determined).tolist() and np.all(res.qdd[:, 2] == 0.0)
+    assert np.all(np.isfinite(res.qdd[:, 1])) and np.any(res.qdd[:, 1] != 0.0)
+    buf = io.BytesIO()
+    m.save(buf)
+    buf.seek(0)
+    back = models.InverseDynamicsGP.load(buf, panda3)
+    np.testing.assert_array_equal(back.fit_sample_["qdd"], m.fit_sample_["qdd"])
+    assert i2f.forward_model(back).identifiability.determined.tolist() == idn.determined.tolist()
+
+
+def test_the_validated_measure_refuses_a_sample_without_torques(gip3, sets):
+    with pytest.raises(ValueError, match="tau"):
+        i2f.validated_identifiability(gip3, (sets[1].q, sets[1].qd, sets[1].qdd))
+    with pytest.raises(ValueError, match="shape"):
+        i2f.validated_identifiability(gip3, (sets[1].q[:, :2], sets[1].qd, sets[1].qdd, sets[1].tau))
