@@ -337,7 +337,8 @@ def simulate(
 
 
 def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5, guard: float = 1.0,
-                min_train_fraction: float = 0.4, candidates: int = 16) -> tuple[Dataset, Dataset]:
+                min_train_fraction: float = 0.4, candidates: int = 16, choose: str = "most_training"
+                ) -> tuple[Dataset, Dataset]:
     """A ``(train, test)`` split of any log whose test states the training set does not replay.
 
     The rule (every number an argument):
@@ -351,8 +352,11 @@ def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5,
        the pool, every sample within ``radius`` (standardized units) of some test state is removed. If that
        leaves fewer than ``min_train_fraction · T`` samples, the radius shrinks until it leaves exactly
        that many (the block is skipped if even the whole pool is too small).
-    4. The block kept is the one whose test states lie farthest from their nearest training state
-       (the largest median nearest-training distance).
+    4. The block kept (``choose``): ``"most_training"`` (default) the one that keeps the most training samples
+       among those whose full ``radius`` was kept (every test state at least ``radius`` from every training
+       state: no replay, yet the test states as near the training data as that allows); if none keeps it, the
+       farthest; ``"farthest"``: the one whose test states lie farthest from their nearest training state (the
+       largest median nearest-training distance: hard extrapolation).
 
     A periodic or retraced log thus loses the repetitions of the test block from its training set: on the
     Panda's log (period 13.33 s) and the UR10's (two cycles) the median distance grows from 0.021 and 0.0045
@@ -378,6 +382,8 @@ def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5,
     check_number("guard", guard, low=0.0)
     if isinstance(candidates, bool) or not isinstance(candidates, (int, np.integer)) or candidates < 1:
         raise ValueError(f"candidates must be a positive integer, got {candidates!r}")
+    if choose not in ("most_training", "farthest"):
+        raise ValueError(f"choose must be 'most_training' or 'farthest', got {choose!r}")
     T = len(ds)
     L = int(round(test_fraction * T))
     need = int(np.ceil(min_train_fraction * T))
@@ -388,6 +394,7 @@ def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5,
     sd = x.std(0)
     x = (x - x.mean(0)) / np.where(sd > 1e-12, sd, 1.0)
     best = None
+    found = []
     for s in np.unique(np.linspace(0, T - L, int(candidates)).round().astype(int)):
         pool = np.r_[0:max(s - g, 0), min(s + L + g, T):T]
         if len(pool) < need:
@@ -398,13 +405,18 @@ def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5,
             r = float(np.sort(d_pool)[::-1][need - 1])
         keep = pool[d_pool >= r]
         med = float(np.median(cKDTree(x[keep]).query(x[s:s + L])[0]))
-        if best is None or med > best[0]:
-            best = (med, int(s), keep, r)
+        found.append((med, int(s), keep, r))
+    if found:
+        full = [f for f in found if f[3] >= float(radius)]
+        if choose == "most_training" and full:
+            best = max(full, key=lambda f: (len(f[2]), f[0]))
+        else:
+            best = max(found, key=lambda f: f[0])
     if best is None:
         raise ValueError(f"no test block of {L} samples leaves {need} training samples ({min_train_fraction:g} of the "
                          f"log) {guard:g} s away from it: lower test_fraction, guard or min_train_fraction")
     med, s, keep, r = best
-    info = {"test_start": s, "test_stop": s + L, "radius": r, "guard_s": float(guard),
+    info = {"test_start": s, "test_stop": s + L, "radius": r, "guard_s": float(guard), "choose": choose,
             "train_fraction": len(keep) / T, "median_distance": med}
     train, test = ds.subset(keep), ds.subset(slice(s, s + L))
     for part in (train, test):

@@ -459,6 +459,12 @@ def test_novel_split_does_not_replay_a_periodic_log():
     # no training sample within the guard (1 s) of the block
     idx = train.tau[:, 0].astype(int)
     assert not np.any((idx > ns["test_start"] - 100) & (idx < ns["test_stop"] + 100))
+    # "farthest" trades training data for distance; the default keeps the most training data at the full radius
+    far_train, far_test = data.novel_split(ds, choose="farthest")
+    assert np.median(state_distance(far_train, far_test)) >= np.median(d) - 1e-12
+    assert ns["choose"] == "most_training" and len(train) >= len(far_train)
+    with pytest.raises(ValueError, match="choose"):
+        data.novel_split(ds, choose="nearest")
     with pytest.raises(ValueError, match="leaves"):
         data.novel_split(ds, test_fraction=0.5, guard=15.0)
 
