@@ -198,7 +198,8 @@ def lowpass(x: npt.ArrayLike, rate: float, cutoff: float | None = None, order: i
     sos = signal.butter(order, cutoff, btype="low", fs=rate, output="sos")
     # pad (odd extension) over about three periods of the cut-off, not scipy's few samples: the ends
     # then err by a few percent instead of tens (a 1 Hz sine at 200 Hz, 10 Hz cut-off: 2 % against 11 %)
-    return signal.sosfiltfilt(sos, x, axis=0, padlen=need - 1)
+    # sosfiltfilt returns a reversed view (negative strides): copy, so torch.from_numpy and friends take it
+    return np.ascontiguousarray(signal.sosfiltfilt(sos, x, axis=0, padlen=need - 1))
 
 
 def estimate_acceleration(qd: npt.ArrayLike, rate: float, cutoff: float | None = None,

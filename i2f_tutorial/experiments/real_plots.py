@@ -57,7 +57,7 @@ def plot_real_robots(results: dict, *, fig: "Figure | None" = None) -> "Figure":
                                                (results["acc_nmse"], "q̈ nMSE (median over joints)")]):
             ax = axes[row, c]
             for name, per in block.get(log, {}).items():
-                secs = sorted(per, key=float)
+                secs = sorted((x for x in per if x != "novel"), key=float)  # the novel split is no training length
                 ax.plot([float(s) for s in secs], [median_over_joints(per[s]) for s in secs], ms=4, lw=1.3,
                         **_style(name))
             ax.set_yscale("log")
@@ -140,21 +140,27 @@ def plot_error_by_distance(results: dict, setting: str, what: str = "torque", *,
     return fig
 
 
+#: What :func:`real_table` shows.
+REAL_TABLES = ("torque", "acc", "acc_logged", "acc_all", "acc_logged_all")
+
+
 def real_table(results: dict, setting: str, what: str = "torque") -> tuple[list[str], list[list[str]]]:
     """``(header, rows)`` of one setting for :func:`i2f_tutorial.book.show_table`: nMSE per joint, the
     median over joints and (``what="acc"``) the not-PD and singular B̂ counts; baselines first.
 
     Args:
         results: ``run.results``. setting: e.g. ``"ur10:78"``.
-        what: ``"torque"``, ``"acc"`` (against the estimated q̈) or ``"acc_logged"`` (UR10: the logged q̈).
+        what: ``"torque"``, ``"acc"`` (against the estimated q̈: the default ``forward_model`` call of the inverse
+            models) or ``"acc_logged"`` (UR10: the logged q̈); ``"acc_all"`` / ``"acc_logged_all"``: the inverse models'
+            solve of eq. 3 on every joint (the experiment's ``repair``).
     Raises:
         ValueError: an unknown setting or ``what``.
     """
     _check(results)
     if setting not in results["settings"]:
         raise ValueError(f"unknown setting {setting!r}; settings: {sorted(results['settings'])}")
-    if what not in ("torque", "acc", "acc_logged"):
-        raise ValueError(f"what must be 'torque', 'acc' or 'acc_logged', got {what!r}")
+    if what not in REAL_TABLES:
+        raise ValueError(f"what must be one of {REAL_TABLES}, got {what!r}")
     p = results["settings"][setting]
     n = p["dof"]
     header = ["estimator", *[f"joint {j + 1}" for j in range(n)], "median"]

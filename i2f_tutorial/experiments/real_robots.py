@@ -4,18 +4,27 @@ Data efficiency on hardware (the paper's experiment 2): every estimator is train
 ``s`` seconds of a log's fixed training split and tested on its final segment
 (:func:`i2f_tutorial.real_logs.load_split`: UR10 train ``[0, 78)`` s, test ``[79, 98.8)`` s; Panda
 train ``[0, 14)`` s, test ``[15, 21)`` s). A *setting* is ``"<log>:<seconds>"``, ``"ur10:20"`` or
-``"panda:7"``. The robot of both is the example-robot-data model (:func:`~i2f_tutorial.real_logs.nominal_robot`:
+``"panda:7"``. Those test segments **replay** training states (the Panda's trajectory is periodic, the UR10's
+second cycle retraces its first), so ``"<log>:novel"`` adds the split whose test states the training data never
+visit (:func:`i2f_tutorial.data.novel_split`: a test block and every training sample at least 0.5 standardized
+units from all its states). Every signal of both logs passes through the same zero-phase filter (the Panda's
+at 5 Hz, the UR10's at 10 Hz), so the forward models' torque inputs and their q̈ reference see the same band.
+The robot of both is the example-robot-data model (:func:`~i2f_tutorial.real_logs.nominal_robot`:
 the vendor's kinematics and inertia, no payload, no friction); ``prior`` is that model alone and, for
-the Panda, ``prior_friction`` adds the friction its makers identified.
+the Panda, ``prior_friction`` adds the friction its makers identified and ``panda_identified`` is their
+identified model (Gaz et al. 2019).
 
 Everything is scored against what was *measured* (a real log has no noise-free torques,
 :mod:`~i2f_tutorial.experiments.real_scoring`): torque RMSE and nMSE per joint on the test segment;
-the q̈ error of Inverse2Forward (``repair`` option, passed to
-:func:`~i2f_tutorial.inverse2forward.forward_dynamics`) and of SE_FD against the estimated q̈
-(``acc``: filtered q̇, central differences) and, for the UR10, its logged q̈ (``acc_logged``); the
-non-PD and singular B̂ counts; k-step open-loop prediction of the logged trajectory under the logged
-torques; the baselines (training-target mean, zero acceleration, the nominal RNEA/ABA); the distance of
-each test state to the nearest training state and each error per distance bin (quartiles of the
+the q̈ error of Inverse2Forward and of the forward models against the estimated q̈ (``acc``) and, for the UR10,
+its logged q̈ (``acc_logged``). An inverse model's ``acc`` is the default call a user makes
+(:func:`~i2f_tutorial.inverse2forward.forward_model`: eq. 3 on the joints its training rows say it predicts,
+q̈ = 0 on the others; the measure in ``identifiability``), ``acc_all`` the solve on every joint with the
+``repair`` option; the inertia floor (:func:`inertia_floor`: each model's torque residual through the nominal
+inertia); the non-PD and singular B̂ counts; k-step open-loop prediction of the logged trajectory under the
+logged torques; the baselines (training-target mean, zero acceleration, the nominal RNEA/ABA, the nearest
+training sample) besides the baseline estimators (``knn``, ``knn_fd``, ``pc_ls``, ``panda_identified``); the
+distance of each test state to the nearest training state and each error per distance bin (quartiles of the
 distances). An estimator that fails is recorded with its message (``status: "failed"``).
 
 The log files come from ``$I2F_DATA_DIR``, else ``../shared/data`` beside the repository when it
@@ -25,7 +34,8 @@ from does not enter the cache key.
 ``results.json`` (``<l>`` a log key, ``<s>`` seconds, ``<e>`` an estimator or baseline)::
 
     {"settings": {"<l>:<s>": {per-setting record: "estimators", "baselines", "kstep", "distance", ...}},
-     "torque_nmse": {"<l>": {"<e>": {"<s>": [per joint]}}}, "acc_nmse": {same}, "acc_median": {"<l>": {"<e>": {"<s>": rad/s²}}},
+     "torque_nmse": {"<l>": {"<e>": {"<s>": [per joint]}}}, "acc_nmse": {same}, "acc_all_nmse": {same},
+     "acc_median": {"<l>": {"<e>": {"<s>": rad/s²}}}, "identifiability": {"<l>": {"<e>": {"<s>": measure}}},
      "not_pd": {"<l>": {"<e>": {"<s>": count}}}, "failed": {"<l>": {"<e>": {"<s>": message}}},
      "inertia_floor": {"<l>": {"<e>": {"<s>": [per joint]}}} (:func:`inertia_floor` of each inverse model's torques),
      "timing", ...bookkeeping}
@@ -56,7 +66,7 @@ if TYPE_CHECKING:
     from ..robots import Robot
 
 __all__ = ["RealRobots", "RealRobotsOptions", "REAL_ROBOTS", "REAL_ESTIMATORS", "REAL_LOGS", "DEFAULT_OPTIONS",
-           "data_dir", "parse_setting", "real_datasets", "inertia_floor"]
+           "data_dir", "parse_setting", "setting_split", "real_datasets", "inertia_floor"]
 
 #: The estimators compared (``prior_friction`` and ``panda_identified`` run on the Panda only): the paper's
 #: (SE, GIP and SE_FD), the rigid-body ones, and the baselines every real-log table carries: k nearest
@@ -67,7 +77,7 @@ REAL_ESTIMATORS = ("prior", "prior_friction", "panda_identified", "ls", "pc_ls",
 #: Setting key -> the log's name (:data:`i2f_tutorial.real_logs.LOGS`).
 REAL_LOGS = {"ur10": "ur10_picknplace", "panda": "panda_exciting"}
 _PANDA_ONLY = ("prior_friction", "panda_identified")
-_SETTING = re.compile(r"^(ur10|panda):([0-9.]+)$")
+_SETTING = re.compile(r"^(ur10|panda):([0-9.]+|novel)$")
 
 
 @dataclass(frozen=True)
@@ -133,25 +143,36 @@ def data_dir() -> Path | None:
 
 
 def parse_setting(setting: Any) -> tuple[str, float]:
-    """``"ur10:20"`` -> ``("ur10", 20.0)``.
+    """``"ur10:20"`` -> ``("ur10", 20.0)``; ``"ur10:novel"`` -> ``("ur10", inf)`` (all of the novel split's training data).
 
     Raises:
-        ValueError: not ``"<log>:<seconds>"`` with a log of :data:`REAL_LOGS` and positive seconds.
+        ValueError: not ``"<log>:<seconds>"`` or ``"<log>:novel"`` with a log of :data:`REAL_LOGS` and positive seconds.
     """
     m = _SETTING.match(str(setting).strip().lower())
     if not m:
-        raise ValueError(f"a real_robots setting is '<log>:<seconds>' with log one of {sorted(REAL_LOGS)}, "
-                         f"e.g. 'ur10:20', got {setting!r}")
+        raise ValueError(f"a real_robots setting is '<log>:<seconds>' or '<log>:novel' with log one of "
+                         f"{sorted(REAL_LOGS)}, e.g. 'ur10:20', got {setting!r}")
+    if m.group(2) == "novel":
+        return m.group(1), math.inf
     seconds = float(m.group(2))
     if not math.isfinite(seconds) or seconds <= 0:
         raise ValueError(f"seconds must be positive, got {setting!r}")
     return m.group(1), seconds
 
 
+def setting_split(setting: Any) -> str:
+    """The split of a setting (:data:`i2f_tutorial.real_logs.SPLITS`): ``"novel"`` for ``"<log>:novel"`` (test
+    states the training data never visit, :func:`i2f_tutorial.data.novel_split`), else ``"replay"`` (the log's
+    fixed segments, whose test states retrace training states)."""
+    return "novel" if math.isinf(parse_setting(setting)[1]) else "replay"
+
+
 def real_datasets(setting: Any, *, train_stride: int = 1) -> tuple["Dataset", "Dataset", dict]:
     """``(train, test, references)`` of a setting: the first seconds of the log's training split (every
-    ``train_stride``-th sample), its test segment, and the q̈ to score against (``acc``: estimated;
-    ``acc_logged``: the UR10's logged q̈).
+    ``train_stride``-th sample; ``"<log>:novel"``: the novel split's whole training set), its test segment, and
+    the q̈ to score against (``acc``: estimated; ``acc_logged``: the UR10's logged q̈). q, q̇, τ and q̈ all pass
+    through the same zero-phase filter (:func:`i2f_tutorial.real_logs.load`), so a forward model's inputs and its
+    reference see the same signal processing.
 
     Raises:
         ValueError: a bad setting, or more seconds than the training split holds.
@@ -159,13 +180,16 @@ def real_datasets(setting: Any, *, train_stride: int = 1) -> tuple["Dataset", "D
     from .. import real_logs
 
     key, seconds = parse_setting(setting)
-    train, test = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir())
-    if seconds > train.duration + 1e-9:
-        raise ValueError(f"setting {setting!r}: the {key} training split holds {train.duration:g} s")
-    train = train.first_seconds(seconds).subset(slice(None, None, int(train_stride)))
+    split = setting_split(setting)
+    train, test = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), split=split)
+    if split == "replay":
+        if seconds > train.duration + 1e-9:
+            raise ValueError(f"setting {setting!r}: the {key} training split holds {train.duration:g} s")
+        train = train.first_seconds(seconds)
+    train = train.subset(slice(None, None, int(train_stride)))
     refs = {"acc": test.qdd}
     if key == "ur10":
-        refs["acc_logged"] = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), qdd="logged")[1].qdd
+        refs["acc_logged"] = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), qdd="logged", split=split)[1].qdd
     return train, test, refs
 
 
@@ -204,7 +228,7 @@ class RealRobots(Experiment):
     def normalize(self, setting: Any) -> str:
         """``"UR10:20.0"`` -> ``"ur10:20"``."""
         key, seconds = parse_setting(setting)
-        return f"{key}:{seconds:g}"
+        return f"{key}:novel" if math.isinf(seconds) else f"{key}:{seconds:g}"
 
     def label(self, setting: Any) -> str:
         """``"ur10-20"``."""
@@ -226,11 +250,13 @@ class RealRobots(Experiment):
         return tuple(e for e in cfg.estimators if key == "panda" or e not in _PANDA_ONLY)
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
-        """The longest setting of each log: its GP models are saved (the chapter's rollouts load them)."""
+        """The longest replay setting of each log and every novel one: their models are saved (the chapter loads them)."""
         best: dict = {}
         for s in cfg.settings:
             key, sec = parse_setting(s)
-            if key not in best or sec > parse_setting(best[key])[1]:
+            if math.isinf(sec):
+                best[s] = s
+            elif key not in best or sec > parse_setting(best[key])[1]:
                 best[key] = s
         return tuple(best.values())
 
@@ -238,6 +264,7 @@ class RealRobots(Experiment):
         """Joints times the training samples' cube, plus the rollouts' share."""
         key, seconds = parse_setting(setting)
         rate = 125.0 if key == "ur10" else 200.0
+        seconds = min(seconds, 59.0 if key == "ur10" else 15.0)  # the novel split's training sets: 58.6 s and 14.8 s
         n = seconds * rate / self.options(cfg).train_stride
         return (6 if key == "ur10" else 7) * (n ** 3 / 1e6 + 3e3)
 
@@ -298,7 +325,12 @@ class RealRobots(Experiment):
                     save_model(m, Path(model_dir) / f"{name}.pt")
         phases["save"] = time.perf_counter() - t2
         out = {self.setting_name: setup, "log": REAL_LOGS[parse_setting(setup)[0]], "robot": nominal.name,
-               "dof": nominal.dof, "seconds": parse_setting(setup)[1], "n_train": len(train), "n_test": len(scored),
+               "dof": nominal.dof, "split": setting_split(setup),
+               "seconds": len(train) * o.train_stride / float(train.rate) if setting_split(setup) == "novel"
+               else parse_setting(setup)[1], "n_train": len(train), "n_test": len(scored),
+               "signals": {"cutoff_hz": train.meta.get("cutoff_hz"), "smooth": train.meta.get("smooth"),
+                           "qdd_snr": train.meta.get("qdd_snr")},
+               "novel_split": train.meta.get("novel_split"),
                "rate": float(train.rate), "train_rate": float(train.rate) / o.train_stride,
                "estimators": numbers, "baselines": rs.finite_or_none(base), "kstep": kstep,
                "distance": {"quantiles": {str(p): float(np.quantile(dist, p)) for p in (0.5, 0.9, 1.0)},
@@ -309,8 +341,8 @@ class RealRobots(Experiment):
 
     def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
         """``results.json`` of the schema in this module's docstring (without the bookkeeping keys)."""
-        res: dict = {k: {} for k in ("settings", "torque_nmse", "acc_nmse", "acc_median", "not_pd", "failed",
-                                     "inertia_floor", "timing")}
+        res: dict = {k: {} for k in ("settings", "torque_nmse", "acc_nmse", "acc_all_nmse", "acc_median", "not_pd",
+                                     "failed", "inertia_floor", "identifiability", "timing")}
         for s in cfg.settings:
             key = self.normalize(s)
             p = per[s]
@@ -326,6 +358,10 @@ class RealRobots(Experiment):
                 if "acc" in e:
                     res["acc_nmse"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc"]["nmse_per_joint"]
                     res["acc_median"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc"]["median"]
+                if "acc_all" in e:
+                    res["acc_all_nmse"].setdefault(log, {}).setdefault(name, {})[sec] = e["acc_all"]["nmse_per_joint"]
+                if e.get("identifiability") is not None:
+                    res["identifiability"].setdefault(log, {}).setdefault(name, {})[sec] = e["identifiability"]
                 if e.get("inertia_floor") is not None:
                     res["inertia_floor"].setdefault(log, {}).setdefault(name, {})[sec] = e["inertia_floor"]
                 if e.get("not_pd") is not None:
@@ -356,7 +392,7 @@ REAL_ROBOTS = register_experiment(RealRobots(), configs={
         train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(_KNOBS),
         forward=dict(_KNOBS), options={"train_stride": 5}),
     "smoke": ExperimentConfig(
-        robot="ur10", settings=("ur10:8", "panda:2"), train_duration=78.0, test_duration=19.8, rate=125.0,
+        robot="ur10", settings=("ur10:8", "panda:2", "panda:novel"), train_duration=78.0, test_duration=19.8, rate=125.0,
         test_stride=10, estimators=REAL_ESTIMATORS,
         inverse=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
         forward=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),

@@ -185,9 +185,15 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
         references: name -> the q̈ to score against. repair, nominal: Inverse2Forward's ``repair`` and
             its nominal-inertia fallback (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
         distance, edges: per-sample distances to the training data and bin edges (:func:`error_by_distance`).
+    An inverse model's q̈ is what a user's default call gives (:func:`~i2f_tutorial.inverse2forward.forward_model`
+    with ``trust="auto"``: eq. 3 on the joints the model's own training rows say it predicts, q̈ = 0 on the others,
+    :func:`~i2f_tutorial.inverse2forward.validated_identifiability`); ``<ref>_all`` scores the solve of eq. 3 on
+    every joint with ``repair`` (the paper's Inverse2Forward, repaired), and ``identifiability`` records the measure.
+
     Returns:
-        ``{"status": "ok", "torque" (inverse only), <ref>: acc_errors, "not_pd", "singular"
-        (inverse only, else None), "by_distance": {"torque", <ref>}, "predict_s"}`` or a failure.
+        ``{"status": "ok", "torque" (inverse only), <ref>: acc_errors, <ref>_all (inverse only), "not_pd", "singular"
+        (inverse only, else None), "identifiability": {"ratio", "determined", "source", "threshold"} (inverse only),
+        "by_distance": {"torque", <ref>}, "predict_s"}`` or a failure.
     """
     from .. import inverse2forward
 
@@ -197,9 +203,21 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
     try:
         if get_estimator(name).is_inverse:
             comps = inverse2forward.components(model, test.q, test.qd)
-            qdd_hat, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
+            qdd_all, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
                                                              nominal=nominal, return_report=True, precomputed=comps, warn=False)
             out.update(not_pd=rep.not_pd, singular=rep.singular)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # the fallback joints are recorded below
+                fm = inverse2forward.forward_model(model)
+                result = fm.accel(test.q, test.qd, test.tau)
+            qdd_hat = result.qdd
+            idn = fm.identifiability
+            if idn is not None:
+                out["identifiability"] = {"ratio": [float(r) for r in idn.ratio],
+                                          "determined": [bool(d) for d in idn.determined],
+                                          "source": idn.source, "threshold": float(idn.threshold)}
+            for ref, qdd in references.items():
+                out[f"{ref}_all"] = acc_errors(qdd_all, qdd)
             tau_hat = (model.torques_from_components(comps, test.qdd)
                        if torques_follow_from_components(model) else model.predict(test.q, test.qd, test.qdd))
             out["torque"] = torque_errors(tau_hat, test.tau)

@@ -209,6 +209,7 @@ class FrictionPrior:
             raise TypeError(f"friction must be a callable friction(qd) -> torques, got {type(friction).__name__}")
         self.rigid_body = RigidBodyPrior(nominal_robot)
         self.nominal_robot = nominal_robot
+        self.robot = nominal_robot  # what forward_model and the rollouts read the DoF from
         self.friction = friction
 
     def fit(self, dataset: Any) -> "FrictionPrior":
