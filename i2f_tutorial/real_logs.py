@@ -418,11 +418,14 @@ def load_split(name: str, split: str = "replay", **kwargs: Any) -> tuple[Dataset
     """
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    novel = {k: kwargs.pop(k) for k in ("radius",) if k in kwargs}
+    if novel and split != "novel":
+        raise ValueError("radius= applies to split='novel' only")
     meta, ds = info(name), load(name, **kwargs)
     if split == "novel":
         from .data import novel_split
 
-        return novel_split(ds)
+        return novel_split(ds, **novel)
     (a, b), (c, d) = meta.train, meta.test
     cut = [len(ds) if x is None else int(round(x * ds.rate)) for x in (a, b, c, d)]
     train, test = ds.subset(slice(cut[0], cut[1])), ds.subset(slice(cut[2], cut[3]))

@@ -56,7 +56,7 @@ from ..estimators import get_estimator
 from . import real_scoring as rs
 from .base import Experiment, register_experiment
 from .cache import save_model
-from .options import ExperimentOptions, check_positive_int
+from .options import ExperimentOptions, check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
 
 if TYPE_CHECKING:
@@ -97,6 +97,9 @@ class RealRobotsOptions(ExperimentOptions):
         train_stride: keep every ``train_stride``-th training sample (the logs are sampled far above
             their bandwidth; 1: all).
         distance_bins: bins of the error-by-distance curves (quantiles of the test distances).
+        novel_radius: the novel split's exclusion radius (standardized state units, :func:`i2f_tutorial.data.novel_split`).
+        scoring: the version of the per-setting scoring (part of the cache key: raised when a setting's record
+            changes, so cached settings are recomputed).
     Raises:
         ValueError: a bad repair, non-positive horizons, a bad stride or bin count.
     """
@@ -107,6 +110,8 @@ class RealRobotsOptions(ExperimentOptions):
     kstep_starts: int = 40
     train_stride: int = 1
     distance_bins: int = 4
+    novel_radius: float = 0.5
+    scoring: int = 2  # how a setting is scored: 2 = the default forward_model call beside the solve on every joint
 
     def __post_init__(self) -> None:
         from ..inverse2forward import REPAIR_METHODS
@@ -126,6 +131,7 @@ class RealRobotsOptions(ExperimentOptions):
             raise ValueError(f"options['kstep_starts'] must be a non-negative integer, got {self.kstep_starts!r}")
         check_positive_int("train_stride", self.train_stride)
         check_positive_int("distance_bins", self.distance_bins)
+        check_positive_number("novel_radius", self.novel_radius)
 
 
 #: The options and their defaults, read-only (:class:`RealRobotsOptions`).
@@ -167,7 +173,7 @@ def setting_split(setting: Any) -> str:
     return "novel" if math.isinf(parse_setting(setting)[1]) else "replay"
 
 
-def real_datasets(setting: Any, *, train_stride: int = 1) -> tuple["Dataset", "Dataset", dict]:
+def real_datasets(setting: Any, *, train_stride: int = 1, novel_radius: float = 0.5) -> tuple["Dataset", "Dataset", dict]:
     """``(train, test, references)`` of a setting: the first seconds of the log's training split (every
     ``train_stride``-th sample; ``"<log>:novel"``: the novel split's whole training set), its test segment, and
     the q̈ to score against (``acc``: estimated; ``acc_logged``: the UR10's logged q̈). q, q̇, τ and q̈ all pass
@@ -181,7 +187,8 @@ def real_datasets(setting: Any, *, train_stride: int = 1) -> tuple["Dataset", "D
 
     key, seconds = parse_setting(setting)
     split = setting_split(setting)
-    train, test = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), split=split)
+    extra = {"radius": novel_radius} if split == "novel" else {}
+    train, test = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), split=split, **extra)
     if split == "replay":
         if seconds > train.duration + 1e-9:
             raise ValueError(f"setting {setting!r}: the {key} training split holds {train.duration:g} s")
@@ -189,7 +196,8 @@ def real_datasets(setting: Any, *, train_stride: int = 1) -> tuple["Dataset", "D
     train = train.subset(slice(None, None, int(train_stride)))
     refs = {"acc": test.qdd}
     if key == "ur10":
-        refs["acc_logged"] = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), qdd="logged", split=split)[1].qdd
+        refs["acc_logged"] = real_logs.load_split(REAL_LOGS[key], data_dir=data_dir(), qdd="logged", split=split,
+                                             **extra)[1].qdd
     return train, test, refs
 
 
@@ -224,6 +232,7 @@ class RealRobots(Experiment):
                    "distance of the test states to the training data.")
     keep_floor_errors = False
     Options = RealRobotsOptions
+    results_version = 1  # 1: the novel split, acc_all, identifiability, inertia_floor
 
     def normalize(self, setting: Any) -> str:
         """``"UR10:20.0"`` -> ``"ur10:20"``."""
@@ -283,7 +292,7 @@ class RealRobots(Experiment):
         o, setup = self.options(cfg), self.normalize(setting)
         report = status or (lambda stage: None)
         nominal = self.robot(cfg, setup)
-        train, test, refs = real_datasets(setup, train_stride=o.train_stride)
+        train, test, refs = real_datasets(setup, train_stride=o.train_stride, novel_radius=o.novel_radius)
         scored = test.subset(slice(None, None, cfg.test_stride)) if cfg.test_stride > 1 else test
         refs_scored = {k: v[::cfg.test_stride] for k, v in refs.items()}
         dist = rs.state_distance(train, scored)

@@ -203,9 +203,13 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
     try:
         if get_estimator(name).is_inverse:
             comps = inverse2forward.components(model, test.q, test.qd)
-            qdd_all, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
-                                                             nominal=nominal, return_report=True, precomputed=comps, warn=False)
-            out.update(not_pd=rep.not_pd, singular=rep.singular)
+            try:
+                qdd_all, rep = inverse2forward.forward_dynamics(model, test.q, test.qd, test.tau, repair=repair,
+                                                                 nominal=nominal, return_report=True, precomputed=comps,
+                                                                 warn=False)
+                out.update(not_pd=rep.not_pd, singular=rep.singular)
+            except Exception as err:  # the solve on every joint blew up (recorded); the default call may not
+                qdd_all, out["acc_all_error"] = None, f"{type(err).__name__}: {err}"
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # the fallback joints are recorded below
                 fm = inverse2forward.forward_model(model)
@@ -217,7 +221,8 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
                                           "determined": [bool(d) for d in idn.determined],
                                           "source": idn.source, "threshold": float(idn.threshold)}
             for ref, qdd in references.items():
-                out[f"{ref}_all"] = acc_errors(qdd_all, qdd)
+                if qdd_all is not None:
+                    out[f"{ref}_all"] = acc_errors(qdd_all, qdd)
             tau_hat = (model.torques_from_components(comps, test.qdd)
                        if torques_follow_from_components(model) else model.predict(test.q, test.qd, test.qdd))
             out["torque"] = torque_errors(tau_hat, test.tau)
