@@ -84,6 +84,16 @@ class TrainingConfig:
             the learned Z (Titsias 2009; default True) instead of Adam's stochastic q(u), which a few epochs
             leave far from it on nearly noise-free torques (see ``JointGP.fit_posterior_svgp``). The
             ``svgp_*`` knobs and ``learn_inducing`` enter :meth:`as_dict` only away from their defaults.
+        min_lengthscale: the lengthscale guard of SE kernels (``"se"``, and SE_FD), as a share of each input
+            column's std over the hyperparameter subset (default 0.3; 0: off). After the marginal-likelihood
+            fit, if any lengthscale of eq. 5 fell below ``min_lengthscale`` times its column's std, the
+            hyperparameters are fitted again from ``max(1, 2 min_lengthscale std)`` with every lengthscale held above
+            that floor. A real log is one 1-D curve through state space whose residuals (friction, filtering,
+            unmodelled effects) are correlated in time: the likelihood then prefers lengthscales far shorter
+            than the data's spread that interpolate that residual along the curve and predict garbage off it
+            (UR10, 78 s: lengthscales of 0.00-0.3 std, torque nMSE up to 25). On the simulated robots the
+            learned lengthscales stay above 0.63 std (SE_FD) and 3 std (SE), so the guard never fires there and
+            their fits are bit-identical. Omitted from :meth:`as_dict` at its default.
         dtype: the floating-point type every tensor of the model computes in (:data:`DTYPES`):
             ``"float64"`` (default) or ``"float32"`` (faster, far less accurate on nearly noise-free
             torques: ``benchmarks/bench_dtype.py``; ``torch.float32`` is accepted too). A knob, so the
@@ -112,6 +122,7 @@ class TrainingConfig:
     learn_inducing: bool = True
     svgp_optimal_q: bool = True
     dtype: str = "float64"
+    min_lengthscale: float = 0.3
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
@@ -125,7 +136,7 @@ class TrainingConfig:
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
             object.__setattr__(self, name, float(val))
-        for name in ("noise_floor", "tolerance"):
+        for name in ("noise_floor", "tolerance", "min_lengthscale"):
             val = getattr(self, name)
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
@@ -163,12 +174,12 @@ class TrainingConfig:
 
     def as_dict(self) -> dict:
         """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method``,
-        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing`` and ``dtype`` only where they differ
+        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing``, ``dtype`` and ``min_lengthscale`` only where they differ
         from their defaults (so the keys of exact float64 models stay)."""
         d = dataclasses.asdict(self)
         defaults = {f.name: f.default for f in dataclasses.fields(self)}
         for name in ("method", "n_inducing", "svgp_batch_size", "svgp_epochs", "svgp_lr", "learn_inducing",
-                     "svgp_optimal_q", "dtype"):
+                     "svgp_optimal_q", "dtype", "min_lengthscale"):
             if d[name] == defaults[name]:
                 del d[name]
         return d

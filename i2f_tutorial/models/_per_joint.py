@@ -225,9 +225,51 @@ class PerJointGP(PersistentModel):
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                       lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                       patience=cfg.patience, progress=self.progress, desc=desc)
+        gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc)
         t1 = time.perf_counter()
         gp.fit_method(posterior, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
+
+    def _lengthscale_guard(self, i: int, gp: JointGP, xs: torch.Tensor, ys: torch.Tensor, hist: list[float],
+                           desc: str) -> tuple[JointGP, list[float]]:
+        """The ``min_lengthscale`` guard (:class:`TrainingConfig`): refit an SE kernel whose lengthscales fell short.
+
+        Applies to a registered :class:`~i2f_tutorial.kernels.SEKernel` on all input columns. The floor is
+        ``min_lengthscale`` times each column's std over the subset ``xs``. Where every learned lengthscale is
+        at or above it, ``gp`` is returned untouched (the simulated robots: bit-identical fits). Otherwise the
+        hyperparameters are fitted again from a fresh kernel whose lengthscales start at ``max(1, 2 floor)``
+        and are held above the floor (``floor + exp(raw)``), then copied into a kernel of the usual
+        parametrization (the saved files keep their layout). ``gp.lengthscale_guard`` records whether it fired.
+        """
+        from ..kernels import SEKernel
+
+        cfg = self.config
+        gp.lengthscale_guard = False
+        k = gp.kernel
+        if (cfg.min_lengthscale <= 0 or self._template is not None or type(k) is not SEKernel
+                or k.base_kernel.lengthscale.shape[-1] != xs.shape[-1] or xs.shape[0] < 2):
+            return gp, hist
+        floor = cfg.min_lengthscale * xs.std(0, keepdim=True).clamp_min(torch.finfo(xs.dtype).tiny)
+        if not bool((k.base_kernel.lengthscale.detach() < floor).any()):
+            return gp, hist
+        bounded = self._make_kernel(i, xs, ys)
+        bounded.base_kernel.register_constraint("raw_lengthscale", gpytorch.constraints.GreaterThan(
+            floor, transform=torch.exp, inv_transform=torch.log, initial_value=None))
+        bounded.base_kernel.lengthscale = torch.maximum(torch.ones_like(floor), 2.0 * floor)
+        cfg_std = float(ys.std()) if ys.numel() > 1 else 1.0
+        guarded = JointGP(bounded, noise_floor=gp.noise_floor, noise_std=cfg.noise_init * (cfg_std if cfg_std > 0 else 1.0)
+                          ).to(device=self.device, dtype=self.dtype)
+        guarded.y_mean, guarded.y_scale = gp.y_mean, gp.y_scale
+        hist = hist + guarded.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
+                                                  lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
+                                                  patience=cfg.patience, progress=self.progress, desc=desc + " (guard)")
+        plain = self._make_kernel(i, xs, ys)
+        with torch.no_grad():
+            plain.outputscale = bounded.outputscale.detach().clone()
+            plain.base_kernel.lengthscale = torch.maximum(bounded.base_kernel.lengthscale.detach(), floor)
+        guarded.kernel = plain
+        guarded.lengthscale_guard = True
+        return guarded, hist
 
     def fit(self: _M, dataset: "Dataset") -> _M:
         """Fit one exact GP per joint on ``dataset`` (eq. 4).
