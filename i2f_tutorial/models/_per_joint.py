@@ -59,6 +59,13 @@ def torch_device(device: str | torch.device) -> torch.device:
     return dev
 
 
+def _lengthscale(kernel: Any) -> torch.Tensor | None:
+    """A copy of an SE kernel's (1, d) lengthscales (None for other kernels)."""
+    base = getattr(kernel, "base_kernel", None)
+    ls = getattr(base, "lengthscale", None) if base is not None and getattr(base, "has_lengthscale", False) else None
+    return None if ls is None else ls.detach().clone()
+
+
 class PerJointGP(PersistentModel):
     """Base of the models: one :class:`~i2f_tutorial.gp.JointGP` per joint; validation, training, save/load.
 
@@ -221,22 +228,24 @@ class PerJointGP(PersistentModel):
                      noise_std=cfg.noise_init * std).to(device=self.device, dtype=self.dtype)
         gp.y_mean, gp.y_scale = y_mean, y_scale
         posterior.check_kernel(gp.kernel)  # before the hyperparameters: fail fast
+        ls0 = _lengthscale(gp.kernel)
         t0 = time.perf_counter()
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                       lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                       patience=cfg.patience, progress=self.progress, desc=desc)
-        gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc)
+        gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc, ls0)
         t1 = time.perf_counter()
         gp.fit_method(posterior, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
 
     def _lengthscale_guard(self, i: int, gp: JointGP, xs: torch.Tensor, ys: torch.Tensor, hist: list[float],
-                           desc: str) -> tuple[JointGP, list[float]]:
+                           desc: str, ls0: torch.Tensor | None = None) -> tuple[JointGP, list[float]]:
         """The ``min_lengthscale`` guard (:class:`TrainingConfig`): refit an SE kernel whose lengthscales fell short.
 
         Applies to a registered :class:`~i2f_tutorial.kernels.SEKernel` on all input columns. The floor is
-        ``min_lengthscale`` times each column's std over the subset ``xs``. Where every learned lengthscale is
-        at or above it, ``gp`` is returned untouched (the simulated robots: bit-identical fits). Otherwise the
+        ``min_lengthscale`` times each column's std over the subset ``xs``. It fires where the likelihood
+        pulled a lengthscale below it: below the floor and below its initial value ``ls0`` (a column whose std is
+        far above the initial lengthscale, as SE_FD's torques after a short fit, has not been pulled). Where none was, ``gp`` is returned untouched (the simulated robots: bit-identical fits). Otherwise the
         hyperparameters are fitted again from a fresh kernel whose lengthscales start at ``max(1, 2 floor)``
         and are held above the floor (``floor + exp(raw)``), then copied into a kernel of the usual
         parametrization (the saved files keep their layout). ``gp.lengthscale_guard`` records whether it fired.
@@ -250,7 +259,9 @@ class PerJointGP(PersistentModel):
                 or k.base_kernel.lengthscale.shape[-1] != xs.shape[-1] or xs.shape[0] < 2):
             return gp, hist
         floor = cfg.min_lengthscale * xs.std(0, keepdim=True).clamp_min(torch.finfo(xs.dtype).tiny)
-        if not bool((k.base_kernel.lengthscale.detach() < floor).any()):
+        ls = k.base_kernel.lengthscale.detach()
+        pulled = (ls < floor) & (ls < ls0) if ls0 is not None else ls < floor
+        if not bool(pulled.any()):
             return gp, hist
         bounded = self._make_kernel(i, xs, ys)
         bounded.base_kernel.register_constraint("raw_lengthscale", gpytorch.constraints.GreaterThan(
