@@ -397,7 +397,8 @@ _KNOBS = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, toleranc
 #: The registered instance (``experiments.EXPERIMENTS["real_robots"]``).
 REAL_ROBOTS = register_experiment(RealRobots(), configs={
     "paper": ExperimentConfig(
-        robot="ur10", settings=("ur10:10", "ur10:20", "ur10:40", "ur10:78", "panda:3.5", "panda:7", "panda:14"),
+        robot="ur10", settings=("ur10:10", "ur10:20", "ur10:40", "ur10:78", "panda:3.5", "panda:7", "panda:14", "ur10:novel",
+                  "panda:novel"),
         train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(_KNOBS),
         forward=dict(_KNOBS), options={"train_stride": 5}),
     "smoke": ExperimentConfig(
@@ -405,6 +406,6 @@ REAL_ROBOTS = register_experiment(RealRobots(), configs={
         test_stride=10, estimators=REAL_ESTIMATORS,
         inverse=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
         forward=dict(n_subset=100, iterations=5, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False),
-        estimator_knobs={"delan": {"iterations": 40, "hidden": (16, 16), "batch_size": 128}},
+        estimator_knobs={"delan": {"iterations": 40, "hidden": [16, 16], "batch_size": 128}},
         options={"kstep_starts": 4, "horizons": (0.001, 0.1), "train_stride": 5}),
 })

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from i2f_tutorial import __version__
+from i2f_tutorial.estimators import get_estimator
 from i2f_tutorial.experiments import EXPERIMENTS, PROFILES, seed_config
 from i2f_tutorial.experiments.cache import config_key
 
@@ -62,7 +63,8 @@ def cases() -> dict:
             if not getattr(exp, "default_options", None) and cfg.inverse:  # the CLI's --dtype, models that are fitted
                 dt = cfg.replace(inverse={**cfg.inverse, "dtype": "float32"}, forward={**cfg.forward, "dtype": "float32"})
                 out[f"{name}/{prof_name}/dtype_float32"] = _entry(exp, prof_name, dt, 1)
-                ek = cfg.replace(estimator_knobs={cfg.estimators[-1]: {"iterations": 3}})
+                gps = [e for e in cfg.estimators if get_estimator(e).is_gp]  # the last GP: it takes "iterations"
+                ek = cfg.replace(estimator_knobs={gps[-1]: {"iterations": 3}})
                 out[f"{name}/{prof_name}/estimator_knobs"] = _entry(exp, prof_name, ek, 1)
     return out
 

@@ -162,7 +162,7 @@ def test_normalize_and_model_settings():
     exp = experiments.get_experiment("real_robots")
     assert exp.normalize("UR10:20.0") == "ur10:20" and exp.label("panda:3.5") == "panda-3.5"
     cfg = experiments.get_profile("paper").experiment("real_robots")
-    assert set(exp.model_settings(cfg)) == {"ur10:78", "panda:14"}
+    assert set(exp.model_settings(cfg)) == {"ur10:78", "panda:14", "ur10:novel", "panda:novel"}
     assert "prior_friction" not in exp.estimators_for(cfg, "ur10:10") and "prior_friction" in exp.estimators_for(cfg, "panda:7")
 
 
@@ -171,16 +171,25 @@ def test_normalize_and_model_settings():
 def test_real_robots_smoke(tmp_path):
     run = experiments.run("real_robots", "smoke", out=tmp_path, progress=False)
     res = run.results
-    assert set(res["settings"]) == {"ur10:8", "panda:2"}
-    ur, pa = res["settings"]["ur10:8"], res["settings"]["panda:2"]
+    assert set(res["settings"]) == {"ur10:8", "panda:2", "panda:novel"}
+    ur, pa, nv = res["settings"]["ur10:8"], res["settings"]["panda:2"], res["settings"]["panda:novel"]
+    assert ur["split"] == pa["split"] == "replay" and nv["split"] == "novel"
+    assert nv["novel_split"]["median_distance"] >= 0.5 and nv["distance"]["quantiles"]["0.5"] >= 0.5  # no replay
+    assert pa["signals"]["cutoff_hz"] == 5.0 and ur["signals"]["cutoff_hz"] == 10.0 and pa["signals"]["smooth"]
+    for name in ("knn", "knn_fd", "pc_ls", "panda_identified", "delan"):
+        assert name in pa["estimators"] and pa["estimators"][name]["status"] == "ok", name
+    gip = pa["estimators"]["gip"]
+    assert gip["identifiability"]["source"] == "fit sample, validated" and len(gip["identifiability"]["ratio"]) == 7
+    assert "acc_all" in gip and len(gip["inertia_floor"]) == 7
+    assert res["identifiability"]["panda"]["gip"]["2"] == gip["identifiability"]
     assert "prior_friction" in pa["estimators"] and "prior_friction" not in ur["estimators"]
     assert ur["references"] == ["acc", "acc_logged"] and pa["references"] == ["acc"]
     assert ur["n_train"] == 200 and pa["n_train"] == 80  # 8 s at 125 Hz, 2 s at 200 Hz, every 5th sample
     for p in (ur, pa):
         for name, e in p["estimators"].items():
             assert e["status"] == "ok", (name, e.get("error"))
-            assert "torque" in e or name == "se_fd"
-            assert (e["not_pd"] is None) == (name == "se_fd")
+            assert "torque" in e or name in ("se_fd", "knn_fd")
+            assert (e["not_pd"] is None) == (name in ("se_fd", "knn_fd")) or "acc_all_error" in e
         assert set(p["baselines"]) == {"mean", "zero_acc", "nominal", "nearest"}
         assert p["baselines"]["mean"]["torque"]["against"] == "measured torques"
         assert {"nominal", "zero_acc", "gip", "se_fd"} <= set(p["kstep"]) and len(p["kstep"]["horizons_s"]) == 2

@@ -98,7 +98,10 @@ def test_the_header_is_the_classes_own_fields_plus_four_entries(fitted):
         buf.seek(0)
         state = read_model_file(buf)
         body = model._file_state()
-        assert set(state) == set(body) | {"i2f_model", "class", "module", "format"}
+        # plus the rows forward_model checks Inverse2Forward on (an inverse model's fit sample)
+        sample = {"fit_sample"} if getattr(model, "fit_sample_", None) is not None else set()
+        assert set(state) == set(body) | {"i2f_model", "class", "module", "format"} | sample
+        assert sample or getattr(model, "dynamics", "") != "inverse"
 
 
 def test_load_model_options_reach_the_class_loader(small, fitted, tmp_path):
