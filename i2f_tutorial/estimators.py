@@ -460,6 +460,8 @@ register_estimator(Estimator("sp_prior", label="SP + prior (I2F)", math_label="S
 register_estimator(Estimator("gip_friction", label="GIP + friction (I2F)", color="#bcbd22", dynamics="inverse",
                              kernel="gip_friction"))
 # large data sets: the posterior on all N samples without an N x N matrix (models' ``method``)
+register_estimator(Estimator("gip_env", label="GIP × SE envelope (I2F)", color="#98df8a", dynamics="inverse",
+                             kernel="gip_env"))
 register_estimator(Estimator("gip_ws", label="GIP, weight space (I2F)", color="#17becf", dynamics="inverse",
                              kernel="gip", knobs={"method": "weight_space"}))
 register_estimator(Estimator("se_sgpr", label="SE, inducing points (I2F)", color="#e377c2", dynamics="inverse",

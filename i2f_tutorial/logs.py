@@ -272,7 +272,7 @@ def acceleration_snr(qd: npt.ArrayLike, rate: float, cutoff: float | None = None
     The noise: q̇'s PSD measured just above the filter's stop band (the median over ``[2 cutoff,
     4 cutoff]``, capped at ``0.45 rate``; Welch, segments of about 4 s), taken as white, and carried into
     the pass band through the estimate's own shape: ``N(f) = N0 |H(f)|⁴ (rate · sin(2πf / rate))²``
-    (|H|⁴: the zero-phase filter's power gain, |H| the Butterworth magnitude; times the central difference's). The SNR is
+    (``|H|⁴``: the zero-phase filter's power gain, ``|H|`` the Butterworth magnitude; times the central difference's). The SNR is
     ``(P_est - P_noise) / P_noise``, clipped at 0: ``P_est`` the estimated q̈'s variance, ``P_noise``
     the integral of ``N(f)``. Motion above ``2 cutoff`` counts as noise (the estimate erases it anyway),
     so the value errs low. A joint with SNR below 1 has a q̈ estimate that is mostly noise.

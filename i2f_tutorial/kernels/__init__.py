@@ -16,6 +16,8 @@ the marginal likelihood's gradient contraction, structured Inverse2Forward compo
   as a finite inner product, the explicit features of the weight-space posterior) in
   :mod:`~i2f_tutorial.kernels.gip_weight_space`;
 * :mod:`~i2f_tutorial.kernels.semiparametric`: :class:`SemiparametricKernel`;
+* :mod:`~i2f_tutorial.kernels.gip_envelope`: :class:`GIPEnvelopeKernel`, GIP times a stationary envelope on
+  the positions (bounded off the training data);
 * :mod:`~i2f_tutorial.kernels.gip_friction`: :class:`GIPFrictionKernel`, GIP with odd velocity
   terms for friction (beyond the paper).
 
@@ -27,6 +29,7 @@ from __future__ import annotations
 from ._compiled import GIPMean, SEMean, compile_mean
 from .base import DEFAULT_CHUNK, TILE, FastPaths, dense_matrix, gram_upper, gram_with_grad, kernel_matmul, posterior_mean
 from .gip import GIPKernel
+from .gip_envelope import GIPEnvelopeKernel
 from .gip_friction import GIPFrictionKernel
 from .registry import KERNELS, check_kernel_instance, kernel_class, kernel_names, register_kernel
 from .se import SEKernel, se_factor_matmul, se_kernel
@@ -38,6 +41,7 @@ __all__ = [
     "se_factor_matmul",
     "GIPKernel",
     "GIPFrictionKernel",
+    "GIPEnvelopeKernel",
     "SemiparametricKernel",
     "FastPaths",
     "dense_matrix",

@@ -8,6 +8,7 @@ import torch
 
 from .base import FastPaths
 from .gip import GIPKernel
+from .gip_envelope import GIPEnvelopeKernel
 from .gip_friction import GIPFrictionKernel
 from .se import SEKernel
 from .semiparametric import SemiparametricKernel
@@ -22,6 +23,7 @@ KERNELS: dict[str, type] = {
     "gip": GIPKernel,  # eq. 6
     "sp": SemiparametricKernel,  # section 2.2
     "gip_friction": GIPFrictionKernel,  # eq. 6 plus odd velocity terms (beyond the paper)
+    "gip_env": GIPEnvelopeKernel,  # eq. 6 times a stationary envelope on q (beyond the paper: bounded off the data)
 }
 
 
