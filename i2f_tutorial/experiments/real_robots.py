@@ -71,9 +71,10 @@ __all__ = ["RealRobots", "RealRobotsOptions", "REAL_ROBOTS", "REAL_ESTIMATORS", 
 #: The estimators compared (``prior_friction`` and ``panda_identified`` run on the Panda only): the paper's
 #: (SE, GIP and SE_FD), the rigid-body ones, and the baselines every real-log table carries: k nearest
 #: neighbours of either map (``knn``, ``knn_fd``), physically consistent least squares (``pc_ls``), the Panda
-#: identified by its makers (``panda_identified``), and DeLaN (``delan``, B positive definite by construction).
-REAL_ESTIMATORS = ("prior", "prior_friction", "panda_identified", "ls", "pc_ls", "se", "gip", "gip_friction", "sp",
-                   "sp_prior", "delan", "knn", "se_fd", "knn_fd")
+#: identified by its makers (``panda_identified``), DeLaN (``delan``, B positive definite by construction) and GIP
+#: under a stationary envelope (``gip_env``, bounded off the data).
+REAL_ESTIMATORS = ("prior", "prior_friction", "panda_identified", "ls", "pc_ls", "se", "gip", "gip_env", "gip_friction",
+                   "sp", "sp_prior", "delan", "knn", "se_fd", "knn_fd")
 #: Setting key -> the log's name (:data:`i2f_tutorial.real_logs.LOGS`).
 REAL_LOGS = {"ur10": "ur10_picknplace", "panda": "panda_exciting"}
 _PANDA_ONLY = ("prior_friction", "panda_identified")

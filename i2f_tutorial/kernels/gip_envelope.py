@@ -13,7 +13,15 @@ apart in ``q``: far from the data the posterior mean returns to the prior mean (
 torque with a prior mean) instead of extrapolating the polynomial. The lengthscales ``ℓ_j`` start at three
 times the spread of ``q_j`` on the hyperparameter subset and are learned with GIP's scales by the marginal
 likelihood; where the data call for GIP's global polynomial (a simulated robot whose trajectory covers the
-workspace) they grow, the envelope tends to 1, and the model tends to GIP.
+workspace) they grow, the envelope tends to 1, and the model tends to GIP. The envelope acts on the raw positions,
+as SE does (eq. 5): it is not periodic in a revolute joint's angle.
+
+Measured (``real_robots``' knobs, every 5th sample; torque nMSE per quartile of the test states' distance to the
+training states, nearest first): the real UR10 after 40 s, GIP 0.11 / 0.99 / 3.7 / 1.9e7, GIP × envelope
+0.11 / 0.73 / 1.3 / 45; the real Panda after 14 s, every joint better (0.001-0.093 against 0.003-0.34). On the
+simulated 3-DoF PANDA (10 s, 500-sample subset) its torque RMSE is 0.15 / 0.088 / 0.036 N·m against GIP's
+0.11 / 0.087 / 0.033: not exact as GIP is, which is why it is an estimator of its own (``"gip_env"``) and GIP
+stays the paper's.
 """
 from __future__ import annotations
 
