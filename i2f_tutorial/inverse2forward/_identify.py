@@ -79,13 +79,16 @@ class Identifiability:
 
     def summary(self) -> str:
         """One line per joint: ratio, ``s_j``, ``σ_j`` and the verdict."""
-        rows = [f"joint {j + 1}: r = {r:.3g} (inertial torque std {s:.3g} N·m, noise {e:.3g} N·m) "
-                f"{'determined' if d else 'NOT determined'}"
-                for j, (r, s, e, d) in enumerate(zip(self.ratio, self.inertial_std, self.noise_std, self.determined))]
+        nmse = self.predicted_nmse if self.predicted_nmse is not None else [None] * len(self.ratio)
+        rows = [f"joint {j + 1}: r = {r:.3g} (inertial torque std {s:.3g} N·m, noise {e:.3g} N·m"
+                + ("" if p is None else f", eq. 3's q̈ nMSE {p:.3g}") + f") {'determined' if d else 'NOT determined'}"
+                for j, (r, s, e, p, d) in enumerate(zip(self.ratio, self.inertial_std, self.noise_std, nmse,
+                                                        self.determined))]
         return f"identifiability of B̂ (threshold {self.threshold:g}, {self.n_rows} {self.source}):\n  " + "\n  ".join(rows)
 
     def with_threshold(self, threshold: float) -> "Identifiability":
-        """The same measure judged at another ``threshold``."""
+        """The same ratios judged at another ``threshold`` (for the validated measure, whose hand-over is greedy,
+        :func:`validated_identifiability` with that threshold is the exact answer)."""
         t = check_threshold(threshold)
         return Identifiability(self.ratio, self.inertial_std, self.noise_std, self.ratio >= t, t, self.n_rows,
                                self.source, self.predicted_nmse)
