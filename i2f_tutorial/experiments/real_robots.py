@@ -112,7 +112,7 @@ class RealRobotsOptions(ExperimentOptions):
     train_stride: int = 1
     distance_bins: int = 4
     novel_radius: float = 0.5
-    scoring: int = 2  # how a setting is scored: 2 = the default forward_model call beside the solve on every joint
+    scoring: int = 3  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint
 
     def __post_init__(self) -> None:
         from ..inverse2forward import REPAIR_METHODS

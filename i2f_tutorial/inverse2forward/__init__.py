@@ -148,8 +148,8 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
             posterior predicts) or the joints to trust: an ``(n,)`` bool mask or 0-based indices.
         data: the rows to check on, a Dataset or ``(q, qd, qdd, tau)`` (default: the model's ``fit_sample_``);
             held-out rows make the check stricter.
-        threshold: the ``r_j`` a joint needs: None (default) is the mode's own, :data:`VALIDATED_THRESHOLD` (2,
-            an in-sample nMSE of at most 0.25) for ``"auto"``, :data:`TRUST_THRESHOLD` (1) for the others.
+        threshold: the ``r_j`` a joint needs: None (default) is the mode's own, :data:`VALIDATED_THRESHOLD` (1,
+            an in-sample nMSE of at most 1) for ``"auto"``, :data:`TRUST_THRESHOLD` (1) for the others.
         fallback: the undetermined joints' ``q̈``: None (0), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a
             nominal model), or any forward model (a learned one such as SE_FD, a :class:`ForwardModel`) or
             inverse model (composed with ``trust="all"``).

@@ -163,6 +163,7 @@ class RigidBodyPrior:
             raise ValueError(f"robot must be a Robot with the nominal robot's {nominal_robot.dof} DoF, got {robot!r}")
         self.nominal_robot = nominal_robot
         self.robot = robot
+        self.dof = int(nominal_robot.dof)  # what forward_model and the rollouts read the DoF from
 
     def fit(self, dataset: "Dataset") -> "RigidBodyPrior":
         """Nothing to learn; checks that ``dataset`` has the robot's DoF and finite values.

@@ -179,7 +179,7 @@ def test_real_robots_smoke(tmp_path):
     for name in ("knn", "knn_fd", "pc_ls", "panda_identified", "delan"):
         assert name in pa["estimators"] and pa["estimators"][name]["status"] == "ok", name
     gip = pa["estimators"]["gip"]
-    assert gip["identifiability"]["source"] == "fit sample, validated" and len(gip["identifiability"]["ratio"]) == 7
+    assert gip["identifiability"]["source"].startswith("fit sample") and len(gip["identifiability"]["ratio"]) == 7
     assert "acc_all" in gip and len(gip["inertia_floor"]) == 7
     assert res["identifiability"]["panda"]["gip"]["2"] == gip["identifiability"]
     assert "prior_friction" in pa["estimators"] and "prior_friction" not in ur["estimators"]

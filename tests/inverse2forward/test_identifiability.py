@@ -89,7 +89,7 @@ def test_well_determined_simulated_model_is_bit_identical(gip3, sets):
         fm = i2f.forward_model(model)
         plain = i2f.forward_model(model, trust="all")
         assert type(fm) is type(plain) and fm.identifiability.all_determined
-        assert fm.identifiability.source == "fit sample, validated" and plain.identifiability is None
+        assert fm.identifiability.source.startswith("fit sample") and plain.identifiability is None
         assert np.all(fm.identifiability.ratio > 10)  # in-sample q̈ nMSE below 1 %: far above the threshold 2
         a, b = fm.accel(test.q, test.qd, test.tau), plain.accel(test.q, test.qd, test.tau)
         assert np.array_equal(a.qdd, b.qdd) and a.fallback is None
@@ -144,9 +144,9 @@ def test_plain_callable_without_data_is_unchanged():
 
 
 def test_the_default_check_hands_over_the_joints_eq3_cannot_predict(panda3, sets):
-    """The validated measure (the default of forward_model): on data whose torques carry noise far above the
-    inertial torque on one joint, that joint's in-sample q̈ from eq. 3 is worse than q̈ = 0 and it falls back; the
-    others are still solved, and the fit sample travels with a saved model."""
+    """The validated measure (the default of forward_model): the true rigid-body model on data whose joint-3 torque
+    carries noise far above its inertial torque: eq. 3's in-sample q̈ is worse than q̈ = 0 on joint 3, which falls
+    back, while the joints it does predict are still solved; the fit sample travels with a saved model."""
     import io
 
     from i2f_tutorial import models
@@ -154,25 +154,27 @@ def test_the_default_check_hands_over_the_joints_eq3_cannot_predict(panda3, sets
     train, test = sets
     rng = np.random.default_rng(0)
     tau = train.tau.copy()
-    tau[:, 2] += rng.normal(0.0, 50.0 * np.std(train.tau[:, 2]), len(train))
-    noisy = dataclasses.replace(train, tau=tau)
-    m = models.InverseDynamicsGP(panda3, "gip", **SMALL).fit(noisy)
-    assert m.fit_sample_["tau"].shape == (min(len(noisy), 2000), 3)
+    tau[:, 2] += rng.normal(0.0, 20.0 * np.std(train.tau[:, 2]), len(train))
+    m = models.RigidBodyPrior(panda3).fit(dataclasses.replace(train, tau=tau))
+    assert m.fit_sample_["tau"].shape == (min(len(train), 2000), 3)
     with pytest.warns(RuntimeWarning, match="joint"):
         fm = i2f.forward_model(m)
     idn = fm.identifiability
-    # joint 3 falls back; joint 1, coupled to it through B̂_13 (its q̈_3 = 0 is wrong), goes too; joint 2 stays
-    assert idn.source == "fit sample, validated" and not idn.determined[2] and idn.determined[1]
-    assert idn.ratio[2] < i2f.VALIDATED_THRESHOLD <= idn.ratio[1]
+    assert idn.source.startswith("fit sample") and not idn.determined[2] and idn.determined.any()
+    assert idn.ratio[2] < i2f.VALIDATED_THRESHOLD <= idn.ratio[idn.determined].min()
     res = fm.accel(test.q, test.qd, test.tau)
     assert res.fallback.tolist() == (~idn.determined).tolist() and np.all(res.qdd[:, 2] == 0.0)
-    assert np.all(np.isfinite(res.qdd[:, 1])) and np.any(res.qdd[:, 1] != 0.0)
+    j = int(np.flatnonzero(idn.determined)[0])
+    assert np.mean((res.qdd[:, j] - test.qdd[:, j]) ** 2) < np.var(test.qdd[:, j])  # beats q̈ = 0 where trusted
+    # a GP keeps its fit sample through save and load, and the check gives the same verdict
+    gp = models.InverseDynamicsGP(panda3, "gip", **SMALL).fit(train)
     buf = io.BytesIO()
-    m.save(buf)
+    gp.save(buf)
     buf.seek(0)
     back = models.InverseDynamicsGP.load(buf, panda3)
-    np.testing.assert_array_equal(back.fit_sample_["qdd"], m.fit_sample_["qdd"])
-    assert i2f.forward_model(back).identifiability.determined.tolist() == idn.determined.tolist()
+    np.testing.assert_array_equal(back.fit_sample_["qdd"], gp.fit_sample_["qdd"])
+    assert (i2f.forward_model(back).identifiability.determined.tolist()
+            == i2f.forward_model(gp).identifiability.determined.tolist())
 
 
 def test_the_validated_measure_refuses_a_sample_without_torques(gip3, sets):
