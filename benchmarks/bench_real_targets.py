@@ -91,8 +91,8 @@ def profile_targets(profile: str) -> None:
             a = np.array(v["acc"]["nmse_per_joint"], float)
             goal = np.array([PANDA_ACC.get(j, 1.0) if log == "panda" else 1.0 for j in range(n)])
             trusted = v["identifiability"]["determined"]
-            marks = [("✓" if t else "") + ("" if x <= g else "!") for x, g, t in zip(a, goal, trusted)]
-            _row(f"{e} (default I2F)", a, [m[:1] if len(m) == 1 else "!" for m in marks],
+            marks = ["!" if not x <= g else ("✓" if t else "") for x, g, t in zip(a, goal, trusted)]
+            _row(f"{e} (default I2F)", a, marks,
                  f"target {_ok(bool(np.all(a <= goal)))}; trusted joints "
                  f"{[j + 1 for j, t in enumerate(trusted) if t]}")
 
