@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from .._checks import as_batches, check_dataset_robot
 from ..protocols import PersistentModel, affine_torques, check_saved_robot, robot_identity
 
 __all__ = ["EnergyModel", "EnergyModelIO", "ENERGY_FORMAT", "load_energy_model", "robot_joints"]
@@ -124,12 +125,18 @@ class EnergyModel(PersistentModel):
         super().save(path)
 
     def _file_state(self) -> dict:
-        fitted = {k: v for k, v in vars(self).items()
-                  if k.endswith("_") and not k.startswith("_") and k not in self._not_saved}
+        fitted = {k: v for k, v in vars(self).items()  # fit_sample_: PersistentModel.save writes it, once
+                  if k.endswith("_") and not k.startswith("_") and k not in self._not_saved and k != "fit_sample_"}
         if not fitted:
             raise ValueError(f"this {type(self).__name__} is not fitted yet: nothing to save (call fit(dataset) first)")
         return {"robot": robot_identity(self.robot), "init": _pack(self._init_keywords()), "fitted": _pack(fitted),
                 "extra": _pack(self._extra_state())}
+
+    def _training_arrays(self, dataset: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, q̇, q̈, τ)`` of ``dataset``, checked to be this model's robot's (DoF, finite values), (N, n) each."""
+        check_dataset_robot(self.robot, dataset, type(self).__name__)
+        (q, qd, qdd, tau), _ = as_batches(self.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        return q, qd, qdd, tau
 
     def _extra_state(self) -> dict:
         """What the file holds beside the ``*_`` attributes (a subclass's own fields; none by default)."""

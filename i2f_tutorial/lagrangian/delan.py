@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from .._checks import as_batch, as_batches, check_bool, check_dataset_robot, check_number, check_seed, unbatch
+from .._checks import as_batch, as_batches, check_bool, check_number, check_seed, unbatch
 from ._base import EnergyModel, robot_joints
 from ._features import JOINT_TYPES
 from ..protocols import keep_fit_sample
@@ -281,8 +281,7 @@ class DeLaNModel(EnergyModel):
         Raises:
             ValueError: the data set's DoF or robot differ from the model's, or it holds NaN or inf.
         """
-        check_dataset_robot(self.robot, dataset, type(self).__name__)
-        (q, qd, qdd, tau), _ = as_batches(self.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        q, qd, qdd, tau = self._training_arrays(dataset)
         t0 = time.perf_counter()
 
         def spread(x: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from .._checks import (as_batch, as_batches, check_alloc, check_bool, check_dataset_robot, check_number, check_seed,
+from .._checks import (as_batch, as_batches, check_alloc, check_bool, check_number, check_seed,
                       unbatch)
 from ._base import EnergyModel, robot_joints
 from ._kernel import JOINT_TYPES, KERNEL_NAMES, LagrangianKernel
@@ -135,8 +135,7 @@ class LagrangianGP(EnergyModel):
         Raises:
             ValueError: the data set's DoF or robot differ from the model's; NaN or inf in the data.
         """
-        check_dataset_robot(self.robot, dataset, type(self).__name__)
-        (q, qd, qdd, tau), _ = as_batches(self.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        q, qd, qdd, tau = self._training_arrays(dataset)
         if len(q) > self.max_samples:
             warnings.warn(f"{type(self).__name__}: the exact posterior takes max_samples = {self.max_samples} of the "
                           f"{len(q)} samples (a random subset, seed {self.seed}); raise max_samples if the memory "

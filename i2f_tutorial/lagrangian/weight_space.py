@@ -22,7 +22,7 @@ import numpy.typing as npt
 import torch
 
 from ._base import EnergyModel, load_energy_model, robot_joints
-from .._checks import as_batch, as_batches, check_bool, check_dataset_robot, check_number, check_seed, unbatch
+from .._checks import as_batch, as_batches, check_bool, check_number, check_seed, unbatch
 from ._features import JOINT_TYPES, LagrangianFeatures
 from ._posterior import (WeightPosterior, accumulate_precision, dual_mean, evidence_hyperparameters,
                                     factor_precision, qr_posterior)
@@ -152,8 +152,7 @@ class LIPModel(EnergyModel):
         Raises:
             ValueError: the data set's DoF or robot differ from the model's, or it holds NaN or inf.
         """
-        check_dataset_robot(self.robot, dataset, type(self).__name__)
-        (q, qd, qdd, tau), _ = as_batches(self.dof, q=dataset.q, qd=dataset.qd, qdd=dataset.qdd, tau=dataset.tau)
+        q, qd, qdd, tau = self._training_arrays(dataset)
         q, qd, qdd, tau = self._tensors(q, qd, qdd, tau)
         N = q.shape[0]
         t0 = time.perf_counter()
