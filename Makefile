@@ -1,7 +1,13 @@
 # Two commands do all the set-up (see README.md):
 #   make book   install into .venv, execute every chapter (cached), write HTML to _build/html
+#               (the book profile: the paper's two experiments at the paper's sizes, the other studies at
+#               book sizes; about half an hour cold on 2 cores)
 #   make test   install into .venv, run the unit tests and every notebook (smoke sizes) on 2 cores
 # Both are idempotent: a second run reinstalls nothing and re-executes nothing that is cached.
+# The full reproduction:
+#   make reproduce              every experiment at the paper's sizes and statistics, into the same cache
+#                               (resumable; SCHEDULER=local:K or dask://HOST:PORT, DEVICE=cuda)
+#   make book PROFILE=paper     the full-size book from that cache, into _build/paper/_build/html
 # CI (.ci/run) also runs `make check-book`: the book at smoke size, built from scratch into _build/smoke
 # (its own execution cache), every page opened in headless Chromium by scripts/check_book.py.
 
@@ -10,8 +16,14 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.i2f-installed
 JOBS   ?= 2
+# book | paper: the sizes of `make book` (paper: render what `make reproduce` computed); DEVICE: cpu | cuda
+PROFILE   ?= $(or $(I2F_PROFILE),book)
+DEVICE    ?= cpu
+SCHEDULER ?=
+# the paper book gets its own execution cache and HTML (the notebooks are the same files for both profiles)
+BOOK_OUT  := $(if $(filter paper,$(PROFILE)),--path-output _build/paper,)
 
-.PHONY: install book test lock clean-book benchmark chromium check-book
+.PHONY: install book reproduce test lock clean-book benchmark chromium check-book
 
 install: $(STAMP)
 
@@ -23,8 +35,15 @@ $(STAMP): environment.lock pyproject.toml
 	touch $@
 
 book: $(STAMP)
-	OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going
-	@echo "Book written to _build/html/index.html"
+	I2F_PROFILE=$(PROFILE) I2F_DEVICE=$(DEVICE) OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . \
+	  --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going $(BOOK_OUT)
+	@echo "Book ($(PROFILE) profile) written to $(if $(BOOK_OUT),_build/paper/,)_build/html/index.html"
+
+# Every experiment run of the book at the paper's sizes (python -m i2f_tutorial.experiments reproduce --help);
+# a bad SCHEDULER or DEVICE fails at once with one error: line (exit 2).
+reproduce: $(STAMP)
+	OMP_WAIT_POLICY=PASSIVE $(PY) -m i2f_tutorial.experiments reproduce --profile $(if $(filter book,$(PROFILE)),paper,$(PROFILE)) \
+	  --device $(DEVICE) $(if $(SCHEDULER),--scheduler $(SCHEDULER),)
 
 test: $(STAMP)
 	I2F_SMOKE=1 MPLBACKEND=Agg OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest -n $(JOBS) --nbmake --nbmake-timeout=900 tests notebooks

@@ -3,6 +3,7 @@
 What several chapters repeat lives here, so each chapter shows only its own idea:
 
 * :func:`md_table`, :func:`show_table`: a Markdown table from rows of formatted cells;
+* :func:`profile_note`: which profile a page's numbers come from, and how to get the others;
 * :func:`rmse`: root-mean-square error;
 * :func:`embed`, :func:`save_html`, :func:`size_mb`: a self-contained animation page from
   :func:`i2f_tutorial.animation.animate` shown inline, written to a file, or measured;
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
     from .robots import Robot
     from .rollout import Rollout
 
-__all__ = ["md_table", "show_table", "rmse", "embed", "save_html", "size_mb", "show_rollouts", "CHECKPOINTS"]
+__all__ = ["md_table", "show_table", "profile_note", "rmse", "embed", "save_html", "size_mb", "show_rollouts", "CHECKPOINTS"]
 
 #: Times (s) at which :func:`show_rollouts` prints the distance to the reference (those
 #: inside the horizon), before the last sample.
@@ -65,6 +66,40 @@ def show_table(header: Sequence[Any], rows: Sequence[Sequence[Any]]) -> None:
     from IPython.display import Markdown, display
 
     display(Markdown(md_table(header, rows)))
+
+
+_PROFILE_WORDS = {
+    "paper": "the **paper** profile (the paper's sizes and statistics)",
+    "book": "the **book** profile (the smallest sizes that resolve each claim, so that `make book` computes the "
+            "whole book in about half an hour on 2 cores)",
+    "smoke": "the **smoke** profile (toy sizes for the tests: the numbers only show that the code runs)",
+}
+
+
+def profile_note(*runs: Any) -> str:
+    """A Markdown line saying which profile the numbers of ``runs`` come from.
+
+    Args:
+        runs: :class:`~i2f_tutorial.experiments.ExperimentRun` objects (their ``profile`` is the one their
+            configuration belongs to: ``"paper"`` for the paper's two experiments in a book build).
+    Returns:
+        One sentence per distinct profile, and, unless every run is the paper's, how to compute and
+        render the paper profile (``make reproduce``, then ``I2F_PROFILE=paper make book``).
+    Raises:
+        ValueError: no runs.
+    """
+    if not runs:
+        raise ValueError("profile_note needs at least one experiment run")
+    by: dict[str, list[str]] = {}
+    for r in runs:
+        by.setdefault(str(r.profile), []).append(f"`{r.experiment}`")
+    parts = [f"{', '.join(dict.fromkeys(names))}: {_PROFILE_WORDS.get(p, f'the **{p}** profile')}"
+             for p, names in by.items()]
+    text = "Numbers on this page come from " + "; ".join(parts) + "."
+    if set(by) != {"paper"}:
+        text += (" `make reproduce` computes every experiment at the paper's sizes and "
+                 "`I2F_PROFILE=paper make book` renders this page from them.")
+    return text
 
 
 def rmse(a: np.ndarray, b: np.ndarray, axis: int | tuple[int, ...] | None = 0) -> np.ndarray | float:

@@ -75,6 +75,7 @@ from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_conf
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .combine import merge_results
+from .plan import LAGRANGIAN, LAGRANGIAN_KNOBS, BookRun, book_runs, lagrangian_configs, reproduce, with_lagrangian
 from .robot_spec import RobotSpec
 from .records import ExperimentRun, RunRequest
 from .executors import SCHEDULER_FORMS, Executor, parse_scheduler
@@ -86,6 +87,13 @@ if TYPE_CHECKING:
 __all__ = [
     "run",
     "merge_results",
+    "BookRun",
+    "LAGRANGIAN",
+    "LAGRANGIAN_KNOBS",
+    "book_runs",
+    "lagrangian_configs",
+    "with_lagrangian",
+    "reproduce",
     "parse_scheduler",
     "SCHEDULER_FORMS",
     "run_dof_sweep",

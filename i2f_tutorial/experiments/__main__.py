@@ -6,6 +6,10 @@ One subcommand per registered experiment (:data:`~i2f_tutorial.experiments.EXPER
 knob of every model the experiment fits (:class:`~i2f_tutorial.models.TrainingConfig` fields; the
 value is read as a Python literal, else kept as text); ``--dtype T`` is ``--knob dtype=T``.
 
+``reproduce`` runs every experiment run of the book under a profile (default ``paper``:
+:func:`~i2f_tutorial.experiments.plan.reproduce`), resumable, one line per run; ``make reproduce``
+calls it.
+
 Exit status 0 on success, 2 on an error, and every error is one line ``error: ...`` on stderr,
 never a traceback: a usage error (an unknown flag, a malformed ``--knob`` or ``--workers``; the
 line ends with where ``--help`` is), a bad argument, configuration, device or result folder found
@@ -38,7 +42,7 @@ def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:
     sp.add_argument("--estimators", nargs="+", default=None, metavar="NAME",
                     help=f"registered estimators to compare (default: the profile's); known: {', '.join(estimator_names())}")
     sp.add_argument("--profile", choices=profile_names(), default=None,
-                    help="sizes and knobs (default: smoke if I2F_SMOKE=1, else paper)")
+                    help="sizes and knobs (default: smoke if I2F_SMOKE=1, else $I2F_PROFILE, else book)")
     sp.add_argument("--out", metavar="DIR", default=None, help="result folder (default: in the cache)")
     sp.add_argument("--device", choices=DEVICES, default="cpu", help="torch device of the GP models")
     sp.add_argument("--dtype", choices=DTYPES, default=None,
@@ -104,7 +108,34 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="experiment", required=True, metavar="{" + ",".join(commands) + "}")
     for command, exp in zip(commands, EXPERIMENTS.values()):
         _add_common(sub.add_parser(command, help=exp.help, description=exp.description or exp.help), exp)
+    rp = sub.add_parser("reproduce", help="every experiment run of the book, at a profile's sizes (make reproduce)",
+                        description="Compute (or load) every experiment run the chapters make under a profile, into "
+                                    "the cache the book reads: then `I2F_PROFILE=PROFILE make book` renders the book "
+                                    "from it. Resumable: a second call computes only what is missing.")
+    rp.add_argument("--profile", choices=profile_names(), default="paper", help="sizes and statistics (default: paper)")
+    rp.add_argument("--scheduler", default=None, metavar="WHERE",
+                    help="'processes' (default), 'local:K' or 'dask://HOST:PORT' (checked before anything runs)")
+    rp.add_argument("--device", choices=DEVICES, default="cpu", help="torch device of the GP models")
+    rp.add_argument("--workers", default=None, type=_workers, metavar="N",
+                    help="worker processes (default: the profile's)")
+    rp.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="just these experiments' runs")
+    rp.add_argument("--force", action="store_true", help="recompute even what is cached")
+    rp.add_argument("--no-progress", action="store_true", help="only the lines per run, no progress bars")
+    rp.add_argument("--list", action="store_true", help="print the runs and exit")
     return p
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from .plan import book_runs, reproduce
+
+    if args.list:
+        for r in book_runs(args.profile):
+            print(f"{r.title:32s} chapter {r.chapter}: {r.experiment}, settings {list(r.config.settings)}"
+                  + (f", seeds {list(r.config.seeds)}" if r.config.seeds else ""))
+        return 0
+    reproduce(args.profile, scheduler=args.scheduler, device=args.device, workers=args.workers,
+              only=tuple(args.only) if args.only else None, force=args.force, progress=not args.no_progress)
+    return 0
 
 
 def _one_line(err: BaseException) -> str:
@@ -126,6 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = _parser().parse_args(argv)
     try:
+        if args.experiment == "reproduce":
+            return _reproduce(args)
         exp = get_experiment(args.experiment)
         knobs = dict(args.knobs or [])
         if args.dtype is not None:  # the alias of --knob dtype=T

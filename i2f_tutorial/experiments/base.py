@@ -292,7 +292,8 @@ def register_experiment(experiment: Experiment, *, configs: Mapping[str, Experim
     Args:
         experiment: an :class:`Experiment` instance with a ``name``.
         configs: profile name -> its :class:`ExperimentConfig` for this experiment, added to
-            :attr:`Profile.experiments <i2f_tutorial.experiments.profiles.Profile.experiments>`.
+            :attr:`Profile.experiments <i2f_tutorial.experiments.profiles.Profile.experiments>`. Without
+            a ``"book"`` entry the book profile runs the ``"paper"`` one (and shares its cache folder).
         replace: allow redefining an existing name.
     Returns:
         The experiment.
@@ -313,6 +314,8 @@ def register_experiment(experiment: Experiment, *, configs: Mapping[str, Experim
             raise TypeError(f"configs[{prof!r}] must be an ExperimentConfig, got {type(cfg).__name__}")
     for prof, cfg in (configs or {}).items():
         PROFILES[prof].experiments[name] = cfg
+    if configs and "paper" in configs and "book" not in configs:  # the book runs it at the paper's sizes
+        PROFILES["book"].experiments[name] = configs["paper"]
     EXPERIMENTS[name] = experiment
     return experiment
 

@@ -38,7 +38,7 @@ import numpy as np
 from . import scoring
 from .base import Experiment, register_experiment
 from .options import ExperimentOptions, check_nonnegative_number
-from .profiles import ExperimentConfig
+from .profiles import BOOK_KNOBS, ExperimentConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -225,6 +225,10 @@ MODEL_MISMATCH = register_experiment(ModelMismatch(), configs={
         train_duration=60.0, test_duration=50.0, estimators=MISMATCH_ESTIMATORS,
         inverse=dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0,
                      keep_cholesky=False)),
+    # the book: 10 and 30 s of each robot's data, the book's training knobs
+    "book": ExperimentConfig(
+        robot="panda", settings=("panda5:10", "panda5:30", "ur10:10", "ur10:30"),
+        train_duration=30.0, test_duration=30.0, estimators=MISMATCH_ESTIMATORS, inverse=dict(BOOK_KNOBS)),
     "smoke": ExperimentConfig(
         robot="panda", settings=("panda3:2", "panda3:3"), train_duration=3.0, test_duration=2.0,
         estimators=MISMATCH_ESTIMATORS,

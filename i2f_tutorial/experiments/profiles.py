@@ -2,11 +2,20 @@
 
 A profile fixes, per experiment, the data (durations, seeds, noise), the robot, the settings
 swept (DoFs or seconds of training data), the estimators compared and the training knobs passed
-to the GP models. ``paper`` has the paper's sizes (section 4: 100 s at 100 Hz, 1 Hz cut-off,
-0.01 N·m noise, PANDA 2-5 DoF, UR10 10-100 s) with hyperparameter-optimization knobs budgeted
-so both experiments run in well under an hour on 2 CPU cores; ``smoke`` is the same pipeline at
-toy sizes for CI. :func:`get_profile` with no name picks ``smoke`` under ``I2F_SMOKE=1`` and
-``paper`` otherwise (see :mod:`i2f_tutorial.runmode`).
+to the GP models. Three profiles:
+
+* ``paper``: the paper's sizes (section 4: 100 s at 100 Hz, 1 Hz cut-off, 0.01 N·m noise, PANDA
+  2-5 DoF, UR10 10-100 s) for its two experiments, and the full size and statistics of every study
+  beyond them (five seeds at N = 10,000, large data to 10^6, the real logs at every length);
+  ``make reproduce`` computes it all.
+* ``book``: what ``make book`` computes on a reader's 2-core machine. The paper's two experiments
+  are the ``paper`` profile's, the same configurations and the same cache folders
+  (:attr:`Profile.shares`); every other study runs at the smallest size at which its claim is
+  resolved by its own statistics, and says so on its page.
+* ``smoke``: the same pipeline at toy sizes for the tests.
+
+:func:`get_profile` with no name picks ``smoke`` under ``I2F_SMOKE=1``, else ``$I2F_PROFILE``,
+else ``book`` (see :func:`i2f_tutorial.runmode.profile`).
 
 :class:`ExperimentConfig` also builds the training and test data of an experiment
 (:meth:`ExperimentConfig.datasets`) and checks their sizes (:meth:`ExperimentConfig.validate_data`).
@@ -30,7 +39,7 @@ if TYPE_CHECKING:
     from ..data import Dataset
     from ..robots import Robot
 
-__all__ = ["ExperimentConfig", "Profile", "PROFILES", "get_profile", "profile_names", "check_seeds", "PAPER_DOF_KNOBS"]
+__all__ = ["ExperimentConfig", "Profile", "PROFILES", "BOOK_KNOBS", "get_profile", "profile_names", "check_seeds", "PAPER_DOF_KNOBS"]
 
 
 #: The largest seed of a seed study: seed ``s`` adds ``100 s`` to the trajectory seeds and ``s`` to the
@@ -202,6 +211,15 @@ class Profile:
             settings take seconds, less than starting a process).
         seed_studies: experiment name -> the configuration changes of its study over seeds
             (:meth:`seed_study`).
+        studies: other named studies, ``kind -> experiment name -> configuration changes``
+            (:meth:`study`): ``"lagrangian"``, the data chapter 9 compares the Lagrangian models on
+            (:func:`~i2f_tutorial.experiments.plan.lagrangian_configs`); ``"low_noise"``, chapter 5's
+            retraining at a tenth of the torque noise.
+        shares: the profile whose runs this one shares (None: none): a run of this profile whose
+            configuration is that profile's, settings and seeds aside, is filed under that profile's
+            name and cache folder (:meth:`label`). The ``book`` profile shares the ``paper``
+            profile's: it runs the paper's two experiments with the paper's configurations, so a
+            book build and ``make reproduce`` fill one cache.
     """
 
     name: str
@@ -209,6 +227,43 @@ class Profile:
     description: str = ""
     workers: int | str = 1
     seed_studies: dict[str, dict] = field(default_factory=dict)
+    studies: dict[str, dict[str, dict]] = field(default_factory=dict)
+    shares: str | None = None
+
+    def label(self, name: str, config: ExperimentConfig | None = None) -> str:
+        """The profile name a run of experiment ``name`` with ``config`` is filed under.
+
+        The profile this one :attr:`shares` runs with when ``config`` (None: this profile's own
+        configuration of ``name``) is that profile's configuration, its settings and seeds aside:
+        such a run says ``"profile": "paper"`` and lives in a ``paper-<key>`` folder, whichever
+        profile ran it. Any other configuration (a seed study at book size, other estimators) is
+        filed under this profile's name.
+        """
+        key = str(name).replace("-", "_")
+        owner = PROFILES.get(self.shares) if self.shares else None
+        if owner is None or key not in owner.experiments:
+            return self.name
+        mine = config if config is not None else self.experiments.get(key)
+        if mine is None:
+            return self.name
+        theirs = owner.experiments[key]
+        return owner.name if mine.replace(settings=(), seeds=()) == theirs.replace(settings=(), seeds=()) else self.name
+
+    def study(self, kind: str, name: str) -> ExperimentConfig:
+        """The configuration of experiment ``name`` in this profile's study ``kind``.
+
+        ``kind="seeds"`` is :meth:`seed_study`; other kinds come from :attr:`studies` (an
+        experiment a kind does not list runs its own configuration: the study is the experiment).
+
+        Raises:
+            ValueError: an unknown kind (the message lists the known ones), or no seed study for ``name``.
+        """
+        if kind == "seeds":
+            return self.seed_study(name)
+        if kind not in self.studies:
+            raise ValueError(f"profile {self.name!r} has no study {kind!r}; it has {('seeds', *self.studies)}")
+        key = str(name).replace("-", "_")
+        return self.experiment(key).replace(**self.studies[kind].get(key, {}))
 
     def seed_study(self, name: str) -> ExperimentConfig:
         """The configuration of experiment ``name``'s study over seeds in this profile.
@@ -254,6 +309,9 @@ class Profile:
 PAPER_DOF_KNOBS = dict(n_subset=1000, iterations=30, lr=0.1, lbfgs_iterations=50, tolerance=1e-6, seed=0, keep_cholesky=False)
 _PAPER_DOF = PAPER_DOF_KNOBS
 _PAPER_EFF = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0, keep_cholesky=False)
+#: The book profile's training knobs of the studies beyond the paper: a 300-row evidence subset, 30 Adam steps
+#: then L-BFGS (the paper's rule at a third of the subset; the posterior still uses every sample).
+BOOK_KNOBS = dict(n_subset=300, iterations=30, lr=0.1, lbfgs_iterations=30, tolerance=1e-6, seed=0, keep_cholesky=False)
 _SMOKE = dict(n_subset=100, iterations=10, lr=0.1, lbfgs_iterations=0, seed=0, keep_cholesky=False)
 
 PROFILES: dict[str, Profile] = {
@@ -270,7 +328,28 @@ PROFILES: dict[str, Profile] = {
        # the fewest settings that test the paper's claims over 5 seeds: GIP < SE <= SE_FD (table 1, figure 2)
        # at 4 DoF; GIP at 30 s matches the others at 100 s (figure 1)
        seed_studies={"dof_sweep": {"settings": (4,), "seeds": (0, 1, 2, 3, 4)},
-                     "data_efficiency": {"settings": (30, 100), "seeds": (0, 1, 2, 3, 4)}}),
+                     "data_efficiency": {"settings": (30, 100), "seeds": (0, 1, 2, 3, 4)}},
+       # chapter 9 compares the Lagrangian models on each experiment's own data (the UR10 at the exact posterior's
+       # reach, the forward-use checks on the 5-DoF sweep); chapter 5 retrains one setting at a tenth of the noise
+       studies={"lagrangian": {"data_efficiency": {"settings": (10, 20, 30)},
+                               "forward_use": {"settings": ("dof_sweep:5",)}},
+                "low_noise": {"data_efficiency": {"settings": (30,), "noise_std": 0.001}}}),
+    # the paper's two experiments exactly as the paper profile runs them (shared configurations and folders); the
+    # studies beyond them at book sizes: their configurations come with each experiment's registration
+    "book": Profile("book", {}, description="the book's sizes: the paper's two experiments at the paper's sizes, the "
+                                            "studies beyond them at the smallest size that resolves their claims",
+                    workers="auto", shares="paper",
+                    # the seed studies at a fifth (DoF sweep) and a fifth to a tenth (UR10) of the data, book knobs
+                    seed_studies={"dof_sweep": {"settings": (4,), "seeds": (0, 1, 2, 3, 4), "train_duration": 20.0,
+                                                "test_duration": 20.0, "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS},
+                                  "data_efficiency": {"settings": (10, 20), "seeds": (0, 1, 2, 3, 4),
+                                                      "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS}},
+                    # the Lagrangian models on 10 s of the DoF sweep's data, the UR10's first 10 s, the 2-DoF sweep
+                    studies={"lagrangian": {"dof_sweep": {"train_duration": 10.0, "test_duration": 20.0,
+                                                          "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS},
+                                            "data_efficiency": {"settings": (10,)},
+                                            "forward_use": {"settings": ("dof_sweep:2",)}},
+                             "low_noise": {"data_efficiency": {"settings": (30,), "noise_std": 0.001}}}),
     "smoke": Profile("smoke", {
         "dof_sweep": ExperimentConfig(
             robot="panda", settings=(2, 3), train_duration=3.0, test_duration=2.0,
@@ -282,7 +361,9 @@ PROFILES: dict[str, Profile] = {
         ),
     }, description="toy sizes for CI (a few seconds of data per setting)",
        seed_studies={"dof_sweep": {"settings": (3,), "seeds": (0, 1, 2)},
-                     "data_efficiency": {"settings": (2, 3), "seeds": (0, 1, 2)}}),
+                     "data_efficiency": {"settings": (2, 3), "seeds": (0, 1, 2)}},
+       studies={"lagrangian": {"data_efficiency": {"settings": (2,)}, "forward_use": {"settings": ("dof_sweep:3",)}},
+                "low_noise": {"data_efficiency": {"settings": (3,), "noise_std": 0.001}}}),
 }
 
 
@@ -292,13 +373,19 @@ def profile_names() -> tuple[str, ...]:
 
 
 def get_profile(name: str | None = None) -> Profile:
-    """The profile called ``name``; None: ``"smoke"`` in smoke mode, else ``"paper"``.
+    """The profile called ``name``; None: :func:`i2f_tutorial.runmode.profile` (``smoke`` under ``I2F_SMOKE=1``,
+    else ``$I2F_PROFILE``, else ``book``).
 
     Raises:
         ValueError: unknown name (the message lists the known ones).
     """
     if name is None:
-        name = "smoke" if runmode.smoke_mode() else "paper"
+        name = runmode.profile()
     if not isinstance(name, str) or name not in PROFILES:
         raise ValueError(f"unknown profile {name!r}; known profiles: {profile_names()}")
     return PROFILES[name]
+
+
+for _name in ("dof_sweep", "data_efficiency"):  # the same objects: one configuration, one cache key, one folder
+    PROFILES["book"].experiments[_name] = PROFILES["paper"].experiments[_name]
+

@@ -57,7 +57,7 @@ from . import real_scoring as rs
 from .base import Experiment, register_experiment
 from .cache import save_model
 from .options import ExperimentOptions, check_positive_int, check_positive_number
-from .profiles import ExperimentConfig
+from .profiles import BOOK_KNOBS, ExperimentConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -402,6 +402,11 @@ REAL_ROBOTS = register_experiment(RealRobots(), configs={
                   "panda:novel"),
         train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(_KNOBS),
         forward=dict(_KNOBS), options={"train_stride": 5}),
+    # the book: the shortest replay setting of each log and both novel splits, the book's knobs, DeLaN at 500 steps
+    "book": ExperimentConfig(
+        robot="ur10", settings=("ur10:10", "panda:3.5", "ur10:novel", "panda:novel"),
+        train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(BOOK_KNOBS),
+        forward=dict(BOOK_KNOBS), estimator_knobs={"delan": {"iterations": 500}}, options={"train_stride": 5}),
     "smoke": ExperimentConfig(
         robot="ur10", settings=("ur10:8", "panda:2", "panda:novel"), train_duration=78.0, test_duration=19.8, rate=125.0,
         test_stride=10, estimators=REAL_ESTIMATORS,

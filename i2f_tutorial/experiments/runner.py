@@ -126,7 +126,8 @@ def _plan(experiment: ExperimentHooks, prof: Profile, cfg: ExperimentConfig, req
           out: str | Path | None) -> _Plan:
     """The key, folder and store of one single run, a killed run's leftovers removed, the intact cached settings read."""
     base = experiment.cache_config(cfg, request.device, threads=threads)
-    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-{config_key(base)}"
+    filed_as = prof.label(experiment.name, cfg)  # the profile whose configuration this is (book shares paper's)
+    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{filed_as}-{config_key(base)}"
     store = SettingStore(folder, base)
     model_dirs = {s: store.model_dir(experiment.label(s), s) for s in experiment.model_settings(cfg)}
     check_folder(folder, probe=False)
@@ -220,7 +221,8 @@ def _finish(experiment: ExperimentHooks, prof: Profile, plan: _Plan, request: Ru
     from tqdm import tqdm
 
     cfg, folder, hits, base = plan.cfg, plan.folder, plan.hits, plan.base
-    kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs=plan.model_dirs,
+    filed_as = prof.label(experiment.name, cfg)  # "paper" for a book run of a configuration it shares
+    kw = dict(experiment=experiment.name, profile=filed_as, folder=folder, config=cfg, model_dirs=plan.model_dirs,
               definition=experiment)
     if not request.force and not plan.computed:
         cached = _cached_results(folder, plan.run_key)
@@ -256,7 +258,7 @@ def _finish(experiment: ExperimentHooks, prof: Profile, plan: _Plan, request: Ru
             torch.set_num_threads(saved_threads)
     results = experiment.assemble(cfg, per)
     results.update(
-        experiment=experiment.name, profile=prof.name, key=plan.run_key,
+        experiment=experiment.name, profile=filed_as, key=plan.run_key,
         config={**cfg.as_dict(), "device": request.device, "knobs": base["knobs"],
                 "torch_threads": base["torch_threads"]},
         version=base["version"],
@@ -309,9 +311,10 @@ def _run_seeds(experiment: ExperimentHooks, prof: Profile, cfg: ExperimentConfig
     runs = {s: _finish(experiment, prof, plans[s], request, executor) for s in cfg.seeds}
     base = {"experiment": experiment.name, "seeds": list(cfg.seeds), "runs": [runs[s].results["key"] for s in cfg.seeds]}
     run_key = config_key(base)
-    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{prof.name}-seeds-{run_key}"
+    filed_as = prof.label(experiment.name, cfg)
+    folder = Path(out) if out is not None else cache_root() / experiment.name / f"{filed_as}-seeds-{run_key}"
     check_folder(folder, probe=False)
-    kw = dict(experiment=experiment.name, profile=prof.name, folder=folder, config=cfg, model_dirs={},
+    kw = dict(experiment=experiment.name, profile=filed_as, folder=folder, config=cfg, model_dirs={},
               definition=experiment, seed_runs=runs)
     computed = [(s, x) for s in cfg.seeds for x in runs[s].computed]
     loaded = [(s, x) for s in cfg.seeds for x in runs[s].loaded]
@@ -321,7 +324,7 @@ def _run_seeds(experiment: ExperimentHooks, prof: Profile, cfg: ExperimentConfig
         return ExperimentRun(results=cached, errors={}, computed=[], loaded=loaded, from_cache=True, figures=figs, **kw)
     check_folder(folder)
     results = combine_seeds({s: r.results for s, r in runs.items()})
-    results.update(experiment=experiment.name, profile=prof.name, key=run_key,
+    results.update(experiment=experiment.name, profile=filed_as, key=run_key,
                    config={**cfg.as_dict(), "device": request.device}, version=runs[cfg.seeds[0]].results["version"],
                    wall_s_total=float(sum(r.results.get("wall_s_total", 0.0) for r in runs.values())))
     write_npz(folder / "errors.npz", {})

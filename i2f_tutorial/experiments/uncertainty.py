@@ -324,10 +324,13 @@ def _finite(x: float) -> float | None:
 
 
 #: The registered instance (``experiments.EXPERIMENTS["uncertainty"]``).
+_PAPER = ExperimentConfig(
+    robot="panda", settings=("dof_sweep:3", "dof_sweep:5", "data_efficiency:10", "data_efficiency:100"),
+    train_duration=100.0, test_duration=100.0, options={"profile": "paper", "cov_method": "nystrom"})
 UNCERTAINTY = register_experiment(Uncertainty(), configs={
-    "paper": ExperimentConfig(
-        robot="panda", settings=("dof_sweep:3", "dof_sweep:5", "data_efficiency:10", "data_efficiency:100"),
-        train_duration=100.0, test_duration=100.0, options={"profile": "paper", "cov_method": "nystrom"}),
+    "paper": _PAPER,
+    # the book: the paper run's two smallest setups (the same configuration, so the same cache folder)
+    "book": _PAPER.replace(settings=("dof_sweep:3", "data_efficiency:10")),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
         options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500, "band_starts": 4,

@@ -36,6 +36,7 @@ def _unversioned(obj):
 
 def _entry(exp, prof_name: str, cfg, threads: int) -> dict:
     base = exp.cache_config(cfg, "cpu", threads=threads)
+    prof_name = PROFILES[prof_name].label(exp.name, cfg)  # the book files the paper's configurations as the paper's
     version = getattr(exp, "results_version", 0)
     run_key = config_key({**base, "settings": list(cfg.settings), **({"results_version": version} if version else {})})
     return {"cache_config": _unversioned(base), "folder": f"{prof_name}-{config_key(base)}", "run_key": run_key}
@@ -59,7 +60,8 @@ def cases() -> dict:
                     out[f"{name}/{prof_name}/seed_study/seed{s}"] = e
                     keys.append(e["run_key"])
                 combined = config_key({"experiment": name, "seeds": list(study.seeds), "runs": keys})
-                out[f"{name}/{prof_name}/seed_study/combined"] = {"folder": f"{prof_name}-seeds-{combined}"}
+                filed = prof.label(name, study)
+                out[f"{name}/{prof_name}/seed_study/combined"] = {"folder": f"{filed}-seeds-{combined}"}
             if not getattr(exp, "default_options", None) and cfg.inverse:  # the CLI's --dtype, models that are fitted
                 dt = cfg.replace(inverse={**cfg.inverse, "dtype": "float32"}, forward={**cfg.forward, "dtype": "float32"})
                 out[f"{name}/{prof_name}/dtype_float32"] = _entry(exp, prof_name, dt, 1)

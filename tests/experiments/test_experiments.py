@@ -222,6 +222,9 @@ def test_profiles_and_bad_names(monkeypatch, tmp_path):
     monkeypatch.setenv("I2F_SMOKE", "1")
     assert profiles.get_profile().name == "smoke"
     monkeypatch.setenv("I2F_SMOKE", "0")
+    monkeypatch.delenv("I2F_PROFILE", raising=False)
+    assert profiles.get_profile().name == "book"  # the default full size: make book's
+    monkeypatch.setenv("I2F_PROFILE", "paper")
     paper = profiles.get_profile()
     assert paper.name == "paper"
     dof, eff = paper.experiment("dof_sweep"), paper.experiment("data-efficiency")
