@@ -22,7 +22,7 @@ Cholesky's order): a lower bound on their part of a cold build, before the other
 
 Usage::
 
-    python benchmarks/bench_book.py --cold /tmp/cold-book          # about two hours on 2 cores (issue 26)
+    python benchmarks/bench_book.py --cold /tmp/cold-book          # make book's profile (book; I2F_PROFILE=paper: paper)
     python benchmarks/bench_book.py --cold /tmp/cold-smoke --smoke --profile smoke   # the tool at smoke sizes
     python benchmarks/bench_book.py --report /tmp/cold-book        # the tables of that build
     python benchmarks/bench_book.py --floor                        # a few minutes: the two experiments' floor
@@ -248,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     group.add_argument("--report", metavar="BUILD", help="report a finished build folder (its --path-output)")
     group.add_argument("--floor", action="store_true", help="the paper experiments' fit floor from measured unit costs")
     ap.add_argument("--cache", help="experiment cache of that build (default: BUILD/i2f-cache)")
-    ap.add_argument("--profile", default="paper", help="only experiment folders of this profile (default: paper)")
+    ap.add_argument("--profile", default=None,
+                    help="only experiment folders of this profile (default: every folder; a book build fills paper-* "
+                         "folders for the paper's two experiments and book-* folders for the rest)")
     ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="cores of the floor estimate")
     ap.add_argument("--smoke", action="store_true", help="--cold at the smoke sizes (minutes; to try the tool)")
     ap.add_argument("--timeout", type=float, default=6 * 3600, help="kill a cold build after this many seconds")
