@@ -1,8 +1,11 @@
-"""Matplotlib figures of the book: the style, data sets and rollouts.
+"""Matplotlib figures of the book: the style, data sets, rollouts and the chapters' other figures.
 
 One style call per chapter (:func:`set_style`), then figures of a
-:class:`~i2f_tutorial.data.Dataset` (:func:`plot_trajectory`, :func:`plot_spectrum`) and of
-simulated trajectories (:func:`plot_rollouts`). Estimators keep the colours of the registry
+:class:`~i2f_tutorial.data.Dataset` (:func:`plot_trajectory`, :func:`plot_spectrum`), of
+simulated trajectories (:func:`plot_rollouts`, :func:`plot_open_loop`, :func:`plot_uncertainty_band`),
+of a forward model's distribution at one state (:func:`plot_forward_distribution`), of the
+acceleration filter's check on a real log (:func:`plot_filter_check`) and of learned energies
+(:func:`plot_energies`). Estimators keep the colours of the registry
 :mod:`i2f_tutorial.estimators` in every figure. Each function returns its ``Figure`` or
 ``Axes`` and never calls ``plt.show()``.
 """
@@ -21,7 +24,8 @@ if TYPE_CHECKING:
     from .data import Dataset
     from .rollout import Rollout
 
-__all__ = ["set_style", "plot_trajectory", "plot_spectrum", "plot_rollouts"]
+__all__ = ["set_style", "plot_trajectory", "plot_spectrum", "plot_rollouts", "plot_forward_distribution",
+           "plot_uncertainty_band", "plot_filter_check", "plot_energies", "plot_open_loop"]
 
 
 def _figure(fig: Figure | None, **kw: Any) -> Figure:
@@ -252,3 +256,161 @@ def plot_rollouts(
     ax.set_xlabel("time [s]")
     axes[0].legend(ncol=len(labels), loc="upper left")
     return fig
+
+
+# --------------------------------------------------------------------------- the chapters' other figures
+def plot_forward_distribution(ax: "Axes", draws: np.ndarray, mean: np.ndarray, cov: np.ndarray, truth: np.ndarray, *,
+                              color: Any = "C0", title: str | None = None, level: float = 0.95) -> "Axes":
+    """Monte Carlo draws of q̈ at one state against the delta method's ellipse (two joints).
+
+    Args:
+        ax: the axes to draw into.
+        draws: ``(S, 2)`` draws of (q̈₁, q̈₂) (:func:`~i2f_tutorial.inverse2forward.sample_forward_dynamics`).
+        mean: ``(2,)`` the delta method's mean; cov: ``(2, 2)`` its covariance
+            (:func:`~i2f_tutorial.inverse2forward.forward_dynamics` with ``return_cov=True``).
+        truth: ``(2,)`` the true q̈. color: the draws' colour. title: the axes' title.
+        level: the ellipse's probability (0.95: the chi-square quantile 5.991 with 2 degrees of freedom).
+    Raises:
+        ValueError: shapes other than these, or a level outside (0, 1).
+    """
+    draws, mean, cov, truth = (np.asarray(a, dtype=float) for a in (draws, mean, cov, truth))
+    if draws.ndim != 2 or draws.shape[1] != 2 or mean.shape != (2,) or cov.shape != (2, 2) or truth.shape != (2,):
+        raise ValueError(f"plot_forward_distribution takes draws (S, 2), mean (2,), cov (2, 2) and truth (2,), got "
+                         f"{draws.shape}, {mean.shape}, {cov.shape} and {truth.shape}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must lie in (0, 1), got {level!r}")
+    ax.scatter(draws[:, 0], draws[:, 1], s=2, alpha=0.25, color=color, label="Monte Carlo draws")
+    lam, V = np.linalg.eigh(cov)
+    th = np.linspace(0, 2 * np.pi, 200)
+    r2 = -2.0 * np.log1p(-level)  # the chi-square quantile with 2 degrees of freedom
+    ell = mean[:, None] + V @ (np.sqrt(np.maximum(lam, 0.0) * r2)[:, None] * np.stack([np.cos(th), np.sin(th)]))
+    ax.plot(ell[0], ell[1], "k-", lw=1.2, label=f"delta method, {100 * level:.0f} %")
+    ax.plot(*truth, "*", color="k", ms=12, label="true q̈")
+    if title is not None:
+        ax.set_title(title, fontsize=9)
+    ax.set_xlabel("q̈₁ (rad/s²)")
+    ax.set_ylabel("q̈₂ (rad/s²)")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_uncertainty_band(ax: "Axes", t: np.ndarray, mean: np.ndarray, std: np.ndarray, truth: np.ndarray, *,
+                          color: Any = "C0", label: str = "model", title: str | None = None) -> "Axes":
+    """One joint of an open-loop rollout with its ±2σ band beside the recorded trajectory.
+
+    Args:
+        ax: the axes. t: ``(T,)`` times, s. mean, std: ``(T,)`` the rollout's mean and standard
+            deviation of q (:func:`~i2f_tutorial.rollout.propagate_uncertainty`). truth: ``(T,)`` the
+            recorded q. color, label: the model's. title: the axes' title.
+    Raises:
+        ValueError: arrays of different lengths.
+    """
+    t, mean, std, truth = (np.asarray(a, dtype=float) for a in (t, mean, std, truth))
+    if not t.ndim == mean.ndim == std.ndim == truth.ndim == 1 or not len(t) == len(mean) == len(std) == len(truth):
+        raise ValueError(f"plot_uncertainty_band takes four 1-D arrays of one length, got {t.shape}, {mean.shape}, "
+                         f"{std.shape} and {truth.shape}")
+    ax.fill_between(t, mean - 2 * std, mean + 2 * std, color=color, alpha=0.25, lw=0, label="± 2σ")
+    ax.plot(t, mean, color=color, lw=1.4, label=f"{label} mean")
+    ax.plot(t, truth, "k--", lw=1.0, label="recorded")
+    if title is not None:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def plot_filter_check(check: Any, qd: np.ndarray, rate: float, *, title: str = "", axes: Sequence["Axes"] | None = None,
+                      seconds: float = 3.0) -> Sequence["Axes"]:
+    """The acceleration filter's check on one joint of a log: spectra (top) and a stretch of q̈ (bottom).
+
+    Args:
+        check: a :class:`~i2f_tutorial.logs.FilterCheck` (:func:`~i2f_tutorial.logs.filter_check`).
+        qd: ``(T, n)`` the log's velocities (they pick the stretch: the middle of the moving samples).
+        rate: the log's rate, Hz. title: the top axes' title.
+        axes: two axes, top and bottom (default: a new figure with both).
+        seconds: length of the stretch shown, s.
+    Returns:
+        The two axes.
+    """
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, axes = plt.subplots(2, 1, figsize=(5.5, 6), layout="constrained")
+    top, bottom = axes
+    fc = check
+    top.semilogy(fc.freqs, fc.psd_raw, color="0.6", label="central difference of q̇")
+    if fc.psd_given is not None:
+        top.semilogy(fc.freqs, fc.psd_given, color="C3", alpha=0.6, label="logged q̈")
+    top.semilogy(fc.freqs, fc.psd_estimated, color="C0", label="estimated q̈")
+    top.axvline(fc.cutoff, color="k", ls="--", lw=1, label=f"cut-off {fc.cutoff:g} Hz")
+    top.set_xlabel("frequency (Hz)")
+    top.set_ylabel("PSD ((rad/s²)²/Hz)")
+    top.set_title(title, fontsize=10)
+    top.legend(fontsize=7)
+    qd = np.asarray(qd, dtype=float)
+    moving = np.flatnonzero(np.abs(qd).sum(1) > 0.05)
+    k0 = int(moving[len(moving) // 2]) if moving.size else 0
+    sl = slice(k0, min(len(qd), k0 + int(seconds * rate)))
+    t = np.arange(len(qd))[sl] / rate
+    bottom.plot(t, fc.qdd_raw[sl], color="0.6", lw=0.8, label="central difference of q̇")
+    if fc.qdd_given is not None:
+        bottom.plot(t, fc.qdd_given[sl], color="C3", lw=0.6, alpha=0.6, label="logged q̈")
+    bottom.plot(t, fc.qdd_estimated[sl], color="C0", lw=1.4, label="estimated q̈")
+    bottom.set_xlabel("time (s)")
+    bottom.set_ylabel("q̈ (rad/s²)")
+    bottom.legend(fontsize=7)
+    return axes
+
+
+def plot_energies(t: np.ndarray, truth: tuple[np.ndarray, np.ndarray], learned: Mapping[str, tuple[np.ndarray, np.ndarray]],
+                  *, fig: "Figure | None" = None) -> "Figure":
+    """Kinetic and potential energy along a trajectory: the truth (black) and each learned model (dashed).
+
+    Args:
+        t: ``(T,)`` times, s. truth: ``(T_kin, V_pot)`` from Pinocchio. learned: estimator name ->
+            its ``(T̂, V̂)`` (V̂ with its mean offset removed: no torque sees it). fig: figure to draw into.
+    Raises:
+        ValueError: an array whose length is not ``len(t)``.
+    """
+    t = np.asarray(t, dtype=float)
+    for name, (kin, pot) in {"truth": truth, **learned}.items():
+        if len(kin) != len(t) or len(pot) != len(t):
+            raise ValueError(f"plot_energies: {name}'s energies have {len(kin)} and {len(pot)} samples, t has {len(t)}")
+    fig = _figure(fig, figsize=(11, 3.6), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, k in zip(axes, (0, 1)):
+        ax.plot(t, truth[k], color="k", lw=2.5, label="Pinocchio")
+        for name, pair in learned.items():
+            ax.plot(t, pair[k], color=estimators.colors().get(name), lw=1.2, ls="--", label=estimators.labels().get(name, name))
+    axes[0].set(title="kinetic energy T", xlabel="t (s)", ylabel="J")
+    axes[1].set(title="potential energy V (up to a constant)", xlabel="t (s)", ylabel="J")
+    axes[0].legend()
+    return fig
+
+
+def plot_open_loop(t: np.ndarray, q_log: np.ndarray, q_model: np.ndarray, *, color: Any = "C0",
+                   fig: "Figure | None" = None) -> "Figure":
+    """An open-loop rollout against the log: the joints (logged solid, rollout dashed) and the position error.
+
+    Args:
+        t: ``(T,)`` times, s. q_log, q_model: ``(T, n)`` the logged and the simulated positions.
+        color: the error curve's colour (the model's). fig: figure to draw into.
+    Raises:
+        ValueError: shapes that differ, or not ``(len(t), n)``.
+    """
+    from .rollout import divergence
+
+    q_log, q_model = np.asarray(q_log, dtype=float), np.asarray(q_model, dtype=float)
+    if q_log.shape != q_model.shape or q_log.ndim != 2 or len(q_log) != len(t):
+        raise ValueError(f"plot_open_loop takes q_log and q_model of one shape (len(t), n), got {q_log.shape} and "
+                         f"{q_model.shape} with len(t) = {len(t)}")
+    fig = _figure(fig, figsize=(11, 3.6), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for j in range(q_log.shape[1]):
+        axes[0].plot(t, q_log[:, j], color=f"C{j}", lw=1.6)
+        axes[0].plot(t, q_model[:, j], color=f"C{j}", ls="--", lw=1.0)
+    axes[0].set_xlabel("time (s)")
+    axes[0].set_ylabel("q (rad): logged solid, rollout dashed")
+    axes[1].plot(t, divergence(q_log, q_model), color=color)
+    axes[1].set_xlabel("time (s)")
+    axes[1].set_ylabel("‖q̂ − q‖ (rad)")
+    return fig
+

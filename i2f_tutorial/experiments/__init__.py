@@ -69,7 +69,7 @@ from .real_robots import REAL_ESTIMATORS, RealRobots
 from .derived import DerivedExperiment
 # isort: on
 from .real_plots import plot_error_by_distance, plot_real_k_step, plot_real_robots, real_table
-from .plots import (plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,
+from .plots import (plot_by_dof, plot_closed_loop, plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,
                     plot_reliability, plot_seeds)
 from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_config, seed_table, seed_values
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
@@ -135,6 +135,8 @@ __all__ = [
     "plot_error_distributions",
     "plot_data_efficiency",
     "plot_k_step",
+    "plot_closed_loop",
+    "plot_by_dof",
     "plot_reliability",
     "plot_seeds",
     "plot_mismatch",

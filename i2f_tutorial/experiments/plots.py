@@ -16,13 +16,13 @@ import numpy as np
 from ..estimators import FLOOR_COLOR
 from .plot_style import color_of as _color, figure_of as _figure, label_of as _label, patch as _patch
 from .plot_style import run_estimators as _estimators
-from .plots_derived import plot_k_step, plot_reliability
+from .plots_derived import plot_closed_loop, plot_k_step, plot_reliability
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_k_step", "plot_reliability", "plot_seeds",
-           "plot_mismatch", "plot_large_data"]
+__all__ = ["plot_error_distributions", "plot_data_efficiency", "plot_by_dof", "plot_k_step", "plot_closed_loop",
+           "plot_reliability", "plot_seeds", "plot_mismatch", "plot_large_data"]
 
 
 def _settings(errors: dict, prefix: str) -> list:
@@ -143,6 +143,35 @@ def plot_data_efficiency(results: dict, *, estimators: Sequence[str] | None = No
         ax.set_visible(False)
     h, lab = axes[0].get_legend_handles_labels()
     fig.legend(h, lab, loc="outside lower center", ncol=len(lab))
+    return fig
+
+
+def plot_by_dof(results: dict, *, highlight: Sequence[str] = (), fig: "Figure | None" = None) -> "Figure":
+    """A DoF sweep's torque RMSE (inverse estimators) and q̈ error median (noise-free τ) against the DoF.
+
+    Args:
+        results: ``run.results`` of a ``dof_sweep`` run (or :func:`~i2f_tutorial.experiments.merge_results`
+            of several on the same data). highlight: estimators drawn with thicker lines.
+        fig: figure to draw into (default: a new one).
+    Raises:
+        ValueError: results without ``rmse`` and ``acc_error_clean`` (not a DoF sweep).
+    """
+    from ..estimators import get_estimator
+
+    if "rmse" not in results or "acc_error_clean" not in results:
+        raise ValueError("plot_by_dof needs the results of a dof_sweep run (no 'rmse' / 'acc_error_clean' block)")
+    dofs = [str(d) for d in results["config"]["settings"]]
+    x = [int(d) for d in dofs]
+    fig = _figure(fig, figsize=(11, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for e in results["config"]["estimators"]:
+        kw = dict(color=_color(e), marker="o", label=_label(e), lw=2.0 if e in highlight else 1.2)
+        axes[1].semilogy(x, [results["acc_error_clean"][e][d]["median"] for d in dofs], **kw)
+        if get_estimator(e).is_inverse:
+            axes[0].semilogy(x, [results["rmse"][e][d] for d in dofs], **kw)
+    axes[0].set(title="torque RMSE", xlabel="DoF", ylabel="N·m", xticks=x)
+    axes[1].set(title="q̈ error median (noise-free τ)", xlabel="DoF", ylabel="rad/s²", xticks=x)
+    axes[1].legend(fontsize=8)
     return fig
 
 

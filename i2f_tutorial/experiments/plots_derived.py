@@ -1,5 +1,6 @@
-"""The figures of the derived experiments: k-step prediction errors (``forward_use``) and reliability
-diagrams (``uncertainty``), drawn from their ``results.json``."""
+"""The figures of the derived experiments: k-step prediction errors and closed-loop tracking
+(``forward_use``) and reliability diagrams (``uncertainty``), drawn from their ``results.json`` and
+``errors.npz``."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Sequence
@@ -11,7 +12,7 @@ from .plot_style import color_of as _color, figure_of as _figure, label_of as _l
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_k_step", "plot_reliability"]
+__all__ = ["plot_k_step", "plot_closed_loop", "plot_reliability"]
 
 
 def _setups(blocks: dict, setups: Sequence[str] | None, what: str) -> list[str]:
@@ -132,3 +133,41 @@ def plot_reliability(results: dict, *, setups: Sequence[str] | None = None, whic
     axes[0].set_ylabel("observed coverage")
     axes[0].legend(fontsize=8, loc="upper left")
     return fig
+
+
+def plot_closed_loop(errors: dict, setups: Sequence[str], models: Sequence[str], *, rate: float = 100.0,
+                     fig: "Figure | None" = None) -> "Figure":
+    """Closed-loop tracking error against time in the segment (``forward_use``), one panel per setup.
+
+    Each line is the median over the segments of the computed-torque loop's tracking error with one
+    model as the simulator (``errors["cl_<model>_<setup>"]``, one row per segment; a stopped segment
+    counts as an infinite error); the true robot in black; log scale.
+
+    Args:
+        errors: ``run.errors`` of a ``forward_use`` run. setups: its closed-loop setups.
+        models: the models to draw (``"true"`` and estimator names). rate: the loop's rate, Hz.
+        fig: figure to draw into (default: a new one).
+    Raises:
+        ValueError: no setups, or a setup or model without its array in ``errors``.
+    """
+    if not setups:
+        raise ValueError("plot_closed_loop needs at least one closed-loop setup")
+    for s in setups:
+        for m in models:
+            if f"cl_{m}_{s}" not in errors:
+                raise ValueError(f"no closed-loop errors of model {m!r} on setup {s!r} (key 'cl_{m}_{s}')")
+    fig = _figure(fig, figsize=(4.2 * len(setups), 3.4), layout="constrained")
+    axes = fig.subplots(1, len(setups), squeeze=False)[0]
+    for ax, s in zip(axes, setups):
+        for m in models:
+            e = np.asarray(errors[f"cl_{m}_{s}"], dtype=float)
+            t = np.arange(e.shape[1]) / rate
+            med = np.median(np.where(np.isnan(e), np.inf, e), axis=0)
+            ax.plot(t, med, color="k" if m == "true" else _color(m), label="true robot" if m == "true" else _label(m))
+        ax.set_yscale("log")
+        ax.set_xlabel("time in the segment (s)")
+        ax.set_title(s, fontsize=10)
+    axes[0].set_ylabel("tracking error, median over segments (rad)")
+    axes[0].legend(fontsize=8)
+    return fig
+
