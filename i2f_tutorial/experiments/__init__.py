@@ -75,6 +75,7 @@ from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_conf
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .combine import merge_results
+from .results import ClosedLoop, ForwardUseResults, KStep, MPC, fit_seconds
 from .plan import LAGRANGIAN, LAGRANGIAN_KNOBS, BookRun, book_runs, lagrangian_configs, reproduce, with_lagrangian
 from .robot_spec import RobotSpec
 from .records import ExperimentRun, RunRequest
@@ -87,6 +88,11 @@ if TYPE_CHECKING:
 __all__ = [
     "run",
     "merge_results",
+    "ForwardUseResults",
+    "KStep",
+    "ClosedLoop",
+    "MPC",
+    "fit_seconds",
     "BookRun",
     "LAGRANGIAN",
     "LAGRANGIAN_KNOBS",
