@@ -1,4 +1,4 @@
-"""The book's cold build: wall time per chapter, per experiment and per phase, and peak memory (issue 26).
+"""The book's cold build: wall time per chapter, per experiment and per phase, and peak memory.
 
 ``--cold OUT`` runs what a new reader's ``make book`` runs after the install: ``jupyter-book build``
 of every chapter at the paper's sizes, with an empty notebook cache (``--path-output OUT``) and an

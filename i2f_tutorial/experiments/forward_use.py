@@ -31,11 +31,11 @@ UR10 trained on 100 s). The configuration's ``options`` hold the sizes (see
       "closed_loop": {"<setup>": {"segments": S, "segment_s": s, "controller": "...",
                       "<model>": {"rms_tracking": rad (inf if a segment stopped), "stopped": segments,
                                   "rms_distance_to_true": rad, "final_distance_median": rad}}},
-      "mpc": {"<setup>": {"seconds": s, "horizon": H, "preset": a control.MPC_PRESETS name (runs since issue 26),
+      "mpc": {"<setup>": {"seconds": s, "horizon": H, "preset": a control.MPC_PRESETS name (newer runs),
               "torque_limits": [N·m per joint] or None,
               "<model>": {"rms_tracking": rad, "max_tracking": rad, "stopped_at_s": s or None,
                           "median_step_s": s, "queries_per_s": ..., "queries_per_step": ...,
-                          "fallbacks": count, "derivatives": "fd" | "analytic" (runs since issue 26)}}},
+                          "fallbacks": count, "derivatives": "fd" | "analytic" (newer runs)}}},
       "sources": {"<setup>": {"experiment", "setting", "robot", "dof"}},
       "timing": {"<setup>": {"wall_s", "phases_s": {"k_step", "closed_loop", "mpc", "load"}}},
       "experiment", "profile", "key", "config", "version", "wall_s_this_call", "wall_s_total", "integrity"
@@ -95,7 +95,7 @@ class ForwardUseOptions(DerivedOptions):
     mpc_preset: str = "short"       # MPC: control.MPC_PRESETS entry (cost weights, derivatives, forward pass); mpc_horizon wins
     torque_limits: bool = True      # MPC: bound the torques by the robot's effort limits (model.effortLimit)
 
-    key_if_changed = ("mpc_preset",)  # added later (issue 26): at its default the cached runs' keys stay
+    key_if_changed = ("mpc_preset",)  # added later: at its default the cached runs' keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -272,7 +272,7 @@ FORWARD_USE = register_experiment(ForwardUse(), configs={
     "paper": ExperimentConfig(
         robot="panda", settings=("dof_sweep:2", "dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:10",
                                  "data_efficiency:100"),
-        # MPC over 0.2 s (20 steps) with the real-time iteration and GIP's analytic derivatives (issue 26)
+        # MPC over 0.2 s (20 steps) with the real-time iteration and GIP's analytic derivatives
         train_duration=100.0, test_duration=100.0, options={"profile": "paper", "mpc_preset": "long", "mpc_horizon": 20}),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,

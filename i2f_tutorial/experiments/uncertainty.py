@@ -22,7 +22,7 @@ states of the test trajectory:
   with its first-order band (:func:`~i2f_tutorial.rollout.propagate_uncertainty`); how often the
   recorded positions after ``band_seconds`` lie within the band's 68 % and 95 % intervals.
 
-With the option ``cov_method="nystrom"`` (the paper and smoke profiles, issue 26) the calibration uses
+With the option ``cov_method="nystrom"`` (every profile) the calibration uses
 Inverse2Forward's covariance through a Nyström root of each joint's kernel matrix (``cov_tol``; per query
 O(m²), independent of N, built once per model), beside the exact one: ``"approximation"`` holds the σ
 errors against it and the exact calibration of the measured torques. The Monte Carlo check and the
@@ -88,7 +88,7 @@ class UncertaintyOptions(DerivedOptions):
     band_starts: int = 12        # open-loop rollouts whose uncertainty band is checked (start states along the test set)
     band_seconds: float = 0.5    # their horizon, s
     band_estimators: tuple = ("gip", "se_fd")  # models whose bands are checked (SE's n + 2 covariances per step cost 5x GIP's)
-    cov_method: str = "exact"    # Inverse2Forward's covariance in the calibration: "exact" or "nystrom" (issue 26)
+    cov_method: str = "exact"    # Inverse2Forward's covariance in the calibration: "exact" or "nystrom"
     cov_tol: float = 0.01        # "nystrom": the root's tolerance (inverse2forward.acceleration_covariance's cov_tol)
 
     key_if_changed = ("cov_method", "cov_tol")  # added later: at their defaults the cached runs' keys stay
