@@ -60,3 +60,27 @@ def test_a_real_robot_kstep_block():
              "gip": {"status": "failed: singular"}}
     ks = experiments.KStep.of(block)
     assert ks.steps == [1, 100] and ks.models["nominal"].ok and not ks.models["gip"].ok
+
+
+def test_plot_closed_loop_and_by_dof():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    errors = {"cl_true_dof_sweep:3": np.array([[1.0, 2.0], [3.0, 4.0]]), "cl_gip_dof_sweep:3": np.array([[1.0, np.nan]] * 2)}
+    fig = experiments.plot_closed_loop(errors, ["dof_sweep:3"], ["true", "gip"])
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), [2.0, 3.0])  # the median over segments
+    assert np.isinf(fig.axes[0].lines[1].get_ydata()[1])  # a stopped segment counts as an infinite error
+    with pytest.raises(ValueError, match="no closed-loop errors of model 'se'"):
+        experiments.plot_closed_loop(errors, ["dof_sweep:3"], ["se"])
+    res = {"config": {"settings": [2, 3], "estimators": ["se_fd", "gip"]},
+           "rmse": {"gip": {"2": 0.1, "3": 0.2}},
+           "acc_error_clean": {e: {"2": {"median": 1.0}, "3": {"median": 2.0}} for e in ("se_fd", "gip")}}
+    fig = experiments.plot_by_dof(res, highlight=("gip",))
+    assert len(fig.axes[0].lines) == 1 and len(fig.axes[1].lines) == 2  # SE_FD has no torque model
+    assert fig.axes[1].lines[1].get_linewidth() == 2.0
+    with pytest.raises(ValueError, match="dof_sweep"):
+        experiments.plot_by_dof({"config": {}})
+    plt.close("all")

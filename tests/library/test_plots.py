@@ -130,3 +130,53 @@ def test_plot_rollouts_rejects_bad_arguments(rollouts):
     with pytest.raises(ValueError, match="joints"):
         plots.plot_rollouts(rollouts, joints=[2])
     plt.close("all")
+
+
+# ---------------------------------------------------------------------------- the chapters' other figures
+def test_plot_forward_distribution_draws_the_ellipse_of_the_covariance():
+    rng = np.random.default_rng(0)
+    cov = np.array([[2.0, 0.5], [0.5, 1.0]])
+    draws = rng.multivariate_normal([1.0, -1.0], cov, size=500)
+    fig, ax = plt.subplots()
+    plots.plot_forward_distribution(ax, draws, np.array([1.0, -1.0]), cov, np.array([1.2, -0.8]), color="C1", title="t")
+    ell = np.stack([ax.lines[0].get_xdata(), ax.lines[0].get_ydata()]) - np.array([[1.0], [-1.0]])
+    # every point of the 95 % ellipse has Mahalanobis radius sqrt(5.991)
+    r2 = np.einsum("in,ij,jn->n", ell, np.linalg.inv(cov), ell)
+    np.testing.assert_allclose(r2, 5.991, rtol=1e-3)
+    assert ax.get_title() == "t" and len(ax.collections) == 1
+    with pytest.raises(ValueError, match="draws \\(S, 2\\)"):
+        plots.plot_forward_distribution(ax, draws[:, :1], np.zeros(2), cov, np.zeros(2))
+    with pytest.raises(ValueError, match="level"):
+        plots.plot_forward_distribution(ax, draws, np.zeros(2), cov, np.zeros(2), level=1.0)
+    plt.close(fig)
+
+
+def test_plot_uncertainty_band_and_open_loop():
+    t = np.linspace(0, 1, 11)
+    fig, ax = plt.subplots()
+    plots.plot_uncertainty_band(ax, t, np.sin(t), 0.1 * np.ones(11), np.cos(t), label="GIP")
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), np.cos(t))
+    with pytest.raises(ValueError, match="one length"):
+        plots.plot_uncertainty_band(ax, t, np.sin(t), np.ones(3), np.cos(t))
+    plt.close(fig)
+    q = np.stack([np.sin(t), np.cos(t)], axis=1)
+    fig = plots.plot_open_loop(t, q, q + 0.1)
+    np.testing.assert_allclose(fig.axes[1].lines[0].get_ydata(), np.full(11, 0.1 * np.sqrt(2)))
+    with pytest.raises(ValueError, match="one shape"):
+        plots.plot_open_loop(t, q, q[:, :1])
+    plt.close(fig)
+
+
+def test_plot_filter_check_and_energies():
+    from i2f_tutorial import logs
+
+    ds, _ = _fake_dataset()
+    fc = logs.filter_check(ds.qd, ds.rate, 5.0, joint=0)
+    top, bottom = plots.plot_filter_check(fc, ds.qd, ds.rate, title="log, joint 1")
+    assert top.get_title() == "log, joint 1" and len(bottom.lines) == 2  # no logged q̈: raw and estimated
+    t = np.arange(50) / 10
+    fig = plots.plot_energies(t, (np.ones(50), np.zeros(50)), {"gip": (np.ones(50), np.ones(50))})
+    assert [len(ax.lines) for ax in fig.axes] == [2, 2]
+    with pytest.raises(ValueError, match="gip's energies have 3"):
+        plots.plot_energies(t, (np.ones(50), np.zeros(50)), {"gip": (np.ones(3), np.ones(3))})
+    plt.close("all")
