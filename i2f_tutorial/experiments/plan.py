@@ -87,12 +87,12 @@ def lagrangian_configs(profile: str | Profile | None = None) -> dict[str, Experi
     """Chapter 9's comparisons of the Lagrangian models, each on the data of one experiment.
 
     Returns:
-        ``{"dof_sweep_base": the DoF sweep it compares with (the paper's estimators on the
-        :meth:`Profile.study` ``"lagrangian"`` data), "dof_sweep": LIP, LSE and DeLaN on them,
-        "data_efficiency": LIP and LSE on the UR10 lengths of the study, "seeds": LIP over the DoF
-        sweep's seed study, "forward_use": SE_FD, GIP, LIP and LSE in the forward-use checks of one
-        DoF-sweep setup (k-step, closed loop, MPC with GIP and LIP), "real_robots": LIP and LSE on the
-        real logs}``.
+        A dict of configurations: ``"dof_sweep_base"``, the DoF sweep it compares with (the paper's
+        estimators on the :meth:`Profile.study` ``"lagrangian"`` data); ``"dof_sweep"``, LIP, LSE and
+        DeLaN on those data; ``"data_efficiency"``, LIP and LSE on the study's UR10 lengths;
+        ``"seeds"``, LIP over the DoF sweep's seed study; ``"forward_use"``, SE_FD, GIP, LIP and LSE in
+        the forward-use checks of one DoF-sweep setup (k-step, closed loop, MPC with GIP and LIP);
+        ``"real_robots"``, LIP and LSE on the real logs.
     """
     prof = _profile(profile)
     base = prof.study("lagrangian", "dof_sweep")
