@@ -28,16 +28,28 @@ __all__ = ["DerivedExperiment", "DerivedOptions", "parse_setup"]
 
 @dataclass(frozen=True)
 class DerivedOptions(ExperimentOptions):
-    """The option every derived experiment has: ``profile``, the profile of the source experiments.
+    """The options every derived experiment has: where its source runs come from.
+
+    Attributes:
+        profile: the profile of the source experiments.
+        source_study: a study of that profile (:meth:`Profile.study
+            <i2f_tutorial.experiments.Profile.study>`, e.g. ``"lagrangian"``) whose configurations the
+            sources run; empty: the source experiments' own configurations.
 
     Raises:
-        ValueError: an unknown profile.
+        ValueError: an unknown profile or study.
     """
 
     profile: str = "paper"
+    source_study: str = ""
+
+    key_if_changed: ClassVar[tuple[str, ...]] = ("source_study",)  # added later: the cached runs' keys stay
 
     def __post_init__(self) -> None:
-        get_profile(self.profile)
+        prof = get_profile(self.profile)
+        if self.source_study and self.source_study not in prof.studies:
+            raise ValueError(f"options['source_study'] must be a study of profile {self.profile!r} "
+                             f"({', '.join(prof.studies) or 'it has none'}), got {self.source_study!r}")
 
 
 def parse_setup(setting: Any) -> tuple[str, Any]:
@@ -108,12 +120,17 @@ class DerivedExperiment(Experiment):
         estimators that configuration does not fit (e.g. ``lip``), a second run of the same data with just those
         and this configuration's ``estimator_knobs`` of them (so the profile's models are not fitted again under
         another key)."""
-        src_cfg = get_profile(profile).experiment(name)
+        study = self.options(cfg).source_study
+        prof = get_profile(profile)
+        src_cfg = prof.study(study, name) if study else prof.experiment(name)
         extra = tuple(e for e in dict.fromkeys(cfg.estimators) if e not in src_cfg.estimators)
         if not extra:
             return [src_cfg]
         own = {e: dict(k) for e, k in cfg.estimator_knobs.items() if e in extra}  # this experiment's knobs of them
-        return [src_cfg, src_cfg.replace(estimators=extra, estimator_knobs={**src_cfg.estimator_knobs, **own})]
+        # only the settings this experiment's setups use (the settings list is not part of the folder's key)
+        used = tuple(dict.fromkeys(v for n, v in map(parse_setup, cfg.settings) if n == name))
+        return [src_cfg, src_cfg.replace(estimators=extra, estimator_knobs={**src_cfg.estimator_knobs, **own},
+                                         settings=used)]
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
         """The base key, plus each source experiment's configuration (its models' identity)."""

@@ -217,10 +217,10 @@ LARGE_DATA = register_experiment(LargeData(), configs={
     "paper": ExperimentConfig(robot="panda", settings=(1_000, 10_000, 100_000, 1_000_000),
                               train_duration=10_000.0, test_duration=30.0, estimators=LARGE_DATA_ESTIMATORS,
                               inverse=PAPER_DOF_KNOBS, test_stride=3),
-    # the book: to 10^5 samples (1,000 s of data), the same knobs: N = 10,000 is the paper's fit
-    "book": ExperimentConfig(robot="panda", settings=(1_000, 10_000, 100_000),
+    # the book: to 10^5 samples (1,000 s of data), the exact GPs to 3,000, the same knobs
+    "book": ExperimentConfig(robot="panda", settings=(1_000, 3_000, 100_000),
                              train_duration=1_000.0, test_duration=30.0, estimators=LARGE_DATA_ESTIMATORS,
-                             inverse=PAPER_DOF_KNOBS, test_stride=3),
+                             inverse=PAPER_DOF_KNOBS, test_stride=3, options={"exact_max": 3_000}),
     "smoke": ExperimentConfig(robot="panda", settings=(300, 1_000, 3_000), train_duration=30.0, test_duration=3.0,
                               estimators=LARGE_DATA_ESTIMATORS, options={"exact_max": 1_000, "sparse_min": 1_000},
                               inverse=dict(n_subset=100, iterations=10, lbfgs_iterations=0, seed=0,

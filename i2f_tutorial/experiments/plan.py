@@ -83,30 +83,38 @@ def with_lagrangian(cfg: ExperimentConfig, names: tuple[str, ...] = LAGRANGIAN, 
     return cfg.replace(estimators=tuple(names), estimator_knobs={**cfg.estimator_knobs, **own}, **changes)
 
 
+def _names(prof: Profile, name: str) -> tuple[str, ...]:
+    """The Lagrangian estimators of a comparison: the study's ``estimators`` where it sets them, else LIP and LSE."""
+    return tuple(prof.studies.get("lagrangian", {}).get(name, {}).get("estimators", LAGRANGIAN))
+
+
 def lagrangian_configs(profile: str | Profile | None = None) -> dict[str, ExperimentConfig]:
     """Chapter 9's comparisons of the Lagrangian models, each on the data of one experiment.
 
     Returns:
         A dict of configurations: ``"dof_sweep_base"``, the DoF sweep it compares with (the paper's
         estimators on the :meth:`Profile.study` ``"lagrangian"`` data); ``"dof_sweep"``, LIP, LSE and
-        DeLaN on those data; ``"data_efficiency"``, LIP and LSE on the study's UR10 lengths;
+        DeLaN on those data; ``"data_efficiency"``, LIP and LSE (the study's ``estimators`` where it sets them) on the study's UR10 lengths;
         ``"seeds"``, LIP over the DoF sweep's seed study; ``"forward_use"``, SE_FD, GIP, LIP and LSE in
-        the forward-use checks of one DoF-sweep setup (k-step, closed loop, MPC with GIP and LIP);
+        the forward-use checks of one DoF-sweep setup (k-step, closed loop, MPC with GIP and LIP), on the
+        study's DoF-sweep data where the profile's study has them (the book: 10 s);
         ``"real_robots"``, LIP and LSE on the real logs.
     """
     prof = _profile(profile)
     base = prof.study("lagrangian", "dof_sweep")
     fu = prof.study("lagrangian", "forward_use")
     setup = fu.settings[0]
+    options = {**fu.options, "closed_loop": (setup,), "mpc": (setup,), "mpc_estimators": ("gip", "lip")}
+    if "dof_sweep" in prof.studies.get("lagrangian", {}):  # the DoF sweep's models of the study, not the profile's
+        options.update(profile=prof.name, source_study="lagrangian")
     return {
         "dof_sweep_base": base,
         "dof_sweep": with_lagrangian(base, (*LAGRANGIAN, "delan"), prof),
-        "data_efficiency": with_lagrangian(prof.study("lagrangian", "data_efficiency"), LAGRANGIAN, prof),
+        "data_efficiency": with_lagrangian(prof.study("lagrangian", "data_efficiency"), _names(prof, "data_efficiency"),
+                                           prof),
         "seeds": with_lagrangian(prof.seed_study("dof_sweep"), ("lip",), prof),
-        "forward_use": with_lagrangian(fu, ("se_fd", "gip", *LAGRANGIAN), prof, settings=(setup,),
-                                       options={**fu.options, "closed_loop": (setup,), "mpc": (setup,),
-                                                "mpc_estimators": ("gip", "lip")}),
-        "real_robots": with_lagrangian(prof.study("lagrangian", "real_robots"), LAGRANGIAN, prof),
+        "forward_use": with_lagrangian(fu, ("se_fd", "gip", *LAGRANGIAN), prof, settings=(setup,), options=options),
+        "real_robots": with_lagrangian(prof.study("lagrangian", "real_robots"), _names(prof, "real_robots"), prof),
     }
 
 

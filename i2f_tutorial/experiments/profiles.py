@@ -344,11 +344,14 @@ PROFILES: dict[str, Profile] = {
                                                 "test_duration": 20.0, "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS},
                                   "data_efficiency": {"settings": (10, 20), "seeds": (0, 1, 2, 3, 4),
                                                       "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS}},
-                    # the Lagrangian models on 10 s of the DoF sweep's data, the UR10's first 10 s, the 2-DoF sweep
-                    studies={"lagrangian": {"dof_sweep": {"train_duration": 10.0, "test_duration": 20.0,
-                                                          "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS},
-                                            "data_efficiency": {"settings": (10,)},
-                                            "forward_use": {"settings": ("dof_sweep:2",)}},
+                    # the Lagrangian models on 10 s of the DoF sweep's data at 2-4 DoF (the forward-use checks too, at
+                    # 3 DoF), LIP alone on the UR10's first 10 s, the shortest replay length of each real log
+                    studies={"lagrangian": {"dof_sweep": {"settings": (2, 3, 4), "train_duration": 10.0,
+                                                          "test_duration": 20.0, "inverse": BOOK_KNOBS,
+                                                          "forward": BOOK_KNOBS},
+                                            "data_efficiency": {"settings": (10,), "estimators": ("lip",)},
+                                            "forward_use": {"settings": ("dof_sweep:3",)},
+                                            "real_robots": {"settings": ("ur10:10", "panda:3.5")}},
                              "low_noise": {"data_efficiency": {"settings": (30,), "noise_std": 0.001}}}),
     "smoke": Profile("smoke", {
         "dof_sweep": ExperimentConfig(

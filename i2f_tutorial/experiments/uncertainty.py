@@ -91,7 +91,7 @@ class UncertaintyOptions(DerivedOptions):
     cov_method: str = "exact"    # Inverse2Forward's covariance in the calibration: "exact" or "nystrom"
     cov_tol: float = 0.01        # "nystrom": the root's tolerance (inverse2forward.acceleration_covariance's cov_tol)
 
-    key_if_changed = ("cov_method", "cov_tol")  # added later: at their defaults the cached runs' keys stay
+    key_if_changed = ("source_study", "cov_method", "cov_tol")  # added later: at their defaults the keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -329,8 +329,8 @@ _PAPER = ExperimentConfig(
     train_duration=100.0, test_duration=100.0, options={"profile": "paper", "cov_method": "nystrom"})
 UNCERTAINTY = register_experiment(Uncertainty(), configs={
     "paper": _PAPER,
-    # the book: the paper run's two smallest setups (the same configuration, so the same cache folder)
-    "book": _PAPER.replace(settings=("dof_sweep:3", "data_efficiency:10")),
+    # the book: two of the paper run's setups (the same configuration, so the same cache folder)
+    "book": _PAPER.replace(settings=("dof_sweep:2", "data_efficiency:10")),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
         options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500, "band_starts": 4,
