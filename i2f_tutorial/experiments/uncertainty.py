@@ -329,8 +329,8 @@ _PAPER = ExperimentConfig(
     train_duration=100.0, test_duration=100.0, options={"profile": "paper", "cov_method": "nystrom"})
 UNCERTAINTY = register_experiment(Uncertainty(), configs={
     "paper": _PAPER,
-    # the book: two of the paper run's setups (the same configuration, so the same cache folder)
-    "book": _PAPER.replace(settings=("dof_sweep:2", "data_efficiency:10")),
+    # the book: the two smallest of the paper run's setups (the same configuration, so the same cache folder)
+    "book": _PAPER.replace(settings=("dof_sweep:3", "data_efficiency:10")),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
         options={"profile": "smoke", "test_points": 60, "mc_points": 5, "mc_samples": 500, "band_starts": 4,
