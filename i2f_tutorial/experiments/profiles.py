@@ -346,9 +346,9 @@ PROFILES: dict[str, Profile] = {
                                                       "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS}},
                     # the Lagrangian models on 10 s of the DoF sweep's data at 2-4 DoF (the forward-use checks too, at
                     # 3 DoF), LIP alone on the UR10's first 10 s, the shortest replay length of each real log
+                    # (the test trajectory stays the paper's 100 s: the closed-loop checks take 100 one-second segments)
                     studies={"lagrangian": {"dof_sweep": {"settings": (2, 3, 4), "train_duration": 10.0,
-                                                          "test_duration": 20.0, "inverse": BOOK_KNOBS,
-                                                          "forward": BOOK_KNOBS},
+                                                          "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS},
                                             "data_efficiency": {"settings": (10,), "estimators": ("lip",)},
                                             "forward_use": {"settings": ("dof_sweep:3",)},
                                             "real_robots": {"settings": ("ur10:10", "panda:3.5")}},
