@@ -70,8 +70,8 @@ def show_table(header: Sequence[Any], rows: Sequence[Sequence[Any]]) -> None:
 
 _PROFILE_WORDS = {
     "paper": "the **paper** profile (the paper's sizes and statistics)",
-    "book": "the **book** profile (the smallest sizes that resolve each claim, so that `make book` computes the "
-            "whole book in about half an hour on 2 cores)",
+    "book": "the **book** profile (each study at the smallest size that resolves its claim, so that a first "
+            "`make book` computes every chapter on a reader's machine)",
     "smoke": "the **smoke** profile (toy sizes for the tests: the numbers only show that the code runs)",
 }
 
