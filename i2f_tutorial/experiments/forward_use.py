@@ -95,7 +95,7 @@ class ForwardUseOptions(DerivedOptions):
     mpc_preset: str = "short"       # MPC: control.MPC_PRESETS entry (cost weights, derivatives, forward pass); mpc_horizon wins
     torque_limits: bool = True      # MPC: bound the torques by the robot's effort limits (model.effortLimit)
 
-    key_if_changed = ("source_study", "mpc_preset")  # added later: at their defaults the cached runs' keys stay
+    key_if_changed = ("mpc_preset",)  # added later: at its default the cached runs' keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()

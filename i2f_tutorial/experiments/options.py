@@ -26,7 +26,8 @@ class ExperimentOptions:
 
     Attributes:
         key_if_changed: names of options that enter the cache key only when set to something other
-            than their defaults (options added after runs were cached under keys without them).
+            than their defaults (options added after runs were cached under keys without them); a
+            subclass lists its own, its bases' count too.
     """
 
     key_if_changed: ClassVar[tuple[str, ...]] = ()
@@ -56,9 +57,10 @@ class ExperimentOptions:
 
     def key(self) -> dict:
         """The options as the cache key holds them: every option with its default (those of
-        :attr:`key_if_changed` only when changed), tuples as lists."""
+        :attr:`key_if_changed`, of this class and of its bases, only when changed), tuples as lists."""
         d = self.as_dict()
-        for name in self.key_if_changed:
+        later = dict.fromkeys(n for c in type(self).__mro__ for n in c.__dict__.get("key_if_changed", ()))
+        for name in later:
             if d[name] == getattr(type(self)(), name):
                 del d[name]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}

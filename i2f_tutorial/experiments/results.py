@@ -33,10 +33,14 @@ def _split(block: Mapping[str, Any]) -> tuple[dict, dict]:
     return {k: v for k, v in block.items() if k not in models}, models
 
 
+def _from(cls: type, d: Mapping[str, Any], **given: Any) -> Any:
+    """``cls`` from the entries of ``d`` named by its fields (a missing one is None), ``given`` over them."""
+    return cls(**{f.name: d.get(f.name) for f in fields(cls) if f.name not in given}, **given)
+
+
 def _of(cls: type, block: Mapping[str, Any], model_cls: type) -> Any:
     meta, models = _split(block)
-    out = {name: model_cls(**{f.name: m.get(f.name) for f in fields(model_cls)}) for name, m in models.items()}
-    return cls(**{f.name: meta.get(f.name) for f in fields(cls) if f.name != "models"}, models=out)
+    return _from(cls, meta, models={name: _from(model_cls, m) for name, m in models.items()})
 
 
 @dataclass(frozen=True)
@@ -192,8 +196,7 @@ class ForwardUseResults:
 
     def source(self, setup: str) -> Source:
         """Where ``setup``'s models come from."""
-        d = self._block("sources", setup)
-        return Source(**{f.name: d.get(f.name) for f in fields(Source)})
+        return _from(Source, self._block("sources", setup))
 
 
 def fit_seconds(results: Mapping[str, Any], setting: Any, estimator: str) -> float | None:

@@ -119,6 +119,7 @@ class _Plan:
     run_key: str
     threads: int
     hits: dict
+    filed_as: str  # the profile the run is filed under (Profile.label: "paper" for a book run it shares)
     computed: list = field(default_factory=list)  # settings computed by the workers for this run
 
 
@@ -139,7 +140,7 @@ def _plan(experiment: ExperimentHooks, prof: Profile, cfg: ExperimentConfig, req
     # what is cached and intact (reads only: a complete read-only cache still serves)
     hits = {} if request.force else {s: hit for s in cfg.settings
                                      if (hit := store.load(experiment.label(s), s, models=s in model_dirs)) is not None}
-    return _Plan(cfg, base, folder, store, model_dirs, run_key, threads, hits)
+    return _Plan(cfg, base, folder, store, model_dirs, run_key, threads, hits, filed_as)
 
 
 def _in_workers(experiment: ExperimentHooks, prof: Profile, executor: Executor, jobs: list, request: RunRequest,
@@ -221,7 +222,7 @@ def _finish(experiment: ExperimentHooks, prof: Profile, plan: _Plan, request: Ru
     from tqdm import tqdm
 
     cfg, folder, hits, base = plan.cfg, plan.folder, plan.hits, plan.base
-    filed_as = prof.label(experiment.name, cfg)  # "paper" for a book run of a configuration it shares
+    filed_as = plan.filed_as
     kw = dict(experiment=experiment.name, profile=filed_as, folder=folder, config=cfg, model_dirs=plan.model_dirs,
               definition=experiment)
     if not request.force and not plan.computed:

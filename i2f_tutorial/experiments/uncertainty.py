@@ -91,7 +91,7 @@ class UncertaintyOptions(DerivedOptions):
     cov_method: str = "exact"    # Inverse2Forward's covariance in the calibration: "exact" or "nystrom"
     cov_tol: float = 0.01        # "nystrom": the root's tolerance (inverse2forward.acceleration_covariance's cov_tol)
 
-    key_if_changed = ("source_study", "cov_method", "cov_tol")  # added later: at their defaults the keys stay
+    key_if_changed = ("cov_method", "cov_tol")  # added later: at their defaults the cached runs' keys stay
 
     def __post_init__(self) -> None:
         super().__post_init__()
