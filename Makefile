@@ -34,7 +34,11 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
 
+# First every experiment run of the chapters, in one pool (cached: nothing when the cache has them all), so
+# no core waits for a run's last setting; then the chapters, which load those runs and fit their teaching models.
 book: $(STAMP)
+	OMP_WAIT_POLICY=PASSIVE $(PY) -m i2f_tutorial.experiments reproduce --profile $(PROFILE) --device $(DEVICE) \
+	  --no-progress $(if $(SCHEDULER),--scheduler $(SCHEDULER),)
 	I2F_PROFILE=$(PROFILE) I2F_DEVICE=$(DEVICE) OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . \
 	  --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going $(BOOK_OUT)
 	@echo "Book ($(PROFILE) profile) written to $(if $(BOOK_OUT),_build/paper/,)_build/html/index.html"

@@ -1,7 +1,8 @@
 """The book's cold build: wall time per chapter, per experiment and per phase, and peak memory.
 
-``--cold OUT`` runs what a new reader's ``make book`` runs after the install: ``jupyter-book build``
-of every chapter at the paper's sizes, with an empty notebook cache (``--path-output OUT``) and an
+``--cold OUT`` runs what a new reader's ``make book`` runs after the install: every experiment run of the
+chapters in one pool of workers (``python -m i2f_tutorial.experiments reproduce --profile book``), then
+``jupyter-book build`` of every chapter, with an empty notebook cache (``--path-output OUT``) and an
 empty experiment cache (``I2F_CACHE_DIR=OUT/i2f-cache``), so nothing is reused from earlier builds;
 the summed resident memory of the build's process tree (jupyter-book, the kernels, the experiment
 workers) is sampled every 0.5 s. ``--report OUT`` prints the tables of a build already made:
@@ -156,9 +157,32 @@ def report(build: Path, cache: Path, profile: str | None, cores: int) -> dict:
     return {"chapters": dict(chapters), "chapters_total_s": total, "experiments": exps, "phases_total_s": grand}
 
 
+def _run_sampled(cmd: list[str], env: dict, log, timeout_s: float) -> tuple[float, int, int]:
+    """Run ``cmd``, sampling the summed memory of its process tree every 0.5 s: ``(wall s, exit, peak bytes)``."""
+    peak, stop = [0], threading.Event()
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+
+    def sample() -> None:
+        while not stop.wait(0.5):
+            peak[0] = max(peak[0], _tree_rss(proc.pid))
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    try:
+        rc = proc.wait(timeout=max(1.0, timeout_s))
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        rc = -9
+    stop.set()
+    th.join()
+    return time.perf_counter() - t0, rc, peak[0]
+
+
 def cold(out: Path, timeout_s: float, smoke: bool = False) -> dict:
-    """Run the cold build into ``out`` (empty caches; ``smoke``: at the smoke sizes, to try the tool out);
-    return wall time, exit status and peak memory."""
+    """Run the cold build into ``out`` (empty caches; ``smoke``: at the smoke sizes, to try the tool out) as
+    ``make book`` does: every experiment run of the chapters in one pool (``python -m i2f_tutorial.experiments
+    reproduce``), then ``jupyter-book build``; return wall times, exit status and peak memory."""
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--cold needs an empty or new folder (a cold build), {out} has files")
     out.mkdir(parents=True, exist_ok=True)
@@ -166,32 +190,30 @@ def cold(out: Path, timeout_s: float, smoke: bool = False) -> dict:
     env.pop("I2F_SMOKE", None)
     if smoke:
         env["I2F_SMOKE"] = "1"
+    profile = "smoke" if smoke else (env.get("I2F_PROFILE", "").strip().lower() or "book")
     exe = Path(sys.executable).parent / "jupyter-book"
-    cmd = [str(exe), "build", str(ROOT), "--config", str(ROOT / "book/_config.yml"), "--toc", str(ROOT / "book/_toc.yml"),
-           "--builder", "html", "--keep-going", "--path-output", str(out)]
-    print(f"$ {' '.join(cmd)}\n  (I2F_CACHE_DIR={env['I2F_CACHE_DIR']}; load average {_load()})", flush=True)
-    peak, stop = [0], threading.Event()
-    t0 = time.perf_counter()
+    steps = [("experiments", [sys.executable, "-m", "i2f_tutorial.experiments", "reproduce", "--profile", profile,
+                              "--no-progress"]),
+             ("chapters", [str(exe), "build", str(ROOT), "--config", str(ROOT / "book/_config.yml"), "--toc",
+                           str(ROOT / "book/_toc.yml"), "--builder", "html", "--keep-going", "--path-output", str(out)])]
+    result = {"wall_s": 0.0, "exit": 0, "peak_rss_gib": 0.0, "steps": {}}
     with open(out / "build.log", "w") as log:
-        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-
-        def sample() -> None:
-            while not stop.wait(0.5):
-                peak[0] = max(peak[0], _tree_rss(proc.pid))
-
-        th = threading.Thread(target=sample, daemon=True)
-        th.start()
-        try:
-            rc = proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            rc = -9
-        stop.set()
-        th.join()
-    wall = time.perf_counter() - t0
-    print(f"cold build: {wall:.0f} s ({wall / 60:.1f} min), exit {rc}, peak memory of the process tree "
-          f"{peak[0] / 2**30:.2f} GiB (sampled every 0.5 s); load average after {_load()}; log {out / 'build.log'}")
-    return {"wall_s": wall, "exit": rc, "peak_rss_gib": peak[0] / 2**30}
+        for name, cmd in steps:
+            print(f"$ {' '.join(cmd)}\n  (I2F_CACHE_DIR={env['I2F_CACHE_DIR']}; load average {_load()})", flush=True)
+            log.write(f"$ {' '.join(cmd)}\n")
+            log.flush()
+            wall, rc, peak = _run_sampled(cmd, env, log, timeout_s - result["wall_s"])
+            print(f"  {name}: {wall:.0f} s, exit {rc}, peak {peak / 2**30:.2f} GiB", flush=True)
+            result["steps"][name] = {"wall_s": wall, "exit": rc, "peak_rss_gib": peak / 2**30}
+            result["wall_s"] += wall
+            result["peak_rss_gib"] = max(result["peak_rss_gib"], peak / 2**30)
+            if rc != 0:
+                result["exit"] = rc
+                break
+    wall = result["wall_s"]
+    print(f"cold build: {wall:.0f} s ({wall / 60:.1f} min), exit {result['exit']}, peak memory of the process tree "
+          f"{result['peak_rss_gib']:.2f} GiB (sampled every 0.5 s); load average after {_load()}; log {out / 'build.log'}")
+    return result
 
 
 def _unit_costs(name: str, dof: int | None, knobs: dict, estimators: tuple[str, ...]) -> dict[str, tuple[float, float]]:

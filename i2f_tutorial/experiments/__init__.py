@@ -76,7 +76,7 @@ from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_
 from .reference import compare_with_reference, reference_results
 from .combine import merge_results
 from .results import ClosedLoop, ForwardUseResults, KStep, MPC, fit_seconds
-from .plan import LAGRANGIAN, LAGRANGIAN_KNOBS, BookRun, book_runs, lagrangian_configs, reproduce, with_lagrangian
+from .plan import LAGRANGIAN, LAGRANGIAN_KNOBS, BookRun, book_runs, lagrangian_configs, prefetch, reproduce, with_lagrangian
 from .robot_spec import RobotSpec
 from .records import ExperimentRun, RunRequest
 from .executors import SCHEDULER_FORMS, Executor, parse_scheduler
@@ -99,6 +99,7 @@ __all__ = [
     "book_runs",
     "lagrangian_configs",
     "with_lagrangian",
+    "prefetch",
     "reproduce",
     "parse_scheduler",
     "SCHEDULER_FORMS",

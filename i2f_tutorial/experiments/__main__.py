@@ -121,6 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--only", nargs="+", default=None, metavar="EXPERIMENT", help="just these experiments' runs")
     rp.add_argument("--force", action="store_true", help="recompute even what is cached")
     rp.add_argument("--no-progress", action="store_true", help="only the lines per run, no progress bars")
+    rp.add_argument("--no-pack", action="store_true",
+                    help="each run with its own pool, one after another (default: every missing setting of every "
+                         "run in one pool first, so no core waits for a run's last setting)")
     rp.add_argument("--list", action="store_true", help="print the runs and exit")
     return p
 
@@ -134,7 +137,8 @@ def _reproduce(args: argparse.Namespace) -> int:
                   + (f", seeds {list(r.config.seeds)}" if r.config.seeds else ""))
         return 0
     reproduce(args.profile, scheduler=args.scheduler, device=args.device, workers=args.workers,
-              only=tuple(args.only) if args.only else None, force=args.force, progress=not args.no_progress)
+              only=tuple(args.only) if args.only else None, force=args.force, progress=not args.no_progress,
+              pack=not args.no_pack)
     return 0
 
 

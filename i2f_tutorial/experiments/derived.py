@@ -164,14 +164,17 @@ class DerivedExperiment(Experiment):
             runs[name], runs[f"{name}+"] = got[0], got[1:]
         return runs
 
+    def source_runs(self, cfg: ExperimentConfig) -> list[tuple[str, str, ExperimentConfig]]:
+        """``(experiment, profile, configuration)`` of every source run of ``cfg``, in the order they run."""
+        prof = self._profile(cfg)
+        return [(name, prof, c) for name in self._sources(cfg) for c in self._source_configs(cfg, name, prof)]
+
     def before_run(self, cfg: ExperimentConfig, request: RunRequest) -> None:
         """Run the source experiments first (in this process, with their own workers and progress
         bars, on the request's device; cached)."""
-        prof = self._profile(cfg)
-        for name in self._sources(cfg):
-            for c in self._source_configs(cfg, name, prof):
-                get_experiment(name).run(prof, config=c, progress=request.progress, figures=request.figures,
-                                         device=request.device, workers=request.workers, scheduler=request.scheduler)
+        for name, prof, c in self.source_runs(cfg):
+            get_experiment(name).run(prof, config=c, progress=request.progress, figures=request.figures,
+                                     device=request.device, workers=request.workers, scheduler=request.scheduler)
 
     def model_settings(self, cfg: ExperimentConfig) -> tuple:
         """Nothing is fitted, so no models are saved."""

@@ -226,7 +226,22 @@ class Executor:
         Raises:
             whatever a setting's computation raised (the other jobs are cancelled).
         """
+        self.map_many([(experiment, jobs)], force=force, on_done=on_done)
+
+    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False,
+                 on_done: Callable[[str, float], Any] | None = None) -> None:
+        """:meth:`map` over the jobs of several experiments in one pool: the groups in order, each one's
+        costliest first, so a worker that finishes one run's last setting starts the next run's first."""
         raise NotImplementedError(f"{type(self).__name__} computes in the runner's process")
+
+    def _payloads(self, groups: list, force: bool) -> tuple[list[bytes], list[str]]:
+        payloads, labels = [], []
+        for experiment, jobs in groups:
+            if jobs:
+                p, lab = job_bytes(experiment, jobs, device=self.device, force=force)
+                payloads += p
+                labels += lab
+        return payloads, labels
 
 
 class SerialExecutor(Executor):
@@ -266,14 +281,14 @@ class ProcessExecutor(Executor):
         """``"in K processes"``."""
         return f"in {min(self.workers, n_jobs)} processes"
 
-    def map(self, experiment: "ExperimentHooks", jobs: list, *, force: bool = False,
-            on_done: Callable[[str, float], Any] | None = None) -> None:
-        """See :meth:`Executor.map`."""
+    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False,
+                 on_done: Callable[[str, float], Any] | None = None) -> None:
+        """See :meth:`Executor.map_many`."""
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        if not jobs:
+        payloads, _ = self._payloads(groups, force)
+        if not payloads:
             return
-        payloads, _ = job_bytes(experiment, jobs, device=self.device, force=force)
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx, initializer=init_worker,
                                  initargs=(WORKER_THREADS, os.getpid())) as pool:
@@ -301,14 +316,14 @@ class DaskExecutor(Executor):
         """``"on <scheduler>"``."""
         return f"on {self.scheduler}"
 
-    def map(self, experiment: "ExperimentHooks", jobs: list, *, force: bool = False,
-            on_done: Callable[[str, float], Any] | None = None) -> None:
-        """See :meth:`Executor.map`; submitted costliest first (Dask's priorities keep that order)."""
+    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False,
+                 on_done: Callable[[str, float], Any] | None = None) -> None:
+        """See :meth:`Executor.map_many`; submitted in that order (Dask's priorities keep it)."""
         from distributed import as_completed
 
-        if not jobs:
+        payloads, labels = self._payloads(groups, force)
+        if not payloads:
             return
-        payloads, labels = job_bytes(experiment, jobs, device=self.device, force=force)
         with _client(*self._parsed, self.scheduler) as client:
             tag = uuid.uuid4().hex[:8]
             futures = [client.submit(compute_one, job, key=f"i2f-{label}-{tag}-{i}", pure=False,

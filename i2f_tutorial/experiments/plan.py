@@ -18,16 +18,19 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any, Callable, TextIO
 
+from ..estimators import get_estimator
 from .base import EXPERIMENTS, get_experiment
+from .jobs import can_send
 from .checks import check_device
 from .derived import DerivedExperiment
 from .profiles import ExperimentConfig, Profile, get_profile
 
 __all__ = ["BookRun", "LAGRANGIAN", "LAGRANGIAN_KNOBS", "with_lagrangian", "lagrangian_configs", "book_runs",
-           "check_where", "reproduce"]
+           "check_where", "prefetch", "reproduce"]
 
 #: The Lagrangian kernels of chapter 9 (DeLaN joins them in the DoF sweep).
 LAGRANGIAN = ("lip", "lse")
@@ -166,9 +169,73 @@ def check_where(scheduler: str | None = None, device: str = "cpu", workers: int 
         probe_scheduler(arg, CONNECT_TIMEOUT_S, scheduler)
 
 
+def prefetch(runs: list[BookRun], profile: str | Profile | None = None, *, scheduler: str | None = None,
+             device: str = "cpu", workers: int | str | None = None, progress: bool = True,
+             out: TextIO | None = None) -> int:
+    """Compute the missing settings of many runs in one pool of workers, so that no core waits for a run's
+    last setting: the sources first (every experiment that fits models, the derived runs' sources among
+    them), then the derived experiments' setups. Each setting is computed and sealed exactly as its own run
+    would (one torch thread per worker, the same cache key), so the runs then only load and assemble.
+
+    Runs that compute in their own process (``BookRun.workers`` set) or that cannot be sent to workers are left
+    to their own call. Nothing happens without workers (``workers=1``, or a GPU). Returns the settings computed.
+    """
+    from .executors import Executor
+    from .records import RunRequest
+    from .runner import missing_jobs
+
+    prof = _profile(profile)
+    executor = Executor.parse(workers if workers is not None else prof.workers, scheduler, device)
+    if not executor.parallel:
+        return 0
+    sources: list = []
+    derived: list = []
+    for r in runs:
+        if r.workers is not None:
+            continue
+        exp = get_experiment(r.experiment)
+        if isinstance(exp, DerivedExperiment):
+            derived.append((exp, prof, r.config))
+            sources += [(get_experiment(n), get_profile(p), c) for n, p, c in exp.source_runs(r.config)]
+        else:
+            sources.append((exp, prof, r.config))
+    out = sys.stdout if out is None else out
+    done, t0 = 0, time.perf_counter()
+    for wave in (sources, derived):
+        if wave is derived and derived:  # the sources' results.json and figures, as before_run would write them
+            assembled = set()
+            for exp, p, cfg in sources:
+                if (key := (exp.name, p.name, repr(cfg))) not in assembled:
+                    assembled.add(key)
+                    exp.run(p, config=cfg, device=device, workers=workers, scheduler=scheduler, progress=False)
+        groups, seen = [], set()
+        for exp, p, cfg in wave:
+            request = RunRequest(config=cfg, device=device, workers=workers, scheduler=scheduler, progress=False)
+            jobs = [j for j in missing_jobs(exp, p, request) if (str(j[2]), exp.label(j[1])) not in seen]
+            seen.update((str(j[2]), exp.label(j[1])) for j in jobs)
+            if jobs and can_send(exp, [get_estimator(n) for n in dict.fromkeys(n for j in jobs
+                                                                             for n in j[0].estimators)]) is None:
+                groups.append((exp, jobs))
+        n = sum(len(j) for _, j in groups)
+        if not n:
+            continue
+        from tqdm import tqdm
+
+        print(f"prefetch [{prof.name}]: {n} settings of {len(groups)} runs {executor.where(n)}", file=out, flush=True)
+        bar = tqdm(total=n, unit="setting", disable=not progress, file=out)
+        executor.map_many(groups, on_done=lambda label, sec: (bar.update(1), bar.set_postfix_str(f"{label} {sec:.0f} s")))
+        bar.close()
+        for folder in {j[2] for _, jobs in groups for j in jobs}:  # re-assembled by the run's own call
+            (Path(folder) / "results.json").unlink(missing_ok=True)
+        done += n
+    if done:
+        print(f"prefetch [{prof.name}]: {done} settings in {time.perf_counter() - t0:.0f} s", file=out, flush=True)
+    return done
+
+
 def reproduce(profile: str | Profile | None = "paper", *, scheduler: str | None = None, device: str = "cpu",
               workers: int | str | None = None, only: tuple[str, ...] | None = None, force: bool = False,
-              progress: bool = True, out: TextIO | None = None,
+              progress: bool = True, out: TextIO | None = None, pack: bool = True,
               run: Callable[..., Any] | None = None) -> list[tuple[BookRun, Any]]:
     """Compute (or load) every run of :func:`book_runs` into the cache; a second call loads them all.
 
@@ -184,6 +251,8 @@ def reproduce(profile: str | Profile | None = "paper", *, scheduler: str | None 
         only: run just the runs whose experiment is one of these names (None: all).
         force: recompute what is cached.
         progress: the runner's progress bars (the lines are printed either way).
+        pack: first compute every run's missing settings in one pool (:func:`prefetch`), so that the
+            cores stay busy across runs; False (and with ``force``): each run with its own pool, one after another.
         run: the function that runs one experiment (default: the registered experiment's ``run``; tests pass
             a recorder).
     Returns:
@@ -203,8 +272,10 @@ def reproduce(profile: str | Profile | None = "paper", *, scheduler: str | None 
                              f"{sorted({r.experiment for r in plan})}")
         plan = [r for r in plan if r.experiment in names]
     out = sys.stdout if out is None else out
-    done = []
     t0 = time.perf_counter()
+    if run is None and pack and not force:
+        prefetch(plan, prof, scheduler=scheduler, device=device, workers=workers, progress=progress, out=out)
+    done = []
     for i, r in enumerate(plan, 1):
         print(f"[{i}/{len(plan)}] {r.title} (chapter {r.chapter}): running", file=out, flush=True)
         t = time.perf_counter()

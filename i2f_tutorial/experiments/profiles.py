@@ -346,12 +346,18 @@ PROFILES: dict[str, Profile] = {
                                                       "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS}},
                     # the Lagrangian models on 10 s of the DoF sweep's data at 2-4 DoF (the forward-use checks too, at
                     # 3 DoF), LIP alone on the UR10's first 10 s, the shortest replay length of each real log
-                    # (the test trajectory stays the paper's 100 s: the closed-loop checks take 100 one-second segments)
+                    # (the test trajectory stays the paper's 100 s: the closed-loop checks take 100 one-second segments);
+                    # on the UR10 and the real logs (the function-space LIP and LSE, whose evidence costs grow with
+                    # (subset x joints)^3) an evidence subset of 100 samples instead of 200: a third of the time
                     studies={"lagrangian": {"dof_sweep": {"settings": (2, 3, 4), "train_duration": 10.0,
                                                           "inverse": BOOK_KNOBS, "forward": BOOK_KNOBS},
-                                            "data_efficiency": {"settings": (10,), "estimators": ("lip",)},
+                                            "data_efficiency": {"settings": (10,), "estimators": ("lip",),
+                                                                "estimator_knobs": {"lip": {"n_subset": 100}}},
                                             "forward_use": {"settings": ("dof_sweep:3",)},
-                                            "real_robots": {"settings": ("ur10:10", "panda:3.5")}},
+                                            "real_robots": {"settings": ("ur10:10", "panda:3.5"),
+                                                            "estimator_knobs": {"delan": {"iterations": 500},
+                                                                                "lip": {"n_subset": 100},
+                                                                                "lse": {"n_subset": 100}}}},
                              "low_noise": {"data_efficiency": {"settings": (30,), "noise_std": 0.001}}}),
     "smoke": Profile("smoke", {
         "dof_sweep": ExperimentConfig(

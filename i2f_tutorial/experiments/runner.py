@@ -37,7 +37,7 @@ from .hooks import ExperimentHooks
 from .records import ExperimentRun, RunRequest, setting_str
 from .seeds import combine_seeds, seed_config
 
-__all__ = ["ExperimentRun", "RunRequest", "run_experiment", "setting_str", "DEVICES"]
+__all__ = ["ExperimentRun", "RunRequest", "run_experiment", "missing_jobs", "setting_str", "DEVICES"]
 
 
 def _save_figures(folder: Path, figs: dict) -> dict:
@@ -214,6 +214,30 @@ def run_experiment(experiment: ExperimentHooks, profile: str | Profile | None = 
         return _run_seeds(experiment, prof, cfg, request, executor)
     return _finish(experiment, prof, _plan(experiment, prof, cfg, request, executor.threads, request.out), request,
                    executor)
+
+
+def missing_jobs(experiment: ExperimentHooks, profile: str | Profile | None, request: RunRequest) -> list:
+    """The worker jobs of a run's settings that are not cached (each seed's, for a seed study); computes nothing.
+
+    What :func:`~i2f_tutorial.experiments.plan.prefetch` hands one pool for many runs. A derived experiment's
+    jobs need its sources cached first (its ``before_run`` is not called here).
+    """
+    prof = profile if isinstance(profile, Profile) else get_profile(profile)
+    threads = request.executor(prof.workers).threads
+    cfg = request.resolve(experiment, prof)
+    experiment.validate(cfg)
+    out = None if request.out is None else Path(request.out)
+    runs = [(seed_config(cfg, s), None if out is None else out / f"seed{s}") for s in cfg.seeds] if cfg.seeds \
+        else [(cfg, out)]
+    jobs = []
+    for c, folder in runs:
+        experiment.validate(c)
+        p = _plan(experiment, prof, c, request, threads, folder)
+        missing = [x for x in c.settings if x not in p.hits]
+        if missing:
+            check_folder(p.folder)
+        jobs += [(c, x, p.folder, p.base, p.model_dirs.get(x)) for x in missing]
+    return jobs
 
 
 def _finish(experiment: ExperimentHooks, prof: Profile, plan: _Plan, request: RunRequest,

@@ -181,3 +181,37 @@ def test_profile_note():
     assert "`large_data`, `uncertainty`: the **book** profile" in mixed and "`make reproduce`" in mixed
     with pytest.raises(ValueError, match="at least one"):
         book.profile_note()
+
+
+def _numbers(tree):
+    """A results block without its timings (``wall_s_total``, ``median_step_s``, ``timing``, ...) and checksums."""
+    if isinstance(tree, dict):
+        return {k: _numbers(v) for k, v in tree.items()
+                if not (str(k).endswith("_s") or "wall_s" in str(k) or k in ("timing", "integrity"))}
+    return [_numbers(v) for v in tree] if isinstance(tree, list) else tree
+
+
+def test_prefetch_computes_in_one_pool_what_the_runs_then_load(tmp_path, monkeypatch):
+    # a source, a derived experiment on it and a seed study: the prefetch computes every setting in one pool
+    # of workers (the derived one after its sources); the runs then compute nothing, and their numbers are
+    # those of runs made one after another in an empty cache (one torch thread per setting either way)
+    runs = [r for r in experiments.book_runs("smoke") if r.title in ("dof_sweep", "forward_use", "dof_sweep seeds")]
+    assert len(runs) == 3
+    monkeypatch.setenv("I2F_CACHE_DIR", str(tmp_path / "packed"))
+    out = io.StringIO()
+    n = experiments.prefetch(runs, "smoke", workers=2, progress=False, out=out)
+    # dof_sweep 2 + 3 (seed 0 is the single run), seeds 1 and 2 of setting 3, data_efficiency 2 + 3 (forward_use's
+    # second source), then forward_use's two setups
+    assert n == 2 + 2 + 2 + 2, out.getvalue()
+    assert "prefetch [smoke]: 6 settings of 3 runs in 2 processes" in out.getvalue()
+    packed = {r.title: experiments.run(r.experiment, "smoke", config=r.config, workers=2, progress=False) for r in runs}
+    assert all(not p.computed for p in packed.values())
+    assert experiments.prefetch(runs, "smoke", workers=2, progress=False, out=io.StringIO()) == 0  # all cached
+    monkeypatch.setenv("I2F_CACHE_DIR", str(tmp_path / "plain"))
+    for r in runs:
+        plain = experiments.run(r.experiment, "smoke", config=r.config, workers=2, progress=False)
+        assert plain.computed and plain.results["key"] == packed[r.title].results["key"]
+        for block in ("rmse", "acc_error", "k_step", "per_seed"):
+            if block in plain.results:
+                assert _numbers(plain.results[block]) == _numbers(packed[r.title].results[block]), (r.title, block)
+    assert experiments.prefetch(runs, "smoke", workers=1, progress=False) == 0  # no workers: nothing to pack
