@@ -2,7 +2,7 @@ import json, sys, glob
 import numpy as np
 r = json.load(open(glob.glob(sys.argv[1] + "/real_robots/paper-*/results.json")[0]))
 from i2f_tutorial import estimators
-from i2f_tutorial.experiments.real_plots import BASELINE_LABELS, median_over_joints as med
+from i2f_tutorial.plots import BASELINE_LABELS, median_over_joints as med
 lab = estimators.labels()
 def L(n): return BASELINE_LABELS.get(n, lab.get(n, n)).replace("$_{FD}$", "_FD")
 def f(x): return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3g}"

@@ -68,10 +68,10 @@ from .large_data import LARGE_DATA_ESTIMATORS, PAPER_N, LargeData
 from .real_robots import REAL_ESTIMATORS, RealRobots
 from .derived import DerivedExperiment
 # isort: on
-from .real_plots import plot_error_by_distance, plot_real_k_step, plot_real_robots, real_table
-from .plots import (plot_by_dof, plot_closed_loop, plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,
-                    plot_reliability, plot_seeds)
-from .seeds import PairedComparison, combine_seeds, paired_comparison, seed_config, seed_table, seed_values
+from ..plots.real import plot_error_by_distance, plot_real_k_step, plot_real_robots, real_table
+from ..plots.results import (plot_by_dof, plot_closed_loop, plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,
+                    plot_reliability)
+from .seeds import PairedComparison, combine_seeds, paired_comparison, plot_seeds, seed_config, seed_table, seed_values
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
 from .combine import merge_results

@@ -174,7 +174,7 @@ class DataEfficiency(Experiment):
         """``data_efficiency``: the paper's figure 1."""
         from matplotlib.figure import Figure
 
-        from .plots import plot_data_efficiency
+        from ..plots.results import plot_data_efficiency
 
         fig = Figure(figsize=(10, 5.5), layout="constrained")
         plot_data_efficiency(results, fig=fig)
@@ -182,7 +182,7 @@ class DataEfficiency(Experiment):
 
     def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
         """``over_seeds``: the q̈ error medians of every seed, with measured and with noise-free torques."""
-        from .plots import plot_seeds
+        from .seeds import plot_seeds
 
         return {"over_seeds": plot_seeds(results, {"median_all": "q̈ error median, measured τ (rad/s²)",
                                                    "median_all_clean": "q̈ error median, noise-free τ (rad/s²)"},

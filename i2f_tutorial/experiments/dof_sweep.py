@@ -135,7 +135,7 @@ class DofSweep(Experiment):
         """``error_distribution``: the paper's figure 2."""
         from matplotlib.figure import Figure
 
-        from .plots import plot_error_distributions
+        from ..plots.results import plot_error_distributions
 
         fig = Figure(figsize=(10, 4), layout="constrained")
         plot_error_distributions(errors, results, fig=fig)
@@ -143,7 +143,7 @@ class DofSweep(Experiment):
 
     def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
         """``over_seeds``: every seed's torque RMSE and q̈ error median (noise-free torques)."""
-        from .plots import plot_seeds
+        from .seeds import plot_seeds
 
         return {"over_seeds": plot_seeds(results, {"rmse": "torque RMSE (N·m)",
                                                    ("acc_error_clean", "median"): "q̈ error median, noise-free τ (rad/s²)",

@@ -242,7 +242,7 @@ class ForwardUse(DerivedExperiment):
         """``k_step``: the k-step prediction errors against the horizon, one panel per setup."""
         from matplotlib.figure import Figure
 
-        from .plots import plot_k_step
+        from ..plots.results import plot_k_step
 
         fig = Figure(figsize=(11, 6.5), layout="constrained")
         plot_k_step(results, fig=fig)

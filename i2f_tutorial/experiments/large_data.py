@@ -195,7 +195,7 @@ class LargeData(Experiment):
         """``large_data``: torque RMSE, q̈ error median and fit time against N."""
         from matplotlib.figure import Figure
 
-        from .plots import plot_large_data
+        from ..plots.results import plot_large_data
 
         fig = Figure(figsize=(12, 3.8), layout="constrained")
         plot_large_data(results, fig=fig)

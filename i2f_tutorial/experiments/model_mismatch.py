@@ -211,7 +211,7 @@ class ModelMismatch(Experiment):
         """``model_mismatch``: torque RMSE and q̈ error median against the training seconds, per robot."""
         from matplotlib.figure import Figure
 
-        from .plots import plot_mismatch
+        from ..plots.results import plot_mismatch
 
         fig = Figure(figsize=(11, 6.5), layout="constrained")
         plot_mismatch(results, fig=fig)

@@ -10,9 +10,12 @@ from that cache:
 * :func:`with_lagrangian`: an experiment's configuration with the Lagrangian estimators (LIP, LSE,
   DeLaN) instead of its own, on the same data, with the profile's knobs for them
   (:data:`LAGRANGIAN_KNOBS`);
+* :func:`prefetch`: the missing settings of many runs in one pool of workers (the sources, then the
+  derived experiments' setups), so that no core waits for one run's last setting;
 * :func:`reproduce`: compute (or load) every run of :func:`book_runs`, resumable, one progress line
   per run, on worker processes, a Dask cluster (``scheduler``) or a GPU (``device``); checks the
-  scheduler and the device before anything is computed.
+  scheduler and the device before anything is computed. ``make book`` calls it for the book
+  profile before the chapters, which then load every run.
 """
 from __future__ import annotations
 
@@ -136,7 +139,7 @@ def book_runs(profile: str | Profile | None = None) -> list[BookRun]:
     for name in prof.seed_studies:
         runs.append(BookRun(f"{name} seeds", name, prof.seed_study(name), chapter=7))
     for name in prof.studies.get("low_noise", {}):
-        runs.append(BookRun(f"{name} low noise", name, prof.study("low_noise", name), workers=1, chapter=5))
+        runs.append(BookRun(f"{name} low noise", name, prof.study("low_noise", name), chapter=5))
     titles = {"dof_sweep_base": "dof_sweep on the Lagrangian data", "seeds": "dof_sweep seeds, Lagrangian"}
     for what, cfg in lagrangian_configs(prof).items():
         experiment = "dof_sweep" if what in ("dof_sweep_base", "seeds") else what

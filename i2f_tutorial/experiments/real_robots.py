@@ -386,7 +386,7 @@ class RealRobots(Experiment):
         """``real_robots``: torque and q̈ nMSE (median over joints) against the training seconds, per log."""
         from matplotlib.figure import Figure
 
-        from .real_plots import plot_real_robots
+        from ..plots.real import plot_real_robots
 
         fig = Figure(figsize=(11, 6.5), layout="constrained")
         plot_real_robots(results, fig=fig)
@@ -402,11 +402,13 @@ REAL_ROBOTS = register_experiment(RealRobots(), configs={
                   "panda:novel"),
         train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(_KNOBS),
         forward=dict(_KNOBS), options={"train_stride": 5}),
-    # the book: the shortest replay setting of each log and both novel splits, the book's knobs, DeLaN at 500 steps
+    # the book: the shortest replay setting of each log and both novel splits, the book's knobs, DeLaN at 500 steps,
+    # the k-step rollouts from 20 start states (the paper profile: 40)
     "book": ExperimentConfig(
         robot="ur10", settings=("ur10:10", "panda:3.5", "ur10:novel", "panda:novel"),
         train_duration=78.0, test_duration=19.8, rate=125.0, estimators=REAL_ESTIMATORS, inverse=dict(BOOK_KNOBS),
-        forward=dict(BOOK_KNOBS), estimator_knobs={"delan": {"iterations": 500}}, options={"train_stride": 5}),
+        forward=dict(BOOK_KNOBS), estimator_knobs={"delan": {"iterations": 500}},
+        options={"train_stride": 5, "kstep_starts": 20}),
     "smoke": ExperimentConfig(
         robot="ur10", settings=("ur10:8", "panda:2", "panda:novel"), train_duration=78.0, test_duration=19.8, rate=125.0,
         test_stride=10, estimators=REAL_ESTIMATORS,

@@ -23,14 +23,17 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from .profiles import ExperimentConfig, check_seeds
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 __all__ = ["seed_config", "combine_seeds", "seed_values", "seed_table", "paired_comparison", "PairedComparison",
-           "check_seeds", "t95", "SEED_STRIDE", "BOOKKEEPING"]
+           "check_seeds", "t95", "plot_seeds", "SEED_STRIDE", "BOOKKEEPING"]
 
 #: Trajectory seeds of seed ``s`` are the configuration's plus ``SEED_STRIDE * s``.
 SEED_STRIDE = 100
@@ -248,3 +251,62 @@ def _first_leaf(results: dict, block: str | tuple) -> tuple[str, str]:
     first = results["per_seed"][str(results["seeds"][0])][name]
     est = next(iter(first))
     return est, next(iter(first[est]))
+
+
+def plot_seeds(results: dict, blocks: dict, *, setting_label: str = "{}", fig: "Figure | None" = None,
+               log: bool = True) -> "Figure":
+    """Every seed's value of some scalar blocks, per setting and estimator, with the mean and its 95 % interval.
+
+    One row of panels per block, one panel per setting. In each panel every estimator has a
+    column of dots (one per seed; the same seed joined by a thin grey line across estimators, so
+    paired differences show) and a black bar: the mean and the 95 % interval of the mean over seeds
+    (Student's t; on log axes those of the logarithms, i.e. the geometric mean, so the interval
+    stays positive).
+
+    Args:
+        results: ``run.results`` of a run over seeds (:func:`~i2f_tutorial.experiments.seeds.combine_seeds`).
+        blocks: block (a name, or ``(name, key)``) -> y-axis label, e.g. ``{"rmse": "torque RMSE (N·m)"}``.
+        setting_label: format of a panel's title from its setting, e.g. ``"{} DoF"``.
+        fig: figure to draw into (default: a new one). log: logarithmic y axes.
+    Returns:
+        The figure.
+    Raises:
+        ValueError: not the results of a run over seeds.
+    """
+    from ..plots.style import color_of as _color, figure_of as _figure, label_of as _label
+
+    if "per_seed" not in results:
+        raise ValueError("plot_seeds needs the results of a run over seeds (no 'per_seed' block)")
+    first = results["per_seed"][str(results["seeds"][0])]
+    blocks = {b: lab for b, lab in blocks.items() if (b if isinstance(b, str) else b[0]) in first}
+    names = [b if isinstance(b, str) else b[0] for b in blocks]
+    settings = list(next(iter(first[names[0]].values())))
+    fig = _figure(fig, figsize=(3.2 * len(settings) + 1, 2.8 * len(blocks)), layout="constrained")
+    axes = fig.subplots(len(blocks), len(settings), squeeze=False)
+    for r, (block, ylabel) in enumerate(blocks.items()):
+        name = block if isinstance(block, str) else block[0]
+        ests = list(first[name])
+        for c, st in enumerate(settings):
+            ax = axes[r, c]
+            vals = np.array([seed_values(results, block, e, st) for e in ests])  # (E, k)
+            x = np.arange(len(ests))
+            ax.plot(x, vals, color="0.75", lw=0.6, zorder=1)
+            for i, e in enumerate(ests):
+                v = vals[i][np.isfinite(vals[i])]
+                ax.scatter(np.full(len(vals[i]), i), vals[i], s=14, color=_color(e), zorder=2)
+                if len(v) > 1 and (not log or np.all(v > 0)):
+                    w = np.log(v) if log else v
+                    m, half = w.mean(), t95(len(w)) * w.std(ddof=1) / np.sqrt(len(w))
+                    lo, mid, hi = (np.exp([m - half, m, m + half]) if log else np.array([m - half, m, m + half]))
+                    ax.errorbar(i + 0.18, mid, yerr=[[mid - lo], [hi - mid]], fmt="_", color="k", ms=10, capsize=3,
+                                zorder=3)
+            ax.set_xticks(x, [_label(e) for e in ests], fontsize=8)
+            ax.set_xlim(-0.5, len(ests) - 0.3)
+            if log:
+                ax.set_yscale("log")
+            ax.set_title(setting_label.format(st), fontsize=10)
+            ax.grid(True, axis="y", alpha=0.3)
+        axes[r, 0].set_ylabel(ylabel, fontsize=9)
+    mean = "geometric mean" if log else "mean"
+    fig.suptitle(f"{len(results['seeds'])} seeds (dots), {mean} and its 95 % interval (bars)", fontsize=10)
+    return fig

@@ -232,7 +232,7 @@ class Uncertainty(DerivedExperiment):
         """``reliability``: observed against nominal coverage, one panel per setup."""
         from matplotlib.figure import Figure
 
-        from .plots import plot_reliability
+        from ..plots.results import plot_reliability
 
         fig = Figure(figsize=(11, 3.4), layout="constrained")
         plot_reliability(results, fig=fig)

@@ -1,4 +1,4 @@
-"""Parallel settings of the experiment runner (experiments.parallel): the worker count, what can be sent to
+"""Parallel settings of the experiment runner (experiments.executors, experiments.jobs): the worker count, what can be sent to
 workers, bit-identical numbers against the serial runner, user kernels in the workers, and no orphan workers."""
 import math
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import TINY_KNOBS_LBFGS as TINY_KNOBS
-from i2f_tutorial.experiments import dof_sweep, parallel, profiles
+from i2f_tutorial.experiments import dof_sweep, executors, jobs, profiles
 from i2f_tutorial.experiments.__main__ import main
 from i2f_tutorial.kernels import SEKernel
 
@@ -18,11 +18,11 @@ TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=
 
 # ---------------------------------------------------------------------------- parallel settings
 def test_resolve_workers():
-    assert parallel.resolve_workers(3, "cpu") == 3 and parallel.resolve_workers(3, "cuda") == 1
-    assert parallel.resolve_workers("auto", "cpu") >= 1
+    assert executors.resolve_workers(3, "cpu") == 3 and executors.resolve_workers(3, "cuda") == 1
+    assert executors.resolve_workers("auto", "cpu") >= 1
     for bad in (0, -1, 1.5, "two", True):
         with pytest.raises(ValueError, match="workers must be"):
-            parallel.resolve_workers(bad, "cpu")
+            executors.resolve_workers(bad, "cpu")
     assert profiles.get_profile("paper").workers == "auto" and profiles.get_profile("smoke").workers == 1
 
 
@@ -35,18 +35,18 @@ def test_the_cli_checks_workers(capsys):
 def test_what_cannot_be_sent_to_workers_is_named():
     from i2f_tutorial.estimators import Estimator, get_estimator
 
-    assert parallel.can_send(dof_sweep.DOF_SWEEP, [get_estimator("gip")]) is None
+    assert jobs.can_send(dof_sweep.DOF_SWEEP, [get_estimator("gip")]) is None
     lam = Estimator("lam", label="L", color="k", dynamics="inverse", kernel=lambda n: SEKernel(3 * n))
-    assert "pickle" in parallel.can_send(dof_sweep.DOF_SWEEP, [lam]) or "__main__" in parallel.can_send(
+    assert "pickle" in jobs.can_send(dof_sweep.DOF_SWEEP, [lam]) or "__main__" in jobs.can_send(
         dof_sweep.DOF_SWEEP, [lam])
 
 
 def test_parallel_settings_equal_the_serial_ones_with_one_thread(tmp_path):
     """Two worker processes, one thread each, give bit-identical numbers to the serial runner with one thread."""
     par = dof_sweep.run(config=TINY, out=tmp_path / "par", progress=False, figures=False, workers=2)
-    assert sorted(par.computed) == [2, 3] and par.results["config"]["torch_threads"] == parallel.WORKER_THREADS
+    assert sorted(par.computed) == [2, 3] and par.results["config"]["torch_threads"] == jobs.WORKER_THREADS
     threads = torch.get_num_threads()
-    torch.set_num_threads(parallel.WORKER_THREADS)
+    torch.set_num_threads(jobs.WORKER_THREADS)
     try:
         ser = dof_sweep.run(config=TINY, out=tmp_path / "ser", progress=False, figures=False, workers=1)
     finally:

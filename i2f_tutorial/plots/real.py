@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from .plot_style import color_of, figure_of, label_of
+from .style import color_of, figure_of, label_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

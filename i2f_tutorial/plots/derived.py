@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from .plot_style import color_of as _color, figure_of as _figure, label_of as _label
+from .style import color_of as _color, figure_of as _figure, label_of as _label
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -8,6 +8,12 @@ acceleration filter's check on a real log (:func:`plot_filter_check`) and of lea
 (:func:`plot_energies`). Estimators keep the colours of the registry
 :mod:`i2f_tutorial.estimators` in every figure. Each function returns its ``Figure`` or
 ``Axes`` and never calls ``plt.show()``.
+
+The experiments' figures live here too (:mod:`~i2f_tutorial.plots.results` for the experiments' results,
+:mod:`~i2f_tutorial.plots.derived` for the forward-use and uncertainty setups, :mod:`~i2f_tutorial.plots.real`
+for the real logs, :mod:`~i2f_tutorial.plots.style` for the colours and labels they share); each takes a
+``results.json`` dict and is also :mod:`i2f_tutorial.experiments`' ``plot_*`` (the seed studies' figure,
+:func:`~i2f_tutorial.experiments.seeds.plot_seeds`, sits with their statistics).
 """
 from __future__ import annotations
 
@@ -15,17 +21,26 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
-from . import estimators
+from .. import estimators
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from .data import Dataset
-    from .rollout import Rollout
+    from ..data import Dataset
+    from ..rollout import Rollout
+
+from .real import (BASELINE_LABELS, median_over_joints, plot_error_by_distance, plot_real_k_step,  # noqa: E402
+                   plot_real_robots, real_table)
+from .results import (plot_by_dof, plot_closed_loop, plot_data_efficiency, plot_error_distributions,  # noqa: E402
+                      plot_k_step, plot_large_data, plot_mismatch, plot_reliability)
 
 __all__ = ["set_style", "plot_trajectory", "plot_spectrum", "plot_rollouts", "plot_forward_distribution",
-           "plot_uncertainty_band", "plot_filter_check", "plot_energies", "plot_open_loop"]
+           "plot_uncertainty_band", "plot_filter_check", "plot_energies", "plot_open_loop",
+           # the experiments' figures (results.py, derived.py) and the real logs' (real.py); also experiments.plot_*
+           "plot_error_distributions", "plot_data_efficiency", "plot_by_dof", "plot_k_step", "plot_closed_loop",
+           "plot_reliability", "plot_mismatch", "plot_large_data", "plot_real_robots", "plot_real_k_step",
+           "plot_error_by_distance", "real_table", "BASELINE_LABELS", "median_over_joints"]
 
 
 def _figure(fig: Figure | None, **kw: Any) -> Figure:
@@ -222,7 +237,7 @@ def plot_rollouts(
     Raises:
         ValueError: no rollouts, or ``reference`` not among them.
     """
-    from .rollout import divergence
+    from ..rollout import divergence
 
     if not rollouts:
         raise ValueError("rollouts must be a non-empty mapping label -> Rollout")
@@ -396,7 +411,7 @@ def plot_open_loop(t: np.ndarray, q_log: np.ndarray, q_model: np.ndarray, *, col
     Raises:
         ValueError: shapes that differ, or not ``(len(t), n)``.
     """
-    from .rollout import divergence
+    from ..rollout import divergence
 
     q_log, q_model = np.asarray(q_log, dtype=float), np.asarray(q_model, dtype=float)
     if q_log.shape != q_model.shape or q_log.ndim != 2 or len(q_log) != len(t):
