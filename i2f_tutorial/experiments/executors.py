@@ -228,20 +228,22 @@ class Executor:
         """
         self.map_many([(experiment, jobs)], force=force, on_done=on_done)
 
-    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False,
+    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False, interleave: bool = False,
                  on_done: Callable[[str, float], Any] | None = None) -> None:
         """:meth:`map` over the jobs of several experiments in one pool: the groups in order, each one's
-        costliest first, so a worker that finishes one run's last setting starts the next run's first."""
+        costliest first, so a worker that finishes one run's last setting starts the next run's first;
+        ``interleave``: the groups' costliest jobs first, then their second costliest, and so on (for a few
+        groups of a few long jobs each, whose costs no common scale compares)."""
         raise NotImplementedError(f"{type(self).__name__} computes in the runner's process")
 
-    def _payloads(self, groups: list, force: bool) -> tuple[list[bytes], list[str]]:
-        payloads, labels = [], []
-        for experiment, jobs in groups:
-            if jobs:
-                p, lab = job_bytes(experiment, jobs, device=self.device, force=force)
-                payloads += p
-                labels += lab
-        return payloads, labels
+    def _payloads(self, groups: list, force: bool, interleave: bool = False) -> tuple[list[bytes], list[str]]:
+        per = [job_bytes(experiment, jobs, device=self.device, force=force) for experiment, jobs in groups if jobs]
+        if interleave:  # round robin over the groups, each in its own costliest-first order
+            rounds = max((len(p) for p, _ in per), default=0)
+            order = [(p[i], lab[i]) for i in range(rounds) for p, lab in per if i < len(p)]
+        else:
+            order = [(x, y) for p, lab in per for x, y in zip(p, lab)]
+        return [x for x, _ in order], [y for _, y in order]
 
 
 class SerialExecutor(Executor):
@@ -281,12 +283,12 @@ class ProcessExecutor(Executor):
         """``"in K processes"``."""
         return f"in {min(self.workers, n_jobs)} processes"
 
-    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False,
+    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False, interleave: bool = False,
                  on_done: Callable[[str, float], Any] | None = None) -> None:
         """See :meth:`Executor.map_many`."""
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        payloads, _ = self._payloads(groups, force)
+        payloads, _ = self._payloads(groups, force, interleave)
         if not payloads:
             return
         ctx = multiprocessing.get_context("spawn")
@@ -316,12 +318,12 @@ class DaskExecutor(Executor):
         """``"on <scheduler>"``."""
         return f"on {self.scheduler}"
 
-    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False,
+    def map_many(self, groups: list[tuple["ExperimentHooks", list]], *, force: bool = False, interleave: bool = False,
                  on_done: Callable[[str, float], Any] | None = None) -> None:
         """See :meth:`Executor.map_many`; submitted in that order (Dask's priorities keep it)."""
         from distributed import as_completed
 
-        payloads, labels = self._payloads(groups, force)
+        payloads, labels = self._payloads(groups, force, interleave)
         if not payloads:
             return
         with _client(*self._parsed, self.scheduler) as client:

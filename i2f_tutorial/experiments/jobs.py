@@ -24,7 +24,8 @@ __all__ = ["WORKER_THREADS", "can_send", "kernel_classes", "init_worker", "compu
 #: torch threads of each worker process (part of the cache key of a parallel run).
 WORKER_THREADS = 1
 
-_CONTEXTS: dict[str, Any] = {}  # per worker: the experiment's prepared context, by cache key
+_CONTEXTS: dict[str, Any] = {}  # per worker: the experiments' prepared contexts, by cache key (the last few)
+_MAX_CONTEXTS = 3
 
 
 def can_send(experiment: "ExperimentHooks", estimators: list) -> str | None:
@@ -99,7 +100,8 @@ def compute_one(job: bytes) -> tuple[str, float]:
             return label, 0.0  # another run finished it meanwhile
         key = config_key(base)
         if key not in _CONTEXTS:
-            _CONTEXTS.clear()
+            while len(_CONTEXTS) >= _MAX_CONTEXTS:  # the oldest goes (a pool interleaves a few runs' settings)
+                _CONTEXTS.pop(next(iter(_CONTEXTS)))
             _CONTEXTS[key] = experiment.prepare(cfg)
         numbers, _ = compute_and_save(experiment, cfg, setting, _CONTEXTS[key], store, label, model_dir, device=device)
         return label, numbers["wall_s"]

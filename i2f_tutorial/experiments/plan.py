@@ -21,15 +21,15 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from ..estimators import get_estimator
 from .base import EXPERIMENTS, get_experiment
-from .jobs import can_send
 from .checks import check_device
 from .derived import DerivedExperiment
+from .jobs import can_send
 from .profiles import ExperimentConfig, Profile, get_profile
 
 __all__ = ["BookRun", "LAGRANGIAN", "LAGRANGIAN_KNOBS", "with_lagrangian", "lagrangian_configs", "book_runs",
@@ -181,7 +181,16 @@ def prefetch(runs: list[BookRun], profile: str | Profile | None = None, *, sched
     would (one torch thread per worker, the same cache key), so the runs then only load and assemble.
 
     Runs that compute in their own process (``BookRun.workers`` set) or that cannot be sent to workers are left
-    to their own call. Nothing happens without workers (``workers=1``, or a GPU). Returns the settings computed.
+    to their own call. Nothing happens without workers (``workers=1``, or a GPU).
+
+    Args:
+        runs: the runs (:func:`book_runs`, or any list of :class:`BookRun`).
+        profile: their profile. scheduler, device, workers: where they compute (as for :func:`reproduce`).
+        progress: a progress bar over the settings. out: where the lines go (default: standard output).
+    Returns:
+        The number of settings computed (0: every one was cached).
+    Raises:
+        ValueError: a malformed ``workers`` or ``scheduler``; whatever a setting's computation raised.
     """
     from .executors import Executor
     from .records import RunRequest
@@ -226,7 +235,9 @@ def prefetch(runs: list[BookRun], profile: str | Profile | None = None, *, sched
 
         print(f"prefetch [{prof.name}]: {n} settings of {len(groups)} runs {executor.where(n)}", file=out, flush=True)
         bar = tqdm(total=n, unit="setting", disable=not progress, file=out)
-        executor.map_many(groups, on_done=lambda label, sec: (bar.update(1), bar.set_postfix_str(f"{label} {sec:.0f} s")))
+        # the derived wave: a few runs of a few long setups each; round robin, so no run's longest setup comes last
+        executor.map_many(groups, interleave=wave is derived,
+                          on_done=lambda label, sec: (bar.update(1), bar.set_postfix_str(f"{label} {sec:.0f} s")))
         bar.close()
         for folder in {j[2] for _, jobs in groups for j in jobs}:  # re-assembled by the run's own call
             (Path(folder) / "results.json").unlink(missing_ok=True)

@@ -61,7 +61,7 @@ from ..estimators import get_estimator
 from ..protocols import is_affine_in_acceleration
 from ..uncertainty import DEFAULT_LEVELS, calibration
 from .base import register_experiment
-from .derived import DerivedExperiment, DerivedOptions
+from .derived import DerivedExperiment, DerivedOptions, parse_setup
 from .options import check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
 
@@ -139,8 +139,13 @@ class Uncertainty(DerivedExperiment):
         return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 6}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
-        """The UR10 and the 5-DoF PANDA (more joints, larger N) cost most."""
-        return float(len(str(setting)))
+        """Joints times the source's training samples squared: the variances solve against each joint's N x N
+        factor (a DoF-sweep setup's joints are its DoF; any other source counts as the UR10's six)."""
+        name, value = parse_setup(setting)
+        src = self._source_configs(cfg, name, self._profile(cfg))[0]
+        seconds = float(value) if name == "data_efficiency" else src.train_duration
+        joints = int(value) if name == "dof_sweep" else 6
+        return joints * (seconds * src.rate) ** 2
 
     def compute(self, cfg: ExperimentConfig, setting: Any, context: dict, *, device: str = "cpu",
                 progress: bool = False, status: Callable[[str], Any] | None = None,

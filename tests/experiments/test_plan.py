@@ -215,3 +215,18 @@ def test_prefetch_computes_in_one_pool_what_the_runs_then_load(tmp_path, monkeyp
             if block in plain.results:
                 assert _numbers(plain.results[block]) == _numbers(packed[r.title].results[block]), (r.title, block)
     assert experiments.prefetch(runs, "smoke", workers=1, progress=False) == 0  # no workers: nothing to pack
+
+
+def test_map_many_orders_the_groups_costliest_first_and_interleaves_on_request(tmp_path):
+    from i2f_tutorial.experiments import get_experiment
+    from i2f_tutorial.experiments.executors import ProcessExecutor
+
+    smoke = profiles.PROFILES["smoke"]
+    dof, eff = get_experiment("dof_sweep"), get_experiment("data_efficiency")
+    groups = [(dof, [(smoke.experiment("dof_sweep"), d, tmp_path, {}, None) for d in (2, 3, 5)]),
+              (eff, [(smoke.experiment("data_efficiency"), s, tmp_path, {}, None) for s in (2, 30)])]
+    ex = ProcessExecutor(2)
+    _, labels = ex._payloads(groups, force=False)
+    assert labels == [dof.label(5), dof.label(3), dof.label(2), eff.label(30), eff.label(2)]
+    _, labels = ex._payloads(groups, force=False, interleave=True)
+    assert labels == [dof.label(5), eff.label(30), dof.label(3), eff.label(2), dof.label(2)]
