@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from i2f_tutorial.experiments import dof_sweep, executors, parallel, profiles
+from i2f_tutorial.experiments import dof_sweep, executors, profiles
 from i2f_tutorial.experiments.__main__ import main
 
 from conftest import TINY_KNOBS_LBFGS as TINY_KNOBS
@@ -26,7 +26,7 @@ SLOW = TINY.replace(train_duration=3.0, inverse=dict(n_subset=200, iterations=10
 def _serial(cfg, out):
     """The serial runner with one torch thread, as every Dask task uses (same cache key)."""
     threads = torch.get_num_threads()
-    torch.set_num_threads(parallel.WORKER_THREADS)
+    torch.set_num_threads(executors.WORKER_THREADS)
     try:
         return dof_sweep.run(config=cfg, out=out, progress=False, figures=False, workers=1)
     finally:
@@ -43,14 +43,14 @@ def _same_numbers(a, b):
 
 
 def test_scheduler_forms_are_parsed_and_bad_ones_named(capsys):
-    assert parallel.parse_scheduler(None) == ("processes", None)
-    assert parallel.parse_scheduler("processes") == ("processes", None)
-    assert parallel.parse_scheduler("local:3") == ("local", 3)
-    assert parallel.parse_scheduler("dask://10.0.0.5:8786") == ("dask", "tcp://10.0.0.5:8786")
-    assert parallel.parse_scheduler("tcp://head-node:8786") == ("dask", "tcp://head-node:8786")
+    assert executors.parse_scheduler(None) == ("processes", None)
+    assert executors.parse_scheduler("processes") == ("processes", None)
+    assert executors.parse_scheduler("local:3") == ("local", 3)
+    assert executors.parse_scheduler("dask://10.0.0.5:8786") == ("dask", "tcp://10.0.0.5:8786")
+    assert executors.parse_scheduler("tcp://head-node:8786") == ("dask", "tcp://head-node:8786")
     for bad in ("local:0", "local", "dask://host", "dask://host:99999", "ray://host:1", "", 3):
         with pytest.raises(ValueError, match="local:K"):
-            parallel.parse_scheduler(bad)
+            executors.parse_scheduler(bad)
     with pytest.raises(ValueError, match="scheduler must be one of"):
         dof_sweep.run(config=TINY, scheduler="cluster", progress=False)
     assert main(["dof-sweep", "--scheduler", "somewhere"]) == 2
@@ -66,7 +66,7 @@ def test_an_unreachable_scheduler_fails_fast_naming_it(tmp_path, monkeypatch):
 
 def test_a_local_cluster_gives_the_serial_numbers(tmp_path):
     run = dof_sweep.run(config=TINY, out=tmp_path / "dask", scheduler="local:2", progress=False, figures=False)
-    assert sorted(run.computed) == [2, 3] and run.results["config"]["torch_threads"] == parallel.WORKER_THREADS
+    assert sorted(run.computed) == [2, 3] and run.results["config"]["torch_threads"] == executors.WORKER_THREADS
     _same_numbers(run, _serial(TINY, tmp_path / "ser"))
     again = dof_sweep.run(config=TINY, out=tmp_path / "dask", scheduler="local:2", progress=False, figures=False)
     assert again.from_cache and again.computed == []
