@@ -226,18 +226,30 @@ def missing_jobs(experiment: ExperimentHooks, profile: str | Profile | None, req
     threads = request.executor(prof.workers).threads
     cfg = request.resolve(experiment, prof)
     experiment.validate(cfg)
-    out = None if request.out is None else Path(request.out)
-    runs = [(seed_config(cfg, s), None if out is None else out / f"seed{s}") for s in cfg.seeds] if cfg.seeds \
-        else [(cfg, out)]
-    jobs = []
-    for c, folder in runs:
-        experiment.validate(c)
-        p = _plan(experiment, prof, c, request, threads, folder)
-        missing = [x for x in c.settings if x not in p.hits]
-        if missing:
-            check_folder(p.folder)
-        jobs += [(c, x, p.folder, p.base, p.model_dirs.get(x)) for x in missing]
-    return jobs
+    plans = _seed_plans(experiment, prof, cfg, request, threads) if cfg.seeds else \
+        {None: _plan(experiment, prof, cfg, request, threads, request.out)}
+    return [j for p in plans.values() for j in _missing(p)]
+
+
+def _seed_plans(experiment: ExperimentHooks, prof: Profile, cfg: ExperimentConfig, request: RunRequest,
+                threads: int) -> dict[int, _Plan]:
+    """Each seed's single run planned (:func:`~i2f_tutorial.experiments.seeds.seed_config`; ``out/seed<s>``)."""
+    plans = {}
+    for s in cfg.seeds:
+        scfg = seed_config(cfg, s)
+        experiment.validate(scfg)
+        plans[s] = _plan(experiment, prof, scfg, request, threads,
+                         None if request.out is None else Path(request.out) / f"seed{s}")
+    return plans
+
+
+def _missing(plan: _Plan) -> list:
+    """The worker jobs ``(cfg, setting, folder, base, model_dir)`` of a planned run's uncached settings (its folder
+    checked writable when there are any)."""
+    missing = [x for x in plan.cfg.settings if x not in plan.hits]
+    if missing:
+        check_folder(plan.folder)
+    return [(plan.cfg, x, plan.folder, plan.base, plan.model_dirs.get(x)) for x in missing]
 
 
 def _finish(experiment: ExperimentHooks, prof: Profile, plan: _Plan, request: RunRequest,
@@ -315,20 +327,13 @@ def _run_seeds(experiment: ExperimentHooks, prof: Profile, cfg: ExperimentConfig
     Every seed is planned once (its configuration, key and cached settings); with workers, every seed's
     missing settings go to one pool (seeds side by side, not one after another)."""
     out = request.out
-    plans: dict[int, _Plan] = {}
-    for s in cfg.seeds:
-        scfg = seed_config(cfg, s)
-        experiment.validate(scfg)
-        plans[s] = _plan(experiment, prof, scfg, request, executor.threads,
-                         None if out is None else Path(out) / f"seed{s}")
+    plans = _seed_plans(experiment, prof, cfg, request, executor.threads)
     if executor.parallel:
         jobs, owners = [], []
         for s, p in plans.items():
-            missing = [x for x in p.cfg.settings if x not in p.hits]
-            if missing:
-                check_folder(p.folder)
-            jobs += [(p.cfg, x, p.folder, p.base, p.model_dirs.get(x)) for x in missing]
-            owners += [(s, x) for x in missing]
+            mine = _missing(p)
+            jobs += mine
+            owners += [(s, j[1]) for j in mine]
         # a run that cannot be sent says so below, once per seed, and computes here
         if executor.worth(len(jobs)) and _in_workers(experiment, prof, executor, jobs, request, " over seeds") is None:
             for s, p in plans.items():
