@@ -24,7 +24,7 @@ from .logs import DEFAULT_ORDER, prepare_log
 if TYPE_CHECKING:
     from .robots import BlackBoxRobot, Robot
 
-__all__ = ["Dataset", "novel_split", "reference_trajectory", "simulate"]
+__all__ = ["Dataset", "blocked_folds", "novel_split", "reference_trajectory", "simulate"]
 
 #: Seconds of filtered noise discarded at the start so the causal filter has settled.
 _BURN_IN = 5.0
@@ -334,6 +334,42 @@ def simulate(
     tau = tau_true + noise_std * noise_rng.standard_normal(tau_true.shape)
     return Dataset(q, qd, qdd, tau, tau_true, robot_name=robot.name, dof=robot.dof, seed=seed, rate=rate, noise_std=noise_std,
                    robot_id=getattr(robot, "fingerprint", ""))
+
+
+def blocked_folds(n_samples: int, n_folds: int, gap: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Blocked (contiguous) K-fold splits of ``n_samples`` time-ordered samples, with a purge gap.
+
+    The samples are cut into ``n_folds`` contiguous blocks of (nearly) equal length; fold ``f`` validates on
+    block ``f`` and trains on every sample more than ``gap`` samples away from it (the ``gap`` samples before and
+    after the block are left out of both: blocked cross-validation with purging, Bergmeir and Benitez 2012;
+    Roberts et al. 2017). Samples close in time are close in state along a trajectory, so an ordinary shuffled
+    K-fold would let a validation sample's time neighbours vouch for it.
+
+    Args:
+        n_samples: the number of samples (>= 2). n_folds: the number of blocks (2 <= n_folds <= n_samples).
+        gap: samples purged on each side of a validation block (>= 0).
+    Returns:
+        ``[(train_idx, val_idx), ...]``, one pair of sorted index arrays per fold.
+    Raises:
+        TypeError: a non-integer argument. ValueError: too few samples, folds out of range, a negative gap, or a
+            gap that leaves a fold without training samples.
+    """
+    n_samples = check_number("n_samples", n_samples, low=2, strict=False, integer=True)
+    n_folds = check_number("n_folds", n_folds, low=2, strict=False, integer=True)
+    gap = check_number("gap", gap, low=0, strict=False, integer=True)
+    if n_folds > n_samples:
+        raise ValueError(f"n_folds must be at most the number of samples ({n_samples}), got {n_folds}")
+    edges = np.linspace(0, n_samples, n_folds + 1).round().astype(int)
+    idx = np.arange(n_samples)
+    out = []
+    for f in range(n_folds):
+        lo, hi = edges[f], edges[f + 1]
+        train = idx[(idx < lo - gap) | (idx >= hi + gap)]
+        if train.size == 0:
+            raise ValueError(f"a purge gap of {gap} samples leaves fold {f} of {n_folds} ({hi - lo} samples of "
+                             f"{n_samples}) without training samples: use a smaller gap or more samples")
+        out.append((train, idx[lo:hi]))
+    return out
 
 
 def novel_split(ds: Dataset, *, test_fraction: float = 0.2, radius: float = 0.5, guard: float = 1.0,

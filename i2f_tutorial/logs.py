@@ -68,7 +68,8 @@ class LogArrays:
         q, qd, qdd, tau: shape ``(T, n)``. rate: samples per second (Hz).
         meta: how the arrays were made (``"qdd"``: ``"given"`` or ``"estimated"``, ``"cutoff_hz"``,
             ``"filter_order"``, ``"cutoff_rule"`` (``"auto"``, ``"default"`` or ``"given"``),
-            ``"resampled_from_hz"``, ``"t0"``, ``"smooth"``, ``"qdd_snr"`` (per joint, q̈ estimated)).
+            ``"resampled_from_hz"``, ``"t0"``, ``"smooth"``, ``"qdd_snr"`` and ``"qdd_noise_std"`` (per joint, q̈
+            estimated: the in-band SNR and the noise std of the estimate, rad/s², :func:`acceleration_snr`)).
     """
 
     q: np.ndarray
@@ -400,6 +401,8 @@ def prepare_log(q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike, *, rate
         qdd_arr = estimate_acceleration(raw_qd, rate, cutoff, order)
         snr = acceleration_snr(raw_qd, rate, cutoff, order, qdd=qdd_arr)
         meta["qdd_snr"] = [float(x) for x in snr]
+        # the estimate's in-band noise std, sqrt(P_noise) = std(q̈ est) / sqrt(1 + SNR) (acceleration_snr's terms)
+        meta["qdd_noise_std"] = [float(x) for x in qdd_arr.std(axis=0) / np.sqrt(1.0 + np.asarray(snr))]
         noisy = [j for j in range(len(snr)) if snr[j] < 1.0]
         if noisy and warn:
             warnings.warn("the estimated q̈ is dominated by noise (in-band SNR below 1) on "

@@ -19,7 +19,7 @@ Everything is scored against what was *measured* (a real log has no noise-free t
 the q̈ error of Inverse2Forward and of the forward models against the estimated q̈ (``acc``) and, for the UR10,
 its logged q̈ (``acc_logged``). An inverse model's ``acc`` is the default call a user makes
 (:func:`~i2f_tutorial.inverse2forward.forward_model`: eq. 3 on the joints its training rows say it predicts,
-q̈ = 0 on the others; the measure in ``identifiability``), ``acc_all`` the solve on every joint with the
+held out for a GP, the kNN fallback or q̈ = 0 on the others; the measure in ``identifiability``), ``acc_all`` the solve on every joint with the
 ``repair`` option; the inertia floor (:func:`inertia_floor`: each model's torque residual through the nominal
 inertia); the non-PD and singular B̂ counts; k-step open-loop prediction of the logged trajectory under the
 logged torques; the baselines (training-target mean, zero acceleration, the nominal RNEA/ABA, the nearest
@@ -112,7 +112,7 @@ class RealRobotsOptions(ExperimentOptions):
     train_stride: int = 1
     distance_bins: int = 4
     novel_radius: float = 0.5
-    scoring: int = 3  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint
+    scoring: int = 4  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint; 4 = its held-out check and kNN fallback, SE_FD's q̈-noise floor
 
     def __post_init__(self) -> None:
         from ..inverse2forward import REPAIR_METHODS

@@ -186,13 +186,14 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
             its nominal-inertia fallback (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
         distance, edges: per-sample distances to the training data and bin edges (:func:`error_by_distance`).
     An inverse model's q̈ is what a user's default call gives (:func:`~i2f_tutorial.inverse2forward.forward_model`
-    with ``trust="auto"``: eq. 3 on the joints the model's own training rows say it predicts, q̈ = 0 on the others,
+    with ``trust="auto"``: eq. 3 on the joints the model's own training rows say it predicts, held out for a GP, and
+    on the others the kNN forward model fitted on those rows or q̈ = 0,
     :func:`~i2f_tutorial.inverse2forward.validated_identifiability`); ``<ref>_all`` scores the solve of eq. 3 on
     every joint with ``repair`` (the paper's Inverse2Forward, repaired), and ``identifiability`` records the measure.
 
     Returns:
         ``{"status": "ok", "torque" (inverse only), <ref>: acc_errors, <ref>_all (inverse only), "not_pd", "singular"
-        (inverse only, else None), "identifiability": {"ratio", "determined", "source", "threshold"} (inverse only),
+        (inverse only, else None), "identifiability": {"ratio", "determined", "source", "threshold", "fallback_learned"} (inverse only),
         "by_distance": {"torque", <ref>}, "predict_s"}`` or a failure.
     """
     from .. import inverse2forward
@@ -219,7 +220,9 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
             if idn is not None:
                 out["identifiability"] = {"ratio": [float(r) for r in idn.ratio],
                                           "determined": [bool(d) for d in idn.determined],
-                                          "source": idn.source, "threshold": float(idn.threshold)}
+                                          "source": idn.source, "threshold": float(idn.threshold),
+                                          "fallback_learned": (None if idn.fallback_learned is None
+                                                               else [bool(x) for x in idn.fallback_learned])}
             for ref, qdd in references.items():
                 if qdd_all is not None:
                     out[f"{ref}_all"] = acc_errors(qdd_all, qdd)

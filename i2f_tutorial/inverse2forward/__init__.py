@@ -35,8 +35,10 @@ from .._checks import as_batch, as_batches, check_alloc, check_finite_output, ch
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
-from ._identify import (MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD, Identifiability, check_threshold,
-                        identifiability, training_states, validated_identifiability, warn_undetermined)
+from ._identify import (DEFAULT_FALLBACK, FALLBACKS, HELDOUT_FOLDS, MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD,
+                        FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
+                        training_states, validated_identifiability, warn_undetermined)
+from ._identify import data_arrays  # noqa: F401  (the checked rows of forward_model's fallback)
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)
@@ -54,7 +56,8 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "needs_repair", "REPAIR_METHODS", "COND_WARN", "compile_forward", "CompiledForward", "COMPILED_TOLERANCE",
            "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
            "identifiability", "validated_identifiability", "training_states", "TRUST_THRESHOLD", "VALIDATED_THRESHOLD",
-           "MEASURE_ROWS", "TRUST_MODES"]
+           "MEASURE_ROWS", "TRUST_MODES", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS",
+           "register_fallback"]
 
 #: The values of :func:`forward_model`'s ``trust`` besides an explicit mask: ``"auto"`` (decided from the data, the
 #: default: :func:`validated_identifiability`), ``"all"`` (the plain solve of eq. 3 on every joint), ``"ratio"`` and
@@ -112,7 +115,7 @@ def _check_solve_options(repair: object, rcond: float, nominal: object, B_prior:
 def forward_model(model: object, *, repair: bool | str | None = None, rcond: float = DEFAULT_RCOND,
                   nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None,
                   compiled: bool | str = "auto", dof: int | None = None, trust: object = "auto",
-                  data: object = None, threshold: float | None = None, fallback: object = None) -> ForwardModel:
+                  data: object = None, threshold: float | None = None, fallback: object = "auto") -> ForwardModel:
     """Compose ``model`` once into a :class:`ForwardModel` ``q̈ = f(q, q̇, τ)``, then call it.
 
     * an inverse-dynamics model (an :class:`~i2f_tutorial.models.InverseDynamicsGP`, LIP, a callable
@@ -135,6 +138,12 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
       their rows of eq. 3 given it (``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U``, ``repair="bounded"``), one
       ``RuntimeWarning`` names the joints and their ratio, and each :class:`ForwardResult` says which fell back.
 
+    The check is held out for a per-joint GP (each block in time of the rows solved by the model conditioned on the
+    other blocks, its hyperparameters kept: :func:`validated_identifiability`), and by default (``fallback="auto"``)
+    the joints handed over get the ``q̈`` of a k-nearest-neighbour forward model fitted on the same rows
+    (:class:`~i2f_tutorial.models.KNNForwardModel`, standardized ``(q, q̇, τ)``, ``k`` by blocked cross-validation),
+    not zero: a joint is then trusted only where its solve beats that regressor held out too.
+
     A model that keeps no fit sample, without ``data``, is composed as before (``fm.identifiability`` None).
 
     Args:
@@ -150,9 +159,11 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
             held-out rows make the check stricter.
         threshold: the ``r_j`` a joint needs: None (default) is the mode's own, :data:`VALIDATED_THRESHOLD` (1,
             an in-sample nMSE of at most 1) for ``"auto"``, :data:`TRUST_THRESHOLD` (1) for the others.
-        fallback: the undetermined joints' ``q̈``: None (0), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a
-            nominal model), or any forward model (a learned one such as SE_FD, a :class:`ForwardModel`) or
-            inverse model (composed with ``trust="all"``).
+        fallback: the undetermined joints' ``q̈``: ``"auto"`` (default: the registered builder
+            :data:`DEFAULT_FALLBACK`, a kNN forward model, fitted on the checked rows; ``q̈ = 0`` where there are no
+            rows or no builder), a name of :data:`FALLBACKS` or a :class:`FallbackFactory`, None or ``"zero"``
+            (``q̈ = 0``), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a nominal model), or any forward model (a
+            learned one such as SE_FD, a :class:`ForwardModel`) or inverse model (composed with ``trust="all"``).
         compiled: ``"auto"`` (default): where the model's kernel offers a compiled mean
             (:meth:`~i2f_tutorial.kernels.FastPaths.compiled_mean`: GIP, SE) that reproduces the model's own
             components to :data:`COMPILED_TOLERANCE` on its training states and costs at most
@@ -181,7 +192,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
         check_repair(repair, "forward_model")
     threshold = None if threshold is None else check_threshold(threshold)
     options = (repair not in (None, False) or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
-               or data is not None or fallback is not None or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
+               or data is not None or not (fallback is None or isinstance(fallback, str) and fallback == "auto") or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
     own = model_dof(model)
     if dof is not None:
         dof = int(check_number("dof", dof, low=0, integer=True))
@@ -219,6 +230,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     mean = _exact_mean(model, compiled)
     measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond)
     if trusted is not None and not trusted.all():
+        fb = _fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned)
         repair = "bounded" if repair is None else repair
         rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
         if measure is not None and isinstance(trust, str):
@@ -239,14 +251,22 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
 _MEASURED = CompileCache()  # the measure on a GP's training states, per fitted model: [Identifiability, warned thresholds]
 
 
-def _fallback_model(fallback: object, n: int) -> ForwardModel | None:
-    """``fallback`` as a :class:`ForwardModel` of ``n`` joints (None: q̈ = 0)."""
+def _fallback_model(fallback: object, n: int) -> ForwardModel | FallbackFactory | None:
+    """``fallback`` as a :class:`ForwardModel` of ``n`` joints, or a :class:`FallbackFactory` to fit on the checked
+    rows (``"auto"``, a registered name); None: q̈ = 0."""
     if fallback is None:
         return None
+    if isinstance(fallback, FallbackFactory):
+        return fallback
     if isinstance(fallback, str) and fallback in ("zero", "zeros"):
         return None
+    if isinstance(fallback, str) and fallback == "auto":
+        return FALLBACKS.get(DEFAULT_FALLBACK)
+    if isinstance(fallback, str) and fallback in FALLBACKS:
+        return FALLBACKS[fallback]
     if isinstance(fallback, str):
-        raise TypeError(f"fallback must be None ('zero'), a Robot, a forward model or an inverse model; got {fallback!r}")
+        raise TypeError(f"fallback must be 'auto', None ('zero'), a registered name {tuple(FALLBACKS)}, a Robot, a "
+                        f"forward model or an inverse model; got {fallback!r}")
     try:
         fm = forward_model(fallback, trust="all") if model_kind(fallback) == "inverse" else forward_model(fallback)
     except (TypeError, ValueError) as e:
@@ -255,6 +275,51 @@ def _fallback_model(fallback: object, n: int) -> ForwardModel | None:
     if fm.dof != n:
         raise ValueError(f"the fallback has {fm.dof} joints, the model {n}")
     return fm
+
+
+def _fitted_fallback(fb: object, model: object, data: object, n: int,
+                     learned: np.ndarray | None = None) -> ForwardModel | None:
+    """A :class:`FallbackFactory` fitted on the checked rows (``data``, else the model's ``fit_sample_``; cached per
+    fitted model) as a :class:`ForwardModel` (``q̈ = 0`` on the joints where ``learned`` is False: the fitted
+    fallback lost to zero there, held out); None where there are no rows or the fit fails (q̈ = 0); anything else
+    as it is."""
+    if not isinstance(fb, FallbackFactory):
+        return fb
+    if learned is not None and not np.any(learned):
+        return None
+    fitted = _fitted_factory(fb, model, data, n)
+    if fitted is None or learned is None or np.all(learned):
+        return fitted
+    keep = np.asarray(learned, dtype=np.float64)
+    return LearnedForward(lambda q, qd, tau: np.asarray(fitted.predict(q, qd, tau), dtype=np.float64) * keep, n,
+                          getattr(fitted, "model", None))
+
+
+def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int) -> ForwardModel | None:
+    """:func:`_fitted_fallback`'s fit, cached per fitted model where the rows are its own."""
+
+    def build() -> ForwardModel | None:
+        if data is not None:
+            (q, qd, qdd), tau = data_arrays(data, n)
+        else:
+            sample = getattr(model, "fit_sample_", None)
+            if sample is None:
+                return None
+            q, qd, qdd, tau = (np.asarray(sample[k], dtype=np.float64) for k in ("q", "qd", "qdd", "tau"))
+        if tau is None:
+            return None
+        try:
+            return forward_model(fb.fit(q, qd, qdd, tau))
+        except (TypeError, ValueError):
+            return None
+
+    if data is not None:
+        return build()
+    entry = _MEASURED.get(model, lambda: [{}, set()])
+    key = ("fallback", fb.name)
+    if key not in entry[0]:
+        entry[0][key] = build()
+    return entry[0][key]
 
 
 def _trusted_joints(model: object, n: int, trust: object, data: object, threshold: float | None, mean: object,

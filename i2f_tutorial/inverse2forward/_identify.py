@@ -28,7 +28,7 @@ import numpy as np
 from .._checks import as_batches, check_number
 
 __all__ = ["Identifiability", "identifiability", "validated_identifiability", "VALIDATED_THRESHOLD", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS",
-           "check_threshold"]
+           "check_threshold", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS", "register_fallback"]
 
 #: Default ``r_j`` a joint needs to count as determined by the data (see the module's docstring: the break-even
 #: point of the solve of eq. 3 against ``q̈_j = 0``).
@@ -56,6 +56,10 @@ class Identifiability:
             (``"posterior"``, ``"noise_std_"`` or ``"residual"``), e.g. ``"training states, posterior"``.
         predicted_nmse: ``(n,)`` for a model with a posterior: the one-step nMSE of eq. 3 its posterior predicts
             on these states (``mean_t Var(q̈_tj) / var_t(q̈_tj)``, first order); else None.
+        fallback_nmse: ``(n,)`` the held-out nMSE of the fallback a :class:`FallbackFactory` fits (the better of
+            it and ``q̈ = 0`` per joint), which a trusted joint's solve had to beat; None without one.
+        fallback_learned: ``(n,)`` bool, the joints where that fitted fallback beat ``q̈ = 0`` held out (its ``q̈``
+            serves them when they are handed over; ``q̈ = 0`` serves the others); None without one.
     """
 
     ratio: np.ndarray
@@ -66,6 +70,8 @@ class Identifiability:
     n_rows: int
     source: str
     predicted_nmse: np.ndarray | None = None
+    fallback_nmse: np.ndarray | None = None
+    fallback_learned: np.ndarray | None = None
 
     @property
     def undetermined(self) -> list[int]:
@@ -91,7 +97,7 @@ class Identifiability:
         :func:`validated_identifiability` with that threshold is the exact answer)."""
         t = check_threshold(threshold)
         return Identifiability(self.ratio, self.inertial_std, self.noise_std, self.ratio >= t, t, self.n_rows,
-                               self.source, self.predicted_nmse)
+                               self.source, self.predicted_nmse, self.fallback_nmse, self.fallback_learned)
 
 
 def check_threshold(threshold: Any) -> float:
@@ -120,7 +126,7 @@ def training_states(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | N
     return x[:, :n], x[:, n:2 * n], x[:, 2 * n:3 * n]
 
 
-def _data_arrays(data: Any, n: int) -> tuple[list[np.ndarray], np.ndarray | None]:
+def data_arrays(data: Any, n: int) -> tuple[list[np.ndarray], np.ndarray | None]:
     """``[q, q̇, q̈]`` and ``τ`` (None if absent) of ``data``: a Dataset-like object or a tuple ``(q, q̇, q̈[, τ])``."""
     if isinstance(data, (tuple, list)):
         if len(data) not in (3, 4):
@@ -192,7 +198,7 @@ def identifiability(model: Any, data: Any = None, *, threshold: float = TRUST_TH
         q, qd, qdd = states
         where = "training states"
     else:
-        (q, qd, qdd), tau = _data_arrays(data, n)
+        (q, qd, qdd), tau = data_arrays(data, n)
         where = "data"
     T = len(q)
     if T < 2:
@@ -271,18 +277,102 @@ def warn_undetermined(measure: Identifiability, where: str = "forward_model") ->
 VALIDATED_THRESHOLD = 1.0
 
 
-def _nmse(pred: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """``(n,)`` mean squared error over the reference's variance per joint (inf where a prediction is not finite)."""
+def _nmse(pred: np.ndarray, ref: np.ndarray, blocks: list[np.ndarray] | None = None) -> np.ndarray:
+    """``(n,)`` mean squared error over the reference's variance per joint (inf where a prediction is not finite;
+    ``blocks``: the median over these row blocks of each block's mean squared error, over the same variance)."""
     var = ref.var(axis=0)
     with np.errstate(invalid="ignore", over="ignore"):
-        mse = np.mean((pred - ref) ** 2, axis=0)
+        err = (pred - ref) ** 2
+        mse = (np.mean(err, axis=0) if blocks is None
+               else np.median(np.stack([np.mean(err[b], axis=0) for b in blocks]), axis=0))
     mse = np.where(np.isfinite(mse), mse, np.inf)
     return np.where(var > 0, mse / np.where(var > 0, var, 1.0), np.where(mse > 0, np.inf, 0.0))
 
 
+#: Blocks in time of the held-out check of :func:`validated_identifiability` (and of the fallback it fits).
+HELDOUT_FOLDS = 5
+
+
+def _blocks(m: int, folds: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Blocked folds of ``m`` time-ordered rows with a purge gap of 1 % of the rows (:func:`~i2f_tutorial.data.blocked_folds`)."""
+    from ..data import blocked_folds
+
+    return blocked_folds(m, folds, gap=max(1, m // 100))
+
+
+def _heldout_components(model: Any, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
+                        split: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``ĝ, B̂, n̂`` at every row, each block's from ``model`` conditioned on the other blocks' rows only."""
+    from ._queries import components
+
+    m, n = q.shape
+    g, B, nh = np.empty((m, n)), np.empty((m, n, n)), np.empty((m, n))
+    for tr, va in split:
+        sub = model.conditioned_on(q[tr], qd[tr], qdd[tr], tau[tr])
+        g[va], B[va], nh[va] = (np.asarray(c, dtype=np.float64) for c in components(sub, q[va], qd[va]))
+    return g, B, nh
+
+
+class FallbackFactory:
+    """A learned forward model fitted on the checked rows themselves: :func:`~i2f_tutorial.inverse2forward.forward_model`'s
+    default fallback for the joints the data do not determine (``fallback="auto"``).
+
+    ``fit(q, qd, qdd, tau) -> ForwardModel`` fits it (a registered builder, :func:`register_fallback`: the library's
+    is a k-nearest-neighbour regressor of ``q̈`` on standardized ``(q, q̇, τ)``, :class:`~i2f_tutorial.models.KNNForwardModel`).
+
+    Args:
+        name: the builder's name (for reports). fit: the builder.
+    """
+
+    def __init__(self, name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any]) -> None:
+        self.name, self._fit = str(name), fit
+
+    def fit(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> Any:
+        """The fallback fitted on these rows."""
+        return self._fit(q, qd, qdd, tau)
+
+    def heldout(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
+                split: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """``(m, n)`` the fallback's ``q̈`` at every row, each block's from a fallback fitted on the other blocks."""
+        out = np.empty_like(qdd)
+        for tr, va in split:
+            out[va] = np.asarray(self.fit(q[tr], qd[tr], qdd[tr], tau[tr]).predict(q[va], qd[va], tau[va]),
+                                 dtype=np.float64).reshape(len(va), -1)
+        return out
+
+    def __repr__(self) -> str:
+        return f"FallbackFactory({self.name!r})"
+
+
+#: The registered fallback builders, by name (:func:`register_fallback`); ``"auto"`` uses :data:`DEFAULT_FALLBACK`.
+FALLBACKS: dict[str, FallbackFactory] = {}
+#: The builder ``fallback="auto"`` uses (the models package registers ``"knn"`` on import).
+DEFAULT_FALLBACK = "knn"
+
+
+def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any]) -> FallbackFactory:
+    """Register a fallback builder ``fit(q, qd, qdd, tau) -> forward model`` under ``name`` (replacing one).
+
+    A builder lives with the model family it builds (the models package registers its kNN forward regressor), so
+    this package needs no import of it.
+
+    Returns:
+        The :class:`FallbackFactory`.
+    Raises:
+        TypeError: a name that is not a string or a builder that is not callable.
+    """
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"a fallback's name must be a non-empty string, got {name!r}")
+    if not callable(fit):
+        raise TypeError(f"a fallback builder must be callable fit(q, qd, qdd, tau) -> forward model, got {type(fit).__name__}")
+    FALLBACKS[name] = FallbackFactory(name, fit)
+    return FALLBACKS[name]
+
+
 def validated_identifiability(model: Any, sample: Any = None, *, threshold: float = VALIDATED_THRESHOLD,
                               dof: int | None = None, mean: Any = None, rcond: float | None = None,
-                              fallback: Any = None, posterior: bool = False) -> Identifiability:
+                              fallback: Any = None, posterior: bool = False, heldout: bool = True,
+                              folds: int = HELDOUT_FOLDS) -> Identifiability:
     """Which joints Inverse2Forward (eq. 3) predicts on the model's own data: the default of :func:`forward_model`.
 
     The check the other measures stand in for, made directly: on rows the model was fitted on (``sample``: default
@@ -303,8 +393,15 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     cancels it (a GP on a real log whose torques hardly see the inertia) fails here as it fails on new data.
 
     On its own training rows a flexible model's torques are better than anywhere else (a GP interpolates them), so
-    the check is necessary, not sufficient: measured on the real Panda after 14 s (GIP, every 5th sample) it trusts
-    all seven joints and the test q̈ nMSE is 26-1e5. ``posterior=True`` adds the posterior's own verdict (a model
+    an in-sample check is necessary, not sufficient: measured on the real Panda after 14 s (GIP, every 5th sample) it
+    trusts all seven joints and the test q̈ nMSE is 26-1e5. So, with ``heldout`` (the default), a model that can be
+    conditioned on other rows with its learned hyperparameters (a per-joint GP: ``model.conditioned_on``) is checked
+    **held out**: the rows are cut into ``folds`` contiguous blocks in time (:func:`~i2f_tutorial.data.blocked_folds`,
+    a purge gap of 1 % of the rows on each side), and each block's components ``ĝ, B̂, n̂`` come from the model
+    conditioned on the other blocks only; the fallback's ``q̈`` is held out the same way where it is fitted here
+    (a ``fallback`` that is a :class:`FallbackFactory`). Then a joint is trusted only where its solve also beats the
+    fallback's own held-out ``q̈_j``. The model itself is never refitted; a model without ``conditioned_on``
+    (least squares, the Lagrangian models, a plain callable) is checked on the rows as they are. ``posterior=True`` adds the posterior's own verdict (a model
     with a posterior): a joint must first have a one-step nMSE of eq. 3 its posterior predicts on up to 200 of the
     rows (the covariance of ``ĝ, B̂, n̂`` and the noise through eq. 3,
     :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`) of at most 1; it hands every joint of that GIP
@@ -317,7 +414,9 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         model: a fitted inverse model. sample: ``None`` (``model.fit_sample_``), a Dataset or ``(q, qd, qdd, tau)``.
         threshold: the ``r_j`` a joint needs (:data:`VALIDATED_THRESHOLD`). dof: of a plain callable.
         mean: a compiled mean (its components are used, as :func:`forward_model` would). rcond: of the solve.
-        fallback: a :class:`ForwardModel` for the joints handed over (None: ``q̈ = 0``).
+        fallback: a :class:`ForwardModel` for the joints handed over (None: ``q̈ = 0``), or a
+            :class:`FallbackFactory` (fitted here on the rows, per fold for the held-out check).
+        heldout: the held-out check for models with ``conditioned_on`` (default True). folds: its blocks (>= 2).
     Returns:
         An :class:`Identifiability` (``source`` ``"fit sample, validated"`` or ``"data, validated"``;
         ``predicted_nmse`` the in-sample nMSE of eq. 3 per joint; ``inertial_std`` the learned inertial torque's
@@ -344,20 +443,42 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         if sample is None:
             raise ValueError(f"{type(model).__name__} keeps no fit sample (fit_sample_): pass data= (q, qd, qdd, tau)")
         sample = tuple(sample[k] for k in ("q", "qd", "qdd", "tau"))
-    (q, qd, qdd), tau = _data_arrays(sample, n)
+    (q, qd, qdd), tau = data_arrays(sample, n)
     if tau is None:
         raise ValueError("the validated measure needs the measured torques: data must carry tau")
     if len(q) < 2:
         raise ValueError(f"identifiability needs at least 2 states, got {len(q)}")
     rcond = DEFAULT_RCOND if rcond is None else rcond
+    folds = int(check_number("folds", folds, low=2, strict=False, integer=True))
+    split = _blocks(len(q), folds) if len(q) >= 2 * folds else None
+    conditioned = bool(heldout) and callable(getattr(model, "conditioned_on", None)) and split is not None
+    fb_qdd = None
+    if isinstance(fallback, FallbackFactory):
+        try:
+            fb_qdd = fallback.heldout(q, qd, qdd, tau, split) if split is not None else None
+        except (TypeError, ValueError):  # too few rows for its own fit: q̈ = 0 serves
+            fb_qdd = None
+        fallback = None
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
-        g, B, nh = (np.asarray(c, dtype=np.float64) for c in (mean.components(q, qd) if mean is not None
-                                                               else components(model, q, qd)))
+        if conditioned:
+            g, B, nh = _heldout_components(model, q, qd, qdd, tau, split)
+            where = f"{where}, held out"
+        else:
+            g, B, nh = (np.asarray(c, dtype=np.float64) for c in (mean.components(q, qd) if mean is not None
+                                                                   else components(model, q, qd)))
+        blocks = [va for _, va in split] if (conditioned or fb_qdd is not None) else None  # held out: by block
+        fb_err = np.full(n, np.inf) if fb_qdd is None else _nmse(fb_qdd, qdd, blocks)
+        learned = None
+        if fb_qdd is not None:  # per joint, the better of the fitted fallback and q̈ = 0 serves
+            zero = _nmse(np.zeros_like(qdd), qdd, blocks)
+            learned = fb_err < zero
+            fb_qdd = np.where(learned, fb_qdd, 0.0)
+            fb_err = np.where(learned, fb_err, zero)
         inertial = np.einsum("tij,tj->ti", B, qdd)
         resid = (tau - (nh + inertial)).std(axis=0)
         inertial_std = inertial.std(axis=0)
-        nmse = _nmse(solve_components(q, B, nh, tau, repair=False, rcond=rcond).qdd, qdd)
+        nmse = _nmse(solve_components(q, B, nh, tau, repair=False, rcond=rcond).qdd, qdd, blocks)
         ratio = np.where(nmse > 0, 1.0 / np.sqrt(np.where(nmse > 0, nmse, 1.0)), np.inf)
         trusted = np.ones(n, dtype=bool)
         predicted = None
@@ -365,7 +486,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
             predicted = _posterior_nmse(model, n, q, qd, qdd, tau, 0)
             trusted = predicted <= 1.0
             where = f"{where}, posterior"
-        if not (trusted.all() and (ratio >= threshold).all()):
+        if not (trusted.all() and (ratio >= threshold).all() and (nmse <= fb_err).all()):
             # forward selection: add, one at a time, the joint whose solve (the others at the fallback) predicts
             # best, while every joint added keeps r >= threshold
             allowed, trusted = trusted.copy(), np.zeros(n, dtype=bool)
@@ -375,8 +496,9 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
                     t = trusted.copy()
                     t[j] = True
                     pf = PartialForward(model, n, t, fallback=fallback, repair="bounded", rcond=rcond)
-                    err = _nmse(pf.solve(q, (g, B, nh), tau, qd=qd).qdd, qdd)
-                    if np.all(err[t] <= 1.0 / threshold ** 2) and (best is None or err[j] < best[1][j]):
+                    err = _nmse(pf.solve(q, (g, B, nh), tau, qd=qd, fallback_qdd=fb_qdd).qdd, qdd, blocks)
+                    if (np.all(err[t] <= np.minimum(1.0 / threshold ** 2, fb_err[t]))
+                            and (best is None or err[j] < best[1][j])):
                         best = (j, err)
                 if best is None:
                     break
@@ -388,4 +510,5 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         with np.errstate(divide="ignore"):
             post = 1.0 / np.sqrt(predicted)
         ratio = np.where(predicted <= 1.0, ratio, np.minimum(ratio, post))
-    return Identifiability(ratio, inertial_std, resid, trusted, threshold, len(q), f"{where}, validated", nmse)
+    return Identifiability(ratio, inertial_std, resid, trusted, threshold, len(q), f"{where}, validated", nmse,
+                           None if learned is None else fb_err, learned)

@@ -270,14 +270,14 @@ class PartialForward(GenericForward):
         return np.asarray(self.fallback.predict_rows(q, qd, tau), dtype=np.float64)
 
     def solve(self, q: np.ndarray, comps: tuple[np.ndarray, np.ndarray, np.ndarray], tau: np.ndarray,
-              qd: np.ndarray | None = None) -> ForwardResult:
+              qd: np.ndarray | None = None, fallback_qdd: np.ndarray | None = None) -> ForwardResult:
         """``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U`` with components already extracted at ``q`` (``qd``: for a
-        fallback model)."""
+        fallback model; ``fallback_qdd``: the fallback's ``(T, n)`` q̈ given instead, as the held-out check has it)."""
         _, B, nh = (np.asarray(c, dtype=np.float64) for c in comps)
         T, n = nh.shape
         D, U = np.flatnonzero(self.trusted), np.flatnonzero(~self.trusted)
         qdd = np.empty((T, n))
-        qdd[:, U] = self.fallback_accel(q, qd, tau)[:, U]
+        qdd[:, U] = (self.fallback_accel(q, qd, tau) if fallback_qdd is None else fallback_qdd)[:, U]
         bad_u = ~np.isfinite(qdd[:, U]).all(axis=1)
         B_out = B.copy()
         if len(D) == 0:

@@ -38,7 +38,8 @@ from ._config import POSTERIOR_METHODS, TrainingConfig
 from ..gp import flush_denormals
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES",
-           "POSTERIOR_METHODS", "LS_CONDITION_WARN", "KNNInverseModel", "KNNForwardModel", "PhysicallyConsistentLS"]
+           "POSTERIOR_METHODS", "LS_CONDITION_WARN", "KNNInverseModel", "KNNForwardModel", "PhysicallyConsistentLS",
+           "knn_fallback"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -293,3 +294,23 @@ class ForwardDynamicsGP(PerJointGP):
     def __call__(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """Posterior mean accelerations (T, n): ``predict(q, qd, tau)``."""
         return self.predict(q, qd, tau)
+
+
+def knn_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> KNNForwardModel:
+    """The default fallback of :func:`~i2f_tutorial.inverse2forward.forward_model` (``fallback="auto"``): a
+    :class:`KNNForwardModel` of ``q̈`` on standardized ``(q, q̇, τ)`` fitted on these time-ordered rows (``k`` by
+    blocked cross-validation with a purge gap of 1 % of the rows; a black box of their DoF, no robot checked).
+
+    Args:
+        q, qd, qdd, tau: ``(m, n)`` rows (at least 5: the cross-validation's folds).
+    Returns:
+        The fitted model.
+    """
+    from ..data import Dataset
+    from ..robots import black_box
+
+    ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0)
+    return KNNForwardModel(black_box(ds.dof), gap_seconds=max(1, len(q) // 100), check_robot=False).fit(ds)
+
+
+inverse2forward.register_fallback("knn", knn_fallback)

@@ -94,6 +94,11 @@ class TrainingConfig:
             (UR10, 78 s: lengthscales of 0.00-0.3 std, torque nMSE up to 25). On the simulated robots the
             learned lengthscales stay above 0.63 std (SE_FD) and 3 std (SE), so the guard never fires there and
             their fits are bit-identical. Omitted from :meth:`as_dict` at its default.
+        qdd_noise_floor: a forward model (SE_FD) fitted on a log whose q̈ the library estimated holds each joint's
+            noise std at least at the estimate's own in-band noise (``meta["qdd_noise_std"]``,
+            :meth:`PerJointGP.target_noise_floors <i2f_tutorial.models.ForwardDynamicsGP.target_noise_floors>`;
+            default True). Data without that entry (the simulated robots) are fitted as before. Omitted from
+            :meth:`as_dict` at its default.
         dtype: the floating-point type every tensor of the model computes in (:data:`DTYPES`):
             ``"float64"`` (default) or ``"float32"`` (faster, far less accurate on nearly noise-free
             torques: ``benchmarks/bench_dtype.py``; ``torch.float32`` is accepted too). A knob, so the
@@ -123,6 +128,7 @@ class TrainingConfig:
     svgp_optimal_q: bool = True
     dtype: str = "float64"
     min_lengthscale: float = 0.3
+    qdd_noise_floor: bool = True
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
@@ -141,7 +147,7 @@ class TrainingConfig:
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
             object.__setattr__(self, name, float(val))
-        for name in ("standardize", "learn_inducing", "svgp_optimal_q"):
+        for name in ("standardize", "learn_inducing", "svgp_optimal_q", "qdd_noise_floor"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
@@ -174,12 +180,12 @@ class TrainingConfig:
 
     def as_dict(self) -> dict:
         """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method``,
-        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing``, ``dtype`` and ``min_lengthscale`` only where they differ
+        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing``, ``dtype``, ``min_lengthscale`` and ``qdd_noise_floor`` only where they differ
         from their defaults (so the keys of exact float64 models stay)."""
         d = dataclasses.asdict(self)
         defaults = {f.name: f.default for f in dataclasses.fields(self)}
         for name in ("method", "n_inducing", "svgp_batch_size", "svgp_epochs", "svgp_lr", "learn_inducing",
-                     "svgp_optimal_q", "dtype", "min_lengthscale"):
+                     "svgp_optimal_q", "dtype", "min_lengthscale", "qdd_noise_floor"):
             if d[name] == defaults[name]:
                 del d[name]
         return d

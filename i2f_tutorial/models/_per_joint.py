@@ -16,6 +16,7 @@ from typing import IO, TYPE_CHECKING, Any, ClassVar, Sequence, TypeVar
 
 import gpytorch
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from .._checks import as_batches, check_dataset_robot, check_finite_output, unbatch
@@ -198,7 +199,8 @@ class PerJointGP(PersistentModel):
         return [self._t(xi) for xi in self._joint_inputs(x, inputs)], self._t(y)
 
     def fit_joint(self, i: int, x: torch.Tensor, y: torch.Tensor, *, subset: np.ndarray | None = None,
-                  keep_cholesky: bool | None = None) -> tuple[JointGP, list[float], tuple[float, float]]:
+                  keep_cholesky: bool | None = None, noise_floor: float | None = None
+                  ) -> tuple[JointGP, list[float], tuple[float, float]]:
         """Fit joint ``i``'s GP: hyperparameters on ``x[subset]``, then the posterior on all rows (eq. 4).
 
         Args:
@@ -207,6 +209,7 @@ class PerJointGP(PersistentModel):
                 of ``config.n_subset`` rows with ``config.seed``).
             keep_cholesky: keep the posterior's N x N factor (default: the ``keep_cholesky`` knob's rule,
                 :meth:`TrainingConfig.keeps_cholesky <i2f_tutorial.models.TrainingConfig.keeps_cholesky>`).
+            noise_floor: the smallest noise std in target units (default: the ``noise_floor`` knob).
         Returns:
             ``(gp, loss_history, (hyperparameter seconds, posterior seconds))``.
         """
@@ -225,7 +228,8 @@ class PerJointGP(PersistentModel):
         xs, ys = x[subset], y[subset]
         std = float(ys.std()) if ys.numel() > 1 else 1.0
         std = std if std > 0 else 1.0
-        gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=cfg.noise_floor / y_scale,
+        floor = cfg.noise_floor if noise_floor is None else max(float(noise_floor), cfg.noise_floor)
+        gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=floor / y_scale,
                      noise_std=cfg.noise_init * std).to(device=self.device, dtype=self.dtype)
         gp.y_mean, gp.y_scale = y_mean, y_scale
         posterior.check_kernel(gp.kernel)  # before the hyperparameters: fail fast
@@ -283,6 +287,28 @@ class PerJointGP(PersistentModel):
         guarded.lengthscale_guard = True
         return guarded, hist
 
+    def target_noise_floors(self, dataset: "Dataset") -> np.ndarray | None:
+        """``(n,)`` the noise floors :meth:`fit` gives each joint's GP beyond the ``noise_floor`` knob, or None.
+
+        A forward model (target ``q̈``) fitted on a log whose ``q̈`` the library estimated
+        (:meth:`Dataset.from_arrays <i2f_tutorial.data.Dataset.from_arrays>`: ``meta["qdd_noise_std"]``, the estimate's
+        in-band noise std, :func:`~i2f_tutorial.logs.acceleration_snr`) with the ``qdd_noise_floor`` knob on (the
+        default): that noise std, per joint. The estimate's error is correlated in time (it is filtered), so the
+        marginal likelihood of one trajectory reads it as signal and drives the noise to the floor; the GP then
+        interpolates the filter's error along the path and its weights grow without bound off it (the real UR10:
+        learned noise 0.1-0.3 % of q̈'s std against an estimate whose own noise is 10-34 %). Simulated data sets and
+        logs with a measured q̈ carry no such entry: their fits are unchanged.
+        """
+        if self.dynamics != "forward" or not self.config.qdd_noise_floor:
+            return None
+        noise = getattr(dataset, "meta", {}).get("qdd_noise_std") if isinstance(getattr(dataset, "meta", None), dict) else None
+        if noise is None:
+            return None
+        noise = np.asarray(noise, dtype=np.float64).reshape(-1)
+        if noise.shape != (self.n,) or not np.all(np.isfinite(noise)):
+            return None
+        return noise
+
     def fit(self: _M, dataset: "Dataset") -> _M:
         """Fit one exact GP per joint on ``dataset`` (eq. 4).
 
@@ -305,8 +331,10 @@ class PerJointGP(PersistentModel):
         self.subset_ = random_subset(y.shape[0], self.config.n_subset, self.config.seed)
         gps, hist, tim = [], [], {"hyperparameters": [], "posterior": []}
         torch.manual_seed(self.config.seed)
+        floors = self.target_noise_floors(dataset)
         for i, xi in enumerate(xs):
-            gp, h, (th, tp) = self.fit_joint(i, xi, y[:, i], subset=self.subset_)
+            gp, h, (th, tp) = self.fit_joint(i, xi, y[:, i], subset=self.subset_,
+                                             noise_floor=None if floors is None else floors[i])
             gps.append(gp)
             hist.append(h)
             tim["hyperparameters"].append(th)
@@ -336,6 +364,49 @@ class PerJointGP(PersistentModel):
         if return_var:
             return unbatch(mean, was_1d), unbatch(var, was_1d)
         return unbatch(mean, was_1d)
+
+    def conditioned_on(self: _M, *arrays: npt.ArrayLike) -> _M:
+        """A copy with the same hyperparameters whose exact posterior (eq. 4) is conditioned on these rows only.
+
+        The copy shares the kernel hyperparameters, the noise and the target standardization of this model and
+        solves ``α = (K + σ² I)⁻¹ y`` on the rows given (one Cholesky of their size per joint), so it predicts what
+        this model would have predicted had it been fitted on those rows with the hyperparameters it learned.
+        :func:`~i2f_tutorial.inverse2forward.validated_identifiability` uses it for its held-out check (fit on all
+        folds but one, test on that one), without refitting any hyperparameter.
+
+        Args:
+            arrays: the model's inputs then its target, ``(m, n)`` each: ``q, qd, qdd, tau`` for an inverse model,
+                ``q, qd, tau, qdd`` for a forward one.
+        Returns:
+            A fitted model of the same class (``fit_sample_`` None: it was fitted on no data set).
+        Raises:
+            RuntimeError: the model is not fitted. TypeError: another number of arrays. ValueError: arrays of
+                another DoF or with NaN or inf, or fewer than 2 rows.
+        """
+        self._check_fitted()
+        names = self._inputs + (self._target,)
+        if len(arrays) != len(names):
+            raise TypeError(f"conditioned_on takes {len(names)} arrays {names}, got {len(arrays)}")
+        batches, _ = self._validate(dict(zip(names, arrays)))
+        inputs, target = batches[:-1], batches[-1]
+        if len(target) < 2:
+            raise ValueError(f"conditioned_on needs at least 2 rows, got {len(target)}")
+        x = np.concatenate(inputs, axis=1)
+        y = target - self._prior(inputs) if self.prior_mean else target
+        gps = []
+        for i, (gp, xi) in enumerate(zip(self.gps_, self._joint_inputs(x, inputs))):
+            kept, gp.posterior = gp.posterior, None  # the copy must not duplicate the N-row posterior
+            try:
+                new = copy.deepcopy(gp)
+            finally:
+                gp.posterior = kept
+            yi = self._t((y[:, i] - new.y_mean) / new.y_scale)
+            new.fit_method("exact", self._t(xi), yi, self.config, keep_factor=False,
+                           desc=f"{type(self).__name__}[{self.kernel_name}] joint {i + 1}/{self.n} (conditioned)")
+            gps.append(new)
+        out = copy.copy(self)
+        out.gps_, out.fit_sample_ = gps, None
+        return out
 
     def keep_cholesky(self, keep: bool = True) -> "PerJointGP":
         """Factorize (``keep=True``) or drop (``False``) each joint's posterior factor now: the

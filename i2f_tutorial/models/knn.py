@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .._checks import as_batches, check_bool, check_dataset_robot, check_number, unbatch
+from ..data import blocked_folds
 from ..protocols import PersistentModel, check_saved_robot, robot_identity
 
 if TYPE_CHECKING:
@@ -43,42 +44,6 @@ KNN_K_CANDIDATES: tuple[int, ...] = (1, 2, 3, 5, 10, 20, 50)
 KNN_WEIGHTS: tuple[str, ...] = ("uniform", "distance")
 #: Version of a kNN model file's fields (``file_format``).
 KNN_FORMAT = 1
-
-
-def blocked_folds(n_samples: int, n_folds: int, gap: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Blocked (contiguous) K-fold splits of ``n_samples`` time-ordered samples, with a purge gap.
-
-    The samples are cut into ``n_folds`` contiguous blocks of (nearly) equal length; fold ``f`` validates on
-    block ``f`` and trains on every sample more than ``gap`` samples away from it (the ``gap`` samples before and
-    after the block are left out of both: blocked cross-validation with purging, Bergmeir and Benitez 2012;
-    Roberts et al. 2017). Samples close in time are close in state along a trajectory, so an ordinary shuffled
-    K-fold would let a validation sample's time neighbours vouch for it.
-
-    Args:
-        n_samples: the number of samples (>= 2). n_folds: the number of blocks (2 <= n_folds <= n_samples).
-        gap: samples purged on each side of a validation block (>= 0).
-    Returns:
-        ``[(train_idx, val_idx), ...]``, one pair of sorted index arrays per fold.
-    Raises:
-        TypeError: a non-integer argument. ValueError: too few samples, folds out of range, a negative gap, or a
-            gap that leaves a fold without training samples.
-    """
-    n_samples = check_number("n_samples", n_samples, low=2, strict=False, integer=True)
-    n_folds = check_number("n_folds", n_folds, low=2, strict=False, integer=True)
-    gap = check_number("gap", gap, low=0, strict=False, integer=True)
-    if n_folds > n_samples:
-        raise ValueError(f"n_folds must be at most the number of samples ({n_samples}), got {n_folds}")
-    edges = np.linspace(0, n_samples, n_folds + 1).round().astype(int)
-    idx = np.arange(n_samples)
-    out = []
-    for f in range(n_folds):
-        lo, hi = edges[f], edges[f + 1]
-        train = idx[(idx < lo - gap) | (idx >= hi + gap)]
-        if train.size == 0:
-            raise ValueError(f"a purge gap of {gap} samples leaves fold {f} of {n_folds} ({hi - lo} samples of "
-                             f"{n_samples}) without training samples: use a smaller gap or more samples")
-        out.append((train, idx[lo:hi]))
-    return out
 
 
 def _standardize_stats(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -100,7 +100,7 @@ def _composed(fm: Any, singular: str) -> AccelerationFn:
     return strict
 
 
-def batch_accel_fn(model: DynamicsModel, *, compiled: bool | str = "auto") -> AccelerationFn:
+def batch_accel_fn(model: DynamicsModel, *, compiled: bool | str = "auto", trust: str = "auto") -> AccelerationFn:
     """:func:`as_accel` for batches: inverse models with ``singular="nan"``, so a singular ``B̂``
     costs only the rows that meet it (what :func:`integrate_batch` and :mod:`i2f_tutorial.control` use).
 
@@ -108,12 +108,14 @@ def batch_accel_fn(model: DynamicsModel, *, compiled: bool | str = "auto") -> Ac
         model: as :func:`as_accel`. compiled: for an inverse model, :func:`~i2f_tutorial.inverse2forward.forward_model`'s
             choice of the compiled mean (``"auto"``: where exact). Finite differences of the model (the MPC's
             ``derivatives="fd"``, the uncertainty bands) pass False: a difference quotient amplifies round-off by
-            ``1 / step``, so they keep the model's own path to the last bit.
+            ``1 / step``, so they keep the model's own path to the last bit. trust: ``forward_model``'s (``"auto"``:
+            the default call; the uncertainty bands pass ``"all"``: their covariance is that of the plain solve).
     """
     from ..inverse2forward import ForwardModel
 
     if is_inverse(model) and not isinstance(model, ForwardModel):
-        return as_accel(model, singular="nan", **({} if compiled == "auto" else {"compiled": compiled}))
+        return as_accel(model, singular="nan", **({} if compiled == "auto" else {"compiled": compiled}),
+                        **({} if trust == "auto" else {"trust": trust}))
     return as_accel(model, singular="nan") if isinstance(model, ForwardModel) else as_accel(model)
 
 

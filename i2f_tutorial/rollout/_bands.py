@@ -186,7 +186,8 @@ def propagate_uncertainty(model: PosteriorModel | ForwardPosteriorModel, q0: npt
     if not np.all(np.isfinite(tau)):
         raise ValueError("tau holds NaN or inf")
     T, h = tau.shape[1], 1.0 / float(rate)
-    accel = batch_accel_fn(model, compiled=False)  # finite differences: the model's own path to the last bit
+    # finite differences: the model's own path to the last bit; the plain solve, whose covariance C_k is
+    accel = batch_accel_fn(model, compiled=False, trust="all")
     q, qd = np.full((S, T, n), np.nan), np.full((S, T, n), np.nan)
     Cm, Cn = np.full((S, T, 2 * n, 2 * n), np.nan), np.full((S, T, 2 * n, 2 * n), np.nan)
     q[:, 0], qd[:, 0] = q0_, qd0_

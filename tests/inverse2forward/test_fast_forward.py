@@ -100,7 +100,7 @@ def test_compiled_model_rolls_out_like_the_model(gip3, sets):
     t = sets[1]
     fast = inverse2forward.compile_forward(gip3)
     mine = rollout.integrate(fast, t.q[0], t.qd[0], t.tau[:8], t.rate)  # open loop: a short horizon
-    ref = rollout.integrate(gip3, t.q[0], t.qd[0], t.tau[:8], t.rate)
+    ref = rollout.integrate(inverse2forward.forward_model(gip3, trust="all"), t.q[0], t.qd[0], t.tau[:8], t.rate)
     assert np.isfinite(ref.q).all() and np.max(np.abs(mine.q - ref.q)) <= 1e-9 * max(1.0, np.max(np.abs(ref.q)))
 
 
@@ -133,8 +133,9 @@ def test_singular_rows_are_nan():
 
 def test_mpc_analytic_linearization_matches_forward_differences(gip3, panda3, sets):
     ref = control.Reference.from_dataset(sets[1], 0.1, start=0.2)
-    fd = control.MPCTracker(gip3, ref.rate, horizon=3, derivatives="fd")
-    an = control.MPCTracker(gip3, ref.rate, horizon=3, derivatives="auto")
+    plain = inverse2forward.forward_model(gip3, trust="all")  # the plain solve (this small fit fails the check)
+    fd = control.MPCTracker(plain, ref.rate, horizon=3, derivatives="fd")
+    an = control.MPCTracker(plain, ref.rate, horizon=3, derivatives="auto")
     assert (fd.derivatives_used, an.derivatives_used) == ("fd", "analytic")
     x = np.r_[sets[1].q[30], sets[1].qd[30]]
     u = sets[1].tau[30]

@@ -73,9 +73,9 @@ def test_a_robot_becomes_its_aba_with_pinocchio_derivatives(panda3, sets):
 
 def test_an_exact_compiled_gip_is_the_default_and_matches_the_generic_path(gip3, sets):
     ds = sets[1]
-    fm = i2f.forward_model(gip3)
+    fm = i2f.forward_model(gip3, trust="all")
     assert isinstance(fm, i2f.CompiledForward) and fm.analytic and fm.path == "compiled"
-    generic = i2f.forward_model(gip3, compiled=False)
+    generic = i2f.forward_model(gip3, compiled=False, trust="all")
     assert isinstance(generic, i2f.GenericForward) and not generic.analytic and generic.path == "generic"
     fast, slow = fm.accel(ds.q, ds.qd, ds.tau), generic.accel(ds.q, ds.qd, ds.tau)
     assert _rel(fast.qdd, slow.qdd) < 1e-10
@@ -87,7 +87,7 @@ def test_an_exact_compiled_gip_is_the_default_and_matches_the_generic_path(gip3,
     # and the plain call takes the exact fast path by default
     assert _rel(i2f.forward_dynamics(gip3, ds.q, ds.qd, ds.tau, warn=False), slow.qdd) < 1e-10
     # compiled once per fitted model: a second composition reuses it
-    assert i2f.forward_model(gip3).mean is fm.mean
+    assert i2f.forward_model(gip3, trust="all").mean is fm.mean
     # analytic Jacobian against forward differences of the generic object
     q, qd, tau = ds.q[:6], ds.qd[:6], ds.tau[:6]
     _, Ja = fm.jacobian(q, qd, tau)
@@ -140,13 +140,13 @@ def test_a_forward_gp_is_a_learned_forward_model_with_its_variance(sefd3, sets):
 
 def test_the_covariance_of_an_inverse_model_is_forward_dynamics_return_cov(gip3, sets):
     ds = sets[1]
-    fm = i2f.forward_model(gip3, compiled=False)
+    fm = i2f.forward_model(gip3, compiled=False, trust="all")
     qdd, cov = fm.covariance(ds.q[:8], ds.qd[:8], ds.tau[:8])
     qdd2, cov2 = i2f.forward_dynamics(gip3, ds.q[:8], ds.qd[:8], ds.tau[:8], return_cov=True, warn=False)
     np.testing.assert_array_equal(qdd, qdd2)
     np.testing.assert_array_equal(cov, cov2)
     with pytest.raises(TypeError, match="no posterior"):
-        i2f.forward_model(gip3).covariance(ds.q[:2], ds.qd[:2], ds.tau[:2])  # the compiled mean has none
+        i2f.forward_model(gip3, trust="all").covariance(ds.q[:2], ds.qd[:2], ds.tau[:2])  # the compiled mean has none
 
 
 # -- one singular rule -----------------------------------------------------------------------------------------
@@ -175,10 +175,10 @@ def test_one_rule_decides_which_states_are_singular(panda3, sets):
 
 def test_the_rollout_and_the_mpc_take_a_composed_model(gip3, panda3, sets):
     ds = sets[1]
-    fm = i2f.forward_model(gip3)
-    a = rollout.integrate(fm, ds.q[0], ds.qd[0], ds.tau[:30], ds.rate)
+    a = rollout.integrate(i2f.forward_model(gip3), ds.q[0], ds.qd[0], ds.tau[:30], ds.rate)
     b = rollout.integrate(gip3, ds.q[0], ds.qd[0], ds.tau[:30], ds.rate)
-    np.testing.assert_array_equal(a.q, b.q)  # the model is composed the same way at the rollout's entry
+    np.testing.assert_array_equal(a.q, b.q)  # the model is composed the same way (the default call) at the entry
+    fm = i2f.forward_model(gip3, trust="all")  # the plain solve, compiled: analytic derivatives for the MPC
     ref = control.Reference.from_dataset(ds, 0.2, start=0.2)
     mpc = control.MPCTracker(fm, ref.rate, warmup=5, u_max=panda3.model.effortLimit)
     assert mpc.derivatives_used == "analytic" and mpc.horizon == 20
@@ -191,10 +191,10 @@ def test_the_rollout_and_the_mpc_take_a_composed_model(gip3, panda3, sets):
 # -- bad input ------------------------------------------------------------------------------------------------
 def test_bad_input_is_refused_with_what_was_expected(gip3, panda3, sets):
     ds = sets[1]
-    fm = i2f.forward_model(gip3)
+    fm = i2f.forward_model(gip3, trust="all")
     with pytest.raises(ValueError, match=r"\(T, 3\)"):
         fm.accel(ds.q[:, :2], ds.qd[:, :2], ds.tau[:, :2])
-    generic = i2f.forward_model(gip3, compiled=False)
+    generic = i2f.forward_model(gip3, compiled=False, trust="all")
     with pytest.raises(ValueError, match="3 columns"):
         generic.accel(ds.q[:, :2], ds.qd[:, :2], ds.tau[:, :2])
     bad = ds.q[:4].copy()
@@ -234,18 +234,18 @@ def test_the_auto_compile_keeps_to_its_budget(panda3, sets, monkeypatch):
     n, D = 3, 5 ** 3
     assert cost == 3 * len(gps[0].posterior.x_train) * D * n * (n + 1 + n * (n + 1) // 2)
     monkeypatch.setattr(i2f, "COMPILE_BUDGET", cost / 2)
-    assert isinstance(i2f.forward_model(model), i2f.GenericForward)
-    assert isinstance(i2f.forward_model(model, compiled=True), i2f.CompiledForward)
+    assert isinstance(i2f.forward_model(model, trust="all"), i2f.GenericForward)
+    assert isinstance(i2f.forward_model(model, compiled=True, trust="all"), i2f.CompiledForward)
     monkeypatch.setattr(i2f, "COMPILE_BUDGET", cost * 2)
     other = InverseDynamicsGP(panda3, "gip", **KNOBS).fit(sets[0])  # a fresh model: nothing cached
-    assert isinstance(i2f.forward_model(other), i2f.CompiledForward)
+    assert isinstance(i2f.forward_model(other, trust="all"), i2f.CompiledForward)
 
 
 def test_the_mpc_finds_the_derivatives_behind_a_generic_composition(gip3, panda3, sets, monkeypatch):
     """A model composed without its compiled mean (over budget, or compiled=False) still gives the MPC the
     model's analytic derivatives; a repaired composition keeps forward differences (its solve is not the compiled one)."""
-    fm = i2f.forward_model(gip3, compiled=False)
+    fm = i2f.forward_model(gip3, compiled=False, trust="all")
     assert isinstance(fm, i2f.GenericForward)
     assert control.MPCTracker(fm, 100.0).derivatives_used == "analytic"
-    repaired = i2f.forward_model(gip3, repair="bounded")
+    repaired = i2f.forward_model(gip3, repair="bounded", trust="all")
     assert control.MPCTracker(repaired, 100.0).derivatives_used == "fd"

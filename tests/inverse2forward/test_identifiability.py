@@ -51,11 +51,11 @@ def test_measure_subset_is_bounded_and_deterministic():
 def test_fallback_joint_and_solved_joint():
     q, qd, qdd, tau = _data()
     with pytest.warns(RuntimeWarning, match=r"joint\(s\) 2 \(r = 0\.0"):
-        fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+        fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback=None)
     assert isinstance(fm, i2f.PartialForward) and fm.identifiability.undetermined == [1]
     res = fm.accel(q, qd, tau)
     assert res.fallback.tolist() == [False, True]
-    assert np.all(res.qdd[:, 1] == 0.0)  # the default fallback: q̈ = 0
+    assert np.all(res.qdd[:, 1] == 0.0)  # fallback=None: q̈ = 0
     np.testing.assert_allclose(res.qdd[:, 0], (tau[:, 0] - 0.5) / B0[0, 0], rtol=1e-12)
     nmse = ((res.qdd - qdd) ** 2).mean(axis=0) / qdd.var(axis=0)
     with warnings.catch_warnings():
@@ -83,14 +83,28 @@ def test_fallback_to_a_given_forward_model():
     np.testing.assert_array_equal(res.qdd[:, 1], Truth().predict(q, qd, tau)[:, 1])
 
 
-def test_well_determined_simulated_model_is_bit_identical(gip3, sets):
+@pytest.fixture(scope="module")
+def gip3_long(panda3):
+    """GIP with its default knobs on 20 s of the 3-DoF PANDA: enough data that B̂ is determined off the fit's rows."""
+    import torch
+
+    from i2f_tutorial import data, models
+
+    torch.set_num_threads(1)
+    return models.InverseDynamicsGP(panda3, "gip", progress=False, iterations=30, lbfgs_iterations=10).fit(
+        data.simulate(panda3, duration=20.0, noise_std=0.01, seed=0))
+
+
+def test_well_determined_simulated_model_is_bit_identical(gip3_long, sets):
     _, test = sets
-    for model in (gip3,):  # (the small SE fit's in-sample q̈ is worse than q̈ = 0 on joint 1: it falls back)
+    for model in (gip3_long,):
         fm = i2f.forward_model(model)
         plain = i2f.forward_model(model, trust="all")
         assert type(fm) is type(plain) and fm.identifiability.all_determined
-        assert fm.identifiability.source.startswith("fit sample") and plain.identifiability is None
-        assert np.all(fm.identifiability.ratio > 10)  # in-sample q̈ nMSE below 1 %: far above the threshold 2
+        assert fm.identifiability.source == "fit sample, held out, validated" and plain.identifiability is None
+        assert np.all(fm.identifiability.ratio > 2)  # held-out q̈ nMSE below 25 %: above the threshold 1
+        # the kNN fallback it was compared with loses on every joint
+        assert np.all(fm.identifiability.predicted_nmse < fm.identifiability.fallback_nmse)
         a, b = fm.accel(test.q, test.qd, test.tau), plain.accel(test.q, test.qd, test.tau)
         assert np.array_equal(a.qdd, b.qdd) and a.fallback is None
         assert np.array_equal(a.qdd, i2f.forward_dynamics(model, test.q, test.qd, test.tau, warn=False))
@@ -158,7 +172,7 @@ def test_the_default_check_hands_over_the_joints_eq3_cannot_predict(panda3, sets
     m = models.RigidBodyPrior(panda3).fit(dataclasses.replace(train, tau=tau))
     assert m.fit_sample_["tau"].shape == (min(len(train), 2000), 3)
     with pytest.warns(RuntimeWarning, match="joint"):
-        fm = i2f.forward_model(m)
+        fm = i2f.forward_model(m, fallback=None)
     idn = fm.identifiability
     assert idn.source.startswith("fit sample") and not idn.determined[2] and idn.determined.any()
     assert idn.ratio[2] < i2f.VALIDATED_THRESHOLD <= idn.ratio[idn.determined].min()
@@ -182,3 +196,65 @@ def test_the_validated_measure_refuses_a_sample_without_torques(gip3, sets):
         i2f.validated_identifiability(gip3, (sets[1].q, sets[1].qd, sets[1].qdd))
     with pytest.raises(ValueError, match="shape"):
         i2f.validated_identifiability(gip3, (sets[1].q[:, :2], sets[1].qd, sets[1].qdd, sets[1].tau))
+
+
+def _curve(T=1500, seed=0):
+    """A time series through Linear's inputs: q̈_2 is -q_2 (predictable from the state), its torque is noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / 100.0
+    q = np.stack([np.sin(0.7 * t) + 0.3 * np.sin(2.3 * t), np.sin(1.1 * t + 0.5)], 1)
+    qd = np.stack([0.7 * np.cos(0.7 * t) + 0.69 * np.cos(2.3 * t), 1.1 * np.cos(1.1 * t + 0.5)], 1)
+    qdd = np.stack([-0.49 * np.sin(0.7 * t) - 1.587 * np.sin(2.3 * t), -1.21 * np.sin(1.1 * t + 0.5)], 1)
+    tau = Linear()(q, qd, qdd) + SIGMA * rng.standard_normal((T, 2))
+    return q, qd, qdd, tau
+
+
+def test_the_default_fallback_is_a_knn_of_the_checked_rows():
+    """fallback="auto" (the default): joint 2, whose torque cannot give q̈ (B = 1e-3 under noise 0.1), gets the q̈
+    of a kNN forward model fitted on the same rows, which beats q̈ = 0 there; joint 1 is still solved by eq. 3."""
+    from i2f_tutorial import models
+
+    q, qd, qdd, tau = _curve()
+    with pytest.warns(RuntimeWarning, match=r"joint\(s\) 2"):
+        fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+    idn = fm.identifiability
+    assert idn.undetermined == [1] and idn.fallback_learned.tolist() == [True, True]
+    assert idn.fallback_nmse[1] < 0.2 and idn.predicted_nmse[0] < idn.fallback_nmse[0]
+    q2, qd2, qdd2, tau2 = _curve(seed=1)
+    res = fm.accel(q2, qd2, tau2)
+    assert res.fallback.tolist() == [False, True]
+    knn = models.knn_fallback(q, qd, qdd, tau)
+    np.testing.assert_allclose(res.qdd[:, 1], knn.predict(q2, qd2, tau2)[:, 1], rtol=0, atol=1e-12)
+    assert np.mean((res.qdd[:, 1] - qdd2[:, 1]) ** 2) < 0.2 * np.var(qdd2[:, 1])  # far better than q̈ = 0
+    zero = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback="zero")
+    assert np.all(zero.accel(q2, qd2, tau2).qdd[:, 1] == 0.0)
+    assert isinstance(i2f.FALLBACKS["knn"], i2f.FallbackFactory) and i2f.DEFAULT_FALLBACK == "knn"
+    with pytest.raises(TypeError, match="fallback"):
+        i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback="nearest")
+    with pytest.raises(TypeError, match="callable"):
+        i2f.register_fallback("bad", 3)
+
+
+def test_a_fallback_that_loses_to_zero_is_not_used():
+    """Where the fitted fallback is worse than q̈ = 0 held out (i.i.d. rows: nothing to learn), q̈ = 0 serves."""
+    q, qd, qdd, tau = _data(T=600)
+    with pytest.warns(RuntimeWarning):
+        fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+    assert fm.identifiability.fallback_learned[1] == False  # noqa: E712
+    assert np.all(fm.accel(q, qd, tau).qdd[:, 1] == 0.0)
+
+
+def test_the_heldout_check_catches_a_gp_that_only_interpolates(gip3, sets):
+    """The small GIP fit (3 s, 15 Adam steps) checked on its own rows looks determined on every joint; held out (each
+    block of time from the model conditioned on the others) joint 1 is not, and on a new trajectory the plain solve
+    is indeed far worse than q̈ = 0 there."""
+    inside = i2f.validated_identifiability(gip3, heldout=False)
+    held = i2f.validated_identifiability(gip3)
+    assert inside.all_determined and "held out" not in inside.source
+    assert not held.all_determined and held.source == "fit sample, held out, validated"
+    _, test = sets
+    plain = i2f.forward_model(gip3, trust="all").accel(test.q, test.qd, test.tau).qdd
+    for j in held.undetermined:
+        assert np.mean((plain[:, j] - test.qdd[:, j]) ** 2) > np.var(test.qdd[:, j])
+    with pytest.raises(ValueError, match="folds"):
+        i2f.validated_identifiability(gip3, folds=1)
