@@ -35,7 +35,7 @@ from .._checks import as_batch, as_batches, check_alloc, check_finite_output, ch
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
-from ._identify import (DEFAULT_FALLBACK, FALLBACKS, HELDOUT_FOLDS, MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD,
+from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD,
                         FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
                         training_states, validated_identifiability, warn_undetermined)
 from ._identify import data_arrays  # noqa: F401  (the checked rows of forward_model's fallback)
@@ -57,7 +57,7 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
            "identifiability", "validated_identifiability", "training_states", "TRUST_THRESHOLD", "VALIDATED_THRESHOLD",
            "MEASURE_ROWS", "TRUST_MODES", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS",
-           "register_fallback"]
+           "FORGIVEN_BLOCKS", "register_fallback"]
 
 #: The values of :func:`forward_model`'s ``trust`` besides an explicit mask: ``"auto"`` (decided from the data, the
 #: default: :func:`validated_identifiability`), ``"all"`` (the plain solve of eq. 3 on every joint), ``"ratio"`` and

@@ -28,7 +28,8 @@ import numpy as np
 from .._checks import as_batches, check_number
 
 __all__ = ["Identifiability", "identifiability", "validated_identifiability", "VALIDATED_THRESHOLD", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS",
-           "check_threshold", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS", "register_fallback"]
+           "check_threshold", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS", "FORGIVEN_BLOCKS",
+           "register_fallback"]
 
 #: Default ``r_j`` a joint needs to count as determined by the data (see the module's docstring: the break-even
 #: point of the solve of eq. 3 against ``q̈_j = 0``).
@@ -277,16 +278,27 @@ def warn_undetermined(measure: Identifiability, where: str = "forward_model") ->
 VALIDATED_THRESHOLD = 1.0
 
 
+#: The held-out check forgives this many blocks of time (:func:`validated_identifiability`): a joint's score is the
+#: nMSE of its worst block but one, so one block where the model conditioned on the others extrapolates (the start
+#: of a simulated trajectory: nMSE 500 there, 0.01 in the four others) does not decide, and two do.
+FORGIVEN_BLOCKS = 1
+
+
 def _nmse(pred: np.ndarray, ref: np.ndarray, blocks: list[np.ndarray] | None = None) -> np.ndarray:
     """``(n,)`` mean squared error over the reference's variance per joint (inf where a prediction is not finite;
-    ``blocks``: the median over these row blocks of each block's mean squared error, over the same variance)."""
+    ``blocks``: per joint the nMSE of the worst of these row blocks but :data:`FORGIVEN_BLOCKS`, each block's mean
+    squared error over the same variance)."""
     var = ref.var(axis=0)
+    safe = np.where(var > 0, var, 1.0)
     with np.errstate(invalid="ignore", over="ignore"):
         err = (pred - ref) ** 2
-        mse = (np.mean(err, axis=0) if blocks is None
-               else np.median(np.stack([np.mean(err[b], axis=0) for b in blocks]), axis=0))
+        if blocks is not None:
+            per = np.stack([np.mean(err[b], axis=0) for b in blocks]) / safe
+            per = np.sort(np.where(np.isfinite(per), per, np.inf), axis=0)
+            return np.where(var > 0, per[max(0, len(blocks) - 1 - FORGIVEN_BLOCKS)], 0.0)
+        mse = np.mean(err, axis=0)
     mse = np.where(np.isfinite(mse), mse, np.inf)
-    return np.where(var > 0, mse / np.where(var > 0, var, 1.0), np.where(mse > 0, np.inf, 0.0))
+    return np.where(var > 0, mse / safe, np.where(mse > 0, np.inf, 0.0))
 
 
 #: Blocks in time of the held-out check of :func:`validated_identifiability` (and of the fallback it fits).
@@ -398,7 +410,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     conditioned on other rows with its learned hyperparameters (a per-joint GP: ``model.conditioned_on``) is checked
     **held out**: the rows are cut into ``folds`` contiguous blocks in time (:func:`~i2f_tutorial.data.blocked_folds`,
     a purge gap of 1 % of the rows on each side), and each block's components ``ĝ, B̂, n̂`` come from the model
-    conditioned on the other blocks only; the fallback's ``q̈`` is held out the same way where it is fitted here
+    conditioned on the other blocks only (a joint's score: the nMSE of its worst block but
+    :data:`FORGIVEN_BLOCKS`); the fallback's ``q̈`` is held out the same way where it is fitted here
     (a ``fallback`` that is a :class:`FallbackFactory`). Then a joint is trusted only where its solve also beats the
     fallback's own held-out ``q̈_j``. The model itself is never refitted; a model without ``conditioned_on``
     (least squares, the Lagrangian models, a plain callable) is checked on the rows as they are. ``posterior=True`` adds the posterior's own verdict (a model

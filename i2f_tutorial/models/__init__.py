@@ -39,7 +39,7 @@ from ..gp import flush_denormals
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES",
            "POSTERIOR_METHODS", "LS_CONDITION_WARN", "KNNInverseModel", "KNNForwardModel", "PhysicallyConsistentLS",
-           "knn_fallback"]
+           "knn_fallback", "ReachForward", "REACH_QUANTILE"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -296,21 +296,73 @@ class ForwardDynamicsGP(PerJointGP):
         return self.predict(q, qd, tau)
 
 
-def knn_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> KNNForwardModel:
+#: The share of held-out rows whose nearest-neighbour distance sets :class:`ReachForward`'s reach.
+REACH_QUANTILE = 0.95
+
+
+class ReachForward:
+    """A kNN forward model that answers only within its reach: q̈ = 0 at a query farther from every training row
+    than the held-out rows of its own cross-validation were (the default fallback of
+    :func:`~i2f_tutorial.inverse2forward.forward_model`, :func:`knn_fallback`).
+
+    On a log a kNN regressor is validated on blocks of time whose states lie near other blocks' (a trajectory); at a
+    state far from all of them (the novel split: at least 0.5 standardized units away) its average of distant
+    neighbours' q̈ is worse than predicting none (nMSE 1.4-5 on the real logs' novel split), so it fails soft
+    there. The reach is the :data:`REACH_QUANTILE` quantile of the validation rows' distance to their fold's
+    training rows, in the model's standardized inputs.
+
+    Attributes:
+        model: the fitted :class:`KNNForwardModel`. reach: the distance (standardized units). dof, robot: the model's.
+    """
+
+    dynamics = "forward"
+
+    def __init__(self, model: KNNForwardModel, reach: float) -> None:
+        self.model, self.reach = model, float(reach)
+        self.dof, self.robot = model.n, model.robot
+
+    def distance(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
+        """``(T,)`` each query's distance to its nearest training row (standardized inputs)."""
+        m = self.model
+        (a, b, c), _ = as_batches(m.n, q=q, qd=qd, tau=tau)
+        x = (np.hstack([a, b, c]) - m.x_mean_) / m.x_scale_
+        return m._knn.kneighbors(x, n_neighbors=1)[0][:, 0]
+
+    def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
+        """The kNN's q̈, ``(T, n)``, zero on the rows beyond :attr:`reach`."""
+        out = np.asarray(self.model.predict(q, qd, tau), dtype=np.float64).reshape(-1, self.dof)
+        out[self.distance(q, qd, tau) > self.reach] = 0.0
+        return out
+
+    __call__ = predict
+
+
+def knn_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> ReachForward:
     """The default fallback of :func:`~i2f_tutorial.inverse2forward.forward_model` (``fallback="auto"``): a
     :class:`KNNForwardModel` of ``q̈`` on standardized ``(q, q̇, τ)`` fitted on these time-ordered rows (``k`` by
-    blocked cross-validation with a purge gap of 1 % of the rows; a black box of their DoF, no robot checked).
+    blocked cross-validation with a purge gap of 1 % of the rows; a black box of their DoF, no robot checked),
+    answering within its reach (:class:`ReachForward`: the distances at which its own cross-validation tested it).
 
     Args:
         q, qd, qdd, tau: ``(m, n)`` rows (at least 5: the cross-validation's folds).
     Returns:
-        The fitted model.
+        The fitted fallback.
     """
-    from ..data import Dataset
+    from ..data import Dataset, blocked_folds
     from ..robots import black_box
 
     ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0)
-    return KNNForwardModel(black_box(ds.dof), gap_seconds=max(1, len(q) // 100), check_robot=False).fit(ds)
+    model = KNNForwardModel(black_box(ds.dof), gap_seconds=max(1, len(q) // 100), check_robot=False).fit(ds)
+    x = (np.hstack([ds.q, ds.qd, ds.tau]) - model.x_mean_) / model.x_scale_
+    dist = [_nearest(x[tr], x[va]) for tr, va in blocked_folds(len(x), model.n_folds, model.folds_gap_)]
+    return ReachForward(model, float(np.quantile(np.concatenate(dist), REACH_QUANTILE)))
+
+
+def _nearest(train: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Each query row's Euclidean distance to its nearest training row (scikit-learn's tree)."""
+    from sklearn.neighbors import NearestNeighbors
+
+    return NearestNeighbors(n_neighbors=1).fit(train).kneighbors(query)[0][:, 0]
 
 
 inverse2forward.register_fallback("knn", knn_fallback)

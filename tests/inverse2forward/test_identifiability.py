@@ -219,7 +219,7 @@ def test_the_default_fallback_is_a_knn_of_the_checked_rows():
         fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
     idn = fm.identifiability
     assert idn.undetermined == [1] and idn.fallback_learned.tolist() == [True, True]
-    assert idn.fallback_nmse[1] < 0.2 and idn.predicted_nmse[0] < idn.fallback_nmse[0]
+    assert idn.fallback_nmse[1] < 0.4 and idn.predicted_nmse[0] < idn.fallback_nmse[0]
     q2, qd2, qdd2, tau2 = _curve(seed=1)
     res = fm.accel(q2, qd2, tau2)
     assert res.fallback.tolist() == [False, True]

@@ -101,3 +101,28 @@ def test_data_without_an_estimated_qdd_fit_as_before():
     d = models.InverseDynamicsGP(bb, "se", qdd_noise_floor=False, **FAST).fit(log)
     assert c.target_noise_floors(log) is None
     np.testing.assert_array_equal(c(log.q, log.qd, log.qdd), d(log.q, log.qd, log.qdd))
+
+
+def test_the_knn_fallback_answers_within_its_reach():
+    """models.knn_fallback: the kNN's q̈ near the rows it was fitted on, q̈ = 0 beyond the distance its own blocked
+    cross-validation tested it at (the REACH_QUANTILE quantile of the validation rows' nearest-row distances)."""
+    from sklearn.neighbors import NearestNeighbors
+
+    rng = np.random.default_rng(0)
+    t = np.arange(1200) / 100.0
+    q = np.stack([np.sin(0.7 * t), np.sin(1.1 * t + 0.3)], 1)
+    qd = np.gradient(q, t, axis=0)
+    qdd = np.gradient(qd, t, axis=0)
+    tau = qdd + 0.05 * rng.standard_normal(q.shape)
+    fb = models.knn_fallback(q, qd, qdd, tau)
+    assert isinstance(fb, models.ReachForward) and fb.dof == 2 and fb.reach > 0
+    near = fb.predict(q[::7], qd[::7], tau[::7])
+    np.testing.assert_array_equal(near, fb.model.predict(q[::7], qd[::7], tau[::7]))  # training rows: distance 0
+    far = fb.predict(q[:5] + 10.0, qd[:5], tau[:5])
+    assert np.all(far == 0.0) and np.all(fb.distance(q[:5] + 10.0, qd[:5], tau[:5]) > fb.reach)
+    # the reach is the quantile of the held-out rows' distances, in the model's standardized inputs
+    m = fb.model
+    x = (np.hstack([q, qd, tau]) - m.x_mean_) / m.x_scale_
+    d = np.concatenate([NearestNeighbors(n_neighbors=1).fit(x[tr]).kneighbors(x[va])[0][:, 0]
+                        for tr, va in data.blocked_folds(len(x), m.n_folds, m.folds_gap_)])
+    assert fb.reach == pytest.approx(np.quantile(d, models.REACH_QUANTILE), rel=1e-12)
