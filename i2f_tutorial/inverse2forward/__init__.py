@@ -141,8 +141,9 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     The check is held out for a per-joint GP (each block in time of the rows solved by the model conditioned on the
     other blocks, its hyperparameters kept: :func:`validated_identifiability`), and by default (``fallback="auto"``)
     the joints handed over get the ``q̈`` of a k-nearest-neighbour forward model fitted on the same rows
-    (:class:`~i2f_tutorial.models.KNNForwardModel`, standardized ``(q, q̇, τ)``, ``k`` by blocked cross-validation),
-    not zero: a joint is then trusted only where its solve beats that regressor held out too.
+    (:func:`~i2f_tutorial.models.knn_fallback`: standardized ``(q, q̇, τ)``, ``k`` by blocked cross-validation, q̈ = 0
+    beyond the distance that cross-validation tested it at), not zero, on each joint where it beats zero held out: a
+    joint is then trusted only where its solve beats that regressor held out too.
 
     A model that keeps no fit sample, without ``data``, is composed as before (``fm.identifiability`` None).
 

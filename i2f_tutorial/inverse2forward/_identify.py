@@ -431,9 +431,11 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
             :class:`FallbackFactory` (fitted here on the rows, per fold for the held-out check).
         heldout: the held-out check for models with ``conditioned_on`` (default True). folds: its blocks (>= 2).
     Returns:
-        An :class:`Identifiability` (``source`` ``"fit sample, validated"`` or ``"data, validated"``;
-        ``predicted_nmse`` the in-sample nMSE of eq. 3 per joint; ``inertial_std`` the learned inertial torque's
-        spread ``std_t[(B̂ q̈)_j]``; ``noise_std`` the in-sample torque residual's std).
+        An :class:`Identifiability` (``source`` ``"fit sample, validated"`` or ``"data, validated"``, with
+        ``", held out"`` after the rows' name where the check was held out; ``predicted_nmse`` the nMSE of eq. 3 per
+        joint, held out or in sample; ``inertial_std`` the learned inertial torque's spread ``std_t[(B̂ q̈)_j]``;
+        ``noise_std`` the torque residual's std, held out or in sample; ``fallback_nmse`` and ``fallback_learned``
+        for a :class:`FallbackFactory`).
     Raises:
         ValueError: no sample (the model keeps none and none is given), a sample without ``tau``, of another DoF,
             with NaN or inf, or of fewer than 2 rows; a threshold that is not positive and finite.
@@ -474,8 +476,14 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         fallback = None
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
+        held = None
         if conditioned:
-            g, B, nh = _heldout_components(model, q, qd, qdd, tau, split)
+            try:
+                held = _heldout_components(model, q, qd, qdd, tau, split)
+            except (RuntimeError, ValueError, TypeError):  # a posterior the rows cannot condition: checked in sample
+                conditioned = False
+        if held is not None:
+            g, B, nh = held
             where = f"{where}, held out"
         else:
             g, B, nh = (np.asarray(c, dtype=np.float64) for c in (mean.components(q, qd) if mean is not None

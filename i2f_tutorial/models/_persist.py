@@ -53,7 +53,7 @@ def file_state(model: Any) -> dict:
                   "joint_names": list(model.robot.joint_names), "fingerprint": model.robot.fingerprint},
         "nominal": None if nominal is None else robot_signature(nominal),
         "joints": [{"state": {k: v.cpu() for k, v in gp.state_dict().items()}, **_posterior_state(gp),
-                    "y_mean": gp.y_mean, "y_scale": gp.y_scale} for gp in model.gps_],
+                    "y_mean": gp.y_mean, "y_scale": gp.y_scale, "noise_floor": gp.noise_floor} for gp in model.gps_],
         "loss_history": model.loss_history, "timings": model.timings_,
         "subset": torch.as_tensor(model.subset_),
     }
@@ -88,10 +88,12 @@ def model_from_state(cls: type, state: dict, path: Any, robot: "Robot", nominal_
         to = {"device": model.device, "dtype": model.dtype}
         x_train = js["x_train"].to(**to)
         gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
-                     noise_floor=model.config.noise_floor / js["y_scale"], noise_std=1.0).to(**to)
+                     noise_floor=js.get("noise_floor", model.config.noise_floor / js["y_scale"]),  # per joint
+                     noise_std=1.0).to(**to)
         gp.load_state_dict(js["state"])
         fields = {k: (v.to(**to) if isinstance(v, torch.Tensor) else tuple(t.to(**to) for t in v)
-                      if isinstance(v, (list, tuple)) else v) for k, v in js.items() if k not in ("state", "x_train")}
+                      if isinstance(v, (list, tuple)) else v) for k, v in js.items()
+                  if k not in ("state", "x_train", "noise_floor")}
         gp.posterior = posterior_from_state(gp.kernel, {**fields, "x_train": x_train}, noise_var=gp.noise_var)
         gp.y_mean, gp.y_scale = js["y_mean"], js["y_scale"]
         gps.append(gp)

@@ -126,3 +126,17 @@ def test_the_knn_fallback_answers_within_its_reach():
     d = np.concatenate([NearestNeighbors(n_neighbors=1).fit(x[tr]).kneighbors(x[va])[0][:, 0]
                         for tr, va in data.blocked_folds(len(x), m.n_folds, m.folds_gap_)])
     assert fb.reach == pytest.approx(np.quantile(d, models.REACH_QUANTILE), rel=1e-12)
+
+
+def test_a_saved_forward_gp_keeps_its_noise_floors(tmp_path):
+    torch.set_num_threads(1)
+    log = _log(seed=2)
+    bb = robots.black_box(2)
+    m = models.ForwardDynamicsGP(bb, "se", **FAST).fit(log)
+    m.save(tmp_path / "fd.pt")
+    back = models.ForwardDynamicsGP.load(tmp_path / "fd.pt", bb)
+    np.testing.assert_array_equal(back.noise_std_, m.noise_std_)
+    a, va = m.predict(log.q[:20], log.qd[:20], log.tau[:20], return_var=True)
+    b, vb = back.predict(log.q[:20], log.qd[:20], log.tau[:20], return_var=True)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(vb, va, rtol=1e-10)
