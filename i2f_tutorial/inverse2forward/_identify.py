@@ -412,7 +412,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     a purge gap of 1 % of the rows on each side), and each block's components ``ĝ, B̂, n̂`` come from the model
     conditioned on the other blocks only (a joint's score: the nMSE of its worst block but
     :data:`FORGIVEN_BLOCKS`); the fallback's ``q̈`` is held out the same way where it is fitted here
-    (a ``fallback`` that is a :class:`FallbackFactory`). Then a joint is trusted only where its solve also beats the
+    (a ``fallback`` that is a :class:`FallbackFactory`), scored by its nMSE over all the held-out rows. Then a joint is trusted only where its solve also beats the
     fallback's own held-out ``q̈_j``. The model itself is never refitted; a model without ``conditioned_on``
     (least squares, the Lagrangian models, a plain callable) is checked on the rows as they are. ``posterior=True`` adds the posterior's own verdict (a model
     with a posterior): a joint must first have a one-step nMSE of eq. 3 its posterior predicts on up to 200 of the
@@ -489,10 +489,12 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
             g, B, nh = (np.asarray(c, dtype=np.float64) for c in (mean.components(q, qd) if mean is not None
                                                                    else components(model, q, qd)))
         blocks = [va for _, va in split] if (conditioned or fb_qdd is not None) else None  # held out: by block
-        fb_err = np.full(n, np.inf) if fb_qdd is None else _nmse(fb_qdd, qdd, blocks)
+        # the fitted fallback against q̈ = 0: the held-out nMSE over every row (a regressor's q̈ is bounded by the
+        # training q̈, so no block blows it up; the worst-block rule is for eq. 3's solve, which can)
+        fb_err = np.full(n, np.inf) if fb_qdd is None else _nmse(fb_qdd, qdd)
         learned = None
         if fb_qdd is not None:  # per joint, the better of the fitted fallback and q̈ = 0 serves
-            zero = _nmse(np.zeros_like(qdd), qdd, blocks)
+            zero = _nmse(np.zeros_like(qdd), qdd)
             learned = fb_err < zero
             fb_qdd = np.where(learned, fb_qdd, 0.0)
             fb_err = np.where(learned, fb_err, zero)
