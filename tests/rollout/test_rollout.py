@@ -79,8 +79,11 @@ def test_learned_models_dispatch(panda3, clean):
     inv = models.InverseDynamicsGP(panda3, "gip", n_subset=40, iterations=1, lbfgs_iterations=0, progress=False).fit(clean.subset(slice(0, 60)))
     from i2f_tutorial import inverse2forward
 
-    np.testing.assert_allclose(rollout.as_accel(inv)(clean.q[:5], clean.qd[:5], clean.tau[:5]),
+    np.testing.assert_allclose(rollout.as_accel(inv, trust="all")(clean.q[:5], clean.qd[:5], clean.tau[:5]),
                                inverse2forward.forward_dynamics(inv, clean.q[:5], clean.qd[:5], clean.tau[:5]))
+    # the default: the forward_model call's (checked, with its fallback)
+    np.testing.assert_array_equal(rollout.as_accel(inv)(clean.q[:5], clean.qd[:5], clean.tau[:5]),
+                                  inverse2forward.forward_model(inv).predict(clean.q[:5], clean.qd[:5], clean.tau[:5]))
 
 
 def test_divergence_stops_and_is_marked(panda3, clean):
