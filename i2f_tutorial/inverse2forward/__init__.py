@@ -38,7 +38,7 @@ from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, Learned
 from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD,
                         FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
                         training_states, validated_identifiability, warn_undetermined)
-from ._identify import data_arrays  # noqa: F401  (the checked rows of forward_model's fallback)
+from ._identify import data_arrays
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)

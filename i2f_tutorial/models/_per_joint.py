@@ -301,7 +301,8 @@ class PerJointGP(PersistentModel):
         """
         if self.dynamics != "forward" or not self.config.qdd_noise_floor:
             return None
-        noise = getattr(dataset, "meta", {}).get("qdd_noise_std") if isinstance(getattr(dataset, "meta", None), dict) else None
+        meta = getattr(dataset, "meta", None)
+        noise = meta.get("qdd_noise_std") if isinstance(meta, dict) else None
         if noise is None:
             return None
         noise = np.asarray(noise, dtype=np.float64).reshape(-1)
