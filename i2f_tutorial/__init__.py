@@ -29,6 +29,7 @@ Romeres, *Forward Dynamics Estimation from Data-Driven Inverse Dynamics Learning
 - :mod:`i2f_tutorial.estimators`: the estimators the book compares (names, labels, colours).
 - :mod:`i2f_tutorial.animation`: meshcat animations recorded for a static book.
 - :mod:`i2f_tutorial.plots`: matplotlib figures of data sets and rollouts.
+- :mod:`i2f_tutorial.tables`: the chapters' tables, each built by one call.
 - :mod:`i2f_tutorial.book`: page helpers of the chapters (tables, embedded animations, rollouts).
 - :mod:`i2f_tutorial.runmode`: the smoke switch.
 
@@ -64,6 +65,7 @@ __all__ = [
     "experiments",
     "animation",
     "plots",
+    "tables",
     "book",
     "runmode",
     "__version__",

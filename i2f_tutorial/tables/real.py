@@ -1,0 +1,4 @@
+"""real tables (see :mod:`i2f_tutorial.tables`)."""
+from __future__ import annotations
+
+__all__: list[str] = []
