@@ -341,7 +341,8 @@ FIT_SAMPLE_ROWS = 2000
 
 def keep_fit_sample(model: object, dataset: object, rows: int = FIT_SAMPLE_ROWS) -> None:
     """Keep on ``model`` (``model.fit_sample_``) at most ``rows`` of the training rows it was fitted on, evenly
-    spaced over the data set: ``{"q", "qd", "qdd", "tau"}``, float64 ``(m, n)`` arrays (q̈ and τ as measured).
+    spaced over the data set: ``{"q", "qd", "qdd", "tau"}``, float64 ``(m, n)`` arrays (q̈ and τ as measured), and
+    ``"qdd_noise_std"`` ``(n,)`` where the data set's ``meta`` has the q̈ estimate's noise.
 
     :func:`~i2f_tutorial.inverse2forward.forward_model` checks Inverse2Forward on them (its default
     ``trust="auto"``: which joints the data determine, :func:`~i2f_tutorial.inverse2forward.identifiability`), so
@@ -354,7 +355,12 @@ def keep_fit_sample(model: object, dataset: object, rows: int = FIT_SAMPLE_ROWS)
         return
     N = len(fields["q"])
     idx = np.unique(np.linspace(0, N - 1, min(int(rows), N)).round().astype(int)) if N else np.zeros(0, dtype=int)
-    model.fit_sample_ = {k: np.array(np.asarray(v, dtype=np.float64)[idx]) for k, v in fields.items()}  # type: ignore[attr-defined]
+    sample = {k: np.array(np.asarray(v, dtype=np.float64)[idx]) for k, v in fields.items()}
+    meta = getattr(dataset, "meta", None)
+    noise = meta.get("qdd_noise_std") if isinstance(meta, dict) else None
+    if noise is not None:  # the q̈ estimate's noise (a log's): forward_model's SE_FD fallback holds its noise there
+        sample["qdd_noise_std"] = np.asarray(noise, dtype=np.float64).reshape(-1)
+    model.fit_sample_ = sample  # type: ignore[attr-defined]
 
 
 class PersistentModel:

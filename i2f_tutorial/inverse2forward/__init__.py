@@ -35,10 +35,12 @@ from .._checks import as_batch, as_batches, check_alloc, check_finite_output, ch
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
-from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, TRUST_THRESHOLD, VALIDATED_THRESHOLD,
+from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, SERVING_FALLBACKS,
+                        TRUST_THRESHOLD, VALIDATED_THRESHOLD,
                         FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
                         training_states, validated_identifiability, warn_undetermined)
 from ._identify import data_arrays
+from . import _identify
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)
@@ -57,7 +59,7 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
            "identifiability", "validated_identifiability", "training_states", "TRUST_THRESHOLD", "VALIDATED_THRESHOLD",
            "MEASURE_ROWS", "TRUST_MODES", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS",
-           "FORGIVEN_BLOCKS", "register_fallback"]
+           "FORGIVEN_BLOCKS", "register_fallback", "SERVING_FALLBACKS"]
 
 #: The values of :func:`forward_model`'s ``trust`` besides an explicit mask: ``"auto"`` (decided from the data, the
 #: default: :func:`validated_identifiability`), ``"all"`` (the plain solve of eq. 3 on every joint), ``"ratio"`` and
@@ -231,7 +233,10 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     mean = _exact_mean(model, compiled)
     measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond)
     if trusted is not None and not trusted.all():
-        fb = _fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned)
+        if isinstance(fallback, str) and fallback == "auto" and measure is not None and measure.fallback_nmse is not None:
+            fb = _served_fallback(fb, model, data, n, measure)
+        else:
+            fb = _fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned)
         repair = "bounded" if repair is None else repair
         rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
         if measure is not None and isinstance(trust, str):
@@ -294,6 +299,85 @@ def _fitted_fallback(fb: object, model: object, data: object, n: int,
     keep = np.asarray(learned, dtype=np.float64)
     return LearnedForward(lambda q, qd, tau: np.asarray(fitted.predict(q, qd, tau), dtype=np.float64) * keep, n,
                           getattr(fitted, "model", None))
+
+
+def _checked_rows(model: object, data: object, n: int) -> tuple[tuple[np.ndarray, ...], np.ndarray | None] | None:
+    """``((q, q̇, q̈, τ), q̈ noise std or None)`` of the checked rows (``data``, else the model's ``fit_sample_``), or
+    None where there are none or they carry no ``τ``."""
+    if data is not None:
+        (q, qd, qdd), tau = data_arrays(data, n)
+        meta = getattr(data, "meta", None)
+        noise = meta.get("qdd_noise_std") if isinstance(meta, dict) else None
+    else:
+        sample = getattr(model, "fit_sample_", None)
+        if sample is None:
+            return None
+        q, qd, qdd, tau = (np.asarray(sample[k], dtype=np.float64) for k in ("q", "qd", "qdd", "tau"))
+        noise = sample.get("qdd_noise_std")
+    if tau is None:
+        return None
+    noise = None if noise is None else np.asarray(noise, dtype=np.float64).reshape(-1)
+    return (q, qd, qdd, tau), (noise if noise is not None and noise.shape == (n,) and np.isfinite(noise).all() else None)
+
+
+def _served_fallback(yardstick: object, model: object, data: object, n: int,
+                     measure: Identifiability) -> ForwardModel | None:
+    """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held-out of the yardstick's (the kNN, or
+    q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of :data:`SERVING_FALLBACKS` (SE_FD), fitted on
+    the checked rows; the ``served`` attribute of the result names each joint's (None: trusted). Cached per model."""
+    def build() -> ForwardModel | None:
+        base = _fitted_fallback(yardstick, model, data, n, measure.fallback_learned)
+        learned = measure.fallback_learned
+        served: list[str | None] = [None if t else ("knn" if learned is not None and learned[j] else "zero")
+                                    for j, t in enumerate(measure.determined)]
+        rows = _checked_rows(model, data, n)
+        if rows is None:
+            return base
+        (q, qd, qdd, tau), noise = rows
+        handed = ~np.asarray(measure.determined, dtype=bool)
+        best = np.asarray(measure.fallback_nmse, dtype=np.float64).copy()
+        split = _identify._blocks(len(q), HELDOUT_FOLDS) if len(q) >= 2 * HELDOUT_FOLDS else None
+        fitted: dict[str, tuple[object, np.ndarray]] = {}
+        for name in SERVING_FALLBACKS:
+            fac = FALLBACKS.get(name)
+            if fac is None or split is None:
+                continue
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    err = _identify._nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise), qdd)
+                    better = handed & (err < best)
+                    if better.any():
+                        fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise), better)
+            except (TypeError, ValueError, RuntimeError):  # too few rows, or a fit that fails: the yardstick serves
+                continue
+            for j in np.flatnonzero(better):
+                served[j], best[j] = name, err[j]
+        if not fitted:
+            if base is not None:
+                base.served = served
+            return base
+        models_ = [(m, np.array([s == name for s in served])) for name, (m, _) in fitted.items()]
+
+        def predict(qq: np.ndarray, qqd: np.ndarray, tt: np.ndarray) -> np.ndarray:
+            out = (np.zeros((len(qq), n)) if base is None
+                   else np.asarray(base.accel(qq, qqd, tt).qdd, dtype=np.float64).reshape(len(qq), n).copy())
+            for m, cols in models_:
+                if cols.any():
+                    out[:, cols] = np.asarray(m.predict(qq, qqd, tt), dtype=np.float64).reshape(len(qq), n)[:, cols]
+            return out
+
+        out = LearnedForward(predict, n, None)
+        out.served = served
+        return out
+
+    if data is not None:
+        return build()
+    entry = _MEASURED.get(model, lambda: [{}, set()])
+    key = ("served", id(measure))
+    if key not in entry[0]:
+        entry[0][key] = build()
+    return entry[0][key]
 
 
 def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int) -> ForwardModel | None:

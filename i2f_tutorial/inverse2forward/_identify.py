@@ -330,25 +330,59 @@ class FallbackFactory:
     default fallback for the joints the data do not determine (``fallback="auto"``).
 
     ``fit(q, qd, qdd, tau) -> ForwardModel`` fits it (a registered builder, :func:`register_fallback`: the library's
-    is a k-nearest-neighbour regressor of ``q̈`` on standardized ``(q, q̇, τ)``, :class:`~i2f_tutorial.models.KNNForwardModel`).
+    are a k-nearest-neighbour regressor of ``q̈`` on standardized ``(q, q̇, τ)``, ``"knn"``, and SE_FD, ``"se_fd"``).
+    A builder that takes the keyword ``qdd_noise_std`` gets the q̈ estimate's noise per joint where the rows carry it
+    (a log read by :meth:`Dataset.from_arrays <i2f_tutorial.data.Dataset.from_arrays>`). The last fits are kept per
+    rows (:data:`FALLBACK_CACHE`), so models fitted on the same data share one fallback fit.
 
     Args:
         name: the builder's name (for reports). fit: the builder.
     """
 
-    def __init__(self, name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any]) -> None:
-        self.name, self._fit = str(name), fit
+    def __init__(self, name: str, fit: Callable[..., Any]) -> None:
+        import inspect
 
-    def fit(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> Any:
-        """The fallback fitted on these rows."""
-        return self._fit(q, qd, qdd, tau)
+        self.name, self._fit = str(name), fit
+        try:
+            self._noise = "qdd_noise_std" in inspect.signature(fit).parameters
+        except (TypeError, ValueError):
+            self._noise = False
+        self._fits: dict[str, Any] = {}
+
+    def fit(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, *,
+            qdd_noise_std: np.ndarray | None = None) -> Any:
+        """The fallback fitted on these rows (the same rows again: the same fitted object)."""
+        import hashlib
+
+        h = hashlib.sha1()
+        for a in (q, qd, qdd, tau) + (() if qdd_noise_std is None or not self._noise else (qdd_noise_std,)):
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        key = h.hexdigest()
+        if key not in self._fits:
+            kw = {"qdd_noise_std": qdd_noise_std} if self._noise and qdd_noise_std is not None else {}
+            self._fits[key] = self._fit(q, qd, qdd, tau, **kw)
+            while len(self._fits) > FALLBACK_CACHE:
+                self._fits.pop(next(iter(self._fits)))
+        return self._fits[key]
 
     def heldout(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
-                split: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-        """``(m, n)`` the fallback's ``q̈`` at every row, each block's from a fallback fitted on the other blocks."""
+                split: list[tuple[np.ndarray, np.ndarray]], *, qdd_noise_std: np.ndarray | None = None) -> np.ndarray:
+        """``(m, n)`` the fallback's ``q̈`` at every row, each block's from a fallback fitted on the other blocks.
+
+        A fallback with ``conditioned_on`` (a GP: SE_FD) is fitted once on every row and each block predicted by its
+        posterior conditioned on the other blocks, its hyperparameters kept (as the inverse model's own check); any
+        other is refitted per block.
+        """
         out = np.empty_like(qdd)
+        kw = {"qdd_noise_std": qdd_noise_std} if self._noise and qdd_noise_std is not None else {}
+        whole = self.fit(q, qd, qdd, tau, **kw) if self._noise else None
+        if whole is not None and callable(getattr(whole, "conditioned_on", None)):
+            for tr, va in split:
+                out[va] = np.asarray(whole.conditioned_on(q[tr], qd[tr], tau[tr], qdd[tr]).predict(q[va], qd[va], tau[va]),
+                                     dtype=np.float64).reshape(len(va), -1)
+            return out
         for tr, va in split:
-            out[va] = np.asarray(self.fit(q[tr], qd[tr], qdd[tr], tau[tr]).predict(q[va], qd[va], tau[va]),
+            out[va] = np.asarray(self._fit(q[tr], qd[tr], qdd[tr], tau[tr], **kw).predict(q[va], qd[va], tau[va]),
                                  dtype=np.float64).reshape(len(va), -1)
         return out
 
@@ -356,10 +390,16 @@ class FallbackFactory:
         return f"FallbackFactory({self.name!r})"
 
 
+#: Fitted fallbacks a :class:`FallbackFactory` keeps (the last ones, per rows).
+FALLBACK_CACHE = 4
+
 #: The registered fallback builders, by name (:func:`register_fallback`); ``"auto"`` uses :data:`DEFAULT_FALLBACK`.
 FALLBACKS: dict[str, FallbackFactory] = {}
-#: The builder ``fallback="auto"`` uses (the models package registers ``"knn"`` on import).
+#: The builder ``fallback="auto"`` checks the solve against (the models package registers ``"knn"`` on import).
 DEFAULT_FALLBACK = "knn"
+#: The stronger builders ``fallback="auto"`` also tries on the joints handed over, held out the same way; a joint
+#: gets whichever predicts its held-out q̈ best (the models package registers ``"se_fd"``).
+SERVING_FALLBACKS: tuple[str, ...] = ("se_fd",)
 
 
 def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any]) -> FallbackFactory:

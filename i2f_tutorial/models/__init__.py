@@ -39,7 +39,7 @@ from ..gp import flush_denormals
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES",
            "POSTERIOR_METHODS", "LS_CONDITION_WARN", "KNNInverseModel", "KNNForwardModel", "PhysicallyConsistentLS",
-           "knn_fallback", "ReachForward", "REACH_QUANTILE"]
+           "knn_fallback", "se_fd_fallback", "ReachForward", "REACH_QUANTILE"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -365,4 +365,27 @@ def _nearest(train: np.ndarray, query: np.ndarray) -> np.ndarray:
     return NearestNeighbors(n_neighbors=1).fit(train).kneighbors(query)[0][:, 0]
 
 
+def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, *,
+                   qdd_noise_std: np.ndarray | None = None) -> "ForwardDynamicsGP":
+    """A serving fallback of :func:`~i2f_tutorial.inverse2forward.forward_model` (``fallback="auto"``, on the joints
+    handed over where it predicts their held-out q̈ better than the kNN and q̈ = 0): SE_FD (section 2.3, a
+    :class:`ForwardDynamicsGP` with the SE kernel and default knobs) fitted on these rows, a black box of their DoF.
+
+    Args:
+        q, qd, qdd, tau: ``(m, n)`` time-ordered rows.
+        qdd_noise_std: ``(n,)`` the q̈ estimate's noise std, where the rows come from a log whose q̈ the library
+            estimated (the fit sample keeps it): each joint's noise is held at least there
+            (``TrainingConfig.qdd_noise_floor``).
+    Returns:
+        The fitted model (its ``conditioned_on`` gives the held-out check without refitting hyperparameters).
+    """
+    from ..data import Dataset
+    from ..robots import black_box
+
+    meta = {} if qdd_noise_std is None else {"qdd_noise_std": [float(v) for v in np.asarray(qdd_noise_std).reshape(-1)]}
+    ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0, meta=meta)
+    return ForwardDynamicsGP(black_box(ds.dof), "se", progress=False).fit(ds)
+
+
 inverse2forward.register_fallback("knn", knn_fallback)
+inverse2forward.register_fallback("se_fd", se_fd_fallback)
