@@ -193,7 +193,9 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
 
     Returns:
         ``{"status": "ok", "torque" (inverse only), <ref>: acc_errors, <ref>_all (inverse only), "not_pd", "singular"
-        (inverse only, else None), "identifiability": {"ratio", "determined", "source", "threshold", "fallback_learned"} (inverse only),
+        (inverse only, else None), "identifiability": {"ratio", "determined", "source", "threshold", "fallback_learned",
+        "fallback_served"} (inverse only; ``fallback_served``: per joint the fallback serving it, ``"se_fd"``, ``"knn"`` or
+        ``"zero"``, None where trusted or where no fallback was fitted),
         "by_distance": {"torque", <ref>}, "predict_s"}`` or a failure.
     """
     from .. import inverse2forward
@@ -222,7 +224,8 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
                                           "determined": [bool(d) for d in idn.determined],
                                           "source": idn.source, "threshold": float(idn.threshold),
                                           "fallback_learned": (None if idn.fallback_learned is None
-                                                               else [bool(x) for x in idn.fallback_learned])}
+                                                               else [bool(x) for x in idn.fallback_learned]),
+                                          "fallback_served": getattr(getattr(fm, "fallback", None), "served", None)}
             for ref, qdd in references.items():
                 if qdd_all is not None:
                     out[f"{ref}_all"] = acc_errors(qdd_all, qdd)

@@ -27,6 +27,8 @@ REAL_NMSE_TITLES = {
     "acc_logged": "q̈ nMSE per joint (logged q̈), the default call",
     "acc_logged_all": "q̈ nMSE per joint (logged q̈), the solve on every joint (bounded repair)",
 }
+#: How a joint handed over is marked, by the fallback serving it (``fallback_served``).
+_SERVED = {"se_fd": "→ SE_FD", "knn": "→ kNN", "zero": "→ 0"}
 #: The ``what`` :func:`real_nmse_tables` shows, in the chapter's order.
 _CHAPTER_NMSE = ("torque", "acc", "acc_all", "acc_logged")
 
@@ -101,8 +103,9 @@ def real_nmse_tables(results: Mapping[str, Any], setting: str) -> list[Table]:
 def real_identifiability(results: Mapping[str, Any], setting: str, estimators: Sequence[str],
                          floor: Sequence[float | None] | None = None) -> Table:
     """What is predictable through the inertia, per joint: the nominal inertial torque's spread on the training
-    data, the measured torque's, the inertia floor, and per model its check of eq. 3 (``r_j``, ✓ trusted; → kNN or
-    → 0: handed to the kNN fallback or to q̈ = 0) with the default call's q̈ nMSE on the test segment.
+    data, the measured torque's, the inertia floor, and per model its check of eq. 3 (``r_j``, ✓ trusted;
+    → SE_FD, → kNN or → 0: the fallback serving a joint handed over, ``fallback_served``, else by
+    ``fallback_learned``) with the default call's q̈ nMSE on the test segment.
 
     Args:
         results: ``run.results`` of ``real_robots``. setting: e.g. ``"ur10:78"``.
@@ -134,15 +137,19 @@ def real_identifiability(results: Mapping[str, Any], setting: str, estimators: S
             if idn is None:
                 row.append("—")
                 continue
-            knn = idn.get("fallback_learned")
-            to = "→ kNN" if knn is not None and knn[j] else "→ 0"
+            served, knn = idn.get("fallback_served"), idn.get("fallback_learned")
+            if served is not None and served[j] is not None:
+                to = _SERVED[served[j]] if served[j] in _SERVED else f"→ {served[j]}"
+            else:
+                to = "→ kNN" if knn is not None and knn[j] else "→ 0"
             nmse = (acc or {}).get("nmse_per_joint")
             row.append(f"{_num(idn['ratio'][j], '.2g')} {'✓' if idn['determined'][j] else to}; "
                        f"{_num(None if nmse is None else nmse[j])}")
         rows.append(row)
     caption = (f"**{setting}**: per joint, the nominal inertial torque's spread on the training data, the measured "
                "torque's, the inertia floor (best torque model), and for each model its check $r_j$ "
-               "(✓ trusted; → kNN or → 0: handed to the kNN fallback or to q̈ = 0) and the default call's q̈ nMSE on "
+               "(✓ trusted; → SE_FD, → kNN or → 0: handed to the SE_FD or kNN fallback fitted on the same rows, or to "
+               "q̈ = 0, whichever predicted the joint's held-out q̈ best) and the default call's q̈ nMSE on "
                "the test segment")
     return Table(["joint", "std of B(q) q̈ (N·m)", "std of τ (N·m)", "inertia floor", *labels], rows, caption=caption)
 

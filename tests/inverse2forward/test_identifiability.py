@@ -209,9 +209,10 @@ def _curve(T=1500, seed=0):
     return q, qd, qdd, tau
 
 
-def test_the_default_fallback_is_a_knn_of_the_checked_rows():
-    """fallback="auto" (the default): joint 2, whose torque cannot give q̈ (B = 1e-3 under noise 0.1), gets the q̈
-    of a kNN forward model fitted on the same rows, which beats q̈ = 0 there; joint 1 is still solved by eq. 3."""
+def test_the_default_fallback_is_learned_on_the_checked_rows():
+    """fallback="auto" (the default): joint 2, whose torque cannot give q̈ (B = 1e-3 under noise 0.1), is checked
+    against a kNN forward model fitted on the same rows, which beats q̈ = 0 there, and served by whichever of that
+    kNN and SE_FD (fitted on the same rows) predicts its held-out q̈ best; joint 1 is still solved by eq. 3."""
     from i2f_tutorial import models
 
     q, qd, qdd, tau = _curve()
@@ -220,19 +221,115 @@ def test_the_default_fallback_is_a_knn_of_the_checked_rows():
     idn = fm.identifiability
     assert idn.undetermined == [1] and idn.fallback_learned.tolist() == [True, True]
     assert idn.fallback_nmse[1] < 0.4 and idn.predicted_nmse[0] < idn.fallback_nmse[0]
+    served = fm.fallback.served
+    assert served[0] is None and served[1] in ("se_fd", "knn")
     q2, qd2, qdd2, tau2 = _curve(seed=1)
     res = fm.accel(q2, qd2, tau2)
     assert res.fallback.tolist() == [False, True]
-    knn = models.knn_fallback(q, qd, qdd, tau)
-    np.testing.assert_allclose(res.qdd[:, 1], knn.predict(q2, qd2, tau2)[:, 1], rtol=0, atol=1e-12)
+    if served[1] == "se_fd":
+        expected = models.se_fd_fallback(q, qd, qdd, tau).predict(q2, qd2, tau2)
+    else:
+        expected = models.knn_fallback(q, qd, qdd, tau).predict(q2, qd2, tau2)
+    np.testing.assert_allclose(res.qdd[:, 1], expected[:, 1], rtol=0, atol=1e-9)
     assert np.mean((res.qdd[:, 1] - qdd2[:, 1]) ** 2) < 0.2 * np.var(qdd2[:, 1])  # far better than q̈ = 0
     zero = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback="zero")
     assert np.all(zero.accel(q2, qd2, tau2).qdd[:, 1] == 0.0)
+    knn = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback="knn")  # a named one serves alone
+    np.testing.assert_allclose(knn.accel(q2, qd2, tau2).qdd[:, 1],
+                               models.knn_fallback(q, qd, qdd, tau).predict(q2, qd2, tau2)[:, 1], rtol=0, atol=1e-12)
     assert isinstance(i2f.FALLBACKS["knn"], i2f.FallbackFactory) and i2f.DEFAULT_FALLBACK == "knn"
+    assert i2f.SERVING_FALLBACKS == ("se_fd",) and isinstance(i2f.FALLBACKS["se_fd"], i2f.FallbackFactory)
     with pytest.raises(TypeError, match="fallback"):
         i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback="nearest")
     with pytest.raises(TypeError, match="callable"):
         i2f.register_fallback("bad", 3)
+
+
+class _Oracle:
+    """A forward 'model' that knows q̈ on the rows it was fitted on (and predicts ``scale`` times it)."""
+
+    def __init__(self, q, qdd, scale):
+        self.rows = {q[i].tobytes(): qdd[i] for i in range(len(q))}
+        self.scale, self.dof = scale, q.shape[1]
+
+    def predict(self, q, qd, tau):
+        return self.scale * np.stack([self.rows.get(np.asarray(r).tobytes(), np.zeros(self.dof)) for r in q])
+
+
+def test_a_serving_fallback_serves_the_joints_handed_over_where_it_predicts_them_best(monkeypatch):
+    """SERVING_FALLBACKS are tried on the joints handed over only: one that predicts them better held out (here an
+    oracle of every row's q̈) serves them and is fitted once; one worse than the yardstick (the oracle's q̈ times
+    -3) does not; a trusted joint is never served."""
+    q, qd, qdd, tau = _curve()
+    fits = []
+
+    def oracle(scale):
+        def fit(q_, qd_, qdd_, tau_):
+            fits.append(len(q_))
+            whole = (q, qdd)  # knows every row of the curve, held out or not
+            return _Oracle(*whole, scale)
+        return fit
+
+    i2f.register_fallback("oracle_good", oracle(1.0))
+    i2f.register_fallback("oracle_bad", oracle(-3.0))
+    try:
+        monkeypatch.setattr(i2f, "SERVING_FALLBACKS", ("oracle_bad", "oracle_good"))
+        with pytest.warns(RuntimeWarning):
+            fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+        assert fm.fallback.served == [None, "oracle_good"]
+        res = fm.accel(q, qd, tau)
+        np.testing.assert_array_equal(res.qdd[:, 1], qdd[:, 1])  # the oracle's q̈ on joint 2
+        assert not np.array_equal(res.qdd[:, 0], qdd[:, 0])  # joint 1: eq. 3's solve, not the oracle
+        monkeypatch.setattr(i2f, "SERVING_FALLBACKS", ("oracle_bad",))
+        with pytest.warns(RuntimeWarning):
+            fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+        assert fm.fallback.served == [None, "knn"]
+    finally:
+        del i2f.FALLBACKS["oracle_good"], i2f.FALLBACKS["oracle_bad"]
+
+
+def test_a_fallback_factory_keeps_its_fit_per_rows_and_conditions_a_gp_instead_of_refitting():
+    from i2f_tutorial import data, models
+
+    q, qd, qdd, tau = _curve(T=300)
+    calls = []
+
+    def fit(q_, qd_, qdd_, tau_, *, qdd_noise_std=None):
+        calls.append(qdd_noise_std)
+        return models.se_fd_fallback(q_, qd_, qdd_, tau_, qdd_noise_std=qdd_noise_std)
+
+    fac = i2f.FallbackFactory("se_fd_test", fit)
+    noise = np.array([0.05, 0.01])
+    a = fac.fit(q, qd, qdd, tau, qdd_noise_std=noise)
+    assert fac.fit(q, qd, qdd, tau, qdd_noise_std=noise) is a and len(calls) == 1
+    np.testing.assert_array_equal(calls[0], noise)
+    assert a.gps_[0].noise_floor * a.gps_[0].y_scale == pytest.approx(0.05)  # the estimate's noise is the floor
+    split = data.blocked_folds(len(q), 5, 3)
+    held = fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise)
+    assert len(calls) == 1  # conditioned, not refitted
+    for tr, va in split:
+        np.testing.assert_allclose(held[va], a.conditioned_on(q[tr], qd[tr], tau[tr], qdd[tr]).predict(q[va], qd[va], tau[va]),
+                                   rtol=0, atol=1e-10)
+    assert fac.fit(q[:-1], qd[:-1], qdd[:-1], tau[:-1]) is not a and len(calls) == 2  # other rows: a new fit
+    plain = i2f.FallbackFactory("plain", lambda *rows: models.knn_fallback(*rows))
+    plain.fit(q, qd, qdd, tau, qdd_noise_std=noise)  # a builder without the keyword does not get it
+
+
+def test_the_fit_sample_keeps_the_qdd_estimate_noise(panda3):
+    from i2f_tutorial import data, protocols
+
+    ds = data.simulate(panda3, duration=0.5, seed=0)
+    ds.meta["qdd_noise_std"] = [0.1, 0.2, 0.3]
+
+    class M:
+        pass
+
+    m = M()
+    protocols.keep_fit_sample(m, ds)
+    np.testing.assert_array_equal(m.fit_sample_["qdd_noise_std"], [0.1, 0.2, 0.3])
+    del ds.meta["qdd_noise_std"]
+    protocols.keep_fit_sample(m, ds)
+    assert set(m.fit_sample_) == {"q", "qd", "qdd", "tau"}
 
 
 def test_a_fallback_that_loses_to_zero_is_not_used():

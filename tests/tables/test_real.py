@@ -149,3 +149,16 @@ def test_real_k_step_table(results):
         tables.real_k_step(results, "ur10:novel")
     with pytest.raises(ValueError, match="unknown setting"):
         tables.real_k_step(results, "ur10")
+
+
+def test_real_identifiability_marks_the_fallback_serving_each_joint(results):
+    import copy
+
+    res = copy.deepcopy(results)
+    idn = res["settings"]["ur10:8"]["estimators"]["gip"]["identifiability"]
+    idn["fallback_served"] = ["se_fd", None]
+    t = tables.real_identifiability(res, "ur10:8", ["gip"])
+    assert t.rows[0][4] == "0.043 → SE_FD; 0.977"
+    assert t.rows[1][4] == "1.3 ✓; 1.01"
+    idn["fallback_served"] = ["zero", None]
+    assert tables.real_identifiability(res, "ur10:8", ["gip"]).rows[0][4] == "0.043 → 0; 0.977"
