@@ -145,7 +145,14 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     the joints handed over get the ``q̈`` of a k-nearest-neighbour forward model fitted on the same rows
     (:func:`~i2f_tutorial.models.knn_fallback`: standardized ``(q, q̇, τ)``, ``k`` by blocked cross-validation, q̈ = 0
     beyond the distance that cross-validation tested it at), not zero, on each joint where it beats zero held out: a
-    joint is then trusted only where its solve beats that regressor held out too.
+    joint is then trusted only where its solve beats that regressor held out too. A joint handed over is then
+    served by the best, held out on the same blocks, of that regressor (or zero) and each of
+    :data:`SERVING_FALLBACKS` fitted on the same rows: SE_FD (:func:`~i2f_tutorial.models.se_fd_fallback`, its
+    posterior conditioned on the other blocks, its noise held at the q̈ estimate's own where the rows come from a
+    log), fitted once per rows and only where some joint is handed over; ``fm.fallback.served`` names each joint's
+    (None: trusted). On the real UR10 and Panda logs through ``black_box`` (``benchmarks/bench_real_targets.py
+    --unseen``) the default call of a GIP model trusts no joint, and SE_FD serves all but one (the kNN: q̈ nMSE of
+    the one-step velocity change 0.63 / 0.35, served: 0.36 / 0.17, as SE_FD itself).
 
     A model that keeps no fit sample, without ``data``, is composed as before (``fm.identifiability`` None).
 
@@ -163,8 +170,9 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
         threshold: the ``r_j`` a joint needs: None (default) is the mode's own, :data:`VALIDATED_THRESHOLD` (1,
             an in-sample nMSE of at most 1) for ``"auto"``, :data:`TRUST_THRESHOLD` (1) for the others.
         fallback: the undetermined joints' ``q̈``: ``"auto"`` (default: the registered builder
-            :data:`DEFAULT_FALLBACK`, a kNN forward model, fitted on the checked rows; ``q̈ = 0`` where there are no
-            rows or no builder), a name of :data:`FALLBACKS` or a :class:`FallbackFactory`, None or ``"zero"``
+            :data:`DEFAULT_FALLBACK`, a kNN forward model, fitted on the checked rows, and the
+            :data:`SERVING_FALLBACKS`, each joint served by the best held out; ``q̈ = 0`` where there are no rows or
+            no builder), a name (that builder alone) of :data:`FALLBACKS` or a :class:`FallbackFactory`, None or ``"zero"``
             (``q̈ = 0``), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a nominal model), or any forward model (a
             learned one such as SE_FD, a :class:`ForwardModel`) or inverse model (composed with ``trust="all"``).
         compiled: ``"auto"`` (default): where the model's kernel offers a compiled mean
