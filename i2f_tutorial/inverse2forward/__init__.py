@@ -40,7 +40,7 @@ from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FO
                         FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
                         training_states, validated_identifiability, warn_undetermined)
 from ._identify import data_arrays
-from . import _identify
+from ._fallback import fitted_fallback, served_fallback
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)
@@ -242,9 +242,9 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond)
     if trusted is not None and not trusted.all():
         if isinstance(fallback, str) and fallback == "auto" and measure is not None and measure.fallback_nmse is not None:
-            fb = _served_fallback(fb, model, data, n, measure)
+            fb = served_fallback(fb, model, data, n, measure, _MEASURED, SERVING_FALLBACKS)
         else:
-            fb = _fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned)
+            fb = fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned, _MEASURED)
         repair = "bounded" if repair is None else repair
         rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
         if measure is not None and isinstance(trust, str):
@@ -289,130 +289,6 @@ def _fallback_model(fallback: object, n: int) -> ForwardModel | FallbackFactory 
     if fm.dof != n:
         raise ValueError(f"the fallback has {fm.dof} joints, the model {n}")
     return fm
-
-
-def _fitted_fallback(fb: object, model: object, data: object, n: int,
-                     learned: np.ndarray | None = None) -> ForwardModel | None:
-    """A :class:`FallbackFactory` fitted on the checked rows (``data``, else the model's ``fit_sample_``; cached per
-    fitted model) as a :class:`ForwardModel` (``q̈ = 0`` on the joints where ``learned`` is False: the fitted
-    fallback lost to zero there, held out); None where there are no rows or the fit fails (q̈ = 0); anything else
-    as it is."""
-    if not isinstance(fb, FallbackFactory):
-        return fb
-    if learned is not None and not np.any(learned):
-        return None
-    fitted = _fitted_factory(fb, model, data, n)
-    if fitted is None or learned is None or np.all(learned):
-        return fitted
-    keep = np.asarray(learned, dtype=np.float64)
-    return LearnedForward(lambda q, qd, tau: np.asarray(fitted.predict(q, qd, tau), dtype=np.float64) * keep, n,
-                          getattr(fitted, "model", None))
-
-
-def _checked_rows(model: object, data: object, n: int) -> tuple[tuple[np.ndarray, ...], np.ndarray | None] | None:
-    """``((q, q̇, q̈, τ), q̈ noise std or None)`` of the checked rows (``data``, else the model's ``fit_sample_``), or
-    None where there are none or they carry no ``τ``."""
-    if data is not None:
-        (q, qd, qdd), tau = data_arrays(data, n)
-        meta = getattr(data, "meta", None)
-        noise = meta.get("qdd_noise_std") if isinstance(meta, dict) else None
-    else:
-        sample = getattr(model, "fit_sample_", None)
-        if sample is None:
-            return None
-        q, qd, qdd, tau = (np.asarray(sample[k], dtype=np.float64) for k in ("q", "qd", "qdd", "tau"))
-        noise = sample.get("qdd_noise_std")
-    if tau is None:
-        return None
-    noise = None if noise is None else np.asarray(noise, dtype=np.float64).reshape(-1)
-    return (q, qd, qdd, tau), (noise if noise is not None and noise.shape == (n,) and np.isfinite(noise).all() else None)
-
-
-def _served_fallback(yardstick: object, model: object, data: object, n: int,
-                     measure: Identifiability) -> ForwardModel | None:
-    """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held-out of the yardstick's (the kNN, or
-    q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of :data:`SERVING_FALLBACKS` (SE_FD), fitted on
-    the checked rows; the ``served`` attribute of the result names each joint's (None: trusted). Cached per model."""
-    def build() -> ForwardModel | None:
-        base = _fitted_fallback(yardstick, model, data, n, measure.fallback_learned)
-        learned = measure.fallback_learned
-        served: list[str | None] = [None if t else ("knn" if learned is not None and learned[j] else "zero")
-                                    for j, t in enumerate(measure.determined)]
-        rows = _checked_rows(model, data, n)
-        if rows is None:
-            return base
-        (q, qd, qdd, tau), noise = rows
-        handed = ~np.asarray(measure.determined, dtype=bool)
-        best = np.asarray(measure.fallback_nmse, dtype=np.float64).copy()
-        split = _identify._blocks(len(q), HELDOUT_FOLDS) if len(q) >= 2 * HELDOUT_FOLDS else None
-        fitted: dict[str, tuple[object, np.ndarray]] = {}
-        for name in SERVING_FALLBACKS:
-            fac = FALLBACKS.get(name)
-            if fac is None or split is None:
-                continue
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    err = _identify._nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise), qdd)
-                    better = handed & (err < best)
-                    if better.any():
-                        fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise), better)
-            except (TypeError, ValueError, RuntimeError):  # too few rows, or a fit that fails: the yardstick serves
-                continue
-            for j in np.flatnonzero(better):
-                served[j], best[j] = name, err[j]
-        if not fitted:
-            if base is not None:
-                base.served = served
-            return base
-        models_ = [(m, np.array([s == name for s in served])) for name, (m, _) in fitted.items()]
-
-        def predict(qq: np.ndarray, qqd: np.ndarray, tt: np.ndarray) -> np.ndarray:
-            out = (np.zeros((len(qq), n)) if base is None
-                   else np.asarray(base.accel(qq, qqd, tt).qdd, dtype=np.float64).reshape(len(qq), n).copy())
-            for m, cols in models_:
-                if cols.any():
-                    out[:, cols] = np.asarray(m.predict(qq, qqd, tt), dtype=np.float64).reshape(len(qq), n)[:, cols]
-            return out
-
-        out = LearnedForward(predict, n, None)
-        out.served = served
-        return out
-
-    if data is not None:
-        return build()
-    entry = _MEASURED.get(model, lambda: [{}, set()])
-    key = ("served", id(measure))
-    if key not in entry[0]:
-        entry[0][key] = build()
-    return entry[0][key]
-
-
-def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int) -> ForwardModel | None:
-    """:func:`_fitted_fallback`'s fit, cached per fitted model where the rows are its own."""
-
-    def build() -> ForwardModel | None:
-        if data is not None:
-            (q, qd, qdd), tau = data_arrays(data, n)
-        else:
-            sample = getattr(model, "fit_sample_", None)
-            if sample is None:
-                return None
-            q, qd, qdd, tau = (np.asarray(sample[k], dtype=np.float64) for k in ("q", "qd", "qdd", "tau"))
-        if tau is None:
-            return None
-        try:
-            return forward_model(fb.fit(q, qd, qdd, tau))
-        except (TypeError, ValueError):
-            return None
-
-    if data is not None:
-        return build()
-    entry = _MEASURED.get(model, lambda: [{}, set()])
-    key = ("fallback", fb.name)
-    if key not in entry[0]:
-        entry[0][key] = build()
-    return entry[0][key]
 
 
 def _trusted_joints(model: object, n: int, trust: object, data: object, threshold: float | None, mean: object,

@@ -284,7 +284,7 @@ VALIDATED_THRESHOLD = 1.0
 FORGIVEN_BLOCKS = 1
 
 
-def _nmse(pred: np.ndarray, ref: np.ndarray, blocks: list[np.ndarray] | None = None) -> np.ndarray:
+def block_nmse(pred: np.ndarray, ref: np.ndarray, blocks: list[np.ndarray] | None = None) -> np.ndarray:
     """``(n,)`` mean squared error over the reference's variance per joint (inf where a prediction is not finite;
     ``blocks``: per joint the nMSE of the worst of these row blocks but :data:`FORGIVEN_BLOCKS`, each block's mean
     squared error over the same variance)."""
@@ -305,7 +305,7 @@ def _nmse(pred: np.ndarray, ref: np.ndarray, blocks: list[np.ndarray] | None = N
 HELDOUT_FOLDS = 5
 
 
-def _blocks(m: int, folds: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def heldout_blocks(m: int, folds: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """Blocked folds of ``m`` time-ordered rows with a purge gap of 1 % of the rows (:func:`~i2f_tutorial.data.blocked_folds`)."""
     from ..data import blocked_folds
 
@@ -505,7 +505,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         raise ValueError(f"identifiability needs at least 2 states, got {len(q)}")
     rcond = DEFAULT_RCOND if rcond is None else rcond
     folds = int(check_number("folds", folds, low=2, strict=False, integer=True))
-    split = _blocks(len(q), folds) if len(q) >= 2 * folds else None
+    split = heldout_blocks(len(q), folds) if len(q) >= 2 * folds else None
     conditioned = bool(heldout) and callable(getattr(model, "conditioned_on", None)) and split is not None
     fb_qdd = None
     if isinstance(fallback, FallbackFactory):
@@ -531,17 +531,17 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         blocks = [va for _, va in split] if (conditioned or fb_qdd is not None) else None  # held out: by block
         # the fitted fallback against q̈ = 0: the held-out nMSE over every row (a regressor's q̈ is bounded by the
         # training q̈, so no block blows it up; the worst-block rule is for eq. 3's solve, which can)
-        fb_err = np.full(n, np.inf) if fb_qdd is None else _nmse(fb_qdd, qdd)
+        fb_err = np.full(n, np.inf) if fb_qdd is None else block_nmse(fb_qdd, qdd)
         learned = None
         if fb_qdd is not None:  # per joint, the better of the fitted fallback and q̈ = 0 serves
-            zero = _nmse(np.zeros_like(qdd), qdd)
+            zero = block_nmse(np.zeros_like(qdd), qdd)
             learned = fb_err < zero
             fb_qdd = np.where(learned, fb_qdd, 0.0)
             fb_err = np.where(learned, fb_err, zero)
         inertial = np.einsum("tij,tj->ti", B, qdd)
         resid = (tau - (nh + inertial)).std(axis=0)
         inertial_std = inertial.std(axis=0)
-        nmse = _nmse(solve_components(q, B, nh, tau, repair=False, rcond=rcond).qdd, qdd, blocks)
+        nmse = block_nmse(solve_components(q, B, nh, tau, repair=False, rcond=rcond).qdd, qdd, blocks)
         ratio = np.where(nmse > 0, 1.0 / np.sqrt(np.where(nmse > 0, nmse, 1.0)), np.inf)
         trusted = np.ones(n, dtype=bool)
         predicted = None
@@ -559,7 +559,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
                     t = trusted.copy()
                     t[j] = True
                     pf = PartialForward(model, n, t, fallback=fallback, repair="bounded", rcond=rcond)
-                    err = _nmse(pf.solve(q, (g, B, nh), tau, qd=qd, fallback_qdd=fb_qdd).qdd, qdd, blocks)
+                    err = block_nmse(pf.solve(q, (g, B, nh), tau, qd=qd, fallback_qdd=fb_qdd).qdd, qdd, blocks)
                     if (np.all(err[t] <= np.minimum(1.0 / threshold ** 2, fb_err[t]))
                             and (best is None or err[j] < best[1][j])):
                         best = (j, err)

@@ -377,14 +377,15 @@ def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarr
             estimated (the fit sample keeps it): each joint's noise is held at least there
             (``TrainingConfig.qdd_noise_floor``).
     Returns:
-        The fitted model (its ``conditioned_on`` gives the held-out check without refitting hyperparameters).
+        The fitted model (its ``conditioned_on`` gives the held-out check without refitting hyperparameters; it
+        keeps no Cholesky factor, so a fallback kept for reuse holds its weights only).
     """
     from ..data import Dataset
     from ..robots import black_box
 
     meta = {} if qdd_noise_std is None else {"qdd_noise_std": [float(v) for v in np.asarray(qdd_noise_std).reshape(-1)]}
     ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0, meta=meta)
-    return ForwardDynamicsGP(black_box(ds.dof), "se", progress=False).fit(ds)
+    return ForwardDynamicsGP(black_box(ds.dof), "se", progress=False, keep_cholesky=False).fit(ds)  # no variances: lean
 
 
 inverse2forward.register_fallback("knn", knn_fallback)
