@@ -74,8 +74,8 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
     def build() -> ForwardModel | None:
         base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache)
         learned = measure.fallback_learned
-        served: list[str | None] = [None if t else ("knn" if learned is not None and learned[j] else "zero")
-                                    for j, t in enumerate(measure.determined)]
+        served: list[str | None] = [None if t else ("knn" if base is not None and learned is not None and learned[j]
+                                                    else "zero") for j, t in enumerate(measure.determined)]
         rows = checked_rows(model, data, n)
         if rows is None:
             return base
@@ -130,17 +130,11 @@ def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, ca
     """:func:`fitted_fallback`'s fit, cached per fitted model where the rows are its own."""
 
     def build() -> ForwardModel | None:
-        if data is not None:
-            (q, qd, qdd), tau = data_arrays(data, n)
-        else:
-            sample = getattr(model, "fit_sample_", None)
-            if sample is None:
-                return None
-            q, qd, qdd, tau = (np.asarray(sample[k], dtype=np.float64) for k in ("q", "qd", "qdd", "tau"))
-        if tau is None:
+        rows = checked_rows(model, data, n)
+        if rows is None:
             return None
         try:
-            return _as_forward(fb.fit(q, qd, qdd, tau), n)
+            return _as_forward(fb.fit(*rows[0]), n)
         except (TypeError, ValueError):
             return None
 
