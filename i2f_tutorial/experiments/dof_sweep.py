@@ -54,7 +54,7 @@ if TYPE_CHECKING:
 
     from ..robots import Robot
 
-__all__ = ["PAPER_TABLE1", "DofSweep", "DOF_SWEEP", "run", "rmse_table"]
+__all__ = ["PAPER_TABLE1", "DofSweep", "DOF_SWEEP", "run", "rmse_table", "rmse_rows"]
 
 #: Table 1 of Dalla Libera et al., "Forward Dynamics Estimation from Data-Driven Inverse Dynamics
 #: Learning", IFAC 2023: inverse-dynamics RMSE (N·m) of the SE and GIP models per DoF of the PANDA.
@@ -190,14 +190,14 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
     return DOF_SWEEP.run(profile, settings=dofs, **kwargs)
 
 
-def rmse_table(results: dict) -> str:
+def rmse_rows(results: dict) -> tuple[list[str], list[list[str]]]:
     """Markdown table of the torque RMSEs, ours beside the paper's Table 1 with the ratio ours/paper.
 
     Args:
         results: ``run.results`` of the DoF sweep (one row group per estimator in ``results["rmse"]``;
             the paper's rows where Table 1 has the estimator).
     Returns:
-        A Markdown table (N·m, vs the noise-free test torques).
+        ``(header, rows)`` of the table (N·m, vs the noise-free test torques).
     """
     names = list(results["rmse"])
     dofs = sorted({int(k) for name in names for k in results["rmse"][name]})
@@ -212,4 +212,9 @@ def rmse_table(results: dict) -> str:
             rows.append([label, "paper"] + ["–" if p is None else f"{p:.4f}" for p in paper])
             rows.append([label, "ours / paper"] + ["–" if p is None or o is None else f"{o / p:.2f}"
                                                    for o, p in zip(ours, paper)])
-    return md_table(["estimator", ""] + [f"{d} DoF" for d in dofs], rows)
+    return ["estimator", ""] + [f"{d} DoF" for d in dofs], rows
+
+
+def rmse_table(results: dict) -> str:
+    """:func:`rmse_rows` as a Markdown table (``tables.torque_rmse`` is the same as a :class:`~i2f_tutorial.tables.Table`)."""
+    return md_table(*rmse_rows(results))

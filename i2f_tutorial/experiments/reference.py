@@ -16,7 +16,7 @@ import numpy as np
 from ..book import md_table
 from ..estimators import labels
 
-__all__ = ["REFERENCE_FILE", "reference_results", "compare_with_reference"]
+__all__ = ["REFERENCE_FILE", "reference_results", "reference_rows", "compare_with_reference"]
 
 #: The file of earlier results (inside the package).
 REFERENCE_FILE = Path(__file__).with_name("reference") / "paper-before-issue-9.json"
@@ -53,7 +53,7 @@ def _note_worst(worst: dict[str, float], block: str, now: list, before: list) ->
     worst[block] = max([worst.get(block, 0.0), *ratios])
 
 
-def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
+def reference_rows(results: dict) -> tuple[list[str], list[list[str]], dict[str, float]]:
     """Today's ``results`` beside the reference figures of the same experiment, with the ratios.
 
     DoF sweep: the torque RMSE of each inverse estimator (table 1) and the median acceleration
@@ -63,7 +63,7 @@ def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
     Args:
         results: ``run.results`` of the paper profile.
     Returns:
-        ``(markdown table, largest ratio now / before per block)``.
+        ``(header, rows, largest ratio now / before per block)``.
     Raises:
         ValueError: results of another profile (the reference is the paper profile's).
     """
@@ -96,4 +96,11 @@ def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
                 rows += _row(text.get(est, est), "median |q̈ error|", now, before)
                 _note_worst(worst, "acc_median", now, before)
         head = [f"{s} s" for s in cols]
-    return md_table(["estimator", ""] + head, rows), {k: float(np.round(v, 4)) for k, v in worst.items()}
+    return ["estimator", ""] + head, rows, {k: float(np.round(v, 4)) for k, v in worst.items()}
+
+
+def compare_with_reference(results: dict) -> tuple[str, dict[str, float]]:
+    """:func:`reference_rows` as ``(Markdown table, largest ratio now / before per block)`` (``tables.reference_comparison``
+    is the same with a :class:`~i2f_tutorial.tables.Table`)."""
+    header, rows, worst = reference_rows(results)
+    return md_table(header, rows), worst

@@ -165,40 +165,13 @@ def torque_rmse(results: Mapping[str, Any]) -> Table:
     Raises:
         TypeError: ``results`` not a mapping. ValueError: results of another experiment, or without ``rmse``.
     """
-    from ..estimators import labels
-    from ..experiments.dof_sweep import PAPER_TABLE1
+    from ..experiments.dof_sweep import rmse_rows
 
     _results(results, "dof_sweep", "rmse")
-    names = list(results["rmse"])
-    dofs = sorted({int(k) for name in names for k in results["rmse"][name]})
-    text = labels()
-    rows = []
-    for name in names:
-        label = text.get(name, name)
-        ours = [results["rmse"][name].get(str(d)) for d in dofs]
-        rows.append([label, "ours"] + [fmt(o, ".4f", DASH) for o in ours])
-        if name in PAPER_TABLE1:
-            paper = [PAPER_TABLE1[name].get(d) for d in dofs]
-            rows.append([label, "paper"] + [fmt(p, ".4f", DASH) for p in paper])
-            rows.append([label, "ours / paper"] + [DASH if p is None or o is None else fmt(o / p, ".2f", DASH)
-                                                   for o, p in zip(ours, paper)])
-    return Table(["estimator", ""] + [f"{d} DoF" for d in dofs], rows)
+    return Table(*rmse_rows(dict(results)))
 
 
 # -- both paper experiments -----------------------------------------------------------------------------------
-def _now_before(label: str, what: str, now: list, before: list) -> list[list[str]]:
-    """The three rows of one comparison: now, before, and the ratio now / before."""
-    ratio = [DASH if a is None or b is None or b == 0 else fmt(a / b, ".2f", DASH) for a, b in zip(now, before)]
-    return [[label, f"{what}, now"] + [fmt(v, ".4g", DASH) for v in now],
-            ["", "before"] + [fmt(v, ".4g", DASH) for v in before],
-            ["", "now / before"] + ratio]
-
-
-def _worst(worst: dict[str, float], block: str, now: list, before: list) -> None:
-    """Keep the largest ratio now / before of ``block`` (cells missing or zero on either side skipped)."""
-    worst[block] = max([worst.get(block, 0.0), *[a / b for a, b in zip(now, before) if a and b]])
-
-
 def reference_comparison(results: Mapping[str, Any]) -> tuple[Table, dict[str, float]]:
     """Today's paper-profile numbers beside the figures the book showed before the fits were made faster.
 
@@ -217,8 +190,7 @@ def reference_comparison(results: Mapping[str, Any]) -> tuple[Table, dict[str, f
         ValueError: results of another profile than ``paper`` (the earlier figures are its), or of an experiment
             with no earlier figures.
     """
-    from ..estimators import labels
-    from ..experiments.reference import reference_results
+    from ..experiments.reference import reference_rows
 
     if not isinstance(results, Mapping):
         raise TypeError(f"expected run.results of the dof_sweep or data_efficiency (a mapping), "
@@ -228,35 +200,9 @@ def reference_comparison(results: Mapping[str, Any]) -> tuple[Table, dict[str, f
     experiment = results.get("experiment")
     if experiment not in ("dof_sweep", "data_efficiency"):
         raise ValueError(f"expected the results of 'dof_sweep' or 'data_efficiency', got those of {experiment!r}")
-    ref = reference_results(experiment)
-    text = labels()
-    rows: list[list[str]] = []
-    worst: dict[str, float] = {}
-    if experiment == "dof_sweep":
-        _results(results, experiment, "rmse", "acc_error")
-        cols = sorted({int(d) for per in results["acc_error"].values() for d in per})
-        for est, per in results["rmse"].items():
-            if est in ref["rmse"]:
-                now, before = [per.get(str(d)) for d in cols], [ref["rmse"][est].get(str(d)) for d in cols]
-                rows += _now_before(text.get(est, est), "torque RMSE", now, before)
-                _worst(worst, "rmse", now, before)
-        for est, per in results["acc_error"].items():
-            if est in ref["acc_error"]:
-                now = [per.get(str(d), {}).get("median") for d in cols]
-                before = [ref["acc_error"][est].get(str(d), {}).get("median") for d in cols]
-                rows += _now_before(text.get(est, est), "median |q̈ error|", now, before)
-                _worst(worst, "acc_median", now, before)
-        head = [f"{d} DoF" for d in cols]
-    else:
-        _results(results, experiment, "median_all")
-        secs = sorted({s for per in results["median_all"].values() for s in per}, key=float)
-        for est, per in results["median_all"].items():
-            if est in ref["median_all"]:
-                now, before = [per.get(s) for s in secs], [ref["median_all"][est].get(s) for s in secs]
-                rows += _now_before(text.get(est, est), "median |q̈ error|", now, before)
-                _worst(worst, "acc_median", now, before)
-        head = [f"{s} s" for s in secs]
-    return Table(["estimator", ""] + head, rows), {k: float(np.round(v, 4)) for k, v in worst.items()}
+    _results(results, experiment, *(("rmse", "acc_error") if experiment == "dof_sweep" else ("median_all",)))
+    header, rows, worst = reference_rows(dict(results))
+    return Table(header, rows), worst
 
 
 # -- the data efficiency (chapter 5) --------------------------------------------------------------------------
