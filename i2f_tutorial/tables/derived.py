@@ -225,7 +225,7 @@ def nystrom_error(results: Mapping[str, Any], estimators: Sequence[str]) -> Tabl
 
 def rollout_bands(results: Mapping[str, Any], estimators: Sequence[str]) -> Table:
     """Open-loop rollouts with their first-order band: how many integrated, and how often the recorded positions at
-    the end lie within 1σ and 2σ (averaged over joints), with the median |z|.
+    the end lie within 1σ and 2σ (averaged over joints), with the median ``|z|``.
 
     Args:
         results: ``run.results`` of the ``uncertainty`` experiment.

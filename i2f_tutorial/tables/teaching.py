@@ -9,7 +9,7 @@ Chapter 2 (GP inverse dynamics), the inverse models named by their kernel ("SE",
 Chapter 3 (from inverse to forward dynamics), the models named by their estimator label ("GIP (I2F)"...):
 
 * :func:`component_errors`: the error of ĝ, B̂ and n̂ (eqs. 7-9) against the rigid-body truth;
-* :func:`acceleration_error_modules`: the error modules |q̈̂ - q̈| per joint and pooled (median, 90th percentile);
+* :func:`acceleration_error_modules`: the error modules ``|q̈̂ - q̈|`` per joint and pooled (median, 90th percentile);
 * :func:`repair_effects`: the q̈ errors without and with each repair of a non-PD B̂;
 * :func:`friction_models`: the models trained on the robot without and with friction, their torque, n̂, B̂ and q̈
   errors;
@@ -199,7 +199,7 @@ def component_errors(components: Mapping[str, tuple[np.ndarray, np.ndarray, np.n
 
 
 def acceleration_error_modules(qdd_hat: Mapping[str, np.ndarray], qdd: np.ndarray) -> Table:
-    """The error modules |q̈̂ - q̈| (rad/s²) of each forward model on the test trajectory: the median per joint, the
+    """The error modules ``|q̈̂ - q̈|`` (rad/s²) of each forward model on the test trajectory: the median per joint, the
     median and the 90th percentile of all (chapter 3).
 
     Args:
@@ -233,7 +233,7 @@ def repair_effects(effects: Iterable[tuple[str, float | None, tuple[np.ndarray, 
         effects: one ``(estimator, seconds, effect)`` per row: ``seconds`` the training data of a model fitted on
             less than the chapter's data (the row reads "GIP (I2F), 1 s of data"), or None; ``effect`` is
             ``(not_pd, errors, repaired, change)``: ``not_pd`` (T,) True where B̂ is not PD, ``errors`` (T, n) the
-            |q̈ - q̈_true| of the unrepaired solve, ``repaired`` ``{"reflect": errors, "clip": errors}`` of the
+            ``|q̈ - q̈_true|`` of the unrepaired solve, ``repaired`` ``{"reflect": errors, "clip": errors}`` of the
             repaired solves, ``change`` the largest change of q̈ by ``"reflect"``.
     Returns:
         The table; a median over no samples (no non-PD B̂) shows "–".
@@ -344,11 +344,11 @@ def coupling_errors(entries: Iterable[tuple[float, float, np.ndarray, np.ndarray
 
     Args:
         entries: one ``(kappa, fraction, B_hat, qdd_i2f, qdd_at_velocity, not_pd)`` per row: ``kappa`` in
-            kg·m²·s/rad, ``fraction`` κ max|q̇| / min Bᵢᵢ, ``B_hat`` (T, n, n) eq. 8 on the coupled model,
+            kg·m²·s/rad, ``fraction`` κ max ``|q̇|`` / min Bᵢᵢ, ``B_hat`` (T, n, n) eq. 8 on the coupled model,
             ``qdd_i2f`` and ``qdd_at_velocity`` (T, n) the two solves, ``not_pd`` the samples whose true slope
             B + κ diag(q̇) is not PD.
         B: the rigid-body inertia (T, n, n). qdd: the true accelerations (T, n); the median error is also shown
-            relative to median |q̈|.
+            relative to median ``|q̈|``.
     Returns:
         The table, one row per entry.
     Raises:
