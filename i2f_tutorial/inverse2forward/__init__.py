@@ -36,6 +36,7 @@ from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forw
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
 from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, SERVING_FALLBACKS,
+                        SERVING_MARGIN,
                         TRUST_THRESHOLD, VALIDATED_THRESHOLD,
                         FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
                         training_states, validated_identifiability, warn_undetermined)
@@ -59,7 +60,7 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
            "identifiability", "validated_identifiability", "training_states", "TRUST_THRESHOLD", "VALIDATED_THRESHOLD",
            "MEASURE_ROWS", "TRUST_MODES", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS",
-           "FORGIVEN_BLOCKS", "register_fallback", "SERVING_FALLBACKS"]
+           "FORGIVEN_BLOCKS", "register_fallback", "SERVING_FALLBACKS", "SERVING_MARGIN"]
 
 #: The values of :func:`forward_model`'s ``trust`` besides an explicit mask: ``"auto"`` (decided from the data, the
 #: default: :func:`validated_identifiability`), ``"all"`` (the plain solve of eq. 3 on every joint), ``"ratio"`` and
@@ -147,7 +148,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     beyond the distance that cross-validation tested it at), not zero, on each joint where it beats zero held out: a
     joint is then trusted only where its solve beats that regressor held out too. A joint handed over is then
     served by the best, held out on the same blocks, of that regressor (or zero) and each of
-    :data:`SERVING_FALLBACKS` fitted on the same rows: SE_FD (:func:`~i2f_tutorial.models.se_fd_fallback`, its
+    :data:`SERVING_FALLBACKS` fitted on the same rows (by a margin, :data:`SERVING_MARGIN`): SE_FD (:func:`~i2f_tutorial.models.se_fd_fallback`, its
     posterior conditioned on the other blocks, its noise held at the q̈ estimate's own where the rows come from a
     log), fitted once per rows and only where some joint is handed over; ``fm.fallback.served`` names each joint's
     (None: trusted). On the real UR10 and Panda logs through ``black_box`` (``benchmarks/bench_real_targets.py

@@ -12,7 +12,7 @@ import warnings
 
 import numpy as np
 
-from ._identify import FALLBACKS, HELDOUT_FOLDS, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
+from ._identify import FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
 from ._model import CompileCache, ForwardModel, LearnedForward
 
 __all__ = ["fitted_fallback", "served_fallback", "checked_rows"]
@@ -69,7 +69,8 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
                     cache: CompileCache, serving: tuple[str, ...]) -> ForwardModel | None:
     """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held out of the yardstick's (the kNN,
     or q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of ``serving`` (the package's
-    :data:`SERVING_FALLBACKS`: SE_FD), fitted on the checked rows; the ``served`` attribute of the result names each
+    :data:`SERVING_FALLBACKS`: SE_FD, which must beat the best before it by :data:`SERVING_MARGIN`), fitted on
+    the checked rows; the ``served`` attribute of the result names each
     joint's (None: trusted). Cached per model in ``cache``."""
     def build() -> ForwardModel | None:
         base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache)
@@ -92,7 +93,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
                     err = block_nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise), qdd)
-                    better = handed & (err < best)
+                    better = handed & (err < SERVING_MARGIN * best)
                     if better.any():
                         fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise), better)
             except (TypeError, ValueError, RuntimeError):  # too few rows, or a fit that fails: the yardstick serves

@@ -21,7 +21,7 @@ Lagrangian models too), :func:`i2f_tutorial.protocols.load_model` ``(path, robot
 """
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -301,40 +301,83 @@ REACH_QUANTILE = 0.95
 
 
 class ReachForward:
-    """A kNN forward model that answers only within its reach: q̈ = 0 at a query farther from every training row
-    than the held-out rows of its own cross-validation were (the default fallback of
-    :func:`~i2f_tutorial.inverse2forward.forward_model`, :func:`knn_fallback`).
+    """A forward model that answers only within its reach: q̈ = 0 at a query farther from every training row
+    than the held-out rows of its own cross-validation were (the fallbacks of
+    :func:`~i2f_tutorial.inverse2forward.forward_model`: :func:`knn_fallback`, :func:`se_fd_fallback`).
 
-    On a log a kNN regressor is validated on blocks of time whose states lie near other blocks' (a trajectory); at a
-    state far from all of them (the novel split: at least 0.5 standardized units away) its average of distant
-    neighbours' q̈ is worse than predicting none (nMSE 1.4-5 on the real logs' novel split), so it fails soft
-    there. The reach is the :data:`REACH_QUANTILE` quantile of the validation rows' distance to their fold's
-    training rows, in the model's standardized inputs.
+    On a log a regressor is validated on blocks of time whose states lie near other blocks' (a trajectory); at a
+    state far from all of them (the novel split: at least 0.5 standardized units away) a kNN's average of distant
+    neighbours' q̈ is worse than predicting none (nMSE 1.4-5 on the real logs' novel split), and SE_FD, long in its
+    torque lengthscales, continues its slope in τ (the real UR10 after 8 s: 29 on the wrist, q̈ three times the
+    training range), so it fails soft there. The reach is the :data:`REACH_QUANTILE` quantile of the validation
+    rows' distance to their fold's training rows, in standardized ``(q, q̇, τ)``.
 
+    Args:
+        model: the fitted forward model (``predict(q, qd, tau)``; a :class:`KNNForwardModel` measures distance in
+            its own standardized inputs). reach: the distance (standardized units).
+        mean, scale, rows: for another model, the standardization of ``(q, q̇, τ)`` and the standardized training
+            rows ``(m, 3n)`` the distance is measured to.
+        bounds: ``(low, high)``, ``(n,)`` each, or None: the q̈ the model may answer, per joint (the training q̈'s
+            range: a kNN never leaves it, a GP continuing a slope may); answers beyond are clipped.
     Attributes:
-        model: the fitted :class:`KNNForwardModel`. reach: the distance (standardized units). dof, robot: the model's.
+        model, reach; dof, robot: the model's.
     """
 
     dynamics = "forward"
 
-    def __init__(self, model: KNNForwardModel, reach: float) -> None:
-        self.model, self.reach = model, float(reach)
-        self.dof, self.robot = model.n, model.robot
+    def __init__(self, model: Any, reach: float, *, mean: np.ndarray | None = None, scale: np.ndarray | None = None,
+                 rows: np.ndarray | None = None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.model, self.reach, self.bounds = model, float(reach), bounds
+        self.dof = int(getattr(model, "n", None) or getattr(model, "dof"))
+        self.robot = getattr(model, "robot", None)
+        self._own = rows is None
+        if rows is not None:
+            from sklearn.neighbors import NearestNeighbors
+
+            self._mean, self._scale = np.asarray(mean, dtype=np.float64), np.asarray(scale, dtype=np.float64)
+            self._nn = NearestNeighbors(n_neighbors=1).fit(np.asarray(rows, dtype=np.float64))
 
     def distance(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """``(T,)`` each query's distance to its nearest training row (standardized inputs)."""
-        m = self.model
-        (a, b, c), _ = as_batches(m.n, q=q, qd=qd, tau=tau)
-        x = (np.hstack([a, b, c]) - m.x_mean_) / m.x_scale_
-        return m._knn.kneighbors(x, n_neighbors=1)[0][:, 0]
+        (a, b, c), _ = as_batches(self.dof, q=q, qd=qd, tau=tau)
+        x = np.hstack([a, b, c])
+        if self._own:
+            m = self.model
+            return m._knn.kneighbors((x - m.x_mean_) / m.x_scale_, n_neighbors=1)[0][:, 0]
+        return self._nn.kneighbors((x - self._mean) / self._scale, n_neighbors=1)[0][:, 0]
 
     def predict(self, q: npt.ArrayLike, qd: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
-        """The kNN's q̈, ``(T, n)``, zero on the rows beyond :attr:`reach`."""
+        """The model's q̈, ``(T, n)`` (within :attr:`bounds`), zero on the rows beyond :attr:`reach`."""
         out = np.asarray(self.model.predict(q, qd, tau), dtype=np.float64).reshape(-1, self.dof)
+        if self.bounds is not None:
+            out = np.clip(out, self.bounds[0], self.bounds[1])
         out[self.distance(q, qd, tau) > self.reach] = 0.0
         return out
 
     __call__ = predict
+
+    def conditioned_on(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, qdd: np.ndarray) -> "ReachForward":
+        """The model conditioned on these rows (its ``conditioned_on``: a GP's posterior on them, hyperparameters
+        kept), answering within the same reach of these rows (the held-out check of a fallback,
+        :meth:`FallbackFactory.heldout <i2f_tutorial.inverse2forward.FallbackFactory.heldout>`).
+
+        Raises:
+            TypeError: the model cannot be conditioned, or measures distance in its own inputs (a kNN).
+        """
+        if self._own or not callable(getattr(self.model, "conditioned_on", None)):
+            raise TypeError(f"{type(self.model).__name__} in its reach cannot be conditioned on other rows")
+        rows = (np.hstack([q, qd, tau]) - self._mean) / self._scale
+        bounds = None if self.bounds is None else (np.min(qdd, axis=0), np.max(qdd, axis=0))
+        return ReachForward(self.model.conditioned_on(q, qd, tau, qdd), self.reach, mean=self._mean,
+                            scale=self._scale, rows=rows, bounds=bounds)
+
+
+def _reach(x: np.ndarray, n_folds: int, gap: int) -> float:
+    """The :data:`REACH_QUANTILE` quantile of each blocked fold's validation rows' distance to its training rows."""
+    from ..data import blocked_folds
+
+    dist = [_nearest(x[tr], x[va]) for tr, va in blocked_folds(len(x), n_folds, gap)]
+    return float(np.quantile(np.concatenate(dist), REACH_QUANTILE))
 
 
 def knn_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> ReachForward:
@@ -348,14 +391,13 @@ def knn_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray
     Returns:
         The fitted fallback.
     """
-    from ..data import Dataset, blocked_folds
+    from ..data import Dataset
     from ..robots import black_box
 
     ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0)
     model = KNNForwardModel(black_box(ds.dof), gap_seconds=max(1, len(q) // 100), check_robot=False).fit(ds)
     x = (np.hstack([ds.q, ds.qd, ds.tau]) - model.x_mean_) / model.x_scale_
-    dist = [_nearest(x[tr], x[va]) for tr, va in blocked_folds(len(x), model.n_folds, model.folds_gap_)]
-    return ReachForward(model, float(np.quantile(np.concatenate(dist), REACH_QUANTILE)))
+    return ReachForward(model, _reach(x, model.n_folds, model.folds_gap_))
 
 
 def _nearest(train: np.ndarray, query: np.ndarray) -> np.ndarray:
@@ -366,10 +408,12 @@ def _nearest(train: np.ndarray, query: np.ndarray) -> np.ndarray:
 
 
 def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, *,
-                   qdd_noise_std: np.ndarray | None = None) -> "ForwardDynamicsGP":
+                   qdd_noise_std: np.ndarray | None = None) -> ReachForward:
     """A serving fallback of :func:`~i2f_tutorial.inverse2forward.forward_model` (``fallback="auto"``, on the joints
     handed over where it predicts their held-out q̈ better than the kNN and q̈ = 0): SE_FD (section 2.3, a
-    :class:`ForwardDynamicsGP` with the SE kernel and default knobs) fitted on these rows, a black box of their DoF.
+    :class:`ForwardDynamicsGP` with the SE kernel and default knobs) fitted on these rows, a black box of their DoF,
+    answering within its reach (:class:`ReachForward`: q̈ = 0 farther from the rows, in standardized ``(q, q̇, τ)``,
+    than its blocked cross-validation's rows were) and within the rows' q̈ range.
 
     Args:
         q, qd, qdd, tau: ``(m, n)`` time-ordered rows.
@@ -377,15 +421,21 @@ def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarr
             estimated (the fit sample keeps it): each joint's noise is held at least there
             (``TrainingConfig.qdd_noise_floor``).
     Returns:
-        The fitted model (its ``conditioned_on`` gives the held-out check without refitting hyperparameters; it
-        keeps no Cholesky factor, so a fallback kept for reuse holds its weights only).
+        The fitted model in its reach (its ``conditioned_on`` gives the held-out check without refitting
+        hyperparameters; it keeps no Cholesky factor, so a fallback kept for reuse holds its weights only).
     """
     from ..data import Dataset
     from ..robots import black_box
 
     meta = {} if qdd_noise_std is None else {"qdd_noise_std": [float(v) for v in np.asarray(qdd_noise_std).reshape(-1)]}
     ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0, meta=meta)
-    return ForwardDynamicsGP(black_box(ds.dof), "se", progress=False, keep_cholesky=False).fit(ds)  # no variances: lean
+    gp = ForwardDynamicsGP(black_box(ds.dof), "se", progress=False, keep_cholesky=False).fit(ds)  # no variances: lean
+    x = np.hstack([ds.q, ds.qd, ds.tau])
+    mean, scale = x.mean(axis=0), x.std(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    rows = (x - mean) / scale
+    return ReachForward(gp, _reach(rows, 5, max(1, len(x) // 100)), mean=mean, scale=scale, rows=rows,
+                        bounds=(ds.qdd.min(axis=0), ds.qdd.max(axis=0)))
 
 
 inverse2forward.register_fallback("knn", knn_fallback)

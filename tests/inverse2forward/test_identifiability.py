@@ -303,7 +303,8 @@ def test_a_fallback_factory_keeps_its_fit_per_rows_and_conditions_a_gp_instead_o
     a = fac.fit(q, qd, qdd, tau, qdd_noise_std=noise)
     assert fac.fit(q, qd, qdd, tau, qdd_noise_std=noise) is a and len(calls) == 1
     np.testing.assert_array_equal(calls[0], noise)
-    assert a.gps_[0].noise_floor * a.gps_[0].y_scale == pytest.approx(0.05)  # the estimate's noise is the floor
+    gp = a.model.gps_[0]
+    assert gp.noise_floor * gp.y_scale == pytest.approx(0.05)  # the estimate's noise is the floor
     split = data.blocked_folds(len(q), 5, 3)
     held = fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise)
     assert len(calls) == 1  # conditioned, not refitted
@@ -313,6 +314,24 @@ def test_a_fallback_factory_keeps_its_fit_per_rows_and_conditions_a_gp_instead_o
     assert fac.fit(q[:-1], qd[:-1], qdd[:-1], tau[:-1]) is not a and len(calls) == 2  # other rows: a new fit
     plain = i2f.FallbackFactory("plain", lambda *rows: models.knn_fallback(*rows))
     plain.fit(q, qd, qdd, tau, qdd_noise_std=noise)  # a builder without the keyword does not get it
+
+
+def test_the_se_fd_fallback_answers_within_its_reach_and_the_training_range():
+    from i2f_tutorial import models
+
+    q, qd, qdd, tau = _curve(T=300)
+    fb = models.se_fd_fallback(q, qd, qdd, tau)
+    assert isinstance(fb, models.ReachForward) and fb.reach > 0
+    inside = fb.predict(q[:20], qd[:20], tau[:20])
+    np.testing.assert_array_equal(inside, np.clip(fb.model.predict(q[:20], qd[:20], tau[:20]), *fb.bounds))
+    far = fb.predict(q[:5] + 50.0, qd[:5], tau[:5])  # far from every row: q̈ = 0
+    assert np.all(far == 0.0) and np.all(fb.distance(q[:5] + 50.0, qd[:5], tau[:5]) > fb.reach)
+    lo, hi = fb.bounds
+    np.testing.assert_array_equal(lo, qdd.min(axis=0))
+    wild = fb.predict(q[:5], qd[:5], 1e3 * tau[:5])
+    assert np.all((wild >= lo) & (wild <= hi))
+    with pytest.raises(TypeError, match="cannot be conditioned"):
+        models.knn_fallback(q, qd, qdd, tau).conditioned_on(q, qd, tau, qdd)
 
 
 def test_the_fit_sample_keeps_the_qdd_estimate_noise(panda3):
