@@ -9,6 +9,7 @@ their fits per fitted model in the composition's cache (a :class:`CompileCache`)
 from __future__ import annotations
 
 import warnings
+from typing import Any, Callable
 
 import numpy as np
 
@@ -16,6 +17,16 @@ from ._identify import FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory
 from ._model import CompileCache, ForwardModel, LearnedForward
 
 __all__ = ["fitted_fallback", "served_fallback", "checked_rows"]
+
+
+def _cached(cache: CompileCache, model: object, data: object, key: tuple, build: Callable[[], Any]) -> Any:
+    """``build()`` once per fitted model and ``key`` (kept in ``cache``); every call where ``data`` is given."""
+    if data is not None:
+        return build()
+    entry = cache.get(model, lambda: [{}, set()])
+    if key not in entry[0]:
+        entry[0][key] = build()
+    return entry[0][key]
 
 
 def _as_forward(fitted: object, n: int) -> ForwardModel:
@@ -118,13 +129,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
         out.served = served
         return out
 
-    if data is not None:
-        return build()
-    entry = cache.get(model, lambda: [{}, set()])
-    key = ("served", id(measure))
-    if key not in entry[0]:
-        entry[0][key] = build()
-    return entry[0][key]
+    return _cached(cache, model, data, ("served", id(measure)), build)
 
 
 def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, cache: CompileCache) -> ForwardModel | None:
@@ -139,10 +144,4 @@ def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, ca
         except (TypeError, ValueError):
             return None
 
-    if data is not None:
-        return build()
-    entry = cache.get(model, lambda: [{}, set()])
-    key = ("fallback", fb.name)
-    if key not in entry[0]:
-        entry[0][key] = build()
-    return entry[0][key]
+    return _cached(cache, model, data, ("fallback", fb.name), build)

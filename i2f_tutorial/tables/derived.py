@@ -15,7 +15,7 @@ Missing numbers show as "–", as the chapter's tables always showed them.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -97,6 +97,16 @@ def _calibration(results: Mapping[str, Any], estimators: Sequence[str]) -> tuple
     return cal, names
 
 
+def _records(results: Mapping[str, Any], estimators: Sequence[str], key: str) -> Iterator[tuple[str, str, Mapping, Any]]:
+    """``(setup, model, the model's calibration, its record key)`` for every setup and model of
+    :func:`_calibration` whose ``key`` record is there (not None, not empty), setup by setup."""
+    cal, names = _calibration(results, estimators)
+    for s, per in cal.items():
+        for m in names:
+            if per[m].get(key):
+                yield s, m, per[m], per[m][key]
+
+
 def _experiment(results: Mapping[str, Any], keys: Sequence[str], name: str) -> None:
     """ValueError unless ``results`` is a mapping with every one of ``keys`` (the ``name`` experiment's results)."""
     if not isinstance(results, Mapping) or any(k not in results for k in keys):
@@ -149,14 +159,8 @@ def delta_method_check(results: Mapping[str, Any], estimators: Sequence[str]) ->
         TypeError: ``estimators`` given as one string.
         ValueError: not ``uncertainty``'s results, an unknown estimator or one a setup has not scored.
     """
-    cal, names = _calibration(results, estimators)
-    rows = []
-    for s, per in cal.items():
-        for m in names:
-            mc = per[m].get("mc")
-            if mc is not None:
-                rows.append([s, _label(m), mc["points"], mc["samples"], _num(mc["median_rel_sd_diff"], ".3f"),
-                             _num(mc["max_rel_sd_diff"], ".3g")])
+    rows = [[s, _label(m), mc["points"], mc["samples"], _num(mc["median_rel_sd_diff"], ".3f"),
+             _num(mc["max_rel_sd_diff"], ".3g")] for s, m, _, mc in _records(results, estimators, "mc")]
     return Table(["setup", "model", "states", "draws per state", "median |σ_MC / σ_delta − 1|", "max"], rows)
 
 
@@ -174,18 +178,13 @@ def covariance_cost(results: Mapping[str, Any], estimators: Sequence[str]) -> Ta
         TypeError: ``estimators`` given as one string.
         ValueError: not ``uncertainty``'s results, an unknown estimator or one a setup has not scored.
     """
-    cal, names = _calibration(results, estimators)
     rows = []
-    for s, per in cal.items():
-        for m in names:
-            sp = per[m].get("speed")
-            if sp is None:
-                continue
-            ap = per[m].get("approximation") or {}
-            exact_ratio = ap["exact_cov_s"] / sp["mean_s"] if ap else sp["ratio"]
-            rows.append([s, _label(m), f"{sp['mean_states_per_s']:.0f}", f"{sp['cov_states_per_s']:.0f}",
-                         f"{sp['ratio']:.1f}×", f"{sp['root_s']:.1f} s" if "root_s" in sp else _MISSING,
-                         f"{exact_ratio:.0f}×", f"{sp['factor_s']:.1f} s", sp["method"]])
+    for s, m, rec, sp in _records(results, estimators, "speed"):
+        ap = rec.get("approximation") or {}
+        exact_ratio = ap["exact_cov_s"] / sp["mean_s"] if ap else sp["ratio"]
+        rows.append([s, _label(m), f"{sp['mean_states_per_s']:.0f}", f"{sp['cov_states_per_s']:.0f}",
+                     f"{sp['ratio']:.1f}×", f"{sp['root_s']:.1f} s" if "root_s" in sp else _MISSING,
+                     f"{exact_ratio:.0f}×", f"{sp['factor_s']:.1f} s", sp["method"]])
     return Table(["setup", "model", "states/s, mean only", "states/s, with covariance", "cost ratio", "one-time root",
                   "exact cost ratio", "one-time factorization", "path"], rows)
 
@@ -204,21 +203,16 @@ def nystrom_error(results: Mapping[str, Any], estimators: Sequence[str]) -> Tabl
         TypeError: ``estimators`` given as one string.
         ValueError: not ``uncertainty``'s results, an unknown estimator or one a setup has not scored.
     """
-    cal, names = _calibration(results, estimators)
     rows = []
-    for s, per in cal.items():
-        for m in names:
-            ap = per[m].get("approximation")
-            if not ap:
-                continue
-            ex, ny = ap.get("measured_exact"), per[m]["measured"]
-            joints = f"{ap['joints_with_root']} of {len(ap['pivots'])}" if "pivots" in ap else _MISSING
-            rows.append([s, _label(m), joints,
-                         _MISSING if ap["max_rel_sd_err"] is None else f"{100 * ap['max_rel_sd_err']:.3f} %",
-                         _MISSING if ap["median_rel_sd_err"] is None else f"{100 * ap['median_rel_sd_err']:.4f} %",
-                         _coverage_cell(ny, 0.95), _coverage_cell(ex, 0.95),
-                         _MISSING if ny is None else f"{ny['nlpd_median']:.3f}",
-                         _MISSING if ex is None else f"{ex['nlpd_median']:.3f}"])
+    for s, m, rec, ap in _records(results, estimators, "approximation"):
+        ex, ny = ap.get("measured_exact"), rec["measured"]
+        joints = f"{ap['joints_with_root']} of {len(ap['pivots'])}" if "pivots" in ap else _MISSING
+        rows.append([s, _label(m), joints,
+                     _MISSING if ap["max_rel_sd_err"] is None else f"{100 * ap['max_rel_sd_err']:.3f} %",
+                     _MISSING if ap["median_rel_sd_err"] is None else f"{100 * ap['median_rel_sd_err']:.4f} %",
+                     _coverage_cell(ny, 0.95), _coverage_cell(ex, 0.95),
+                     _MISSING if ny is None else f"{ny['nlpd_median']:.3f}",
+                     _MISSING if ex is None else f"{ex['nlpd_median']:.3f}"])
     return Table(["setup", "model", "joints on the root", "σ error, max", "σ error, median", "95 % covers (Nyström)",
                   "95 % covers (exact)", "NLPD (Nyström)", "NLPD (exact)"], rows)
 
