@@ -33,13 +33,13 @@ from .baselines import LS_CONDITION_WARN, RigidBodyLS, RigidBodyPrior
 from .consistent_ls import PhysicallyConsistentLS
 from .knn import KNNForwardModel, KNNInverseModel
 from .._checks import as_batch, as_batches, unbatch
-from ._per_joint import DTYPES, PerJointGP
+from ._per_joint import DTYPES, GUARD_FOLDS, PerJointGP, heldout_errors
 from ._config import POSTERIOR_METHODS, TrainingConfig
 from ..gp import flush_denormals
 
 __all__ = ["InverseDynamicsGP", "ForwardDynamicsGP", "RigidBodyLS", "RigidBodyPrior", "TrainingConfig", "DTYPES",
            "POSTERIOR_METHODS", "LS_CONDITION_WARN", "KNNInverseModel", "KNNForwardModel", "PhysicallyConsistentLS",
-           "knn_fallback", "se_fd_fallback", "ReachForward", "REACH_QUANTILE"]
+           "knn_fallback", "se_fd_fallback", "ReachForward", "REACH_QUANTILE", "heldout_errors", "GUARD_FOLDS"]
 
 
 class InverseDynamicsGP(PerJointGP):
@@ -93,13 +93,19 @@ class InverseDynamicsGP(PerJointGP):
       (NaN where an L-BFGS line-search probe could not be evaluated; use ``np.nanmin``);
     * ``jitter_``: per joint, the jitter the posterior Cholesky needed (0 when none);
     * ``timings_``: seconds spent on ``"hyperparameters"`` and ``"posterior"``;
-    * ``subset_``: indices of the hyperparameter subset.
+    * ``subset_``: indices of the hyperparameter subset;
+    * ``joint_kernels_``: each joint's kernel name (the model's, or ``"se"`` where the kernel guard served SE);
+    * ``kernel_guard_``: per joint, None (no held-out check: not a guarded kernel, a simulated data set, or the
+      ``kernel_guard`` knob off) or the check's ``{"heldout": {kernel: nMSE, "mean": nMSE}, "kernel": served}``.
     """
 
     dynamics: ClassVar[str] = "inverse"
     _inputs = ("q", "qd", "qdd")
     _target = "tau"
     _priors = ("rigid_body",)
+    #: The kernels the ``kernel_guard`` knob holds out on a log, and the one it falls back to.
+    guarded_kernels: ClassVar[tuple[str, ...]] = ("gip", "gip_friction")
+    guard_kernel: ClassVar[str] = "se"
 
     def _prior(self, arrays):
         return self.nominal_robot.inverse_dynamics(*arrays)

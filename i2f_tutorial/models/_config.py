@@ -99,6 +99,15 @@ class TrainingConfig:
             :meth:`PerJointGP.target_noise_floors <i2f_tutorial.models.ForwardDynamicsGP.target_noise_floors>`;
             default True). Data without that entry (the simulated robots) are fitted as before. Omitted from
             :meth:`as_dict` at its default.
+        kernel_guard: GIP's held-out guard on a log (an inverse model with kernel ``"gip"`` or ``"gip_friction"``
+            fitted on a data set without noise-free torques, ``tau_true`` None; default True). After each joint's
+            fit, its posterior is held out in five time blocks of the hyperparameter subset (same hyperparameters,
+            :func:`~i2f_tutorial.models.heldout_errors`); where it predicts the blocks worse than their training
+            mean, the joint is fitted again with SE (eq. 5) and keeps the kernel with the lower held-out error
+            (``joint_kernels_``, ``kernel_guard_``). GIP's polynomial continues without bound off a real log's
+            training curve (a real UR10: held-out nMSE 30-590 on five of six joints, test torque nMSE 2.7 against
+            the training mean's 1.2). Simulated data sets (``tau_true`` given) are fitted as before. Omitted from
+            :meth:`as_dict` at its default.
         dtype: the floating-point type every tensor of the model computes in (:data:`DTYPES`):
             ``"float64"`` (default) or ``"float32"`` (faster, far less accurate on nearly noise-free
             torques: ``benchmarks/bench_dtype.py``; ``torch.float32`` is accepted too). A knob, so the
@@ -129,6 +138,7 @@ class TrainingConfig:
     dtype: str = "float64"
     min_lengthscale: float = 0.3
     qdd_noise_floor: bool = True
+    kernel_guard: bool = True
 
     def __post_init__(self) -> None:
         for name, lo in (("n_subset", 1), ("iterations", 0), ("lbfgs_iterations", 0), ("patience", 1),
@@ -147,7 +157,7 @@ class TrainingConfig:
             if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
             object.__setattr__(self, name, float(val))
-        for name in ("standardize", "learn_inducing", "svgp_optimal_q", "qdd_noise_floor"):
+        for name in ("standardize", "learn_inducing", "svgp_optimal_q", "qdd_noise_floor", "kernel_guard"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
@@ -180,12 +190,12 @@ class TrainingConfig:
 
     def as_dict(self) -> dict:
         """JSON-friendly dict of every knob (the experiments' cache keys use it); ``method``,
-        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing``, ``dtype``, ``min_lengthscale`` and ``qdd_noise_floor`` only where they differ
+        ``n_inducing``, the ``svgp_*`` knobs, ``learn_inducing``, ``dtype``, ``min_lengthscale``, ``qdd_noise_floor`` and ``kernel_guard`` only where they differ
         from their defaults (so the keys of exact float64 models stay)."""
         d = dataclasses.asdict(self)
         defaults = {f.name: f.default for f in dataclasses.fields(self)}
         for name in ("method", "n_inducing", "svgp_batch_size", "svgp_epochs", "svgp_lr", "learn_inducing",
-                     "svgp_optimal_q", "dtype", "min_lengthscale", "qdd_noise_floor"):
+                     "svgp_optimal_q", "dtype", "min_lengthscale", "qdd_noise_floor", "kernel_guard"):
             if d[name] == defaults[name]:
                 del d[name]
         return d

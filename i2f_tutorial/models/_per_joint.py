@@ -33,6 +33,50 @@ if TYPE_CHECKING:
 
 _M = TypeVar("_M", bound="PerJointGP")
 
+#: Time blocks of the kernel guard's held-out check (:func:`heldout_errors`).
+GUARD_FOLDS = 5
+
+
+def heldout_errors(gp: JointGP, x: torch.Tensor, y: torch.Tensor, folds: int = GUARD_FOLDS) -> tuple[float, float]:
+    """Blocked held-out errors of a fitted joint GP and of the training mean, on time-ordered rows ``(x, y)``.
+
+    The rows are cut into ``folds`` contiguous blocks (:func:`~i2f_tutorial.data.blocked_folds`, a purge gap of 1 %
+    of the rows). Each block is predicted by the exact posterior (eq. 4) of ``gp``'s kernel and noise conditioned on
+    the other blocks (no hyperparameter refitted), and by the other blocks' mean.
+
+    Args:
+        gp: a joint GP with fitted hyperparameters. x: ``(m, d)`` inputs. y: ``(m,)`` targets in ``gp``'s
+            standardized units, in time order.
+    Returns:
+        ``(gp_nmse, mean_nmse)``: each squared error pooled over the blocks, over ``y``'s variance; ``(nan, nan)``
+        for fewer than ``4 folds`` rows or constant targets, and ``gp_nmse`` inf where a posterior cannot be
+        factorized.
+    """
+    from ..data import blocked_folds
+
+    m = int(y.shape[0])
+    var = float(y.var()) if m > 1 else 0.0
+    if m < 4 * folds or not var > 0:
+        return math.nan, math.nan
+    kept, gp.posterior = gp.posterior, None
+    try:
+        probe = copy.deepcopy(gp)
+    finally:
+        gp.posterior = kept
+    probe.y_mean, probe.y_scale = 0.0, 1.0
+    err_gp = err_mean = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a probe's jitter retries are not the model's
+        for train, val in blocked_folds(m, folds, m // 100):
+            err_mean += float(((y[train].mean() - y[val]) ** 2).sum())
+            try:
+                probe.fit_posterior(x[train], y[train], keep_cholesky=False)
+                with torch.no_grad():
+                    err_gp += float(((probe.mean(x[val]) - y[val]) ** 2).sum())
+            except (RuntimeError, ValueError):
+                err_gp = math.inf
+    return err_gp / (m * var), err_mean / (m * var)
+
 
 def torch_dtype(dtype: str | torch.dtype) -> torch.dtype:
     """The torch dtype of a name of :data:`DTYPES` (or of ``torch.float64`` / ``torch.float32`` themselves).
@@ -125,6 +169,8 @@ class PerJointGP(PersistentModel):
         self.jitter_: list[float] = []
         self.timings_: dict[str, list[float]] = {"hyperparameters": [], "posterior": []}
         self.subset_: np.ndarray | None = None
+        self.joint_kernels_: list[str] = []
+        self.kernel_guard_: list[dict | None] = []
 
     @classmethod
     def default_config(cls) -> TrainingConfig:
@@ -151,7 +197,12 @@ class PerJointGP(PersistentModel):
             return self._kernel_cls.joint_inputs(self.robot, x, arrays)
         return [x] * self.n
 
-    def _make_kernel(self, i: int, x_sub: torch.Tensor, y_sub: torch.Tensor) -> gpytorch.kernels.Kernel:
+    def _make_kernel(self, i: int, x_sub: torch.Tensor, y_sub: torch.Tensor, name: str | None = None
+                     ) -> gpytorch.kernels.Kernel:
+        """Joint ``i``'s kernel: the model's (a copy of its template, or its class's ``for_joint``), or the registered
+        kernel ``name`` (the kernel guard's SE)."""
+        if name is not None:
+            return kernel_class(name).for_joint(self.robot, x_sub, y_sub, chunk=self.config.chunk)
         if self._template is not None:
             return copy.deepcopy(self._template).to(device=x_sub.device, dtype=x_sub.dtype)
         return self._kernel_cls.for_joint(self.robot, x_sub, y_sub, chunk=self.config.chunk)
@@ -199,7 +250,7 @@ class PerJointGP(PersistentModel):
         return [self._t(xi) for xi in self._joint_inputs(x, inputs)], self._t(y)
 
     def fit_joint(self, i: int, x: torch.Tensor, y: torch.Tensor, *, subset: np.ndarray | None = None,
-                  keep_cholesky: bool | None = None, noise_floor: float | None = None
+                  keep_cholesky: bool | None = None, noise_floor: float | None = None, kernel: str | None = None
                   ) -> tuple[JointGP, list[float], tuple[float, float]]:
         """Fit joint ``i``'s GP: hyperparameters on ``x[subset]``, then the posterior on all rows (eq. 4).
 
@@ -210,6 +261,7 @@ class PerJointGP(PersistentModel):
             keep_cholesky: keep the posterior's N x N factor (default: the ``keep_cholesky`` knob's rule,
                 :meth:`TrainingConfig.keeps_cholesky <i2f_tutorial.models.TrainingConfig.keeps_cholesky>`).
             noise_floor: the smallest noise std in target units (default: the ``noise_floor`` knob).
+            kernel: a registered kernel name for this joint instead of the model's (the kernel guard's ``"se"``).
         Returns:
             ``(gp, loss_history, (hyperparameter seconds, posterior seconds))``.
         """
@@ -229,7 +281,7 @@ class PerJointGP(PersistentModel):
         std = float(ys.std()) if ys.numel() > 1 else 1.0
         std = std if std > 0 else 1.0
         floor = cfg.noise_floor if noise_floor is None else max(float(noise_floor), cfg.noise_floor)
-        gp = JointGP(self._make_kernel(i, xs, ys), noise_floor=floor / y_scale,
+        gp = JointGP(self._make_kernel(i, xs, ys, kernel), noise_floor=floor / y_scale,
                      noise_std=cfg.noise_init * std).to(device=self.device, dtype=self.dtype)
         gp.y_mean, gp.y_scale = y_mean, y_scale
         posterior.check_kernel(gp.kernel)  # before the hyperparameters: fail fast
@@ -238,13 +290,14 @@ class PerJointGP(PersistentModel):
         hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                       lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                       patience=cfg.patience, progress=self.progress, desc=desc)
-        gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc, ls0)
+        gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc, ls0, kernel)
         t1 = time.perf_counter()
         gp.fit_method(posterior, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)
 
     def _lengthscale_guard(self, i: int, gp: JointGP, xs: torch.Tensor, ys: torch.Tensor, hist: list[float],
-                           desc: str, ls0: torch.Tensor | None = None) -> tuple[JointGP, list[float]]:
+                           desc: str, ls0: torch.Tensor | None = None, kernel: str | None = None
+                           ) -> tuple[JointGP, list[float]]:
         """The ``min_lengthscale`` guard (:class:`TrainingConfig`): refit an SE kernel whose lengthscales fell short.
 
         Applies to a registered :class:`~i2f_tutorial.kernels.SEKernel` on all input columns. The floor is
@@ -254,13 +307,14 @@ class PerJointGP(PersistentModel):
         hyperparameters are fitted again from a fresh kernel whose lengthscales start at ``max(1, 2 floor)``
         and are held above the floor (``floor + exp(raw)``), then copied into a kernel of the usual
         parametrization (the saved files keep their layout). ``gp.lengthscale_guard`` records whether it fired.
+        ``kernel``: the joint's registered kernel name where it is not the model's (:meth:`fit_joint`).
         """
         from ..kernels import SEKernel
 
         cfg = self.config
         gp.lengthscale_guard = False
         k = gp.kernel
-        if (cfg.min_lengthscale <= 0 or self._template is not None or type(k) is not SEKernel
+        if (cfg.min_lengthscale <= 0 or (self._template is not None and kernel is None) or type(k) is not SEKernel
                 or k.base_kernel.lengthscale.shape[-1] != xs.shape[-1] or xs.shape[0] < 2):
             return gp, hist
         floor = cfg.min_lengthscale * xs.std(0, keepdim=True).clamp_min(torch.finfo(xs.dtype).tiny)
@@ -268,7 +322,7 @@ class PerJointGP(PersistentModel):
         pulled = (ls < floor) & (ls < ls0) if ls0 is not None else ls < floor
         if not bool(pulled.any()):
             return gp, hist
-        bounded = self._make_kernel(i, xs, ys)
+        bounded = self._make_kernel(i, xs, ys, kernel)
         bounded.base_kernel.register_constraint("raw_lengthscale", gpytorch.constraints.GreaterThan(
             floor, transform=torch.exp, inv_transform=torch.log, initial_value=None))
         bounded.base_kernel.lengthscale = torch.maximum(torch.ones_like(floor), 2.0 * floor)
@@ -279,13 +333,47 @@ class PerJointGP(PersistentModel):
         hist = hist + guarded.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
                                                   lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
                                                   patience=cfg.patience, progress=self.progress, desc=desc + " (guard)")
-        plain = self._make_kernel(i, xs, ys)
+        plain = self._make_kernel(i, xs, ys, kernel)
         with torch.no_grad():
             plain.outputscale = bounded.outputscale.detach().clone()
             plain.base_kernel.lengthscale = torch.maximum(bounded.base_kernel.lengthscale.detach(), floor)
         guarded.kernel = plain
         guarded.lengthscale_guard = True
         return guarded, hist
+
+    def _guards(self, dataset: "Dataset") -> bool:
+        """Whether :meth:`fit` holds each joint out (the ``kernel_guard`` knob): a guarded registered kernel
+        (``guarded_kernels``) fitted on a data set without noise-free torques (a log: ``tau_true`` None)."""
+        return (self.config.kernel_guard and self._template is None and self.config.method == "exact"
+                and self.kernel_name in getattr(self, "guarded_kernels", ())
+                and getattr(dataset, "tau_true", 0) is None)
+
+    def _kernel_guard(self, i: int, x: torch.Tensor, y: torch.Tensor, gp: JointGP, hist: list[float],
+                      times: tuple[float, float], floor: float | None) -> tuple:
+        """The ``kernel_guard`` knob on joint ``i`` (:class:`TrainingConfig`): hold the fitted ``gp`` out in time
+        blocks of the hyperparameter subset (:func:`heldout_errors`); where it loses to the blocks' training
+        mean, fit ``guard_kernel`` (SE, eq. 5) on the same rows and keep whichever predicts the blocks better.
+
+        Returns:
+            ``(gp, loss_history, times, kernel name, check)`` of the joint as kept; ``check`` as in
+            ``kernel_guard_``.
+        """
+        rows = np.sort(self.subset_)
+
+        def held(g: JointGP) -> tuple[float, float]:
+            return heldout_errors(g, x[rows], (y[rows] - g.y_mean) / g.y_scale)
+
+        own, mean = held(gp)
+        check = {"heldout": {self.kernel_name: own, "mean": mean}, "kernel": self.kernel_name}
+        if not own > mean:  # NaN (too few rows) keeps the fit
+            return gp, hist, times, self.kernel_name, check
+        alt, h, t = self.fit_joint(i, x, y, subset=self.subset_, noise_floor=floor, kernel=self.guard_kernel)
+        other, _ = held(alt)
+        check["heldout"][self.guard_kernel] = other
+        if other < own:
+            check["kernel"] = self.guard_kernel
+            return alt, hist + h, (times[0] + t[0], times[1] + t[1]), self.guard_kernel, check
+        return gp, hist + h, (times[0] + t[0], times[1] + t[1]), self.kernel_name, check
 
     def target_noise_floors(self, dataset: "Dataset") -> np.ndarray | None:
         """``(n,)`` the noise floors :meth:`fit` gives each joint's GP beyond the ``noise_floor`` knob, or None.
@@ -333,15 +421,32 @@ class PerJointGP(PersistentModel):
         gps, hist, tim = [], [], {"hyperparameters": [], "posterior": []}
         torch.manual_seed(self.config.seed)
         floors = self.target_noise_floors(dataset)
+        guarded = self._guards(dataset)
+        names, checks = [], []
         for i, xi in enumerate(xs):
-            gp, h, (th, tp) = self.fit_joint(i, xi, y[:, i], subset=self.subset_,
-                                             noise_floor=None if floors is None else floors[i])
+            floor = None if floors is None else floors[i]
+            gp, h, (th, tp) = self.fit_joint(i, xi, y[:, i], subset=self.subset_, noise_floor=floor)
+            name, check = self.kernel_name, None
+            if guarded:
+                gp, h, (th, tp), name, check = self._kernel_guard(i, xi, y[:, i], gp, h, (th, tp), floor)
             gps.append(gp)
             hist.append(h)
+            names.append(name)
+            checks.append(check)
             tim["hyperparameters"].append(th)
             tim["posterior"].append(tp)
         self.gps_, self.loss_history, self.timings_ = gps, hist, tim
+        self.joint_kernels_, self.kernel_guard_ = names, checks
         self.jitter_ = [gp.jitter for gp in gps]
+        served = [i + 1 for i, c in enumerate(checks) if c is not None and c["kernel"] != self.kernel_name]
+        if served:
+            warnings.warn(f"{type(self).__name__}[{self.kernel_name}]: held out in time blocks, the posterior predicts "
+                          f"joint(s) {', '.join(map(str, served))} worse than their training mean ("
+                          + "; ".join(f"joint {i}: nMSE {checks[i - 1]['heldout'][self.kernel_name]:.3g} against "
+                                      f"{checks[i - 1]['heldout']['mean']:.3g}" for i in served)
+                          + f"): those joints are fitted with {self.guard_kernel!r} (eq. 5), which predicts them "
+                          "better held out; see kernel_guard_, kernel_guard=False for the plain fit", RuntimeWarning,
+                          stacklevel=2)
         if getattr(self, "dynamics", "") == "inverse":
             keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self

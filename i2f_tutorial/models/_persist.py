@@ -56,6 +56,8 @@ def file_state(model: Any) -> dict:
                     "y_mean": gp.y_mean, "y_scale": gp.y_scale, "noise_floor": gp.noise_floor} for gp in model.gps_],
         "loss_history": model.loss_history, "timings": model.timings_,
         "subset": torch.as_tensor(model.subset_),
+        "joint_kernels": list(model.joint_kernels_) if model._template is None else None,
+        "kernel_guard": list(model.kernel_guard_),
     }
 
 
@@ -83,11 +85,12 @@ def model_from_state(cls: type, state: dict, path: Any, robot: "Robot", nominal_
         if any(not torch.equal(now[k], state["nominal"][k]) for k in now):
             raise ValueError("the nominal robot's inertial parameters or friction differ from the saved ones: "
                              "pass the nominal_robot the model was trained with")
-    gps = []
+    gps, names = [], state.get("joint_kernels") or [model.kernel_name] * len(state["joints"])
     for i, js in enumerate(state["joints"]):
         to = {"device": model.device, "dtype": model.dtype}
         x_train = js["x_train"].to(**to)
-        gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0]),
+        own = names[i] if names[i] != model.kernel_name else None  # a joint the kernel guard fitted with SE
+        gp = JointGP(model._make_kernel(i, x_train[:2], x_train[:2, 0], own),
                      noise_floor=js.get("noise_floor", model.config.noise_floor / js["y_scale"]),  # per joint
                      noise_std=1.0).to(**to)
         gp.load_state_dict(js["state"])
@@ -100,6 +103,8 @@ def model_from_state(cls: type, state: dict, path: Any, robot: "Robot", nominal_
     model.gps_, model.loss_history, model.timings_ = gps, state["loss_history"], state["timings"]
     model.jitter_ = [gp.jitter for gp in gps]
     model.subset_ = state["subset"].numpy()
+    model.joint_kernels_ = list(names)
+    model.kernel_guard_ = list(state.get("kernel_guard") or [None] * len(gps))
     return model
 
 

@@ -336,7 +336,7 @@ def test_training_config_is_typed_validated_and_shared(robot):
     # the posterior method's knobs enter the dict (and so the cache keys) only away from their defaults
     assert set(cfg.as_dict()) == set(TrainingConfig.knob_names()) - {"method", "n_inducing", "svgp_batch_size", "svgp_epochs",
                                                                       "svgp_lr", "learn_inducing", "svgp_optimal_q", "dtype", "min_lengthscale",
-                                                                      "qdd_noise_floor"}
+                                                                      "qdd_noise_floor", "kernel_guard"}
     sparse = cfg.replace(method="inducing", n_inducing=300).as_dict()
     assert sparse["method"] == "inducing" and sparse["n_inducing"] == 300 and TrainingConfig(**sparse) == cfg.replace(
         method="inducing", n_inducing=300)
