@@ -196,12 +196,15 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
         (inverse only, else None), "identifiability": {"ratio", "determined", "source", "threshold", "fallback_learned",
         "fallback_served"} (inverse only; ``fallback_served``: per joint the fallback serving it, ``"se_fd"``, ``"knn"`` or
         ``"zero"``, None where trusted or where no fallback was fitted),
-        "by_distance": {"torque", <ref>}, "predict_s"}`` or a failure.
+        "by_distance": {"torque", <ref>}, "joint_kernels", "predict_s"}`` or a failure (``joint_kernels``: per joint
+        the kernel a GP model was fitted with, ``joint_kernels_``, where GIP's kernel guard served SE; else None).
     """
     from .. import inverse2forward
 
     t0 = time.perf_counter()
     out: dict = {"status": "ok", "not_pd": None, "singular": None}
+    kernels = list(getattr(model, "joint_kernels_", None) or [])
+    out["joint_kernels"] = kernels if any(k != getattr(model, "kernel_name", None) for k in kernels) else None
     preds: dict = {}
     try:
         if get_estimator(name).is_inverse:

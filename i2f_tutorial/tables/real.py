@@ -6,7 +6,8 @@
   of eq. 3 (the default ``forward_model`` call);
 * :func:`real_repair_effects`: what each repair of B̂ does to the q̈ of a saved model (the chapter's solves);
 * :func:`real_error_by_distance`: nMSE per quantile bin of the distance to the nearest training state;
-* :func:`real_k_step`: the median k-step position error per horizon of one setting.
+* :func:`real_k_step`: the median k-step position error per horizon of one setting;
+* :func:`real_kernel_guard`: per setting, the joints GIP's kernel guard fitted with SE.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import numpy as np
 from ._table import Table
 
 __all__ = ["REAL_NMSE_TITLES", "real_nmse", "real_nmse_tables", "real_identifiability", "real_repair_effects",
-           "real_error_by_distance", "real_k_step"]
+           "real_error_by_distance", "real_k_step", "real_kernel_guard"]
 
 #: ``what`` of :func:`real_nmse` -> the caption's title (the chapter's words).
 REAL_NMSE_TITLES = {
@@ -252,3 +253,39 @@ def real_k_step(results: Mapping[str, Any], setting: str) -> Table:
         name = BASELINE_LABELS.get(f"baseline:{m}", ESTIMATORS[m].label if m in ESTIMATORS else m)
         rows.append([name, *[_num(v, missing="stopped") for v in e.median], f"{_num(100 * e.stopped[-1], '.0f')} %"])
     return Table(["model", *[f"{x:g} s" for x in ks.horizons_s], "stopped at the longest"], rows)
+
+
+def real_kernel_guard(results: Mapping[str, Any], estimators: Sequence[str] = ("gip", "gip_friction")) -> Table:
+    """Per setting, the joints whose GIP posterior predicted held-out time blocks of its training rows worse than
+    their mean, and which the kernel guard therefore fitted with SE (``TrainingConfig.kernel_guard``; the record's
+    ``joint_kernels``).
+
+    Args:
+        results: ``run.results`` of ``real_robots``. estimators: the guarded estimators shown, one column each.
+    Returns:
+        One row per setting: for each estimator the joints served by SE ("none": every joint kept its kernel;
+        "—": not run or failed).
+    Raises:
+        TypeError: ``estimators`` given as one string. ValueError: not ``real_robots``' results or an unknown
+            estimator.
+    """
+    if isinstance(estimators, str):
+        raise TypeError(f"estimators must be a sequence of estimator names, got the string {estimators!r}")
+    labels = [_label(e) for e in estimators]
+    if not isinstance(results, Mapping) or "settings" not in results:
+        raise ValueError("expected the results of the real_robots experiment (run.results, with 'settings')")
+    rows = []
+    for setting, p in results["settings"].items():
+        row = [setting]
+        for e in estimators:
+            entry = p.get("estimators", {}).get(e)
+            if not entry or entry.get("status") != "ok":
+                row.append("—")
+                continue
+            kernels = entry.get("joint_kernels")
+            served = [str(j + 1) for j, k in enumerate(kernels or []) if k == "se"]
+            row.append(", ".join(served) if served else "none")
+        rows.append(row)
+    caption = ("Joints fitted with SE by GIP's kernel guard: where GIP's posterior, held out in five time blocks of "
+               "its training rows, predicted them worse than their training mean and SE predicted them better")
+    return Table(["setting", *labels], rows, caption=caption)

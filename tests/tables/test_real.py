@@ -162,3 +162,18 @@ def test_real_identifiability_marks_the_fallback_serving_each_joint(results):
     assert t.rows[1][4] == "1.3 ✓; 1.01"
     idn["fallback_served"] = ["zero", None]
     assert tables.real_identifiability(res, "ur10:8", ["gip"]).rows[0][4] == "0.043 → 0; 0.977"
+
+
+def test_real_kernel_guard_names_the_joints_served_by_se(results):
+    results["settings"]["ur10:8"]["estimators"]["gip"]["joint_kernels"] = ["se", "gip"]
+    t = tables.real_kernel_guard(results, ["gip", "delan", "se"])
+    header, rows = t
+    assert header == ["setting", "GIP (I2F)", "DeLaN (I2F)", "SE (I2F)"]
+    by = {r[0]: r[1:] for r in rows}
+    assert by["ur10:8"] == ["1", "none", "—"] and by["panda:2"] == ["none", "none", "—"] and "SE" in t.caption
+    with pytest.raises(TypeError):
+        tables.real_kernel_guard(results, "gip")
+    with pytest.raises(ValueError, match="unknown estimator"):
+        tables.real_kernel_guard(results, ["nope"])
+    with pytest.raises(ValueError, match="real_robots"):
+        tables.real_kernel_guard({"rows": []})
