@@ -33,7 +33,8 @@ from .baselines import LS_CONDITION_WARN, RigidBodyLS, RigidBodyPrior
 from .consistent_ls import PhysicallyConsistentLS
 from .knn import KNNForwardModel, KNNInverseModel
 from .._checks import as_batch, as_batches, unbatch
-from ._per_joint import DTYPES, GUARD_FOLDS, PerJointGP, heldout_errors
+from ._guard import GUARD_FOLDS, heldout_errors
+from ._per_joint import DTYPES, PerJointGP
 from ._config import POSTERIOR_METHODS, TrainingConfig
 from ..gp import flush_denormals
 

@@ -22,6 +22,7 @@ import torch
 from .._checks import as_batches, check_dataset_robot, check_finite_output, unbatch
 from ._persist import FORMAT, file_state, model_from_state
 from ._config import DTYPES, NOISE_FLOOR_WARN, TrainingConfig, dtype_name
+from ._guard import GUARD_FOLDS, cached_hyperparameters, heldout_errors, hyper_key, keep_hyperparameters
 from ..gp import JointGP, posterior_class, random_subset
 from ..kernels import FastPaths, check_kernel_instance, kernel_class
 from ..protocols import PersistentModel
@@ -32,51 +33,6 @@ if TYPE_CHECKING:
     from ..robots import Robot
 
 _M = TypeVar("_M", bound="PerJointGP")
-
-#: Time blocks of the kernel guard's held-out check (:func:`heldout_errors`).
-GUARD_FOLDS = 5
-
-
-def heldout_errors(gp: JointGP, x: torch.Tensor, y: torch.Tensor, folds: int = GUARD_FOLDS) -> tuple[float, float]:
-    """Blocked held-out errors of a fitted joint GP and of the training mean, on time-ordered rows ``(x, y)``.
-
-    The rows are cut into ``folds`` contiguous blocks (:func:`~i2f_tutorial.data.blocked_folds`, a purge gap of 1 %
-    of the rows). Each block is predicted by the exact posterior (eq. 4) of ``gp``'s kernel and noise conditioned on
-    the other blocks (no hyperparameter refitted), and by the other blocks' mean.
-
-    Args:
-        gp: a joint GP with fitted hyperparameters. x: ``(m, d)`` inputs. y: ``(m,)`` targets in ``gp``'s
-            standardized units, in time order.
-    Returns:
-        ``(gp_nmse, mean_nmse)``: each squared error pooled over the blocks, over ``y``'s variance; ``(nan, nan)``
-        for fewer than ``4 folds`` rows or constant targets, and ``gp_nmse`` inf where a posterior cannot be
-        factorized.
-    """
-    from ..data import blocked_folds
-
-    m = int(y.shape[0])
-    var = float(y.var()) if m > 1 else 0.0
-    if m < 4 * folds or not var > 0:
-        return math.nan, math.nan
-    kept, gp.posterior = gp.posterior, None
-    try:
-        probe = copy.deepcopy(gp)
-    finally:
-        gp.posterior = kept
-    probe.y_mean, probe.y_scale = 0.0, 1.0
-    err_gp = err_mean = 0.0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a probe's jitter retries are not the model's
-        for train, val in blocked_folds(m, folds, m // 100):
-            err_mean += float(((y[train].mean() - y[val]) ** 2).sum())
-            try:
-                probe.fit_posterior(x[train], y[train], keep_cholesky=False)
-                with torch.no_grad():
-                    err_gp += float(((probe.mean(x[val]) - y[val]) ** 2).sum())
-            except (RuntimeError, ValueError):
-                err_gp = math.inf
-    return err_gp / (m * var), err_mean / (m * var)
-
 
 def torch_dtype(dtype: str | torch.dtype) -> torch.dtype:
     """The torch dtype of a name of :data:`DTYPES` (or of ``torch.float64`` / ``torch.float32`` themselves).
@@ -287,10 +243,15 @@ class PerJointGP(PersistentModel):
         posterior.check_kernel(gp.kernel)  # before the hyperparameters: fail fast
         ls0 = _lengthscale(gp.kernel)
         t0 = time.perf_counter()
-        hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
-                                      lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
-                                      patience=cfg.patience, progress=self.progress, desc=desc)
-        gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc, ls0, kernel)
+        name = kernel if kernel is not None else (self.kernel_name if self._template is None else None)
+        key = hyper_key(type(self).__name__, self.config, xs, ys, floor / y_scale) if name == "se" else None
+        hist = cached_hyperparameters(key, gp)  # the same SE fit, already made in this process
+        if hist is None:
+            hist = gp.fit_hyperparameters(xs, ys, iterations=cfg.iterations, lr=cfg.lr,
+                                          lbfgs_iterations=cfg.lbfgs_iterations, tolerance=cfg.tolerance,
+                                          patience=cfg.patience, progress=self.progress, desc=desc)
+            gp, hist = self._lengthscale_guard(i, gp, xs, ys, hist, desc, ls0, kernel)
+            keep_hyperparameters(key, gp, hist)
         t1 = time.perf_counter()
         gp.fit_method(posterior, x, y, cfg, keep_factor=keep, desc=desc, progress=self.progress)
         return gp, hist, (t1 - t0, time.perf_counter() - t1)

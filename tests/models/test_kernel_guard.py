@@ -102,3 +102,22 @@ def test_the_knob_is_checked_and_keys_caches_only_when_off():
     assert models.TrainingConfig(kernel_guard=False).as_dict()["kernel_guard"] is False
     with pytest.raises(ValueError, match="kernel_guard must be True or False"):
         models.TrainingConfig(kernel_guard="yes")
+
+
+def test_an_se_fit_on_the_same_rows_loads_the_guards_hyperparameters(guarded):
+    """The guard's SE fits are kept (kernel and noise state): an SE model of the same data loads them, and is the
+    model a fresh fit gives, bit for bit."""
+    from i2f_tutorial.models import _guard
+
+    model, log, box, _ = guarded
+    se = models.InverseDynamicsGP(box, "se", **FAST)
+    se.fit(log)  # the guard already fitted these joints: loaded
+    kept = dict(_guard._HYPERS)
+    _guard._HYPERS.clear()
+    try:
+        fresh = models.InverseDynamicsGP(box, "se", **FAST).fit(log)
+    finally:
+        _guard._HYPERS.update(kept)
+    np.testing.assert_array_equal(se(log.q, log.qd, log.qdd), fresh(log.q, log.qd, log.qdd))
+    np.testing.assert_array_equal(se(log.q, log.qd, log.qdd), model(log.q, log.qd, log.qdd))
+    assert se.loss_history == fresh.loss_history and se.timings_["hyperparameters"][0] < fresh.timings_["hyperparameters"][0]
