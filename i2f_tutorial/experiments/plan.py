@@ -163,8 +163,7 @@ def check_where(scheduler: str | None = None, device: str = "cpu", workers: int 
         ValueError: an unknown device or CUDA unavailable, a malformed ``workers`` or ``scheduler``,
             or a scheduler that cannot be reached (the message names it and how to start one).
     """
-    from .connect import probe_scheduler
-    from .executors import CONNECT_TIMEOUT_S, Executor
+    from .executors import CONNECT_TIMEOUT_S, Executor, probe_scheduler
 
     check_device(device)
     kind, arg = Executor.check(workers, scheduler)

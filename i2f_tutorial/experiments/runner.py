@@ -7,7 +7,7 @@ returns: the numbers, the error modules, and the way to the saved models.
 
 Before any work it checks the arguments (:mod:`~i2f_tutorial.experiments.checks`: list
 arguments, the device, a result folder it can write into) and removes what a killed run left
-(:func:`~i2f_tutorial.experiments.locks.clean_stale`). It then verifies every cached file it
+(:func:`~i2f_tutorial.experiments.cache.clean_stale`). It then verifies every cached file it
 uses (checksums): a damaged one is reported by a ``RuntimeWarning`` and recomputed or
 re-assembled, never served. Each setting is computed under its lock file, so two runs into one
 folder compute it once (the second waits and loads it). The cache key includes torch's thread
@@ -26,12 +26,11 @@ from typing import Any
 import torch
 
 from ..estimators import get_estimator
-from .cache import (SettingStore, atomic_write_bytes, cache_root, config_key, file_sha256, read_json, read_npz,
-                    read_verified, seal, write_json, write_npz)
+from .cache import (SettingStore, atomic_write_bytes, cache_root, clean_stale, config_key, file_sha256, read_json,
+                    read_npz, read_verified, seal, write_json, write_npz)
 from .checks import DEVICES, check_folder
 from .executors import Executor
 from .jobs import can_send, compute_and_save
-from .locks import clean_stale
 from .profiles import ExperimentConfig, Profile, get_profile
 from .hooks import ExperimentHooks
 from .records import ExperimentRun, RunRequest, setting_str

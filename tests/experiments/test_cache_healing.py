@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from i2f_tutorial import experiments
-from i2f_tutorial.experiments import cache, dof_sweep, locks, profiles, scoring
+from i2f_tutorial.experiments import cache, dof_sweep, profiles, scoring
 
 from conftest import TINY_KNOBS
 TINY = profiles.ExperimentConfig(robot="panda", settings=(2, 3), train_duration=0.8, test_duration=0.4,
@@ -175,7 +175,7 @@ def test_stale_temporaries_and_locks_are_removed_at_the_next_run(copy, monkeypat
     fresh = [copy / "settings" / f".dof9-x.json.tmp-{live}"]  # a live run is writing it: kept
     for p in stale + fresh:
         p.write_bytes(b"half a file")
-    old = time.time() - 2 * locks.STALE_TMP_S
+    old = time.time() - 2 * cache.STALE_TMP_S
     os.utime(stale[-1], (old, old))
     dead_lock = copy / "settings" / "dof9-x.lock"
     dead_lock.write_text(f"{dead} {socket.gethostname()} {time.time()}\n")
@@ -226,18 +226,18 @@ def test_a_stale_lock_is_taken_over(tmp_path, monkeypatch):
 def test_file_lock_waits_times_out_and_never_breaks_a_live_or_foreign_lock(tmp_path):
     path = tmp_path / "x.lock"
     owners = []
-    with locks.FileLock(path) as mine:
-        assert locks.lock_owner(path)["pid"] == os.getpid() and not mine.waited
+    with cache.FileLock(path) as mine:
+        assert cache.lock_owner(path)["pid"] == os.getpid() and not mine.waited
         with pytest.raises(TimeoutError, match="still held"):
-            locks.FileLock(path, poll_s=0.05, timeout_s=0.2, on_wait=owners.append).acquire()
+            cache.FileLock(path, poll_s=0.05, timeout_s=0.2, on_wait=owners.append).acquire()
     assert not path.exists() and owners[0]["pid"] == os.getpid()
     path.write_text(f"{_dead_pid()} another-host {time.time()}\n")  # its pid cannot be checked here
     with pytest.raises(TimeoutError):
-        locks.FileLock(path, poll_s=0.05, timeout_s=0.2).acquire()
+        cache.FileLock(path, poll_s=0.05, timeout_s=0.2).acquire()
     path.write_text(f"{_dead_pid()} {socket.gethostname()} {time.time()}\n")
-    with locks.FileLock(path, poll_s=0.05, timeout_s=5) as taken:
+    with cache.FileLock(path, poll_s=0.05, timeout_s=5) as taken:
         assert taken.took_over and not taken.waited
-    assert not locks.pid_alive(_dead_pid()) and locks.pid_alive(os.getpid())
+    assert not cache.pid_alive(_dead_pid()) and cache.pid_alive(os.getpid())
 
 
 def test_a_foreign_lock_is_taken_over_once_its_heartbeat_stops(tmp_path):
@@ -245,14 +245,14 @@ def test_a_foreign_lock_is_taken_over_once_its_heartbeat_stops(tmp_path):
     REMOTE_STALE_S after the last refresh (the worker died), then taken over and cleaned."""
     path = tmp_path / "y.lock"
     path.write_text(f"{os.getpid()} another-host {time.time()}\n")
-    old = time.time() - locks.REMOTE_STALE_S - 5
+    old = time.time() - cache.REMOTE_STALE_S - 5
     os.utime(path, (old, old))  # its heartbeat stopped
-    with locks.FileLock(path, poll_s=0.05, timeout_s=5) as taken:
-        assert taken.took_over and locks.lock_owner(path)["host"] != "another-host"
+    with cache.FileLock(path, poll_s=0.05, timeout_s=5) as taken:
+        assert taken.took_over and cache.lock_owner(path)["host"] != "another-host"
     path.write_text(f"{os.getpid()} another-host {time.time()}\n")
     os.utime(path, (old, old))
-    assert path in locks.clean_stale(tmp_path) and not path.exists()
-    with locks.FileLock(path, heartbeat_s=0.05) as held:  # this holder's heartbeat keeps its lock fresh
+    assert path in cache.clean_stale(tmp_path) and not path.exists()
+    with cache.FileLock(path, heartbeat_s=0.05) as held:  # this holder's heartbeat keeps its lock fresh
         os.utime(path, (old, old))
         deadline = time.time() + 5
         while time.time() - path.stat().st_mtime > 1 and time.time() < deadline:

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from i2f_tutorial import experiments
-from i2f_tutorial.experiments import connect, dof_sweep, executors, profiles
+from i2f_tutorial.experiments import dof_sweep, executors, profiles
 from i2f_tutorial.experiments.__main__ import main
 
 from conftest import TINY_KNOBS
@@ -114,12 +114,12 @@ def test_the_probe_alone_reads_a_real_schedulers_handshake_and_a_scheduler_witho
 
     with LocalCluster(n_workers=0, processes=True, dashboard_address=None, silence_logs=logging.ERROR) as cluster:
         address = cluster.scheduler_address
-        connect.probe_scheduler(address, 10.0)  # a real scheduler passes
+        executors.probe_scheduler(address, 10.0)  # a real scheduler passes
         with pytest.raises(ValueError, match=rf"scheduler at {address} .*has no worker.*dask-worker {address}"):
-            connect.connect_client(address, 1.0)
+            executors.connect_client(address, 1.0)
     for bad in ("inproc://x", "tcp://:1", "tcp://host:port"):
         with pytest.raises(ValueError, match="tcp://HOST:PORT"):
-            connect.probe_scheduler(bad, 1.0)
+            executors.probe_scheduler(bad, 1.0)
 
 
 def test_nothing_listening_is_named_with_how_to_start_a_scheduler(monkeypatch, tmp_path):
