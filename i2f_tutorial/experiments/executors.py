@@ -59,7 +59,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator
 from .jobs import WORKER_THREADS, collect, compute_one, init_worker, job_bytes
 
 if TYPE_CHECKING:
-    from .hooks import ExperimentHooks
+    from .jobs import ExperimentHooks
 
 __all__ = ["WORKER_THREADS", "SCHEDULER_FORMS", "CONNECT_TIMEOUT_S", "HOW_TO_START", "probe_scheduler",
            "connect_client", "parse_scheduler", "dask_client",

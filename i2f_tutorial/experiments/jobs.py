@@ -1,4 +1,5 @@
-"""The work of one setting, wherever it runs: in this process, a worker process or a Dask task.
+"""The work of one setting, wherever it runs (in this process, a worker process or a Dask task), and
+:class:`ExperimentHooks`, what the runner and the executors call on an experiment.
 
 :func:`compute_and_save` is the step the serial runner and every worker share; :func:`compute_one` is
 what a worker runs for one pickled job (:func:`job_bytes`): it re-registers the parent's kernels and
@@ -12,20 +13,81 @@ import os
 import pickle
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Protocol
 
 if TYPE_CHECKING:
-    from .profiles import ExperimentConfig
-    from .hooks import ExperimentHooks
+    import numpy as np
 
-__all__ = ["WORKER_THREADS", "can_send", "kernel_classes", "init_worker", "compute_one", "compute_and_save",
-           "job_bytes", "collect"]
+    from ..data import Dataset
+    from ..robots import Robot
+    from .profiles import ExperimentConfig
+
+__all__ = ["ExperimentHooks", "WORKER_THREADS", "can_send", "kernel_classes", "init_worker", "compute_one",
+           "compute_and_save", "job_bytes", "collect"]
 
 #: torch threads of each worker process (part of the cache key of a parallel run).
 WORKER_THREADS = 1
 
 _CONTEXTS: dict[str, Any] = {}  # per worker: the experiments' prepared contexts, by cache key (the last few)
 _MAX_CONTEXTS = 3
+
+
+class ExperimentHooks(Protocol):
+    """What the runner and the executors call on an experiment (:class:`~i2f_tutorial.experiments.Experiment`).
+
+    A protocol, so that the runner, the records and the executors name what they call without importing the
+    experiments' base class (which imports the runner)."""
+
+    name: str
+    setting_type: Callable[[str], Any]
+    fits_models: bool
+    results_version: int
+
+    def normalize(self, setting: Any) -> Any:
+        """The canonical value of a setting."""
+
+    def label(self, setting: Any) -> str:
+        """File label of a setting."""
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        """Check a configuration."""
+
+    def before_run(self, cfg: ExperimentConfig, request: Any) -> None:
+        """Work before the run (a derived experiment runs its sources)."""
+
+    def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
+        """The cache key's content."""
+
+    def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
+        """Relative cost of a setting."""
+
+    def model_settings(self, cfg: ExperimentConfig) -> tuple:
+        """The settings whose models are saved."""
+
+    def robot(self, cfg: ExperimentConfig, setting: Any = None) -> "Robot":
+        """The robot of a setting."""
+
+    def datasets(self, cfg: ExperimentConfig, robot: "Robot", setting: Any = None,
+                 context: Any = None) -> tuple["Dataset", "Dataset"]:
+        """The data of a setting."""
+
+    def prepare(self, cfg: ExperimentConfig) -> Any:
+        """Context shared by the settings."""
+
+    def compute(self, cfg: ExperimentConfig, setting: Any, context: Any, *, device: str = "cpu",
+                progress: bool = False, status: Callable[[str], Any] | None = None,
+                model_dir: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+        """Numbers and arrays of one setting."""
+
+    def assemble(self, cfg: ExperimentConfig, per: dict) -> dict:
+        """``results.json`` from the per-setting numbers."""
+
+    def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict:
+        """Figures of a run."""
+
+    def plot_seeds(self, results: dict) -> dict:
+        """Figures of a run over seeds."""
+
 
 
 def can_send(experiment: "ExperimentHooks", estimators: list) -> str | None:

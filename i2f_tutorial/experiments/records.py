@@ -14,7 +14,7 @@ import numpy as np
 from ..estimators import get_estimator
 from .checks import as_list, check_device
 from .executors import Executor
-from .hooks import ExperimentHooks
+from .jobs import ExperimentHooks
 from .profiles import ExperimentConfig, Profile, check_seeds
 
 if TYPE_CHECKING:

@@ -30,9 +30,8 @@ from .cache import (SettingStore, atomic_write_bytes, cache_root, clean_stale, c
                     read_npz, read_verified, seal, write_json, write_npz)
 from .checks import DEVICES, check_folder
 from .executors import Executor
-from .jobs import can_send, compute_and_save
+from .jobs import ExperimentHooks, can_send, compute_and_save
 from .profiles import ExperimentConfig, Profile, get_profile
-from .hooks import ExperimentHooks
 from .records import ExperimentRun, RunRequest, setting_str
 from .seeds import combine_seeds, seed_config
 
