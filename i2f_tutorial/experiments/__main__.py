@@ -31,8 +31,7 @@ from ..estimators import estimator_names
 from ..models import DTYPES
 from . import EXPERIMENTS, get_experiment
 from .base import Experiment
-from .checks import DEVICES
-from .profiles import profile_names
+from .profiles import DEVICES, profile_names
 
 
 def _add_common(sp: argparse.ArgumentParser, exp: Experiment) -> None:

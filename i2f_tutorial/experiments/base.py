@@ -34,8 +34,7 @@ import numpy as np
 from ..estimators import get_estimator
 from . import scoring
 from .cache import FORMAT, save_model
-from .checks import check_distinct
-from .profiles import PROFILES, ExperimentConfig, Profile
+from .profiles import ExperimentConfig, PROFILES, Profile, check_distinct
 from .options import ExperimentOptions
 from .records import ExperimentRun, RunRequest, setting_str
 from .runner import run_experiment

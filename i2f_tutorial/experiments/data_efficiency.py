@@ -50,8 +50,7 @@ import numpy as np
 
 from . import scoring
 from .base import Experiment, register_experiment
-from .checks import as_list
-from .profiles import ExperimentConfig, Profile
+from .profiles import ExperimentConfig, Profile, as_list
 from .records import ExperimentRun
 
 if TYPE_CHECKING:

@@ -18,9 +18,8 @@ from typing import Any, ClassVar, Mapping, Sequence
 
 from ..estimators import get_estimator
 from .base import EXPERIMENTS, Experiment, get_experiment
-from .checks import check_distinct
 from .options import ExperimentOptions
-from .profiles import ExperimentConfig, get_profile
+from .profiles import ExperimentConfig, check_distinct, get_profile
 from .records import RunRequest
 
 __all__ = ["DerivedExperiment", "DerivedOptions", "parse_setup"]

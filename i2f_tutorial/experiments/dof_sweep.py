@@ -45,8 +45,7 @@ import numpy as np
 from ..book import md_table
 from ..estimators import labels
 from .base import Experiment, register_experiment
-from .checks import as_list
-from .profiles import ExperimentConfig, Profile
+from .profiles import ExperimentConfig, Profile, as_list
 from .records import ExperimentRun
 
 if TYPE_CHECKING:

@@ -27,10 +27,9 @@ from typing import Any, Callable, TextIO
 
 from ..estimators import get_estimator
 from .base import EXPERIMENTS, get_experiment
-from .checks import check_device
 from .derived import DerivedExperiment
 from .jobs import can_send
-from .profiles import ExperimentConfig, Profile, get_profile
+from .profiles import ExperimentConfig, Profile, check_device, get_profile
 
 __all__ = ["BookRun", "LAGRANGIAN", "LAGRANGIAN_KNOBS", "with_lagrangian", "lagrangian_configs", "book_runs",
            "check_where", "prefetch", "reproduce"]

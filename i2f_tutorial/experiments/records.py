@@ -12,10 +12,9 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 
 from ..estimators import get_estimator
-from .checks import as_list, check_device
 from .executors import Executor
 from .jobs import ExperimentHooks
-from .profiles import ExperimentConfig, Profile, check_seeds
+from .profiles import ExperimentConfig, Profile, as_list, check_device, check_seeds
 
 if TYPE_CHECKING:
     from ..robots import Robot

@@ -5,7 +5,7 @@ profile, computes the settings that are not cached yet (one file each, so an int
 resumes), assembles ``results.json`` and draws the figures; :class:`ExperimentRun` is what it
 returns: the numbers, the error modules, and the way to the saved models.
 
-Before any work it checks the arguments (:mod:`~i2f_tutorial.experiments.checks`: list
+Before any work it checks the arguments (:mod:`~i2f_tutorial.experiments.profiles`: list
 arguments, the device, a result folder it can write into) and removes what a killed run left
 (:func:`~i2f_tutorial.experiments.cache.clean_stale`). It then verifies every cached file it
 uses (checksums): a damaged one is reported by a ``RuntimeWarning`` and recomputed or
@@ -28,10 +28,9 @@ import torch
 from ..estimators import get_estimator
 from .cache import (SettingStore, atomic_write_bytes, cache_root, clean_stale, config_key, file_sha256, read_json,
                     read_npz, read_verified, seal, write_json, write_npz)
-from .checks import DEVICES, check_folder
 from .executors import Executor
 from .jobs import ExperimentHooks, can_send, compute_and_save
-from .profiles import ExperimentConfig, Profile, get_profile
+from .profiles import DEVICES, ExperimentConfig, Profile, check_folder, get_profile
 from .records import ExperimentRun, RunRequest, setting_str
 from .seeds import combine_seeds, seed_config
 

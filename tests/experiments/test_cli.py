@@ -249,7 +249,7 @@ def test_repeated_values_are_named(call, words, tmp_path):
 
 
 def test_check_distinct_lists_every_repeated_value():
-    from i2f_tutorial.experiments.checks import check_distinct
+    from i2f_tutorial.experiments.profiles import check_distinct
 
     check_distinct("seeds", [0, 1, 2])
     with pytest.raises(ValueError, match=r"2 is given 2 times, 5 is given 3 times in \[2, 2, 5, 5, 5\]"):

@@ -13,7 +13,7 @@ import i2f_tutorial
 ROOT = Path(__file__).resolve().parents[2]
 MODULES = [m for m in i2f_tutorial.__all__ if m != "__version__"]
 SUBMODULES = ["experiments.profiles", "experiments.cache", "experiments.runner", "experiments.base", "experiments.scoring",
-              "experiments.robot_spec", "experiments.checks", "experiments.executors", "experiments.jobs",
+              "experiments.robot_spec", "experiments.executors", "experiments.jobs",
               "experiments.reference", "experiments.forward_use", "kernels.registry"]
 
 
