@@ -74,8 +74,7 @@ from ..plots.results import (plot_by_dof, plot_closed_loop, plot_data_efficiency
 from .seeds import PairedComparison, combine_seeds, paired_comparison, plot_seeds, seed_config, seed_table, seed_values
 from .profiles import PROFILES, ExperimentConfig, Profile, get_profile, profile_names
 from .reference import compare_with_reference, reference_results
-from .combine import merge_results
-from .results import ClosedLoop, ForwardUseResults, KStep, MPC, fit_seconds
+from .results import ClosedLoop, ForwardUseResults, KStep, MPC, fit_seconds, merge_results
 from .plan import LAGRANGIAN, LAGRANGIAN_KNOBS, BookRun, book_runs, lagrangian_configs, prefetch, reproduce, with_lagrangian
 from .robot_spec import RobotSpec
 from .records import ExperimentRun, RunRequest
