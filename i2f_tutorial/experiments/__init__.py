@@ -77,7 +77,7 @@ from .reference import compare_with_reference, reference_results
 from .results import ClosedLoop, ForwardUseResults, KStep, MPC, fit_seconds, merge_results
 from .plan import LAGRANGIAN, LAGRANGIAN_KNOBS, BookRun, book_runs, lagrangian_configs, prefetch, reproduce, with_lagrangian
 from .robot_spec import RobotSpec
-from .records import ExperimentRun, RunRequest
+from .runner import ExperimentRun, RunRequest
 from .executors import SCHEDULER_FORMS, Executor, parse_scheduler
 
 if TYPE_CHECKING:

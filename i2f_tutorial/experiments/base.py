@@ -36,8 +36,7 @@ from . import scoring
 from .cache import FORMAT, save_model
 from .profiles import ExperimentConfig, PROFILES, Profile, check_distinct
 from .options import ExperimentOptions
-from .records import ExperimentRun, RunRequest, setting_str
-from .runner import run_experiment
+from .runner import ExperimentRun, RunRequest, run_experiment, setting_str
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -273,7 +272,7 @@ class Experiment:
     def run(self, profile: str | Profile | None = None, request: RunRequest | None = None,
             **kwargs: Any) -> ExperimentRun:
         """Run (or load from the cache) this experiment under ``profile`` (a name, a :class:`Profile` or None)
-        with a :class:`~i2f_tutorial.experiments.records.RunRequest` or its fields as keywords (``settings``,
+        with a :class:`~i2f_tutorial.experiments.runner.RunRequest` or its fields as keywords (``settings``,
         ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``, ``workers``,
         ``seeds``, ``scheduler``, ``knobs``): see :func:`~i2f_tutorial.experiments.runner.run_experiment`."""
         return run_experiment(self, profile, request, **kwargs)

@@ -51,7 +51,7 @@ import numpy as np
 from . import scoring
 from .base import Experiment, register_experiment
 from .profiles import ExperimentConfig, Profile, as_list
-from .records import ExperimentRun
+from .runner import ExperimentRun
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -218,7 +218,7 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
         profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         seconds: seconds of training data to sweep (default: the profile's, 10, 20, ..., 100 for ``paper``).
-        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.records.RunRequest`):
+        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.runner.RunRequest`):
             ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``,
             ``workers``, ``seeds``, ``scheduler``, ``knobs``.
     Returns:

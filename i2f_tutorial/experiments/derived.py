@@ -20,7 +20,7 @@ from ..estimators import get_estimator
 from .base import EXPERIMENTS, Experiment, get_experiment
 from .options import ExperimentOptions
 from .profiles import ExperimentConfig, check_distinct, get_profile
-from .records import RunRequest
+from .runner import RunRequest
 
 __all__ = ["DerivedExperiment", "DerivedOptions", "parse_setup"]
 

@@ -46,7 +46,7 @@ from ..book import md_table
 from ..estimators import labels
 from .base import Experiment, register_experiment
 from .profiles import ExperimentConfig, Profile, as_list
-from .records import ExperimentRun
+from .runner import ExperimentRun
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -175,7 +175,7 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
         profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         dofs: DoFs to run (default: the profile's, ``(2, 3, 4, 5)`` for ``paper``).
-        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.records.RunRequest`):
+        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.runner.RunRequest`):
             ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``,
             ``workers``, ``seeds``, ``scheduler``, ``knobs``.
     Returns:

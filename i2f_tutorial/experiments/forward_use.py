@@ -66,7 +66,7 @@ from ..protocols import model_kind
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .records import ExperimentRun
+    from .runner import ExperimentRun
 
 __all__ = ["ForwardUse", "ForwardUseOptions", "FORWARD_USE", "DEFAULT_OPTIONS", "parse_setup"]
 

@@ -35,7 +35,7 @@ _MAX_CONTEXTS = 3
 class ExperimentHooks(Protocol):
     """What the runner and the executors call on an experiment (:class:`~i2f_tutorial.experiments.Experiment`).
 
-    A protocol, so that the runner, the records and the executors name what they call without importing the
+    A protocol, so that the runner and the executors name what they call without importing the
     experiments' base class (which imports the runner)."""
 
     name: str

@@ -191,7 +191,7 @@ def prefetch(runs: list[BookRun], profile: str | Profile | None = None, *, sched
         ValueError: a malformed ``workers`` or ``scheduler``; whatever a setting's computation raised.
     """
     from .executors import Executor
-    from .records import RunRequest
+    from .runner import RunRequest
     from .runner import missing_jobs
 
     prof = _profile(profile)

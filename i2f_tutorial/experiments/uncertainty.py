@@ -68,7 +68,7 @@ from .profiles import ExperimentConfig
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .records import ExperimentRun
+    from .runner import ExperimentRun
 
 __all__ = ["Uncertainty", "UncertaintyOptions", "UNCERTAINTY", "DEFAULT_OPTIONS"]
 

@@ -63,7 +63,7 @@ def _estimators(results: Mapping[str, Any], block: str, estimators: Sequence[str
 
 def _settings(results: Mapping[str, Any]) -> list[str]:
     """The run's settings as they key ``results.json`` (``"3"``, ``"2.5"``), in the configuration's order."""
-    from ..experiments.records import setting_str
+    from ..experiments.runner import setting_str
 
     settings = results.get("config", {}).get("settings")
     if not settings:

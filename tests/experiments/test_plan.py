@@ -8,7 +8,7 @@ import pytest
 from i2f_tutorial import book, experiments, runmode
 from i2f_tutorial.experiments import __main__ as cli
 from i2f_tutorial.experiments import plan, profiles
-from i2f_tutorial.experiments.records import RunRequest
+from i2f_tutorial.experiments.runner import RunRequest
 
 
 # ---------------------------------------------------------------------------- the switches
