@@ -25,7 +25,7 @@ Both paper experiments also run over seeds (``seeds=range(5)``, CLI ``--seeds``;
 :mod:`~i2f_tutorial.experiments.seeds`), each seed on independent trajectories.
 
 ``forward_use`` and ``uncertainty`` are :class:`DerivedExperiment` subclasses: they fit nothing
-and run on the models of the others (:mod:`~i2f_tutorial.experiments.derived`).
+and run on the models of the others (:mod:`~i2f_tutorial.experiments.base`).
 
 Each runs under a named profile (:mod:`~i2f_tutorial.experiments.profiles`: ``paper`` or
 ``smoke``) on a robot given by name or URDF (:class:`RobotSpec`), compares the estimators of the
@@ -55,7 +55,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 # isort: off  (importing a module registers its experiment: the paper's order)
-from .base import EXPERIMENTS, Experiment, experiment_names, get_experiment, register_experiment
+from .base import EXPERIMENTS, DerivedExperiment, Experiment, experiment_names, get_experiment, register_experiment
 from .cache import cache_root
 from .dof_sweep import PAPER_TABLE1, DofSweep, rmse_table
 from .dof_sweep import run as run_dof_sweep
@@ -66,7 +66,6 @@ from .uncertainty import DEFAULT_OPTIONS as UNCERTAINTY_OPTIONS, Uncertainty
 from .model_mismatch import MISMATCH_ESTIMATORS, ModelMismatch
 from .large_data import LARGE_DATA_ESTIMATORS, PAPER_N, LargeData
 from .real_robots import REAL_ESTIMATORS, RealRobots
-from .derived import DerivedExperiment
 # isort: on
 from ..plots.real import plot_error_by_distance, plot_real_k_step, plot_real_robots, real_table
 from ..plots.results import (plot_by_dof, plot_closed_loop, plot_data_efficiency, plot_error_distributions, plot_k_step, plot_large_data, plot_mismatch,

@@ -47,7 +47,6 @@ robot's ``(T, n)`` positions under each MPC) and ``mpc_ref_<s>`` (the reference)
 """
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from pathlib import Path
@@ -56,10 +55,10 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
-from .base import register_experiment
-from .derived import DerivedExperiment, DerivedOptions, parse_setup
+from .base import DerivedExperiment, DerivedOptions, parse_setup, register_experiment
 from .options import check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
+from .real_scoring import finite_or_none as _finite
 from ..inverse2forward import forward_model
 from ..protocols import model_kind
 
@@ -179,8 +178,8 @@ class ForwardUse(DerivedExperiment):
         numbers["k_step"] = {"horizons_s": ks.horizons.tolist(), "starts": int(len(ks.starts))}
         for label in models:
             qs = ks.quantiles(label, (0.25, 0.5, 0.75))
-            numbers["k_step"][label] = {"q25": _finite_list(qs[0]), "median": _finite_list(qs[1]),
-                                        "q75": _finite_list(qs[2]), "stopped": ks.stopped(label).tolist()}
+            q25, median, q75 = (_finite([float(v) for v in x]) for x in qs[:3])
+            numbers["k_step"][label] = {"q25": q25, "median": median, "q75": q75, "stopped": ks.stopped(label).tolist()}
             arrays[f"kstep_{label}"] = ks.errors[label].astype(np.float32)
         phases["k_step"] = time.perf_counter() - t0
 
@@ -256,15 +255,6 @@ class ForwardUse(DerivedExperiment):
                 f"{m} {v['rms_tracking']:.3g} rad" if v["rms_tracking"] is not None else f"{m} stopped"
                 for m, v in block.items() if isinstance(v, dict)))
         return "\n".join(lines)
-
-
-def _finite(x: float) -> float | None:
-    """JSON-friendly: None for inf/NaN (a stopped trajectory)."""
-    return float(x) if x is not None and math.isfinite(x) else None
-
-
-def _finite_list(a: np.ndarray) -> list:
-    return [_finite(float(v)) for v in a]
 
 
 #: The registered instance (``experiments.EXPERIMENTS["forward_use"]``).

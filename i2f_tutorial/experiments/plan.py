@@ -26,8 +26,7 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from ..estimators import get_estimator
-from .base import EXPERIMENTS, get_experiment
-from .derived import DerivedExperiment
+from .base import EXPERIMENTS, DerivedExperiment, get_experiment
 from .jobs import can_send
 from .profiles import ExperimentConfig, Profile, check_device, get_profile
 

@@ -48,7 +48,6 @@ bands stay exact.
 """
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from pathlib import Path
@@ -60,10 +59,10 @@ import numpy as np
 from ..estimators import get_estimator
 from ..protocols import is_affine_in_acceleration
 from ..uncertainty import DEFAULT_LEVELS, calibration
-from .base import register_experiment
-from .derived import DerivedExperiment, DerivedOptions, parse_setup
+from .base import DerivedExperiment, DerivedOptions, parse_setup, register_experiment
 from .options import check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
+from .real_scoring import finite_or_none as _finite
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -322,10 +321,6 @@ def _calibration(truth, mean, cov, levels) -> dict | None:
         if "none of the" not in str(err):
             raise
         return None
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if x is not None and math.isfinite(x) else None
 
 
 #: The registered instance (``experiments.EXPERIMENTS["uncertainty"]``).
