@@ -28,17 +28,12 @@ here; a worker that dies while it holds a task has it rescheduled by Dask on ano
 stale lock is taken over on the same host, see :mod:`~i2f_tutorial.experiments.cache`), so a study
 loses nothing but the killed setting's partial work.
 
-Reaching a running Dask scheduler within a bounded time (:func:`probe_scheduler`, :func:`connect_client`):
-``distributed.Client(address, timeout=...)`` bounds the TCP connect, but not the handshake read that follows it: a
-server that accepts the connection and never answers (a firewall that swallows the traffic, a TLS port waiting for
-its ClientHello) keeps the client waiting for minutes, and a server of another protocol (the dashboard's HTTP port,
-8787) answers bytes that Dask reads as a frame length of several EiB (a ``MemoryError``). So before any client is
-made, :func:`probe_scheduler` opens a plain socket and reads the handshake a Dask server sends first on every
-connection (an 8-byte length, then the packed frames), with one deadline for the connect and the read; only an
-answer of that form is a scheduler. :func:`connect_client` then makes the client with what is left of the deadline,
-in a helper thread it stops waiting for at the deadline, and waits as long for at least one worker (a scheduler
-without workers would hold the tasks for ever). Every failure is a ``ValueError`` that names the address and how to
-start a scheduler.
+Reaching a running Dask scheduler within a bounded time: ``distributed.Client(address, timeout=...)`` bounds the
+TCP connect but not the handshake read after it (a silent server keeps it waiting for minutes; another protocol's
+bytes read as a frame length of several EiB), so :func:`probe_scheduler` first reads the handshake a Dask server
+sends on a plain socket, with one deadline, and :func:`connect_client` then makes the client with the time left
+and waits as long for a first worker. Every failure is a ``ValueError`` that names the address and how to start a
+scheduler.
 """
 from __future__ import annotations
 

@@ -7,14 +7,9 @@ resumes), assembles ``results.json`` and draws the figures. What a run is asked,
 built), and what it returns, :class:`ExperimentRun` (the numbers, the error modules, and the way to the saved
 models), are defined here too.
 
-Before any work it checks the arguments (:mod:`~i2f_tutorial.experiments.profiles`: list
-arguments, the device, a result folder it can write into) and removes what a killed run left
-(:func:`~i2f_tutorial.experiments.cache.clean_stale`). It then verifies every cached file it
-uses (checksums): a damaged one is reported by a ``RuntimeWarning`` and recomputed or
-re-assembled, never served. Each setting is computed under its lock file, so two runs into one
-folder compute it once (the second waits and loads it). The cache key includes torch's thread
-count (``torch.get_num_threads()``, recorded as ``config["torch_threads"]`` in ``results.json``):
-it moves a few figures at the 1e-9 level, so a run with another thread count recomputes.
+Before any work it checks the arguments (:mod:`~i2f_tutorial.experiments.profiles`) and removes what a killed
+run left (:func:`~i2f_tutorial.experiments.cache.clean_stale`); the keys, checksums and per-setting locks it
+relies on are :mod:`~i2f_tutorial.experiments.cache`'s.
 """
 from __future__ import annotations
 
