@@ -275,6 +275,17 @@ class Experiment:
         written to ``figures/<name>.png`` of the combined run (default: none)."""
         return {}
 
+    @staticmethod
+    def draw_figure(name: str, draw: Callable[..., Any], *args: Any,
+                    figsize: tuple[float, float]) -> dict[str, "Figure"]:
+        """``{name: fig}``: a new constrained-layout figure of ``figsize`` inches drawn by ``draw(*args, fig=fig)``
+        (what :meth:`plot` returns for an experiment with one figure)."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize, layout="constrained")
+        draw(*args, fig=fig)
+        return {name: fig}
+
     def summary(self, run: ExperimentRun) -> str:
         """A few lines for the command line: where the results are, what was computed."""
         r = run.results

@@ -171,13 +171,9 @@ class DataEfficiency(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``data_efficiency``: the paper's figure 1."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_data_efficiency
 
-        fig = Figure(figsize=(10, 5.5), layout="constrained")
-        plot_data_efficiency(results, fig=fig)
-        return {"data_efficiency": fig}
+        return self.draw_figure("data_efficiency", plot_data_efficiency, results, figsize=(10, 5.5))
 
     def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
         """``over_seeds``: the q̈ error medians of every seed, with measured and with noise-free torques."""

@@ -132,13 +132,9 @@ class DofSweep(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``error_distribution``: the paper's figure 2."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_error_distributions
 
-        fig = Figure(figsize=(10, 4), layout="constrained")
-        plot_error_distributions(errors, results, fig=fig)
-        return {"error_distribution": fig}
+        return self.draw_figure("error_distribution", plot_error_distributions, errors, results, figsize=(10, 4))
 
     def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
         """``over_seeds``: every seed's torque RMSE and q̈ error median (noise-free torques)."""

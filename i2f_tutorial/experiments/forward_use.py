@@ -239,13 +239,9 @@ class ForwardUse(DerivedExperiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``k_step``: the k-step prediction errors against the horizon, one panel per setup."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_k_step
 
-        fig = Figure(figsize=(11, 6.5), layout="constrained")
-        plot_k_step(results, fig=fig)
-        return {"k_step": fig}
+        return self.draw_figure("k_step", plot_k_step, results, figsize=(11, 6.5))
 
     def summary(self, run: "ExperimentRun") -> str:
         """The base lines and the MPC tracking errors."""

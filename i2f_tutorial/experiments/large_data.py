@@ -193,13 +193,9 @@ class LargeData(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``large_data``: torque RMSE, q̈ error median and fit time against N."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_large_data
 
-        fig = Figure(figsize=(12, 3.8), layout="constrained")
-        plot_large_data(results, fig=fig)
-        return {"large_data": fig}
+        return self.draw_figure("large_data", plot_large_data, results, figsize=(12, 3.8))
 
     def summary(self, run: Any) -> str:
         """The base lines and one line per estimator: torque RMSE and fit time at each N."""

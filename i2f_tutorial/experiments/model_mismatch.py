@@ -209,13 +209,9 @@ class ModelMismatch(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``model_mismatch``: torque RMSE and q̈ error median against the training seconds, per robot."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_mismatch
 
-        fig = Figure(figsize=(11, 6.5), layout="constrained")
-        plot_mismatch(results, fig=fig)
-        return {"model_mismatch": fig}
+        return self.draw_figure("model_mismatch", plot_mismatch, results, figsize=(11, 6.5))
 
 
 #: The registered instance (``experiments.EXPERIMENTS["model_mismatch"]``).

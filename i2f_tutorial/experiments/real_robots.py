@@ -384,13 +384,9 @@ class RealRobots(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``real_robots``: torque and q̈ nMSE (median over joints) against the training seconds, per log."""
-        from matplotlib.figure import Figure
-
         from ..plots.real import plot_real_robots
 
-        fig = Figure(figsize=(11, 6.5), layout="constrained")
-        plot_real_robots(results, fig=fig)
-        return {"real_robots": fig}
+        return self.draw_figure("real_robots", plot_real_robots, results, figsize=(11, 6.5))
 
 
 _KNOBS = dict(n_subset=500, iterations=50, lr=0.1, lbfgs_iterations=40, tolerance=1e-6, seed=0, keep_cholesky=False)

@@ -234,13 +234,9 @@ class Uncertainty(DerivedExperiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``reliability``: observed against nominal coverage, one panel per setup."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_reliability
 
-        fig = Figure(figsize=(11, 3.4), layout="constrained")
-        plot_reliability(results, fig=fig)
-        return {"reliability": fig}
+        return self.draw_figure("reliability", plot_reliability, results, figsize=(11, 3.4))
 
     def summary(self, run: "ExperimentRun") -> str:
         """The base lines and each model's coverage of the nominal 95 % intervals."""
