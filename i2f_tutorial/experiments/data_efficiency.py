@@ -50,9 +50,8 @@ import numpy as np
 
 from . import scoring
 from .base import Experiment, register_experiment
-from .checks import as_list
-from .profiles import ExperimentConfig, Profile
-from .records import ExperimentRun
+from .profiles import ExperimentConfig, Profile, as_list
+from .runner import ExperimentRun
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -172,13 +171,9 @@ class DataEfficiency(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``data_efficiency``: the paper's figure 1."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_data_efficiency
 
-        fig = Figure(figsize=(10, 5.5), layout="constrained")
-        plot_data_efficiency(results, fig=fig)
-        return {"data_efficiency": fig}
+        return self.draw_figure("data_efficiency", plot_data_efficiency, results, figsize=(10, 5.5))
 
     def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
         """``over_seeds``: the q̈ error medians of every seed, with measured and with noise-free torques."""
@@ -219,7 +214,7 @@ def run(profile: str | Profile | None = None, *, seconds: Sequence[float] | None
         profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         seconds: seconds of training data to sweep (default: the profile's, 10, 20, ..., 100 for ``paper``).
-        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.records.RunRequest`):
+        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.runner.RunRequest`):
             ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``,
             ``workers``, ``seeds``, ``scheduler``, ``knobs``.
     Returns:

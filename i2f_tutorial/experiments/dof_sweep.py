@@ -45,9 +45,8 @@ import numpy as np
 from ..book import md_table
 from ..estimators import labels
 from .base import Experiment, register_experiment
-from .checks import as_list
-from .profiles import ExperimentConfig, Profile
-from .records import ExperimentRun
+from .profiles import ExperimentConfig, Profile, as_list
+from .runner import ExperimentRun
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -133,13 +132,9 @@ class DofSweep(Experiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``error_distribution``: the paper's figure 2."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_error_distributions
 
-        fig = Figure(figsize=(10, 4), layout="constrained")
-        plot_error_distributions(errors, results, fig=fig)
-        return {"error_distribution": fig}
+        return self.draw_figure("error_distribution", plot_error_distributions, errors, results, figsize=(10, 4))
 
     def plot_seeds(self, results: dict) -> dict[str, "Figure"]:
         """``over_seeds``: every seed's torque RMSE and q̈ error median (noise-free torques)."""
@@ -176,7 +171,7 @@ def run(profile: str | Profile | None = None, *, dofs: Sequence[int] | None = No
         profile: ``"paper"``, ``"smoke"``, a :class:`~i2f_tutorial.experiments.profiles.Profile`,
             or None (``smoke`` under ``I2F_SMOKE=1``, else ``paper``).
         dofs: DoFs to run (default: the profile's, ``(2, 3, 4, 5)`` for ``paper``).
-        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.records.RunRequest`):
+        **kwargs: the other keywords of a run (:class:`~i2f_tutorial.experiments.runner.RunRequest`):
             ``config``, ``estimators``, ``out``, ``device``, ``progress``, ``force``, ``figures``,
             ``workers``, ``seeds``, ``scheduler``, ``knobs``.
     Returns:

@@ -26,11 +26,9 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from ..estimators import get_estimator
-from .base import EXPERIMENTS, get_experiment
-from .checks import check_device
-from .derived import DerivedExperiment
+from .base import EXPERIMENTS, DerivedExperiment, get_experiment
 from .jobs import can_send
-from .profiles import ExperimentConfig, Profile, get_profile
+from .profiles import ExperimentConfig, Profile, check_device, get_profile
 
 __all__ = ["BookRun", "LAGRANGIAN", "LAGRANGIAN_KNOBS", "with_lagrangian", "lagrangian_configs", "book_runs",
            "check_where", "prefetch", "reproduce"]
@@ -163,8 +161,7 @@ def check_where(scheduler: str | None = None, device: str = "cpu", workers: int 
         ValueError: an unknown device or CUDA unavailable, a malformed ``workers`` or ``scheduler``,
             or a scheduler that cannot be reached (the message names it and how to start one).
     """
-    from .connect import probe_scheduler
-    from .executors import CONNECT_TIMEOUT_S, Executor
+    from .executors import CONNECT_TIMEOUT_S, Executor, probe_scheduler
 
     check_device(device)
     kind, arg = Executor.check(workers, scheduler)
@@ -193,7 +190,7 @@ def prefetch(runs: list[BookRun], profile: str | Profile | None = None, *, sched
         ValueError: a malformed ``workers`` or ``scheduler``; whatever a setting's computation raised.
     """
     from .executors import Executor
-    from .records import RunRequest
+    from .runner import RunRequest
     from .runner import missing_jobs
 
     prof = _profile(profile)

@@ -48,7 +48,6 @@ bands stay exact.
 """
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from pathlib import Path
@@ -60,15 +59,15 @@ import numpy as np
 from ..estimators import get_estimator
 from ..protocols import is_affine_in_acceleration
 from ..uncertainty import DEFAULT_LEVELS, calibration
-from .base import register_experiment
-from .derived import DerivedExperiment, DerivedOptions, parse_setup
+from .base import DerivedExperiment, DerivedOptions, parse_setup, register_experiment
 from .options import check_positive_int, check_positive_number
 from .profiles import ExperimentConfig
+from .real_scoring import finite_or_none as _finite
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .records import ExperimentRun
+    from .runner import ExperimentRun
 
 __all__ = ["Uncertainty", "UncertaintyOptions", "UNCERTAINTY", "DEFAULT_OPTIONS"]
 
@@ -235,13 +234,9 @@ class Uncertainty(DerivedExperiment):
 
     def plot(self, results: dict, errors: dict[str, np.ndarray]) -> dict[str, "Figure"]:
         """``reliability``: observed against nominal coverage, one panel per setup."""
-        from matplotlib.figure import Figure
-
         from ..plots.results import plot_reliability
 
-        fig = Figure(figsize=(11, 3.4), layout="constrained")
-        plot_reliability(results, fig=fig)
-        return {"reliability": fig}
+        return self.draw_figure("reliability", plot_reliability, results, figsize=(11, 3.4))
 
     def summary(self, run: "ExperimentRun") -> str:
         """The base lines and each model's coverage of the nominal 95 % intervals."""
@@ -322,10 +317,6 @@ def _calibration(truth, mean, cov, levels) -> dict | None:
         if "none of the" not in str(err):
             raise
         return None
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if x is not None and math.isfinite(x) else None
 
 
 #: The registered instance (``experiments.EXPERIMENTS["uncertainty"]``).
