@@ -7,7 +7,9 @@
 * :func:`real_repair_effects`: what each repair of B̂ does to the q̈ of a saved model (the chapter's solves);
 * :func:`real_error_by_distance`: nMSE per quantile bin of the distance to the nearest training state;
 * :func:`real_k_step`: the median k-step position error per horizon of one setting;
-* :func:`real_kernel_guard`: per setting, the joints GIP's kernel guard fitted with SE.
+* :func:`real_kernel_guard`: per setting, the joints GIP's kernel guard fitted with SE;
+* :func:`inertia_floor`, :func:`real_claims`: the best torque model's inertia floor per joint, and the chapter's
+  claims on the paper's questions, each computed from the results.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ import numpy as np
 from ._table import Table
 
 __all__ = ["REAL_NMSE_TITLES", "real_nmse", "real_nmse_tables", "real_identifiability", "real_repair_effects",
-           "real_error_by_distance", "real_k_step", "real_kernel_guard"]
+           "real_error_by_distance", "real_k_step", "real_kernel_guard", "inertia_floor", "real_claims"]
 
 #: ``what`` of :func:`real_nmse` -> the caption's title (the chapter's words).
 REAL_NMSE_TITLES = {
@@ -289,3 +291,122 @@ def real_kernel_guard(results: Mapping[str, Any], estimators: Sequence[str] = ("
     caption = ("Joints fitted with SE by GIP's kernel guard: where GIP's posterior, held out in five time blocks of "
                "its training rows, predicted them worse than their training mean and SE predicted them better")
     return Table(["setting", *labels], rows, caption=caption)
+
+
+def inertia_floor(results: Mapping[str, Any], setting: str) -> list[float | None] | None:
+    """Per joint, the lowest inertia floor over the torque models of ``setting``'s log and training length (the q̈
+    nMSE no Inverse2Forward can beat with those models' torques, ``results["inertia_floor"]``), or None where the
+    results hold none for it.
+
+    Raises:
+        ValueError: not ``real_robots``' results, or a setting not of the form ``"<log>:<seconds>"``.
+    """
+    if not isinstance(results, Mapping) or "settings" not in results:
+        raise ValueError("expected the results of the real_robots experiment (run.results, with 'settings')")
+    if not isinstance(setting, str) or setting.count(":") != 1:
+        raise ValueError(f"setting must be '<log>:<seconds>' (e.g. 'ur10:78'), got {setting!r}")
+    log, seconds = setting.split(":")
+    fl = results.get("inertia_floor", {}).get(log, {})
+    per = [fl[e][seconds] for e in fl if seconds in fl[e]]
+    return [min(v[j] for v in per if v[j] is not None) for j in range(len(per[0]))] if per else None
+
+
+def real_claims(results: Mapping[str, Any], shown: Sequence[str]) -> str:
+    """The chapter's claims on the paper's questions, as Markdown bullets, each computed from ``results``: I2F with
+    GIP against SE_FD on q̈ and GIP's data efficiency per log (over the replay settings' training lengths), the best
+    GP against least squares, q̈ = 0 as a forward model, GIP's worst training length; and per setting of ``shown``
+    SE_FD against kNN_FD, the best learned torque model against kNN, the joints no Inverse2Forward can predict
+    (:func:`inertia_floor` above 1) and the default call's worst q̈ against the solve on every joint.
+
+    Args:
+        results: ``run.results`` of ``real_robots``. shown: the settings of the per-setting claims.
+    Raises:
+        TypeError: ``shown`` given as one string. ValueError: not ``real_robots``' results, or an unknown setting.
+    """
+    from ..estimators import get_estimator, labels
+    from ..experiments.real_robots import setting_split
+    from ..plots.real import median_over_joints as med
+
+    if isinstance(shown, str):
+        raise TypeError(f"shown must be a sequence of settings, got the string {shown!r}")
+    for s in shown:
+        _setting(results, s)
+    label = labels()
+    settings = list(results["settings"])
+
+    def secs(log: str) -> list[str]:
+        return sorted((s.split(":")[1] for s in settings if s.startswith(log + ":") and setting_split(s) == "replay"),
+                      key=float)
+
+    lines = []
+    acc, tq = results["acc_nmse"], results["torque_nmse"]
+    logs = [log for log in ("ur10", "panda") if secs(log)]
+    for log in logs:
+        ss = secs(log)
+        if "gip" in acc.get(log, {}) and "se_fd" in acc.get(log, {}):
+            wins = [x for x in ss if med(acc[log]["gip"].get(x)) < med(acc[log]["se_fd"].get(x))]
+            zero = med(acc[log]["baseline:zero_acc"][ss[-1]])
+            lines.append(f"* **I2F with GIP against SE_FD on q̈ ({log})**: GIP better on {len(wins)} of {len(ss)} "
+                         f"training lengths; at {ss[-1]} s GIP's q̈ nMSE {med(acc[log]['gip'][ss[-1]]):.3g}, SE_FD's "
+                         f"{med(acc[log]['se_fd'][ss[-1]]):.3g}, zero acceleration {zero:.3g}.")
+        if "gip" in tq.get(log, {}):
+            g = [med(tq[log]["gip"].get(x)) for x in ss]
+            se = [med(tq[log]["se"].get(x)) for x in ss] if "se" in tq[log] else None
+            lines.append(f"* **GIP's data efficiency ({log}, torques)**: GIP's nMSE {g[0]:.3g} at {ss[0]} s and "
+                         f"{g[-1]:.3g} at {ss[-1]} s" + ("" if se is None else f"; SE's {se[0]:.3g} and {se[-1]:.3g}")
+                         + f"; the training mean {med(tq[log]['baseline:mean'][ss[-1]]):.3g}.")
+        gps = [e for e in ("se", "gip", "gip_friction", "sp", "sp_prior") if ss[-1] in tq.get(log, {}).get(e, {})]
+        if gps and "ls" in tq.get(log, {}):
+            bestgp = min(gps, key=lambda e: med(tq[log][e][ss[-1]]))
+            lines.append(f"* **The nonparametric part against least squares ({log}, {ss[-1]} s)**: best GP "
+                         f"{label[bestgp]} nMSE {med(tq[log][bestgp][ss[-1]]):.3g}, LS {med(tq[log]['ls'][ss[-1]]):.3g}, "
+                         f"nominal model {med(tq[log]['baseline:nominal'][ss[-1]]):.3g}.")
+    for log in logs:
+        ss = secs(log)
+        if "baseline:zero_acc" not in acc.get(log, {}):
+            continue
+        z = med(acc[log]["baseline:zero_acc"][ss[-1]])
+        i2f = [e for e in acc.get(log, {}) if not e.startswith("baseline:") and get_estimator(e).is_inverse]
+        i2f = [e for e in i2f if ss[-1] in acc[log][e]]
+        beat = [e for e in i2f if med(acc[log][e][ss[-1]]) < z]
+        fd = "does" if "se_fd" in acc[log] and med(acc[log]["se_fd"][ss[-1]]) < z else "does not"
+        lines.append(f"* **Zero acceleration as a forward model ({log}, {ss[-1]} s)**: {len(beat)} of {len(i2f)} "
+                     "Inverse2Forward estimators beat q̈ = 0 on q̈"
+                     + (f" ({', '.join(label[e] for e in beat)})" if beat else "") + f"; SE_FD {fd}.")
+        if "gip" in tq.get(log, {}):
+            worst = max(ss, key=lambda x: med(tq[log]["gip"][x]))
+            lines.append(f"* **GIP's worst training length ({log})**: {worst} s, torque nMSE "
+                         f"{med(tq[log]['gip'][worst]):.3g} (nearest training sample "
+                         f"{med(tq[log]['baseline:nearest'][worst]):.3g}, LS {med(tq[log]['ls'][worst]):.3g}).")
+    for s in shown:
+        est = results["settings"][s]["estimators"]
+
+        def ok(e: str) -> bool:
+            return est.get(e, {}).get("status") == "ok"
+
+        if ok("se_fd") and ok("knn_fd"):
+            a = np.array(est["se_fd"]["acc"]["nmse_per_joint"], float)
+            b = np.array(est["knn_fd"]["acc"]["nmse_per_joint"], float)
+            lines.append(f"* **SE_FD against kNN_FD on q̈ ({s})**: SE_FD at most kNN_FD's nMSE on {int(np.sum(a <= b))} "
+                         f"of {len(a)} joints (medians {np.median(a):.3g} and {np.median(b):.3g}).")
+        gps = [e for e in ("se", "gip", "sp_prior", "delan") if ok(e)]
+        if gps and ok("knn"):
+            best = min(gps, key=lambda e: med(est[e]["torque"]["nmse_per_joint"]))
+            mean = results["settings"][s]["baselines"]["mean"]["torque"]["nmse_per_joint"]
+            lines.append(f"* **The best learned torque model against kNN ({s})**: {label[best]} "
+                         f"{med(est[best]['torque']['nmse_per_joint']):.3g}, kNN "
+                         f"{med(est['knn']['torque']['nmse_per_joint']):.3g}, the training mean {med(mean):.3g}.")
+        fl = inertia_floor(results, s)
+        if fl is not None:
+            hard = [j + 1 for j, v in enumerate(fl) if v is not None and v > 1]
+            lines.append(f"* **Joints no Inverse2Forward can predict with these torques ({s})**: "
+                         + (", ".join(map(str, hard)) if hard else "none") + " (inertia floor above 1; floors "
+                         f"{', '.join(f'{v:.2g}' for v in fl)}).")
+        inv = [e for e in est if ok(e) and get_estimator(e).is_inverse and "acc" in est[e]]
+        if inv:
+            worst_default = max(max(est[e]["acc"]["nmse_per_joint"]) for e in inv)
+            worst_all = max((max(v for v in est[e]["acc_all"]["nmse_per_joint"] if v is not None)
+                             if "acc_all" in est[e] else np.inf) for e in inv)
+            lines.append(f"* **The default call fails soft ({s})**: the worst q̈ nMSE of any joint of any inverse "
+                         f"model {worst_default:.3g} by the default call, {worst_all:.3g} solving every joint.")
+    return "\n".join(lines)

@@ -177,3 +177,33 @@ def test_real_kernel_guard_names_the_joints_served_by_se(results):
         tables.real_kernel_guard(results, ["nope"])
     with pytest.raises(ValueError, match="real_robots"):
         tables.real_kernel_guard({"rows": []})
+
+
+def test_inertia_floor_is_the_lowest_floor_over_the_torque_models(results):
+    results["inertia_floor"] = {"ur10": {"gip": {"8": [3.0, 0.5]}, "ls": {"8": [2.0, None], "20": [9.0, 9.0]}}}
+    assert tables.inertia_floor(results, "ur10:8") == [2.0, 0.5]
+    assert tables.inertia_floor(results, "panda:2") is None
+    with pytest.raises(ValueError, match="<log>:<seconds>"):
+        tables.inertia_floor(results, "ur10")
+
+
+def test_real_claims_are_computed_from_the_results(results):
+    results["inertia_floor"] = {"ur10": {"gip": {"8": [3.0, 0.5]}}}
+    per = lambda v: {"8": v, "20": v}  # noqa: E731  (both replay lengths of the UR10)
+    results["acc_nmse"] = {"ur10": {"gip": {"8": [0.5, 0.7], "20": [2.0, 2.0]}, "se_fd": per([1.0, 1.0]),
+                                    "baseline:zero_acc": per([1.0, 1.0])}}
+    results["torque_nmse"] = {"ur10": {"gip": {"8": [0.2, 0.4], "20": [4.0, 6.0]}, "se": per([1.0, 1.0]),
+                                       "ls": per([2.0, 2.0]), "baseline:mean": per([1.1, 1.3]),
+                                       "baseline:nominal": per([9.0, 9.0]), "baseline:nearest": per([1.5, 1.5])}}
+    text = tables.real_claims(results, ["ur10:8"])
+    lines = text.splitlines()
+    assert ("* **I2F with GIP against SE_FD on q̈ (ur10)**: GIP better on 1 of 2 training lengths; at 20 s GIP's q̈ "
+            "nMSE 2, SE_FD's 1, zero acceleration 1.") in lines
+    assert "* **GIP's worst training length (ur10)**: 20 s, torque nMSE 5 (nearest training sample 1.5, LS 2)." in lines
+    assert ("* **Joints no Inverse2Forward can predict with these torques (ur10:8)**: 1 (inertia floor above 1; floors "
+            "3, 0.5).") in lines
+    assert any(line.startswith("* **SE_FD against kNN_FD") for line in lines) is False  # no kNN_FD in this setting
+    with pytest.raises(TypeError):
+        tables.real_claims(results, "ur10:8")
+    with pytest.raises(ValueError, match="unknown setting"):
+        tables.real_claims(results, ["ur10:99"])
