@@ -134,8 +134,9 @@ class Uncertainty(DerivedExperiment):
                              f"{list(cfg.estimators)} do not")
 
     def cache_config(self, cfg: ExperimentConfig, device: str, *, threads: int | None = None) -> dict:
-        """The derived key plus the version of the covariance code (its paths change the last digits)."""
-        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 6}
+        """The derived key plus the version of the covariance code (its paths change the last digits; 7: the rollout
+        bands take the plain solve of eq. 3 on every joint, the solve their covariance is of, since 1720c77)."""
+        return {**super().cache_config(cfg, device, threads=threads), "covariance_code": 7}
 
     def cost(self, cfg: ExperimentConfig, setting: Any) -> float:
         """Joints times the source's training samples squared: the variances solve against each joint's N x N
