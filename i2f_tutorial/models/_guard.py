@@ -69,9 +69,10 @@ def heldout_errors(gp: JointGP, x: torch.Tensor, y: torch.Tensor, folds: int = G
 
 def hyper_key(model_class: str, config: Any, xs: torch.Tensor, ys: torch.Tensor, floor: float) -> str:
     """The digest of everything an SE joint's hyperparameter stage depends on: the model class, the training knobs
-    (``config.as_dict()``), the subset's inputs ``xs`` and standardized targets ``ys``, and the noise floor."""
+    (``config.as_dict()``), the subset's inputs ``xs`` and standardized targets ``ys``, the noise floor, and torch's
+    thread count (another count sums in another order: the last bits of the fit differ)."""
     h = hashlib.sha256(repr((model_class, str(xs.dtype), str(xs.device), tuple(xs.shape), float(floor),
-                             sorted(config.as_dict().items()))).encode())
+                             torch.get_num_threads(), sorted(config.as_dict().items()))).encode())
     for t in (xs, ys):
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
     return h.hexdigest()
