@@ -331,10 +331,9 @@ class PerJointGP(PersistentModel):
         alt, h, t = self.fit_joint(i, x, y, subset=self.subset_, noise_floor=floor, kernel=self.guard_kernel)
         other, _ = held(alt)
         check["heldout"][self.guard_kernel] = other
-        if other < own:
-            check["kernel"] = self.guard_kernel
-            return alt, hist + h, (times[0] + t[0], times[1] + t[1]), self.guard_kernel, check
-        return gp, hist + h, (times[0] + t[0], times[1] + t[1]), self.kernel_name, check
+        check["kernel"] = self.guard_kernel if other < own else self.kernel_name
+        both = (times[0] + t[0], times[1] + t[1])
+        return (alt if other < own else gp), hist + h, both, check["kernel"], check
 
     def target_noise_floors(self, dataset: "Dataset") -> np.ndarray | None:
         """``(n,)`` the noise floors :meth:`fit` gives each joint's GP beyond the ``noise_floor`` knob, or None.

@@ -42,10 +42,16 @@ def _num(value: Any, spec: str = ".3g", missing: str = "—") -> str:
     return missing if value is None else format(float(value), spec)
 
 
-def _setting(results: Mapping[str, Any], setting: str) -> Mapping[str, Any]:
-    """The record of ``setting``; ValueError for results that are not ``real_robots``' or an unknown setting."""
+def _results(results: Any) -> Mapping[str, Any]:
+    """``results`` itself; ValueError for results that are not ``real_robots``' (no ``settings``)."""
     if not isinstance(results, Mapping) or "settings" not in results:
         raise ValueError("expected the results of the real_robots experiment (run.results, with 'settings')")
+    return results
+
+
+def _setting(results: Mapping[str, Any], setting: str) -> Mapping[str, Any]:
+    """The record of ``setting``; ValueError for results that are not ``real_robots``' or an unknown setting."""
+    _results(results)
     if setting not in results["settings"]:
         raise ValueError(f"unknown setting {setting!r}; settings: {sorted(results['settings'])}")
     return results["settings"][setting]
@@ -211,8 +217,7 @@ def real_error_by_distance(results: Mapping[str, Any],
     """
     from ..experiments.real_robots import parse_setting
 
-    if not isinstance(results, Mapping) or "settings" not in results:
-        raise ValueError("expected the results of the real_robots experiment (run.results, with 'settings')")
+    _results(results)
     if what not in ("torque", "acc", "acc_logged"):
         raise ValueError(f"what must be 'torque', 'acc' or 'acc_logged', got {what!r}")
     if isinstance(estimators, str):
@@ -274,8 +279,7 @@ def real_kernel_guard(results: Mapping[str, Any], estimators: Sequence[str] = ("
     if isinstance(estimators, str):
         raise TypeError(f"estimators must be a sequence of estimator names, got the string {estimators!r}")
     labels = [_label(e) for e in estimators]
-    if not isinstance(results, Mapping) or "settings" not in results:
-        raise ValueError("expected the results of the real_robots experiment (run.results, with 'settings')")
+    _results(results)
     rows = []
     for setting, p in results["settings"].items():
         row = [setting]
@@ -301,8 +305,7 @@ def inertia_floor(results: Mapping[str, Any], setting: str) -> list[float | None
     Raises:
         ValueError: not ``real_robots``' results, or a setting not of the form ``"<log>:<seconds>"``.
     """
-    if not isinstance(results, Mapping) or "settings" not in results:
-        raise ValueError("expected the results of the real_robots experiment (run.results, with 'settings')")
+    _results(results)
     if not isinstance(setting, str) or setting.count(":") != 1:
         raise ValueError(f"setting must be '<log>:<seconds>' (e.g. 'ur10:78'), got {setting!r}")
     log, seconds = setting.split(":")
