@@ -21,6 +21,7 @@ PROFILE   ?= $(or $(I2F_PROFILE),book)
 DEVICE    ?= cpu
 SCHEDULER ?=
 # the paper book gets its own execution cache and HTML (the notebooks are the same files for both profiles)
+BOOK_DIR  := $(if $(filter paper,$(PROFILE)),_build/paper,.)
 BOOK_OUT  := $(if $(filter paper,$(PROFILE)),--path-output _build/paper,)
 
 .PHONY: install book reproduce test lock clean-book benchmark chromium check-book
@@ -35,10 +36,14 @@ $(STAMP): environment.lock pyproject.toml
 	touch $@
 
 # First every experiment run of the chapters, in one pool (cached: nothing when the cache has them all), so
-# no core waits for a run's last setting; then the chapters, which load those runs and fit their teaching models.
+# no core waits for a run's last setting; then the chapters, which load those runs and fit their teaching models,
+# JOBS kernels at once into Jupyter Book's execution cache (scripts/execute_chapters.py: only those not cached);
+# then jupyter-book renders them (and executes any chapter that failed there, to report it).
 book: $(STAMP)
 	OMP_WAIT_POLICY=PASSIVE $(PY) -m i2f_tutorial.experiments reproduce --profile $(PROFILE) --device $(DEVICE) \
 	  --no-progress $(if $(SCHEDULER),--scheduler $(SCHEDULER),)
+	I2F_PROFILE=$(PROFILE) I2F_DEVICE=$(DEVICE) OMP_WAIT_POLICY=PASSIVE $(PY) scripts/execute_chapters.py \
+	  --jobs $(JOBS) --path-output $(BOOK_DIR)
 	I2F_PROFILE=$(PROFILE) I2F_DEVICE=$(DEVICE) OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . \
 	  --config book/_config.yml --toc book/_toc.yml --builder html -W --keep-going $(BOOK_OUT)
 	@echo "Book ($(PROFILE) profile) written to $(if $(BOOK_OUT),_build/paper/,)_build/html/index.html"
@@ -77,6 +82,7 @@ CHECK_BOOK_ALLOW := --allow-console "Identifier 'THEBE_JS_URL' has already been 
 check-book: $(STAMP) chromium
 	@rm -rf $(SMOKE_OUT)
 	@start=$$(date +%s); status=0; \
+	I2F_SMOKE=1 OMP_WAIT_POLICY=PASSIVE $(PY) scripts/execute_chapters.py --jobs $(JOBS) --path-output $(SMOKE_OUT); \
 	I2F_SMOKE=1 OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/jupyter-book build . --config book/_config.yml --toc book/_toc.yml \
 	  --builder html -W --keep-going --path-output $(SMOKE_OUT) || status=$$?; \
 	built=$$(date +%s); echo "== smoke book build: $$((built - start)) s (exit $$status), HTML in $(SMOKE_HTML)"; \

@@ -1,8 +1,9 @@
 """The book's cold build: wall time per chapter, per experiment and per phase, and peak memory.
 
 ``--cold OUT`` runs what a new reader's ``make book`` runs after the install: every experiment run of the
-chapters in one pool of workers (``python -m i2f_tutorial.experiments reproduce --profile book``), then
-``jupyter-book build`` of every chapter, with an empty notebook cache (``--path-output OUT``) and an
+chapters in one pool of workers (``python -m i2f_tutorial.experiments reproduce --profile book``), the chapters
+in two kernels at once into the notebook cache (``scripts/execute_chapters.py``), then ``jupyter-book build``
+(which renders them), with an empty notebook cache (``--path-output OUT``) and an
 empty experiment cache (``I2F_CACHE_DIR=OUT/i2f-cache``), so nothing is reused from earlier builds;
 the summed resident memory of the build's process tree (jupyter-book, the kernels, the experiment
 workers) is sampled every 0.5 s. ``--report OUT`` prints the tables of a build already made:
@@ -182,7 +183,8 @@ def _run_sampled(cmd: list[str], env: dict, log, timeout_s: float) -> tuple[floa
 def cold(out: Path, timeout_s: float, smoke: bool = False) -> dict:
     """Run the cold build into ``out`` (empty caches; ``smoke``: at the smoke sizes, to try the tool out) as
     ``make book`` does: every experiment run of the chapters in one pool (``python -m i2f_tutorial.experiments
-    reproduce``), then ``jupyter-book build``; return wall times, exit status and peak memory."""
+    reproduce``), the chapters in two kernels at once (``scripts/execute_chapters.py``), then ``jupyter-book build``;
+    return wall times, exit status and peak memory."""
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--cold needs an empty or new folder (a cold build), {out} has files")
     out.mkdir(parents=True, exist_ok=True)
@@ -194,7 +196,9 @@ def cold(out: Path, timeout_s: float, smoke: bool = False) -> dict:
     exe = Path(sys.executable).parent / "jupyter-book"
     steps = [("experiments", [sys.executable, "-m", "i2f_tutorial.experiments", "reproduce", "--profile", profile,
                               "--no-progress"]),
-             ("chapters", [str(exe), "build", str(ROOT), "--config", str(ROOT / "book/_config.yml"), "--toc",
+             ("chapters", [sys.executable, str(ROOT / "scripts/execute_chapters.py"), "--jobs", "2", "--path-output",
+                           str(out)]),
+             ("sphinx", [str(exe), "build", str(ROOT), "--config", str(ROOT / "book/_config.yml"), "--toc",
                            str(ROOT / "book/_toc.yml"), "--builder", "html", "--keep-going", "--path-output", str(out)])]
     result = {"wall_s": 0.0, "exit": 0, "peak_rss_gib": 0.0, "steps": {}}
     with open(out / "build.log", "w") as log:

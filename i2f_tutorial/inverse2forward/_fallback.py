@@ -13,7 +13,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._identify import FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
+from ._identify import (FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory, Identifiability, block_nmse, data_arrays,
+                        heldout_blocks, model_config)
 from ._model import CompileCache, ForwardModel, LearnedForward
 
 __all__ = ["fitted_fallback", "served_fallback", "checked_rows"]
@@ -81,8 +82,8 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
     """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held out of the yardstick's (the kNN,
     or q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of ``serving`` (the package's
     :data:`SERVING_FALLBACKS`: SE_FD, which must beat the best before it by :data:`SERVING_MARGIN`), fitted on
-    the checked rows; the ``served`` attribute of the result names each
-    joint's (None: trusted). Cached per model in ``cache``."""
+    the checked rows with the model's own training knobs (:func:`model_config`); the ``served`` attribute of the
+    result names each joint's (None: trusted). Cached per model in ``cache``."""
     def build() -> ForwardModel | None:
         base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache)
         learned = measure.fallback_learned
@@ -92,6 +93,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
         if rows is None:
             return base
         (q, qd, qdd, tau), noise = rows
+        cfg = model_config(model)  # the fallbacks are fitted with the model's own knobs
         handed = ~np.asarray(measure.determined, dtype=bool)
         best = np.asarray(measure.fallback_nmse, dtype=np.float64).copy()
         split = heldout_blocks(len(q), HELDOUT_FOLDS) if len(q) >= 2 * HELDOUT_FOLDS else None
@@ -103,10 +105,10 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
-                    err = block_nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise), qdd)
+                    err = block_nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise, config=cfg), qdd)
                     better = handed & (err < SERVING_MARGIN * best)
                     if better.any():
-                        fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise), better)
+                        fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise, config=cfg), better)
             except (TypeError, ValueError, RuntimeError):  # too few rows, or a fit that fails: the yardstick serves
                 continue
             for j in np.flatnonzero(better):
@@ -140,7 +142,7 @@ def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, ca
         if rows is None:
             return None
         try:
-            return _as_forward(fb.fit(*rows[0]), n)
+            return _as_forward(fb.fit(*rows[0], config=model_config(model)), n)
         except (TypeError, ValueError):
             return None
 

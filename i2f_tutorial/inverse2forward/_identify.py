@@ -332,8 +332,11 @@ class FallbackFactory:
     ``fit(q, qd, qdd, tau) -> ForwardModel`` fits it (a registered builder, :func:`register_fallback`: the library's
     are a k-nearest-neighbour regressor of ``q̈`` on standardized ``(q, q̇, τ)``, ``"knn"``, and SE_FD, ``"se_fd"``).
     A builder that takes the keyword ``qdd_noise_std`` gets the q̈ estimate's noise per joint where the rows carry it
-    (a log read by :meth:`Dataset.from_arrays <i2f_tutorial.data.Dataset.from_arrays>`). The last fits are kept per
-    rows (:data:`FALLBACK_CACHE`), so models fitted on the same data share one fallback fit.
+    (a log read by :meth:`Dataset.from_arrays <i2f_tutorial.data.Dataset.from_arrays>`); one that takes ``config``
+    gets the served model's :class:`~i2f_tutorial.models.TrainingConfig` (None for a model without one), so a
+    learned fallback is fitted with the knobs the model was (a model fitted on a small hyperparameter subset gets a
+    fallback of the same cost). The last fits are kept per rows and knobs (:data:`FALLBACK_CACHE`), so models
+    fitted on the same data with the same knobs share one fallback fit.
 
     Args:
         name: the builder's name (for reports). fit: the builder.
@@ -344,29 +347,40 @@ class FallbackFactory:
 
         self.name, self._fit = str(name), fit
         try:
-            self._noise = "qdd_noise_std" in inspect.signature(fit).parameters
+            params = inspect.signature(fit).parameters
         except (TypeError, ValueError):
-            self._noise = False
+            params = {}
+        self._noise, self._config = "qdd_noise_std" in params, "config" in params
         self._fits: dict[str, Any] = {}
 
+    def _kwargs(self, qdd_noise_std: np.ndarray | None, config: Any) -> dict:
+        """The keywords the builder takes, of those given."""
+        kw: dict = {"qdd_noise_std": qdd_noise_std} if self._noise and qdd_noise_std is not None else {}
+        if self._config and config is not None:
+            kw["config"] = config
+        return kw
+
     def fit(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, *,
-            qdd_noise_std: np.ndarray | None = None) -> Any:
-        """The fallback fitted on these rows (the same rows again: the same fitted object)."""
+            qdd_noise_std: np.ndarray | None = None, config: Any = None) -> Any:
+        """The fallback fitted on these rows (the same rows and knobs again: the same fitted object)."""
         import hashlib
 
+        kw = self._kwargs(qdd_noise_std, config)
         h = hashlib.sha1()
-        for a in (q, qd, qdd, tau) + (() if qdd_noise_std is None or not self._noise else (qdd_noise_std,)):
+        for a in (q, qd, qdd, tau) + ((kw["qdd_noise_std"],) if "qdd_noise_std" in kw else ()):
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        if "config" in kw:
+            h.update(repr(kw["config"]).encode())
         key = h.hexdigest()
         if key not in self._fits:
-            kw = {"qdd_noise_std": qdd_noise_std} if self._noise and qdd_noise_std is not None else {}
             self._fits[key] = self._fit(q, qd, qdd, tau, **kw)
             while len(self._fits) > FALLBACK_CACHE:
                 self._fits.pop(next(iter(self._fits)))
         return self._fits[key]
 
     def heldout(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
-                split: list[tuple[np.ndarray, np.ndarray]], *, qdd_noise_std: np.ndarray | None = None) -> np.ndarray:
+                split: list[tuple[np.ndarray, np.ndarray]], *, qdd_noise_std: np.ndarray | None = None,
+                config: Any = None) -> np.ndarray:
         """``(m, n)`` the fallback's ``q̈`` at every row, each block's from a fallback fitted on the other blocks.
 
         A fallback with ``conditioned_on`` (a GP: SE_FD) is fitted once on every row and each block predicted by its
@@ -374,8 +388,8 @@ class FallbackFactory:
         other is refitted per block.
         """
         out = np.empty_like(qdd)
-        kw = {"qdd_noise_std": qdd_noise_std} if self._noise and qdd_noise_std is not None else {}
-        whole = self.fit(q, qd, qdd, tau, **kw) if self._noise else None
+        kw = self._kwargs(qdd_noise_std, config)
+        whole = self.fit(q, qd, qdd, tau, qdd_noise_std=qdd_noise_std, config=config) if self._noise else None
         if whole is not None and callable(getattr(whole, "conditioned_on", None)):
             for tr, va in split:
                 out[va] = np.asarray(whole.conditioned_on(q[tr], qd[tr], tau[tr], qdd[tr]).predict(q[va], qd[va], tau[va]),
@@ -390,7 +404,16 @@ class FallbackFactory:
         return f"FallbackFactory({self.name!r})"
 
 
-#: Fitted fallbacks a :class:`FallbackFactory` keeps (the last ones, per rows).
+def model_config(model: object) -> Any:
+    """The model's training knobs for its fallback's builder: its ``config`` where that is a
+    :class:`~i2f_tutorial.models.TrainingConfig` (a per-joint GP), else None (the builder's defaults)."""
+    from ..models import TrainingConfig
+
+    cfg = getattr(model, "config", None)
+    return cfg if isinstance(cfg, TrainingConfig) else None
+
+
+#: Fitted fallbacks a :class:`FallbackFactory` keeps (the last ones, per rows and knobs).
 FALLBACK_CACHE = 4
 
 #: The registered fallback builders, by name (:func:`register_fallback`); ``"auto"`` uses :data:`DEFAULT_FALLBACK`.
@@ -515,7 +538,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     fb_qdd = None
     if isinstance(fallback, FallbackFactory):
         try:
-            fb_qdd = fallback.heldout(q, qd, qdd, tau, split) if split is not None else None
+            fb_qdd = fallback.heldout(q, qd, qdd, tau, split, config=model_config(model)) if split is not None else None
         except (TypeError, ValueError):  # too few rows for its own fit: q̈ = 0 serves
             fb_qdd = None
         fallback = None

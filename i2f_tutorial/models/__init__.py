@@ -415,10 +415,11 @@ def _nearest(train: np.ndarray, query: np.ndarray) -> np.ndarray:
 
 
 def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, *,
-                   qdd_noise_std: np.ndarray | None = None) -> ReachForward:
+                   qdd_noise_std: np.ndarray | None = None, config: TrainingConfig | None = None) -> ReachForward:
     """A serving fallback of :func:`~i2f_tutorial.inverse2forward.forward_model` (``fallback="auto"``, on the joints
     handed over where it predicts their held-out q̈ better than the kNN and q̈ = 0): SE_FD (section 2.3, a
-    :class:`ForwardDynamicsGP` with the SE kernel and default knobs) fitted on these rows, a black box of their DoF,
+    :class:`ForwardDynamicsGP` with the SE kernel and the served model's knobs, ``config``; default knobs where
+    None) fitted on these rows, a black box of their DoF,
     answering within its reach (:class:`ReachForward`: q̈ = 0 farther from the rows, in standardized ``(q, q̇, τ)``,
     than its blocked cross-validation's rows were) and within the rows' q̈ range.
 
@@ -427,6 +428,8 @@ def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarr
         qdd_noise_std: ``(n,)`` the q̈ estimate's noise std, where the rows come from a log whose q̈ the library
             estimated (the fit sample keeps it): each joint's noise is held at least there
             (``TrainingConfig.qdd_noise_floor``).
+        config: the served model's training knobs (its hyperparameter subset, optimizer steps, seed, dtype,
+            posterior method); None: the defaults. The fallback never keeps its Cholesky factor.
     Returns:
         The fitted model in its reach (its ``conditioned_on`` gives the held-out check without refitting
         hyperparameters; it keeps no Cholesky factor, so a fallback kept for reuse holds its weights only).
@@ -436,7 +439,10 @@ def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarr
 
     meta = {} if qdd_noise_std is None else {"qdd_noise_std": [float(v) for v in np.asarray(qdd_noise_std).reshape(-1)]}
     ds = Dataset(q=q, qd=qd, qdd=qdd, tau=tau, rate=1.0, meta=meta)
-    gp = ForwardDynamicsGP(black_box(ds.dof), "se", progress=False, keep_cholesky=False).fit(ds)  # no variances: lean
+    if config is not None and not isinstance(config, TrainingConfig):
+        raise TypeError(f"config must be a TrainingConfig or None, got {type(config).__name__}")
+    cfg = (config or TrainingConfig()).replace(keep_cholesky=False)  # no variances: lean
+    gp = ForwardDynamicsGP(black_box(ds.dof), "se", progress=False, config=cfg).fit(ds)
     x = np.hstack([ds.q, ds.qd, ds.tau])
     mean, scale = x.mean(axis=0), x.std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)

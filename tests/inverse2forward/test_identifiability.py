@@ -316,6 +316,36 @@ def test_a_fallback_factory_keeps_its_fit_per_rows_and_conditions_a_gp_instead_o
     plain.fit(q, qd, qdd, tau, qdd_noise_std=noise)  # a builder without the keyword does not get it
 
 
+def test_a_learned_fallback_is_fitted_with_the_served_models_knobs():
+    """A builder that takes ``config`` gets the served model's TrainingConfig (a GP's; None for a model without
+    one), and its fits are kept per rows and knobs; SE_FD's fallback fits with those knobs (its hyperparameter
+    subset and steps), never keeping its factor."""
+    from i2f_tutorial import models
+    from i2f_tutorial.inverse2forward._identify import model_config
+
+    q, qd, qdd, tau = _curve(T=300)
+    seen = []
+
+    def fit(q_, qd_, qdd_, tau_, *, config=None):
+        seen.append(config)
+        return models.knn_fallback(q_, qd_, qdd_, tau_)
+
+    fac = i2f.FallbackFactory("knobs_test", fit)
+    small = models.TrainingConfig(n_subset=50, iterations=3, lbfgs_iterations=0)
+    a = fac.fit(q, qd, qdd, tau, config=small)
+    assert fac.fit(q, qd, qdd, tau, config=small) is a and seen == [small]
+    assert fac.fit(q, qd, qdd, tau, config=small.replace(n_subset=60)) is not a and len(seen) == 2
+    assert fac.fit(q, qd, qdd, tau) is not a and seen[-1] is None  # no knobs: the builder's defaults
+    from i2f_tutorial.robots import black_box
+
+    assert model_config(models.InverseDynamicsGP(black_box(2), "se", config=small)) == small
+    assert model_config(Linear()) is None
+    fb = models.se_fd_fallback(q, qd, qdd, tau, config=small)
+    assert fb.model.config == small.replace(keep_cholesky=False)
+    with pytest.raises(TypeError, match="TrainingConfig"):
+        models.se_fd_fallback(q, qd, qdd, tau, config={"n_subset": 50})
+
+
 def test_the_se_fd_fallback_answers_within_its_reach_and_the_training_range():
     from i2f_tutorial import models
 
