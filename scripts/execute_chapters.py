@@ -105,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     if not todo:
         print("execute_chapters: every chapter is cached")
         return 0
+    # the last chapters first: they build on more of the library and take longest (the book's cold build: chapters
+    # 8-10 about 40-70 s each, chapters 1, 4 and 6 10-20 s), so the short ones fill in at the end, not the long ones
+    todo.reverse()
     print(f"execute_chapters: {len(todo)} chapter(s) in {args.jobs} kernels", flush=True)
     t0, failed = time.perf_counter(), 0
     with cf.ProcessPoolExecutor(max_workers=min(args.jobs, len(todo))) as pool:

@@ -112,7 +112,7 @@ class RealRobotsOptions(ExperimentOptions):
     train_stride: int = 1
     distance_bins: int = 4
     novel_radius: float = 0.5
-    scoring: int = 7  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint; 4 = its held-out check and kNN fallback, SE_FD's q̈-noise floor; 5 = SE_FD serving the joints handed over where it predicts them best; 6 = GIP's kernel guard (SE on the joints GIP predicts worse than the mean held out); 7 = the SE_FD fallback fitted with the served model's knobs
+    scoring: int = 7  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint; 4 = its held-out check and kNN fallback, SE_FD's q̈-noise floor; 5 = SE_FD serving the joints handed over where it predicts them best; 6 = GIP's kernel guard (SE on the joints GIP predicts worse than the mean held out); 7 = every learned fallback is SE_FD with the experiment's forward knobs
 
     def __post_init__(self) -> None:
         from ..inverse2forward import REPAIR_METHODS
@@ -303,6 +303,12 @@ class RealRobots(Experiment):
         base = rs.baselines(nominal, train, scored, refs_scored, distance=dist, edges=edges)
         fitted, numbers = {}, {}
         fallback = nominal if o.nominal_fallback else None
+        # every learned fallback of the default call is SE_FD with the experiment's forward knobs: the `se_fd`
+        # estimator's own fit where the fit sample is the training set (at most 2,000 rows: the same rows and knobs,
+        # so its hyperparameters are fitted once, models._guard)
+        from ..models import TrainingConfig
+
+        fb_cfg = TrainingConfig(**cfg.forward)
         for name in self.estimators_for(cfg, setup):
             report(f"fitting {name}")
             model, entry = rs.fit_safely(name, nominal, train, cfg, nominal_robot=nominal, device=device,
@@ -310,7 +316,7 @@ class RealRobots(Experiment):
             if model is not None:
                 report(f"scoring {name}")
                 entry.update(rs.score_model(name, model, scored, refs_scored, repair=o.repair, nominal=fallback, distance=dist,
-                                            edges=edges))
+                                            edges=edges, fallback_config=fb_cfg))
                 if entry["status"] == "ok":
                     fitted[name] = model
             if entry.get("status") == "ok" and get_estimator(name).is_inverse:
@@ -326,7 +332,8 @@ class RealRobots(Experiment):
         if o.kstep_starts:
             report("k-step rollouts")
             models = {"nominal": nominal, "zero_acc": rs.zero_acceleration, **fitted}
-            kstep = rs.k_step_block(models, test, o.horizons, o.kstep_starts, repair=o.repair, nominal=fallback)
+            kstep = rs.k_step_block(models, test, o.horizons, o.kstep_starts, repair=o.repair, nominal=fallback,
+                                    fallback_config=fb_cfg)
         t2 = time.perf_counter()
         phases["kstep"] = t2 - t1
         if model_dir is not None:

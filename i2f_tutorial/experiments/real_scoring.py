@@ -177,7 +177,7 @@ def fit_safely(name: str, robot: "Robot", train: "Dataset", cfg: "ExperimentConf
 
 def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str, np.ndarray], *,
                 repair: bool | str = False, nominal: "Robot | None" = None, distance: np.ndarray | None = None,
-                edges: Sequence[float] | None = None) -> dict:
+                edges: Sequence[float] | None = None, fallback_config: Any = None) -> dict:
     """Torque and q̈ errors of one fitted estimator on ``test`` (a failure is recorded, not raised).
 
     Args:
@@ -185,6 +185,8 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
         references: name -> the q̈ to score against. repair, nominal: Inverse2Forward's ``repair`` and
             its nominal-inertia fallback (:func:`~i2f_tutorial.inverse2forward.forward_dynamics`).
         distance, edges: per-sample distances to the training data and bin edges (:func:`error_by_distance`).
+        fallback_config: the training knobs of the default call's learned fallback (``forward_model``'s
+            ``fallback_config``; None: the model's own).
     An inverse model's q̈ is what a user's default call gives (:func:`~i2f_tutorial.inverse2forward.forward_model`
     with ``trust="auto"``: eq. 3 on the joints the model's own training rows say it predicts, held out for a GP, and
     on the others the kNN forward model fitted on those rows or q̈ = 0,
@@ -218,7 +220,7 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
                 qdd_all, out["acc_all_error"] = None, f"{type(err).__name__}: {err}"
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # the fallback joints are recorded below
-                fm = inverse2forward.forward_model(model)
+                fm = inverse2forward.forward_model(model, fallback_config=fallback_config)
                 result = fm.accel(test.q, test.qd, test.tau)
             qdd_hat = result.qdd
             idn = fm.identifiability
@@ -250,13 +252,14 @@ def score_model(name: str, model: Any, test: "Dataset", references: Mapping[str,
 
 
 def k_step_block(models: Mapping[str, Any], test: "Dataset", horizons: Sequence[float], starts: int, *,
-                 repair: bool | str = False, nominal: "Robot | None" = None) -> dict:
+                 repair: bool | str = False, nominal: "Robot | None" = None, fallback_config: Any = None) -> dict:
     """k-step open-loop prediction of the logged trajectory under the logged torques, per model.
 
     Every model (a label -> a fitted estimator, a :class:`~i2f_tutorial.robots.Robot` or a callable
     ``(q, q̇, τ) -> q̈``) is integrated from ``starts`` states along ``test`` for each horizon
     (:func:`~i2f_tutorial.rollout.k_step_errors`, RK4, torques interpolated); an inverse model goes
-    through Inverse2Forward with ``repair`` (and ``nominal``) and its singular states stop their trajectory.
+    through Inverse2Forward with ``repair`` (and ``nominal``, ``fallback_config``) and its singular states stop their
+    trajectory.
 
     Returns:
         ``{"horizons_s", "steps", "starts", <label>: {"median", "p90", "stopped"} or a failure}``; the
@@ -268,7 +271,9 @@ def k_step_block(models: Mapping[str, Any], test: "Dataset", horizons: Sequence[
     out: dict = {}
     for label, m in models.items():
         try:
-            fn = as_accel(m, singular="nan", repair=repair, **({"nominal": nominal} if nominal is not None else {})) if model_kind(m) == "inverse" else m
+            extra = {**({"nominal": nominal} if nominal is not None else {}),
+                     **({"fallback_config": fallback_config} if fallback_config is not None else {})}
+            fn = as_accel(m, singular="nan", repair=repair, **extra) if model_kind(m) == "inverse" else m
             with warnings.catch_warnings(), np.errstate(all="ignore"):
                 warnings.simplefilter("ignore", RuntimeWarning)
                 ks = k_step_errors({label: fn}, test, horizons, starts=starts)

@@ -118,7 +118,8 @@ def _check_solve_options(repair: object, rcond: float, nominal: object, B_prior:
 def forward_model(model: object, *, repair: bool | str | None = None, rcond: float = DEFAULT_RCOND,
                   nominal: "Robot | None" = None, B_prior: npt.ArrayLike | None = None,
                   compiled: bool | str = "auto", dof: int | None = None, trust: object = "auto",
-                  data: object = None, threshold: float | None = None, fallback: object = "auto") -> ForwardModel:
+                  data: object = None, threshold: float | None = None, fallback: object = "auto",
+                  fallback_config: object = None) -> ForwardModel:
     """Compose ``model`` once into a :class:`ForwardModel` ``q̈ = f(q, q̇, τ)``, then call it.
 
     * an inverse-dynamics model (an :class:`~i2f_tutorial.models.InverseDynamicsGP`, LIP, a callable
@@ -150,7 +151,9 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     served by the best, held out on the same blocks, of that regressor (or zero) and each of
     :data:`SERVING_FALLBACKS` fitted on the same rows (by a margin, :data:`SERVING_MARGIN`): SE_FD (:func:`~i2f_tutorial.models.se_fd_fallback`, its
     posterior conditioned on the other blocks, its noise held at the q̈ estimate's own where the rows come from a
-    log), fitted once per rows and only where some joint is handed over; ``fm.fallback.served`` names each joint's
+    log, fitted with the model's own training knobs where it has a :class:`~i2f_tutorial.models.TrainingConfig`:
+    its hyperparameter subset and optimizer steps), fitted once per rows and knobs and only where some joint is
+    handed over; ``fm.fallback.served`` names each joint's
     (None: trusted). On the real UR10 and Panda logs through ``black_box`` (``benchmarks/bench_real_targets.py
     --unseen``) the default call of a GIP model trusts no joint, and SE_FD serves all but one (the kNN: q̈ nMSE of
     the one-step velocity change 0.63 / 0.35, served: 0.36 / 0.17, as SE_FD itself).
@@ -176,6 +179,10 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
             no builder), a name (that builder alone) of :data:`FALLBACKS` or a :class:`FallbackFactory`, None or ``"zero"``
             (``q̈ = 0``), a :class:`~i2f_tutorial.robots.Robot` (its ABA: a nominal model), or any forward model (a
             learned one such as SE_FD, a :class:`ForwardModel`) or inverse model (composed with ``trust="all"``).
+        fallback_config: the training knobs of a learned fallback (a :class:`~i2f_tutorial.models.TrainingConfig`:
+            SE_FD's hyperparameter subset, optimizer steps, seed): None (default) is the model's own where it has
+            one (a per-joint GP), else the builder's defaults. An experiment gives its own knobs here, so a
+            rigid-body prior's fallback is fitted as its learned models are.
         compiled: ``"auto"`` (default): where the model's kernel offers a compiled mean
             (:meth:`~i2f_tutorial.kernels.FastPaths.compiled_mean`: GIP, SE) that reproduces the model's own
             components to :data:`COMPILED_TOLERANCE` on its training states and costs at most
@@ -203,8 +210,13 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     if repair is not None:
         check_repair(repair, "forward_model")
     threshold = None if threshold is None else check_threshold(threshold)
+    if fallback_config is not None:
+        from ..models import TrainingConfig
+
+        if not isinstance(fallback_config, TrainingConfig):
+            raise TypeError(f"fallback_config must be a TrainingConfig or None, got {type(fallback_config).__name__}")
     options = (repair not in (None, False) or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
-               or data is not None or not (fallback is None or isinstance(fallback, str) and fallback == "auto") or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
+               or data is not None or fallback_config is not None or not (fallback is None or isinstance(fallback, str) and fallback == "auto") or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
     own = model_dof(model)
     if dof is not None:
         dof = int(check_number("dof", dof, low=0, integer=True))
@@ -213,7 +225,7 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     if isinstance(model, ForwardModel):
         if options:
             raise ValueError("the model is a composed ForwardModel already: give repair/rcond/nominal/B_prior/trust/"
-                             "data/fallback to the forward_model call that built it")
+                             "data/fallback/fallback_config to the forward_model call that built it")
         return model
     if isinstance(model, Robot):
         if options:
@@ -240,12 +252,13 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     check_rcond(rcond)
     fb = _fallback_model(fallback, n)
     mean = _exact_mean(model, compiled)
-    measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond)
+    measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond, fallback_config)
     if trusted is not None and not trusted.all():
         if isinstance(fallback, str) and fallback == "auto" and measure is not None and measure.fallback_nmse is not None:
-            fb = served_fallback(fb, model, data, n, measure, _MEASURED, SERVING_FALLBACKS)
+            fb = served_fallback(fb, model, data, n, measure, _MEASURED, SERVING_FALLBACKS, fallback_config)
         else:
-            fb = fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned, _MEASURED)
+            fb = fitted_fallback(fb, model, data, n, None if measure is None else measure.fallback_learned, _MEASURED,
+                                 fallback_config)
         repair = "bounded" if repair is None else repair
         rcond = _check_solve_options(repair, rcond, nominal, B_prior, "forward_model")
         if measure is not None and isinstance(trust, str):
@@ -293,7 +306,7 @@ def _fallback_model(fallback: object, n: int) -> ForwardModel | FallbackFactory 
 
 
 def _trusted_joints(model: object, n: int, trust: object, data: object, threshold: float | None, mean: object,
-                    fallback: object = None, rcond: float = DEFAULT_RCOND
+                    fallback: object = None, rcond: float = DEFAULT_RCOND, fallback_config: object = None
                     ) -> tuple[Identifiability | None, np.ndarray | None]:
     """The measure (None where none can be taken or none is asked) and the trusted mask (None: every joint)."""
     inertia = None if mean is None else (lambda q: mean.components(q, np.zeros_like(q))[1])
@@ -308,13 +321,13 @@ def _trusted_joints(model: object, n: int, trust: object, data: object, threshol
         t = VALIDATED_THRESHOLD if threshold is None else threshold
         if data is not None:
             measure = validated_identifiability(model, data, threshold=t, dof=n, mean=mean, rcond=rcond,
-                                                fallback=fallback)
+                                                fallback=fallback, fallback_config=fallback_config)
         elif getattr(model, "fit_sample_", None) is not None and trust == "auto":
-            key = (t, id(fallback), rcond)
+            key = (t, id(fallback), rcond, repr(fallback_config))
             entry = _MEASURED.get(model, lambda: [{}, set()])
             if key not in entry[0]:
                 entry[0][key] = validated_identifiability(model, threshold=t, dof=n, mean=mean, rcond=rcond,
-                                                          fallback=fallback)
+                                                          fallback=fallback, fallback_config=fallback_config)
             measure = entry[0][key]
         else:
             return None, None

@@ -41,16 +41,16 @@ def _as_forward(fitted: object, n: int) -> ForwardModel:
 
 
 def fitted_fallback(fb: object, model: object, data: object, n: int, learned: np.ndarray | None,
-                    cache: CompileCache) -> ForwardModel | None:
+                    cache: CompileCache, config: object = None) -> ForwardModel | None:
     """A :class:`FallbackFactory` fitted on the checked rows (``data``, else the model's ``fit_sample_``; cached per
     fitted model) as a :class:`ForwardModel` (``q̈ = 0`` on the joints where ``learned`` is False: the fitted
     fallback lost to zero there, held out); None where there are no rows or the fit fails (q̈ = 0); anything else
-    as it is."""
+    as it is. ``config``: the fallback's training knobs (None: the model's own, :func:`model_config`)."""
     if not isinstance(fb, FallbackFactory):
         return fb
     if learned is not None and not np.any(learned):
         return None
-    fitted = _fitted_factory(fb, model, data, n, cache)
+    fitted = _fitted_factory(fb, model, data, n, cache, config)
     if fitted is None or learned is None or np.all(learned):
         return fitted
     keep = np.asarray(learned, dtype=np.float64)
@@ -78,14 +78,14 @@ def checked_rows(model: object, data: object, n: int) -> tuple[tuple[np.ndarray,
 
 
 def served_fallback(yardstick: object, model: object, data: object, n: int, measure: Identifiability,
-                    cache: CompileCache, serving: tuple[str, ...]) -> ForwardModel | None:
+                    cache: CompileCache, serving: tuple[str, ...], config: object = None) -> ForwardModel | None:
     """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held out of the yardstick's (the kNN,
     or q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of ``serving`` (the package's
     :data:`SERVING_FALLBACKS`: SE_FD, which must beat the best before it by :data:`SERVING_MARGIN`), fitted on
-    the checked rows with the model's own training knobs (:func:`model_config`); the ``served`` attribute of the
+    the checked rows with ``config`` (None: the model's own training knobs, :func:`model_config`); the ``served`` attribute of the
     result names each joint's (None: trusted). Cached per model in ``cache``."""
     def build() -> ForwardModel | None:
-        base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache)
+        base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache, config)
         learned = measure.fallback_learned
         served: list[str | None] = [None if t else ("knn" if base is not None and learned is not None and learned[j]
                                                     else "zero") for j, t in enumerate(measure.determined)]
@@ -93,7 +93,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
         if rows is None:
             return base
         (q, qd, qdd, tau), noise = rows
-        cfg = model_config(model)  # the fallbacks are fitted with the model's own knobs
+        cfg = model_config(model) if config is None else config  # by default, the model's own knobs
         handed = ~np.asarray(measure.determined, dtype=bool)
         best = np.asarray(measure.fallback_nmse, dtype=np.float64).copy()
         split = heldout_blocks(len(q), HELDOUT_FOLDS) if len(q) >= 2 * HELDOUT_FOLDS else None
@@ -131,10 +131,11 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
         out.served = served
         return out
 
-    return _cached(cache, model, data, ("served", id(measure)), build)
+    return _cached(cache, model, data, ("served", id(measure), repr(config)), build)
 
 
-def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, cache: CompileCache) -> ForwardModel | None:
+def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, cache: CompileCache,
+                    config: object = None) -> ForwardModel | None:
     """:func:`fitted_fallback`'s fit, cached per fitted model where the rows are its own."""
 
     def build() -> ForwardModel | None:
@@ -142,8 +143,8 @@ def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, ca
         if rows is None:
             return None
         try:
-            return _as_forward(fb.fit(*rows[0], config=model_config(model)), n)
+            return _as_forward(fb.fit(*rows[0], config=model_config(model) if config is None else config), n)
         except (TypeError, ValueError):
             return None
 
-    return _cached(cache, model, data, ("fallback", fb.name), build)
+    return _cached(cache, model, data, ("fallback", fb.name, repr(config)), build)

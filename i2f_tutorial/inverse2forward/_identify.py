@@ -452,7 +452,7 @@ def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarr
 def validated_identifiability(model: Any, sample: Any = None, *, threshold: float = VALIDATED_THRESHOLD,
                               dof: int | None = None, mean: Any = None, rcond: float | None = None,
                               fallback: Any = None, posterior: bool = False, heldout: bool = True,
-                              folds: int = HELDOUT_FOLDS) -> Identifiability:
+                              folds: int = HELDOUT_FOLDS, fallback_config: Any = None) -> Identifiability:
     """Which joints Inverse2Forward (eq. 3) predicts on the model's own data: the default of :func:`forward_model`.
 
     The check the other measures stand in for, made directly: on rows the model was fitted on (``sample``: default
@@ -498,6 +498,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         fallback: a :class:`ForwardModel` for the joints handed over (None: ``q̈ = 0``), or a
             :class:`FallbackFactory` (fitted here on the rows, per fold for the held-out check).
         heldout: the held-out check for models with ``conditioned_on`` (default True). folds: its blocks (>= 2).
+        fallback_config: the knobs a :class:`FallbackFactory` that takes them is fitted with (None: the model's own,
+            :func:`model_config`).
     Returns:
         An :class:`Identifiability` (``source`` ``"fit sample, validated"`` or ``"data, validated"``, with
         ``", held out"`` after the rows' name where the check was held out; ``predicted_nmse`` the nMSE of eq. 3 per
@@ -538,7 +540,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     fb_qdd = None
     if isinstance(fallback, FallbackFactory):
         try:
-            fb_qdd = fallback.heldout(q, qd, qdd, tau, split, config=model_config(model)) if split is not None else None
+            cfg = model_config(model) if fallback_config is None else fallback_config
+            fb_qdd = fallback.heldout(q, qd, qdd, tau, split, config=cfg) if split is not None else None
         except (TypeError, ValueError):  # too few rows for its own fit: q̈ = 0 serves
             fb_qdd = None
         fallback = None

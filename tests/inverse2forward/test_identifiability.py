@@ -346,6 +346,35 @@ def test_a_learned_fallback_is_fitted_with_the_served_models_knobs():
         models.se_fd_fallback(q, qd, qdd, tau, config={"n_subset": 50})
 
 
+def test_forward_models_fallback_config_reaches_the_serving_fallback(monkeypatch):
+    """``forward_model(fallback_config=...)`` fits a learned fallback with those knobs (a model without its own:
+    the builder's defaults otherwise); anything but a TrainingConfig is a TypeError."""
+    from i2f_tutorial import models
+
+    q, qd, qdd, tau = _curve()
+    seen = []
+
+    def fit(q_, qd_, qdd_, tau_, *, config=None):
+        seen.append(config)
+        return _Oracle(q, qdd, 1.0)
+
+    i2f.register_fallback("oracle_knobs", fit)
+    try:
+        monkeypatch.setattr(i2f, "SERVING_FALLBACKS", ("oracle_knobs",))
+        small = models.TrainingConfig(n_subset=50)
+        with pytest.warns(RuntimeWarning):
+            fm = i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback_config=small)
+        assert fm.fallback.served == [None, "oracle_knobs"] and seen and all(c is small for c in seen)
+        seen.clear()
+        with pytest.warns(RuntimeWarning):
+            i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
+        assert seen and all(c is None for c in seen)  # Linear has no TrainingConfig: the builder's defaults
+    finally:
+        del i2f.FALLBACKS["oracle_knobs"]
+    with pytest.raises(TypeError, match="fallback_config"):
+        i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback_config={"n_subset": 50})
+
+
 def test_the_se_fd_fallback_answers_within_its_reach_and_the_training_range():
     from i2f_tutorial import models
 
