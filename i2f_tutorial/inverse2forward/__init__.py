@@ -210,11 +210,12 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     if repair is not None:
         check_repair(repair, "forward_model")
     threshold = None if threshold is None else check_threshold(threshold)
-    if fallback_config is not None:
-        from ..models import TrainingConfig
-
-        if not isinstance(fallback_config, TrainingConfig):
-            raise TypeError(f"fallback_config must be a TrainingConfig or None, got {type(fallback_config).__name__}")
+    if fallback_config is not None:  # the knobs' types the registered builders take (SE_FD's: TrainingConfig)
+        types = tuple({f.config_type for f in FALLBACKS.values() if f.config_type is not None})
+        if not isinstance(fallback_config, types):
+            raise TypeError(f"fallback_config must be None or the knobs a registered fallback takes "
+                            f"({', '.join(sorted(t.__name__ for t in types)) or 'none registered'}), "
+                            f"got {type(fallback_config).__name__}")
     options = (repair not in (None, False) or nominal is not None or B_prior is not None or rcond != DEFAULT_RCOND
                or data is not None or fallback_config is not None or not (fallback is None or isinstance(fallback, str) and fallback == "auto") or not (isinstance(trust, str) and trust in ("auto", "all")))  # "posterior": inverse models only
     own = model_dof(model)

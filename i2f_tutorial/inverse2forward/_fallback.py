@@ -13,8 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._identify import (FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory, Identifiability, block_nmse, data_arrays,
-                        heldout_blocks, model_config)
+from ._identify import FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
 from ._model import CompileCache, ForwardModel, LearnedForward
 
 __all__ = ["fitted_fallback", "served_fallback", "checked_rows"]
@@ -45,7 +44,7 @@ def fitted_fallback(fb: object, model: object, data: object, n: int, learned: np
     """A :class:`FallbackFactory` fitted on the checked rows (``data``, else the model's ``fit_sample_``; cached per
     fitted model) as a :class:`ForwardModel` (``q̈ = 0`` on the joints where ``learned`` is False: the fitted
     fallback lost to zero there, held out); None where there are no rows or the fit fails (q̈ = 0); anything else
-    as it is. ``config``: the fallback's training knobs (None: the model's own, :func:`model_config`)."""
+    as it is. ``config``: the fallback's training knobs (None: the model's own ``config``)."""
     if not isinstance(fb, FallbackFactory):
         return fb
     if learned is not None and not np.any(learned):
@@ -82,7 +81,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
     """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held out of the yardstick's (the kNN,
     or q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of ``serving`` (the package's
     :data:`SERVING_FALLBACKS`: SE_FD, which must beat the best before it by :data:`SERVING_MARGIN`), fitted on
-    the checked rows with ``config`` (None: the model's own training knobs, :func:`model_config`); the ``served`` attribute of the
+    the checked rows with ``config`` (None: the model's own ``config``, its training knobs); the ``served`` attribute of the
     result names each joint's (None: trusted). Cached per model in ``cache``."""
     def build() -> ForwardModel | None:
         base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache, config)
@@ -93,7 +92,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
         if rows is None:
             return base
         (q, qd, qdd, tau), noise = rows
-        cfg = model_config(model) if config is None else config  # by default, the model's own knobs
+        cfg = getattr(model, "config", None) if config is None else config  # by default, the model's own knobs
         handed = ~np.asarray(measure.determined, dtype=bool)
         best = np.asarray(measure.fallback_nmse, dtype=np.float64).copy()
         split = heldout_blocks(len(q), HELDOUT_FOLDS) if len(q) >= 2 * HELDOUT_FOLDS else None
@@ -143,7 +142,7 @@ def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, ca
         if rows is None:
             return None
         try:
-            return _as_forward(fb.fit(*rows[0], config=model_config(model) if config is None else config), n)
+            return _as_forward(fb.fit(*rows[0], config=getattr(model, "config", None) if config is None else config), n)
         except (TypeError, ValueError):
             return None
 

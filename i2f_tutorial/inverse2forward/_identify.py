@@ -333,19 +333,19 @@ class FallbackFactory:
     are a k-nearest-neighbour regressor of ``q̈`` on standardized ``(q, q̇, τ)``, ``"knn"``, and SE_FD, ``"se_fd"``).
     A builder that takes the keyword ``qdd_noise_std`` gets the q̈ estimate's noise per joint where the rows carry it
     (a log read by :meth:`Dataset.from_arrays <i2f_tutorial.data.Dataset.from_arrays>`); one that takes ``config``
-    gets the served model's :class:`~i2f_tutorial.models.TrainingConfig` (None for a model without one), so a
-    learned fallback is fitted with the knobs the model was (a model fitted on a small hyperparameter subset gets a
-    fallback of the same cost). The last fits are kept per rows and knobs (:data:`FALLBACK_CACHE`), so models
-    fitted on the same data with the same knobs share one fallback fit.
+    gets the served model's ``config`` where it is a ``config_type`` (SE_FD's: a
+    :class:`~i2f_tutorial.models.TrainingConfig`), so a learned fallback is fitted with the knobs the model was. The
+    last fits are kept per rows and knobs (:data:`FALLBACK_CACHE`): models fitted on the same data with the same
+    knobs share one fallback fit.
 
     Args:
-        name: the builder's name (for reports). fit: the builder.
+        name: the builder's name (for reports). fit: the builder. config_type: the knobs' type it takes (None: any).
     """
 
-    def __init__(self, name: str, fit: Callable[..., Any]) -> None:
+    def __init__(self, name: str, fit: Callable[..., Any], config_type: type | None = None) -> None:
         import inspect
 
-        self.name, self._fit = str(name), fit
+        self.name, self._fit, self.config_type = str(name), fit, config_type
         try:
             params = inspect.signature(fit).parameters
         except (TypeError, ValueError):
@@ -356,7 +356,7 @@ class FallbackFactory:
     def _kwargs(self, qdd_noise_std: np.ndarray | None, config: Any) -> dict:
         """The keywords the builder takes, of those given."""
         kw: dict = {"qdd_noise_std": qdd_noise_std} if self._noise and qdd_noise_std is not None else {}
-        if self._config and config is not None:
+        if self._config and config is not None and (self.config_type is None or isinstance(config, self.config_type)):
             kw["config"] = config
         return kw
 
@@ -369,8 +369,7 @@ class FallbackFactory:
         h = hashlib.sha1()
         for a in (q, qd, qdd, tau) + ((kw["qdd_noise_std"],) if "qdd_noise_std" in kw else ()):
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
-        if "config" in kw:
-            h.update(repr(kw["config"]).encode())
+        h.update(repr(kw.get("config")).encode())  # the knobs the builder gets (None: its defaults)
         key = h.hexdigest()
         if key not in self._fits:
             self._fits[key] = self._fit(q, qd, qdd, tau, **kw)
@@ -404,15 +403,6 @@ class FallbackFactory:
         return f"FallbackFactory({self.name!r})"
 
 
-def model_config(model: object) -> Any:
-    """The model's training knobs for its fallback's builder: its ``config`` where that is a
-    :class:`~i2f_tutorial.models.TrainingConfig` (a per-joint GP), else None (the builder's defaults)."""
-    from ..models import TrainingConfig
-
-    cfg = getattr(model, "config", None)
-    return cfg if isinstance(cfg, TrainingConfig) else None
-
-
 #: Fitted fallbacks a :class:`FallbackFactory` keeps (the last ones, per rows and knobs).
 FALLBACK_CACHE = 4
 
@@ -430,8 +420,10 @@ SERVING_FALLBACKS: tuple[str, ...] = ("se_fd",)
 SERVING_MARGIN = 0.9
 
 
-def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any]) -> FallbackFactory:
-    """Register a fallback builder ``fit(q, qd, qdd, tau) -> forward model`` under ``name`` (replacing one).
+def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any],
+                      config_type: type | None = None) -> FallbackFactory:
+    """Register a fallback builder ``fit(q, qd, qdd, tau) -> forward model`` under ``name`` (replacing one);
+    ``config_type``: the type of the knobs its keyword ``config`` takes (:class:`FallbackFactory`).
 
     A builder lives with the model family it builds (the models package registers its kNN forward regressor), so
     this package needs no import of it.
@@ -445,7 +437,7 @@ def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarr
         raise TypeError(f"a fallback's name must be a non-empty string, got {name!r}")
     if not callable(fit):
         raise TypeError(f"a fallback builder must be callable fit(q, qd, qdd, tau) -> forward model, got {type(fit).__name__}")
-    FALLBACKS[name] = FallbackFactory(name, fit)
+    FALLBACKS[name] = FallbackFactory(name, fit, config_type)
     return FALLBACKS[name]
 
 
@@ -498,8 +490,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         fallback: a :class:`ForwardModel` for the joints handed over (None: ``q̈ = 0``), or a
             :class:`FallbackFactory` (fitted here on the rows, per fold for the held-out check).
         heldout: the held-out check for models with ``conditioned_on`` (default True). folds: its blocks (>= 2).
-        fallback_config: the knobs a :class:`FallbackFactory` that takes them is fitted with (None: the model's own,
-            :func:`model_config`).
+        fallback_config: the knobs a :class:`FallbackFactory` that takes them is fitted with (None: the model's
+            own ``config``).
     Returns:
         An :class:`Identifiability` (``source`` ``"fit sample, validated"`` or ``"data, validated"``, with
         ``", held out"`` after the rows' name where the check was held out; ``predicted_nmse`` the nMSE of eq. 3 per
@@ -540,7 +532,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     fb_qdd = None
     if isinstance(fallback, FallbackFactory):
         try:
-            cfg = model_config(model) if fallback_config is None else fallback_config
+            cfg = getattr(model, "config", None) if fallback_config is None else fallback_config
             fb_qdd = fallback.heldout(q, qd, qdd, tau, split, config=cfg) if split is not None else None
         except (TypeError, ValueError):  # too few rows for its own fit: q̈ = 0 serves
             fb_qdd = None

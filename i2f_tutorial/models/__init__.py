@@ -452,4 +452,4 @@ def se_fd_fallback(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarr
 
 
 inverse2forward.register_fallback("knn", knn_fallback)
-inverse2forward.register_fallback("se_fd", se_fd_fallback)
+inverse2forward.register_fallback("se_fd", se_fd_fallback, config_type=TrainingConfig)

@@ -321,7 +321,6 @@ def test_a_learned_fallback_is_fitted_with_the_served_models_knobs():
     one), and its fits are kept per rows and knobs; SE_FD's fallback fits with those knobs (its hyperparameter
     subset and steps), never keeping its factor."""
     from i2f_tutorial import models
-    from i2f_tutorial.inverse2forward._identify import model_config
 
     q, qd, qdd, tau = _curve(T=300)
     seen = []
@@ -336,10 +335,9 @@ def test_a_learned_fallback_is_fitted_with_the_served_models_knobs():
     assert fac.fit(q, qd, qdd, tau, config=small) is a and seen == [small]
     assert fac.fit(q, qd, qdd, tau, config=small.replace(n_subset=60)) is not a and len(seen) == 2
     assert fac.fit(q, qd, qdd, tau) is not a and seen[-1] is None  # no knobs: the builder's defaults
-    from i2f_tutorial.robots import black_box
-
-    assert model_config(models.InverseDynamicsGP(black_box(2), "se", config=small)) == small
-    assert model_config(Linear()) is None
+    typed = i2f.FallbackFactory("typed_test", fit, config_type=models.TrainingConfig)
+    typed.fit(q, qd, qdd, tau, config={"n_subset": 50})  # knobs of another type: the builder's defaults
+    assert seen[-1] is None and i2f.FALLBACKS["se_fd"].config_type is models.TrainingConfig
     fb = models.se_fd_fallback(q, qd, qdd, tau, config=small)
     assert fb.model.config == small.replace(keep_cholesky=False)
     with pytest.raises(TypeError, match="TrainingConfig"):
@@ -368,10 +366,11 @@ def test_forward_models_fallback_config_reaches_the_serving_fallback(monkeypatch
         seen.clear()
         with pytest.warns(RuntimeWarning):
             i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau))
-        assert seen and all(c is None for c in seen)  # Linear has no TrainingConfig: the builder's defaults
+        assert seen and all(c is None for c in seen)  # Linear has no config: the builder's defaults
     finally:
         del i2f.FALLBACKS["oracle_knobs"]
-    with pytest.raises(TypeError, match="fallback_config"):
+    with pytest.raises(TypeError, match="fallback_config must be None or the knobs a registered fallback takes "
+                                        r"\(TrainingConfig\)"):
         i2f.forward_model(Linear(), dof=2, data=(q, qd, qdd, tau), fallback_config={"n_subset": 50})
 
 
