@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1:
         print(f"error: --jobs must be at least 1, got {args.jobs}", file=sys.stderr)
         return 2
+    import nbformat
     from jupyter_cache import get_cache
     from jupyter_cache.base import CacheBundleIn
 
@@ -94,8 +95,6 @@ def main(argv: list[str] | None = None) -> int:
         print("execute_chapters: run_in_temp is set in the book's config; jupyter-book executes the chapters")
         return 0
     cache = get_cache(str(Path(args.path_output).resolve() / "_build" / ".jupyter_cache"))
-    import nbformat
-
     todo = []
     for path in chapters(Path(args.toc), Path(args.source)):
         try:
@@ -105,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     if not todo:
         print("execute_chapters: every chapter is cached")
         return 0
-    # the last chapters first: they build on more of the library and take longest (the book's cold build: chapters
-    # 8-10 about 40-70 s each, chapters 1, 4 and 6 10-20 s), so the short ones fill in at the end, not the long ones
+    # the last chapters first: they build on more of the library and tend to take longest (in the book's cold build
+    # chapter 10 about a minute, chapters 1, 4 and 6 10-20 s), so short ones fill in at the end, not long ones
     todo.reverse()
     print(f"execute_chapters: {len(todo)} chapter(s) in {args.jobs} kernels", flush=True)
     t0, failed = time.perf_counter(), 0
