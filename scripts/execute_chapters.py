@@ -29,24 +29,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def chapters(toc: Path, root: Path) -> list[Path]:
-    """The notebooks of the table of contents ``toc`` (``file:`` entries whose ``.ipynb`` exists), in its order."""
-    import yaml
+    """The notebooks of the table of contents ``toc`` (its documents whose ``.ipynb`` exists under ``root``), in its
+    order, as Jupyter Book reads it (``sphinx_external_toc``, its own parser)."""
+    from sphinx_external_toc.parsing import parse_toc_yaml
 
-    found: list[Path] = []
-
-    def walk(node: object) -> None:
-        if isinstance(node, dict):
-            f = node.get("file")
-            if isinstance(f, str) and (root / f"{f}.ipynb").is_file():
-                found.append((root / f"{f}.ipynb").resolve())
-            for v in node.values():
-                walk(v)
-        elif isinstance(node, list):
-            for v in node:
-                walk(v)
-
-    walk(yaml.safe_load(toc.read_text()))
-    return found
+    paths = (root / f"{docname}.ipynb" for docname in parse_toc_yaml(str(toc)))
+    return [p.resolve() for p in paths if p.is_file()]
 
 
 def execute_settings(config: Path) -> tuple[float | None, bool, bool]:

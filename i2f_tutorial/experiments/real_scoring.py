@@ -269,10 +269,10 @@ def k_step_block(models: Mapping[str, Any], test: "Dataset", horizons: Sequence[
     from ..rollout import as_accel, k_step_errors
 
     out: dict = {}
+    extra = {**({"nominal": nominal} if nominal is not None else {}),
+             **({"fallback_config": fallback_config} if fallback_config is not None else {})}
     for label, m in models.items():
         try:
-            extra = {**({"nominal": nominal} if nominal is not None else {}),
-                     **({"fallback_config": fallback_config} if fallback_config is not None else {})}
             fn = as_accel(m, singular="nan", repair=repair, **extra) if model_kind(m) == "inverse" else m
             with warnings.catch_warnings(), np.errstate(all="ignore"):
                 warnings.simplefilter("ignore", RuntimeWarning)

@@ -253,6 +253,8 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     check_rcond(rcond)
     fb = _fallback_model(fallback, n)
     mean = _exact_mean(model, compiled)
+    if fallback_config is None:  # by default a learned fallback is fitted with the model's own knobs
+        fallback_config = getattr(model, "config", None)
     measure, trusted = _trusted_joints(model, n, trust, data, threshold, mean, fb, rcond, fallback_config)
     if trusted is not None and not trusted.all():
         if isinstance(fallback, str) and fallback == "auto" and measure is not None and measure.fallback_nmse is not None:

@@ -44,7 +44,7 @@ def fitted_fallback(fb: object, model: object, data: object, n: int, learned: np
     """A :class:`FallbackFactory` fitted on the checked rows (``data``, else the model's ``fit_sample_``; cached per
     fitted model) as a :class:`ForwardModel` (``q̈ = 0`` on the joints where ``learned`` is False: the fitted
     fallback lost to zero there, held out); None where there are no rows or the fit fails (q̈ = 0); anything else
-    as it is. ``config``: the fallback's training knobs (None: the model's own ``config``)."""
+    as it is. ``config``: the fallback's training knobs (None: its builder's defaults)."""
     if not isinstance(fb, FallbackFactory):
         return fb
     if learned is not None and not np.any(learned):
@@ -81,7 +81,7 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
     """``fallback="auto"``'s q̈ on the joints handed over: per joint, the best held out of the yardstick's (the kNN,
     or q̈ = 0 where it lost to zero: ``measure.fallback_nmse``) and each of ``serving`` (the package's
     :data:`SERVING_FALLBACKS`: SE_FD, which must beat the best before it by :data:`SERVING_MARGIN`), fitted on
-    the checked rows with ``config`` (None: the model's own ``config``, its training knobs); the ``served`` attribute of the
+    the checked rows with ``config`` (the training knobs :func:`forward_model` chose); the ``served`` attribute of the
     result names each joint's (None: trusted). Cached per model in ``cache``."""
     def build() -> ForwardModel | None:
         base = fitted_fallback(yardstick, model, data, n, measure.fallback_learned, cache, config)
@@ -92,7 +92,6 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
         if rows is None:
             return base
         (q, qd, qdd, tau), noise = rows
-        cfg = getattr(model, "config", None) if config is None else config  # by default, the model's own knobs
         handed = ~np.asarray(measure.determined, dtype=bool)
         best = np.asarray(measure.fallback_nmse, dtype=np.float64).copy()
         split = heldout_blocks(len(q), HELDOUT_FOLDS) if len(q) >= 2 * HELDOUT_FOLDS else None
@@ -104,10 +103,10 @@ def served_fallback(yardstick: object, model: object, data: object, n: int, meas
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
-                    err = block_nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise, config=cfg), qdd)
+                    err = block_nmse(fac.heldout(q, qd, qdd, tau, split, qdd_noise_std=noise, config=config), qdd)
                     better = handed & (err < SERVING_MARGIN * best)
                     if better.any():
-                        fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise, config=cfg), better)
+                        fitted[name] = (fac.fit(q, qd, qdd, tau, qdd_noise_std=noise, config=config), better)
             except (TypeError, ValueError, RuntimeError):  # too few rows, or a fit that fails: the yardstick serves
                 continue
             for j in np.flatnonzero(better):
@@ -142,7 +141,7 @@ def _fitted_factory(fb: FallbackFactory, model: object, data: object, n: int, ca
         if rows is None:
             return None
         try:
-            return _as_forward(fb.fit(*rows[0], config=getattr(model, "config", None) if config is None else config), n)
+            return _as_forward(fb.fit(*rows[0], config=config), n)
         except (TypeError, ValueError):
             return None
 
