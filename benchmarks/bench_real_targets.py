@@ -15,8 +15,8 @@ per log and setting, per joint:
 
 ``--unseen``: each log as a user would bring it, raw arrays through ``Dataset.from_arrays`` with every default
 (filter, cut-off) and ``robots.black_box`` (no URDF), split in time (the first 75 % for training, the last 25 %
-for testing, 1 s apart) and, with ``--novel``, by ``data.novel_split``; every default model: SE, GIP and DeLaN
-(inverse), kNN of both maps, SE_FD; scored on torques and on the one-step velocity change
+for testing, 1 s apart) and, with ``--novel``, by ``data.novel_split``; every default model: SE, GIP, DeLaN and
+LIP (``lagrangian.lip_model``: function space for 6 and 7 joints; inverse), kNN of both maps, SE_FD; scored on torques and on the one-step velocity change
 ``Δq̇ = q̇(t + dt) − q̇(t)`` (a forward model predicts ``q̈ dt``; zero predicts no change). Targets: no inverse
 model worse than the training mean on torques, the best within 0.8x of the 10-NN; SE_FD at most kNN_FD's Δq̇
 nMSE; the best default Inverse2Forward <= 1 and <= 1.1x SE_FD.
@@ -150,7 +150,8 @@ def unseen(stride: int, novel: bool) -> None:
                 for name, build in (("knn", lambda: models.KNNInverseModel(bb)),
                                     ("se", lambda: models.InverseDynamicsGP(bb, "se", progress=False)),
                                     ("gip", lambda: models.InverseDynamicsGP(bb, "gip", progress=False)),
-                                    ("delan", lambda: lagrangian.DeLaNModel(bb, progress=False))):
+                                    ("delan", lambda: lagrangian.DeLaNModel(bb, progress=False)),
+                                    ("lip", lambda: lagrangian.lip_model(bb))):
                     t0 = time.perf_counter()
                     inverse[name] = build().fit(train)
                     fits[name] = time.perf_counter() - t0
@@ -176,11 +177,13 @@ def unseen(stride: int, novel: bool) -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 for n in learned:
+                    t0 = time.perf_counter()
                     fm = inverse2forward.forward_model(inverse[n])
+                    took = time.perf_counter() - t0  # the default call's check (a held-out fallback fit included)
                     i2f[n] = nmse(fm.accel(test.q, test.qd, test.tau).qdd * dt, dqd)
                     idn = fm.identifiability
                     trusted = [] if idn is None else [j + 1 for j, d in enumerate(idn.determined) if d]
-                    _row(f"{n} (default I2F)", i2f[n], note=f"median {np.median(i2f[n]):.3g}; trusted joints {trusted}")
+                    _row(f"{n} (default I2F)", i2f[n], note=f"median {np.median(i2f[n]):.3g}; trusted joints {trusted} ({took:.0f} s)")
             bi = min(i2f, key=lambda n: np.median(i2f[n]))
             print(f"  -> SE_FD at most kNN_FD's: {_ok(bool(np.median(dv['se_fd']) <= np.median(dv['knn_fd'])))}; best "
                   f"default I2F ({bi}) <= 1: {_ok(bool(np.median(i2f[bi]) <= 1))}, <= 1.1x SE_FD: "

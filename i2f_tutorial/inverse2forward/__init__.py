@@ -35,13 +35,12 @@ from .._checks import as_batch, as_batches, check_alloc, check_finite_output, ch
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
-from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, SERVING_FALLBACKS,
-                        SERVING_MARGIN,
+from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, REFIT_FOLDS,
                         TRUST_THRESHOLD, VALIDATED_THRESHOLD,
                         FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
                         training_states, validated_identifiability, warn_undetermined)
 from ._identify import data_arrays
-from ._fallback import fitted_fallback, served_fallback
+from ._fallback import SERVING_FALLBACKS, SERVING_MARGIN, fitted_fallback, served_fallback
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings
 from ._repair import COND_WARN, REPAIR_METHODS, SolveReport, check_repair, needs_repair, repair_inertia, repair_solve
 from ._repair import REPAIR_WARN_SHARE  # noqa: F401  (kept as an attribute of the package)
@@ -60,7 +59,7 @@ __all__ = ["components", "query_sets", "forward_dynamics", "forward_model", "For
            "FD_STEP", "DEFAULT_RCOND", "COV_METHODS", "COMPILE_BUDGET", "PartialForward", "Identifiability",
            "identifiability", "validated_identifiability", "training_states", "TRUST_THRESHOLD", "VALIDATED_THRESHOLD",
            "MEASURE_ROWS", "TRUST_MODES", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS",
-           "FORGIVEN_BLOCKS", "register_fallback", "SERVING_FALLBACKS", "SERVING_MARGIN"]
+           "FORGIVEN_BLOCKS", "REFIT_FOLDS", "register_fallback", "SERVING_FALLBACKS", "SERVING_MARGIN"]
 
 #: The values of :func:`forward_model`'s ``trust`` besides an explicit mask: ``"auto"`` (decided from the data, the
 #: default: :func:`validated_identifiability`), ``"all"`` (the plain solve of eq. 3 on every joint), ``"ratio"`` and
@@ -142,8 +141,9 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
       their rows of eq. 3 given it (``B̂_DD q̈_D = (τ − n̂)_D − B̂_DU q̈_U``, ``repair="bounded"``), one
       ``RuntimeWarning`` names the joints and their ratio, and each :class:`ForwardResult` says which fell back.
 
-    The check is held out for a per-joint GP (each block in time of the rows solved by the model conditioned on the
-    other blocks, its hyperparameters kept: :func:`validated_identifiability`), and by default (``fallback="auto"``)
+    The check is held out for a per-joint GP, LIP and LSE (each block in time of the rows solved by the model
+    conditioned on the other blocks, its hyperparameters kept: :func:`validated_identifiability`) and for DeLaN
+    (refitted on each half of the rows, :data:`REFIT_FOLDS`, the model itself untouched), and by default (``fallback="auto"``)
     the joints handed over get the ``q̈`` of a k-nearest-neighbour forward model fitted on the same rows
     (:func:`~i2f_tutorial.models.knn_fallback`: standardized ``(q, q̇, τ)``, ``k`` by blocked cross-validation, q̈ = 0
     beyond the distance that cross-validation tested it at), not zero, on each joint where it beats zero held out: a
@@ -156,7 +156,8 @@ def forward_model(model: object, *, repair: bool | str | None = None, rcond: flo
     handed over; ``fm.fallback.served`` names each joint's
     (None: trusted). On the real UR10 and Panda logs through ``black_box`` (``benchmarks/bench_real_targets.py
     --unseen``) the default call of a GIP model trusts no joint, and SE_FD serves all but one (the kNN: q̈ nMSE of
-    the one-step velocity change 0.63 / 0.35, served: 0.36 / 0.17, as SE_FD itself).
+    the one-step velocity change 0.63 / 0.35, served: 0.36 / 0.17, as SE_FD itself); DeLaN's and LIP's, checked in
+    sample before, trusted all seven Panda joints and scored 2.9 and 1.3, and held out they match GIP's.
 
     A model that keeps no fit sample, without ``data``, is composed as before (``fm.identifiability`` None).
 

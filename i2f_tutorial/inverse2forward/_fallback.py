@@ -13,10 +13,19 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._identify import FALLBACKS, HELDOUT_FOLDS, SERVING_MARGIN, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
+from ._identify import FALLBACKS, HELDOUT_FOLDS, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
 from ._model import CompileCache, ForwardModel, LearnedForward
 
-__all__ = ["fitted_fallback", "served_fallback", "checked_rows"]
+#: The stronger builders ``fallback="auto"`` also tries on the joints handed over, held out the same way; a joint
+#: gets whichever predicts its held-out q̈ best (the models package registers ``"se_fd"``).
+SERVING_FALLBACKS: tuple[str, ...] = ("se_fd",)
+#: A serving fallback takes a joint over only where its held-out nMSE is below this share of the yardstick's (the
+#: kNN's, or zero's): a held-out gain of a few per cent is within the blocks' own spread, while the gains that held
+#: on a test segment were large (the real UR10 and Panda logs through ``black_box``: SE_FD 0.16-0.63 held out
+#: against the kNN's 0.71-0.96).
+SERVING_MARGIN = 0.9
+
+__all__ = ["fitted_fallback", "served_fallback", "checked_rows", "SERVING_FALLBACKS", "SERVING_MARGIN"]
 
 
 def _cached(cache: CompileCache, model: object, data: object, key: tuple, build: Callable[[], Any]) -> Any:

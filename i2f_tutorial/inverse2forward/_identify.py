@@ -29,7 +29,7 @@ from .._checks import as_batches, check_number
 
 __all__ = ["Identifiability", "identifiability", "validated_identifiability", "VALIDATED_THRESHOLD", "training_states", "TRUST_THRESHOLD", "MEASURE_ROWS",
            "check_threshold", "FallbackFactory", "FALLBACKS", "DEFAULT_FALLBACK", "HELDOUT_FOLDS", "FORGIVEN_BLOCKS",
-           "register_fallback"]
+           "REFIT_FOLDS", "register_fallback"]
 
 #: Default ``r_j`` a joint needs to count as determined by the data (see the module's docstring: the break-even
 #: point of the solve of eq. 3 against ``q̈_j = 0``).
@@ -303,6 +303,8 @@ def block_nmse(pred: np.ndarray, ref: np.ndarray, blocks: list[np.ndarray] | Non
 
 #: Blocks in time of the held-out check of :func:`validated_identifiability` (and of the fallback it fits).
 HELDOUT_FOLDS = 5
+#: Blocks of the held-out check of a model that is refitted per block (``model.refitted_on``: DeLaN), not conditioned.
+REFIT_FOLDS = 2
 
 
 def heldout_blocks(m: int, folds: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -312,15 +314,16 @@ def heldout_blocks(m: int, folds: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return blocked_folds(m, folds, gap=max(1, m // 100))
 
 
-def _heldout_components(model: Any, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
+def _heldout_components(own: Callable[..., Any], q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray,
                         split: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``ĝ, B̂, n̂`` at every row, each block's from ``model`` conditioned on the other blocks' rows only."""
+    """``ĝ, B̂, n̂`` at every row, each block's from ``own(q, qd, qdd, tau)`` of the other blocks' rows only (the
+    model's ``conditioned_on`` or ``refitted_on``)."""
     from ._queries import components
 
     m, n = q.shape
     g, B, nh = np.empty((m, n)), np.empty((m, n, n)), np.empty((m, n))
     for tr, va in split:
-        sub = model.conditioned_on(q[tr], qd[tr], qdd[tr], tau[tr])
+        sub = own(q[tr], qd[tr], qdd[tr], tau[tr])
         g[va], B[va], nh[va] = (np.asarray(c, dtype=np.float64) for c in components(sub, q[va], qd[va]))
     return g, B, nh
 
@@ -410,14 +413,6 @@ FALLBACK_CACHE = 4
 FALLBACKS: dict[str, FallbackFactory] = {}
 #: The builder ``fallback="auto"`` checks the solve against (the models package registers ``"knn"`` on import).
 DEFAULT_FALLBACK = "knn"
-#: The stronger builders ``fallback="auto"`` also tries on the joints handed over, held out the same way; a joint
-#: gets whichever predicts its held-out q̈ best (the models package registers ``"se_fd"``).
-SERVING_FALLBACKS: tuple[str, ...] = ("se_fd",)
-#: A serving fallback takes a joint over only where its held-out nMSE is below this share of the yardstick's (the
-#: kNN's, or zero's): a held-out gain of a few per cent is within the blocks' own spread, while the gains that held
-#: on a test segment were large (the real UR10 and Panda logs through ``black_box``: SE_FD 0.16-0.63 held out
-#: against the kNN's 0.71-0.96).
-SERVING_MARGIN = 0.9
 
 
 def register_fallback(name: str, fit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any],
@@ -466,22 +461,23 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
 
     On its own training rows a flexible model's torques are better than anywhere else (a GP interpolates them), so
     an in-sample check is necessary, not sufficient: measured on the real Panda after 14 s (GIP, every 5th sample) it
-    trusts all seven joints and the test q̈ nMSE is 26-1e5. So, with ``heldout`` (the default), a model that can be
-    conditioned on other rows with its learned hyperparameters (a per-joint GP: ``model.conditioned_on``) is checked
-    **held out**: the rows are cut into ``folds`` contiguous blocks in time (:func:`~i2f_tutorial.data.blocked_folds`,
-    a purge gap of 1 % of the rows on each side), and each block's components ``ĝ, B̂, n̂`` come from the model
-    conditioned on the other blocks only (a joint's score: the nMSE of its worst block but
-    :data:`FORGIVEN_BLOCKS`); the fallback's ``q̈`` is held out the same way where it is fitted here
-    (a ``fallback`` that is a :class:`FallbackFactory`), scored by its nMSE over all the held-out rows. Then a joint is trusted only where its solve also beats the
-    fallback's own held-out ``q̈_j``. The model itself is never refitted; a model without ``conditioned_on``
-    (least squares, the Lagrangian models, a plain callable) is checked on the rows as they are. ``posterior=True`` adds the posterior's own verdict (a model
+    trusts all seven joints and the test q̈ nMSE is 26-1e5 (DeLaN's and LIP's in-sample checks likewise trust joints
+    whose test nMSE is 2-40). So, with ``heldout`` (the default), a model that can be conditioned on other rows with
+    its learned hyperparameters (``model.conditioned_on``: a per-joint GP, LIP, LSE) is checked **held out**: the rows
+    are cut into ``folds`` contiguous blocks in time (:func:`~i2f_tutorial.data.blocked_folds`, a purge gap of 1 % of
+    the rows on each side), and each block's components ``ĝ, B̂, n̂`` come from the model conditioned on the other
+    blocks only; a model with no posterior but ``model.refitted_on`` (DeLaN) is refitted, with its own knobs, on
+    each of :data:`REFIT_FOLDS` halves and predicts the other (two fits, not ``folds``). A joint's score is the nMSE
+    of its worst block but :data:`FORGIVEN_BLOCKS`; the fallback's ``q̈`` is held out the same way where it is
+    fitted here (a :class:`FallbackFactory`), scored over all the held-out rows, and a joint is trusted only where
+    its solve also beats it. The model itself is left as it is; one with neither method is checked on the rows as
+    they are (fair to least squares, PC-LS, an identified model: their training residual is about their test
+    residual). ``posterior=True`` adds the posterior's own verdict (a model
     with a posterior): a joint must first have a one-step nMSE of eq. 3 its posterior predicts on up to 200 of the
     rows (the covariance of ``ĝ, B̂, n̂`` and the noise through eq. 3,
     :func:`~i2f_tutorial.inverse2forward.acceleration_covariance`) of at most 1; it hands every joint of that GIP
     over, but it is conservative where the mean is good (a small GIP fit of the simulated 3-DoF PANDA: predicted
-    2.6 / 0.01 / 0.7 on joints 1-3, in-sample 0.005 / 0.00003 / 0.002), so it is not the default. For models
-    without a posterior whose training residual is about their test residual (least squares, PC-LS, an
-    identified model) the rows alone are a fair test.
+    2.6 / 0.01 / 0.7 on joints 1-3, in-sample 0.005 / 0.00003 / 0.002), so it is not the default.
 
     Args:
         model: a fitted inverse model. sample: ``None`` (``model.fit_sample_``), a Dataset or ``(q, qd, qdd, tau)``.
@@ -489,7 +485,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         mean: a compiled mean (its components are used, as :func:`forward_model` would). rcond: of the solve.
         fallback: a :class:`ForwardModel` for the joints handed over (None: ``q̈ = 0``), or a
             :class:`FallbackFactory` (fitted here on the rows, per fold for the held-out check).
-        heldout: the held-out check for models with ``conditioned_on`` (default True). folds: its blocks (>= 2).
+        heldout: the held-out check (default True) of a model with ``conditioned_on`` or ``refitted_on``.
+        folds: its blocks (>= 2).
         fallback_config: the knobs a :class:`FallbackFactory` that takes them is fitted with (None: the model's
             own ``config``).
     Returns:
@@ -528,7 +525,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
     rcond = DEFAULT_RCOND if rcond is None else rcond
     folds = int(check_number("folds", folds, low=2, strict=False, integer=True))
     split = heldout_blocks(len(q), folds) if len(q) >= 2 * folds else None
-    conditioned = bool(heldout) and callable(getattr(model, "conditioned_on", None)) and split is not None
+    own = next((k for k in ("conditioned_on", "refitted_on") if callable(getattr(model, k, None))), None)
+    conditioned = bool(heldout) and own is not None and split is not None
     fb_qdd = None
     if isinstance(fallback, FallbackFactory):
         try:
@@ -542,7 +540,8 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
         held = None
         if conditioned:
             try:
-                held = _heldout_components(model, q, qd, qdd, tau, split)
+                held = _heldout_components(getattr(model, own), q, qd, qdd, tau, split if own == "conditioned_on"
+                                           else heldout_blocks(len(q), min(folds, REFIT_FOLDS)))
             except (RuntimeError, ValueError, TypeError):  # a posterior the rows cannot condition: checked in sample
                 conditioned = False
         if held is not None:

@@ -115,6 +115,24 @@ class EnergyModel(PersistentModel):
                  if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
         return {k: getattr(self, k) for k in names if hasattr(self, k)}
 
+    def refitted_on(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, tau: npt.ArrayLike) -> Any:
+        """A new model of this class, built with this one's keywords (no progress bar), fitted on these rows only.
+
+        The held-out check of :func:`~i2f_tutorial.inverse2forward.validated_identifiability`: a model with no
+        posterior to condition (a network, DeLaN) is checked on rows it was not fitted on by refitting it without
+        them (this model is left as it is).
+
+        Raises:
+            ValueError: rows of another DoF, of different lengths, or with NaN or inf.
+        """
+        from ..data import Dataset
+
+        (q, qd, qdd, tau), _ = as_batches(self.dof, q=q, qd=qd, qdd=qdd, tau=tau)
+        keywords = self._init_keywords()
+        if "progress" in keywords:
+            keywords["progress"] = False
+        return type(self)(self.robot, **keywords).fit(Dataset(q=q, qd=qd, qdd=qdd, tau=tau, dof=self.dof))
+
     def save(self, path: str | Path | IO[bytes]) -> None:
         """Write the fitted model to ``path`` (a file name or a binary file object): the shared header, the robot's
         identity, the constructor's keywords and the fitted ``*_`` attributes.

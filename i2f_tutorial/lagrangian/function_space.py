@@ -14,6 +14,7 @@ off the posterior mean energy: ``B̂_b = E[B_b | data]`` (symmetric by construct
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 import warnings
@@ -167,6 +168,32 @@ class LagrangianGP(EnergyModel):
         self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}
         keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
+
+    def conditioned_on(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike,
+                       tau: npt.ArrayLike) -> "LagrangianGP":
+        """A copy whose posterior is on these rows only, the learned hyperparameters and noise kept (no evidence
+        fit): the held-out check of :func:`~i2f_tutorial.inverse2forward.validated_identifiability`, as a per-joint
+        GP's ``conditioned_on``. On the training rows themselves it is the fitted model's posterior.
+
+        Raises:
+            ValueError: the model is not fitted; rows of another DoF, of different lengths, with NaN or inf, or fewer
+                than 2.
+        """
+        self._check_fitted()
+        (q, qd, qdd, tau), _ = as_batches(self.dof, q=q, qd=qd, qdd=qdd, tau=tau)
+        if len(q) < 2:
+            raise ValueError(f"conditioned_on needs at least 2 rows, got {len(q)}")
+        q, qd, qdd, tau = self._tensors(q, qd, qdd, tau)
+        N, (scale, pos), X = q.shape[0], self._hyper(), (q, qd, qdd)
+        with flush_denormals():
+            K = self.kernel_.cross(scale, pos, X, X)
+            K.diagonal().add_(torch.as_tensor(self.noise_std_).repeat(N) ** 2)
+            L, _ = cholesky_with_jitter(K, desc=f"{type(self).__name__}.conditioned_on")
+            alpha = cho_solve(L, tau.reshape(-1, 1))[:, 0]
+        sub = copy.copy(self)
+        sub.X_, sub.L_, sub.n_used_ = X, L, N
+        sub.beta_ = torch.einsum("ylbe,yl->ybe", self.kernel_.coefficients(qd, qdd), alpha.view(N, self.dof))
+        return sub
 
     def _factor(self) -> torch.Tensor:
         """The Cholesky factor of ``K + Σ`` on the training rows (rebuilt once after :meth:`load`, which does not

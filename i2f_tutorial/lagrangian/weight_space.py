@@ -13,6 +13,7 @@ weights gives the torques' and, to first order, the accelerations' covariances.
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from typing import Any
@@ -171,6 +172,27 @@ class LIPModel(EnergyModel):
         self.timings_ = {"hyperparameters": [t1 - t0], "posterior": [time.perf_counter() - t1]}  # one entry: all joints
         keep_fit_sample(self, dataset)  # the rows forward_model checks Inverse2Forward on
         return self
+
+    def conditioned_on(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, tau: npt.ArrayLike) -> "LIPModel":
+        """A copy whose weight posterior is on these rows only, the learned prior variances and noise kept (no
+        evidence fit): the held-out check of :func:`~i2f_tutorial.inverse2forward.validated_identifiability`, as a
+        per-joint GP's ``conditioned_on``. On the training rows themselves it is the fitted model's posterior.
+
+        Raises:
+            ValueError: the model is not fitted; rows of another DoF, of different lengths, with NaN or inf, or fewer
+                than 2.
+        """
+        self._check_fitted()
+        (q, qd, qdd, tau), _ = as_batches(self.dof, q=q, qd=qd, qdd=qdd, tau=tau)
+        if len(q) < 2:
+            raise ValueError(f"conditioned_on needs at least 2 rows, got {len(q)}")
+        q, qd, qdd, tau = self._tensors(q, qd, qdd, tau)
+        sub = copy.copy(self)
+        sub._train = (q, qd, qdd, tau)
+        sub.posterior_ = self._posterior(q, qd, qdd, tau, torch.as_tensor(self.prior_variance_),
+                                         torch.as_tensor(self.noise_std_))
+        sub.w_ = sub.posterior_.mean.numpy()
+        return sub
 
     def _posterior(self, q, qd, qdd, tau, s: torch.Tensor, noise: torch.Tensor) -> WeightPosterior:
         f, root = self.features, s.sqrt()

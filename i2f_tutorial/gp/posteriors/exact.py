@@ -162,7 +162,7 @@ class ExactPosterior(Posterior):
             # width 4 m: chunks of ~140 states at m = 1,000 (wider GEMMs than the exact terms' ~60; measured 1.5x
             # faster on chapter 7's SE, while the block priors, which grow with the chunk squared, stay small)
             return Terms(pivot_space, 4 * nys.k)
-        if uses_feature_variance(self.kernel, self.x_train.shape[0]):
+        if uses_feature_variance(self.kernel, self.x_train.shape[0], self.x_train.dtype):
             L = feature_root(self.kernel, self.x_train, noise)
 
             def features(xr: torch.Tensor, a: torch.Tensor | None) -> list[tuple[float, torch.Tensor]]:
@@ -190,7 +190,7 @@ class ExactPosterior(Posterior):
         """Keep (or drop) the N x N factor; where variances go through the features, build their small factor instead.
         Dropping also drops the cached covariance root (N x k), not the Nystrom root (m x (m + d), and built without
         the factor)."""
-        if keep and uses_feature_variance(self.kernel, self.x_train.shape[0]):
+        if keep and uses_feature_variance(self.kernel, self.x_train.shape[0], self.x_train.dtype):
             feature_root(self.kernel, self.x_train, self.noise_var + self.jitter)
         elif keep and self.chol is None:
             self.chol = self.factor(desc=desc)

@@ -47,9 +47,11 @@ def has_features(kernel: Any) -> bool:
                for name in ("weight_space_features", "weight_space_features_dim", "uses_weight_space_variance"))
 
 
-def uses_feature_variance(kernel: Any, n_train: int) -> bool:
-    """Whether posterior variances on ``n_train`` rows go through the features (Woodbury) instead of an N x N factor."""
-    return has_features(kernel) and kernel.uses_weight_space_variance(n_train)
+def uses_feature_variance(kernel: Any, n_train: int, dtype: torch.dtype = torch.float64) -> bool:
+    """Whether posterior variances on ``n_train`` rows of ``dtype`` go through the features (Woodbury) instead of an
+    N x N factor: only in float64, as ``Phi^T Phi`` squares the features' condition number (in float32 its factor
+    fails or not with the BLAS thread count; the N x N factor of an exact posterior does not)."""
+    return dtype == torch.float64 and has_features(kernel) and kernel.uses_weight_space_variance(n_train)
 
 
 def factor_key(kernel: FeatureKernel, noise: float) -> tuple:
