@@ -486,7 +486,7 @@ class PerJointGP(PersistentModel):
         triangular solves. Memory: ``8 N^2`` bytes per joint (0.8 GB at N = 10,000). A kernel whose
         explicit features are fewer than N (GIP at up to 4 revolute joints at N = 10,000,
         :func:`~i2f_tutorial.gp.posteriors.weight_space.feature_root`) computes
-        variances in weight space: its much smaller factor is built instead.
+        variances in weight space in float64: its much smaller factor is built instead.
 
         Returns:
             self.
