@@ -35,10 +35,10 @@ from .._checks import as_batch, as_batches, check_alloc, check_finite_output, ch
 from ._compiled import CompiledForward, ExactForward, RobotForward, compile_forward, compile_reason
 from ._compiled import analytic_model, euler_linearization  # noqa: F401  (read through this face by control)
 from ._model import FD_STEP, CompileCache, ForwardModel, GenericForward, LearnedForward, PartialForward, check_rcond
-from ._identify import (DEFAULT_FALLBACK, FALLBACKS, FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, REFIT_FOLDS,
-                        TRUST_THRESHOLD, VALIDATED_THRESHOLD,
-                        FallbackFactory, Identifiability, check_threshold, identifiability, register_fallback,
-                        training_states, validated_identifiability, warn_undetermined)
+from ._identify import (FORGIVEN_BLOCKS, HELDOUT_FOLDS, MEASURE_ROWS, REFIT_FOLDS, TRUST_THRESHOLD, VALIDATED_THRESHOLD,
+                        Identifiability, check_threshold, identifiability, training_states, validated_identifiability,
+                        warn_undetermined)
+from ._factory import DEFAULT_FALLBACK, FALLBACKS, FallbackFactory, register_fallback
 from ._identify import data_arrays
 from ._fallback import SERVING_FALLBACKS, SERVING_MARGIN, fitted_fallback, served_fallback
 from ._solve import DEFAULT_RCOND, ForwardResult, singular_rows, solve_components, solve_warnings

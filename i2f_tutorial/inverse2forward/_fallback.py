@@ -13,7 +13,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._identify import FALLBACKS, HELDOUT_FOLDS, FallbackFactory, Identifiability, block_nmse, data_arrays, heldout_blocks
+from ._factory import FALLBACKS, FallbackFactory
+from ._identify import HELDOUT_FOLDS, Identifiability, block_nmse, data_arrays, heldout_blocks
 from ._model import CompileCache, ForwardModel, LearnedForward
 
 #: The stronger builders ``fallback="auto"`` also tries on the joints handed over, held out the same way; a joint

@@ -103,19 +103,38 @@ def test_delan_refitted_on_is_a_fresh_fit_with_the_same_knobs(sets):
         model.refitted_on(train.q[:, :1], train.qd[:, :1], train.qdd[:, :1], train.tau[:, :1])
 
 
-def test_the_default_call_refits_delan_on_each_half(sets, monkeypatch):
-    robot, train, _ = sets
-    model = DeLaNModel(robot, **SMALL_DELAN).fit(train)
-    seen = []
-    own = model.refitted_on
+def _counting(model, monkeypatch):
+    seen, own = [], model.refitted_on
 
     def counting(q, qd, qdd, tau):
         seen.append(len(q))
         return own(q, qd, qdd, tau)
 
     monkeypatch.setattr(model, "refitted_on", counting)
+    return seen
+
+
+def test_the_default_call_refits_delan_on_each_half(sets, monkeypatch):
+    """A DeLaN whose solve passes on its own rows is refitted on each half and checked on the other."""
+    robot, train, _ = sets
+    model = DeLaNModel(robot, hidden=(32, 32), iterations=300, batch_size=256, progress=False).fit(train)
+    inside = inverse2forward.validated_identifiability(model, heldout=False)
+    # measured: r = 11 and 21 on its own rows, 0.70 and 5.2 held out
+    assert inside.determined.any() and "held out" not in inside.source
+    seen = _counting(model, monkeypatch)
     held = inverse2forward.validated_identifiability(model)
     m = len(model.fit_sample_["q"])
     assert len(seen) == inverse2forward.REFIT_FOLDS == 2 and all(m // 2 - m // 50 <= k <= m // 2 for k in seen)
     assert held.source == "fit sample, held out, validated"
-    assert "held out" not in inverse2forward.validated_identifiability(model, heldout=False).source
+    assert not np.array_equal(held.predicted_nmse, inside.predicted_nmse)  # solved by the refits, not the model
+
+
+def test_no_refit_where_no_joint_passes_on_the_models_own_rows(sets, monkeypatch):
+    """Where the check on the model's own rows already hands every joint over, its verdict stands: no refit."""
+    robot, _, _ = sets
+    noisy = data.simulate(robot, duration=4.0, noise_std=100.0, seed=0)  # torques buried in noise: no inertia seen
+    model = DeLaNModel(robot, **SMALL_DELAN).fit(noisy)  # measured in sample: r = 0.09 and 0.22, both below 1
+    seen = _counting(model, monkeypatch)
+    measure = inverse2forward.validated_identifiability(model)
+    assert not seen and not measure.determined.any() and measure.source == "fit sample, validated"
+    np.testing.assert_array_equal(measure.ratio, inverse2forward.validated_identifiability(model, heldout=False).ratio)
