@@ -112,7 +112,7 @@ class RealRobotsOptions(ExperimentOptions):
     train_stride: int = 1
     distance_bins: int = 4
     novel_radius: float = 0.5
-    scoring: int = 8  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint; 4 = its held-out check and kNN fallback, SE_FD's q̈-noise floor; 5 = SE_FD serving the joints handed over where it predicts them best; 6 = GIP's kernel guard (SE on the joints GIP predicts worse than the mean held out); 7 = every learned fallback is SE_FD with the experiment's forward knobs; 8 = the Lagrangian models' default call checked held out (LIP and LSE conditioned, DeLaN refitted on each half)
+    scoring: int = 9  # how a setting is scored: 3 = the default forward_model call (forward selection) beside the solve on every joint; 4 = its held-out check and kNN fallback, SE_FD's q̈-noise floor; 5 = SE_FD serving the joints handed over where it predicts them best; 6 = GIP's kernel guard (SE on the joints GIP predicts worse than the mean held out); 7 = every learned fallback is SE_FD with the experiment's forward knobs; 8 = the Lagrangian models' default call checked held out (LIP and LSE conditioned, DeLaN refitted on each half); 9 = DeLaN's refits skipped where its check in sample hands every joint over
 
     def __post_init__(self) -> None:
         from ..inverse2forward import REPAIR_METHODS
