@@ -19,9 +19,8 @@ far on either side of it (the simulated PANDA: r ≥ 30; the UR10's wrist and th
 """
 from __future__ import annotations
 
-import dataclasses
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -428,7 +427,7 @@ def validated_identifiability(model: Any, sample: Any = None, *, threshold: floa
                                            rcond=rcond, fallback=fallback, heldout=False, folds=folds,
                                            fallback_config=fallback_config)
         if not inside.determined.any():
-            return dataclasses.replace(inside, source=f"{where}, validated")
+            return replace(inside, source=f"{where}, validated")
     fb_qdd = None
     if isinstance(fallback, FallbackFactory):
         try:
