@@ -115,6 +115,16 @@ class EnergyModel(PersistentModel):
                  if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
         return {k: getattr(self, k) for k in names if hasattr(self, k)}
 
+    def _conditioning_rows(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike,
+                           tau: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The rows of a ``conditioned_on`` (LIP, the Lagrangian GP), checked: a fitted model, this DoF, rows of
+        equal lengths, finite, at least 2."""
+        self._check_fitted()
+        (q, qd, qdd, tau), _ = as_batches(self.dof, q=q, qd=qd, qdd=qdd, tau=tau)
+        if len(q) < 2:
+            raise ValueError(f"conditioned_on needs at least 2 rows, got {len(q)}")
+        return q, qd, qdd, tau
+
     def refitted_on(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, tau: npt.ArrayLike) -> Any:
         """A new model of this class, built with this one's keywords (no progress bar), fitted on these rows only.
 

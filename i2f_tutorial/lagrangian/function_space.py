@@ -179,11 +179,7 @@ class LagrangianGP(EnergyModel):
             ValueError: the model is not fitted; rows of another DoF, of different lengths, with NaN or inf, or fewer
                 than 2.
         """
-        self._check_fitted()
-        (q, qd, qdd, tau), _ = as_batches(self.dof, q=q, qd=qd, qdd=qdd, tau=tau)
-        if len(q) < 2:
-            raise ValueError(f"conditioned_on needs at least 2 rows, got {len(q)}")
-        q, qd, qdd, tau = self._tensors(q, qd, qdd, tau)
+        q, qd, qdd, tau = self._tensors(*self._conditioning_rows(q, qd, qdd, tau))
         N, (scale, pos), X = q.shape[0], self._hyper(), (q, qd, qdd)
         with flush_denormals():
             K = self.kernel_.cross(scale, pos, X, X)

@@ -182,11 +182,7 @@ class LIPModel(EnergyModel):
             ValueError: the model is not fitted; rows of another DoF, of different lengths, with NaN or inf, or fewer
                 than 2.
         """
-        self._check_fitted()
-        (q, qd, qdd, tau), _ = as_batches(self.dof, q=q, qd=qd, qdd=qdd, tau=tau)
-        if len(q) < 2:
-            raise ValueError(f"conditioned_on needs at least 2 rows, got {len(q)}")
-        q, qd, qdd, tau = self._tensors(q, qd, qdd, tau)
+        q, qd, qdd, tau = self._tensors(*self._conditioning_rows(q, qd, qdd, tau))
         sub = copy.copy(self)
         sub._train = (q, qd, qdd, tau)
         sub.posterior_ = self._posterior(q, qd, qdd, tau, torch.as_tensor(self.prior_variance_),
