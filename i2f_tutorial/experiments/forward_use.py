@@ -50,7 +50,7 @@ from __future__ import annotations
 import time
 import warnings
 from pathlib import Path
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
@@ -253,19 +253,17 @@ class ForwardUse(DerivedExperiment):
         return "\n".join(lines)
 
 
+#: The paper's configuration: MPC over 0.2 s (20 steps) with the real-time iteration and GIP's analytic derivatives.
+_PAPER = ExperimentConfig(
+    robot="panda", settings=("dof_sweep:2", "dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:10",
+                             "data_efficiency:100"),
+    train_duration=100.0, test_duration=100.0, options={"profile": "paper", "mpc_preset": "long", "mpc_horizon": 20})
+
 #: The registered instance (``experiments.EXPERIMENTS["forward_use"]``).
 FORWARD_USE = register_experiment(ForwardUse(), configs={
-    "paper": ExperimentConfig(
-        robot="panda", settings=("dof_sweep:2", "dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:10",
-                                 "data_efficiency:100"),
-        # MPC over 0.2 s (20 steps) with the real-time iteration and GIP's analytic derivatives
-        train_duration=100.0, test_duration=100.0, options={"profile": "paper", "mpc_preset": "long", "mpc_horizon": 20}),
+    "paper": _PAPER,
     # the book: the paper's models, setups and MPC; half the k-step starts and closed-loop segments (30 and 50)
-    "book": ExperimentConfig(
-        robot="panda", settings=("dof_sweep:2", "dof_sweep:3", "dof_sweep:4", "dof_sweep:5", "data_efficiency:10",
-                                 "data_efficiency:100"),
-        train_duration=100.0, test_duration=100.0,
-        options={"profile": "paper", "mpc_preset": "long", "mpc_horizon": 20, "starts": 30, "segments": 50}),
+    "book": replace(_PAPER, options={**_PAPER.options, "starts": 30, "segments": 50}),
     "smoke": ExperimentConfig(
         robot="panda", settings=("dof_sweep:3", "data_efficiency:3"), train_duration=3.0, test_duration=2.0,
         options={"profile": "smoke", "horizons": (0.01, 0.05, 0.2), "starts": 10, "closed_loop": ("dof_sweep:3",),
